@@ -1,0 +1,33 @@
+"""Writing results atomically (temp file, then rename) and never overwriting them silently."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+from dipa.errors import UserInputError
+
+
+def refuse_overwrite(path: Path, overwrite: bool) -> None:
+    """Stop with a clear message if `path` exists and the user did not pass --overwrite."""
+    if path.exists() and not overwrite:
+        raise UserInputError(f"{path} already exists; pass --overwrite to replace it or choose another --out")
+
+
+def write_json_atomic(path: Path, payload: dict) -> None:
+    """Write JSON through a temporary file in the same folder, then rename over `path`."""
+    write_text_atomic(path, json.dumps(payload, indent=2, sort_keys=False) + "\n")
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

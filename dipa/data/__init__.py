@@ -1,0 +1,1 @@
+"""Data path: every source becomes a track table, then instances, then batches."""

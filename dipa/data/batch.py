@@ -1,0 +1,66 @@
+"""Typed torch batches of instances, and the transform from the target frame back to world."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+
+from dipa.data.instances import InstanceSet
+
+
+@dataclass
+class AgentBatch:
+    """B instances of A agents (agent 0 is the target), in each instance's target frame.
+
+    history [B, A, Th, F], history_mask [B, A, Th], attributes [B, A, C], agent_mask [B, A],
+    future [B, A, Tf, 2] (m), future_mask [B, A, Tf], origin [B, 2] (world m), yaw [B] (rad).
+    """
+
+    history: torch.Tensor
+    history_mask: torch.Tensor
+    attributes: torch.Tensor
+    agent_mask: torch.Tensor
+    future: torch.Tensor
+    future_mask: torch.Tensor
+    origin: torch.Tensor
+    yaw: torch.Tensor
+
+    def to(self, device: torch.device | str) -> "AgentBatch":
+        return AgentBatch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+
+    @property
+    def size(self) -> int:
+        return int(self.history.shape[0])
+
+
+def collate(instances: InstanceSet, index: np.ndarray | slice | None = None) -> AgentBatch:
+    """Batch the instances at `index` (all by default), trimming padding agents no one uses."""
+    sub = instances if index is None else instances.subset(index)
+    width = max(int(sub.agent_mask.sum(1).max(initial=1)), 1)
+    return AgentBatch(
+        history=torch.from_numpy(np.ascontiguousarray(sub.history[:, :width])),
+        history_mask=torch.from_numpy(np.ascontiguousarray(sub.history_mask[:, :width])),
+        attributes=torch.from_numpy(np.ascontiguousarray(sub.attributes[:, :width])),
+        agent_mask=torch.from_numpy(np.ascontiguousarray(sub.agent_mask[:, :width])),
+        future=torch.from_numpy(np.ascontiguousarray(sub.future[:, :width])),
+        future_mask=torch.from_numpy(np.ascontiguousarray(sub.future_mask[:, :width])),
+        origin=torch.from_numpy(sub.origin),
+        yaw=torch.from_numpy(sub.yaw),
+    )
+
+
+def rotation(yaw: torch.Tensor) -> torch.Tensor:
+    """[B] yaw (rad) -> [B, 2, 2] rotation matrices, counter-clockwise."""
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    return torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)
+
+
+def frame_to_world(points: torch.Tensor, origin: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Target-frame points [B, ..., 2] -> world points [B, ..., 2] (float64)."""
+    rot = rotation(yaw.double())
+    b = points.shape[0]
+    flat = points.double().reshape(b, -1, 2)
+    world = flat @ rot.transpose(1, 2) + origin.double()[:, None, :]
+    return world.reshape(points.shape)

@@ -1,0 +1,265 @@
+"""The featuriser: track table -> agent-centric instances. Offline datasets and the online
+SUMO bridge both call `make_instances`; there is no second copy.
+
+An instance is one target agent at its last observed frame t0, with its history, its
+future, and up to `max_neighbours` other agents present at t0 (nearest first, within a
+radius). Agent 0 is the target. Coordinates are in the target frame: origin at the
+target's centre at t0, rotated so that the target's yaw at t0 is 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+import pandas as pd
+
+from dipa.data.tracks import AGENT_TYPES, validate_tracks
+
+HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy", "speed")
+ATTRIBUTE_FEATURES: tuple[str, ...] = ("length", "width") + tuple(f"is_{t}" for t in AGENT_TYPES)
+# Pedestrian files carry no size; these stand in so attributes stay finite.
+DEFAULT_SIZE_M: dict[str, tuple[float, float]] = {
+    "car": (4.5, 1.8), "truck": (10.0, 2.5), "bus": (12.0, 2.5), "motorcycle": (2.2, 0.8),
+    "bicycle": (1.8, 0.6), "pedestrian": (0.5, 0.5),
+}
+
+
+@dataclass(frozen=True)
+class WindowConfig:
+    """Windowing of a track table into instances (frames are 0.1 s)."""
+
+    history_frames: int = 10
+    future_frames: int = 30
+    stride: int = 10
+    max_neighbours: int = 20
+    neighbour_radius_m: float = 50.0
+
+
+@dataclass
+class InstanceSet:
+    """Instances as padded numpy arrays; N instances, A agents (target first), Th/Tf steps.
+
+    history [N, A, Th, F] float32 (HISTORY_FEATURES, target frame, m and m/s),
+    history_mask [N, A, Th] bool, attributes [N, A, C] float32 (ATTRIBUTE_FEATURES),
+    agent_mask [N, A] bool, future [N, A, Tf, 2] float32 (target frame, m),
+    future_mask [N, A, Tf] bool, origin [N, 2] float64 (world m), yaw [N] float64 (rad),
+    scene [N] str, frame [N] int64 (t0), track_ids [N, A] str ('' for padding),
+    agent_types [N, A] str ('' for padding).
+    """
+
+    history: np.ndarray
+    history_mask: np.ndarray
+    attributes: np.ndarray
+    agent_mask: np.ndarray
+    future: np.ndarray
+    future_mask: np.ndarray
+    origin: np.ndarray
+    yaw: np.ndarray
+    scene: np.ndarray
+    frame: np.ndarray
+    track_ids: np.ndarray
+    agent_types: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.history.shape[0])
+
+    def subset(self, index: np.ndarray) -> "InstanceSet":
+        """The instances at `index` (int array or bool mask over N)."""
+        return InstanceSet(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+
+    @staticmethod
+    def concat(parts: list["InstanceSet"]) -> "InstanceSet":
+        """Join instance sets, padding the agent axis to the widest."""
+        width = max(p.agent_mask.shape[1] for p in parts)
+        padded = [p.pad_agents(width) for p in parts]
+        return InstanceSet(**{f.name: np.concatenate([getattr(p, f.name) for p in padded])
+                              for f in fields(InstanceSet)})
+
+    def pad_agents(self, width: int) -> "InstanceSet":
+        """Pad the agent axis with masked-out agents up to `width`."""
+        extra = width - self.agent_mask.shape[1]
+        if extra == 0:
+            return self
+        out = {}
+        for f in fields(self):
+            a = getattr(self, f.name)
+            if a.ndim >= 2 and f.name not in ("origin",):
+                pad = [(0, 0), (0, extra)] + [(0, 0)] * (a.ndim - 2)
+                a = np.pad(a, pad, constant_values="" if a.dtype == object else 0)
+            out[f.name] = a
+        return InstanceSet(**out)
+
+    def target_keys(self) -> pd.DataFrame:
+        """(scene, track_id, frame) of each instance's target: the instance times."""
+        return pd.DataFrame({"scene": self.scene, "track_id": self.track_ids[:, 0], "frame": self.frame})
+
+
+class _TrackIndex:
+    """Row lookup for (track, frame) pairs over a table sorted by scene, track, frame."""
+
+    def __init__(self, tracks: pd.DataFrame):
+        key = tracks["scene"] + "\x00" + tracks["track_id"]
+        self.codes, self.keys = pd.factorize(key, sort=False)
+        change = np.r_[True, self.codes[1:] != self.codes[:-1]]
+        self.start = np.flatnonzero(change)
+        self.length = np.diff(np.r_[self.start, len(tracks)])
+        self.frames = tracks["frame"].to_numpy()
+        self.first = self.frames[self.start]
+        self.last = self.frames[self.start + self.length - 1]
+
+    def rows(self, track: np.ndarray, frame: np.ndarray) -> np.ndarray:
+        """Row of each (track code, frame), or -1 where that track has no such frame."""
+        offset = frame - self.first[track]
+        inside = (offset >= 0) & (offset < self.length[track])
+        row = np.where(inside, self.start[track] + np.clip(offset, 0, None), 0)
+        row = np.minimum(row, len(self.frames) - 1)
+        return np.where(inside & (self.frames[row] == frame), row, -1)
+
+
+def make_instances(tracks: pd.DataFrame, cfg: WindowConfig = WindowConfig(),
+                   anchors: pd.DataFrame | None = None, in_split: pd.Series | None = None,
+                   require_future: bool = True) -> InstanceSet:
+    """Window a track table into instances.
+
+    anchors: optional (scene, track_id, frame) rows naming each target and its last observed
+    frame; by default every frame on the scene's stride grid where the target is observed
+    for the whole history and (if `require_future`) the whole future. in_split: optional
+    bool per track-table row; only in-split tracks become targets, and out-of-split agents
+    keep their history as context but get an all-False future mask.
+    """
+    flag = np.ones(len(tracks), bool) if in_split is None else in_split.to_numpy(bool)
+    tracks = validate_tracks(tracks).assign(_in_split=flag)  # validation keeps row order
+    tracks = tracks.sort_values(["scene", "track_id", "frame"], kind="stable", ignore_index=True)
+    idx = _TrackIndex(tracks)
+    th, tf = cfg.history_frames, cfg.future_frames
+    if anchors is None:
+        target, t0 = _grid_anchors(tracks, idx, cfg, require_future, tracks["_in_split"].to_numpy())
+    else:
+        target, t0 = _given_anchors(tracks, idx, anchors)
+    agents = _neighbours(tracks, idx, target, t0, cfg)                       # [N, A]
+    valid_agent = agents >= 0
+    n, a = agents.shape
+    safe = np.where(valid_agent, agents, 0)
+    hist_frames = t0[:, None] + np.arange(-th + 1, 1)[None, :]                 # [N, Th]
+    fut_frames = t0[:, None] + np.arange(1, tf + 1)[None, :]                  # [N, Tf]
+    hist_rows = idx.rows(np.repeat(safe[:, :, None], th, 2), np.repeat(hist_frames[:, None], a, 1))
+    fut_rows = idx.rows(np.repeat(safe[:, :, None], tf, 2), np.repeat(fut_frames[:, None], a, 1))
+    hist_rows[~valid_agent] = -1
+    fut_rows[~valid_agent] = -1
+    fut_rows[~tracks["_in_split"].to_numpy()[idx.start[safe]]] = -1
+
+    target_row = idx.rows(target, t0)
+    origin = tracks[["x", "y"]].to_numpy()[target_row]                        # [N, 2]
+    yaw0 = tracks["yaw"].to_numpy()[target_row]                               # [N]
+    cos0, sin0 = np.cos(yaw0), np.sin(yaw0)
+
+    def to_frame(xy: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        shape = (n,) + (1,) * (rows.ndim - 1) + (2,)
+        return _rotate(xy[np.maximum(rows, 0)] - origin.reshape(shape), cos0, sin0)
+
+    pos = tracks[["x", "y"]].to_numpy()
+    vel = tracks[["vx", "vy"]].to_numpy()
+    hist_pos = to_frame(pos, hist_rows)
+    hist_vel = _rotate(vel[np.maximum(hist_rows, 0)], cos0, sin0)
+    rel_yaw = tracks["yaw"].to_numpy()[np.maximum(hist_rows, 0)] - yaw0[:, None, None]
+    speed = np.hypot(hist_vel[..., 0], hist_vel[..., 1])
+    history = np.concatenate([hist_pos, np.cos(rel_yaw)[..., None], np.sin(rel_yaw)[..., None],
+                              hist_vel, speed[..., None]], -1)
+    history_mask = hist_rows >= 0
+    history[~history_mask] = 0.0
+    future = to_frame(pos, fut_rows)
+    future_mask = fut_rows >= 0
+    future[~future_mask] = 0.0
+
+    first_row = idx.start[safe]
+    types = tracks["agent_type"].to_numpy()[first_row]
+    attributes = _attributes(tracks, first_row, types)
+    attributes[~valid_agent] = 0.0
+    types = np.where(valid_agent, types, "")
+    track_ids = np.where(valid_agent, tracks["track_id"].to_numpy()[first_row], "")
+    return InstanceSet(
+        history=history.astype(np.float32), history_mask=history_mask,
+        attributes=attributes.astype(np.float32), agent_mask=valid_agent,
+        future=future.astype(np.float32), future_mask=future_mask,
+        origin=origin.astype(np.float64), yaw=yaw0.astype(np.float64),
+        scene=tracks["scene"].to_numpy()[target_row].astype(object), frame=t0.astype(np.int64),
+        track_ids=track_ids.astype(object), agent_types=types.astype(object),
+    )
+
+
+def _rotate(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    shape = (len(c),) + (1,) * (v.ndim - 2)
+    c, s = c.reshape(shape), s.reshape(shape)
+    return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], -1)
+
+
+def _grid_anchors(tracks: pd.DataFrame, idx: _TrackIndex, cfg: WindowConfig, require_future: bool,
+                  in_split: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    th, tf = cfg.history_frames, cfg.future_frames
+    scene_min = tracks.groupby("scene")["frame"].transform("min").to_numpy()[idx.start]
+    lo = idx.first + th - 1
+    hi = idx.last - (tf if require_future else 0)
+    # align to the scene's stride grid so instances of one scene share anchor frames
+    lo = lo + (-(lo - scene_min)) % cfg.stride
+    count = np.maximum((hi - lo) // cfg.stride + 1, 0)
+    count = np.where(in_split[idx.start], count, 0)
+    target = np.repeat(np.arange(len(idx.start)), count)
+    within = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    t0 = lo[target] + cfg.stride * within
+    # a track with a gap must be observed on every frame of the window
+    span = np.arange(-th + 1, (tf if require_future else 0) + 1)
+    present = idx.rows(np.repeat(target[:, None], len(span), 1), t0[:, None] + span[None]) >= 0
+    keep = present.all(1)
+    return target[keep], t0[keep]
+
+
+def _given_anchors(tracks: pd.DataFrame, idx: _TrackIndex,
+                   anchors: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    key = anchors["scene"].astype(str) + "\x00" + anchors["track_id"].astype(str)
+    target = pd.Index(idx.keys).get_indexer(key)
+    if (target < 0).any():
+        bad = anchors.iloc[int(np.argmax(target < 0))]
+        raise KeyError(f"anchor track {bad['track_id']!r} not in scene {bad['scene']!r}")
+    return target, anchors["frame"].to_numpy(np.int64)
+
+
+def _neighbours(tracks: pd.DataFrame, idx: _TrackIndex, target: np.ndarray, t0: np.ndarray,
+                cfg: WindowConfig) -> np.ndarray:
+    """[N, 1 + k] track codes: the target, then up to max_neighbours nearest present at t0."""
+    scene_code, _ = pd.factorize(tracks["scene"], sort=False)
+    scene_of_track = scene_code[idx.start]
+    key = scene_code.astype(np.int64) << 32 | tracks["frame"].to_numpy()
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    q = scene_of_track[target].astype(np.int64) << 32 | t0
+    lo = np.searchsorted(sorted_key, q, "left")
+    hi = np.searchsorted(sorted_key, q, "right")
+    width = int((hi - lo).max(initial=1))
+    cand_pos = lo[:, None] + np.arange(width)[None]
+    cand_ok = cand_pos < hi[:, None]
+    cand_rows = order[np.minimum(cand_pos, len(order) - 1)]
+    cand_track = idx.codes[cand_rows]
+    xy = tracks[["x", "y"]].to_numpy()
+    target_xy = xy[idx.rows(target, t0)]
+    dist = np.hypot(*(xy[cand_rows] - target_xy[:, None]).transpose(2, 0, 1))
+    cand_ok &= (cand_track != target[:, None]) & (dist <= cfg.neighbour_radius_m)
+    dist = np.where(cand_ok, dist, np.inf)
+    k = min(cfg.max_neighbours, width)
+    nearest = np.argsort(dist, axis=1, kind="stable")[:, :k]
+    chosen = np.take_along_axis(cand_track, nearest, 1)
+    chosen_ok = np.take_along_axis(cand_ok, nearest, 1)
+    used = int(chosen_ok.sum(1).max(initial=0))
+    neighbours = np.where(chosen_ok, chosen, -1)[:, :used]
+    return np.concatenate([target[:, None], neighbours], 1)
+
+
+def _attributes(tracks: pd.DataFrame, rows: np.ndarray, types: np.ndarray) -> np.ndarray:
+    length = tracks["length"].to_numpy()[rows]
+    width = tracks["width"].to_numpy()[rows]
+    default = np.array([DEFAULT_SIZE_M.get(t, (0.0, 0.0)) for t in AGENT_TYPES])
+    type_code = pd.Index(AGENT_TYPES).get_indexer(types.ravel()).reshape(types.shape)
+    length = np.where(np.isfinite(length), length, default[type_code, 0])
+    width = np.where(np.isfinite(width), width, default[type_code, 1])
+    onehot = np.eye(len(AGENT_TYPES))[type_code]
+    return np.concatenate([length[..., None], width[..., None], onehot], -1)

@@ -1,0 +1,107 @@
+"""INTERACTION dataset loader: v1.0, v1.1+ and challenge csv layouts, vehicles and pedestrians."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from dipa.data.csv_reading import read_csv_checked
+from dipa.data.tracks import validate_tracks
+from dipa.errors import UserInputError
+
+_VEHICLE_NUMERIC = ("frame_id", "x", "y", "vx", "vy", "psi_rad", "length", "width")
+_PEDESTRIAN_NUMERIC = ("frame_id", "x", "y", "vx", "vy")
+_TYPE_MAP = {
+    "car": "car", "truck": "truck", "truck_bus": "truck", "bus": "bus",
+    "motorcycle": "motorcycle", "bicycle": "bicycle", "pedestrian": "pedestrian",
+}
+_FILE_RE = re.compile(r"^(vehicle|pedestrian)_tracks_(\w+)\.csv$")
+# INTERACTION labels both as "pedestrian/bicycle"; walking is under ~2.5 m/s, cycling above.
+_CYCLIST_MEDIAN_SPEED_MPS = 2.5
+_HEADING_MIN_SPEED_MPS = 0.2
+
+
+def find_track_files(path: Path) -> list[Path]:
+    """The INTERACTION track csv files at `path` (a file, or a directory searched recursively)."""
+    if path.is_file():
+        return [path]
+    if not path.exists():
+        raise UserInputError(f"{path}: no such file or directory")
+    files = sorted(p for p in path.rglob("*.csv") if _FILE_RE.match(p.name))
+    if not files:
+        raise UserInputError(
+            f"{path}: no vehicle_tracks_*.csv or pedestrian_tracks_*.csv found under this directory"
+        )
+    return files
+
+
+def scene_name(file: Path) -> str:
+    """Vehicle and pedestrian files of one recording share a scene: '<folder>/<number>'."""
+    m = _FILE_RE.match(file.name)
+    suffix = m.group(2) if m else file.stem
+    return f"{file.parent.name}/{suffix}"
+
+
+def load_interaction(path: Path | str) -> pd.DataFrame:
+    """Load INTERACTION csv files into one validated track table (see dipa.data.tracks)."""
+    frames = [load_interaction_file(f) for f in find_track_files(Path(path))]
+    return validate_tracks(pd.concat(frames, ignore_index=True), source=str(path))
+
+
+def load_interaction_file(file: Path) -> pd.DataFrame:
+    """One INTERACTION csv as a track table; the layout is told apart by its header."""
+    header = pd.read_csv(file, nrows=0).columns if file.is_file() else []
+    pedestrian = "psi_rad" not in header and file.is_file()
+    required = ("track_id", "frame_id", "x", "y", "vx", "vy") + (() if pedestrian else ("psi_rad", "length", "width"))
+    df = read_csv_checked(file, required, _PEDESTRIAN_NUMERIC if pedestrian else _VEHICLE_NUMERIC)
+    scene = scene_name(file)
+    out = pd.DataFrame({
+        "scene": scene if "case_id" not in df.columns else scene + "/case" + df["case_id"].astype(str),
+        "track_id": df["track_id"].astype(str),
+        "frame": df["frame_id"].astype(np.int64),
+        "x": df["x"], "y": df["y"], "vx": df["vx"], "vy": df["vy"],
+    })
+    if pedestrian:
+        out["length"] = np.nan
+        out["width"] = np.nan
+        out["yaw"] = _heading_from_velocity(out)
+        out["agent_type"] = _walker_type(out)
+    else:
+        out["yaw"] = df["psi_rad"]
+        out["length"] = df["length"]
+        out["width"] = df["width"]
+        out["agent_type"] = _vehicle_type(df, file)
+    out = out.sort_values(["scene", "track_id", "frame"], kind="stable")
+    return validate_tracks(out, source=str(file))
+
+
+def _vehicle_type(df: pd.DataFrame, file: Path) -> pd.Series:
+    if "agent_type" not in df.columns:  # v1.0 layout: vehicles only
+        return pd.Series("car", index=df.index)
+    raw = df["agent_type"].str.strip().str.lower()
+    mapped = raw.map(_TYPE_MAP)
+    if mapped.isna().any():
+        i = int(np.argmax(mapped.isna().to_numpy()))
+        raise UserInputError(
+            f"{file}: line {i + 2}, column 'agent_type' is {raw.iloc[i]!r}; "
+            f"expected one of {', '.join(sorted(_TYPE_MAP))}"
+        )
+    return mapped
+
+
+def _heading_from_velocity(tracks: pd.DataFrame) -> pd.Series:
+    """Pedestrian files have no heading: direction of motion, held while (nearly) standing."""
+    speed = np.hypot(tracks["vx"], tracks["vy"])
+    yaw = pd.Series(np.arctan2(tracks["vy"], tracks["vx"]), index=tracks.index).where(
+        speed > _HEADING_MIN_SPEED_MPS)
+    by_track = yaw.groupby(tracks["track_id"])
+    return by_track.ffill().groupby(tracks["track_id"]).bfill().fillna(0.0)
+
+
+def _walker_type(tracks: pd.DataFrame) -> pd.Series:
+    speed = pd.Series(np.hypot(tracks["vx"], tracks["vy"]), index=tracks.index)
+    median = speed.groupby(tracks["track_id"]).transform("median")
+    return pd.Series(np.where(median > _CYCLIST_MEDIAN_SPEED_MPS, "bicycle", "pedestrian"), index=tracks.index)

@@ -1,0 +1,77 @@
+"""The track table: one row per agent per 0.1 s frame, the single currency of all sources."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from dipa.errors import UserInputError
+
+FRAME_DT_S = 0.1
+
+TRACK_COLUMNS: tuple[str, ...] = (
+    "scene", "track_id", "frame", "x", "y", "vx", "vy", "yaw", "length", "width", "agent_type",
+)
+AGENT_TYPES: tuple[str, ...] = ("car", "truck", "bus", "motorcycle", "bicycle", "pedestrian")
+_NUMERIC = ("x", "y", "vx", "vy", "yaw", "length", "width")
+_MUST_BE_FINITE = ("x", "y", "vx", "vy", "yaw")
+
+
+def validate_tracks(tracks: pd.DataFrame, source: str = "track table") -> pd.DataFrame:
+    """Check a track table against the contract and return it with canonical dtypes.
+
+    Rejects missing columns, non-finite positions/velocities/yaw, unknown agent types,
+    duplicate (scene, track_id, frame) rows and frames not sorted within a track.
+    """
+    missing = [c for c in TRACK_COLUMNS if c not in tracks.columns]
+    if missing:
+        raise UserInputError(f"{source}: missing column(s) {', '.join(missing)}")
+    out = tracks.loc[:, list(TRACK_COLUMNS)].copy()
+    out["scene"] = out["scene"].astype(str)
+    out["track_id"] = out["track_id"].astype(str)
+    if not pd.api.types.is_integer_dtype(out["frame"]):
+        raise UserInputError(f"{source}: column 'frame' must hold integers")
+    out["frame"] = out["frame"].astype(np.int64)
+    for col in _NUMERIC:
+        if not pd.api.types.is_numeric_dtype(out[col]):
+            raise UserInputError(f"{source}: column '{col}' must be numeric")
+        out[col] = out[col].astype(np.float64)
+    for col in _MUST_BE_FINITE:
+        bad = ~np.isfinite(out[col].to_numpy())
+        if bad.any():
+            row = out.index[np.argmax(bad)]
+            raise UserInputError(
+                f"{source}: column '{col}' has NaN or infinite values (first at row {row}); "
+                "drop or repair those rows"
+            )
+    unknown = set(out["agent_type"].unique()) - set(AGENT_TYPES)
+    if unknown:
+        raise UserInputError(
+            f"{source}: unknown agent_type {sorted(unknown)}; expected one of {', '.join(AGENT_TYPES)}"
+        )
+    key = ["scene", "track_id", "frame"]
+    dup = out.duplicated(key)
+    if dup.any():
+        r = out[dup].iloc[0]
+        raise UserInputError(
+            f"{source}: duplicate row for scene {r.scene!r}, track {r.track_id!r}, frame {r.frame}"
+        )
+    step = out.groupby(["scene", "track_id"], sort=False)["frame"].diff()
+    if (step < 0).any():
+        r = out[step < 0].iloc[0]
+        raise UserInputError(
+            f"{source}: frames not sorted within scene {r.scene!r}, track {r.track_id!r} "
+            f"(frame {r.frame} after a later one); sort by scene, track_id, frame"
+        )
+    return out.reset_index(drop=True)
+
+
+def empty_tracks() -> pd.DataFrame:
+    """A track table with no rows and the contract's dtypes."""
+    return validate_tracks(pd.DataFrame({c: pd.Series(dtype=_dtype(c)) for c in TRACK_COLUMNS}))
+
+
+def _dtype(col: str) -> str:
+    if col in ("scene", "track_id", "agent_type"):
+        return "object"
+    return "int64" if col == "frame" else "float64"

@@ -1,0 +1,126 @@
+"""Evaluation metrics, exactly as DESIGN.md defines them; numpy arrays and torch tensors alike.
+
+Shapes: mu [N, K, T, 2] (m), sigma [N, K, T, 2] (standard deviations, m), rho [N, K, T],
+weights [N, K] (sum to 1), gt [N, T, 2] (m), mask [N, T] (True where the future is known).
+Each function returns the type it was given (numpy in, numpy out).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, TypeVar
+
+import numpy as np
+import torch
+
+Array = TypeVar("Array", np.ndarray, torch.Tensor)
+
+NLL_SIGMA_FLOOR_M = 0.1
+# The density cap is that of an isotropic normal with sigma 0.1 m: NLL >= ln(2 pi 0.01).
+NLL_MIN = math.log(2.0 * math.pi * NLL_SIGMA_FLOOR_M**2)
+LOG_2PI = math.log(2.0 * math.pi)
+
+
+def _torch_in_out(fn: Callable) -> Callable:
+    def wrapper(*args, **kwargs):
+        was_numpy = any(isinstance(a, np.ndarray) for a in args)
+        targs = [torch.as_tensor(a, dtype=torch.float64) if isinstance(a, np.ndarray) else a for a in args]
+        out = fn(*targs, **kwargs)
+        if was_numpy and isinstance(out, torch.Tensor):
+            return out.detach().cpu().numpy()
+        return out
+    wrapper.__doc__, wrapper.__name__ = fn.__doc__, fn.__name__
+    return wrapper
+
+
+def _displacement(mu: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """[N, K, T] Euclidean distance of each mode to the ground truth (m)."""
+    return torch.linalg.vector_norm(mu - gt[:, None], dim=-1)
+
+
+@_torch_in_out
+def min_ade(mu: Array, gt: Array) -> Array:
+    """[N] min over modes of the mean displacement over T steps (m)."""
+    return _displacement(mu, gt).mean(-1).min(-1).values
+
+
+@_torch_in_out
+def min_fde(mu: Array, gt: Array) -> Array:
+    """[N] min over modes of the displacement at the last step (m)."""
+    return _displacement(mu[..., -1:, :], gt[..., -1:, :])[..., 0].min(-1).values
+
+
+@_torch_in_out
+def miss_rate(mu: Array, gt: Array, threshold: float = 2.0) -> float:
+    """Fraction of instances whose minFDE exceeds `threshold` metres (paper: 2 m)."""
+    return float((min_fde(mu, gt) > threshold).double().mean())
+
+
+@_torch_in_out
+def miss_rate_interpret(mu: Array, gt: Array, gt_yaw: Array, gt_speed: Array) -> float:
+    """INTERPRET challenge miss rule at the last step: a mode hits when its error, in the
+    ground truth's heading frame (gt_yaw [N] rad, gt_speed [N] m/s), is within 1 m laterally
+    and within a longitudinal bound of 1 m below 1.4 m/s, 2 m above 11 m/s, linear between."""
+    err = mu[..., -1, :] - gt[:, None, -1, :]                               # [N, K, 2]
+    c, s = torch.cos(gt_yaw)[:, None], torch.sin(gt_yaw)[:, None]
+    lon = (c * err[..., 0] + s * err[..., 1]).abs()
+    lat = (-s * err[..., 0] + c * err[..., 1]).abs()
+    lon_bound = 1.0 + torch.clamp((gt_speed - 1.4) / (11.0 - 1.4), 0.0, 1.0)
+    hit = (lat <= 1.0) & (lon <= lon_bound[:, None])
+    return float((~hit.any(-1)).double().mean())
+
+
+def _masked_mean_over_n(values: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    if mask is None:
+        return values.mean(0)
+    m = mask.to(values.dtype)
+    return (values * m).sum(0) / m.sum(0)
+
+
+@_torch_in_out
+def pred_rms(mu: Array, weights: Array, gt: Array, mask: Array | None = None) -> Array:
+    """[T] RMS over instances of the error of the most probable mode (argmax weights), m."""
+    best = weights.argmax(-1)
+    chosen = mu[torch.arange(mu.shape[0]), best]                            # [N, T, 2]
+    sq = ((chosen - gt) ** 2).sum(-1)
+    return _masked_mean_over_n(sq, None if mask is None else mask.bool()).sqrt()
+
+
+def gmm_log_density(mu: torch.Tensor, sigma: torch.Tensor, rho: torch.Tensor,
+                    log_weights: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """ln sum_m W_m N(x_t; mu_mt, Sigma_mt), closed form with logsumexp.
+
+    mu, sigma [..., K, T, 2], rho [..., K, T], log_weights [..., K], x [..., T, 2] -> [..., T]
+    (ln m^-2). Written out rather than through torch.distributions: about 5x faster on CPU.
+    """
+    d = (x.unsqueeze(-3) - mu) / sigma
+    one_minus = 1.0 - rho**2
+    z = (d[..., 0] ** 2 - 2.0 * rho * d[..., 0] * d[..., 1] + d[..., 1] ** 2) / one_minus
+    log_n = -LOG_2PI - torch.log(sigma[..., 0]) - torch.log(sigma[..., 1]) - 0.5 * torch.log(one_minus) - 0.5 * z
+    return torch.logsumexp(log_n + log_weights.unsqueeze(-1), dim=-2)
+
+
+@_torch_in_out
+def nll_per_instance(mu: Array, sigma: Array, rho: Array, weights: Array, gt: Array,
+                     thresholded: bool = True) -> Array:
+    """[N, T] -ln of the mixture density at the ground truth (ln m^-2); thresholded caps the
+    density at that of a normal with sigma 0.1 m, so the value is >= NLL_MIN (about -2.767)."""
+    value = -gmm_log_density(mu, sigma, rho, torch.log(weights.clamp_min(1e-300)), gt)
+    return value.clamp_min(NLL_MIN) if thresholded else value
+
+
+@_torch_in_out
+def nll(mu: Array, sigma: Array, rho: Array, weights: Array, gt: Array,
+        thresholded: bool = True, mask: Array | None = None) -> Array:
+    """[T] NLL per step averaged over instances (ln m^-2), see `nll_per_instance`."""
+    per = nll_per_instance(mu, sigma, rho, weights, gt, thresholded=thresholded)
+    return _masked_mean_over_n(per, None if mask is None else mask.bool())
+
+
+@_torch_in_out
+def brier_min_fde(mu: Array, weights: Array, gt: Array) -> Array:
+    """[N] Argoverse 2 brier-minFDE: minFDE + (1 - p)^2, p the weight of the endpoint-best mode."""
+    fde = _displacement(mu[..., -1:, :], gt[..., -1:, :])[..., 0]           # [N, K]
+    best = fde.argmin(-1)
+    p = weights[torch.arange(mu.shape[0]), best]
+    return fde.min(-1).values + (1.0 - p) ** 2

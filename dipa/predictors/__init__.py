@@ -1,0 +1,1 @@
+"""Predictors: anything with `predict(batch) -> GMMPrediction`."""

@@ -1,0 +1,71 @@
+"""Constant-velocity baseline with a fitted, horizon-growing Gaussian (the paper's CV row)."""
+
+from __future__ import annotations
+
+import torch
+
+from dipa.data.batch import AgentBatch
+from dipa.data.instances import HISTORY_FEATURES
+from dipa.data.tracks import FRAME_DT_S
+from dipa.prediction import GMMPrediction, agent_frame_to_batch
+
+_X, _Y, _COS, _SIN, _VX, _VY = (HISTORY_FEATURES.index(n) for n in ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy"))
+
+
+class ConstantVelocity:
+    """One mode: each agent keeps its last velocity. Errors are Gaussian with standard
+    deviations along and across the agent's heading per step, fitted by maximum likelihood
+    (the closed form: per-step RMS of the along/across errors on training instances)."""
+
+    k = 1
+
+    def __init__(self, future_frames: int, sigma_lon: torch.Tensor | None = None,
+                 sigma_lat: torch.Tensor | None = None):
+        self.future_frames = future_frames
+        t = torch.arange(1, future_frames + 1, dtype=torch.float32) * FRAME_DT_S
+        # Until fitted: 0.5 m/s along and 0.2 m/s across track, an arbitrary but sane start.
+        self.sigma_lon = sigma_lon if sigma_lon is not None else 0.1 + 0.5 * t
+        self.sigma_lat = sigma_lat if sigma_lat is not None else 0.1 + 0.2 * t
+
+    def _local_means(self, batch: AgentBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        last = batch.history[:, :, -1]                                        # [B, A, F]
+        heading = last[..., [_COS, _SIN]]
+        vel = last[..., [_VX, _VY]]
+        c, s = heading[..., 0], heading[..., 1]
+        v_lon = c * vel[..., 0] + s * vel[..., 1]
+        v_lat = -s * vel[..., 0] + c * vel[..., 1]
+        t = torch.arange(1, self.future_frames + 1, dtype=last.dtype) * FRAME_DT_S
+        local = torch.stack([v_lon[..., None] * t, v_lat[..., None] * t], -1)  # [B, A, Tf, 2]
+        return local, last[..., [_X, _Y]], heading
+
+    def fit(self, batch: AgentBatch) -> "ConstantVelocity":
+        """Fit the per-step along/across standard deviations on the batch's known futures."""
+        local, pos, heading = self._local_means(batch)
+        err = batch.future - pos[:, :, None] - _rotate_to_batch(local, heading)
+        c, s = heading[..., 0][..., None], heading[..., 1][..., None]
+        e_lon = c * err[..., 0] + s * err[..., 1]
+        e_lat = -s * err[..., 0] + c * err[..., 1]
+        m = batch.future_mask.to(err.dtype)
+        n = m.sum((0, 1)).clamp_min(1.0)
+        self.sigma_lon = ((e_lon**2 * m).sum((0, 1)) / n).sqrt().clamp_min(1e-3)
+        self.sigma_lat = ((e_lat**2 * m).sum((0, 1)) / n).sqrt().clamp_min(1e-3)
+        return self
+
+    @torch.no_grad()
+    def predict(self, batch: AgentBatch) -> GMMPrediction:
+        """GMMPrediction with K = 1 for every agent of the batch (batch frame)."""
+        local, pos, heading = self._local_means(batch)
+        b, a, tf, _ = local.shape
+        scales = torch.stack([self.sigma_lon, self.sigma_lat], -1).to(local.dtype).expand(b, a, 1, tf, 2)
+        means, scales, rho = agent_frame_to_batch(local[:, :, None], scales, torch.zeros(b, a, 1, tf),
+                                                  pos, heading)
+        w = torch.ones(b, a, 1)
+        return GMMPrediction(means, scales, rho, w, w, w)
+
+    def state_dict(self) -> dict:
+        return {"sigma_lon": self.sigma_lon, "sigma_lat": self.sigma_lat}
+
+
+def _rotate_to_batch(local: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+    c, s = heading[..., 0][..., None], heading[..., 1][..., None]
+    return torch.stack([c * local[..., 0] - s * local[..., 1], s * local[..., 0] + c * local[..., 1]], -1)

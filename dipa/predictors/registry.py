@@ -1,0 +1,26 @@
+"""Predictor specs on the command line: `cv` or `dipa:CHECKPOINT`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from dipa.data.batch import collate
+from dipa.data.instances import InstanceSet
+from dipa.errors import UserInputError
+from dipa.evaluation import Predictor
+from dipa.predictors.constant_velocity import ConstantVelocity
+
+PREDICTOR_SCHEMES = ("cv", "dipa:CHECKPOINT")
+
+
+def load_predictor(text: str, future_frames: int, fit_on: InstanceSet | None = None) -> Predictor:
+    """Build the predictor a spec names; `cv` is fitted on `fit_on` when given."""
+    scheme, _, arg = text.partition(":")
+    if scheme == "cv" and not arg:
+        cv = ConstantVelocity(future_frames)
+        return cv.fit(collate(fit_on)) if fit_on is not None else cv
+    if scheme == "dipa" and arg:
+        from dipa.model.checkpoint import load_checkpoint_predictor  # torch model only when asked
+
+        return load_checkpoint_predictor(Path(arg), future_frames)
+    raise UserInputError(f"predictor {text!r}: unknown; expected one of {', '.join(PREDICTOR_SCHEMES)}")

@@ -1,0 +1,5 @@
+"""One module per subcommand, each with `register(subparsers)`."""
+
+from dipa_sumo.commands import evaluate
+
+ALL = [evaluate]
