@@ -23,9 +23,12 @@ LOG_2PI = math.log(2.0 * math.pi)
 
 def _torch_in_out(fn: Callable) -> Callable:
     def wrapper(*args, **kwargs):
-        was_numpy = any(isinstance(a, np.ndarray) for a in args)
-        targs = [torch.as_tensor(a, dtype=torch.float64) if isinstance(a, np.ndarray) else a for a in args]
-        out = fn(*targs, **kwargs)
+        was_numpy = any(isinstance(a, np.ndarray) for a in (*args, *kwargs.values()))
+
+        def conv(a):
+            return torch.as_tensor(a, dtype=torch.float64) if isinstance(a, np.ndarray) else a
+
+        out = fn(*map(conv, args), **{k: conv(v) for k, v in kwargs.items()})
         if was_numpy and isinstance(out, torch.Tensor):
             return out.detach().cpu().numpy()
         return out

@@ -60,7 +60,6 @@ def rotation(yaw: torch.Tensor) -> torch.Tensor:
 def frame_to_world(points: torch.Tensor, origin: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
     """Target-frame points [B, ..., 2] -> world points [B, ..., 2] (float64)."""
     rot = rotation(yaw.double())
-    b = points.shape[0]
-    flat = points.double().reshape(b, -1, 2)
+    flat = points.double().reshape(points.shape[0], -1, 2) if points.dim() > 2 else points.double()[:, None]
     world = flat @ rot.transpose(1, 2) + origin.double()[:, None, :]
     return world.reshape(points.shape)

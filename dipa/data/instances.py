@@ -201,7 +201,7 @@ def _grid_anchors(tracks: pd.DataFrame, idx: _TrackIndex, cfg: WindowConfig, req
     lo = idx.first + th - 1
     hi = idx.last - (tf if require_future else 0)
     # align to the scene's stride grid so instances of one scene share anchor frames
-    lo = lo + (-(lo - scene_min)) % cfg.stride
+    lo = lo + (-(lo - scene_min - (th - 1))) % cfg.stride
     count = np.maximum((hi - lo) // cfg.stride + 1, 0)
     count = np.where(in_split[idx.start], count, 0)
     target = np.repeat(np.arange(len(idx.start)), count)

@@ -53,8 +53,14 @@ def load_interaction(path: Path | str) -> pd.DataFrame:
 
 def load_interaction_file(file: Path) -> pd.DataFrame:
     """One INTERACTION csv as a track table; the layout is told apart by its header."""
-    header = pd.read_csv(file, nrows=0).columns if file.is_file() else []
-    pedestrian = "psi_rad" not in header and file.is_file()
+    if not file.is_file():
+        raise UserInputError(f"{file}: file not found")
+    try:
+        header = set(pd.read_csv(file, nrows=0).columns)
+    except pd.errors.EmptyDataError:
+        raise UserInputError(f"{file}: file is empty; expected an INTERACTION csv header") from None
+    # pedestrian files have neither heading nor size; a vehicle file missing one is an error
+    pedestrian = file.name.startswith("pedestrian_tracks") or not header & {"psi_rad", "length", "width"}
     required = ("track_id", "frame_id", "x", "y", "vx", "vy") + (() if pedestrian else ("psi_rad", "length", "width"))
     df = read_csv_checked(file, required, _PEDESTRIAN_NUMERIC if pedestrian else _VEHICLE_NUMERIC)
     scene = scene_name(file)

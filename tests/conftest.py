@@ -1,0 +1,32 @@
+"""Shared fixtures: where the real INTERACTION excerpts live, and small generated tracks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO.parent / "shared" / "data"
+INTERACTION_DIR = SHARED_DATA / "interaction"
+
+
+@pytest.fixture
+def interaction_dir() -> Path:
+    if not INTERACTION_DIR.is_dir():
+        pytest.skip(f"real INTERACTION excerpts not found at {INTERACTION_DIR} (../shared/data is absent)")
+    return INTERACTION_DIR
+
+
+def straight_track(track_id: str, x0: float, y0: float, vx: float, vy: float, frames: range,
+                   scene: str = "s", agent_type: str = "car") -> pd.DataFrame:
+    """A constant-velocity track: position at frame f is (x0, y0) + v * 0.1 * (f - first)."""
+    f = np.asarray(frames)
+    t = (f - f[0]) * 0.1
+    return pd.DataFrame({
+        "scene": scene, "track_id": track_id, "frame": f, "x": x0 + vx * t, "y": y0 + vy * t,
+        "vx": vx, "vy": vy, "yaw": np.arctan2(vy, vx), "length": 4.0, "width": 2.0,
+        "agent_type": agent_type,
+    })

@@ -1,0 +1,50 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from dipa_sumo.cli import main
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "dipa_sumo.cli", *args], capture_output=True, text=True)
+
+
+def test_evaluate_cv_on_real_excerpts_writes_table_and_json(interaction_dir, tmp_path, capsys):
+    out = tmp_path / "metrics.json"
+    assert main(["evaluate", "--predictor", "cv", "--data", f"interaction:{interaction_dir}",
+                 "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "predRMS@3.0s (m)" in printed and "| cv |" in printed
+    result = json.loads(out.read_text())
+    for key in ("n_instances", "K", "minADE", "minFDE", "MR", "brier_minFDE", "predRMS", "NLL", "NLL_raw", "units"):
+        assert key in result
+    assert list(result["NLL"]) == ["1.0", "2.0", "3.0"] and result["K"] == 1
+    assert result["n_instances"] > 1000 and 0 < result["minADE"] < result["minFDE"]
+    assert all(v >= -2.7676 for v in result["NLL"].values())
+
+
+def test_evaluate_refuses_to_overwrite(interaction_dir, tmp_path):
+    out = tmp_path / "metrics.json"
+    out.write_text("{}")
+    r = run_cli("evaluate", "--predictor", "cv", "--data", f"interaction:{interaction_dir}", "--out", str(out))
+    assert r.returncode == 2 and "--overwrite" in r.stderr and out.read_text() == "{}"
+
+
+@pytest.mark.parametrize("data, predictor, message", [
+    pytest.param("nope:x", "cv", "unknown scheme 'nope'", id="unknown-scheme"),
+    pytest.param("interaction:/does/not/exist", "cv", "no such file or directory", id="missing-path"),
+    pytest.param("interaction:x?split=holdout", "cv", "split=train|val|test", id="bad-split"),
+    pytest.param("interaction:x", "lstm", "predictor 'lstm': unknown", id="unknown-predictor"),
+])
+def test_bad_input_is_one_line_exit_2(data, predictor, message, tmp_path):
+    if data.endswith(":x"):
+        (tmp_path / "vehicle_tracks_000.csv").write_text(
+            "track_id,frame_id,timestamp_ms,x,y,vx,vy,psi_rad,length,width\n" +
+            "".join(f"1,{f},{f * 100},{f * 0.1},0,1,0,0,4,2\n" for f in range(1, 50)))
+        data = data.replace(":x", f":{tmp_path}")
+    r = run_cli("evaluate", "--predictor", predictor, "--data", data)
+    assert r.returncode == 2, r.stderr
+    assert message in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
