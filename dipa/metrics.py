@@ -89,18 +89,23 @@ def pred_rms(mu: Array, weights: Array, gt: Array, mask: Array | None = None) ->
     return _masked_mean_over_n(sq, None if mask is None else mask.bool()).sqrt()
 
 
-def gmm_log_density(mu: torch.Tensor, sigma: torch.Tensor, rho: torch.Tensor,
-                    log_weights: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-    """ln sum_m W_m N(x_t; mu_mt, Sigma_mt), closed form with logsumexp.
+def component_log_density(mu: torch.Tensor, sigma: torch.Tensor, rho: torch.Tensor,
+                          x: torch.Tensor) -> torch.Tensor:
+    """ln N(x_t; mu_mt, Sigma_mt) of each mode, closed form.
 
-    mu, sigma [..., K, T, 2], rho [..., K, T], log_weights [..., K], x [..., T, 2] -> [..., T]
-    (ln m^-2). Written out rather than through torch.distributions: about 5x faster on CPU.
+    mu, sigma [..., K, T, 2], rho [..., K, T], x [..., T, 2] -> [..., K, T] (ln m^-2).
+    Written out rather than through torch.distributions: about 5x faster on CPU.
     """
     d = (x.unsqueeze(-3) - mu) / sigma
     one_minus = 1.0 - rho**2
     z = (d[..., 0] ** 2 - 2.0 * rho * d[..., 0] * d[..., 1] + d[..., 1] ** 2) / one_minus
-    log_n = -LOG_2PI - torch.log(sigma[..., 0]) - torch.log(sigma[..., 1]) - 0.5 * torch.log(one_minus) - 0.5 * z
-    return torch.logsumexp(log_n + log_weights.unsqueeze(-1), dim=-2)
+    return -LOG_2PI - torch.log(sigma[..., 0]) - torch.log(sigma[..., 1]) - 0.5 * torch.log(one_minus) - 0.5 * z
+
+
+def gmm_log_density(mu: torch.Tensor, sigma: torch.Tensor, rho: torch.Tensor,
+                    log_weights: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """ln sum_m W_m N(x_t; mu_mt, Sigma_mt) with logsumexp; log_weights [..., K] -> [..., T]."""
+    return torch.logsumexp(component_log_density(mu, sigma, rho, x) + log_weights.unsqueeze(-1), dim=-2)
 
 
 @_torch_in_out

@@ -13,7 +13,8 @@ from dipa.predictors.constant_velocity import ConstantVelocity
 PREDICTOR_SCHEMES = ("cv", "dipa:CHECKPOINT")
 
 
-def load_predictor(text: str, future_frames: int, fit_on: InstanceSet | None = None) -> Predictor:
+def load_predictor(text: str, history_frames: int, future_frames: int,
+                   fit_on: InstanceSet | None = None) -> Predictor:
     """Build the predictor a spec names; `cv` is fitted on `fit_on` when given."""
     scheme, _, arg = text.partition(":")
     if scheme == "cv" and not arg:
@@ -22,5 +23,5 @@ def load_predictor(text: str, future_frames: int, fit_on: InstanceSet | None = N
     if scheme == "dipa" and arg:
         from dipa.model.checkpoint import load_checkpoint_predictor  # torch model only when asked
 
-        return load_checkpoint_predictor(Path(arg), future_frames)
+        return load_checkpoint_predictor(Path(arg), history_frames, future_frames)
     raise UserInputError(f"predictor {text!r}: unknown; expected one of {', '.join(PREDICTOR_SCHEMES)}")

@@ -1,5 +1,5 @@
 """One module per subcommand, each with `register(subparsers)`."""
 
-from dipa_sumo.commands import evaluate
+from dipa_sumo.commands import evaluate, train
 
-ALL = [evaluate]
+ALL = [evaluate, train]

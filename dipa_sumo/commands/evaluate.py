@@ -35,10 +35,9 @@ def run(args: argparse.Namespace) -> None:
     spec = parse_spec(args.data)
     instances = load_instances(spec)
     fit_on = load_instances(parse_spec(args.fit)) if args.fit else instances
-    future_frames = instances.future.shape[2]
     results = {}
     for text in args.predictor:
-        predictor = load_predictor(text, future_frames, fit_on=fit_on)
+        predictor = load_predictor(text, instances.history.shape[2], instances.future.shape[2], fit_on=fit_on)
         if args.k_n is not None and hasattr(predictor, "k_n"):
             predictor.k_n = args.k_n
         results[text] = summarise(predict_targets(predictor, instances, progress=True))

@@ -1,0 +1,1 @@
+"""The DiPA network, its losses (the paper's training regime) and checkpoints."""

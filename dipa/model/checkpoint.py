@@ -1,0 +1,68 @@
+"""Checkpoints hold only tensors and plain config, so `torch.load(weights_only=True)` reads them."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+from dipa.errors import UserInputError
+from dipa.model.config import DiPAConfig
+from dipa.model.network import DiPA
+from dipa.model.predictor import DiPAPredictor
+
+FORMAT = "dipa-checkpoint-v1"
+
+
+def save_checkpoint(path: Path, model: DiPA, **extra) -> None:
+    """Write {format, config, state_dict, **extra} through a temp file and a rename."""
+    payload = {"format": FORMAT, "config": model.cfg.to_dict(), "state_dict": model.state_dict(), **extra}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def read_checkpoint(path: Path) -> dict:
+    """The checkpoint's dict, or one clear UserInputError for a missing or corrupt file."""
+    if not path.is_file():
+        raise UserInputError(f"{path}: checkpoint not found")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a damaged file
+        raise UserInputError(f"{path}: not a readable checkpoint ({type(exc).__name__}); "
+                             "it may be truncated: retrain or copy it again") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise UserInputError(f"{path}: not a {FORMAT} file")
+    return payload
+
+
+def load_model(path: Path) -> DiPA:
+    """The network stored in a checkpoint, with its own config."""
+    payload = read_checkpoint(path)
+    model = DiPA(DiPAConfig.from_dict(payload["config"]))
+    try:
+        model.load_state_dict(payload["state_dict"])
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[1 if "\n" in str(exc) else 0].strip()
+        raise UserInputError(f"{path}: weights do not match its config ({first})") from None
+    return model
+
+
+def load_checkpoint_predictor(path: Path, history_frames: int | None = None,
+                              future_frames: int | None = None) -> DiPAPredictor:
+    """A ready predictor; refuses data windowed with other history or future lengths."""
+    model = load_model(path)
+    for name, want in (("history_frames", history_frames), ("future_frames", future_frames)):
+        have = getattr(model.cfg, name)
+        if want is not None and have != want:
+            raise UserInputError(f"{path}: model was trained with {name}={have} but the data has {want}; "
+                                 "use data windowed like its training data")
+    return DiPAPredictor(model)

@@ -1,0 +1,46 @@
+"""Plain, serialisable configuration of a DiPA model (stored in every checkpoint)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+from dipa.data.instances import ATTRIBUTE_FEATURES, HISTORY_FEATURES
+from dipa.errors import UserInputError
+
+VARIANTS: tuple[str, ...] = ("dipa", "standard-nll", "closest-mode", "posterior")
+
+
+@dataclass(frozen=True)
+class DiPAConfig:
+    """Sizes of the network and the constants of the training regime (paper Sec. III)."""
+
+    history_frames: int = 10
+    future_frames: int = 30
+    history_features: int = len(HISTORY_FEATURES)
+    attribute_features: int = len(ATTRIBUTE_FEATURES)
+    modes: int = 6
+    hidden: int = 64
+    variant: str = "dipa"
+    k_r: float = 0.5
+    k_n: float = 0.9
+    sigma_min_m: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise UserInputError(f"variant {self.variant!r}: expected one of {', '.join(VARIANTS)}")
+
+    @property
+    def training_k_r(self) -> float:
+        """k_r of W_r = (1 - k_r) W_c + k_r W_p; the ablations fix it at 0 or 1."""
+        return {"closest-mode": 0.0, "posterior": 1.0}.get(self.variant, self.k_r)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "DiPAConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise UserInputError(f"model config has unknown keys {sorted(unknown)}; was it written by another version?")
+        return cls(**d)

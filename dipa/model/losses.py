@@ -1,0 +1,80 @@
+"""The paper's training regime (eqs. 1-6): training mode weights W_r = (1 - k_r) W_c + k_r W_p,
+L_spatial for mu and Sigma, L_MSE for W_s, L_DIST (+ KL(W_r || W_n)) for W_n; and the
+`standard-nll` ablation. Each loss sees only what it may train: the others are detached.
+
+Shapes: mu, sigma [B, A, K, T, 2], rho [B, A, K, T], weights [B, A, K], gt [B, A, T, 2],
+mask [B, A, T]. Losses are averaged over agents with at least one known future step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from dipa.metrics import component_log_density
+from dipa.model.config import DiPAConfig
+from dipa.prediction import GMMPrediction
+
+
+@dataclass
+class LossTerms:
+    total: torch.Tensor
+    spatial: torch.Tensor
+    mse: torch.Tensor
+    dist: torch.Tensor
+
+
+def closest_mode_weights(mu: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """W_c [B, A, K]: one-hot on the mode with the least mean displacement over known steps."""
+    m = mask.to(mu.dtype)[..., None, :]
+    disp = torch.linalg.vector_norm(mu - gt[..., None, :, :], dim=-1)
+    mean_disp = (disp * m).sum(-1) / m.sum(-1).clamp_min(1.0)
+    return torch.nn.functional.one_hot(mean_disp.argmin(-1), mu.shape[-3]).to(mu.dtype)
+
+
+def posterior_mode_weights(log_n: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """W_p [B, A, K]: the per-step posterior N_m / sum_i N_i averaged over known steps."""
+    post = torch.softmax(log_n, dim=-2)
+    m = mask.to(post.dtype)[..., None, :]
+    return (post * m).sum(-1) / m.sum(-1).clamp_min(1.0)
+
+
+def _mixture_nll(log_n: torch.Tensor, weights: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """[B, A] -1/T sum_t ln sum_m W_m N_mt over known steps."""
+    log_mix = torch.logsumexp(log_n + torch.log(weights.clamp_min(1e-12))[..., None], dim=-2)
+    m = mask.to(log_mix.dtype)
+    return -(log_mix * m).sum(-1) / m.sum(-1).clamp_min(1.0)
+
+
+def dipa_loss(pred: GMMPrediction, gt: torch.Tensor, mask: torch.Tensor, cfg: DiPAConfig) -> LossTerms:
+    """The loss of `cfg.variant` for a batch; see the module docstring."""
+    agents = mask.any(-1)
+    n_agents = agents.sum().clamp_min(1)
+    mu, sigma, rho = pred.means, pred.scales, pred.rho
+    log_n = component_log_density(mu, sigma, rho, gt)                             # [B, A, K, T]
+    log_n_fixed = component_log_density(mu.detach(), sigma.detach(), rho.detach(), gt)
+    m = mask.to(mu.dtype)
+
+    # L_MSE: W_s learns which mode is nearest; mu is held constant.
+    sq = ((mu.detach() - gt[..., None, :, :]) ** 2).sum(-1)
+    mse_per_mode = (sq * m[..., None, :]).sum(-1) / m.sum(-1).clamp_min(1.0)[..., None]
+    l_mse = (pred.weights_s * mse_per_mode).sum(-1)
+
+    if cfg.variant == "standard-nll":
+        l_spatial = _mixture_nll(log_n, pred.weights_n, mask)    # trains mu, Sigma and W_n together
+        l_dist = torch.zeros_like(l_spatial)
+    else:
+        k_r = cfg.training_k_r
+        w_c = closest_mode_weights(mu.detach(), gt, mask)
+        w_p = posterior_mode_weights(log_n_fixed, mask)
+        w_r = ((1.0 - k_r) * w_c + k_r * w_p).detach()
+        l_spatial = _mixture_nll(log_n, w_r, mask)
+        kl = (w_r * (torch.log(w_r.clamp_min(1e-12)) - torch.log(pred.weights_n.clamp_min(1e-12)))).sum(-1)
+        l_dist = _mixture_nll(log_n_fixed, pred.weights_n, mask) + kl
+
+    def mean(v: torch.Tensor) -> torch.Tensor:
+        return (v * agents).sum() / n_agents
+
+    spatial, mse, dist = mean(l_spatial), mean(l_mse), mean(l_dist)
+    return LossTerms(total=spatial + mse + dist, spatial=spatial, mse=mse, dist=dist)

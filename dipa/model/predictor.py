@@ -1,0 +1,41 @@
+"""DiPA as a predictor: eval mode, no gradients, k_n settable at prediction time, and the
+optional speed cap the paper uses against unrealistic outputs."""
+
+from __future__ import annotations
+
+import torch
+
+from dipa.data.batch import AgentBatch
+from dipa.data.tracks import FRAME_DT_S
+from dipa.model.network import DiPA
+from dipa.prediction import GMMPrediction
+
+
+class DiPAPredictor:
+    """`predict(batch) -> GMMPrediction` for a trained network; W_o re-blended with `k_n`."""
+
+    def __init__(self, model: DiPA, k_n: float | None = None, max_speed_mps: float | None = None):
+        self.model = model.eval()
+        self.k = model.cfg.modes
+        self.k_n = model.cfg.k_n if k_n is None else k_n
+        self.max_speed_mps = max_speed_mps
+
+    @torch.no_grad()
+    def predict(self, batch: AgentBatch) -> GMMPrediction:
+        pred = self.model(batch).reblend(self.k_n)
+        if self.max_speed_mps is not None:
+            pred = cap_speed(pred, batch, self.max_speed_mps)
+        return pred
+
+
+def cap_speed(pred: GMMPrediction, batch: AgentBatch, max_speed_mps: float) -> GMMPrediction:
+    """Shorten every predicted step longer than max_speed_mps * 0.1 s, keeping its direction;
+    later steps move with the shortened path. Means [B, A, K, Tf, 2]; the rest is unchanged."""
+    start = batch.history[:, :, -1, :2][:, :, None, None]                          # [B, A, 1, 1, 2]
+    path = torch.cat([start.expand(*pred.means.shape[:3], 1, 2), pred.means], -2)
+    steps = path.diff(dim=-2)
+    length = torch.linalg.vector_norm(steps, dim=-1, keepdim=True)
+    limit = max_speed_mps * FRAME_DT_S
+    steps = steps * torch.clamp(limit / length.clamp_min(1e-9), max=1.0)
+    means = start + steps.cumsum(-2)
+    return GMMPrediction(means, pred.scales, pred.rho, pred.weights, pred.weights_s, pred.weights_n)

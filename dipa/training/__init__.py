@@ -1,0 +1,1 @@
+"""Training loop: sampling (with per-source mixing), validation, checkpoints, resume."""

@@ -1,0 +1,78 @@
+"""`dipa-sumo train`: train DiPA (or an ablation) on one or more data specs."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from dipa.data.datasets import load_instances
+from dipa.data.specs import parse_spec
+from dipa.errors import UserInputError
+from dipa.model.config import VARIANTS, DiPAConfig
+from dipa.training.trainer import TrainConfig, train
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train DiPA into a run directory (resumable)",
+                       description="Train DiPA on data specs, validating every epoch. Rerunning with the "
+                                   "same --out resumes after the last completed epoch.")
+    p.add_argument("--data", action="append", required=True, help="training data spec, repeatable")
+    p.add_argument("--val", required=True, help="validation data spec")
+    p.add_argument("--out", type=Path, required=True, help="run directory (config, checkpoints, history)")
+    p.add_argument("--variant", choices=VARIANTS, default="dipa", help="training regime or ablation")
+    p.add_argument("--mix", action="append", default=[], metavar="SCHEME=SHARE",
+                   help="share of each batch drawn from the sources of a scheme, e.g. sumo=0.5")
+    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
+    p.add_argument("--modes", type=int, default=6, help="K, number of mixture modes")
+    p.add_argument("--hidden", type=int, default=64, help="width of the network")
+    p.add_argument("--seed", type=int, default=0, help="seeds Python, numpy, torch and batch sampling")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> None:
+    specs = [parse_spec(t) for t in args.data]
+    val_spec = parse_spec(args.val)
+    sources = [load_instances(s) for s in specs]
+    val = load_instances(val_spec)
+    shapes = {(s.history.shape[2], s.future.shape[2]) for s in sources + [val]}
+    if len(shapes) > 1:
+        raise UserInputError(f"data specs window to different history/future lengths {sorted(shapes)}; "
+                             "train on sources of one kind (INTERACTION and SUMO share 1 s / 3 s)")
+    (th, tf), = shapes
+    shares = mix_shares(args.mix, specs)
+    model_cfg = DiPAConfig(history_frames=th, future_frames=tf, modes=args.modes, hidden=args.hidden,
+                           variant=args.variant)
+    train_cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
+                            seed=args.seed)
+    print(f"training {args.variant} on {sum(map(len, sources))} instances, validating on {len(val)}")
+    train(args.out, model_cfg, train_cfg, sources, val, shares=shares,
+          data={"train": [str(s) for s in specs], "val": str(val_spec)})
+    print(f"checkpoints in {args.out} (best.pt, last.pt)")
+
+
+def mix_shares(mix: list[str], specs: list) -> list[float] | None:
+    """Per-source shares from SCHEME=SHARE options; a scheme's share is split evenly among
+    its sources; schemes not named share what is left."""
+    if not mix:
+        return None
+    named: dict[str, float] = {}
+    for item in mix:
+        scheme, _, value = item.partition("=")
+        try:
+            share = float(value)
+        except ValueError:
+            share = -1.0
+        if not 0.0 <= share <= 1.0:
+            raise UserInputError(f"--mix {item!r}: expected SCHEME=SHARE with SHARE in [0, 1]")
+        if scheme not in {s.scheme for s in specs}:
+            raise UserInputError(f"--mix {item!r}: no --data source uses scheme {scheme!r}")
+        named[scheme] = share
+    rest = [s.scheme for s in specs if s.scheme not in named]
+    left = 1.0 - sum(named.values())
+    if left < -1e-9 or (not rest and abs(left) > 1e-9):
+        raise UserInputError(f"--mix shares sum to {1 - left:g}; they must sum to 1 over the --data sources")
+    per_scheme = {**named, **({r: left / len(set(rest)) for r in set(rest)} if rest else {})}
+    counts = {sc: sum(1 for s in specs if s.scheme == sc) for sc in per_scheme}
+    return [per_scheme[s.scheme] / counts[s.scheme] for s in specs]
