@@ -120,9 +120,13 @@ class DiPA(nn.Module):
         v_lon = local[:, :, -1, _VX][..., None, None]
         v_lat = local[:, :, -1, _VY][..., None, None]
         cv = torch.stack([v_lon * self.horizon_s, v_lat * self.horizon_s], -1)      # [B, A, 1, Tf, 2]
-        # residual on constant velocity, in units of m/s times the horizon: it starts at zero
-        means = cv + self.head_means(z).reshape(b, a, k, tf, 2) * (self.horizon_s[:, None] * _VEL_SCALE)
-        scales = nn.functional.softplus(self.head_scales(z).reshape(b, a, k, tf, 2)) + cfg.sigma_min_m
+        # Means integrate a residual velocity on top of constant velocity, and standard
+        # deviations integrate a non-negative growth rate: paths stay smooth, spreads never
+        # shrink with horizon, and one step cannot wander off on its own.
+        residual_v = self.head_means(z).reshape(b, a, k, tf, 2) * _VEL_SCALE
+        means = cv + torch.cumsum(residual_v, -2) * FRAME_DT_S
+        growth = nn.functional.softplus(self.head_scales(z).reshape(b, a, k, tf, 2))
+        scales = cfg.sigma_min_m + torch.cumsum(growth, -2) * FRAME_DT_S
         rho = 0.95 * torch.tanh(self.head_rho(z).reshape(b, a, k, tf))
         means, scales, rho = agent_frame_to_batch(means, scales, rho, pos, heading)
         w_s = torch.softmax(self.head_w_s(z), -1)

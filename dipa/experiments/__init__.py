@@ -1,0 +1,1 @@
+"""Experiments that train and measure: the toy fork (paper Fig. 3)."""
