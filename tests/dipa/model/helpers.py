@@ -1,0 +1,27 @@
+"""A small random batch and model for network and loss tests."""
+
+import torch
+
+from dipa.data.batch import AgentBatch
+from dipa.model.config import DiPAConfig
+from dipa.model.network import DiPA
+
+
+def random_batch(b: int = 3, a: int = 5, th: int = 10, tf: int = 30, seed: int = 0) -> AgentBatch:
+    g = torch.Generator().manual_seed(seed)
+    history = torch.randn(b, a, th, 7, generator=g)
+    yaw = torch.rand(b, a, generator=g) * 6.28
+    history[..., 2], history[..., 3] = torch.cos(yaw)[..., None], torch.sin(yaw)[..., None]
+    agent_mask = torch.ones(b, a, dtype=torch.bool)
+    agent_mask[:, -1] = False
+    return AgentBatch(
+        history=history, history_mask=torch.ones(b, a, th, dtype=torch.bool),
+        attributes=torch.rand(b, a, 8, generator=g), agent_mask=agent_mask,
+        future=torch.randn(b, a, tf, 2, generator=g) * 3, future_mask=torch.ones(b, a, tf, dtype=torch.bool),
+        origin=torch.zeros(b, 2, dtype=torch.float64), yaw=torch.zeros(b, dtype=torch.float64),
+    )
+
+
+def small_model(variant: str = "dipa", seed: int = 0) -> DiPA:
+    torch.manual_seed(seed)
+    return DiPA(DiPAConfig(hidden=16, modes=3, variant=variant))

@@ -1,0 +1,67 @@
+import pytest
+import torch
+
+from dipa.errors import UserInputError
+from dipa.model.checkpoint import load_checkpoint_predictor, load_model, save_checkpoint
+from dipa.model.predictor import DiPAPredictor, cap_speed
+from tests.dipa.model.helpers import random_batch, small_model
+
+
+def test_round_trip_with_weights_only(tmp_path):
+    model = small_model()
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, model, epoch=3)
+    raw = torch.load(path, weights_only=True)
+    assert raw["epoch"] == 3 and raw["config"]["hidden"] == 16
+    batch = random_batch()
+    torch.testing.assert_close(load_model(path)(batch).means, model(batch).means)
+
+
+def test_corrupt_file_is_one_clear_error(tmp_path):
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, small_model())
+    path.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(UserInputError, match="not a readable checkpoint"):
+        load_model(path)
+
+
+def test_weights_of_another_config_are_refused(tmp_path):
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, small_model())
+    raw = torch.load(path, weights_only=True)
+    raw["config"]["hidden"] = 32
+    torch.save(raw, path)
+    with pytest.raises(UserInputError, match="weights do not match its config"):
+        load_model(path)
+
+
+def test_other_horizon_is_refused(tmp_path):
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, small_model())
+    with pytest.raises(UserInputError, match="future_frames=30 but the data has 50"):
+        load_checkpoint_predictor(path, 10, 50)
+
+
+def test_missing_checkpoint(tmp_path):
+    with pytest.raises(UserInputError, match="checkpoint not found"):
+        load_model(tmp_path / "nope.pt")
+
+
+def test_k_n_is_settable_at_prediction_time():
+    model = small_model()
+    batch = random_batch()
+    pred = DiPAPredictor(model, k_n=0.0).predict(batch)
+    torch.testing.assert_close(pred.weights, pred.weights_s)
+
+
+def test_speed_cap_shortens_fast_steps_only():
+    model = small_model()
+    batch = random_batch()
+    pred = model(batch).detach()
+    capped = cap_speed(pred, batch, max_speed_mps=5.0)
+    start = batch.history[:, :, -1, :2][:, :, None, None]
+    path = torch.cat([start.expand(*capped.means.shape[:3], 1, 2), capped.means], -2)
+    speed = torch.linalg.vector_norm(path.diff(dim=-2), dim=-1) / 0.1
+    assert speed.max() <= 5.0 + 1e-4
+    loose = cap_speed(pred, batch, max_speed_mps=1e6)
+    torch.testing.assert_close(loose.means, pred.means, atol=1e-4, rtol=0)

@@ -1,0 +1,72 @@
+import math
+
+import pytest
+import torch
+
+from dipa.metrics import component_log_density
+from dipa.model.config import DiPAConfig
+from dipa.model.losses import closest_mode_weights, dipa_loss, posterior_mode_weights
+from tests.dipa.model.helpers import random_batch, small_model
+
+HEADS = ("head_means", "head_scales", "head_rho", "head_w_s", "head_w_n")
+
+
+def head_grads(model, term: str) -> dict[str, bool]:
+    batch = random_batch()
+    model.zero_grad()
+    getattr(dipa_loss(model(batch), batch.future, batch.future_mask, model.cfg), term).backward()
+    return {h: getattr(model, h).weight.grad is not None and bool(getattr(model, h).weight.grad.abs().sum() > 0)
+            for h in HEADS}
+
+
+@pytest.mark.parametrize("term, trained", [
+    pytest.param("spatial", {"head_means", "head_scales", "head_rho"}, id="L_spatial-trains-mu-sigma"),
+    pytest.param("mse", {"head_w_s"}, id="L_MSE-trains-W_s-only"),
+    pytest.param("dist", {"head_w_n"}, id="L_DIST-trains-W_n-only"),
+])
+def test_gradients_reach_only_what_each_loss_may_train(term, trained):
+    grads = head_grads(small_model(), term)
+    assert {h for h, g in grads.items() if g} == trained
+
+
+def test_standard_nll_trains_weights_through_the_spatial_loss():
+    grads = head_grads(small_model("standard-nll"), "spatial")
+    assert {h for h, g in grads.items() if g} == {"head_means", "head_scales", "head_rho", "head_w_n"}
+
+
+def test_closest_mode_is_one_hot_on_least_mean_displacement():
+    gt = torch.zeros(1, 1, 2, 2)
+    mu = torch.tensor([[[[[3.0, 0.0], [3.0, 0.0]],        # mean displacement 3
+                         [[1.0, 0.0], [4.0, 0.0]],        # 2.5
+                         [[0.0, 0.0], [10.0, 0.0]]]]])    # 5, though exact at step 1
+    mask = torch.ones(1, 1, 2, dtype=torch.bool)
+    torch.testing.assert_close(closest_mode_weights(mu, gt, mask), torch.tensor([[[0.0, 1.0, 0.0]]]))
+
+
+def test_posterior_weights_average_per_step_posteriors():
+    # two unit-variance modes; x at 0; mode 0 at 0 for both steps, mode 1 at 0 then at 2
+    mu = torch.tensor([[[[[0.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [2.0, 0.0]]]]])
+    sigma = torch.ones_like(mu)
+    log_n = component_log_density(mu, sigma, torch.zeros(1, 1, 2, 2), torch.zeros(1, 1, 2, 2))
+    w_p = posterior_mode_weights(log_n, torch.ones(1, 1, 2, dtype=torch.bool))
+    p_step2 = 1.0 / (1.0 + math.exp(-2.0))                 # N(0)/(N(0)+N(2)) for unit variance
+    torch.testing.assert_close(w_p, torch.tensor([[[(0.5 + p_step2) / 2, (0.5 + 1 - p_step2) / 2]]]))
+
+
+@pytest.mark.parametrize("variant, k_r", [("dipa", 0.5), ("closest-mode", 0.0), ("posterior", 1.0)],
+                         ids=["dipa-0.5", "closest-mode-0", "posterior-1"])
+def test_variants_fix_k_r(variant, k_r):
+    assert DiPAConfig(variant=variant).training_k_r == k_r
+
+
+def test_masked_future_steps_do_not_count():
+    model = small_model()
+    batch = random_batch()
+    pred = model(batch)
+    mask = batch.future_mask.clone()
+    mask[..., 15:] = False
+    noisy = batch.future.clone()
+    noisy[..., 15:, :] += 1000.0
+    a = dipa_loss(pred, batch.future, mask, model.cfg).total
+    b = dipa_loss(pred, noisy, mask, model.cfg).total
+    torch.testing.assert_close(a, b)

@@ -1,0 +1,82 @@
+from dataclasses import replace
+
+import pytest
+import torch
+
+from dipa.model.network import DiPA
+from dipa.model.config import DiPAConfig
+from tests.dipa.model.helpers import random_batch, small_model
+
+
+def test_output_shapes_and_valid_distribution():
+    pred = small_model()(random_batch(b=2, a=4))
+    assert pred.means.shape == (2, 4, 3, 30, 2) and pred.scales.shape == (2, 4, 3, 30, 2)
+    assert pred.rho.shape == (2, 4, 3, 30) and pred.weights.shape == (2, 4, 3)
+    torch.testing.assert_close(pred.weights.sum(-1), torch.ones(2, 4))
+    assert (pred.scales > 0).all() and (pred.rho.abs() < 1).all()
+
+
+def test_w_o_blends_w_s_and_w_n_with_k_n():
+    pred = small_model()(random_batch())
+    torch.testing.assert_close(pred.weights, 0.1 * pred.weights_s + 0.9 * pred.weights_n)
+    torch.testing.assert_close(pred.reblend(0.0).weights, pred.weights_s)
+    torch.testing.assert_close(pred.reblend(1.0).weights, pred.weights_n)
+
+
+def test_permuting_agents_permutes_outputs():
+    model = small_model()
+    batch = random_batch(a=5)
+    perm = torch.tensor([3, 0, 4, 1, 2])
+    permuted = replace(batch, **{k: getattr(batch, k)[:, perm] for k in
+                                 ("history", "history_mask", "attributes", "agent_mask", "future", "future_mask")})
+    a, b = model(batch), model(permuted)
+    for field in ("means", "scales", "rho", "weights_s", "weights_n"):
+        torch.testing.assert_close(getattr(b, field), getattr(a, field)[:, perm], atol=1e-5, rtol=1e-4)
+
+
+def test_masked_agents_never_influence_others():
+    model = small_model()
+    batch = random_batch(a=5)            # agent 4 is masked out
+    changed = replace(batch, history=batch.history.clone(), attributes=batch.attributes.clone())
+    changed.history[:, 4] += 100.0
+    changed.attributes[:, 4] = 7.0
+    a, b = model(batch), model(changed)
+    torch.testing.assert_close(a.means[:, :4], b.means[:, :4])
+    torch.testing.assert_close(a.weights[:, :4], b.weights[:, :4])
+
+
+def test_unmasked_neighbour_does_influence_the_target():
+    model = small_model()
+    batch = random_batch(a=5)
+    changed = replace(batch, history=batch.history.clone())
+    changed.history[:, 1, :, :2] += 3.0
+    assert not torch.allclose(model(batch).means[:, 0], model(changed).means[:, 0])
+
+
+@pytest.mark.parametrize("agents", [1, 20, 57], ids=["1-agent", "20-agents", "57-agents"])
+def test_any_number_of_agents(agents):
+    pred = small_model()(random_batch(b=2, a=agents))
+    assert pred.means.shape[1] == agents and torch.isfinite(pred.means).all()
+
+
+def test_predictions_do_not_depend_on_the_batch_frame():
+    # rotate and shift every input: the batch-frame outputs rotate and shift the same way
+    model = small_model()
+    batch = random_batch(a=4)
+    angle = torch.tensor(0.7)
+    c, s = torch.cos(angle), torch.sin(angle)
+    rot = torch.tensor([[c, -s], [s, c]])
+    h = batch.history.clone()
+    h[..., 0:2] = h[..., 0:2] @ rot.T + torch.tensor([5.0, -2.0])
+    h[..., 2:4] = h[..., 2:4] @ rot.T
+    h[..., 4:6] = h[..., 4:6] @ rot.T
+    moved = replace(batch, history=h)
+    expected = model(batch).means @ rot.T + torch.tensor([5.0, -2.0])
+    torch.testing.assert_close(model(moved).means, expected, atol=1e-4, rtol=1e-4)
+
+
+def test_config_rejects_unknown_variant():
+    from dipa.errors import UserInputError
+
+    with pytest.raises(UserInputError, match="variant 'magic'"):
+        DiPA(DiPAConfig(variant="magic"))
