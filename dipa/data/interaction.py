@@ -12,8 +12,7 @@ from dipa.data.csv_reading import read_csv_checked
 from dipa.data.tracks import validate_tracks
 from dipa.errors import UserInputError
 
-_VEHICLE_NUMERIC = ("frame_id", "x", "y", "vx", "vy", "psi_rad", "length", "width")
-_PEDESTRIAN_NUMERIC = ("frame_id", "x", "y", "vx", "vy")
+_NUMERIC = ("frame_id", "x", "y", "vx", "vy", "psi_rad", "length", "width")
 _TYPE_MAP = {
     "car": "car", "truck": "truck", "truck_bus": "truck", "bus": "bus",
     "motorcycle": "motorcycle", "bicycle": "bicycle", "pedestrian": "pedestrian",
@@ -39,10 +38,13 @@ def find_track_files(path: Path) -> list[Path]:
 
 
 def scene_name(file: Path) -> str:
-    """Vehicle and pedestrian files of one recording share a scene: '<folder>/<number>'."""
+    """Vehicle and pedestrian files of one recording share a scene, named by the two folders
+    above them and the file number ('recorded_trackfiles/DR_DEU_Roundabout_OF/000'), so that
+    the name, and the split drawn from it, do not depend on how the path was given."""
     m = _FILE_RE.match(file.name)
     suffix = m.group(2) if m else file.stem
-    return f"{file.parent.name}/{suffix}"
+    parents = file.resolve().parent.parts[-2:]
+    return "/".join((*parents, suffix))
 
 
 def load_interaction(path: Path | str) -> pd.DataFrame:
@@ -62,7 +64,8 @@ def load_interaction_file(file: Path) -> pd.DataFrame:
     # pedestrian files have neither heading nor size; a vehicle file missing one is an error
     pedestrian = file.name.startswith("pedestrian_tracks") or not header & {"psi_rad", "length", "width"}
     required = ("track_id", "frame_id", "x", "y", "vx", "vy") + (() if pedestrian else ("psi_rad", "length", "width"))
-    df = read_csv_checked(file, required, _PEDESTRIAN_NUMERIC if pedestrian else _VEHICLE_NUMERIC)
+    numeric = tuple(c for c in _NUMERIC if c in required or c in header)
+    df = read_csv_checked(file, required, numeric)
     scene = scene_name(file)
     out = pd.DataFrame({
         "scene": scene if "case_id" not in df.columns else scene + "/case" + df["case_id"].astype(str),
@@ -70,24 +73,22 @@ def load_interaction_file(file: Path) -> pd.DataFrame:
         "frame": df["frame_id"].astype(np.int64),
         "x": df["x"], "y": df["y"], "vx": df["vx"], "vy": df["vy"],
     })
-    if pedestrian:
-        out["length"] = np.nan
-        out["width"] = np.nan
-        out["yaw"] = _heading_from_velocity(out)
-        out["agent_type"] = _walker_type(out)
-    else:
-        out["yaw"] = df["psi_rad"]
-        out["length"] = df["length"]
-        out["width"] = df["width"]
-        out["agent_type"] = _vehicle_type(df, file)
+    # INTERACTION pedestrian files lack heading and size; SUMO exports carry both
+    out["yaw"] = df["psi_rad"] if "psi_rad" in df else _heading_from_velocity(out)
+    out["length"] = df["length"] if "length" in df else np.nan
+    out["width"] = df["width"] if "width" in df else np.nan
+    out["agent_type"] = _agent_type(df, out, file)
     out = out.sort_values(["scene", "track_id", "frame"], kind="stable")
     return validate_tracks(out, source=str(file))
 
 
-def _vehicle_type(df: pd.DataFrame, file: Path) -> pd.Series:
+def _agent_type(df: pd.DataFrame, out: pd.DataFrame, file: Path) -> pd.Series:
     if "agent_type" not in df.columns:  # v1.0 layout: vehicles only
         return pd.Series("car", index=df.index)
     raw = df["agent_type"].str.strip().str.lower()
+    if (raw == "pedestrian/bicycle").any():
+        walkers = _walker_type(out)
+        raw = raw.where(raw != "pedestrian/bicycle", walkers)
     mapped = raw.map(_TYPE_MAP)
     if mapped.isna().any():
         i = int(np.argmax(mapped.isna().to_numpy()))

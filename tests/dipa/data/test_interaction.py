@@ -28,7 +28,7 @@ def write(tmp_path: Path, name: str, text: str, folder: str = "rec") -> Path:
 
 def test_v11_layout(tmp_path):
     t = load_interaction(write(tmp_path, "vehicle_tracks_000.csv", V11))
-    assert list(t["frame"]) == [1, 2] and t["scene"].iloc[0] == "rec/000"
+    assert list(t["frame"]) == [1, 2] and t["scene"].iloc[0].endswith("/rec/000")
     assert t["agent_type"].iloc[0] == "car" and t["length"].iloc[0] == 4.5
 
 
@@ -39,7 +39,7 @@ def test_v10_layout_defaults_to_car(tmp_path):
 
 def test_challenge_layout_makes_one_scene_per_case_and_ignores_extra_columns(tmp_path):
     t = load_interaction(write(tmp_path, "vehicle_tracks_000.csv", CHALLENGE))
-    assert sorted(t["scene"]) == ["rec/000/case1.0", "rec/000/case2.0"]
+    assert sorted(s.split("/", 1)[1] for s in t["scene"]) == ["rec/000/case1.0", "rec/000/case2.0"]
 
 
 def test_pedestrians_get_heading_from_motion_held_when_standing(tmp_path):
@@ -52,7 +52,7 @@ def test_directory_is_searched_recursively_and_recordings_share_a_scene(tmp_path
     write(tmp_path, "vehicle_tracks_000.csv", V11, folder="a/rec")
     write(tmp_path, "pedestrian_tracks_000.csv", PEDESTRIAN, folder="a/rec")
     t = load_interaction(tmp_path)
-    assert set(t["scene"]) == {"rec/000"} and set(t["track_id"]) == {"1", "P1"}
+    assert set(t["scene"]) == {"a/rec/000"} and set(t["track_id"]) == {"1", "P1"}
 
 
 @pytest.mark.parametrize("text, message", [
@@ -77,7 +77,7 @@ def test_missing_path(tmp_path):
 def test_loads_every_real_excerpt(interaction_dir):
     t = load_interaction(interaction_dir)
     per_scene = t.groupby("scene")["track_id"].nunique()
-    assert per_scene["DR_DEU_Roundabout_OF/000"] == 99 + 8
-    assert per_scene["Roundabout_v1_0_excerpt/000"] == 36
+    assert per_scene["recorded_trackfiles/DR_DEU_Roundabout_OF/000"] == 99 + 8
+    assert per_scene["recorded_trackfiles/Roundabout_v1_0_excerpt/000"] == 36
     walkers = t[t["track_id"].str.startswith("P")]
     assert set(walkers["agent_type"]) <= {"pedestrian", "bicycle"} and walkers["length"].isna().all()
