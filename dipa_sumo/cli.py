@@ -7,6 +7,7 @@ import sys
 
 from dipa.errors import UserInputError
 from dipa_sumo import commands
+from sumo_scenarios.errors import ScenarioError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         args.run(args)
-    except UserInputError as exc:
+    except (UserInputError, ScenarioError) as exc:
         print(f"dipa-sumo {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,5 +1,5 @@
 """One module per subcommand, each with `register(subparsers)`."""
 
-from dipa_sumo.commands import evaluate, experiment, train
+from dipa_sumo.commands import evaluate, experiment, generate, train
 
-ALL = [evaluate, train, experiment]
+ALL = [evaluate, train, generate, experiment]

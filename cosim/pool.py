@@ -1,0 +1,65 @@
+"""One `map(task, items)` with sequential, local-process and Ray back ends.
+
+libsumo keeps one simulation per process, so parallel work means processes (spawned,
+never forked, so that no libsumo state is inherited).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any, Callable, Iterable
+
+from sumo_scenarios.errors import ScenarioError
+
+BACKENDS = ("sequential", "process", "ray")
+
+
+def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "process", workers: int = 1,
+              on_result: Callable[[Any], None] | None = None) -> list[Any]:
+    """Apply `fn` to every item; results in item order. `on_result` sees each as it finishes."""
+    items = list(items)
+    if backend not in BACKENDS:
+        raise ScenarioError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
+    if backend == "sequential" or (backend == "process" and workers <= 1):
+        results = []
+        for item in items:
+            results.append(fn(item))
+            if on_result:
+                on_result(results[-1])
+        return results
+    if backend == "process":
+        out: list[Any] = [None] * len(items)
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
+            for fut in as_completed(futures):
+                out[futures[fut]] = fut.result()
+                if on_result:
+                    on_result(out[futures[fut]])
+        return out
+    return _run_ray(fn, items, workers, on_result)
+
+
+def _run_ray(fn, items, workers, on_result):
+    try:
+        import ray
+    except ImportError:
+        raise ScenarioError("--backend ray needs Ray: pip install 'dipa-sumo[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1, max_calls=1)(fn)   # a fresh process per libsumo run
+        refs = [remote.remote(item) for item in items]
+        index = {ref: i for i, ref in enumerate(refs)}
+        out: list[Any] = [None] * len(items)
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            out[index[done[0]]] = ray.get(done[0])
+            if on_result:
+                on_result(out[index[done[0]]])
+        return out
+    finally:
+        if started:
+            ray.shutdown()

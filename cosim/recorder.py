@@ -1,0 +1,67 @@
+"""Per-step agent states from SUMO, kept as the track table's columns.
+
+SUMO reports a vehicle's front bumper centre and its angle in degrees clockwise from
+north; the table holds the centre and yaw counter-clockwise from +x. Values are rounded
+to what the csv export writes, so a table rebuilt from the exported files is identical.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from dipa.data.tracks import TRACK_COLUMNS
+
+POSITION_DECIMALS = 4      # 0.1 mm
+ANGLE_DECIMALS = 6
+SIZE_DECIMALS = 3
+
+
+def sumo_to_centre(x: np.ndarray, y: np.ndarray, angle_deg: np.ndarray, length: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Front bumper (m) and SUMO angle (deg clockwise from north) -> centre (m) and yaw (rad)."""
+    a = np.radians(angle_deg)
+    yaw = np.arctan2(np.cos(a), np.sin(a))
+    return x - 0.5 * length * np.cos(yaw), y - 0.5 * length * np.sin(yaw), yaw
+
+
+class TrackRecorder:
+    """Accumulates one block of arrays per recorded frame; tables are built on demand."""
+
+    def __init__(self, scene: str):
+        self.scene = scene
+        self._frames: list[int] = []
+        self._blocks: list[dict[str, np.ndarray]] = []
+
+    def add(self, frame: int, track_ids: list[str], x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
+            speed: np.ndarray, length: np.ndarray, width: np.ndarray, agent_type: list[str]) -> None:
+        """Record one frame: centres (m), yaw (rad), speed (m/s) along the heading, sizes (m)."""
+        if not track_ids:
+            return
+        self._frames.append(frame)
+        yaw = np.round(yaw, ANGLE_DECIMALS)
+        self._blocks.append({
+            "track_id": np.asarray(track_ids, dtype=object),
+            "x": np.round(x, POSITION_DECIMALS), "y": np.round(y, POSITION_DECIMALS),
+            "vx": np.round(speed * np.cos(yaw), POSITION_DECIMALS),
+            "vy": np.round(speed * np.sin(yaw), POSITION_DECIMALS),
+            "yaw": yaw, "length": np.round(length, SIZE_DECIMALS), "width": np.round(width, SIZE_DECIMALS),
+            "agent_type": np.asarray(agent_type, dtype=object),
+        })
+
+    @property
+    def last_frame(self) -> int | None:
+        return self._frames[-1] if self._frames else None
+
+    def table(self, since_frame: int | None = None) -> pd.DataFrame:
+        """Track table of the recorded frames >= since_frame, sorted by track then frame."""
+        start = 0 if since_frame is None else int(np.searchsorted(self._frames, since_frame))
+        blocks = self._blocks[start:]
+        if not blocks:
+            return pd.DataFrame({c: pd.Series(dtype=object if c in ("scene", "track_id", "agent_type") else float)
+                                 for c in TRACK_COLUMNS}).astype({"frame": np.int64})
+        cols = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+        frames = np.repeat(self._frames[start:], [len(b["x"]) for b in blocks]).astype(np.int64)
+        df = pd.DataFrame({"scene": self.scene, "track_id": cols["track_id"], "frame": frames,
+                           **{k: cols[k] for k in ("x", "y", "vx", "vy", "yaw", "length", "width", "agent_type")}})
+        return df.sort_values(["track_id", "frame"], kind="stable", ignore_index=True)[list(TRACK_COLUMNS)]

@@ -1,0 +1,167 @@
+"""A libsumo simulation of one scenario at 0.1 s steps, recording every agent each step.
+
+libsumo holds one simulation per process: run parallel simulations in separate
+processes (see cosim.pool).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cosim.recorder import TrackRecorder, sumo_to_centre
+from dipa.data.tracks import FRAME_DT_S
+from sumo_scenarios.build import build_network
+from sumo_scenarios.catalog import Scenario, get_scenario
+from sumo_scenarios.demand import DemandConfig, write_routes
+from sumo_scenarios.errors import ScenarioError
+from sumo_scenarios.install import sumo_home
+
+VCLASS_TO_AGENT = {"passenger": "car", "truck": "truck", "trailer": "truck", "bus": "bus", "coach": "bus",
+                   "motorcycle": "motorcycle", "moped": "motorcycle", "bicycle": "bicycle"}
+
+
+def sumo_options(net: Path, routes: Path, seed: int, error_log: Path) -> list[str]:
+    """The SUMO command line every run uses (also written to each shard's manifest)."""
+    return ["sumo", "--net-file", str(net), "--route-files", str(routes), "--step-length", f"{FRAME_DT_S}",
+            "--seed", str(seed), "--lanechange.duration", "3.0", "--time-to-teleport", "120",
+            "--collision.action", "warn", "--no-step-log", "true", "--duration-log.disable", "true",
+            "--error-log", str(error_log)]
+
+
+class SumoSimulation:
+    """`reset(seed)`, `step()`, and the agents' histories as a track table (trajdata style).
+
+    Frames count 0.1 s steps from the start of the simulation; the first `warmup_s`
+    seconds fill the network and are not recorded. A teleport ends the vehicle's track
+    and its reappearance starts a new one ('<id>#1', '<id>#2', ...).
+    """
+
+    def __init__(self, scenario: Scenario | str, minutes: float, warmup_s: float = 60.0,
+                 rate_scale: float = 1.0, workdir: Path | None = None):
+        self.scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
+        self.duration_s = warmup_s + 60.0 * minutes
+        self.warmup_s = warmup_s
+        self.rate_scale = rate_scale
+        self._tmp = None if workdir else tempfile.TemporaryDirectory(prefix="dipa-sumo-")
+        self.workdir = Path(workdir) if workdir else Path(self._tmp.name)
+        self.frame = 0
+        self.recorder = TrackRecorder(self.scenario.name)
+        self.demand: dict = {}
+        self.options: list[str] = []
+        self._static: dict[str, tuple[float, float, str]] = {}
+        self._segment: dict[str, int] = {}
+        self._running = False
+        self.teleports = 0
+
+    @property
+    def end_frame(self) -> int:
+        return int(round(self.duration_s / FRAME_DT_S))
+
+    @property
+    def done(self) -> bool:
+        return self.frame >= self.end_frame
+
+    def reset(self, seed: int) -> None:
+        """Start (or restart) the simulation with `seed` for demand and SUMO, then warm up."""
+        self.close()
+        sumo_home()
+        import libsumo  # after SUMO_HOME is set
+
+        self._sumo = libsumo
+        net = build_network(self.scenario)
+        routes = self.workdir / "routes.rou.xml"
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.demand = write_routes(self.scenario, DemandConfig(self.duration_s, self.rate_scale), seed, routes)
+        error_log = self.workdir / "sumo-errors.log"
+        self.options = sumo_options(net, routes, seed, error_log)
+        try:
+            libsumo.start(self.options)
+        except Exception:
+            log = error_log.read_text() if error_log.exists() else ""
+            msg = " ".join(line for line in log.splitlines() if line.startswith("Error")) or "no message"
+            raise ScenarioError(f"SUMO failed to start for {self.scenario.name}: {msg}") from None
+        self._running = True
+        self.recorder = TrackRecorder(self.scenario.name)
+        self._static.clear()
+        self._segment.clear()
+        self.frame = 0
+        self.teleports = 0
+        warmup_frames = int(round(self.warmup_s / FRAME_DT_S))
+        for _ in range(warmup_frames):
+            self._advance()
+
+    def _advance(self) -> None:
+        self._sumo.simulationStep()
+        self.frame += 1
+        for vid in self._sumo.simulation.getStartingTeleportIDList():
+            self._segment[vid] = self._segment.get(vid, 0) + 1
+            self.teleports += 1
+
+    def step(self) -> None:
+        """Advance 0.1 s and record every vehicle and person."""
+        self._advance()
+        self._record()
+
+    def _record(self) -> None:
+        v, p = self._sumo.vehicle, self._sumo.person
+        vids = v.getIDList()
+        pids = p.getIDList()
+        n = len(vids) + len(pids)
+        if n == 0:
+            return
+        xs, ys, angle, speed = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        length, width, front = np.empty(n), np.empty(n), np.ones(n)
+        ids, types = [], []
+        for i, vid in enumerate(vids):
+            xs[i], ys[i] = v.getPosition(vid)
+            angle[i], speed[i] = v.getAngle(vid), v.getSpeed(vid)
+            if vid not in self._static:
+                self._static[vid] = (v.getLength(vid), v.getWidth(vid),
+                                     VCLASS_TO_AGENT.get(v.getVehicleClass(vid), "car"))
+            length[i], width[i], t = self._static[vid]
+            seg = self._segment.get(vid, 0)
+            ids.append(vid if seg == 0 else f"{vid}#{seg}")
+            types.append(t)
+        for j, pid in enumerate(pids):
+            i = len(vids) + j
+            xs[i], ys[i] = p.getPosition(pid)
+            angle[i], speed[i] = p.getAngle(pid), p.getSpeed(pid)
+            key = "P" + pid
+            if key not in self._static:
+                self._static[key] = (p.getLength(pid), p.getWidth(pid), "pedestrian")
+            length[i], width[i], t = self._static[key]
+            front[i] = 0.0  # a person's position is taken as its centre
+            ids.append(key)
+            types.append(t)
+        cx, cy, yaw = sumo_to_centre(xs, ys, angle, length * front)
+        self.recorder.add(self.frame, ids, cx, cy, yaw, speed, length, width, types)
+
+    def tracks(self, since_frame: int | None = None) -> pd.DataFrame:
+        """The recorded track table (frames >= since_frame)."""
+        return self.recorder.table(since_frame)
+
+    def run(self, progress=None) -> pd.DataFrame:
+        """Step to the end; `progress(frames)` is called every simulated second."""
+        per_s = int(round(1.0 / FRAME_DT_S))
+        while not self.done:
+            self.step()
+            if progress is not None and self.frame % per_s == 0:
+                progress(per_s)
+        return self.tracks()
+
+    def close(self) -> None:
+        if self._running:
+            self._sumo.close()
+            self._running = False
+
+    def __enter__(self) -> "SumoSimulation":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+        if self._tmp is not None:
+            self._tmp.cleanup()

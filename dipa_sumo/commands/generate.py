@@ -1,0 +1,127 @@
+"""`dipa-sumo generate`: synthetic interaction data from SUMO, one shard per scenario and seed."""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import multiprocessing as mp
+import os
+import tempfile
+import threading
+from pathlib import Path
+
+from tqdm import tqdm
+
+from cosim.generation import ShardTask, generate_shard, shard_complete
+from cosim.pool import BACKENDS, run_tasks
+from dipa.errors import UserInputError
+from sumo_scenarios.catalog import get_scenario
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("generate", help="simulate scenarios and export INTERACTION-layout tracks",
+                       description="Simulate each scenario for each seed and write OUT/SCENARIO/seed_NNNN/ "
+                                   "with vehicle_tracks_000.csv, pedestrian_tracks_000.csv (if any) and "
+                                   "manifest.json. Complete shards are skipped, so a rerun resumes.")
+    p.add_argument("--scenario", action="append", required=True, help="scenario name, repeatable "
+                                                                      "(see `dipa-sumo scenarios`)")
+    p.add_argument("--seeds", default="0", help="seeds: 0-7, 3, or 0-3,8 (default 0)")
+    p.add_argument("--minutes", type=float, default=10.0, help="recorded minutes per shard (after warm-up)")
+    p.add_argument("--warmup", type=float, default=60.0, help="seconds simulated before recording starts")
+    p.add_argument("--rate-scale", type=float, default=1.0, help="multiplies the scenario's traffic rates")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel simulations")
+    p.add_argument("--backend", choices=BACKENDS, default="process", help="where shards run")
+    p.set_defaults(run=run)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0-3,8' -> [0, 1, 2, 3, 8]; one clear error otherwise."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            lo, sep, hi = part.strip().partition("-")
+            a, b = int(lo), int(hi) if sep else int(lo)
+            if b < a or a < 0:
+                raise ValueError
+            seeds += range(a, b + 1)
+    except ValueError:
+        raise UserInputError(f"--seeds {text!r}: expected non-negative seeds like 0-7, 3 or 0-3,8") from None
+    return sorted(set(seeds))
+
+
+def check_writable(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise UserInputError(f"--out {folder}: not writable ({exc.strerror}); choose another folder") from None
+
+
+def run(args: argparse.Namespace) -> None:
+    scenarios = [get_scenario(name).name for name in args.scenario]
+    seeds = parse_seeds(args.seeds)
+    if args.minutes <= 0:
+        raise UserInputError(f"--minutes {args.minutes}: must be positive")
+    check_writable(args.out)
+    tasks = [ShardTask(s, seed, args.minutes, str(args.out), args.warmup, args.rate_scale)
+             for s in scenarios for seed in seeds]
+    todo = [t for t in tasks if not shard_complete(t)]
+    if len(todo) < len(tasks):
+        print(f"{len(tasks) - len(todo)} of {len(tasks)} shards already complete; skipping them")
+    if todo:
+        _run_with_progress(todo, args)
+    print(f"{len(tasks)} shards in {args.out}")
+
+
+def _run_with_progress(todo: list[ShardTask], args: argparse.Namespace) -> None:
+    seconds = sum(t.minutes * 60.0 for t in todo)
+    sim_bar = tqdm(total=round(seconds), desc="simulated s", unit="s", position=1)
+    shard_bar = tqdm(total=len(todo), desc="shards", unit="shard", position=0)
+    if args.backend == "ray":  # progress per shard only: Ray workers cannot reach a local queue
+        fn = generate_shard
+        pump = None
+    else:
+        queue = mp.get_context("spawn").Manager().Queue() if args.workers > 1 else None
+        fn = functools.partial(generate_shard, progress_queue=queue) if queue else functools.partial(
+            generate_shard, progress_queue=_Direct(sim_bar))
+        pump = _QueuePump(queue, sim_bar) if queue else None
+    try:
+        run_tasks(fn, todo, backend=args.backend, workers=args.workers, on_result=lambda r: shard_bar.update())
+    finally:
+        if pump:
+            pump.stop()
+        sim_bar.close()
+        shard_bar.close()
+
+
+class _Direct:
+    """A queue stand-in that updates the bar in-process (sequential runs)."""
+
+    def __init__(self, bar: tqdm):
+        self.bar = bar
+
+    def put(self, seconds: float) -> None:
+        self.bar.update(seconds)
+
+
+class _QueuePump:
+    """Moves simulated seconds reported by worker processes onto the progress bar."""
+
+    def __init__(self, queue, bar: tqdm):
+        self.queue, self.bar = queue, bar
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.bar.update(self.queue.get(timeout=0.2))
+            except Exception:  # queue.Empty, or the manager shutting down
+                continue
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
