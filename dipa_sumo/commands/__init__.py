@@ -1,5 +1,5 @@
 """One module per subcommand, each with `register(subparsers)`."""
 
-from dipa_sumo.commands import evaluate, experiment, generate, train
+from dipa_sumo.commands import evaluate, experiment, generate, scenarios, train
 
-ALL = [evaluate, train, generate, experiment]
+ALL = [scenarios, generate, train, evaluate, experiment]

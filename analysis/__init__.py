@@ -1,0 +1,1 @@
+"""Plots and paper-style tables from evaluation, simulation and experiment outputs."""

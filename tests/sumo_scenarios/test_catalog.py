@@ -1,0 +1,49 @@
+import pytest
+
+from sumo_scenarios.build import build_network
+from sumo_scenarios.catalog import SCENARIOS, T_ARMS, TURNS, get_scenario, turning_routes
+from sumo_scenarios.errors import ScenarioError
+
+REQUIRED = {"junction_priority", "junction_signalised", "t_junction", "roundabout_1lane", "roundabout_2lane", "merge"}
+
+
+def test_catalog_has_the_six_scenarios():
+    assert REQUIRED <= set(SCENARIOS)
+
+
+def test_unknown_scenario_lists_known_ones():
+    with pytest.raises(ScenarioError, match="unknown scenario 'roundabout_9lane'; known: junction_priority"):
+        get_scenario("roundabout_9lane")
+
+
+def test_route_shares_sum_to_one_and_t_junction_minor_arm_has_no_straight():
+    for s in SCENARIOS.values():
+        assert sum(r.share for r in s.routes) == pytest.approx(1.0), s.name
+    routes = turning_routes(T_ARMS, TURNS)
+    south = {r.to_edge: r.movement for r in routes if r.from_edge == "s_in"}
+    assert south == {"e_out": "right", "w_out": "left"}
+
+
+@pytest.mark.parametrize("name", sorted(REQUIRED))
+def test_every_network_builds_with_its_own_coordinates(name, tmp_path, monkeypatch):
+    import sumolib
+
+    monkeypatch.setenv("DIPA_SUMO_CACHE", str(tmp_path))
+    net_file = build_network(get_scenario(name))
+    assert net_file.is_file() and net_file.parent.parent == tmp_path / "networks"
+    net = sumolib.net.readNet(str(net_file))
+    assert list(net.getLocationOffset()) == [0.0, 0.0]    # no normalisation shift
+    (x0, y0), (x1, y1) = net.getBBoxXY()
+    assert x0 < 500 < x1 and y0 <= 500 <= y1
+    if name.startswith("roundabout"):
+        assert net.getRoundabouts()
+    if name == "junction_signalised":
+        assert net.getTrafficLights()
+        assert net_file.read_text().count('function="crossing"') == 4     # one per arm
+
+
+def test_build_is_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("DIPA_SUMO_CACHE", str(tmp_path))
+    first = build_network(get_scenario("t_junction"))
+    mtime = first.stat().st_mtime_ns
+    assert build_network(get_scenario("t_junction")) == first and first.stat().st_mtime_ns == mtime
