@@ -21,7 +21,7 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
     items = list(items)
     if backend not in BACKENDS:
         raise ScenarioError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
-    if backend == "sequential" or (backend == "process" and workers <= 1):
+    if backend == "sequential":
         results = []
         for item in items:
             results.append(fn(item))
@@ -30,7 +30,7 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
         return results
     if backend == "process":
         out: list[Any] = [None] * len(items)
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=mp.get_context("spawn")) as pool:
             futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
             for fut in as_completed(futures):
                 out[futures[fut]] = fut.result()

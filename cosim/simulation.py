@@ -80,9 +80,10 @@ class SumoSimulation:
         self.options = sumo_options(net, routes, seed, error_log)
         try:
             libsumo.start(self.options)
-        except Exception:
+        except Exception as exc:  # libsumo raises TraCIException; its text or the log holds SUMO's words
             log = error_log.read_text() if error_log.exists() else ""
-            msg = " ".join(line for line in log.splitlines() if line.startswith("Error")) or "no message"
+            logged = " ".join(line for line in log.splitlines() if line.startswith("Error"))
+            msg = " ".join(str(exc).split()) if str(exc) and str(exc) != "Process Error" else logged or "no message"
             raise ScenarioError(f"SUMO failed to start for {self.scenario.name}: {msg}") from None
         self._running = True
         self.recorder = TrackRecorder(self.scenario.name)
@@ -90,21 +91,18 @@ class SumoSimulation:
         self._segment.clear()
         self.frame = 0
         self.teleports = 0
-        warmup_frames = int(round(self.warmup_s / FRAME_DT_S))
-        for _ in range(warmup_frames):
-            self._advance()
+        for _ in range(int(round(self.warmup_s / FRAME_DT_S))):
+            self.step(record=False)
 
-    def _advance(self) -> None:
+    def step(self, record: bool = True) -> None:
+        """Advance 0.1 s and (unless `record` is False) record every vehicle and person."""
         self._sumo.simulationStep()
         self.frame += 1
         for vid in self._sumo.simulation.getStartingTeleportIDList():
             self._segment[vid] = self._segment.get(vid, 0) + 1
             self.teleports += 1
-
-    def step(self) -> None:
-        """Advance 0.1 s and record every vehicle and person."""
-        self._advance()
-        self._record()
+        if record:
+            self._record()
 
     def _record(self) -> None:
         v, p = self._sumo.vehicle, self._sumo.person

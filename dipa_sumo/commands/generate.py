@@ -79,14 +79,15 @@ def _run_with_progress(todo: list[ShardTask], args: argparse.Namespace) -> None:
     seconds = sum(t.minutes * 60.0 for t in todo)
     sim_bar = tqdm(total=round(seconds), desc="simulated s", unit="s", position=1)
     shard_bar = tqdm(total=len(todo), desc="shards", unit="shard", position=0)
+    pump = None
     if args.backend == "ray":  # progress per shard only: Ray workers cannot reach a local queue
         fn = generate_shard
-        pump = None
+    elif args.backend == "sequential":
+        fn = functools.partial(generate_shard, progress_queue=_Direct(sim_bar))
     else:
-        queue = mp.get_context("spawn").Manager().Queue() if args.workers > 1 else None
-        fn = functools.partial(generate_shard, progress_queue=queue) if queue else functools.partial(
-            generate_shard, progress_queue=_Direct(sim_bar))
-        pump = _QueuePump(queue, sim_bar) if queue else None
+        queue = mp.get_context("spawn").Manager().Queue()
+        fn = functools.partial(generate_shard, progress_queue=queue)
+        pump = _QueuePump(queue, sim_bar)
     try:
         run_tasks(fn, todo, backend=args.backend, workers=args.workers, on_result=lambda r: shard_bar.update())
     finally:

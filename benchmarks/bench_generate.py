@@ -1,0 +1,95 @@
+"""Synthetic data generation speed (figures, not a timed test).
+
+Per scenario: steps per second of the bare libsumo loop (no state read), simulated seconds
+per wall second and exported rows per second of a full shard (record + csv export) with
+one worker, and the same work for two shards on one vs two worker processes.
+
+    python benchmarks/bench_generate.py [--json] [--minutes M] [--repeats R] [--scenario NAME ...]
+
+export_overhead_ratio = bare steps/s / recorded-and-exported steps/s (1.0 = free);
+scaling_2_workers = shards per second with two worker processes / with one worker process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from cosim.generation import ShardTask, generate_shard  # noqa: E402
+from cosim.pool import run_tasks  # noqa: E402
+from cosim.simulation import SumoSimulation  # noqa: E402
+from sumo_scenarios.catalog import SCENARIOS  # noqa: E402
+
+WARMUP_S = 60.0
+
+
+def bare_steps_per_s(name: str, minutes: float) -> float:
+    with SumoSimulation(name, minutes, warmup_s=WARMUP_S) as sim:
+        sim.reset(0)
+        n = sim.end_frame - sim.frame
+        t = time.perf_counter()
+        while not sim.done:
+            sim.step(record=False)
+        return n / (time.perf_counter() - t)
+
+
+def shard_seconds(name: str, minutes: float, seeds: list[int], workers: int) -> tuple[float, int]:
+    """Wall time and rows of generating shards: in this process (workers 0) or in a pool."""
+    with tempfile.TemporaryDirectory() as out:
+        tasks = [ShardTask(name, s, minutes, out, warmup_s=WARMUP_S) for s in seeds]
+        t = time.perf_counter()
+        results = run_tasks(generate_shard, tasks, backend="sequential" if workers == 0 else "process",
+                            workers=workers)
+        wall = time.perf_counter() - t
+    rows = sum(r.get("vehicle_rows", 0) + r.get("pedestrian_rows", 0) for r in results)
+    return wall, rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--minutes", type=float, default=2.0, help="recorded minutes per shard")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--scenario", action="append", help="default: every scenario")
+    args = parser.parse_args()
+    names = args.scenario or list(SCENARIOS)
+    sim_s = args.minutes * 60.0
+    per: dict[str, dict] = {}
+    for name in names:
+        bare = statistics.median(bare_steps_per_s(name, args.minutes) for _ in range(args.repeats))
+        one = [shard_seconds(name, args.minutes, [0], 0) for _ in range(args.repeats)]
+        wall1 = statistics.median(w for w, _ in one)
+        rows = one[0][1]
+        # end-to-end includes warm-up, network build check and csv writing: compare steps fairly
+        steps = (sim_s + WARMUP_S) * 10
+        seq = statistics.median(shard_seconds(name, args.minutes, [0, 1], 1)[0] for _ in range(args.repeats))
+        par = statistics.median(shard_seconds(name, args.minutes, [0, 1], 2)[0] for _ in range(args.repeats))
+        per[name] = {
+            "bare_steps_per_s": bare, "shard_steps_per_s": steps / wall1,
+            "realtime_factor": sim_s / wall1, "rows_per_s": rows / wall1,
+            "export_overhead_ratio": bare / (steps / wall1), "scaling_2_workers": seq / par,
+        }
+    summary = {k: statistics.median(v[k] for v in per.values())
+               for k in ("realtime_factor", "export_overhead_ratio", "scaling_2_workers")}
+    out = {**summary, "minutes": args.minutes, "repeats": args.repeats, "per_scenario": per}
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return
+    print(f"{'scenario':<20} {'bare steps/s':>12} {'shard steps/s':>13} {'sim s/wall s':>12} "
+          f"{'rows/s':>9} {'overhead':>8} {'2-worker x':>10}")
+    for name, v in per.items():
+        print(f"{name:<20} {v['bare_steps_per_s']:>12.0f} {v['shard_steps_per_s']:>13.0f} "
+              f"{v['realtime_factor']:>12.0f} {v['rows_per_s']:>9.0f} {v['export_overhead_ratio']:>8.2f} "
+              f"{v['scaling_2_workers']:>10.2f}")
+    print(f"median over scenarios: realtime factor {summary['realtime_factor']:.0f}, export overhead "
+          f"{summary['export_overhead_ratio']:.2f}x, 2-worker scaling {summary['scaling_2_workers']:.2f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,99 @@
+"""Generation of synthetic shards: layout, loading, byte determinism, resume, back ends."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from cosim.generation import ShardTask, generate_shard
+from cosim.pool import run_tasks
+from cosim.simulation import SumoSimulation
+from dipa.data.specs import load_spec, parse_spec
+from sumo_scenarios.catalog import Route, get_scenario
+from sumo_scenarios.errors import ScenarioError
+
+
+def shard_bytes(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_shard_files_manifest_and_loading(tmp_path):
+    task = ShardTask("junction_signalised", 2, 0.25, str(tmp_path), warmup_s=30.0)
+    result = generate_shard(task)
+    assert not result["skipped"]
+    folder = tmp_path / "junction_signalised" / "seed_0002"
+    assert {p.name for p in folder.iterdir()} == {"vehicle_tracks_000.csv", "pedestrian_tracks_000.csv",
+                                                  "manifest.json"}
+    header = (folder / "vehicle_tracks_000.csv").read_text().splitlines()[0]
+    assert header == "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width"
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["seed"] == 2 and manifest["sumo_version"] == "1.28.0" and "--seed" in manifest["sumo_options"]
+    assert manifest["counts"]["pedestrian_tracks"] > 0 and manifest["demand"]["total_veh_per_h"] == 1200.0
+    for scheme in ("sumo", "interaction"):
+        tracks, _ = load_spec(parse_spec(f"{scheme}:{tmp_path}"))
+        assert set(tracks["scene"]) == {"junction_signalised/seed_0002/000"}
+        assert len(tracks) == manifest["counts"]["vehicle_rows"] + manifest["counts"]["pedestrian_rows"]
+    assert generate_shard(task)["skipped"]
+
+
+def test_exported_csv_reads_back_to_the_recorded_table(tmp_path):
+    with SumoSimulation("roundabout_1lane", minutes=0.25, warmup_s=20.0) as sim:
+        sim.reset(5)
+        recorded = sim.run()
+    generate_shard(ShardTask("roundabout_1lane", 5, 0.25, str(tmp_path), warmup_s=20.0))
+    loaded, _ = load_spec(parse_spec(f"sumo:{tmp_path}"))
+    cols = ["track_id", "frame", "x", "y", "vx", "vy", "yaw", "length", "width", "agent_type"]
+    a = recorded[cols].sort_values(["track_id", "frame"], ignore_index=True)
+    b = loaded[cols].sort_values(["track_id", "frame"], ignore_index=True)
+    assert (a.to_numpy() == b.to_numpy()).all()     # exact: the recorder rounds as the csv writes
+
+
+def test_same_seed_same_bytes_in_another_folder(tmp_path):
+    for name in ("a", "b"):
+        generate_shard(ShardTask("t_junction", 7, 0.25, str(tmp_path / name), warmup_s=20.0))
+    assert shard_bytes(tmp_path / "a/t_junction/seed_0007") == shard_bytes(tmp_path / "b/t_junction/seed_0007")
+
+
+def test_sumo_failure_is_reported_with_sumos_message():
+    broken = replace(get_scenario("t_junction"), routes=(Route("nowhere_in", "e_out", "left", 1.0),))
+    with pytest.raises(ScenarioError, match="SUMO failed to start for t_junction: The edge 'nowhere_in'"):
+        with SumoSimulation(broken, minutes=0.1, warmup_s=1.0) as sim:
+            sim.reset(0)
+
+
+def test_killed_run_resumes_to_the_same_bytes(tmp_path):
+    cmd = [sys.executable, "-m", "dipa_sumo.cli", "generate", "--scenario", "roundabout_2lane", "--seeds", "0-1",
+           "--minutes", "1.5", "--warmup", "20", "--workers", "1", "--out"]
+    proc = subprocess.Popen(cmd + [str(tmp_path / "run")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    first = tmp_path / "run/roundabout_2lane/seed_0000/manifest.json"
+    deadline = time.time() + 120
+    while not first.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert first.exists()
+    done = {p.name for p in (tmp_path / "run/roundabout_2lane").iterdir() if not p.name.startswith(".")}
+    assert "seed_0001" not in done or (tmp_path / "run/roundabout_2lane/seed_0001/manifest.json").exists()
+    assert subprocess.run(cmd + [str(tmp_path / "run")], capture_output=True).returncode == 0
+    assert subprocess.run(cmd + [str(tmp_path / "fresh")], capture_output=True).returncode == 0
+    left = sorted(p.name for p in (tmp_path / "run/roundabout_2lane").iterdir())
+    assert left == ["seed_0000", "seed_0001"]                      # no partial staging folder remains
+    for seed in ("seed_0000", "seed_0001"):
+        assert shard_bytes(tmp_path / "run/roundabout_2lane" / seed) == shard_bytes(
+            tmp_path / "fresh/roundabout_2lane" / seed)
+
+
+def test_process_pool_and_ray_give_the_same_shards(tmp_path):
+    pytest.importorskip("ray", reason="Ray is the optional 'ray' extra")
+    tasks = lambda root: [ShardTask("t_junction", s, 0.2, str(root), warmup_s=10.0) for s in (0, 1)]  # noqa: E731
+    run_tasks(generate_shard, tasks(tmp_path / "proc"), backend="process", workers=2)
+    run_tasks(generate_shard, tasks(tmp_path / "ray"), backend="ray", workers=2)
+    for seed in ("seed_0000", "seed_0001"):
+        assert shard_bytes(tmp_path / "proc/t_junction" / seed) == shard_bytes(tmp_path / "ray/t_junction" / seed)

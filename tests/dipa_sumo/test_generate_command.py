@@ -1,0 +1,47 @@
+import subprocess
+import sys
+
+import pytest
+
+from dipa_sumo.commands.generate import parse_seeds
+from dipa.errors import UserInputError
+
+
+@pytest.mark.parametrize("text, seeds", [
+    pytest.param("3", [3], id="one"), pytest.param("0-3", [0, 1, 2, 3], id="range"),
+    pytest.param("0-1,5", [0, 1, 5], id="range-and-one"),
+])
+def test_parse_seeds(text, seeds):
+    assert parse_seeds(text) == seeds
+
+
+@pytest.mark.parametrize("text", ["a-b", "5-2", "-1", ""], ids=["letters", "backwards", "negative", "empty"])
+def test_bad_seeds(text):
+    with pytest.raises(UserInputError, match="--seeds"):
+        parse_seeds(text)
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "dipa_sumo.cli", *args], capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("args, message", [
+    pytest.param(["--scenario", "nope"], "unknown scenario 'nope'; known: junction_priority", id="unknown-scenario"),
+    pytest.param(["--scenario", "t_junction", "--seeds", "x"], "--seeds 'x'", id="bad-seeds"),
+])
+def test_generate_bad_input_one_line_exit_2(args, message, tmp_path):
+    r = run_cli("generate", *args, "--out", str(tmp_path))
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr
+
+
+def test_unwritable_output_folder(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    r = run_cli("generate", "--scenario", "t_junction", "--out", str(blocker / "sub"))
+    assert r.returncode == 2 and "not writable" in r.stderr and blocker.read_text() == "not a folder"
+
+
+def test_scenarios_lists_and_plots(tmp_path):
+    r = run_cli("scenarios", "--plot", str(tmp_path))
+    assert r.returncode == 0 and "roundabout_1lane" in r.stdout
+    assert len(list(tmp_path.glob("*.png"))) == 6
