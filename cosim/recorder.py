@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from dipa.data.instances import TrackColumns
 from dipa.data.tracks import TRACK_COLUMNS
 
 POSITION_DECIMALS = 4      # 0.1 mm
@@ -53,15 +54,27 @@ class TrackRecorder:
     def last_frame(self) -> int | None:
         return self._frames[-1] if self._frames else None
 
+    def _since(self, since_frame: int | None) -> tuple[list[int], list[dict[str, np.ndarray]]]:
+        start = 0 if since_frame is None else int(np.searchsorted(self._frames, since_frame))
+        return self._frames[start:], self._blocks[start:]
+
+    def columns(self, since_frame: int | None = None) -> TrackColumns | None:
+        """The featuriser's arrays for frames >= since_frame, built without pandas (hot path)."""
+        frames, blocks = self._since(since_frame)
+        if not blocks:
+            return None
+        cols = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+        frame = np.repeat(frames, [len(b["x"]) for b in blocks]).astype(np.int64)
+        return TrackColumns.from_arrays(scene=np.full(len(frame), self.scene, dtype=object), frame=frame, **cols)
+
     def table(self, since_frame: int | None = None) -> pd.DataFrame:
         """Track table of the recorded frames >= since_frame, sorted by track then frame."""
-        start = 0 if since_frame is None else int(np.searchsorted(self._frames, since_frame))
-        blocks = self._blocks[start:]
+        frames, blocks = self._since(since_frame)
         if not blocks:
             return pd.DataFrame({c: pd.Series(dtype=object if c in ("scene", "track_id", "agent_type") else float)
                                  for c in TRACK_COLUMNS}).astype({"frame": np.int64})
         cols = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
-        frames = np.repeat(self._frames[start:], [len(b["x"]) for b in blocks]).astype(np.int64)
-        df = pd.DataFrame({"scene": self.scene, "track_id": cols["track_id"], "frame": frames,
+        df = pd.DataFrame({"scene": self.scene, "track_id": cols["track_id"],
+                           "frame": np.repeat(frames, [len(b["x"]) for b in blocks]).astype(np.int64),
                            **{k: cols[k] for k in ("x", "y", "vx", "vy", "yaw", "length", "width", "agent_type")}})
         return df.sort_values(["track_id", "frame"], kind="stable", ignore_index=True)[list(TRACK_COLUMNS)]

@@ -29,6 +29,7 @@ def sumo_options(net: Path, routes: Path, seed: int, error_log: Path) -> list[st
     return ["sumo", "--net-file", str(net), "--route-files", str(routes), "--step-length", f"{FRAME_DT_S}",
             "--seed", str(seed), "--lanechange.duration", "3.0", "--time-to-teleport", "120",
             "--collision.action", "warn", "--no-step-log", "true", "--duration-log.disable", "true",
+            "--no-warnings", "true",
             "--error-log", str(error_log)]
 
 

@@ -26,7 +26,7 @@ UNITS = {
 class Predictor(Protocol):
     k: int
 
-    def predict(self, batch: AgentBatch) -> GMMPrediction: ...
+    def predict(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction: ...
 
 
 @dataclass
@@ -52,7 +52,7 @@ def predict_targets(predictor: Predictor, instances: InstanceSet, batch_size: in
     for start in tqdm(starts, desc="predicting", unit="batch", disable=not progress, leave=False):
         batch = collate(instances, np.arange(start, min(start + batch_size, len(instances))))
         with torch.no_grad():
-            p = predictor.predict(batch)
+            p = predictor.predict(batch, targets_only=True)
         parts.append((p.means[:, 0], p.scales[:, 0], p.rho[:, 0], p.weights[:, 0],
                       batch.future[:, 0], batch.future_mask[:, 0]))
     cols = [torch.cat([p[i] for p in parts]).double() for i in range(5)]

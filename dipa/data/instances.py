@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import pandas as pd
 
-from dipa.data.tracks import AGENT_TYPES, validate_tracks
+from dipa.data.tracks import AGENT_TYPES, TRACK_COLUMNS, validate_tracks
 
 HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy", "speed")
 ATTRIBUTE_FEATURES: tuple[str, ...] = ("length", "width") + tuple(f"is_{t}" for t in AGENT_TYPES)
@@ -95,18 +95,70 @@ class InstanceSet:
         return pd.DataFrame({"scene": self.scene, "track_id": self.track_ids[:, 0], "frame": self.frame})
 
 
-class _TrackIndex:
-    """Row lookup for (track, frame) pairs over a table sorted by scene, track, frame."""
+@dataclass
+class TrackColumns:
+    """A track table as numpy arrays sorted by scene, track and frame (names in sort order).
 
-    def __init__(self, tracks: pd.DataFrame):
-        key = tracks["scene"] + "\x00" + tracks["track_id"]
-        self.codes, self.keys = pd.factorize(key, sort=False)
-        change = np.r_[True, self.codes[1:] != self.codes[:-1]]
-        self.start = np.flatnonzero(change)
-        self.length = np.diff(np.r_[self.start, len(tracks)])
-        self.frames = tracks["frame"].to_numpy()
+    The featuriser's working form. `from_table` validates a DataFrame; `from_arrays` takes
+    arrays that are valid by construction (the SUMO recorder's), skipping pandas entirely
+    on the simulation's hot path.
+    """
+
+    scene: np.ndarray
+    track_id: np.ndarray
+    frame: np.ndarray
+    xy: np.ndarray
+    vel: np.ndarray
+    yaw: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    agent_type: np.ndarray
+    in_split: np.ndarray
+    scene_code: np.ndarray
+    track_code: np.ndarray      # one code per (scene, track), increasing along the rows
+
+    @staticmethod
+    def from_table(tracks: pd.DataFrame, in_split: np.ndarray | None = None) -> "TrackColumns":
+        t = validate_tracks(tracks)  # keeps row order, so in_split still lines up
+        return TrackColumns.from_arrays(**{c: t[c].to_numpy() for c in TRACK_COLUMNS}, in_split=in_split)
+
+    @staticmethod
+    def from_arrays(scene: np.ndarray, track_id: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray,
+                    vx: np.ndarray, vy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray,
+                    agent_type: np.ndarray, in_split: np.ndarray | None = None) -> "TrackColumns":
+        scene_code, scenes = pd.factorize(scene, sort=True)
+        track_code, _ = pd.factorize(track_id, sort=True)
+        order = np.lexsort((frame, track_code, scene_code))
+        scene_code, track_code = scene_code[order], track_code[order]
+        pair = np.r_[True, (scene_code[1:] != scene_code[:-1]) | (track_code[1:] != track_code[:-1])]
+        flag = np.ones(len(frame), bool) if in_split is None else np.asarray(in_split, bool)
+        return TrackColumns(
+            scene=np.asarray(scenes, dtype=object)[scene_code], track_id=np.asarray(track_id, dtype=object)[order],
+            frame=np.asarray(frame, np.int64)[order], xy=np.stack([x, y], -1)[order],
+            vel=np.stack([vx, vy], -1)[order], yaw=np.asarray(yaw)[order], length=np.asarray(length)[order],
+            width=np.asarray(width)[order], agent_type=np.asarray(agent_type, dtype=object)[order],
+            in_split=flag[order], scene_code=scene_code, track_code=np.cumsum(pair) - 1)
+
+
+class _TrackIndex:
+    """Row lookup for (track, frame) pairs over rows sorted by track code, then frame."""
+
+    def __init__(self, cols: TrackColumns):
+        self.codes = cols.track_code
+        self.start = np.flatnonzero(np.r_[True, self.codes[1:] != self.codes[:-1]])
+        self.length = np.diff(np.r_[self.start, len(self.codes)])
+        self.frames = cols.frame
         self.first = self.frames[self.start]
         self.last = self.frames[self.start + self.length - 1]
+        self._cols = cols
+        self._keys: dict[tuple[str, str], int] | None = None
+
+    def code_of(self, scene: np.ndarray, track_id: np.ndarray) -> np.ndarray:
+        """Track code of each (scene, track_id), -1 if absent."""
+        if self._keys is None:
+            starts = self.start.tolist()
+            self._keys = {(self._cols.scene[r], self._cols.track_id[r]): i for i, r in enumerate(starts)}
+        return np.array([self._keys.get(k, -1) for k in zip(scene, track_id)], dtype=np.int64)
 
     def rows(self, track: np.ndarray, frame: np.ndarray) -> np.ndarray:
         """Row of each (track code, frame), or -1 where that track has no such frame."""
@@ -117,7 +169,7 @@ class _TrackIndex:
         return np.where(inside & (self.frames[row] == frame), row, -1)
 
 
-def make_instances(tracks: pd.DataFrame, cfg: WindowConfig = WindowConfig(),
+def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = WindowConfig(),
                    anchors: pd.DataFrame | None = None, in_split: pd.Series | None = None,
                    require_future: bool = True) -> InstanceSet:
     """Window a track table into instances.
@@ -125,65 +177,68 @@ def make_instances(tracks: pd.DataFrame, cfg: WindowConfig = WindowConfig(),
     anchors: optional (scene, track_id, frame) rows naming each target and its last observed
     frame; by default every frame on the scene's stride grid where the target is observed
     for the whole history and (if `require_future`) the whole future. in_split: optional
-    bool per track-table row; only in-split tracks become targets, and out-of-split agents
-    keep their history as context but get an all-False future mask.
+    bool per track-table row (TrackColumns carry their own); only in-split tracks become
+    targets, and out-of-split agents keep their history as context but get an all-False
+    future mask.
     """
-    flag = np.ones(len(tracks), bool) if in_split is None else in_split.to_numpy(bool)
-    tracks = validate_tracks(tracks).assign(_in_split=flag)  # validation keeps row order
-    tracks = tracks.sort_values(["scene", "track_id", "frame"], kind="stable", ignore_index=True)
-    idx = _TrackIndex(tracks)
+    if isinstance(tracks, TrackColumns):
+        cols = tracks
+    else:
+        cols = TrackColumns.from_table(tracks, None if in_split is None else in_split.to_numpy(bool))
+    idx = _TrackIndex(cols)
     th, tf = cfg.history_frames, cfg.future_frames
     if anchors is None:
-        target, t0 = _grid_anchors(tracks, idx, cfg, require_future, tracks["_in_split"].to_numpy())
+        target, t0 = _grid_anchors(cols, idx, cfg, require_future)
     else:
-        target, t0 = _given_anchors(tracks, idx, anchors)
-    agents = _neighbours(tracks, idx, target, t0, cfg)                       # [N, A]
+        target, t0 = _given_anchors(idx, anchors)
+    agents = _neighbours(cols, idx, target, t0, cfg)                          # [N, A]
     valid_agent = agents >= 0
     n, a = agents.shape
     safe = np.where(valid_agent, agents, 0)
     hist_frames = t0[:, None] + np.arange(-th + 1, 1)[None, :]                 # [N, Th]
     fut_frames = t0[:, None] + np.arange(1, tf + 1)[None, :]                  # [N, Tf]
     hist_rows = idx.rows(np.repeat(safe[:, :, None], th, 2), np.repeat(hist_frames[:, None], a, 1))
-    fut_rows = idx.rows(np.repeat(safe[:, :, None], tf, 2), np.repeat(fut_frames[:, None], a, 1))
     hist_rows[~valid_agent] = -1
-    fut_rows[~valid_agent] = -1
-    fut_rows[~tracks["_in_split"].to_numpy()[idx.start[safe]]] = -1
+    if len(t0) and cols.frame.max(initial=0) > t0.min():
+        fut_rows = idx.rows(np.repeat(safe[:, :, None], tf, 2), np.repeat(fut_frames[:, None], a, 1))
+        fut_rows[~valid_agent] = -1
+        fut_rows[~cols.in_split[idx.start[safe]]] = -1
+    else:  # online, at the newest frame: nothing of the future exists yet
+        fut_rows = np.full((n, a, tf), -1)
 
     target_row = idx.rows(target, t0)
-    origin = tracks[["x", "y"]].to_numpy()[target_row]                        # [N, 2]
-    yaw0 = tracks["yaw"].to_numpy()[target_row]                               # [N]
+    origin = cols.xy[target_row]                                               # [N, 2]
+    yaw0 = cols.yaw[target_row]                                                # [N]
     cos0, sin0 = np.cos(yaw0), np.sin(yaw0)
 
     def to_frame(xy: np.ndarray, rows: np.ndarray) -> np.ndarray:
         shape = (n,) + (1,) * (rows.ndim - 1) + (2,)
         return _rotate(xy[np.maximum(rows, 0)] - origin.reshape(shape), cos0, sin0)
 
-    pos = tracks[["x", "y"]].to_numpy()
-    vel = tracks[["vx", "vy"]].to_numpy()
-    hist_pos = to_frame(pos, hist_rows)
-    hist_vel = _rotate(vel[np.maximum(hist_rows, 0)], cos0, sin0)
-    rel_yaw = tracks["yaw"].to_numpy()[np.maximum(hist_rows, 0)] - yaw0[:, None, None]
+    hist_pos = to_frame(cols.xy, hist_rows)
+    hist_vel = _rotate(cols.vel[np.maximum(hist_rows, 0)], cos0, sin0)
+    rel_yaw = cols.yaw[np.maximum(hist_rows, 0)] - yaw0[:, None, None]
     speed = np.hypot(hist_vel[..., 0], hist_vel[..., 1])
     history = np.concatenate([hist_pos, np.cos(rel_yaw)[..., None], np.sin(rel_yaw)[..., None],
                               hist_vel, speed[..., None]], -1)
     history_mask = hist_rows >= 0
     history[~history_mask] = 0.0
-    future = to_frame(pos, fut_rows)
     future_mask = fut_rows >= 0
+    future = to_frame(cols.xy, fut_rows) if future_mask.any() else np.zeros((n, a, tf, 2))
     future[~future_mask] = 0.0
 
     first_row = idx.start[safe]
-    types = tracks["agent_type"].to_numpy()[first_row]
-    attributes = _attributes(tracks, first_row, types)
+    types = cols.agent_type[first_row]
+    attributes = _attributes(cols, idx, safe)
     attributes[~valid_agent] = 0.0
     types = np.where(valid_agent, types, "")
-    track_ids = np.where(valid_agent, tracks["track_id"].to_numpy()[first_row], "")
+    track_ids = np.where(valid_agent, cols.track_id[first_row], "")
     return InstanceSet(
         history=history.astype(np.float32), history_mask=history_mask,
         attributes=attributes.astype(np.float32), agent_mask=valid_agent,
         future=future.astype(np.float32), future_mask=future_mask,
         origin=origin.astype(np.float64), yaw=yaw0.astype(np.float64),
-        scene=tracks["scene"].to_numpy()[target_row].astype(object), frame=t0.astype(np.int64),
+        scene=cols.scene[target_row].astype(object), frame=t0.astype(np.int64),
         track_ids=track_ids.astype(object), agent_types=types.astype(object),
     )
 
@@ -194,16 +249,16 @@ def _rotate(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], -1)
 
 
-def _grid_anchors(tracks: pd.DataFrame, idx: _TrackIndex, cfg: WindowConfig, require_future: bool,
-                  in_split: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _grid_anchors(cols: TrackColumns, idx: _TrackIndex, cfg: WindowConfig,
+                  require_future: bool) -> tuple[np.ndarray, np.ndarray]:
     th, tf = cfg.history_frames, cfg.future_frames
-    scene_min = tracks.groupby("scene")["frame"].transform("min").to_numpy()[idx.start]
+    scene_min = pd.Series(cols.frame).groupby(cols.scene_code).transform("min").to_numpy()[idx.start]
     lo = idx.first + th - 1
     hi = idx.last - (tf if require_future else 0)
     # align to the scene's stride grid so instances of one scene share anchor frames
     lo = lo + (-(lo - scene_min - (th - 1))) % cfg.stride
     count = np.maximum((hi - lo) // cfg.stride + 1, 0)
-    count = np.where(in_split[idx.start], count, 0)
+    count = np.where(cols.in_split[idx.start], count, 0)
     target = np.repeat(np.arange(len(idx.start)), count)
     within = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
     t0 = lo[target] + cfg.stride * within
@@ -214,22 +269,20 @@ def _grid_anchors(tracks: pd.DataFrame, idx: _TrackIndex, cfg: WindowConfig, req
     return target[keep], t0[keep]
 
 
-def _given_anchors(tracks: pd.DataFrame, idx: _TrackIndex,
-                   anchors: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    key = anchors["scene"].astype(str) + "\x00" + anchors["track_id"].astype(str)
-    target = pd.Index(idx.keys).get_indexer(key)
+def _given_anchors(idx: _TrackIndex, anchors: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    target = idx.code_of(anchors["scene"].astype(str).to_numpy(object),
+                         anchors["track_id"].astype(str).to_numpy(object))
     if (target < 0).any():
         bad = anchors.iloc[int(np.argmax(target < 0))]
         raise KeyError(f"anchor track {bad['track_id']!r} not in scene {bad['scene']!r}")
     return target, anchors["frame"].to_numpy(np.int64)
 
 
-def _neighbours(tracks: pd.DataFrame, idx: _TrackIndex, target: np.ndarray, t0: np.ndarray,
+def _neighbours(cols: TrackColumns, idx: _TrackIndex, target: np.ndarray, t0: np.ndarray,
                 cfg: WindowConfig) -> np.ndarray:
     """[N, 1 + k] track codes: the target, then up to max_neighbours nearest present at t0."""
-    scene_code, _ = pd.factorize(tracks["scene"], sort=False)
-    scene_of_track = scene_code[idx.start]
-    key = scene_code.astype(np.int64) << 32 | tracks["frame"].to_numpy()
+    scene_of_track = cols.scene_code[idx.start]
+    key = cols.scene_code.astype(np.int64) << 32 | cols.frame
     order = np.argsort(key, kind="stable")
     sorted_key = key[order]
     q = scene_of_track[target].astype(np.int64) << 32 | t0
@@ -240,9 +293,8 @@ def _neighbours(tracks: pd.DataFrame, idx: _TrackIndex, target: np.ndarray, t0: 
     cand_ok = cand_pos < hi[:, None]
     cand_rows = order[np.minimum(cand_pos, len(order) - 1)]
     cand_track = idx.codes[cand_rows]
-    xy = tracks[["x", "y"]].to_numpy()
-    target_xy = xy[idx.rows(target, t0)]
-    dist = np.hypot(*(xy[cand_rows] - target_xy[:, None]).transpose(2, 0, 1))
+    target_xy = cols.xy[idx.rows(target, t0)]
+    dist = np.hypot(*(cols.xy[cand_rows] - target_xy[:, None]).transpose(2, 0, 1))
     cand_ok &= (cand_track != target[:, None]) & (dist <= cfg.neighbour_radius_m)
     dist = np.where(cand_ok, dist, np.inf)
     k = min(cfg.max_neighbours, width)
@@ -254,11 +306,13 @@ def _neighbours(tracks: pd.DataFrame, idx: _TrackIndex, target: np.ndarray, t0: 
     return np.concatenate([target[:, None], neighbours], 1)
 
 
-def _attributes(tracks: pd.DataFrame, rows: np.ndarray, types: np.ndarray) -> np.ndarray:
-    length = tracks["length"].to_numpy()[rows]
-    width = tracks["width"].to_numpy()[rows]
-    default = np.array([DEFAULT_SIZE_M.get(t, (0.0, 0.0)) for t in AGENT_TYPES])
-    type_code = pd.Index(AGENT_TYPES).get_indexer(types.ravel()).reshape(types.shape)
+def _attributes(cols: TrackColumns, idx: _TrackIndex, tracks: np.ndarray) -> np.ndarray:
+    """[..., C] length, width (type defaults where missing) and one-hot type of track codes."""
+    first = idx.start
+    type_code = pd.Index(AGENT_TYPES).get_indexer(cols.agent_type[first])[tracks]
+    default = np.array([DEFAULT_SIZE_M[t] for t in AGENT_TYPES])
+    length = cols.length[first][tracks]
+    width = cols.width[first][tracks]
     length = np.where(np.isfinite(length), length, default[type_code, 0])
     width = np.where(np.isfinite(width), width, default[type_code, 1])
     onehot = np.eye(len(AGENT_TYPES))[type_code]

@@ -49,20 +49,22 @@ def validate_tracks(tracks: pd.DataFrame, source: str = "track table") -> pd.Dat
         raise UserInputError(
             f"{source}: unknown agent_type {sorted(unknown)}; expected one of {', '.join(AGENT_TYPES)}"
         )
-    key = ["scene", "track_id", "frame"]
-    dup = out.duplicated(key)
+    scene_code = pd.factorize(out["scene"])[0].astype(np.int64)
+    track_code = pd.factorize(out["track_id"])[0].astype(np.int64)
+    pair = scene_code * (int(track_code.max(initial=0)) + 1) + track_code
+    frame = out["frame"].to_numpy()
+    by_frame = np.lexsort((frame, pair))
+    dup = (pair[by_frame][1:] == pair[by_frame][:-1]) & (np.diff(frame[by_frame]) == 0)
     if dup.any():
-        r = out[dup].iloc[0]
-        raise UserInputError(
-            f"{source}: duplicate row for scene {r.scene!r}, track {r.track_id!r}, frame {r.frame}"
-        )
-    step = out.groupby(["scene", "track_id"], sort=False)["frame"].diff()
-    if (step < 0).any():
-        r = out[step < 0].iloc[0]
+        r = out.iloc[by_frame[int(np.argmax(dup)) + 1]]
+        raise UserInputError(f"{source}: duplicate row for scene {r.scene!r}, track {r.track_id!r}, frame {r.frame}")
+    in_order = np.argsort(pair, kind="stable")      # each track's rows in file order
+    back = (pair[in_order][1:] == pair[in_order][:-1]) & (np.diff(frame[in_order]) < 0)
+    if back.any():
+        r = out.iloc[in_order[int(np.argmax(back)) + 1]]
         raise UserInputError(
             f"{source}: frames not sorted within scene {r.scene!r}, track {r.track_id!r} "
-            f"(frame {r.frame} after a later one); sort by scene, track_id, frame"
-        )
+            f"(frame {r.frame} after a later one); sort by scene, track_id, frame")
     return out.reset_index(drop=True)
 
 

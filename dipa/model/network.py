@@ -94,7 +94,9 @@ class DiPA(nn.Module):
         scale = torch.tensor([1 / _POS_SCALE] * 2 + [1.0, 1.0] + [1 / _VEL_SCALE] * 3)
         self.register_buffer("feature_scale", scale, persistent=False)
 
-    def forward(self, batch: AgentBatch) -> GMMPrediction:
+    def forward(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
+        """Predict every agent, or only agent 0 of each instance (`targets_only`: the
+        interaction still sees every agent; decoding the rest is skipped)."""
         cfg = self.cfg
         b, a, th, _ = batch.history.shape
         mask = batch.agent_mask
@@ -114,6 +116,8 @@ class DiPA(nn.Module):
         summary = summary.masked_fill(~mask[..., None], 0.0)
         context = summary.masked_fill(~mask[..., None], float("-inf")).max(1).values  # [B, H]
         context = torch.where(torch.isfinite(context), context, torch.zeros_like(context))
+        if targets_only:
+            e, summary, local, pos, heading, a = e[:, :1], summary[:, :1], local[:, :1], pos[:, :1], heading[:, :1], 1
         z = self.decoder(torch.cat([e, summary, context[:, None].expand(b, a, -1)], -1))
 
         k, tf = cfg.modes, cfg.future_frames

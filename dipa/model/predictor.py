@@ -21,8 +21,9 @@ class DiPAPredictor:
         self.max_speed_mps = max_speed_mps
 
     @torch.no_grad()
-    def predict(self, batch: AgentBatch) -> GMMPrediction:
-        pred = self.model(batch).reblend(self.k_n)
+    def predict(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
+        """All agents [B, A, ...], or with `targets_only` agent 0 alone [B, 1, ...]."""
+        pred = self.model(batch, targets_only=targets_only).reblend(self.k_n)
         if self.max_speed_mps is not None:
             pred = cap_speed(pred, batch, self.max_speed_mps)
         return pred
@@ -31,7 +32,7 @@ class DiPAPredictor:
 def cap_speed(pred: GMMPrediction, batch: AgentBatch, max_speed_mps: float) -> GMMPrediction:
     """Shorten every predicted step longer than max_speed_mps * 0.1 s, keeping its direction;
     later steps move with the shortened path. Means [B, A, K, Tf, 2]; the rest is unchanged."""
-    start = batch.history[:, :, -1, :2][:, :, None, None]                          # [B, A, 1, 1, 2]
+    start = batch.history[:, :pred.means.shape[1], -1, :2][:, :, None, None]       # [B, A, 1, 1, 2]
     path = torch.cat([start.expand(*pred.means.shape[:3], 1, 2), pred.means], -2)
     steps = path.diff(dim=-2)
     length = torch.linalg.vector_norm(steps, dim=-1, keepdim=True)

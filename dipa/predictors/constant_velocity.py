@@ -52,9 +52,11 @@ class ConstantVelocity:
         return self
 
     @torch.no_grad()
-    def predict(self, batch: AgentBatch) -> GMMPrediction:
-        """GMMPrediction with K = 1 for every agent of the batch (batch frame)."""
+    def predict(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
+        """GMMPrediction with K = 1 for every agent (or agent 0 alone), batch frame."""
         local, pos, heading = self._local_means(batch)
+        if targets_only:
+            local, pos, heading = local[:, :1], pos[:, :1], heading[:, :1]
         b, a, tf, _ = local.shape
         scales = torch.stack([self.sigma_lon, self.sigma_lat], -1).to(local.dtype).expand(b, a, 1, tf, 2)
         means, scales, rho = agent_frame_to_batch(local[:, :, None], scales, torch.zeros(b, a, 1, tf),

@@ -1,5 +1,5 @@
 """One module per subcommand, each with `register(subparsers)`."""
 
-from dipa_sumo.commands import evaluate, experiment, generate, scenarios, train
+from dipa_sumo.commands import evaluate, experiment, generate, scenarios, simulate, train
 
-ALL = [scenarios, generate, train, evaluate, experiment]
+ALL = [scenarios, generate, simulate, train, evaluate, experiment]

@@ -80,3 +80,11 @@ def test_config_rejects_unknown_variant():
 
     with pytest.raises(UserInputError, match="variant 'magic'"):
         DiPA(DiPAConfig(variant="magic"))
+
+
+def test_target_only_decoding_equals_agent_zero_of_the_full_prediction():
+    model = small_model()
+    batch = random_batch(a=6)
+    full, target = model(batch), model(batch, targets_only=True)
+    for field in ("means", "scales", "rho", "weights"):
+        torch.testing.assert_close(getattr(target, field), getattr(full, field)[:, :1])

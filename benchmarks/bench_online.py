@@ -1,0 +1,75 @@
+"""Online co-simulation speed (figures, not a timed test).
+
+For a busy signalised junction (about 150 agents) and the single-lane roundabout: steps
+per second of the recorded simulation with no predictor, with constant velocity, and with
+DiPA (K = 6, 30 steps) predicting every vehicle every 1 s, all in one run. Ratios are
+steps/s with the predictor over steps/s without (1.0 = free; the aim is >= 0.5 for DiPA).
+
+    python benchmarks/bench_online.py [--json] [--minutes M] [--repeats R]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from cosim.online_run import run_online  # noqa: E402
+from cosim.simulation import SumoSimulation  # noqa: E402
+from dipa.data.instances import WindowConfig  # noqa: E402
+from dipa.model.config import DiPAConfig  # noqa: E402
+from dipa.model.network import DiPA  # noqa: E402
+from dipa.model.predictor import DiPAPredictor  # noqa: E402
+from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
+
+CASES = {"busy_junction": ("junction_signalised", 3.5), "roundabout": ("roundabout_1lane", 1.0)}
+WARMUP_S = 120.0
+
+
+def steps_per_s(scenario: str, scale: float, minutes: float, predictor) -> tuple[float, float]:
+    """(steps per second, mean agents per frame) over the recorded part of one run."""
+    with SumoSimulation(scenario, minutes, warmup_s=WARMUP_S, rate_scale=scale) as sim:
+        predictors = {} if predictor is None else {"p": predictor}
+        result = run_online(sim, predictors, WindowConfig(), seed=0, out_dir=None, progress=False)
+        agents = sim.tracks().groupby("frame").size().mean()
+    return result.steps / result.wall_seconds, float(agents)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--minutes", type=float, default=1.0)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    torch.manual_seed(0)
+    dipa = DiPAPredictor(DiPA(DiPAConfig()))
+    out: dict = {"minutes": args.minutes, "repeats": args.repeats, "cases": {}}
+    for case, (scenario, scale) in CASES.items():
+        row = {}
+        for label, predictor in (("sim_only", None), ("cv", ConstantVelocity(30)), ("dipa", dipa)):
+            runs = [steps_per_s(scenario, scale, args.minutes, predictor) for _ in range(args.repeats)]
+            row[f"steps_per_s_{label}"] = statistics.median(r[0] for r in runs)
+            row["agents_per_frame"] = runs[0][1]
+        row["ratio_cv"] = row["steps_per_s_cv"] / row["steps_per_s_sim_only"]
+        row["ratio_dipa"] = row["steps_per_s_dipa"] / row["steps_per_s_sim_only"]
+        out["cases"][case] = {"scenario": scenario, "rate_scale": scale, **row}
+    busy = out["cases"]["busy_junction"]
+    out.update(steps_per_s_sim_only=busy["steps_per_s_sim_only"], ratio_cv=busy["ratio_cv"],
+               ratio_dipa=busy["ratio_dipa"])
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return
+    for case, r in out["cases"].items():
+        print(f"{case} ({r['scenario']} x{r['rate_scale']}, {r['agents_per_frame']:.0f} agents/frame): "
+              f"sim only {r['steps_per_s_sim_only']:.0f} steps/s, cv {r['steps_per_s_cv']:.0f} "
+              f"(ratio {r['ratio_cv']:.2f}), DiPA {r['steps_per_s_dipa']:.0f} (ratio {r['ratio_dipa']:.2f})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,177 @@
+"""A co-simulation run: step SUMO, predict every `predict_every_s` through the bridge, score
+online, and write online_metrics.json, predictions.parquet and the realised tracks."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+from tqdm import tqdm
+
+from cosim.bridge import current_instances, realised_futures
+from cosim.export import write_interaction_csvs
+from cosim.scoring import OnlineScorer
+from cosim.simulation import SumoSimulation
+from dipa.atomic_io import write_json_atomic
+from dipa.data.batch import collate
+from dipa.data.instances import InstanceSet, WindowConfig
+from dipa.data.tracks import FRAME_DT_S
+from dipa.evaluation import Predictor
+from dipa.prediction import GMMPrediction
+
+
+class PredictorFailed(Exception):
+    """A predictor raised mid-run; outputs scored so far were written."""
+
+
+@dataclass
+class OnlineResult:
+    metrics: dict
+    predict_seconds: dict[str, float]
+    wall_seconds: float
+    steps: int
+
+
+def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: WindowConfig, seed: int,
+               out_dir: Path | None, predict_every_s: float = 1.0, progress: bool = True) -> OnlineResult:
+    """Run the simulation to its end with online prediction and scoring.
+
+    Every predictor predicts exactly the same instances, so comparisons are paired. A
+    prediction is only made when its whole horizon fits before the end of the run.
+    """
+    every = max(1, round(predict_every_s / FRAME_DT_S))
+    scorer = OnlineScorer(cfg.future_frames)
+    world_rows: list[dict] = []
+    spent = {name: 0.0 for name in predictors}
+    sim.reset(seed)
+    start_frame = sim.frame
+    bar = tqdm(total=sim.end_frame - sim.frame, unit="step", desc=f"{sim.scenario.name} seed {seed}",
+               disable=not progress)
+    t_start = time.perf_counter()
+    failure: PredictorFailed | None = None
+    try:
+        while not sim.done:
+            sim.step()
+            bar.update()
+            if sim.frame % every or not predictors:
+                continue
+            _resolve_due(sim, scorer, cfg)
+            if sim.frame + cfg.future_frames > sim.end_frame:
+                continue
+            instances = current_instances(sim, cfg)
+            if instances is None:
+                continue
+            batch = collate(instances)
+            preds = {}
+            for name, predictor in predictors.items():
+                t = time.perf_counter()
+                preds[name] = _predict_or_name_the_vehicle(name, predictor, instances, sim.frame)
+                spent[name] += time.perf_counter() - t
+            scorer.add(instances, preds)
+            world_rows += _world_rows(instances, batch, preds)
+            if progress:
+                bar.set_postfix({f"minFDE[{n}]": f"{scorer.rolling(n):.2f}m" for n in predictors
+                                 if scorer.rolling(n) is not None}, refresh=False)
+    except PredictorFailed as exc:
+        failure = exc
+    finally:
+        bar.close()
+    _resolve_due(sim, scorer, cfg)
+    wall = time.perf_counter() - t_start
+    tracks = sim.tracks()
+    metrics = {"run": {"scenario": sim.scenario.name, "seed": seed, "minutes": (sim.end_frame - start_frame) / 600,
+                       "predict_every_s": every * FRAME_DT_S, "history_frames": cfg.history_frames,
+                       "future_frames": cfg.future_frames, "teleports": sim.teleports,
+                       "stopped_early": str(failure) if failure else None},
+               "predictors": {name: m | {"by_scenario": {sim.scenario.name: {k: m[k] for k in (
+                   "n_instances", "minADE", "minFDE", "MR", "NLL")}}} for name, m in scorer.summary().items()}}
+    if out_dir is not None:
+        write_outputs(out_dir, metrics, world_rows, tracks, sim.scenario.name, seed)
+    if failure:
+        raise failure
+    return OnlineResult(metrics, spent, wall, sim.end_frame - start_frame)
+
+
+def _resolve_due(sim: SumoSimulation, scorer: OnlineScorer, cfg: WindowConfig) -> None:
+    due = scorer.due(sim.frame)
+    if not due:
+        return
+    first = min(int(b.keys["frame"].iloc[0]) for b in due)
+    cols = sim.recorder.columns(since_frame=first - cfg.history_frames + 1)
+    for block in due:
+        future, mask = realised_futures(cols, block.keys, cfg)
+        scorer.resolve(block, future, mask, sim.frame)
+
+
+def _predict_or_name_the_vehicle(name: str, predictor: Predictor, instances: InstanceSet,
+                                 frame: int) -> GMMPrediction:
+    try:
+        return predictor.predict(collate(instances), targets_only=True)
+    except Exception as exc:
+        culprit = "one of the vehicles"
+        for i in range(len(instances)):  # find the first instance that fails on its own
+            try:
+                predictor.predict(collate(instances, np.array([i])), targets_only=True)
+            except Exception:
+                culprit = f"vehicle {instances.track_ids[i, 0]!r}"
+                break
+        raise PredictorFailed(f"predictor {name!r} failed at step {frame} (t = {frame * FRAME_DT_S:.1f} s) "
+                              f"predicting {culprit}: {type(exc).__name__}: {exc}") from None
+
+
+def _world_rows(instances: InstanceSet, batch, preds: dict[str, GMMPrediction]) -> list[dict]:
+    rows = []
+    for name, pred in preds.items():
+        world = pred.target().to_world(batch.origin, batch.yaw)
+        rows.append({"predictor": name, "frame": instances.frame, "track_id": instances.track_ids[:, 0],
+                     "agent_type": instances.agent_types[:, 0],
+                     "weights": world.weights[:, 0].float().numpy(), "means": world.means[:, 0].float().numpy(),
+                     "scales": world.scales[:, 0].float().numpy(), "rho": world.rho[:, 0].float().numpy()})
+    return rows
+
+
+def predictions_table(rows: list[dict]) -> pa.Table:
+    """Arrow table: one row per prediction; weights [K], means and scales [K][Tf][2] (world m),
+    rho [K][Tf]; K may differ between predictors; time_s is the last observed time."""
+    if not rows:
+        return pa.table({"predictor": pa.array([], pa.string())})
+
+    def modes(a: np.ndarray) -> pa.Array:
+        """[N, K, ...] -> list<fixed_size_list...> with K entries per row."""
+        inner = pa.array(a.reshape(-1).astype(np.float32))
+        for size in reversed(a.shape[2:]):
+            inner = pa.FixedSizeListArray.from_arrays(inner, size)
+        offsets = pa.array(np.arange(a.shape[0] + 1, dtype=np.int32) * a.shape[1])
+        return pa.ListArray.from_arrays(offsets, inner)
+
+    tables = [pa.table({
+        "predictor": [r["predictor"]] * len(r["frame"]), "time_s": r["frame"] * FRAME_DT_S, "frame": r["frame"],
+        "track_id": r["track_id"].astype(str), "agent_type": r["agent_type"].astype(str),
+        "weights": modes(r["weights"]), "means": modes(r["means"]), "scales": modes(r["scales"]),
+        "rho": modes(r["rho"])}) for r in rows]
+    return pa.concat_tables(tables)
+
+
+def write_outputs(out_dir: Path, metrics: dict, world_rows: list[dict], tracks: pd.DataFrame,
+                  scenario: str, seed: int) -> None:
+    """Each output through a temporary name and a rename, so none is ever half-written."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir / f".predictions.parquet.{os.getpid()}.tmp"
+    pq.write_table(predictions_table(world_rows), tmp)
+    os.replace(tmp, out_dir / "predictions.parquet")
+    shard = out_dir / "tracks" / scenario / f"seed_{seed:04d}"
+    staging = shard.parent / f".{shard.name}.partial-{os.getpid()}"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    write_interaction_csvs(tracks, staging)
+    shutil.rmtree(shard, ignore_errors=True)
+    staging.rename(shard)
+    write_json_atomic(out_dir / "online_metrics.json", metrics)
+

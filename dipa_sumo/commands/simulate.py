@@ -1,0 +1,80 @@
+"""`dipa-sumo simulate`: predict in the SUMO loop and score against the realised futures."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cosim.online_run import PredictorFailed, run_online
+from cosim.simulation import SumoSimulation
+from dipa.atomic_io import refuse_overwrite
+from dipa.data.datasets import load_instances
+from dipa.data.instances import WindowConfig
+from dipa.data.specs import parse_spec
+from dipa.errors import UserInputError
+from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
+from dipa.seeding import seed_everything
+from sumo_scenarios.catalog import get_scenario
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="co-simulate with SUMO, predicting and scoring online",
+                       description="Simulate a scenario; every --predict-every seconds each predictor "
+                                   "predicts every vehicle with a full history, and each prediction is "
+                                   "scored once SUMO has realised its horizon.")
+    p.add_argument("--scenario", required=True, help="scenario name (see `dipa-sumo scenarios`)")
+    p.add_argument("--predictor", action="append", required=True,
+                   help=f"repeatable, scored on the same instances: {' | '.join(PREDICTOR_SCHEMES)}")
+    p.add_argument("--minutes", type=float, default=3.0, help="recorded minutes (after warm-up)")
+    p.add_argument("--warmup", type=float, default=60.0, help="seconds simulated before recording")
+    p.add_argument("--seed", type=int, default=0, help="seeds demand, SUMO, Python, numpy and torch")
+    p.add_argument("--predict-every", type=float, default=1.0, help="seconds between predictions")
+    p.add_argument("--fit", help="data spec the cv baseline fits its covariance growth on (default: built-in)")
+    p.add_argument("--out", type=Path, required=True, help="run directory")
+    p.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> None:
+    scenario = get_scenario(args.scenario)
+    refuse_overwrite(args.out / "online_metrics.json", args.overwrite)
+    if args.minutes <= 0 or args.predict_every <= 0:
+        raise UserInputError("--minutes and --predict-every must be positive")
+    seed_everything(args.seed)
+    predictors, windows = build_predictors(args.predictor, args.fit)
+    with SumoSimulation(scenario, args.minutes, warmup_s=args.warmup) as sim:
+        try:
+            result = run_online(sim, predictors, windows, args.seed, args.out, args.predict_every)
+        except PredictorFailed as exc:
+            raise UserInputError(f"{exc}; what was scored so far is in {args.out}") from None
+    print_summary(result.metrics)
+    print(f"wrote {args.out}/online_metrics.json, predictions.parquet and tracks/")
+
+
+def build_predictors(specs: list[str], fit: str | None) -> tuple[dict, WindowConfig]:
+    """Load the predictors; DiPA checkpoints fix the window lengths, which must agree."""
+    from dipa.model.checkpoint import read_checkpoint
+
+    windows = set()
+    for text in specs:
+        if text.startswith("dipa:"):
+            cfg = read_checkpoint(Path(text.partition(":")[2]))["config"]
+            windows.add((cfg["history_frames"], cfg["future_frames"]))
+    if len(windows) > 1:
+        raise UserInputError(f"the DiPA checkpoints use different history/future lengths {sorted(windows)}")
+    th, tf = windows.pop() if windows else (WindowConfig.history_frames, WindowConfig.future_frames)
+    cfg = WindowConfig(history_frames=th, future_frames=tf)
+    fit_on = load_instances(parse_spec(fit), cfg) if fit else None
+    return {text: load_predictor(text, th, tf, fit_on=fit_on) for text in specs}, cfg
+
+
+def print_summary(metrics: dict) -> None:
+    from dipa.evaluation import format_table
+
+    scored = {k: v for k, v in metrics["predictors"].items()}
+    if not scored:
+        print("no prediction was scored: run longer than the horizon")
+        return
+    print(format_table(scored))
+    for name, m in scored.items():
+        print(f"{name}: {m['n_instances']} predictions scored, {m['n_censored']} censored")

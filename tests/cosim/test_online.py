@@ -1,0 +1,100 @@
+"""Online co-simulation: the bridge is the featuriser, so offline evaluation of the exported
+tracks at the same instance times reproduces the online scores."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from cosim.online_run import PredictorFailed, run_online
+from cosim.simulation import SumoSimulation
+from dipa.data.batch import collate
+from dipa.data.instances import WindowConfig, make_instances
+from dipa.data.specs import load_spec, parse_spec
+from dipa.evaluation import predict_targets, summarise
+from dipa.model.config import DiPAConfig
+from dipa.model.network import DiPA
+from dipa.model.predictor import DiPAPredictor
+from dipa.predictors.constant_velocity import ConstantVelocity
+
+CFG = WindowConfig()
+
+
+@pytest.fixture(scope="module")
+def online_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("online")
+    torch.manual_seed(0)
+    predictors = {"cv": ConstantVelocity(30), "dipa": DiPAPredictor(DiPA(DiPAConfig(hidden=16)))}
+    with SumoSimulation("roundabout_1lane", minutes=1.0, warmup_s=40.0) as sim:
+        result = run_online(sim, predictors, CFG, seed=2, out_dir=out, progress=False)
+    return out, result, predictors
+
+
+def test_outputs_are_written(online_run):
+    out, result, _ = online_run
+    metrics = json.loads((out / "online_metrics.json").read_text())
+    for name in ("cv", "dipa"):
+        m = metrics["predictors"][name]
+        for key in ("n_instances", "K", "minADE", "minFDE", "MR", "brier_minFDE", "predRMS", "NLL", "NLL_raw",
+                    "n_censored", "by_agent_type", "by_scenario", "timeline"):
+            assert key in m
+        assert m["n_instances"] > 100 and m["timeline"]
+    assert metrics["predictors"]["cv"]["n_instances"] == metrics["predictors"]["dipa"]["n_instances"]
+    table = pq.read_table(out / "predictions.parquet").to_pandas()
+    assert set(table["predictor"]) == {"cv", "dipa"}
+    assert len(np.asarray(table[table["predictor"] == "dipa"]["weights"].iloc[0])) == 6
+    assert (out / "tracks/roundabout_1lane/seed_0002/vehicle_tracks_000.csv").is_file()
+
+
+def test_censored_predictions_are_counted_and_keep_their_prefix(online_run):
+    _, result, _ = online_run
+    m = result.metrics["predictors"]["cv"]
+    assert 0 < m["n_censored"] < m["n_instances"]         # vehicles leave the 200 m arms
+
+
+def test_offline_evaluation_of_exported_tracks_matches_online_scores(online_run):
+    out, result, predictors = online_run
+    tracks, _ = load_spec(parse_spec(f"sumo:{out / 'tracks'}"))
+    table = pq.read_table(out / "predictions.parquet").to_pandas()
+    for name, predictor in predictors.items():
+        times = table[table["predictor"] == name]
+        anchors = pd.DataFrame({"scene": tracks["scene"].iloc[0], "track_id": times["track_id"],
+                                "frame": times["frame"]})
+        offline = summarise(predict_targets(predictor, make_instances(tracks, CFG, anchors=anchors)))
+        online = result.metrics["predictors"][name]
+        assert offline["n_instances"] == online["n_instances"]
+        for key in ("minADE", "minFDE", "MR", "brier_minFDE"):
+            assert offline[key] == pytest.approx(online[key], rel=1e-6, abs=1e-9), (name, key)
+        for key in ("predRMS", "NLL", "NLL_raw"):
+            for s in offline[key]:
+                assert offline[key][s] == pytest.approx(online[key][s], rel=1e-6, abs=1e-9), (name, key, s)
+
+
+def test_world_frame_predictions_match_offline_predictions(online_run):
+    out, _, predictors = online_run
+    tracks, _ = load_spec(parse_spec(f"sumo:{out / 'tracks'}"))
+    table = pq.read_table(out / "predictions.parquet").to_pandas()
+    dipa = table[table["predictor"] == "dipa"].iloc[:50]
+    anchors = pd.DataFrame({"scene": tracks["scene"].iloc[0], "track_id": dipa["track_id"], "frame": dipa["frame"]})
+    inst = make_instances(tracks, CFG, anchors=anchors)
+    batch = collate(inst)
+    world = predictors["dipa"].predict(batch).target().to_world(batch.origin, batch.yaw)
+    online_means = np.stack([np.stack([np.stack(m) for m in row]) for row in dipa["means"]])
+    np.testing.assert_allclose(world.means[:, 0].numpy(), online_means, atol=1e-3)
+
+
+def test_a_failing_predictor_names_step_and_vehicle_and_keeps_outputs(tmp_path):
+    class Exploding(ConstantVelocity):
+        def predict(self, batch, targets_only=False):
+            if batch.size > 0 and (batch.history[:, 0, -1, 6] > 8.0).any():   # a fast vehicle
+                raise ValueError("boom")
+            return super().predict(batch, targets_only)
+
+    with SumoSimulation("roundabout_1lane", minutes=0.5, warmup_s=40.0) as sim:
+        with pytest.raises(PredictorFailed, match=r"predictor 'x' failed at step \d+ .* vehicle '.+': ValueError"):
+            run_online(sim, {"x": Exploding(30)}, CFG, seed=0, out_dir=tmp_path, progress=False)
+    metrics = json.loads((tmp_path / "online_metrics.json").read_text())
+    assert metrics["run"]["stopped_early"].startswith("predictor 'x' failed")

@@ -1,0 +1,51 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from dipa_sumo.cli import main
+
+
+def test_simulate_roundabout_with_cv_writes_the_three_outputs(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", "--scenario", "roundabout_1lane", "--predictor", "cv", "--minutes", "0.5",
+                 "--warmup", "30", "--out", str(out)]) == 0
+    assert "| cv |" in capsys.readouterr().out
+    metrics = json.loads((out / "online_metrics.json").read_text())
+    assert metrics["run"]["scenario"] == "roundabout_1lane" and metrics["predictors"]["cv"]["n_instances"] > 0
+    assert (out / "predictions.parquet").is_file()
+    assert (out / "tracks/roundabout_1lane/seed_0000/vehicle_tracks_000.csv").is_file()
+    # a second run into the same folder does not overwrite silently
+    assert main(["simulate", "--scenario", "roundabout_1lane", "--predictor", "cv", "--minutes", "0.5",
+                 "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, message", [
+    pytest.param(["--scenario", "roundabout_1lane", "--predictor", "lstm"], "predictor 'lstm': unknown",
+                 id="unknown-predictor"),
+    pytest.param(["--scenario", "roundabout_1lane", "--predictor", "dipa:/nope.pt"], "checkpoint not found",
+                 id="missing-checkpoint"),
+    pytest.param(["--scenario", "roundabout_9", "--predictor", "cv"], "unknown scenario 'roundabout_9'",
+                 id="unknown-scenario"),
+])
+def test_simulate_bad_input(args, message, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "dipa_sumo.cli", "simulate", *args, "--out", str(tmp_path)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr
+
+
+def test_simulate_uses_the_checkpoints_window_for_every_predictor(tmp_path):
+    from dipa.model.checkpoint import save_checkpoint
+    from dipa.model.config import DiPAConfig
+    from dipa.model.network import DiPA
+
+    ckpt = tmp_path / "m.pt"
+    save_checkpoint(ckpt, DiPA(DiPAConfig(history_frames=30, future_frames=50, hidden=8)))
+    r = subprocess.run([sys.executable, "-m", "dipa_sumo.cli", "simulate", "--scenario", "roundabout_1lane",
+                        "--predictor", f"dipa:{ckpt}", "--predictor", "cv", "--minutes", "0.2", "--warmup", "10",
+                        "--out", str(tmp_path / "run")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr      # cv follows the checkpoint's 3 s / 5 s window
+    m = json.loads((tmp_path / "run/online_metrics.json").read_text())
+    assert m["run"]["future_frames"] == 50
