@@ -93,7 +93,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                "predictors": {name: m | {"by_scenario": {sim.scenario.name: {k: m[k] for k in (
                    "n_instances", "minADE", "minFDE", "MR", "NLL")}}} for name, m in scorer.summary().items()}}
     if out_dir is not None:
-        write_outputs(out_dir, metrics, world_rows, tracks, sim.scenario.name, seed)
+        write_outputs(out_dir, metrics, world_rows, tracks, sim.scenario.name, seed, sim.net_file)
     if failure:
         raise failure
     return OnlineResult(metrics, spent, wall, sim.end_frame - start_frame)
@@ -132,14 +132,16 @@ def _world_rows(instances: InstanceSet, batch, preds: dict[str, GMMPrediction]) 
         world = pred.target().to_world(batch.origin, batch.yaw)
         rows.append({"predictor": name, "frame": instances.frame, "track_id": instances.track_ids[:, 0],
                      "agent_type": instances.agent_types[:, 0],
-                     "weights": world.weights[:, 0].float().numpy(), "means": world.means[:, 0].float().numpy(),
+                     "weights": world.weights[:, 0].float().numpy(), "weights_s": world.weights_s[:, 0].float().numpy(),
+                     "weights_n": world.weights_n[:, 0].float().numpy(), "means": world.means[:, 0].float().numpy(),
                      "scales": world.scales[:, 0].float().numpy(), "rho": world.rho[:, 0].float().numpy()})
     return rows
 
 
 def predictions_table(rows: list[dict]) -> pa.Table:
-    """Arrow table: one row per prediction; weights [K], means and scales [K][Tf][2] (world m),
-    rho [K][Tf]; K may differ between predictors; time_s is the last observed time."""
+    """Arrow table: one row per prediction; weights (W_o), weights_s, weights_n [K], means and
+    scales [K][Tf][2] (world m), rho [K][Tf]; K may differ between predictors; time_s is the
+    last observed time."""
     if not rows:
         return pa.table({"predictor": pa.array([], pa.string())})
 
@@ -154,15 +156,20 @@ def predictions_table(rows: list[dict]) -> pa.Table:
     tables = [pa.table({
         "predictor": [r["predictor"]] * len(r["frame"]), "time_s": r["frame"] * FRAME_DT_S, "frame": r["frame"],
         "track_id": r["track_id"].astype(str), "agent_type": r["agent_type"].astype(str),
-        "weights": modes(r["weights"]), "means": modes(r["means"]), "scales": modes(r["scales"]),
+        "weights": modes(r["weights"]), "weights_s": modes(r["weights_s"]), "weights_n": modes(r["weights_n"]),
+        "means": modes(r["means"]), "scales": modes(r["scales"]),
         "rho": modes(r["rho"])}) for r in rows]
     return pa.concat_tables(tables)
 
 
 def write_outputs(out_dir: Path, metrics: dict, world_rows: list[dict], tracks: pd.DataFrame,
-                  scenario: str, seed: int) -> None:
-    """Each output through a temporary name and a rename, so none is ever half-written."""
+                  scenario: str, seed: int, net_file: Path | None) -> None:
+    """Each output through a temporary name and a rename, so none is ever half-written. The
+    network is copied in, so that the run folder alone is enough to draw its scenes."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    if net_file is not None:
+        shutil.copyfile(net_file, out_dir / f".network.{os.getpid()}.tmp")
+        os.replace(out_dir / f".network.{os.getpid()}.tmp", out_dir / "network.net.xml")
     tmp = out_dir / f".predictions.parquet.{os.getpid()}.tmp"
     pq.write_table(predictions_table(world_rows), tmp)
     os.replace(tmp, out_dir / "predictions.parquet")

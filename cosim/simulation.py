@@ -53,6 +53,7 @@ class SumoSimulation:
         self.recorder = TrackRecorder(self.scenario.name)
         self.demand: dict = {}
         self.options: list[str] = []
+        self.net_file: Path | None = None
         self._static: dict[str, tuple[float, float, str]] = {}
         self._segment: dict[str, int] = {}
         self._running = False
@@ -73,7 +74,7 @@ class SumoSimulation:
         import libsumo  # after SUMO_HOME is set
 
         self._sumo = libsumo
-        net = build_network(self.scenario)
+        net = self.net_file = build_network(self.scenario)
         routes = self.workdir / "routes.rou.xml"
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.demand = write_routes(self.scenario, DemandConfig(self.duration_s, self.rate_scale), seed, routes)

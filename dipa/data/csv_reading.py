@@ -18,8 +18,12 @@ def read_csv_checked(path: Path, required: tuple[str, ...], numeric: tuple[str, 
     """
     if not path.is_file():
         raise UserInputError(f"{path}: file not found")
+    if path.stat().st_size == 0:
+        raise UserInputError(f"{path}: file is empty; expected a header with {', '.join(required)}")
+    text_cols = [c for c in pd.read_csv(path, nrows=0).columns if c not in numeric]
     try:
-        df = pd.read_csv(path, dtype=str, keep_default_na=False, **read_kwargs)
+        df = pd.read_csv(path, dtype={c: str for c in text_cols}, keep_default_na=False, na_values=[""],
+                         **read_kwargs)
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise UserInputError(f"{path}: not a readable csv ({str(exc).strip().splitlines()[-1]})") from None
     except pd.errors.EmptyDataError:
@@ -30,12 +34,15 @@ def read_csv_checked(path: Path, required: tuple[str, ...], numeric: tuple[str, 
             f"{path}: missing column(s) {', '.join(missing)} (found {', '.join(map(str, df.columns))})"
         )
     for col in numeric:
-        raw = df[col]
-        values = pd.to_numeric(raw, errors="coerce")
+        if col not in df.columns:
+            continue
+        values = pd.to_numeric(df[col], errors="coerce") if not pd.api.types.is_numeric_dtype(df[col]) else df[col]
         bad = ~np.isfinite(values.to_numpy(dtype=float))
         if bad.any():
             i = int(np.argmax(bad))
-            what = "is empty (truncated line?)" if raw.iloc[i] == "" else f"is {raw.iloc[i]!r}, not a number"
+            raw = df[col].iloc[i]
+            what = ("is empty or NaN (truncated line?)" if pd.isna(raw) or str(raw).lower() == "nan"
+                    else f"is {raw!r}, not a number")
             raise UserInputError(f"{path}: line {i + 2}, column '{col}' {what}")
         df[col] = values
     return df

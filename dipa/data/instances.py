@@ -195,37 +195,38 @@ def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = Wind
     valid_agent = agents >= 0
     n, a = agents.shape
     safe = np.where(valid_agent, agents, 0)
-    hist_frames = t0[:, None] + np.arange(-th + 1, 1)[None, :]                 # [N, Th]
-    fut_frames = t0[:, None] + np.arange(1, tf + 1)[None, :]                  # [N, Tf]
-    hist_rows = idx.rows(np.repeat(safe[:, :, None], th, 2), np.repeat(hist_frames[:, None], a, 1))
-    hist_rows[~valid_agent] = -1
+    # work on the (instance, agent) pairs that exist, then scatter into the padded arrays
+    vi, va = np.nonzero(valid_agent)
+    codes, pair_t0 = agents[vi, va], t0[vi]
+    hist_rows = idx.rows(codes[:, None], pair_t0[:, None] + np.arange(-th + 1, 1)[None])      # [M, Th]
     if len(t0) and cols.frame.max(initial=0) > t0.min():
-        fut_rows = idx.rows(np.repeat(safe[:, :, None], tf, 2), np.repeat(fut_frames[:, None], a, 1))
-        fut_rows[~valid_agent] = -1
-        fut_rows[~cols.in_split[idx.start[safe]]] = -1
+        fut_rows = idx.rows(codes[:, None], pair_t0[:, None] + np.arange(1, tf + 1)[None])    # [M, Tf]
+        fut_rows[~cols.in_split[idx.start[codes]]] = -1
     else:  # online, at the newest frame: nothing of the future exists yet
-        fut_rows = np.full((n, a, tf), -1)
+        fut_rows = np.full((len(codes), tf), -1)
 
     target_row = idx.rows(target, t0)
     origin = cols.xy[target_row]                                               # [N, 2]
     yaw0 = cols.yaw[target_row]                                                # [N]
-    cos0, sin0 = np.cos(yaw0), np.sin(yaw0)
+    c, s = np.cos(yaw0)[vi], np.sin(yaw0)[vi]                                  # per pair
 
     def to_frame(xy: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        shape = (n,) + (1,) * (rows.ndim - 1) + (2,)
-        return _rotate(xy[np.maximum(rows, 0)] - origin.reshape(shape), cos0, sin0)
+        return _rotate(xy[np.maximum(rows, 0)] - origin[vi][:, None], c, s)
 
-    hist_pos = to_frame(cols.xy, hist_rows)
-    hist_vel = _rotate(cols.vel[np.maximum(hist_rows, 0)], cos0, sin0)
-    rel_yaw = cols.yaw[np.maximum(hist_rows, 0)] - yaw0[:, None, None]
-    speed = np.hypot(hist_vel[..., 0], hist_vel[..., 1])
-    history = np.concatenate([hist_pos, np.cos(rel_yaw)[..., None], np.sin(rel_yaw)[..., None],
-                              hist_vel, speed[..., None]], -1)
-    history_mask = hist_rows >= 0
-    history[~history_mask] = 0.0
-    future_mask = fut_rows >= 0
-    future = to_frame(cols.xy, fut_rows) if future_mask.any() else np.zeros((n, a, tf, 2))
-    future[~future_mask] = 0.0
+    hist_vel = _rotate(cols.vel[np.maximum(hist_rows, 0)], c, s)
+    rel_yaw = cols.yaw[np.maximum(hist_rows, 0)] - yaw0[vi][:, None]
+    features = np.concatenate([to_frame(cols.xy, hist_rows), np.cos(rel_yaw)[..., None],
+                               np.sin(rel_yaw)[..., None], hist_vel,
+                               np.hypot(hist_vel[..., 0], hist_vel[..., 1])[..., None]], -1)
+    history = np.zeros((n, a, th, len(HISTORY_FEATURES)), np.float32)
+    history_mask = np.zeros((n, a, th), bool)
+    history_mask[vi, va] = hist_rows >= 0
+    history[vi, va] = np.where(history_mask[vi, va][..., None], features, 0.0)
+    future = np.zeros((n, a, tf, 2), np.float32)
+    future_mask = np.zeros((n, a, tf), bool)
+    future_mask[vi, va] = fut_rows >= 0
+    if future_mask.any():
+        future[vi, va] = np.where(future_mask[vi, va][..., None], to_frame(cols.xy, fut_rows), 0.0)
 
     first_row = idx.start[safe]
     types = cols.agent_type[first_row]
@@ -234,9 +235,9 @@ def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = Wind
     types = np.where(valid_agent, types, "")
     track_ids = np.where(valid_agent, cols.track_id[first_row], "")
     return InstanceSet(
-        history=history.astype(np.float32), history_mask=history_mask,
+        history=history, history_mask=history_mask,
         attributes=attributes.astype(np.float32), agent_mask=valid_agent,
-        future=future.astype(np.float32), future_mask=future_mask,
+        future=future, future_mask=future_mask,
         origin=origin.astype(np.float64), yaw=yaw0.astype(np.float64),
         scene=cols.scene[target_row].astype(object), frame=t0.astype(np.int64),
         track_ids=track_ids.astype(object), agent_types=types.astype(object),

@@ -64,8 +64,16 @@ class ConstantVelocity:
         w = torch.ones(b, a, 1)
         return GMMPrediction(means, scales, rho, w, w, w)
 
-    def state_dict(self) -> dict:
-        return {"sigma_lon": self.sigma_lon, "sigma_lat": self.sigma_lat}
+    def to_json(self) -> dict:
+        """Plain parameters: per-step standard deviations (m) along and across the heading."""
+        return {"predictor": "constant_velocity", "future_frames": self.future_frames,
+                "sigma_lon_m": [round(float(v), 6) for v in self.sigma_lon],
+                "sigma_lat_m": [round(float(v), 6) for v in self.sigma_lat]}
+
+    @staticmethod
+    def from_json(d: dict) -> "ConstantVelocity":
+        return ConstantVelocity(int(d["future_frames"]), torch.tensor(d["sigma_lon_m"], dtype=torch.float32),
+                                torch.tensor(d["sigma_lat_m"], dtype=torch.float32))
 
 
 def _rotate_to_batch(local: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:

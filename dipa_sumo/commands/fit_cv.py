@@ -1,0 +1,32 @@
+"""`dipa-sumo fit-cv`: fit the constant-velocity baseline's spread growth and save it."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from dipa.atomic_io import refuse_overwrite, write_json_atomic
+from dipa.data.batch import collate
+from dipa.data.datasets import load_instances
+from dipa.data.specs import parse_spec
+from dipa.predictors.constant_velocity import ConstantVelocity
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fit-cv", help="fit the cv baseline's covariance growth on data; save as JSON",
+                       description="Fit the per-step spreads of the constant-velocity baseline by maximum "
+                                   "likelihood; use the file as --predictor cv:FILE.")
+    p.add_argument("--data", required=True, help="data spec to fit on")
+    p.add_argument("--out", type=Path, required=True, help="JSON file to write")
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> None:
+    refuse_overwrite(args.out, args.overwrite)
+    instances = load_instances(parse_spec(args.data))
+    cv = ConstantVelocity(instances.future.shape[2]).fit(collate(instances))
+    write_json_atomic(args.out, cv.to_json())
+    last = cv.to_json()
+    print(f"fitted on {len(instances)} instances: sigma at {cv.future_frames / 10:.1f} s = "
+          f"{last['sigma_lon_m'][-1]:.2f} m along, {last['sigma_lat_m'][-1]:.2f} m across; wrote {args.out}")
