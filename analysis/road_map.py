@@ -12,6 +12,8 @@ from matplotlib.collections import LineCollection, PolyCollection
 ROAD_COLOUR = "#d9d9d9"
 JUNCTION_COLOUR = "#c8c8c8"
 MARKING_COLOUR = "#8c8c8c"
+METRES_PER_DEG_LON = 111_319.49   # equatorial
+METRES_PER_DEG_LAT = 110_574.0    # meridional, at the equator
 
 
 def draw_sumo_network(ax: Axes, net_file: Path) -> None:
@@ -48,8 +50,8 @@ def draw_lanelet2_map(ax: Axes, osm_file: Path) -> None:
         tags = {t.get("k"): t.get("v") for t in n.iter("tag")}
         if "x" in tags and "y" in tags:
             nodes[n.get("id")] = (float(tags["x"]), float(tags["y"]))
-        else:  # INTERACTION maps store a local projection: about 111 km per degree
-            nodes[n.get("id")] = (float(n.get("lon")) * 111_319.49, float(n.get("lat")) * 111_319.49)
+        else:  # INTERACTION maps use lat/lon around (0, 0): metres per degree at the equator
+            nodes[n.get("id")] = (float(n.get("lon")) * METRES_PER_DEG_LON, float(n.get("lat")) * METRES_PER_DEG_LAT)
     lines = []
     for way in root.iter("way"):
         pts = [nodes[nd.get("ref")] for nd in way.iter("nd") if nd.get("ref") in nodes]

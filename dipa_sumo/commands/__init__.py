@@ -1,5 +1,5 @@
 """One module per subcommand, each with `register(subparsers)`."""
 
-from dipa_sumo.commands import evaluate, experiment, fit_cv, generate, scenarios, simulate, train
+from dipa_sumo.commands import demo, evaluate, experiment, fit_cv, generate, report, scenarios, simulate, train
 
-ALL = [scenarios, generate, simulate, train, fit_cv, evaluate, experiment]
+ALL = [demo, scenarios, generate, simulate, train, fit_cv, evaluate, experiment, report]

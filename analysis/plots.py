@@ -1,0 +1,106 @@
+"""Figures a researcher would put in a paper: metrics against horizon, online timelines, the
+k_n trade-off and training curves. Every function writes one PNG and returns the figure
+(closed, but with its data, so tests can check what was drawn)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+
+
+def save_figure(fig: Figure, path: Path) -> Figure:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return fig
+
+
+def short_name(name: str) -> str:
+    """'dipa:/long/path/best.pt' -> 'dipa (best.pt)' for legends."""
+    scheme, _, arg = name.partition(":")
+    return f"{scheme} ({Path(arg).name})" if arg else scheme
+
+
+def plot_horizon(methods: dict[str, dict], path: Path, title: str = "") -> Figure:
+    """predRMS and NLL against horizon with methods overlaid, and minADE / minFDE / MR bars."""
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    for i, (name, m) in enumerate(methods.items()):
+        secs = [float(s) for s in m["predRMS"]]
+        c = COLOURS[i % len(COLOURS)]
+        axes[0].plot(secs, list(m["predRMS"].values()), "o-", color=c, label=short_name(name))
+        axes[1].plot(secs, list(m["NLL"].values()), "o-", color=c, label=f"{short_name(name)} (capped)")
+        axes[1].plot(secs, list(m["NLL_raw"].values()), "x:", color=c, alpha=0.6)
+    axes[0].set(xlabel="horizon (s)", ylabel="predRMS (m)", title="most probable mode, RMS error")
+    axes[1].set(xlabel="horizon (s)", ylabel="NLL (ln m$^{-2}$)", title="NLL (solid: capped at σ=0.1 m; dotted: raw)")
+    names = list(methods)
+    x = np.arange(3)
+    width = 0.8 / max(len(names), 1)
+    for i, name in enumerate(names):
+        m = methods[name]
+        vals = [m["minADE"] or 0.0, m["minFDE"] or 0.0, m["MR"] or 0.0]
+        axes[2].bar(x + i * width, vals, width, color=COLOURS[i % len(COLOURS)], label=f"{short_name(name)}, K={m['K']}")
+    axes[2].set_xticks(x + width * (len(names) - 1) / 2, ["minADE (m)", "minFDE (m)", "MR (>2 m)"])
+    axes[2].set_title("closest-mode metrics")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def plot_timeline(online: dict, path: Path) -> Figure:
+    """Rolling (60 s window) minFDE and NLL over simulated time, one line per predictor."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for i, (name, m) in enumerate(online["predictors"].items()):
+        t = [p["time_s"] for p in m["timeline"]]
+        c = COLOURS[i % len(COLOURS)]
+        axes[0].plot(t, [p["rolling_minFDE"] for p in m["timeline"]], color=c, label=short_name(name))
+        axes[1].plot(t, [p["rolling_NLL"] for p in m["timeline"]], color=c, label=short_name(name))
+    axes[0].set(xlabel="simulated time (s)", ylabel="rolling minFDE (m)", title="online minFDE, last 60 s")
+    axes[1].set(xlabel="simulated time (s)", ylabel="rolling NLL (ln m$^{-2}$)", title="online NLL (capped), last 60 s")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{online['run']['scenario']}, seed {online['run']['seed']}")
+    return save_figure(fig, path)
+
+
+def plot_kn_tradeoff(k_n: np.ndarray, pred_rms_last: np.ndarray, nll_last: np.ndarray, horizon_s: float,
+                     path: Path, name: str) -> Figure:
+    """predRMS and NLL at the last step as k_n sweeps 0...1 (paper Fig. 6)."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(k_n, pred_rms_last, "o-", color=COLOURS[0])
+    ax.set_xlabel("k_n  (0: W_s, trajectory weight; 1: W_n, spatial weight)")
+    ax.set_ylabel(f"predRMS at {horizon_s:.0f} s (m)", color=COLOURS[0])
+    twin = ax.twinx()
+    twin.plot(k_n, nll_last, "s--", color=COLOURS[1])
+    twin.set_ylabel(f"NLL at {horizon_s:.0f} s (ln m$^{{-2}}$)", color=COLOURS[1])
+    ax.set_title(f"k_n trade-off, {short_name(name)}")
+    ax.grid(alpha=0.3)
+    return save_figure(fig, path)
+
+
+def plot_training(history: list[dict], path: Path, title: str) -> Figure:
+    """Training loss and validation minADE / minFDE per epoch."""
+    epochs = [h["epoch"] for h in history]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    axes[0].plot(epochs, [h["train_loss"] for h in history], "o-")
+    axes[0].set(xlabel="epoch", ylabel="training loss", title="L_spatial + L_MSE + L_DIST")
+    axes[1].plot(epochs, [h["val"]["minADE"] for h in history], "o-", label="val minADE")
+    axes[1].plot(epochs, [h["val"]["minFDE"] for h in history], "s-", label="val minFDE")
+    axes[1].set(xlabel="epoch", ylabel="m", title="validation")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[1].legend()
+    fig.suptitle(title)
+    return save_figure(fig, path)

@@ -1,0 +1,69 @@
+"""`report`: PNGs and a report.md that embeds them, from any mix of run folders."""
+
+from __future__ import annotations
+
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from analysis import plots
+from analysis.gmm_arrays import load_predictions
+from analysis.kn_sweep import kn_sweep
+from analysis.road_map import draw_sumo_network
+from analysis.runs import RunOutputs, load_run
+from analysis.scene_plot import plot_scenes
+from analysis.tables import agent_type_table, methods_table
+from dipa.atomic_io import write_text_atomic
+
+
+def build_report(run_paths: list[Path], out: Path) -> Path:
+    """Write the figures and report.md into `out`; returns the report's path."""
+    runs = [load_run(p) for p in run_paths]
+    out.mkdir(parents=True, exist_ok=True)
+    md = ["# dipa-sumo report", "", "Runs: " + ", ".join(f"`{r.path}`" for r in runs), ""]
+    methods = {}
+    for r in runs:
+        for name, m in r.methods.items():
+            methods[name if len(runs) == 1 else f"{r.label}/{name}"] = m
+    if methods:
+        plots.plot_horizon(methods, out / "metrics_vs_horizon.png")
+        md += ["## Metrics against horizon", "", "![metrics against horizon](metrics_vs_horizon.png)", "",
+               methods_table(methods), ""]
+    for r in runs:
+        if r.online is not None:
+            md += _online_section(r, out)
+        if r.history:
+            plots.plot_training(r.history, out / f"training_{r.label}.png", f"training run {r.label}")
+            md += [f"## Training: {r.label}", "", f"![training curves](training_{r.label}.png)", ""]
+        if r.experiment and "table_md" in r.experiment:
+            md += [f"## Experiment: {r.label}", "", r.experiment["table_md"], ""]
+    report = out / "report.md"
+    write_text_atomic(report, "\n".join(md) + "\n")
+    return report
+
+
+def _online_section(r: RunOutputs, out: Path) -> list[str]:
+    run = r.online["run"]
+    md = [f"## Online co-simulation: {run['scenario']}, seed {run['seed']}", "",
+          f"{run['minutes']:.1f} simulated minutes, predictions every {run['predict_every_s']:.1f} s, "
+          f"{run['history_frames'] / 10:.1f} s observed and {run['future_frames'] / 10:.1f} s predicted. "
+          "Predictors are scored on the same instances.", ""]
+    plots.plot_timeline(r.online, out / f"timeline_{r.label}.png")
+    md += [f"![online timeline](timeline_{r.label}.png)", "", "Per target agent type:", "", agent_type_table(r.online), ""]
+    preds_file = r.path / "predictions.parquet"
+    tracks = r.tracks()
+    road = partial(draw_sumo_network, net_file=r.network) if r.network else None
+    multi = [n for n, m in r.online["predictors"].items() if m["K"] > 1] or list(r.online["predictors"])
+    for name in multi[:1]:
+        preds = load_predictions(preds_file, name)
+        plot_scenes(tracks, preds, name, out / f"scenes_{r.label}.png", run["history_frames"], road=road)
+        md += ["### Chosen moments", "", f"![scenes](scenes_{r.label}.png)", ""]
+        if not np.allclose(preds.weights_s, preds.weights_n):
+            k, rms, nll = kn_sweep(preds, tracks, run["future_frames"])
+            plots.plot_kn_tradeoff(k, rms, nll, run["future_frames"] / 10, out / f"kn_tradeoff_{r.label}.png", name)
+            md += ["### The k_n trade-off", "", f"![k_n trade-off](kn_tradeoff_{r.label}.png)", "",
+                   "| k_n | " + " | ".join(f"{v:.1f}" for v in k) + " |", "|---|" + "---|" * len(k),
+                   "| predRMS@last (m) | " + " | ".join(f"{v:.2f}" for v in rms) + " |",
+                   "| NLL@last (ln m^-2) | " + " | ".join(f"{v:.2f}" for v in nll) + " |", ""]
+    return md

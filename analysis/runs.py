@@ -1,0 +1,91 @@
+"""Reading the outputs of evaluate, simulate, train and experiment runs."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+
+from dipa.data.interaction import load_interaction
+from dipa.errors import UserInputError
+
+
+@dataclass
+class RunOutputs:
+    """What one run folder (or metrics JSON file) holds; absent parts are None."""
+
+    path: Path
+    methods: dict[str, dict] = field(default_factory=dict)   # name -> evaluate-style metrics
+    online: dict | None = None                               # online_metrics.json
+    history: list[dict] | None = None                        # train history.json epochs
+    experiment: dict | None = None                           # experiment results.json
+
+    @property
+    def label(self) -> str:
+        return self.path.stem if self.path.is_file() else self.path.name
+
+    def predictions(self) -> pd.DataFrame:
+        """predictions.parquet of a simulate run, one row per prediction (world frame)."""
+        return pq.read_table(self.path / "predictions.parquet").to_pandas()
+
+    def tracks(self) -> pd.DataFrame:
+        """The realised tracks a simulate run exported."""
+        return load_interaction(self.path / "tracks")
+
+    @property
+    def network(self) -> Path | None:
+        net = self.path / "network.net.xml"
+        return net if net.is_file() else None
+
+
+def load_run(path: Path) -> RunOutputs:
+    """Recognise a run by the files it holds; one clear error if it holds none of them."""
+    if not path.exists():
+        raise UserInputError(f"{path}: no such run folder or metrics file")
+    out = RunOutputs(path)
+    if path.is_file():
+        out.methods = _methods_of(_read_json(path), path.stem)
+        return out
+    if (path / "online_metrics.json").is_file():
+        out.online = _read_json(path / "online_metrics.json")
+        out.methods = {name: m for name, m in out.online["predictors"].items()}
+    if (path / "history.json").is_file():
+        out.history = _read_json(path / "history.json")["epochs"]
+    if (path / "results.json").is_file():
+        out.experiment = _read_json(path / "results.json")
+    for metrics_file in sorted(path.glob("*metrics.json")):
+        if metrics_file.name != "online_metrics.json":
+            out.methods.update(_methods_of(_read_json(metrics_file), metrics_file.stem))
+    if not (out.methods or out.history or out.experiment):
+        raise UserInputError(f"{path}: holds no online_metrics.json, metrics JSON, history.json or results.json; "
+                             "pass a folder written by simulate, evaluate --out, train or experiment")
+    return out
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise UserInputError(f"{path}: not valid JSON (line {exc.lineno}); was it written completely?") from None
+
+
+def _methods_of(payload: dict, default_name: str) -> dict[str, dict]:
+    """An evaluate JSON holds one method's metrics, or a map of predictor -> metrics."""
+    if "minFDE" in payload:
+        return {default_name: payload}
+    return {k: v for k, v in payload.items() if isinstance(v, dict) and "minFDE" in v}
+
+
+def realised_paths(tracks: pd.DataFrame, track_ids: np.ndarray, frames: np.ndarray,
+                   future_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """World positions [N, Tf, 2] after each (track, frame) and their mask [N, Tf]."""
+    table = tracks.set_index(["track_id", "frame"])[["x", "y"]]
+    want = pd.MultiIndex.from_arrays([np.repeat(track_ids, future_frames),
+                                      (frames[:, None] + np.arange(1, future_frames + 1)).ravel()])
+    xy = table.reindex(want).to_numpy().reshape(len(frames), future_frames, 2)
+    mask = np.isfinite(xy).all(-1)
+    return np.nan_to_num(xy), mask

@@ -1,0 +1,114 @@
+"""Scene figures in the style of the paper's Fig. 4: the road, agents as oriented boxes, the
+observed history, the realised future, and the predicted GMM as 1-sigma ellipses per mode
+and step, drawn more opaque for heavier modes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.patches import Ellipse, Polygon  # noqa: E402
+
+from analysis.gmm_arrays import PredictionArrays  # noqa: E402
+from analysis.plots import save_figure, short_name  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+HISTORY_COLOUR, FUTURE_COLOUR, GMM_COLOUR = "#e6b800", "#ff7f0e", "#1f77b4"
+TARGET_COLOUR, NEIGHBOUR_COLOUR = "#d62728", "#2ca02c"
+
+
+def box_corners(x: float, y: float, yaw: float, length: float, width: float) -> np.ndarray:
+    """[4, 2] corners of an oriented box (m) centred at (x, y)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * [length / 2, width / 2]
+    return local @ np.array([[c, s], [-s, c]]) + [x, y]
+
+
+def ellipse_of(sx: float, sy: float, rho: float, centre: np.ndarray, **style) -> Ellipse:
+    """The 1-sigma ellipse of a 2D Gaussian with standard deviations sx, sy (m) and correlation rho."""
+    cov = np.array([[sx**2, rho * sx * sy], [rho * sx * sy, sy**2]])
+    vals, vecs = np.linalg.eigh(cov)
+    angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
+    return Ellipse(centre, 2 * np.sqrt(vals[1]), 2 * np.sqrt(vals[0]), angle=angle, **style)
+
+
+def busiest_moments(preds: PredictionArrays, count: int, min_gap_frames: int = 200) -> list[int]:
+    """Prediction frames with the most predicted vehicles, at least `min_gap_frames` apart."""
+    frames, n = np.unique(preds.frame, return_counts=True)
+    chosen: list[int] = []
+    for f in frames[np.argsort(-n, kind="stable")]:
+        if all(abs(int(f) - c) >= min_gap_frames for c in chosen):
+            chosen.append(int(f))
+        if len(chosen) == count:
+            break
+    return sorted(chosen)
+
+
+def draw_moment(ax: Axes, tracks: pd.DataFrame, preds: PredictionArrays, frame: int, history_frames: int,
+                targets: int = 3, half_width_m: float = 35.0, road: Callable[[Axes], None] | None = None) -> int:
+    """Draw one moment; returns the number of targets whose GMM was drawn."""
+    at = preds.frame == frame
+    idx = np.flatnonzero(at)
+    now = tracks[tracks["frame"] == frame]
+    if len(idx) == 0 or now.empty:
+        return 0
+    centre = now[["x", "y"]].median().to_numpy()
+    pos = now.set_index("track_id")[["x", "y"]]
+    dist = np.array([np.hypot(*(pos.loc[t].to_numpy() - centre)) for t in preds.track_id[idx]])
+    chosen = idx[np.argsort(dist)[:targets]]
+    focus = np.array([pos.loc[t].to_numpy() for t in preds.track_id[chosen]]).mean(0)
+    ax.set_xlim(focus[0] - half_width_m, focus[0] + half_width_m)
+    ax.set_ylim(focus[1] - half_width_m, focus[1] + half_width_m)
+    ax.set_aspect("equal")
+    if road is not None:
+        road(ax)
+        ax.set_xlim(focus[0] - half_width_m, focus[0] + half_width_m)
+        ax.set_ylim(focus[1] - half_width_m, focus[1] + half_width_m)
+    target_ids = set(preds.track_id[chosen])
+    for _, r in now.iterrows():
+        length = r["length"] if np.isfinite(r["length"]) else 0.5
+        width = r["width"] if np.isfinite(r["width"]) else 0.5
+        colour = TARGET_COLOUR if r["track_id"] in target_ids else NEIGHBOUR_COLOUR
+        ax.add_patch(Polygon(box_corners(r["x"], r["y"], r["yaw"], length, width), closed=True,
+                             facecolor=colour, edgecolor="black", linewidth=0.5, alpha=0.85, zorder=5))
+    by_track = tracks.set_index("track_id")
+    tf = preds.means.shape[2]
+    for i in chosen:
+        tid = preds.track_id[i]
+        own = by_track.loc[[tid]]
+        hist = own[(own["frame"] > frame - history_frames) & (own["frame"] <= frame)]
+        fut = own[(own["frame"] > frame) & (own["frame"] <= frame + tf)]
+        ax.plot(hist["x"], hist["y"], color=HISTORY_COLOUR, linewidth=2.5, zorder=6)
+        ax.plot(fut["x"], fut["y"], color=FUTURE_COLOUR, linewidth=2.0, linestyle="--", zorder=6)
+        w = preds.weights[i]
+        for m in np.argsort(w):
+            alpha = 0.15 + 0.85 * w[m] / w.max()
+            ax.plot(preds.means[i, m, :, 0], preds.means[i, m, :, 1], color=GMM_COLOUR, alpha=alpha,
+                    linewidth=0.8 + 2.0 * w[m], zorder=7)
+            for t in range(4, tf, 5):
+                ax.add_patch(ellipse_of(*preds.scales[i, m, t], preds.rho[i, m, t], preds.means[i, m, t],
+                                        facecolor="none", edgecolor=GMM_COLOUR, alpha=alpha * 0.8,
+                                        linewidth=0.6, zorder=7))
+    ax.set_title(f"t = {frame / 10:.1f} s", fontsize=9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    return len(chosen)
+
+
+def plot_scenes(tracks: pd.DataFrame, preds: PredictionArrays, predictor: str, path: Path, history_frames: int,
+                moments: int = 3, road: Callable[[Axes], None] | None = None) -> Path:
+    """A row of the busiest moments of a run, each with its targets' predicted GMM."""
+    frames = busiest_moments(preds, moments)
+    fig, axes = plt.subplots(1, len(frames), figsize=(5.2 * len(frames), 5.4), squeeze=False)
+    for ax, frame in zip(axes[0], frames):
+        draw_moment(ax, tracks, preds, frame, history_frames, road=road)
+    fig.suptitle(f"{short_name(predictor)}: red targets, green neighbours; yellow history, orange realised "
+                 "future, blue modes with 1σ ellipses every 0.5 s (opacity by mode weight)", fontsize=9)
+    return save_figure(fig, path)

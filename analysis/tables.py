@@ -1,0 +1,23 @@
+"""Markdown tables in the paper's layout: method rows, metric columns, units in the header."""
+
+from __future__ import annotations
+
+from analysis.plots import short_name
+from dipa.evaluation import format_table
+
+
+def methods_table(methods: dict[str, dict]) -> str:
+    return format_table({short_name(k): v for k, v in methods.items()})
+
+
+def agent_type_table(online: dict) -> str:
+    """minADE / minFDE / MR / NLL at the last second, per predictor and target agent type."""
+    lines = ["| method | agent type | N | censored | minADE (m) | minFDE (m) | MR (>2 m) | NLL@last (ln m^-2) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, m in online["predictors"].items():
+        for agent_type, sub in m["by_agent_type"].items():
+            last = list(sub["NLL"].values())[-1] if sub["NLL"] else None
+            cells = [sub.get(k) for k in ("minADE", "minFDE", "MR")] + [last]
+            lines.append(f"| {short_name(name)} | {agent_type} | {sub['n_instances']} | {sub['n_censored']} | "
+                         + " | ".join("n/a" if v is None else f"{v:.3f}" for v in cells) + " |")
+    return "\n".join(lines)

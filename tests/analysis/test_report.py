@@ -1,0 +1,35 @@
+import json
+
+import pytest
+
+from analysis.report import build_report
+from dipa.errors import UserInputError
+from dipa_sumo.cli import main
+
+
+def test_report_writes_pngs_and_embeds_them(sim_run, tmp_path):
+    report = build_report([sim_run], tmp_path)
+    text = report.read_text()
+    for png in ("metrics_vs_horizon.png", f"timeline_{sim_run.name}.png", f"scenes_{sim_run.name}.png",
+                f"kn_tradeoff_{sim_run.name}.png"):
+        assert (tmp_path / png).stat().st_size > 10_000
+        assert f"]({png})" in text
+    assert "| cv |" in text and "| dipa (model.pt) |" in text and "minFDE (m)" in text
+
+
+def test_report_refuses_to_overwrite_and_rejects_unknown_folders(sim_run, tmp_path, capsys):
+    assert main(["report", str(sim_run), "--out", str(tmp_path)]) == 0
+    assert main(["report", str(sim_run), "--out", str(tmp_path)]) == 2
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(UserInputError, match="holds no online_metrics.json"):
+        build_report([empty], tmp_path / "r2")
+
+
+def test_report_reads_evaluate_json(tmp_path):
+    metrics = {"n_instances": 3, "K": 1, "minADE": 1.0, "minFDE": 2.0, "MR": 0.5, "brier_minFDE": 2.0,
+               "predRMS": {"1.0": 0.5, "2.0": 1.0}, "NLL": {"1.0": 1.0, "2.0": 2.0},
+               "NLL_raw": {"1.0": 1.0, "2.0": 2.0}, "units": {}}
+    (tmp_path / "cv.json").write_text(json.dumps(metrics))
+    report = build_report([tmp_path / "cv.json"], tmp_path / "out")
+    assert "| cv | 3 | 1 | 0.500 | 1.000 |" in report.read_text()
