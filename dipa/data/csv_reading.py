@@ -11,16 +11,18 @@ from dipa.errors import UserInputError
 
 
 def read_csv_checked(path: Path, required: tuple[str, ...], numeric: tuple[str, ...],
-                     **read_kwargs) -> pd.DataFrame:
+                     first_data_line: int = 2, **read_kwargs) -> pd.DataFrame:
     """Read a csv, requiring columns and finite numeric values; errors name file, line, column.
 
-    Line numbers count the header as line 1, as an editor shows them.
+    Line numbers are as an editor shows them: data starts on `first_data_line` (2 after a
+    header line, 1 without).
     """
     if not path.is_file():
         raise UserInputError(f"{path}: file not found")
     if path.stat().st_size == 0:
         raise UserInputError(f"{path}: file is empty; expected a header with {', '.join(required)}")
-    text_cols = [c for c in pd.read_csv(path, nrows=0).columns if c not in numeric]
+    names = read_kwargs.get("names") or pd.read_csv(path, nrows=0, sep=read_kwargs.get("sep", ",")).columns
+    text_cols = [c for c in names if c not in numeric]
     try:
         df = pd.read_csv(path, dtype={c: str for c in text_cols}, keep_default_na=False, na_values=[""],
                          **read_kwargs)
@@ -43,6 +45,6 @@ def read_csv_checked(path: Path, required: tuple[str, ...], numeric: tuple[str, 
             raw = df[col].iloc[i]
             what = ("is empty or NaN (truncated line?)" if pd.isna(raw) or str(raw).lower() == "nan"
                     else f"is {raw!r}, not a number")
-            raise UserInputError(f"{path}: line {i + 2}, column '{col}' {what}")
+            raise UserInputError(f"{path}: line {i + first_data_line}, column '{col}' {what}")
         df[col] = values
     return df

@@ -10,9 +10,11 @@ from dipa.errors import UserInputError
 
 
 def window_for(spec: DataSpec, base: WindowConfig | None = None) -> WindowConfig:
-    """The source's history/future lengths (INTERACTION 1 s / 3 s, NGSIM 3 s / 5 s)."""
+    """The source's history/future lengths (INTERACTION 1 s / 3 s, NGSIM 3 s / 5 s) and
+    instance stride."""
     base = base or WindowConfig()
-    return replace(base, history_frames=spec.source.history_frames, future_frames=spec.source.future_frames)
+    return replace(base, history_frames=spec.source.history_frames, future_frames=spec.source.future_frames,
+                   stride=spec.stride)
 
 
 def load_instances(spec: DataSpec, cfg: WindowConfig | None = None) -> InstanceSet:

@@ -21,6 +21,7 @@ class Scheme:
     split: Callable[[pd.DataFrame], pd.Series]
     history_frames: int
     future_frames: int
+    instances_per_s: float        # default sampling rate of instances along a track
 
 
 def _load_ngsim(path: Path) -> pd.DataFrame:
@@ -31,43 +32,55 @@ def _load_ngsim(path: Path) -> pd.DataFrame:
 
 # SUMO exports use the INTERACTION v1.1 layout, so `sumo:` reuses that loader.
 SCHEMES: dict[str, Scheme] = {
-    "interaction": Scheme(load_interaction, split_by_hash, 10, 30),
-    "sumo": Scheme(load_interaction, split_by_hash, 10, 30),
-    "ngsim": Scheme(_load_ngsim, split_by_id_order, 30, 50),
+    "interaction": Scheme(load_interaction, split_by_hash, 10, 30, 1.0),
+    "sumo": Scheme(load_interaction, split_by_hash, 10, 30, 1.0),
+    "ngsim": Scheme(_load_ngsim, split_by_id_order, 30, 50, 5.0),  # 5 Hz as in prior NGSIM work
 }
 
 
 @dataclass(frozen=True)
 class DataSpec:
-    """A parsed data spec; `split` None means every track."""
+    """A parsed data spec; `split` None means every track; `hz` overrides the scheme's
+    instance sampling rate (instances per second along a track, at most 10)."""
 
     scheme: str
     path: Path
     split: str | None = None
+    hz: float | None = None
+
+    @property
+    def stride(self) -> int:
+        """Frames between consecutive instances of one track."""
+        return max(1, round(10.0 / (self.hz or self.source.instances_per_s)))
 
     @property
     def source(self) -> Scheme:
         return SCHEMES[self.scheme]
 
     def __str__(self) -> str:
-        return f"{self.scheme}:{self.path}" + (f"?split={self.split}" if self.split else "")
+        query = ([f"split={self.split}"] if self.split else []) + ([f"hz={self.hz:g}"] if self.hz else [])
+        return f"{self.scheme}:{self.path}" + ("?" + "&".join(query) if query else "")
 
 
 def parse_spec(text: str) -> DataSpec:
-    """Parse 'interaction:../data?split=val' into a DataSpec, or raise one clear UserInputError."""
+    """Parse 'interaction:../data?split=val' (query keys: split=train|val|test, hz=N) into a
+    DataSpec, or raise one clear UserInputError."""
     scheme, sep, rest = text.partition(":")
     if not sep or not rest:
         raise UserInputError(f"data spec {text!r}: expected SCHEME:PATH, e.g. interaction:data/")
     if scheme not in SCHEMES:
         raise UserInputError(f"data spec {text!r}: unknown scheme {scheme!r}; known: {', '.join(SCHEMES)}")
     path, _, query = rest.partition("?")
-    split = None
-    if query:
-        key, _, value = query.partition("=")
-        if key != "split" or value not in SPLITS:
-            raise UserInputError(f"data spec {text!r}: query must be split=train|val|test")
-        split = value
-    return DataSpec(scheme, Path(path), split)
+    split, hz = None, None
+    for item in filter(None, query.split("&")):
+        key, _, value = item.partition("=")
+        if key == "split" and value in SPLITS:
+            split = value
+        elif key == "hz" and value.replace(".", "", 1).isdigit() and 0 < float(value) <= 10:
+            hz = float(value)
+        else:
+            raise UserInputError(f"data spec {text!r}: query keys are split=train|val|test and hz=N (0 < N <= 10)")
+    return DataSpec(scheme, Path(path), split, hz)
 
 
 def load_spec(spec: DataSpec) -> tuple[pd.DataFrame, pd.Series | None]:

@@ -35,7 +35,7 @@ def test_evaluate_refuses_to_overwrite(interaction_dir, tmp_path):
 @pytest.mark.parametrize("data, predictor, message", [
     pytest.param("nope:x", "cv", "unknown scheme 'nope'", id="unknown-scheme"),
     pytest.param("interaction:/does/not/exist", "cv", "no such file or directory", id="missing-path"),
-    pytest.param("interaction:x?split=holdout", "cv", "split=train|val|test", id="bad-split"),
+    pytest.param("interaction:x?split=holdout", "cv", "query keys are split=train|val|test", id="bad-split"),
     pytest.param("interaction:x", "lstm", "predictor 'lstm': unknown", id="unknown-predictor"),
 ])
 def test_bad_input_is_one_line_exit_2(data, predictor, message, tmp_path):
