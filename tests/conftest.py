@@ -13,6 +13,20 @@ SHARED_DATA = REPO.parent / "shared" / "data"
 INTERACTION_DIR = SHARED_DATA / "interaction"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def isolated_cache(tmp_path_factory):
+    """Network builds and instance caches go to a fresh folder, not the user's ~/.cache."""
+    import os
+
+    old = os.environ.get("DIPA_SUMO_CACHE")
+    os.environ["DIPA_SUMO_CACHE"] = str(tmp_path_factory.mktemp("cache"))
+    yield
+    if old is None:
+        os.environ.pop("DIPA_SUMO_CACHE", None)
+    else:
+        os.environ["DIPA_SUMO_CACHE"] = old
+
+
 @pytest.fixture
 def interaction_dir() -> Path:
     if not INTERACTION_DIR.is_dir():

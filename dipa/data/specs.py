@@ -8,8 +8,11 @@ from typing import Callable
 
 import pandas as pd
 
-from dipa.data.interaction import load_interaction
+from tqdm import tqdm
+
+from dipa.data.interaction import find_track_files, load_interaction_file
 from dipa.data.splits import SPLITS, split_by_hash, split_by_id_order
+from dipa.data.tracks import validate_tracks
 from dipa.errors import UserInputError
 
 
@@ -17,24 +20,31 @@ from dipa.errors import UserInputError
 class Scheme:
     """How to read one kind of source and how its tracks are assigned to splits."""
 
-    load: Callable[[Path], pd.DataFrame]
+    files: Callable[[Path], list[Path]]
+    load_file: Callable[[Path], pd.DataFrame]
     split: Callable[[pd.DataFrame], pd.Series]
     history_frames: int
     future_frames: int
     instances_per_s: float        # default sampling rate of instances along a track
 
 
-def _load_ngsim(path: Path) -> pd.DataFrame:
-    from dipa.data.ngsim import load_ngsim  # imported lazily: only NGSIM users need it
+def _ngsim_files(path: Path) -> list[Path]:
+    from dipa.data.ngsim import find_ngsim_files  # imported lazily: only NGSIM users need it
 
-    return load_ngsim(path)
+    return find_ngsim_files(path)
+
+
+def _load_ngsim_file(path: Path) -> pd.DataFrame:
+    from dipa.data.ngsim import load_ngsim_file
+
+    return load_ngsim_file(path)
 
 
 # SUMO exports use the INTERACTION v1.1 layout, so `sumo:` reuses that loader.
 SCHEMES: dict[str, Scheme] = {
-    "interaction": Scheme(load_interaction, split_by_hash, 10, 30, 1.0),
-    "sumo": Scheme(load_interaction, split_by_hash, 10, 30, 1.0),
-    "ngsim": Scheme(_load_ngsim, split_by_id_order, 30, 50, 5.0),  # 5 Hz as in prior NGSIM work
+    "interaction": Scheme(find_track_files, load_interaction_file, split_by_hash, 10, 30, 1.0),
+    "sumo": Scheme(find_track_files, load_interaction_file, split_by_hash, 10, 30, 1.0),
+    "ngsim": Scheme(_ngsim_files, _load_ngsim_file, split_by_id_order, 30, 50, 5.0),  # 5 Hz as prior work
 }
 
 
@@ -89,7 +99,10 @@ def load_spec(spec: DataSpec) -> tuple[pd.DataFrame, pd.Series | None]:
     Tracks outside the split stay as neighbours (context) but are never targets and their
     futures are never trained on or scored.
     """
-    tracks = spec.source.load(spec.path)
+    files = spec.source.files(spec.path)
+    parts = [spec.source.load_file(f) for f in tqdm(files, desc=f"reading {spec.scheme}", unit="file",
+                                                    disable=len(files) < 4, leave=False)]
+    tracks = validate_tracks(pd.concat(parts, ignore_index=True), source=str(spec.path))
     if spec.split is None:
         return tracks, None
     return tracks, spec.source.split(tracks) == spec.split

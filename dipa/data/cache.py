@@ -1,0 +1,73 @@
+"""On-disk cache of windowed instances, keyed by the source files' content and the windowing.
+
+Written atomically (temporary file, then rename); a stale entry is never found (its key
+differs) and a corrupt one is rebuilt, never trusted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import asdict, fields
+from pathlib import Path
+
+import numpy as np
+
+from dipa.data.instances import InstanceSet, WindowConfig
+
+# Bump when the featuriser's output changes, so old entries are not reused.
+FEATURISER_VERSION = 1
+_TEXT_FIELDS = ("scene", "track_ids", "agent_types")
+
+
+def cache_dir() -> Path:
+    """$DIPA_SUMO_CACHE/instances, else ~/.cache/dipa-sumo/instances."""
+    return Path(os.environ.get("DIPA_SUMO_CACHE", Path.home() / ".cache" / "dipa-sumo")) / "instances"
+
+
+def cache_key(files: list[Path], scheme: str, split: str | None, cfg: WindowConfig) -> str:
+    """sha256 over every file's bytes (not its path), the scheme, split and windowing."""
+    h = hashlib.sha256()
+    for f in sorted(files):
+        h.update(f.name.encode())
+        with open(f, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+    h.update(json.dumps({"scheme": scheme, "split": split, "window": asdict(cfg),
+                         "version": FEATURISER_VERSION}, sort_keys=True).encode())
+    return h.hexdigest()[:24]
+
+
+def load_cached(key: str) -> InstanceSet | None:
+    """The cached instances, or None when absent or unreadable (then removed)."""
+    path = cache_dir() / f"{key}.npz"
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {f.name: data[f.name] for f in fields(InstanceSet)}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError):
+        path.unlink(missing_ok=True)
+        return None
+    for name in _TEXT_FIELDS:
+        arrays[name] = arrays[name].astype(object)
+    return InstanceSet(**arrays)
+
+
+def store(key: str, instances: InstanceSet) -> None:
+    folder = cache_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    arrays = {f.name: getattr(instances, f.name) for f in fields(InstanceSet)}
+    for name in _TEXT_FIELDS:
+        arrays[name] = arrays[name].astype(str)      # fixed-width text: no pickle needed to read back
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{key}.", suffix=".npz")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, folder / f"{key}.npz")
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,54 @@
+import numpy as np
+import pytest
+
+from dipa.data import cache, datasets
+from dipa.data.specs import parse_spec
+from tests.dipa.data.ngsim_fixture import ngsim_rows, write_ngsim
+
+
+@pytest.fixture
+def spec(tmp_path, monkeypatch):
+    monkeypatch.setenv("DIPA_SUMO_CACHE", str(tmp_path / "cache"))
+    write_ngsim(tmp_path / "data" / "r.txt", ngsim_rows(1, np.arange(0, 100), 12.0, 0.0, 20.0))
+    return parse_spec(f"ngsim:{tmp_path / 'data'}")
+
+
+def count_builds(monkeypatch) -> list[int]:
+    calls = []
+    real = datasets.load_spec
+
+    def counting(spec):
+        calls.append(1)
+        return real(spec)
+
+    monkeypatch.setattr(datasets, "load_spec", counting)
+    return calls
+
+
+def test_second_load_comes_from_the_cache(spec, monkeypatch):
+    calls = count_builds(monkeypatch)
+    a = datasets.load_instances(spec)
+    b = datasets.load_instances(spec)
+    assert len(calls) == 1 and len(list(cache.cache_dir().glob("*.npz"))) == 1
+    np.testing.assert_array_equal(a.history, b.history)
+    assert list(a.track_ids[:, 0]) == list(b.track_ids[:, 0]) and b.track_ids.dtype == object
+
+
+def test_changed_content_or_windowing_rebuilds(spec, monkeypatch, tmp_path):
+    calls = count_builds(monkeypatch)
+    datasets.load_instances(spec)
+    write_ngsim(tmp_path / "data" / "r.txt", ngsim_rows(1, np.arange(0, 100), 12.0, 0.0, 21.0))
+    datasets.load_instances(spec)
+    datasets.load_instances(parse_spec(f"{spec}?hz=10"))
+    assert len(calls) == 3
+
+
+def test_corrupt_entry_is_rebuilt_not_trusted(spec, monkeypatch):
+    calls = count_builds(monkeypatch)
+    first = datasets.load_instances(spec)
+    (entry,) = cache.cache_dir().glob("*.npz")
+    entry.write_bytes(entry.read_bytes()[:200])
+    again = datasets.load_instances(spec)
+    assert len(calls) == 2
+    np.testing.assert_array_equal(first.future, again.future)
+    assert cache.load_cached(entry.stem) is not None        # the rebuilt entry is whole again
