@@ -104,3 +104,23 @@ def plot_training(history: list[dict], path: Path, title: str) -> Figure:
     axes[1].legend()
     fig.suptitle(title)
     return save_figure(fig, path)
+
+
+def plot_augmentation(rows: list[dict], path: Path) -> Figure:
+    """minFDE and NLL at the last second against the synthetic share of each batch; the cv
+    reference as a dashed line."""
+    arms = [r for r in rows if r["synthetic_share"] is not None]
+    share = [r["synthetic_share"] for r in arms]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, key, label in ((axes[0], "minFDE", "minFDE (m)"), (axes[1], "NLL", "NLL at last second (ln m$^{-2}$)")):
+        def value(m):
+            return list(m["NLL"].values())[-1] if key == "NLL" else m[key]
+        ax.plot(share, [value(r["metrics"]) for r in arms], "o-", label="DiPA")
+        for r in rows:
+            if r["synthetic_share"] is None:
+                ax.axhline(value(r["metrics"]), color="grey", linestyle="--", label=r["arm"])
+        ax.set(xlabel="synthetic share of each batch", ylabel=label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("real validation set; same budget and seed for every arm")
+    return save_figure(fig, path)

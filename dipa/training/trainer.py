@@ -29,6 +29,7 @@ class TrainConfig:
     batch_size: int = 64
     learning_rate: float = 1e-3
     seed: int = 0
+    steps_per_epoch: int | None = None   # None: one pass over the data
 
 
 def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources: list[InstanceSet],
@@ -59,7 +60,7 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
         print(f"{run_dir}: resuming after epoch {start_epoch}")
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(run_dir / "config.json", config)
-    sampler = BatchSampler(sources, train_cfg.batch_size, shares)
+    sampler = BatchSampler(sources, train_cfg.batch_size, shares, train_cfg.steps_per_epoch)
     best = min((h["val"]["minFDE"] for h in history), default=float("inf"))
     for epoch in range(start_epoch, train_cfg.epochs):
         model.train()
