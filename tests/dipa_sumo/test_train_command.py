@@ -23,3 +23,16 @@ def test_train_rejects_bad_mix(interaction_dir, tmp_path, capsys):
     code = main(["train", "--data", f"interaction:{interaction_dir}", "--val", f"interaction:{interaction_dir}",
                  "--out", str(tmp_path), "--mix", "sumo=0.5"])
     assert code == 2 and "no --data source uses scheme 'sumo'" in capsys.readouterr().err
+
+
+def test_mixed_real_and_synthetic_training_records_the_mix(interaction_dir, tmp_path):
+    from cosim.generation import ShardTask, generate_shard
+
+    generate_shard(ShardTask("roundabout_1lane", 0, 0.5, str(tmp_path / "synth"), warmup_s=30.0))
+    d = interaction_dir
+    assert main(["train", "--data", f"interaction:{d}?split=train", "--data", f"sumo:{tmp_path / 'synth'}",
+                 "--mix", "sumo=0.5", "--val", f"interaction:{d}?split=val", "--out", str(tmp_path / "run"),
+                 "--epochs", "1", "--hidden", "16"]) == 0
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["mix"] == [0.5, 0.5]
+    assert config["data"]["train"][1].startswith("sumo:")
