@@ -37,12 +37,6 @@ def find_ngsim_files(path: Path) -> list[Path]:
     return files
 
 
-def load_ngsim(path: Path | str) -> pd.DataFrame:
-    """Every NGSIM file under `path` as one validated track table (metres, centre, yaw)."""
-    frames = [load_ngsim_file(f) for f in find_ngsim_files(Path(path))]
-    return validate_tracks(pd.concat(frames, ignore_index=True), source=str(path))
-
-
 def _read(file: Path) -> pd.DataFrame:
     if not file.is_file():
         raise UserInputError(f"{file}: file not found")
@@ -64,6 +58,8 @@ def _read(file: Path) -> pd.DataFrame:
 
 
 def load_ngsim_file(file: Path) -> pd.DataFrame:
+    """One NGSIM file as a validated track table (metres, centre, yaw); read all of a
+    folder with the `ngsim:` data spec."""
     df = _read(file).drop_duplicates(["Vehicle_ID", "Frame_ID"]).sort_values(["Vehicle_ID", "Frame_ID"])
     df = df.reset_index(drop=True)
     vid = df["Vehicle_ID"].astype(np.int64)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import torch
 
+from dipa.atomic_io import publish
 from dipa.errors import UserInputError
 from dipa.model.config import DiPAConfig
 from dipa.model.network import DiPA
@@ -24,7 +25,7 @@ def save_checkpoint(path: Path, model: DiPA, **extra) -> None:
     os.close(fd)
     try:
         torch.save(payload, tmp)
-        os.replace(tmp, path)
+        publish(Path(tmp), path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

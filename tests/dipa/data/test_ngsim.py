@@ -3,8 +3,8 @@ import pytest
 
 from dipa.data.batch import collate
 from dipa.data.datasets import load_instances
-from dipa.data.ngsim import FEET_TO_M, load_ngsim
-from dipa.data.specs import parse_spec
+from dipa.data.ngsim import FEET_TO_M
+from dipa.data.specs import load_spec, parse_spec
 from dipa.errors import UserInputError
 from dipa.evaluation import predict_targets, summarise
 from dipa.predictors.constant_velocity import ConstantVelocity
@@ -18,7 +18,7 @@ FRAMES = np.arange(100, 200)
 def test_layouts_feet_to_metres_and_front_to_centre(tmp_path, sep, header):
     path = write_ngsim(tmp_path / "us101" / "trajectories-0750am.txt",
                        ngsim_rows(7, FRAMES, 12.0, 100.0, 30.0, length_ft=15.0), sep=sep, header=header)
-    t = load_ngsim(path)
+    t = load_spec(parse_spec(f"ngsim:{path}"))[0]
     assert t["scene"].iloc[0] == "us101/trajectories-0750am" and t["track_id"].iloc[0] == "7"
     np.testing.assert_allclose(t["yaw"], np.pi / 2, atol=1e-9)
     np.testing.assert_allclose(t["x"], 12.0 * FEET_TO_M)
@@ -29,7 +29,7 @@ def test_layouts_feet_to_metres_and_front_to_centre(tmp_path, sep, header):
 
 def test_v_class_maps_to_agent_types(tmp_path):
     rows = ngsim_rows(1, FRAMES, 0, 0, 20, v_class=1) + ngsim_rows(2, FRAMES, 12, 0, 20, v_class=3)
-    t = load_ngsim(write_ngsim(tmp_path / "r.txt", rows))
+    t = load_spec(parse_spec(f"ngsim:{write_ngsim(tmp_path / 'r.txt', rows)}"))[0]
     assert dict(zip(t["track_id"], t["agent_type"])) == {"1": "motorcycle", "2": "truck"}
 
 
@@ -72,4 +72,4 @@ def test_instance_rate_5_hz_by_default_10_hz_on_request(tmp_path):
 def test_bad_ngsim_files(tmp_path, mutate, message):
     path = write_ngsim(tmp_path / "r.txt", mutate(ngsim_rows(1, FRAMES, 0, 0, 20)), sep=",", header=False)
     with pytest.raises(UserInputError, match=message):
-        load_ngsim(path)
+        load_spec(parse_spec(f"ngsim:{path}"))

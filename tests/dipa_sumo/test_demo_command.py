@@ -1,0 +1,22 @@
+import torch
+
+from dipa_sumo.cli import main
+from dipa_sumo.commands.demo import ASSETS, SHIPPED_CV, SHIPPED_MODEL
+
+
+def test_shipped_assets_are_small_and_load_with_weights_only():
+    model = ASSETS / SHIPPED_MODEL
+    assert model.stat().st_size < 5_000_000
+    payload = torch.load(model, weights_only=True)
+    assert payload["format"] == "dipa-checkpoint-v1" and payload["config"]["modes"] == 6
+    assert all(spec.startswith("sumo:") for spec in payload["run_config"]["data"]["train"])   # synthetic only
+    assert (ASSETS / SHIPPED_CV).is_file()
+
+
+def test_demo_writes_the_report(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--minutes", "0.5"]) == 0
+    printed = capsys.readouterr().out
+    assert f"report: {tmp_path / 'report' / 'report.md'}" in printed
+    report = (tmp_path / "report" / "report.md").read_text()
+    assert "| dipa |" in report and "| cv |" in report
+    assert len(list((tmp_path / "report").glob("*.png"))) == 4
