@@ -20,7 +20,7 @@ from cosim.export import write_interaction_csvs
 from cosim.scoring import OnlineScorer
 from cosim.simulation import SumoSimulation
 from dipa.atomic_io import write_json_atomic
-from dipa.data.batch import collate
+from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import InstanceSet, WindowConfig
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import Predictor
@@ -72,7 +72,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
             preds = {}
             for name, predictor in predictors.items():
                 t = time.perf_counter()
-                preds[name] = _predict_or_name_the_vehicle(name, predictor, instances, sim.frame)
+                preds[name] = _predict_or_name_the_vehicle(name, predictor, instances, batch, sim.frame)
                 spent[name] += time.perf_counter() - t
             scorer.add(instances, preds)
             world_rows += _world_rows(instances, batch, preds)
@@ -110,10 +110,10 @@ def _resolve_due(sim: SumoSimulation, scorer: OnlineScorer, cfg: WindowConfig) -
         scorer.resolve(block, future, mask, sim.frame)
 
 
-def _predict_or_name_the_vehicle(name: str, predictor: Predictor, instances: InstanceSet,
+def _predict_or_name_the_vehicle(name: str, predictor: Predictor, instances: InstanceSet, batch: AgentBatch,
                                  frame: int) -> GMMPrediction:
     try:
-        return predictor.predict(collate(instances), targets_only=True)
+        return predictor.predict(batch, targets_only=True)
     except Exception as exc:
         culprit = "one of the vehicles"
         for i in range(len(instances)):  # find the first instance that fails on its own

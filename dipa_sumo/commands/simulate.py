@@ -30,13 +30,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seeds demand, SUMO, Python, numpy and torch")
     p.add_argument("--predict-every", type=float, default=1.0, help="seconds between predictions")
     p.add_argument("--fit", help="data spec the cv baseline fits its covariance growth on (default: built-in)")
-    p.add_argument("--out", type=Path, required=True, help="run directory")
+    p.add_argument("--out", type=Path, help="run directory (default: runs/SCENARIO_seedS)")
     p.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> None:
     scenario = get_scenario(args.scenario)
+    args.out = args.out or Path("runs") / f"{scenario.name}_seed{args.seed}"
     refuse_overwrite(args.out / "online_metrics.json", args.overwrite)
     if args.minutes <= 0 or args.predict_every <= 0:
         raise UserInputError("--minutes and --predict-every must be positive")
@@ -48,6 +49,9 @@ def run(args: argparse.Namespace) -> None:
         except PredictorFailed as exc:
             raise UserInputError(f"{exc}; what was scored so far is in {args.out}") from None
     print_summary(result.metrics)
+    spent = ", ".join(f"{name} {sec:.1f} s" for name, sec in result.predict_seconds.items())
+    print(f"{result.steps} steps in {result.wall_seconds:.1f} s ({result.steps / result.wall_seconds:.0f} steps/s); "
+          f"prediction took {spent}")
     print(f"wrote {args.out}/online_metrics.json, predictions.parquet and tracks/")
 
 
