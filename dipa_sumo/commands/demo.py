@@ -4,7 +4,6 @@ model and the constant-velocity baseline scored online side by side, then writes
 from __future__ import annotations
 
 import argparse
-from importlib.resources import files
 from pathlib import Path
 
 from cosim.online_run import run_online
@@ -12,11 +11,9 @@ from cosim.simulation import SumoSimulation
 from dipa.atomic_io import refuse_overwrite
 from dipa.seeding import seed_everything
 from dipa_sumo.commands.simulate import build_predictors, print_summary
+from dipa_sumo.shipped import SHIPPED_MODEL
 
 DEFAULT_SCENARIO = "roundabout_1lane"
-ASSETS = files("dipa_sumo") / "assets"
-SHIPPED_MODEL = "dipa_synthetic.pt"
-SHIPPED_CV = "cv_synthetic.json"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,7 +36,7 @@ def run(args: argparse.Namespace) -> None:
     refuse_overwrite(report_dir / "report.md", args.overwrite)
     refuse_overwrite(run_dir / "online_metrics.json", args.overwrite)
     seed_everything(args.seed)
-    specs = [f"dipa:{ASSETS / SHIPPED_MODEL}", f"cv:{ASSETS / SHIPPED_CV}"]
+    specs = [f"dipa:{SHIPPED_MODEL}", "cv"]     # plain cv: the shipped fitted parameters
     predictors, window = build_predictors(specs, None)
     predictors = {("dipa" if k.startswith("dipa") else "cv"): v for k, v in predictors.items()}
     print(f"simulating {args.scenario} for {args.minutes:g} min (seed {args.seed}) with the shipped DiPA and cv")

@@ -14,6 +14,7 @@ from dipa.data.specs import parse_spec
 from dipa.errors import UserInputError
 from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
 from dipa.seeding import seed_everything
+from dipa_sumo.shipped import SHIPPED_CV
 from sumo_scenarios.catalog import get_scenario
 
 
@@ -29,7 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--warmup", type=float, default=60.0, help="seconds simulated before recording")
     p.add_argument("--seed", type=int, default=0, help="seeds demand, SUMO, Python, numpy and torch")
     p.add_argument("--predict-every", type=float, default=1.0, help="seconds between predictions")
-    p.add_argument("--fit", help="data spec the cv baseline fits its covariance growth on (default: built-in)")
+    p.add_argument("--fit", help="data spec the cv baseline fits its covariance growth on (default: the "
+                                 "shipped fit on synthetic SUMO traffic, for a 3 s horizon)")
     p.add_argument("--out", type=Path, help="run directory (default: runs/SCENARIO_seedS)")
     p.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
     p.set_defaults(run=run)
@@ -69,7 +71,10 @@ def build_predictors(specs: list[str], fit: str | None) -> tuple[dict, WindowCon
     th, tf = windows.pop() if windows else (WindowConfig.history_frames, WindowConfig.future_frames)
     cfg = WindowConfig(history_frames=th, future_frames=tf)
     fit_on = load_instances(parse_spec(fit), cfg) if fit else None
-    return {text: load_predictor(text, th, tf, fit_on=fit_on) for text in specs}, cfg
+    def spec_for(text: str) -> str:  # plain cv with nothing to fit on: the shipped parameters
+        return f"cv:{SHIPPED_CV}" if text == "cv" and fit_on is None and tf == 30 else text
+
+    return {text: load_predictor(spec_for(text), th, tf, fit_on=fit_on) for text in specs}, cfg
 
 
 def print_summary(metrics: dict) -> None:

@@ -1,16 +1,16 @@
 import torch
 
 from dipa_sumo.cli import main
-from dipa_sumo.commands.demo import ASSETS, SHIPPED_CV, SHIPPED_MODEL
+from dipa_sumo.shipped import SHIPPED_CV, SHIPPED_MODEL
 
 
 def test_shipped_assets_are_small_and_load_with_weights_only():
-    model = ASSETS / SHIPPED_MODEL
+    model = SHIPPED_MODEL
     assert model.stat().st_size < 5_000_000
     payload = torch.load(model, weights_only=True)
     assert payload["format"] == "dipa-checkpoint-v1" and payload["config"]["modes"] == 6
     assert all(spec.startswith("sumo:") for spec in payload["run_config"]["data"]["train"])   # synthetic only
-    assert (ASSETS / SHIPPED_CV).is_file()
+    assert SHIPPED_CV.is_file()
 
 
 def test_demo_writes_the_report(tmp_path, capsys):
