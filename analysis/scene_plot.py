@@ -103,7 +103,7 @@ def draw_moment(ax: Axes, tracks: pd.DataFrame, preds: PredictionArrays, frame: 
 
 
 def plot_scenes(tracks: pd.DataFrame, preds: PredictionArrays, predictor: str, path: Path, history_frames: int,
-                moments: int = 3, road: Callable[[Axes], None] | None = None) -> Path:
+                moments: int = 3, road: Callable[[Axes], None] | None = None) -> Figure:
     """A row of the busiest moments of a run, each with its targets' predicted GMM."""
     frames = busiest_moments(preds, moments)
     fig, axes = plt.subplots(1, len(frames), figsize=(5.2 * len(frames), 5.4), squeeze=False)

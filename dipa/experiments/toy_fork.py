@@ -6,7 +6,7 @@ weight on them; a collapsed one averages the branches into the middle.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -15,8 +15,8 @@ import torch
 from dipa.data.batch import collate
 from dipa.data.instances import InstanceSet, WindowConfig, make_instances
 from dipa.data.tracks import FRAME_DT_S
+from dipa.model.checkpoint import load_model
 from dipa.model.config import DiPAConfig
-from dipa.model.network import DiPA
 from dipa.model.predictor import DiPAPredictor
 from dipa.training.trainer import TrainConfig, train
 
@@ -85,7 +85,5 @@ def run_fork(variant: str, run_dir, epochs: int = 40, seed: int = 0, n_train: in
     val = fork_instances(64, seed + 1)
     train(run_dir, cfg, TrainConfig(epochs=epochs, batch_size=64, learning_rate=learning_rate, seed=seed),
           [fork_instances(n_train, seed)], val, progress=False)
-    from dipa.model.checkpoint import load_model
-
     model = load_model(run_dir / "last.pt")
     return measure_fork(DiPAPredictor(model), fork_instances(400, seed + 2), variant)

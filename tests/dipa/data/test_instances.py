@@ -1,7 +1,6 @@
 import numpy as np
 import pandas as pd
 import pytest
-import torch
 
 from dipa.data.batch import collate, frame_to_world
 from dipa.data.instances import HISTORY_FEATURES, WindowConfig, make_instances

@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
 
-from dipa.data.batch import collate
 from dipa.data.datasets import load_instances
 from dipa.data.ngsim import FEET_TO_M
 from dipa.data.specs import load_spec, parse_spec
