@@ -44,3 +44,25 @@ def straight_track(track_id: str, x0: float, y0: float, vx: float, vy: float, fr
         "vx": vx, "vy": vy, "yaw": np.arctan2(vy, vx), "length": 4.0, "width": 2.0,
         "agent_type": agent_type,
     })
+
+
+@pytest.fixture(scope="session")
+def online_run(tmp_path_factory):
+    """One short real co-simulation run with cv and an untrained DiPA, shared by the online
+    scoring and analysis tests: (run folder, OnlineResult, predictors by name)."""
+    import torch
+
+    from cosim.online_run import run_online
+    from cosim.simulation import SumoSimulation
+    from dipa.data.instances import WindowConfig
+    from dipa.model.config import DiPAConfig
+    from dipa.model.network import DiPA
+    from dipa.model.predictor import DiPAPredictor
+    from dipa.predictors.constant_velocity import ConstantVelocity
+
+    out = tmp_path_factory.mktemp("online_run")
+    torch.manual_seed(0)
+    predictors = {"cv": ConstantVelocity(30), "dipa": DiPAPredictor(DiPA(DiPAConfig(hidden=16)))}
+    with SumoSimulation("roundabout_1lane", minutes=1.0, warmup_s=40.0) as sim:
+        result = run_online(sim, predictors, WindowConfig(), seed=2, out_dir=out, progress=False)
+    return out, result, predictors

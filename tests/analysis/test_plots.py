@@ -25,8 +25,8 @@ def test_one_sigma_ellipse(sx, sy, width, height, angle):
     assert abs(np.cos(np.radians(e.angle))) == pytest.approx(abs(np.cos(np.radians(angle))), abs=1e-9)
 
 
-def test_horizon_plot_draws_the_metrics(sim_run, tmp_path):
-    run = load_run(sim_run)
+def test_horizon_plot_draws_the_metrics(online_run, tmp_path):
+    run = load_run(online_run[0])
     fig = plots.plot_horizon(run.methods, tmp_path / "h.png")
     assert (tmp_path / "h.png").stat().st_size > 10_000
     drawn = fig.axes[0].lines[0].get_ydata()
@@ -34,15 +34,15 @@ def test_horizon_plot_draws_the_metrics(sim_run, tmp_path):
     assert len(fig.axes[2].patches) == 3 * len(run.methods)
 
 
-def test_timeline_plot_has_one_point_per_scoring_tick(sim_run, tmp_path):
-    run = load_run(sim_run)
+def test_timeline_plot_has_one_point_per_scoring_tick(online_run, tmp_path):
+    run = load_run(online_run[0])
     fig = plots.plot_timeline(run.online, tmp_path / "t.png")
     assert len(fig.axes[0].lines[0].get_xdata()) == len(run.online["predictors"]["cv"]["timeline"]) > 10
 
 
-def test_kn_sweep_end_points_are_w_s_and_w_n(sim_run):
-    run = load_run(sim_run)
-    preds = load_predictions(sim_run / "predictions.parquet", "dipa:model.pt")
+def test_kn_sweep_end_points_are_w_s_and_w_n(online_run):
+    run = load_run(online_run[0])
+    preds = load_predictions(online_run[0] / "predictions.parquet", "dipa")
     tracks = run.tracks()
     k, rms, nll = kn_sweep(preds, tracks, 30, np.array([0.0, 1.0]))
     gt, mask = realised_paths(tracks, preds.track_id, preds.frame, 30)
@@ -54,10 +54,10 @@ def test_kn_sweep_end_points_are_w_s_and_w_n(sim_run):
     assert nll[1] == pytest.approx(expected_nll)
 
 
-def test_scene_plot_draws_boxes_history_and_ellipses(sim_run, tmp_path):
-    run = load_run(sim_run)
-    preds = load_predictions(sim_run / "predictions.parquet", "dipa:model.pt")
-    fig = plot_scenes(run.tracks(), preds, "dipa:model.pt", tmp_path / "s.png", 10, moments=2)
+def test_scene_plot_draws_boxes_history_and_ellipses(online_run, tmp_path):
+    run = load_run(online_run[0])
+    preds = load_predictions(online_run[0] / "predictions.parquet", "dipa")
+    fig = plot_scenes(run.tracks(), preds, "dipa", tmp_path / "s.png", 10, moments=2)
     assert len(fig.axes) == 2
     ax = fig.axes[0]
     assert sum(isinstance(p, Ellipse) for p in ax.patches) >= 6 * 5      # K modes x 6 steps, >= 1 target

@@ -7,19 +7,19 @@ from dipa.errors import UserInputError
 from dipa_sumo.cli import main
 
 
-def test_report_writes_pngs_and_embeds_them(sim_run, tmp_path):
-    report = build_report([sim_run], tmp_path)
+def test_report_writes_pngs_and_embeds_them(online_run, tmp_path):
+    report = build_report([online_run[0]], tmp_path)
     text = report.read_text()
-    for png in ("metrics_vs_horizon.png", f"timeline_{sim_run.name}.png", f"scenes_{sim_run.name}.png",
-                f"kn_tradeoff_{sim_run.name}.png"):
+    for png in ("metrics_vs_horizon.png", f"timeline_{online_run[0].name}.png", f"scenes_{online_run[0].name}.png",
+                f"kn_tradeoff_{online_run[0].name}.png"):
         assert (tmp_path / png).stat().st_size > 10_000
         assert f"]({png})" in text
-    assert "| cv |" in text and "| dipa (model.pt) |" in text and "minFDE (m)" in text
+    assert "| cv |" in text and "| dipa |" in text and "minFDE (m)" in text
 
 
-def test_report_refuses_to_overwrite_and_rejects_unknown_folders(sim_run, tmp_path, capsys):
-    assert main(["report", str(sim_run), "--out", str(tmp_path)]) == 0
-    assert main(["report", str(sim_run), "--out", str(tmp_path)]) == 2
+def test_report_refuses_to_overwrite_and_rejects_unknown_folders(online_run, tmp_path, capsys):
+    assert main(["report", str(online_run[0]), "--out", str(tmp_path)]) == 0
+    assert main(["report", str(online_run[0]), "--out", str(tmp_path)]) == 2
     empty = tmp_path / "empty"
     empty.mkdir()
     with pytest.raises(UserInputError, match="holds no online_metrics.json"):

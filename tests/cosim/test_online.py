@@ -7,7 +7,6 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-import torch
 
 from cosim.online_run import PredictorFailed, run_online
 from cosim.simulation import SumoSimulation
@@ -15,22 +14,9 @@ from dipa.data.batch import collate
 from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.specs import load_spec, parse_spec
 from dipa.evaluation import predict_targets, summarise
-from dipa.model.config import DiPAConfig
-from dipa.model.network import DiPA
-from dipa.model.predictor import DiPAPredictor
 from dipa.predictors.constant_velocity import ConstantVelocity
 
 CFG = WindowConfig()
-
-
-@pytest.fixture(scope="module")
-def online_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("online")
-    torch.manual_seed(0)
-    predictors = {"cv": ConstantVelocity(30), "dipa": DiPAPredictor(DiPA(DiPAConfig(hidden=16)))}
-    with SumoSimulation("roundabout_1lane", minutes=1.0, warmup_s=40.0) as sim:
-        result = run_online(sim, predictors, CFG, seed=2, out_dir=out, progress=False)
-    return out, result, predictors
 
 
 def test_outputs_are_written(online_run):
