@@ -79,13 +79,14 @@ def _run_with_progress(todo: list[ShardTask], args: argparse.Namespace) -> None:
     seconds = sum(t.minutes * 60.0 for t in todo)
     sim_bar = tqdm(total=round(seconds), desc="simulated s", unit="s", position=1)
     shard_bar = tqdm(total=len(todo), desc="shards", unit="shard", position=0)
-    pump = None
+    pump, manager = None, None
     if args.backend == "ray":  # progress per shard only: Ray workers cannot reach a local queue
         fn = generate_shard
     elif args.backend == "sequential":
         fn = functools.partial(generate_shard, progress_queue=_Direct(sim_bar))
     else:
-        queue = mp.get_context("spawn").Manager().Queue()
+        manager = mp.get_context("spawn").Manager()
+        queue = manager.Queue()
         fn = functools.partial(generate_shard, progress_queue=queue)
         pump = _QueuePump(queue, sim_bar)
     try:
@@ -93,6 +94,7 @@ def _run_with_progress(todo: list[ShardTask], args: argparse.Namespace) -> None:
     finally:
         if pump:
             pump.stop()
+            manager.shutdown()
         sim_bar.close()
         shard_bar.close()
 
