@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pyarrow.parquet as pq
 
 from dipa.data.interaction import load_interaction
 from dipa.errors import UserInputError
@@ -27,10 +26,6 @@ class RunOutputs:
     @property
     def label(self) -> str:
         return self.path.stem if self.path.is_file() else self.path.name
-
-    def predictions(self) -> pd.DataFrame:
-        """predictions.parquet of a simulate run, one row per prediction (world frame)."""
-        return pq.read_table(self.path / "predictions.parquet").to_pandas()
 
     def tracks(self) -> pd.DataFrame:
         """The realised tracks a simulate run exported."""

@@ -50,10 +50,6 @@ class TrackRecorder:
             "agent_type": np.asarray(agent_type, dtype=object),
         })
 
-    @property
-    def last_frame(self) -> int | None:
-        return self._frames[-1] if self._frames else None
-
     def _since(self, since_frame: int | None) -> tuple[list[int], list[dict[str, np.ndarray]]]:
         start = 0 if since_frame is None else int(np.searchsorted(self._frames, since_frame))
         return self._frames[start:], self._blocks[start:]

@@ -30,6 +30,11 @@ def main(argv: list[str] | None = None) -> int:
     except (UserInputError, ScenarioError) as exc:
         print(f"dipa-sumo {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # an output folder that cannot be written, a disk that is full
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"dipa-sumo {args.command}: error: {exc.strerror or exc}{where}; check the path and free space",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"dipa-sumo {args.command}: interrupted; completed outputs are kept", file=sys.stderr)
         return 130

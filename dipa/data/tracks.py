@@ -66,14 +66,3 @@ def validate_tracks(tracks: pd.DataFrame, source: str = "track table") -> pd.Dat
             f"{source}: frames not sorted within scene {r.scene!r}, track {r.track_id!r} "
             f"(frame {r.frame} after a later one); sort by scene, track_id, frame")
     return out.reset_index(drop=True)
-
-
-def empty_tracks() -> pd.DataFrame:
-    """A track table with no rows and the contract's dtypes."""
-    return validate_tracks(pd.DataFrame({c: pd.Series(dtype=_dtype(c)) for c in TRACK_COLUMNS}))
-
-
-def _dtype(col: str) -> str:
-    if col in ("scene", "track_id", "agent_type"):
-        return "object"
-    return "int64" if col == "frame" else "float64"
