@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from dipa.data.instances import InstanceSet, WindowConfig
+from dipa.provenance import file_sha256
 
 # Bump when the featuriser's output changes, so old entries are not reused.
 FEATURISER_VERSION = 1
@@ -33,9 +34,7 @@ def cache_key(files: list[Path], scheme: str, split: str | None, cfg: WindowConf
     h = hashlib.sha256()
     for f in sorted(files):
         h.update(f.name.encode())
-        with open(f, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
+        h.update(file_sha256(f).encode())
     h.update(json.dumps({"scheme": scheme, "split": split, "window": asdict(cfg),
                          "version": FEATURISER_VERSION}, sort_keys=True).encode())
     return h.hexdigest()[:24]

@@ -54,12 +54,13 @@ class ForkOutcome:
     """left_ade_m / right_ade_m: mean over test agents of the least ADE (m) of any mode to
     the agent's path on the left / right branch (its own path, or its mirror image in the
     x axis); left_mass: mean W_o of the modes whose ADE to the left path is the smaller,
-    0.7 for weights that match the data."""
+    to compare with data_left_share, the share of test agents that do go left (about 0.7)."""
 
     variant: str
     left_ade_m: float
     right_ade_m: float
     left_mass: float
+    data_left_share: float
 
 
 def measure_fork(predictor: DiPAPredictor, test: InstanceSet, variant: str) -> ForkOutcome:
@@ -75,7 +76,7 @@ def measure_fork(predictor: DiPAPredictor, test: InstanceSet, variant: str) -> F
     ade_right = torch.linalg.vector_norm(mu - right_path[:, None], dim=-1).mean(-1)
     left_mass = (pred.weights[:, 0] * (ade_left < ade_right)).sum(-1).mean()
     return ForkOutcome(variant, float(ade_left.min(-1).values.mean()), float(ade_right.min(-1).values.mean()),
-                       float(left_mass))
+                       float(left_mass), float(is_left.double().mean()))
 
 
 def run_fork(variant: str, run_dir, epochs: int = 40, seed: int = 0, n_train: int = 640,

@@ -24,10 +24,16 @@ class DiPAConfig:
     k_r: float = 0.5
     k_n: float = 0.9
     sigma_min_m: float = 0.05
+    # L_MSE divided by each instance's mean over modes (see losses.py); False is the
+    # paper's raw m^2 term.
+    normalise_mse: bool = True
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise UserInputError(f"variant {self.variant!r}: expected one of {', '.join(VARIANTS)}")
+        for name in ("modes", "hidden", "history_frames", "future_frames"):
+            if getattr(self, name) < 1:
+                raise UserInputError(f"model {name} {getattr(self, name)}: must be at least 1")
 
     @property
     def training_k_r(self) -> float:

@@ -1,5 +1,6 @@
 """The paper's training regime (eqs. 1-6): training mode weights W_r = (1 - k_r) W_c + k_r W_p,
-L_spatial for mu and Sigma, L_MSE for W_s, L_DIST (+ KL(W_r || W_n)) for W_n; and the
+L_spatial for mu and Sigma, L_MSE for W_s (normalised per instance unless
+`cfg.normalise_mse` is off), L_DIST (+ KL(W_r || W_n)) for W_n; and the
 `standard-nll` ablation. Each loss sees only what it may train: the others are detached.
 
 Shapes: mu, sigma [B, A, K, T, 2], rho [B, A, K, T], weights [B, A, K], gt [B, A, T, 2],
@@ -15,6 +16,11 @@ import torch
 from dipa.metrics import component_log_density
 from dipa.model.config import DiPAConfig
 from dipa.prediction import GMMPrediction
+
+
+# Below (10 cm)^2 of mean squared error an instance is already fitted; the floor keeps
+# the normalised L_MSE from amplifying rounding noise there.
+MSE_SCALE_FLOOR_M2 = 0.01
 
 
 @dataclass
@@ -59,6 +65,12 @@ def dipa_loss(pred: GMMPrediction, gt: torch.Tensor, mask: torch.Tensor, cfg: Di
     # L_MSE: W_s learns which mode is nearest; mu is held constant.
     sq = ((mu.detach() - gt[..., None, :, :]) ** 2).sum(-1)
     mse_per_mode = (sq * m[..., None, :]).sum(-1) / m.sum(-1).clamp_min(1.0)[..., None]
+    if cfg.normalise_mse:
+        # In m^2 the term's gradient grows with the square of the error and, through the
+        # shared trunk, drowned the other losses: training then hinged on float rounding.
+        # Dividing by the instance's mean over modes keeps its minimiser (all weight on
+        # the nearest mode) and makes it scale-free.
+        mse_per_mode = mse_per_mode / mse_per_mode.mean(-1, keepdim=True).clamp_min(MSE_SCALE_FLOOR_M2)
     l_mse = (pred.weights_s * mse_per_mode).sum(-1)
 
     if cfg.variant == "standard-nll":

@@ -1,11 +1,19 @@
-"""Train DiPA into a run directory: config.json, last.pt, best.pt, history.json; resumable."""
+"""Train DiPA into a run directory: config.json, last.pt, best.pt, history.json; resumable.
+
+The recipe around the paper's losses (see README, "Training recipe"): AdamW, a linear
+warm-up then cosine decay of the learning rate, gradient-norm clipping, and an
+exponential moving average (EMA) of the weights, which is what validation scores and what
+checkpoints hold for prediction.
+"""
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -19,39 +27,75 @@ from dipa.model.config import DiPAConfig
 from dipa.model.losses import dipa_loss
 from dipa.model.network import DiPA
 from dipa.model.predictor import DiPAPredictor
+from dipa.provenance import code_commit
 from dipa.seeding import seed_everything
 from dipa.training.sampling import BatchSampler
+from dipa.training.schedule import WeightAverage, learning_rate_factor
+
+# Fewer validation instances than this rank epochs by noise more than by quality.
+SMALL_VALIDATION = 500
 
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """One training run; the defaults are the shipped recipe."""
+
     epochs: int = 10
     batch_size: int = 64
     learning_rate: float = 1e-3
     seed: int = 0
     steps_per_epoch: int | None = None   # None: one pass over the data
+    weight_decay: float = 1e-4           # AdamW, decoupled
+    warmup_fraction: float = 0.05        # of all steps, linear from 0
+    final_lr_fraction: float = 0.05      # the cosine decay ends at this share of learning_rate
+    grad_clip_norm: float = 10.0         # max global gradient norm; 0 turns clipping off
+    ema_decay: float = 0.999             # 0: no averaging, checkpoints hold the raw weights
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("--epochs", self.epochs, self.epochs >= 1, "at least 1"),
+            ("--batch-size", self.batch_size, self.batch_size >= 1, "at least 1"),
+            ("--lr", self.learning_rate, math.isfinite(self.learning_rate) and self.learning_rate > 0, "positive"),
+            ("steps per epoch", self.steps_per_epoch, self.steps_per_epoch is None or self.steps_per_epoch >= 1,
+             "at least 1"),
+            ("weight decay", self.weight_decay, math.isfinite(self.weight_decay) and self.weight_decay >= 0,
+             "0 or more"),
+            ("warm-up fraction", self.warmup_fraction, 0 <= self.warmup_fraction < 1, "in [0, 1)"),
+            ("final learning-rate fraction", self.final_lr_fraction, 0 <= self.final_lr_fraction <= 1, "in [0, 1]"),
+            ("gradient clip norm", self.grad_clip_norm, math.isfinite(self.grad_clip_norm) and self.grad_clip_norm >= 0,
+             "0 or more"),
+            ("EMA decay", self.ema_decay, 0 <= self.ema_decay < 1, "in [0, 1)"),
+        ]
+        for name, value, ok, want in checks:
+            if not ok:
+                raise UserInputError(f"training {name} {value}: must be {want}")
 
 
 def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources: list[InstanceSet],
           val: InstanceSet, shares: list[float] | None = None, data: dict | None = None,
           progress: bool = True) -> dict:
-    """Train, validating each epoch; resumes from run_dir/last.pt when its config matches.
+    """Train, validating the averaged weights each epoch; resumes from run_dir/last.pt when
+    its config matches (the learning-rate schedule spans all epochs, so a longer run is a
+    new run).
 
     The best checkpoint is the epoch with the lowest validation minFDE. Returns the last
     epoch's validation metrics.
     """
     config = {"model": model_cfg.to_dict(), "train": asdict(train_cfg), "data": data or {}, "mix": shares}
+    runtime = {"threads": torch.get_num_threads(), "torch": str(torch.__version__), "commit": code_commit()}
     seed_everything(train_cfg.seed)
     model = DiPA(model_cfg)
-    opt = torch.optim.Adam(model.parameters(), lr=train_cfg.learning_rate)
+    opt = torch.optim.AdamW(model.parameters(), lr=train_cfg.learning_rate, weight_decay=train_cfg.weight_decay)
+    average = WeightAverage(model, train_cfg.ema_decay)
     history: list[dict] = []
     start_epoch = 0
     last = run_dir / "last.pt"
     if last.exists():
         state = read_checkpoint(last)
-        _check_same_run(run_dir, state["run_config"], config)
-        model.load_state_dict(state["state_dict"])
-        opt.load_state_dict(state["optimizer"])
+        _check_same_run(run_dir, state.get("run_config", {}), config)
+        model.load_state_dict(state["train_state"]["weights"])
+        average.load_state_dict(state["train_state"]["average"])
+        opt.load_state_dict(state["train_state"]["optimizer"])
         history = json.loads(state["history"])
         start_epoch = int(state["epoch"]) + 1
         if start_epoch >= train_cfg.epochs:
@@ -59,44 +103,81 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
             return history[-1]["val"] if history else {}
         print(f"{run_dir}: resuming after epoch {start_epoch}")
     run_dir.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(run_dir / "config.json", config)
+    write_json_atomic(run_dir / "config.json", {**config, "runtime": runtime})
+    if progress and len(val) < SMALL_VALIDATION:
+        print(f"note: {len(val)} validation instances rank epochs noisily; {SMALL_VALIDATION}+ are advised "
+              "(e.g. a denser validation spec, ?hz=10)")
     sampler = BatchSampler(sources, train_cfg.batch_size, shares, train_cfg.steps_per_epoch)
+    total_steps = len(sampler) * train_cfg.epochs
     best = min((h["val"]["minFDE"] for h in history), default=float("inf"))
     for epoch in range(start_epoch, train_cfg.epochs):
         model.train()
         bar = tqdm(sampler.epoch(train_cfg.seed, epoch), total=len(sampler), disable=not progress,
                    desc=f"epoch {epoch + 1}/{train_cfg.epochs}", unit="batch", leave=False)
-        total, n = 0.0, 0
-        for part in bar:
+        log = _EpochLog()
+        for i, part in enumerate(bar):
+            factor = learning_rate_factor(epoch * len(sampler) + i, total_steps, train_cfg.warmup_fraction,
+                                          train_cfg.final_lr_fraction)
+            for group in opt.param_groups:
+                group["lr"] = train_cfg.learning_rate * factor
             batch = collate(part)
             terms = dipa_loss(model(batch), batch.future, batch.future_mask, model_cfg)
+            if not torch.isfinite(terms.total):
+                raise UserInputError(f"{run_dir}: training loss became {terms.total.item()} at epoch {epoch + 1}, "
+                                     f"batch {i + 1}; check the data for extreme values or lower --lr")
             opt.zero_grad()
             terms.total.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip_norm or math.inf)
             opt.step()
-            total, n = total + terms.total.item(), n + 1
-            bar.set_postfix(loss=f"{total / n:.3f}")
-        val_metrics = summarise(predict_targets(DiPAPredictor(model), val))
-        history.append({"epoch": epoch + 1, "train_loss": total / max(n, 1), "val": val_metrics})
+            average.update(model)
+            log.add(terms, float(grad_norm), train_cfg.grad_clip_norm)
+            bar.set_postfix(loss=f"{log.mean('total'):.3f}")
+        val_metrics = summarise(predict_targets(DiPAPredictor(average.model), val))
+        history.append({"epoch": epoch + 1, "train_loss": log.mean("total"), **log.summary(),
+                        "learning_rate": train_cfg.learning_rate * factor, "val": val_metrics})
         extra = {"run_config": config, "epoch": epoch, "history": json.dumps(history),
-                 "optimizer": opt.state_dict()}
+                 "provenance": {**runtime, "seed": train_cfg.seed, "data": data or {}},
+                 "train_state": {"weights": model.state_dict(), "average": average.state_dict(),
+                                 "optimizer": opt.state_dict()}}
         if val_metrics["minFDE"] < best:
             best = val_metrics["minFDE"]
-            save_checkpoint(run_dir / "best.pt", model, **extra)
-        save_checkpoint(last, model, **extra)
-        write_json_atomic(run_dir / "history.json", {"epochs": history})
+            save_checkpoint(run_dir / "best.pt", average.model, **extra)
+        save_checkpoint(last, average.model, **extra)
+        write_json_atomic(run_dir / "history.json", {"epochs": history, "val_instances": len(val)})
         if progress:
-            print(f"epoch {epoch + 1}/{train_cfg.epochs}: loss {total / max(n, 1):.3f}  val minADE "
+            print(f"epoch {epoch + 1}/{train_cfg.epochs}: loss {log.mean('total'):.3f}  val minADE "
                   f"{val_metrics['minADE']:.3f} m  minFDE {val_metrics['minFDE']:.3f} m  "
                   f"NLL@{list(val_metrics['NLL'])[-1]}s {list(val_metrics['NLL'].values())[-1]:.3f}")
     return history[-1]["val"]
 
 
+class _EpochLog:
+    """Per-term loss means and gradient-norm statistics of one epoch, for history.json."""
+
+    def __init__(self) -> None:
+        self.terms: dict[str, list[float]] = {"total": [], "spatial": [], "mse": [], "dist": []}
+        self.grad_norms: list[float] = []
+        self.clipped = 0
+
+    def add(self, terms, grad_norm: float, clip: float) -> None:
+        for name, values in self.terms.items():
+            values.append(float(getattr(terms, name).detach()))
+        self.grad_norms.append(grad_norm)
+        self.clipped += bool(clip) and grad_norm > clip
+
+    def mean(self, name: str) -> float:
+        return float(np.mean(self.terms[name])) if self.terms[name] else float("nan")
+
+    def summary(self) -> dict:
+        g = np.asarray(self.grad_norms)
+        return {"loss_terms": {k: self.mean(k) for k in ("spatial", "mse", "dist")},
+                "grad_norm": {"median": float(np.median(g)), "max": float(g.max())},
+                "clipped_fraction": self.clipped / max(len(g), 1)}
+
+
 def _check_same_run(run_dir: Path, stored: dict, current: dict) -> None:
     for part in ("model", "train", "data", "mix"):
         a, b = stored.get(part), current.get(part)
-        if part == "train":  # more epochs may be asked for on resume
-            a = {k: v for k, v in (a or {}).items() if k != "epochs"}
-            b = {k: v for k, v in (b or {}).items() if k != "epochs"}
         if a != b:
             raise UserInputError(f"{run_dir} holds a run with another {part} config ({a} vs {b}); "
                                  "choose a new --out to start a different run")

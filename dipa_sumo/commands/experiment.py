@@ -8,6 +8,7 @@ from pathlib import Path
 
 from dipa.atomic_io import refuse_overwrite, write_json_atomic, write_text_atomic
 from dipa.model.config import VARIANTS
+from dipa_sumo.commands.threads import add_threads_option, apply_threads
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,6 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     fork.add_argument("--epochs", type=int, default=40)
     fork.add_argument("--seed", type=int, default=0)
     fork.add_argument("--overwrite", action="store_true", help="replace an existing results.json")
+    add_threads_option(fork)
     fork.set_defaults(run=run_toy_fork)
     aug = exp.add_parser("augmentation", help="real only vs synthetic only vs mixes, evaluated on real data",
                          description="Train DiPA with one budget and seed on real data only, synthetic data "
@@ -33,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     aug.add_argument("--shares", default="0,0.25,0.5,0.75,1", help="synthetic shares to train, comma-separated")
     aug.add_argument("--seed", type=int, default=0)
     aug.add_argument("--overwrite", action="store_true", help="replace an existing results.json")
+    add_threads_option(aug)
     aug.set_defaults(run=run_augmentation_cmd)
 
 
@@ -40,13 +43,18 @@ def run_toy_fork(args: argparse.Namespace) -> None:
     from dipa.experiments.toy_fork import LEFT_SHARE, run_fork
 
     refuse_overwrite(args.out / "results.json", args.overwrite)
-    outcomes = [run_fork(v, args.out / "runs" / v, epochs=args.epochs, seed=args.seed) for v in VARIANTS]
+    threads = apply_threads(args)
+    outcomes = []
+    for i, variant in enumerate(VARIANTS):
+        print(f"[{i + 1}/{len(VARIANTS)}] training {variant} on the fork ({args.epochs} epochs)", flush=True)
+        outcomes.append(run_fork(variant, args.out / "runs" / variant, epochs=args.epochs, seed=args.seed))
     lines = ["| variant | min ADE to left branch (m) | min ADE to right branch (m) | W_o on left modes "
-             f"(data: {LEFT_SHARE}) |", "|---|---|---|---|"]
-    lines += [f"| {o.variant} | {o.left_ade_m:.2f} | {o.right_ade_m:.2f} | {o.left_mass:.2f} |" for o in outcomes]
+             f"| test agents going left (nominal {LEFT_SHARE}) |", "|---|---|---|---|---|"]
+    lines += [f"| {o.variant} | {o.left_ade_m:.2f} | {o.right_ade_m:.2f} | {o.left_mass:.2f} | "
+              f"{o.data_left_share:.2f} |" for o in outcomes]
     table = "\n".join(lines)
     write_json_atomic(args.out / "results.json", {"outcomes": [asdict(o) for o in outcomes],
-                                                  "epochs": args.epochs, "seed": args.seed})
+                                                  "epochs": args.epochs, "seed": args.seed, "threads": threads})
     write_text_atomic(args.out / "table.md", table + "\n")
     print(table)
 
@@ -62,6 +70,7 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     from dipa.model.config import DiPAConfig
 
     refuse_overwrite(args.out / "results.json", args.overwrite)
+    apply_threads(args)
     try:
         shares = tuple(float(s) for s in args.shares.split(","))
     except ValueError:

@@ -9,7 +9,9 @@ from dipa.data.datasets import load_instances
 from dipa.data.specs import parse_spec
 from dipa.errors import UserInputError
 from dipa.model.config import VARIANTS, DiPAConfig
+from dipa.provenance import file_digests
 from dipa.training.trainer import TrainConfig, train
+from dipa_sumo.commands.threads import add_threads_option, apply_threads
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,14 +26,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="share of each batch drawn from the sources of a scheme, e.g. sumo=0.5")
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
+    p.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate (warm-up, then cosine decay)")
     p.add_argument("--modes", type=int, default=6, help="K, number of mixture modes")
     p.add_argument("--hidden", type=int, default=64, help="width of the network")
     p.add_argument("--seed", type=int, default=0, help="seeds Python, numpy, torch and batch sampling")
+    add_threads_option(p)
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> None:
+    apply_threads(args)
+    train_cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
+                            seed=args.seed)
     specs = [parse_spec(t) for t in args.data]
     val_spec = parse_spec(args.val)
     sources = [load_instances(s) for s in specs]
@@ -44,11 +50,10 @@ def run(args: argparse.Namespace) -> None:
     shares = mix_shares(args.mix, specs)
     model_cfg = DiPAConfig(history_frames=th, future_frames=tf, modes=args.modes, hidden=args.hidden,
                            variant=args.variant)
-    train_cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
-                            seed=args.seed)
     print(f"training {args.variant} on {sum(map(len, sources))} instances, validating on {len(val)}")
     train(args.out, model_cfg, train_cfg, sources, val, shares=shares,
-          data={"train": [str(s) for s in specs], "val": str(val_spec)})
+          data={"train": [str(s) for s in specs], "val": str(val_spec),
+                "files": file_digests([f for s in specs + [val_spec] for f in s.source.files(s.path)])})
     print(f"checkpoints in {args.out} (best.pt, last.pt)")
 
 

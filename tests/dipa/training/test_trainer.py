@@ -25,15 +25,71 @@ def test_writes_config_checkpoints_and_history(tmp_path, data):
     assert json.loads((tmp_path / "config.json").read_text())["model"]["hidden"] == 16
 
 
-def test_resume_gives_the_same_weights_as_one_run(tmp_path, data):
+def test_an_interrupted_run_resumes_to_the_same_weights_as_one_run(tmp_path, data, monkeypatch):
     straight, resumed = tmp_path / "a", tmp_path / "b"
-    train(straight, CFG, TrainConfig(epochs=3, batch_size=32), [data[0]], data[1], progress=False)
-    train(resumed, CFG, TrainConfig(epochs=2, batch_size=32), [data[0]], data[1], progress=False)
-    train(resumed, CFG, TrainConfig(epochs=3, batch_size=32), [data[0]], data[1], progress=False)
+    cfg = TrainConfig(epochs=3, batch_size=32)
+    train(straight, CFG, cfg, [data[0]], data[1], progress=False)
+
+    from dipa.training import trainer
+    calls = {"n": 0}
+    real_collate = trainer.collate
+
+    def interrupted_collate(part):  # Ctrl-C in the middle of the third epoch (3 batches an epoch)
+        calls["n"] += 1
+        if calls["n"] == 8:
+            raise KeyboardInterrupt
+        return real_collate(part)
+
+    monkeypatch.setattr(trainer, "collate", interrupted_collate)
+    with pytest.raises(KeyboardInterrupt):
+        train(resumed, CFG, cfg, [data[0]], data[1], progress=False)
+    assert read_checkpoint(resumed / "last.pt")["epoch"] == 1
+    monkeypatch.setattr(trainer, "collate", real_collate)
+    train(resumed, CFG, cfg, [data[0]], data[1], progress=False)
     a, b = read_checkpoint(straight / "last.pt"), read_checkpoint(resumed / "last.pt")
     assert b["epoch"] == 2
     for k in a["state_dict"]:
         torch.testing.assert_close(a["state_dict"][k], b["state_dict"][k])
+
+
+def test_checkpoints_record_seed_threads_commit_and_data(tmp_path, data):
+    train(tmp_path, CFG, TrainConfig(epochs=1, batch_size=32, seed=3), [data[0]], data[1],
+          data={"train": ["x"], "files": {"x.csv": "ab12"}}, progress=False)
+    prov = read_checkpoint(tmp_path / "best.pt")["provenance"]
+    assert prov["seed"] == 3 and prov["threads"] == torch.get_num_threads()
+    assert prov["data"]["files"] == {"x.csv": "ab12"}
+    assert "commit" in prov
+    assert json.loads((tmp_path / "config.json").read_text())["runtime"]["threads"] == torch.get_num_threads()
+
+
+def test_history_records_loss_terms_gradient_norms_and_validation_size(tmp_path, data):
+    train(tmp_path, CFG, TrainConfig(epochs=1, batch_size=32), [data[0]], data[1], progress=False)
+    stored = json.loads((tmp_path / "history.json").read_text())
+    epoch = stored["epochs"][0]
+    assert stored["val_instances"] == len(data[1])
+    assert set(epoch["loss_terms"]) == {"spatial", "mse", "dist"}
+    assert epoch["grad_norm"]["max"] >= epoch["grad_norm"]["median"] > 0
+    assert 0 <= epoch["clipped_fraction"] <= 1
+
+
+@pytest.mark.parametrize("field, value", [
+    pytest.param("epochs", 0, id="no-epochs"),
+    pytest.param("batch_size", 0, id="empty-batches"),
+    pytest.param("learning_rate", float("nan"), id="nan-lr"),
+    pytest.param("learning_rate", -1e-3, id="negative-lr"),
+    pytest.param("ema_decay", 1.0, id="ema-that-never-moves"),
+])
+def test_bad_training_settings_are_refused_before_anything_is_written(tmp_path, field, value):
+    with pytest.raises(UserInputError, match="must be"):
+        TrainConfig(**{field: value})
+
+
+def test_a_loss_that_becomes_infinite_stops_training_with_a_clear_error(tmp_path, data):
+    bad = data[0].subset(slice(None))
+    bad.future = bad.future.copy()
+    bad.future[0, 0] = 1e30
+    with pytest.raises(UserInputError, match="training loss became"):
+        train(tmp_path, CFG, TrainConfig(epochs=1, batch_size=len(bad)), [bad], data[1], progress=False)
 
 
 def test_resume_with_another_config_is_refused(tmp_path, data):

@@ -1,0 +1,52 @@
+"""Training lands on the same quality whatever the seed or the number of torch threads.
+
+Float rounding differs between thread counts, and with the paper's raw m^2 L_MSE such
+differences decided the result (20-70 % apart in val minFDE). On 24 minutes of real SUMO
+traffic and 3 epochs, the shipped recipe must keep every run within 10 % of the others
+(measured here: 4 % apart), with the training loss falling.
+"""
+
+import json
+
+import pytest
+import torch
+
+from cosim.generation import ShardTask, generate_shard
+from dipa.data.datasets import load_instances
+from dipa.data.specs import parse_spec
+from dipa.model.config import DiPAConfig
+from dipa.training.trainer import TrainConfig, train
+
+RUNS = {"seed-0-1-thread": (0, 1), "seed-0-2-threads": (0, 2), "seed-1": (1, 1), "seed-2": (2, 1)}
+
+
+@pytest.fixture(scope="module")
+def histories(tmp_path_factory):
+    shards = tmp_path_factory.mktemp("shards")
+    for scenario in ("roundabout_1lane", "junction_priority", "t_junction"):
+        for seed in (0, 1):
+            generate_shard(ShardTask(scenario, seed, 4.0, str(shards), warmup_s=60.0))
+    data = load_instances(parse_spec(f"sumo:{shards}?split=train"))
+    val = load_instances(parse_spec(f"sumo:{shards}?split=val&hz=5"))
+    threads_before = torch.get_num_threads()
+    results = {}
+    try:
+        for name, (seed, threads) in RUNS.items():
+            torch.set_num_threads(threads)
+            out = tmp_path_factory.mktemp(name)
+            train(out, DiPAConfig(hidden=32), TrainConfig(epochs=3, seed=seed), [data], val, progress=False)
+            results[name] = json.loads((out / "history.json").read_text())["epochs"]
+    finally:
+        torch.set_num_threads(threads_before)
+    return results
+
+
+def test_final_validation_min_fde_agrees_within_ten_percent_across_seeds_and_threads(histories):
+    final = {name: h[-1]["val"]["minFDE"] for name, h in histories.items()}
+    assert max(final.values()) <= 1.1 * min(final.values()), final
+
+
+@pytest.mark.parametrize("name", list(RUNS))
+def test_training_loss_falls_every_epoch(histories, name):
+    losses = [e["train_loss"] for e in histories[name]]
+    assert all(b < a for a, b in zip(losses, losses[1:])), losses
