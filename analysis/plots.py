@@ -91,17 +91,31 @@ def plot_kn_tradeoff(k_n: np.ndarray, pred_rms_last: np.ndarray, nll_last: np.nd
 
 
 def plot_training(history: list[dict], path: Path, title: str) -> Figure:
-    """Training loss and validation minADE / minFDE per epoch."""
+    """Per epoch: the training loss (and its terms where recorded), validation minADE /
+    minFDE with the best epoch marked, and validation NLL at the last second."""
     epochs = [h["epoch"] for h in history]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    axes[0].plot(epochs, [h["train_loss"] for h in history], "o-")
-    axes[0].set(xlabel="epoch", ylabel="training loss", title="L_spatial + L_MSE + L_DIST")
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    axes[0].plot(epochs, [h["train_loss"] for h in history], "o-", color="black", label="total")
+    if all("loss_terms" in h for h in history):
+        for i, term in enumerate(("spatial", "mse", "dist")):
+            axes[0].plot(epochs, [h["loss_terms"][term] for h in history], ".--", color=COLOURS[i],
+                         label=f"L_{term.upper() if term == 'mse' else term}")
+    axes[0].set(xlabel="epoch", ylabel="training loss (mean over batches)", title="training loss")
+    axes[0].legend(fontsize=8)
+    fde = [h["val"]["minFDE"] for h in history]
     axes[1].plot(epochs, [h["val"]["minADE"] for h in history], "o-", label="val minADE")
-    axes[1].plot(epochs, [h["val"]["minFDE"] for h in history], "s-", label="val minFDE")
-    axes[1].set(xlabel="epoch", ylabel="m", title="validation")
+    axes[1].plot(epochs, fde, "s-", label="val minFDE")
+    best = int(np.argmin(fde))
+    axes[1].plot(epochs[best], fde[best], "*", markersize=14, color="gold", markeredgecolor="black",
+                 label=f"best epoch {epochs[best]} (best.pt)")
+    n_val = history[-1]["val"].get("n_instances")
+    axes[1].set(xlabel="epoch", ylabel="m", title=f"validation ({n_val} instances)")
+    axes[1].legend(fontsize=8)
+    last_s = list(history[-1]["val"]["NLL"])[-1]
+    axes[2].plot(epochs, [h["val"]["NLL"][last_s] for h in history], "o-", color=COLOURS[2])
+    axes[2].set(xlabel="epoch", ylabel="ln m$^{-2}$", title=f"validation NLL at {last_s} s (capped at σ = 0.1 m)")
     for ax in axes:
         ax.grid(alpha=0.3)
-    axes[1].legend()
     fig.suptitle(title)
     return save_figure(fig, path)
 

@@ -13,7 +13,7 @@ from analysis.kn_sweep import kn_sweep
 from analysis.road_map import draw_sumo_network
 from analysis.runs import RunOutputs, load_run
 from analysis.scene_plot import plot_scenes
-from analysis.tables import agent_type_table, methods_table
+from analysis.tables import agent_type_table, methods_table, training_runs_table
 from dipa.atomic_io import write_text_atomic
 
 
@@ -35,9 +35,17 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
             md += _online_section(r, out)
         if r.history:
             plots.plot_training(r.history, out / f"training_{r.label}.png", f"training run {r.label}")
-            md += [f"## Training: {r.label}", "", f"![training curves](training_{r.label}.png)", ""]
+            best = min(r.history, key=lambda h: h["val"]["minFDE"])
+            md += [f"## Training: {r.label}", "", f"![training curves](training_{r.label}.png)", "",
+                   f"Best epoch {best['epoch']} of {len(r.history)} (kept as best.pt): validation minFDE "
+                   f"{best['val']['minFDE']:.3f} m, minADE {best['val']['minADE']:.3f} m on "
+                   f"{best['val'].get('n_instances', '?')} validation instances.", ""]
         if r.experiment and "table_md" in r.experiment:
             md += [f"## Experiment: {r.label}", "", r.experiment["table_md"], ""]
+    trained = {r.label: r.history for r in runs if r.history}
+    if len(trained) > 1:
+        md += ["## Training runs compared", "", "Validation minFDE per epoch (the averaged weights that "
+               "checkpoints hold).", "", training_runs_table(trained), ""]
     report = out / "report.md"
     write_text_atomic(report, "\n".join(md) + "\n")
     return report

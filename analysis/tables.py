@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from analysis.plots import short_name
 from dipa.evaluation import format_table
 
@@ -20,4 +22,21 @@ def agent_type_table(online: dict) -> str:
             cells = [sub.get(k) for k in ("minADE", "minFDE", "MR")] + [last]
             lines.append(f"| {short_name(name)} | {agent_type} | {sub['n_instances']} | {sub['n_censored']} | "
                          + " | ".join("n/a" if v is None else f"{v:.3f}" for v in cells) + " |")
+    return "\n".join(lines)
+
+
+def training_runs_table(histories: dict[str, list[dict]]) -> str:
+    """Validation minFDE (m) per epoch, one row per training run, then the best epoch's
+    value; a last row gives mean and sample standard deviation over the runs."""
+    n_epochs = max(len(h) for h in histories.values())
+    lines = ["| run | " + " | ".join(f"epoch {e}" for e in range(1, n_epochs + 1)) + " | best (m) |",
+             "|---|" + "---|" * (n_epochs + 1)]
+    bests = []
+    for name, history in histories.items():
+        fde = [h["val"]["minFDE"] for h in history]
+        bests.append(min(fde))
+        cells = [f"{v:.3f}" for v in fde] + [""] * (n_epochs - len(fde)) + [f"{min(fde):.3f}"]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    spread = f"{np.mean(bests):.3f} ± {np.std(bests, ddof=1):.3f}" if len(bests) > 1 else f"{bests[0]:.3f}"
+    lines.append("| mean ± std | " + " | ".join([""] * n_epochs) + f" | {spread} |")
     return "\n".join(lines)

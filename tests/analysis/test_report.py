@@ -33,3 +33,21 @@ def test_report_reads_evaluate_json(tmp_path):
     (tmp_path / "cv.json").write_text(json.dumps(metrics))
     report = build_report([tmp_path / "cv.json"], tmp_path / "out")
     assert "| cv | 3 | 1 | 0.500 | 1.000 |" in report.read_text()
+
+
+def _training_run(folder, fde):
+    folder.mkdir()
+    epochs = [{"epoch": i + 1, "train_loss": 3.0 - i, "val": {"minADE": v / 2, "minFDE": v, "n_instances": 40,
+                                                              "NLL": {"3.0": 1.0}}} for i, v in enumerate(fde)]
+    (folder / "history.json").write_text(json.dumps({"epochs": epochs, "val_instances": 40}))
+    return folder
+
+
+def test_report_compares_training_runs_with_mean_and_spread_of_best_epochs(tmp_path):
+    a = _training_run(tmp_path / "seed0", [1.0, 0.8, 0.9])
+    b = _training_run(tmp_path / "seed1", [1.2, 0.6])
+    text = build_report([a, b], tmp_path / "out").read_text()
+    assert "| seed0 | 1.000 | 0.800 | 0.900 | 0.800 |" in text
+    assert "| seed1 | 1.200 | 0.600 |  | 0.600 |" in text
+    assert "| 0.700 ± 0.141 |" in text                        # mean 0.7, sample std sqrt(0.02)
+    assert "Best epoch 2 of 3 (kept as best.pt): validation minFDE 0.800 m" in text

@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from dipa_sumo.cli import main
 
 
@@ -36,3 +38,39 @@ def test_mixed_real_and_synthetic_training_records_the_mix(interaction_dir, tmp_
     config = json.loads((tmp_path / "run" / "config.json").read_text())
     assert config["mix"] == [0.5, 0.5]
     assert config["data"]["train"][1].startswith("sumo:")
+
+
+def test_threads_are_applied_and_recorded_with_data_file_hashes(interaction_dir, tmp_path):
+    import torch
+
+    from dipa.model.checkpoint import read_checkpoint
+
+    d = interaction_dir
+    before = torch.get_num_threads()
+    try:
+        assert main(["train", "--data", f"interaction:{d}/recorded_trackfiles/Roundabout_v1_0_excerpt",
+                     "--val", f"interaction:{d}?split=val", "--out", str(tmp_path / "run"), "--epochs", "1",
+                     "--hidden", "8", "--threads", "1"]) == 0
+    finally:
+        torch.set_num_threads(before)
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["runtime"]["threads"] == 1
+    files = config["data"]["files"]
+    assert any(p.endswith("vehicle_tracks_000.csv") for p in files) and all(len(h) == 64 for h in files.values())
+    assert read_checkpoint(tmp_path / "run" / "best.pt")["provenance"]["data"]["files"] == files
+
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    pytest.param("--epochs", "0", "--epochs 0: must be at least 1", id="no-epochs"),
+    pytest.param("--batch-size", "0", "--batch-size 0: must be at least 1", id="empty-batches"),
+    pytest.param("--lr", "nan", "--lr nan: must be positive", id="nan-lr"),
+    pytest.param("--modes", "0", "modes 0: must be at least 1", id="no-modes"),
+    pytest.param("--threads", "0", "expected a whole number of at least 1", id="no-threads"),
+])
+def test_bad_settings_end_in_one_line_and_write_nothing(interaction_dir, tmp_path, capsys, flag, value, message):
+    code = main(["train", "--data", f"interaction:{interaction_dir}", "--val", f"interaction:{interaction_dir}",
+                 "--out", str(tmp_path / "run"), flag, value])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()

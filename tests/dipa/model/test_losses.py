@@ -70,3 +70,35 @@ def test_masked_future_steps_do_not_count():
     a = dipa_loss(pred, batch.future, mask, model.cfg).total
     b = dipa_loss(pred, noisy, mask, model.cfg).total
     torch.testing.assert_close(a, b)
+
+
+def _one_agent_prediction(mu: torch.Tensor, w_s: torch.Tensor):
+    from dipa.prediction import GMMPrediction
+
+    sigma, rho = torch.ones_like(mu), torch.zeros(mu.shape[:-1])
+    return GMMPrediction(mu, sigma, rho, w_s, w_s, w_s)
+
+
+@pytest.mark.parametrize("normalise, expected", [
+    # modes at mean squared errors 1 and 9 m^2 (distances 1 and 3 m at both steps), W_s = (0.25, 0.75)
+    pytest.param(False, 0.25 * 1 + 0.75 * 9, id="raw-m2"),
+    pytest.param(True, (0.25 * 1 + 0.75 * 9) / 5, id="divided-by-mean-over-modes"),
+])
+def test_l_mse_by_hand(normalise, expected):
+    mu = torch.tensor([[[[[1.0, 0.0], [1.0, 0.0]], [[3.0, 0.0], [3.0, 0.0]]]]])      # [1, 1, 2, 2, 2]
+    w_s = torch.tensor([[[0.25, 0.75]]], requires_grad=True)
+    gt, mask = torch.zeros(1, 1, 2, 2), torch.ones(1, 1, 2, dtype=torch.bool)
+    terms = dipa_loss(_one_agent_prediction(mu, w_s), gt, mask, DiPAConfig(modes=2, normalise_mse=normalise))
+    assert terms.mse.item() == pytest.approx(expected)
+
+
+def test_normalised_l_mse_gradient_does_not_grow_with_the_error_scale():
+    """The same mode ranking at 10x the distances gives the same weight gradient."""
+    gt, mask = torch.zeros(1, 1, 2, 2), torch.ones(1, 1, 2, dtype=torch.bool)
+    grads = []
+    for scale in (1.0, 10.0):
+        mu = scale * torch.tensor([[[[[1.0, 0.0], [1.0, 0.0]], [[3.0, 0.0], [3.0, 0.0]]]]])
+        w_s = torch.tensor([[[0.25, 0.75]]], requires_grad=True)
+        dipa_loss(_one_agent_prediction(mu, w_s), gt, mask, DiPAConfig(modes=2)).mse.backward()
+        grads.append(w_s.grad)
+    torch.testing.assert_close(grads[0], grads[1])
