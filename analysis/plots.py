@@ -120,21 +120,22 @@ def plot_training(history: list[dict], path: Path, title: str) -> Figure:
     return save_figure(fig, path)
 
 
-def plot_augmentation(rows: list[dict], path: Path) -> Figure:
-    """minFDE and NLL at the last second against the synthetic share of each batch; the cv
-    reference as a dashed line."""
-    arms = [r for r in rows if r["synthetic_share"] is not None]
-    share = [r["synthetic_share"] for r in arms]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for ax, key, label in ((axes[0], "minFDE", "minFDE (m)"), (axes[1], "NLL", "NLL at last second (ln m$^{-2}$)")):
-        def value(m):
-            return list(m["NLL"].values())[-1] if key == "NLL" else m[key]
-        ax.plot(share, [value(r["metrics"]) for r in arms], "o-", label="DiPA")
-        for r in rows:
-            if r["synthetic_share"] is None:
-                ax.axhline(value(r["metrics"]), color="grey", linestyle="--", label=r["arm"])
-        ax.set(xlabel="synthetic share of each batch", ylabel=label)
-        ax.grid(alpha=0.3)
+def plot_augmentation(summary: list[dict], path: Path) -> Figure:
+    """minFDE and NLL at 3 s per training recipe (mean ± std over seeds as error bars);
+    the cv reference as a dashed line."""
+    arms = [s for s in summary if s["variant"] != "cv"]
+    labels = [s["arm"] if len({a["variant"] for a in arms}) == 1 else f"{s['arm']}\n{s['variant']}" for s in arms]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    for ax, key, label in ((axes[0], "minFDE", "minFDE (m)"), (axes[1], "NLL@3.0", "NLL at 3 s (ln m$^{-2}$)")):
+        ax.bar(range(len(arms)), [s["mean"][key] for s in arms], yerr=[s["std"][key] for s in arms],
+               capsize=5, color=[COLOURS[i % len(COLOURS)] for i in range(len(arms))])
+        for s in summary:
+            if s["variant"] == "cv":
+                ax.axhline(s["mean"][key], color="grey", linestyle="--", label=s["arm"])
+        ax.set_xticks(range(len(arms)), labels, rotation=15, fontsize=8)
+        ax.set(ylabel=label)
+        ax.grid(alpha=0.3, axis="y")
         ax.legend(fontsize=8)
-    fig.suptitle("real validation set; same budget and seed for every arm")
+    seeds = max(s["n_seeds"] for s in arms)
+    fig.suptitle(f"real evaluation set; same step budget per recipe; mean ± std over {seeds} seeds")
     return save_figure(fig, path)

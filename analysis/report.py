@@ -42,6 +42,9 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
                    f"{best['val'].get('n_instances', '?')} validation instances.", ""]
         if r.experiment and "table_md" in r.experiment:
             md += [f"## Experiment: {r.label}", "", r.experiment["table_md"], ""]
+            if "summary" in r.experiment:
+                plots.plot_augmentation(r.experiment["summary"], out / f"augmentation_{r.label}.png")
+                md += [f"![augmentation](augmentation_{r.label}.png)", ""]
     trained = {r.label: r.history for r in runs if r.history}
     if len(trained) > 1:
         md += ["## Training runs compared", "", "Validation minFDE per epoch (the averaged weights that "

@@ -24,7 +24,8 @@ def load_instances(spec: DataSpec, cfg: WindowConfig | None = None, use_cache: b
     Reused from the cache when the same file contents were windowed the same way before.
     """
     cfg = cfg or window_for(spec)
-    key = cache.cache_key(spec.source.files(spec.path), spec.scheme, spec.split, cfg) if use_cache else None
+    key = cache.cache_key(spec.source.files(spec.path), spec.scheme,
+                          spec.split and f"{spec.split}/{spec.split_rule}", cfg) if use_cache else None
     instances = cache.load_cached(key) if key else None
     if instances is None:
         tracks, in_split = load_spec(spec)

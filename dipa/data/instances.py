@@ -177,9 +177,10 @@ def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = Wind
     anchors: optional (scene, track_id, frame) rows naming each target and its last observed
     frame; by default every frame on the scene's stride grid where the target is observed
     for the whole history and (if `require_future`) the whole future. in_split: optional
-    bool per track-table row (TrackColumns carry their own); only in-split tracks become
-    targets, and out-of-split agents keep their history as context but get an all-False
-    future mask.
+    bool per track-table row (TrackColumns carry their own); only windows whose every row
+    is in the split become instances (a time split thus leaves a guard of one window at
+    block edges), and out-of-split rows of other agents serve as history context but are
+    masked out of the future.
     """
     if isinstance(tracks, TrackColumns):
         cols = tracks
@@ -201,7 +202,7 @@ def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = Wind
     hist_rows = idx.rows(codes[:, None], pair_t0[:, None] + np.arange(-th + 1, 1)[None])      # [M, Th]
     if len(t0) and cols.frame.max(initial=0) > t0.min():
         fut_rows = idx.rows(codes[:, None], pair_t0[:, None] + np.arange(1, tf + 1)[None])    # [M, Tf]
-        fut_rows[~cols.in_split[idx.start[codes]]] = -1
+        fut_rows[(fut_rows >= 0) & ~cols.in_split[np.maximum(fut_rows, 0)]] = -1
     else:  # online, at the newest frame: nothing of the future exists yet
         fut_rows = np.full((len(codes), tf), -1)
 
@@ -259,14 +260,14 @@ def _grid_anchors(cols: TrackColumns, idx: _TrackIndex, cfg: WindowConfig,
     # align to the scene's stride grid so instances of one scene share anchor frames
     lo = lo + (-(lo - scene_min - (th - 1))) % cfg.stride
     count = np.maximum((hi - lo) // cfg.stride + 1, 0)
-    count = np.where(cols.in_split[idx.start], count, 0)
     target = np.repeat(np.arange(len(idx.start)), count)
     within = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
     t0 = lo[target] + cfg.stride * within
-    # a track with a gap must be observed on every frame of the window
+    # a track with a gap must be observed on every frame of the window, and the whole
+    # window must lie in the split (so instances of two time-split blocks share no frame)
     span = np.arange(-th + 1, (tf if require_future else 0) + 1)
-    present = idx.rows(np.repeat(target[:, None], len(span), 1), t0[:, None] + span[None]) >= 0
-    keep = present.all(1)
+    rows = idx.rows(np.repeat(target[:, None], len(span), 1), t0[:, None] + span[None])
+    keep = ((rows >= 0) & cols.in_split[np.maximum(rows, 0)]).all(1)
     return target[keep], t0[keep]
 
 

@@ -11,7 +11,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from dipa.data.interaction import find_track_files, load_interaction_file
-from dipa.data.splits import SPLITS, split_by_hash, split_by_id_order
+from dipa.data.splits import SPLITS, split_by_hash, split_by_id_order, split_by_time
 from dipa.data.tracks import validate_tracks
 from dipa.errors import UserInputError
 
@@ -22,7 +22,7 @@ class Scheme:
 
     files: Callable[[Path], list[Path]]
     load_file: Callable[[Path], pd.DataFrame]
-    split: Callable[[pd.DataFrame], pd.Series]
+    default_split_rule: str       # a key of SPLIT_RULES
     history_frames: int
     future_frames: int
     instances_per_s: float        # default sampling rate of instances along a track
@@ -40,23 +40,32 @@ def _load_ngsim_file(path: Path) -> pd.DataFrame:
     return load_ngsim_file(path)
 
 
+SPLIT_RULES: dict[str, Callable[[pd.DataFrame], pd.Series]] = {
+    "time": split_by_time, "track": split_by_hash, "id": split_by_id_order,
+}
 # SUMO exports use the INTERACTION v1.1 layout, so `sumo:` reuses that loader.
 SCHEMES: dict[str, Scheme] = {
-    "interaction": Scheme(find_track_files, load_interaction_file, split_by_hash, 10, 30, 1.0),
-    "sumo": Scheme(find_track_files, load_interaction_file, split_by_hash, 10, 30, 1.0),
-    "ngsim": Scheme(_ngsim_files, _load_ngsim_file, split_by_id_order, 30, 50, 5.0),  # 5 Hz as prior work
+    "interaction": Scheme(find_track_files, load_interaction_file, "time", 10, 30, 1.0),
+    "sumo": Scheme(find_track_files, load_interaction_file, "time", 10, 30, 1.0),
+    "ngsim": Scheme(_ngsim_files, _load_ngsim_file, "id", 30, 50, 5.0),  # 5 Hz as prior work
 }
 
 
 @dataclass(frozen=True)
 class DataSpec:
-    """A parsed data spec; `split` None means every track; `hz` overrides the scheme's
-    instance sampling rate (instances per second along a track, at most 10)."""
+    """A parsed data spec; `split` None means every track; `by` names the split rule
+    (None: the scheme's default); `hz` overrides the scheme's instance sampling rate
+    (instances per second along a track, at most 10)."""
 
     scheme: str
     path: Path
     split: str | None = None
     hz: float | None = None
+    by: str | None = None
+
+    @property
+    def split_rule(self) -> str:
+        return self.by or self.source.default_split_rule
 
     @property
     def stride(self) -> int:
@@ -68,36 +77,40 @@ class DataSpec:
         return SCHEMES[self.scheme]
 
     def __str__(self) -> str:
-        query = ([f"split={self.split}"] if self.split else []) + ([f"hz={self.hz:g}"] if self.hz else [])
+        query = (([f"split={self.split}"] if self.split else []) + ([f"by={self.by}"] if self.by else [])
+                 + ([f"hz={self.hz:g}"] if self.hz else []))
         return f"{self.scheme}:{self.path}" + ("?" + "&".join(query) if query else "")
 
 
 def parse_spec(text: str) -> DataSpec:
-    """Parse 'interaction:../data?split=val' (query keys: split=train|val|test, hz=N) into a
-    DataSpec, or raise one clear UserInputError."""
+    """Parse 'interaction:../data?split=val' (query keys: split=train|val|test,
+    by=time|track|id, hz=N) into a DataSpec, or raise one clear UserInputError."""
     scheme, sep, rest = text.partition(":")
     if not sep or not rest:
         raise UserInputError(f"data spec {text!r}: expected SCHEME:PATH, e.g. interaction:data/")
     if scheme not in SCHEMES:
         raise UserInputError(f"data spec {text!r}: unknown scheme {scheme!r}; known: {', '.join(SCHEMES)}")
     path, _, query = rest.partition("?")
-    split, hz = None, None
+    split, hz, by = None, None, None
     for item in filter(None, query.split("&")):
         key, _, value = item.partition("=")
         if key == "split" and value in SPLITS:
             split = value
         elif key == "hz" and value.replace(".", "", 1).isdigit() and 0 < float(value) <= 10:
             hz = float(value)
+        elif key == "by" and value in SPLIT_RULES:
+            by = value
         else:
-            raise UserInputError(f"data spec {text!r}: query keys are split=train|val|test and hz=N (0 < N <= 10)")
-    return DataSpec(scheme, Path(path), split, hz)
+            raise UserInputError(f"data spec {text!r}: query keys are split=train|val|test, "
+                                 f"by={'|'.join(SPLIT_RULES)} and hz=N (0 < N <= 10)")
+    return DataSpec(scheme, Path(path), split, hz, by)
 
 
 def load_spec(spec: DataSpec) -> tuple[pd.DataFrame, pd.Series | None]:
-    """The spec's whole track table, and per row whether the track is in the spec's split.
+    """The spec's whole track table, and per row whether that row is in the spec's split.
 
-    Tracks outside the split stay as neighbours (context) but are never targets and their
-    futures are never trained on or scored.
+    Rows outside the split stay as neighbours' history (context) but are never targets'
+    windows, and their positions are never trained on or scored as futures.
     """
     files = spec.source.files(spec.path)
     parts = [spec.source.load_file(f) for f in tqdm(files, desc=f"reading {spec.scheme}", unit="file",
@@ -105,4 +118,4 @@ def load_spec(spec: DataSpec) -> tuple[pd.DataFrame, pd.Series | None]:
     tracks = validate_tracks(pd.concat(parts, ignore_index=True), source=str(spec.path))
     if spec.split is None:
         return tracks, None
-    return tracks, spec.source.split(tracks) == spec.split
+    return tracks, SPLIT_RULES[spec.split_rule](tracks) == spec.split

@@ -1,4 +1,11 @@
-"""Deterministic train/val/test assignment of tracks, so that a track never sits in two splits."""
+"""Deterministic train/val/test assignment of track-table rows.
+
+Three rules: `time` (contiguous time blocks per scene, the default for recordings: no
+second of one split is in another), `track` (a hash of the track id; a track never sits
+in two splits, but splits share the same seconds) and `id` (NGSIM's id order, Deo &
+Trivedi). The featuriser keeps only instances whose whole window (history and future)
+lies in the split, so instances of two splits never share a frame.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +16,20 @@ import pandas as pd
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 SPLIT_FRACTIONS: tuple[float, float, float] = (0.7, 0.1, 0.2)
+# The time rule cuts each scene into 10 equal blocks, in this order (7 train, 1 val, 2 test
+# spread over the recording, so that no split holds only its start or its end).
+TIME_BLOCKS: tuple[str, ...] = ("train", "train", "test", "train", "train", "val", "train", "train", "test", "train")
+
+
+def split_by_time(tracks: pd.DataFrame) -> pd.Series:
+    """Split per row from the row's frame: each scene's frame range is cut into
+    len(TIME_BLOCKS) contiguous blocks of equal duration, assigned as TIME_BLOCKS."""
+    frame = tracks["frame"].to_numpy(np.int64)
+    by_scene = tracks.groupby("scene")["frame"]
+    first = by_scene.transform("min").to_numpy(np.int64)
+    span = by_scene.transform("max").to_numpy(np.int64) - first + 1
+    block = np.minimum((frame - first) * len(TIME_BLOCKS) // span, len(TIME_BLOCKS) - 1)
+    return pd.Series(np.asarray(TIME_BLOCKS, dtype=object)[block], index=tracks.index)
 
 
 def split_by_hash(tracks: pd.DataFrame) -> pd.Series:

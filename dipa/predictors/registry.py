@@ -1,4 +1,5 @@
-"""Predictor specs on the command line: `cv` or `dipa:CHECKPOINT`."""
+"""Predictor specs on the command line: `cv`, `cv:PARAMS.json` or `dipa:CHECKPOINT` (the
+command line also takes a bare `dipa` for the shipped model)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from dipa.errors import UserInputError
 from dipa.evaluation import Predictor
 from dipa.predictors.constant_velocity import ConstantVelocity
 
-PREDICTOR_SCHEMES = ("cv", "cv:PARAMS.json", "dipa:CHECKPOINT")
+PREDICTOR_SCHEMES = ("cv", "cv:PARAMS.json", "dipa (the shipped model)", "dipa:CHECKPOINT")
 
 
 def load_predictor(text: str, history_frames: int, future_frames: int,

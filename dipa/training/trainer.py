@@ -27,7 +27,7 @@ from dipa.model.config import DiPAConfig
 from dipa.model.losses import dipa_loss
 from dipa.model.network import DiPA
 from dipa.model.predictor import DiPAPredictor
-from dipa.provenance import code_commit
+from dipa.provenance import code_commit, file_sha256
 from dipa.seeding import seed_everything
 from dipa.training.sampling import BatchSampler
 from dipa.training.schedule import WeightAverage, learning_rate_factor
@@ -73,18 +73,22 @@ class TrainConfig:
 
 def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources: list[InstanceSet],
           val: InstanceSet, shares: list[float] | None = None, data: dict | None = None,
-          progress: bool = True) -> dict:
+          progress: bool = True, init: Path | None = None) -> dict:
     """Train, validating the averaged weights each epoch; resumes from run_dir/last.pt when
     its config matches (the learning-rate schedule spans all epochs, so a longer run is a
-    new run).
+    new run). `init`: a checkpoint whose weights the run starts from (pre-training, then
+    fine-tuning); its network sizes must match `model_cfg`.
 
     The best checkpoint is the epoch with the lowest validation minFDE. Returns the last
     epoch's validation metrics.
     """
-    config = {"model": model_cfg.to_dict(), "train": asdict(train_cfg), "data": data or {}, "mix": shares}
+    config = {"model": model_cfg.to_dict(), "train": asdict(train_cfg), "data": data or {}, "mix": shares,
+              "init": None if init is None else {"path": str(init), "sha256": file_sha256(init)}}
     runtime = {"threads": torch.get_num_threads(), "torch": str(torch.__version__), "commit": code_commit()}
     seed_everything(train_cfg.seed)
     model = DiPA(model_cfg)
+    if init is not None:
+        _load_initial_weights(model, init)
     opt = torch.optim.AdamW(model.parameters(), lr=train_cfg.learning_rate, weight_decay=train_cfg.weight_decay)
     average = WeightAverage(model, train_cfg.ema_decay)
     history: list[dict] = []
@@ -175,8 +179,19 @@ class _EpochLog:
                 "clipped_fraction": self.clipped / max(len(g), 1)}
 
 
+def _load_initial_weights(model: DiPA, path: Path) -> None:
+    state = read_checkpoint(path)
+    sizes = ("history_frames", "future_frames", "history_features", "attribute_features", "modes", "hidden")
+    theirs, ours = state["config"], model.cfg.to_dict()
+    differ = [f"{k} {theirs.get(k)} vs {ours[k]}" for k in sizes if theirs.get(k) != ours[k]]
+    if differ:
+        raise UserInputError(f"--init {path}: its network differs from this run's ({', '.join(differ)}); "
+                             "fine-tune with the same --modes, --hidden and windowing")
+    model.load_state_dict(state["state_dict"])
+
+
 def _check_same_run(run_dir: Path, stored: dict, current: dict) -> None:
-    for part in ("model", "train", "data", "mix"):
+    for part in ("model", "train", "data", "mix", "init"):
         a, b = stored.get(part), current.get(part)
         if a != b:
             raise UserInputError(f"{run_dir} holds a run with another {part} config ({a} vs {b}); "

@@ -11,7 +11,6 @@ from cosim.simulation import SumoSimulation
 from dipa.atomic_io import refuse_overwrite
 from dipa.seeding import seed_everything
 from dipa_sumo.commands.simulate import build_predictors, print_summary
-from dipa_sumo.shipped import SHIPPED_MODEL
 
 DEFAULT_SCENARIO = "roundabout_1lane"
 
@@ -36,9 +35,8 @@ def run(args: argparse.Namespace) -> None:
     refuse_overwrite(report_dir / "report.md", args.overwrite)
     refuse_overwrite(run_dir / "online_metrics.json", args.overwrite)
     seed_everything(args.seed)
-    specs = [f"dipa:{SHIPPED_MODEL}", "cv"]     # plain cv: the shipped fitted parameters
-    predictors, window = build_predictors(specs, None)
-    predictors = {("dipa" if k.startswith("dipa") else "cv"): v for k, v in predictors.items()}
+    # bare names: the shipped DiPA checkpoint and the shipped fitted cv parameters
+    predictors, window = build_predictors(["dipa", "cv"], None)
     print(f"simulating {args.scenario} for {args.minutes:g} min (seed {args.seed}) with the shipped DiPA and cv")
     with SumoSimulation(args.scenario, args.minutes) as sim:
         result = run_online(sim, predictors, window, args.seed, run_dir)

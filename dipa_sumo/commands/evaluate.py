@@ -8,9 +8,11 @@ from pathlib import Path
 from dipa.atomic_io import refuse_overwrite, write_json_atomic
 from dipa.data.datasets import load_instances
 from dipa.data.specs import parse_spec
+from dipa.errors import UserInputError
 from dipa.evaluation import format_table, predict_targets, summarise
 from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
 from dipa.seeding import seed_everything
+from dipa_sumo.shipped import with_shipped_model
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> None:
     seed_everything(args.seed)
+    if args.k_n is not None and not 0.0 <= args.k_n <= 1.0:
+        raise UserInputError(f"--k-n {args.k_n}: must be in [0, 1] (W_o = (1 - k_n) W_s + k_n W_n)")
     if args.out:
         refuse_overwrite(args.out, args.overwrite)
     spec = parse_spec(args.data)
@@ -37,7 +41,8 @@ def run(args: argparse.Namespace) -> None:
     fit_on = load_instances(parse_spec(args.fit)) if args.fit else instances
     results = {}
     for text in args.predictor:
-        predictor = load_predictor(text, instances.history.shape[2], instances.future.shape[2], fit_on=fit_on)
+        th, tf = instances.history.shape[2], instances.future.shape[2]
+        predictor = load_predictor(with_shipped_model(text), th, tf, fit_on=fit_on)
         if args.k_n is not None and hasattr(predictor, "k_n"):
             predictor.k_n = args.k_n
         results[text] = summarise(predict_targets(predictor, instances, progress=True))

@@ -7,6 +7,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from dipa.atomic_io import refuse_overwrite, write_json_atomic, write_text_atomic
+from dipa.errors import UserInputError
 from dipa.model.config import VARIANTS
 from dipa_sumo.commands.threads import add_threads_option, apply_threads
 
@@ -23,17 +24,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     fork.add_argument("--overwrite", action="store_true", help="replace an existing results.json")
     add_threads_option(fork)
     fork.set_defaults(run=run_toy_fork)
-    aug = exp.add_parser("augmentation", help="real only vs synthetic only vs mixes, evaluated on real data",
-                         description="Train DiPA with one budget and seed on real data only, synthetic data "
-                                     "only, and real + synthetic at several shares of each batch; evaluate each "
-                                     "on the real validation set; write results.json, table.md and a plot.")
+    aug = exp.add_parser("augmentation", help="real only vs mix vs pre-train + fine-tune vs synthetic only",
+                         description="Train DiPA with the same step budget on real data only, a real + "
+                                     "synthetic mix, synthetic pre-training then real fine-tuning, and "
+                                     "synthetic only, over several seeds; select epochs on the real validation "
+                                     "set and report mean ± std on the real evaluation set (--test, else --val). "
+                                     "Writes results.json, table.md and augmentation.png; resumable.")
     aug.add_argument("--real", action="append", required=True, help="real training data spec, repeatable")
-    aug.add_argument("--val", required=True, help="real validation data spec")
+    aug.add_argument("--val", required=True, help="real validation data spec (epoch selection)")
+    aug.add_argument("--test", default=None, help="real evaluation data spec (default: --val)")
     aug.add_argument("--synthetic", action="append", required=True, help="synthetic data spec, repeatable")
     aug.add_argument("--out", type=Path, required=True)
-    aug.add_argument("--budget", type=int, default=2000, help="training steps per arm (batches of 64)")
-    aug.add_argument("--shares", default="0,0.25,0.5,0.75,1", help="synthetic shares to train, comma-separated")
-    aug.add_argument("--seed", type=int, default=0)
+    aug.add_argument("--budget", type=int, default=2000, help="optimiser steps per arm and seed")
+    aug.add_argument("--epochs", type=int, default=5, help="epochs the budget is split into (validation points)")
+    aug.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds")
+    aug.add_argument("--mix-share", type=float, default=0.5, help="synthetic share of each batch in the mix arm")
+    aug.add_argument("--variants", default="dipa",
+                     help=f"comma-separated training variants to run every arm with ({', '.join(VARIANTS)})")
     aug.add_argument("--overwrite", action="store_true", help="replace an existing results.json")
     add_threads_option(aug)
     aug.set_defaults(run=run_augmentation_cmd)
@@ -64,34 +71,50 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     from dipa.data.datasets import load_instances
     from dipa.data.instances import InstanceSet
     from dipa.data.specs import parse_spec
-    from dipa.errors import UserInputError
-    from dipa.evaluation import format_table
-    from dipa.experiments.augmentation import run_augmentation
+    from dipa.experiments.augmentation import AugmentationPlan, run_augmentation, summarise_arms, summary_table
     from dipa.model.config import DiPAConfig
 
     refuse_overwrite(args.out / "results.json", args.overwrite)
-    apply_threads(args)
-    try:
-        shares = tuple(float(s) for s in args.shares.split(","))
-    except ValueError:
-        shares = ()
-    if not shares or not all(0.0 <= s <= 1.0 for s in shares):
-        raise UserInputError(f"--shares {args.shares!r}: expected comma-separated shares in [0, 1]")
+    threads = apply_threads(args)
+    seeds = _int_list(args.seeds, "--seeds")
+    variants = tuple(v for v in args.variants.split(",") if v)
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown or not variants:
+        raise UserInputError(f"--variants {args.variants!r}: expected comma-separated names from {', '.join(VARIANTS)}")
+    if not 0.0 < args.mix_share < 1.0:
+        raise UserInputError(f"--mix-share {args.mix_share}: must be strictly between 0 and 1")
+    if args.budget < args.epochs or args.epochs < 1:
+        raise UserInputError(f"--budget {args.budget} / --epochs {args.epochs}: need at least one step per epoch")
+    plan = AugmentationPlan(budget_steps=args.budget, seeds=seeds, mix_share=args.mix_share, epochs=args.epochs,
+                            variants=variants)
     real = [load_instances(parse_spec(t)) for t in args.real]
     synthetic = InstanceSet.concat([load_instances(parse_spec(t)) for t in args.synthetic])
     val = load_instances(parse_spec(args.val))
-    windows = {(i.history.shape[2], i.future.shape[2]) for i in real + [synthetic, val]}
+    evaluation = load_instances(parse_spec(args.test)) if args.test else val
+    windows = {(i.history.shape[2], i.future.shape[2]) for i in real + [synthetic, val, evaluation]}
     if len(windows) > 1:
         raise UserInputError(f"real, synthetic and validation data window differently {sorted(windows)}")
     (th, tf), = windows
-    print(f"real {sum(map(len, real))} instances, synthetic {len(synthetic)}, validation {len(val)}")
-    rows = run_augmentation(real, synthetic, val, args.out, args.budget, args.seed,
-                            DiPAConfig(history_frames=th, future_frames=tf), shares=shares)
-    table = format_table({r["arm"]: r["metrics"] for r in rows})
-    write_json_atomic(args.out / "results.json", {"rows": rows, "budget_steps": args.budget, "seed": args.seed,
-                                                  "real": args.real, "synthetic": args.synthetic, "val": args.val,
-                                                  "table_md": table})
+    print(f"real {sum(map(len, real))} instances, synthetic {len(synthetic)}, validation {len(val)}, "
+          f"evaluation {len(evaluation)} ({args.test or args.val})")
+    rows = run_augmentation(real, synthetic, val, evaluation, args.out, plan, DiPAConfig(history_frames=th,
+                                                                                         future_frames=tf))
+    summary = summarise_arms(rows)
+    table = summary_table(summary, len(evaluation))
+    write_json_atomic(args.out / "results.json", {
+        "rows": rows, "summary": summary, "plan": asdict(plan), "real": args.real, "synthetic": args.synthetic,
+        "val": args.val, "test": args.test or args.val, "threads": threads, "table_md": table})
     write_text_atomic(args.out / "table.md", table + "\n")
-    plot_augmentation(rows, args.out / "augmentation.png")
+    plot_augmentation(summary, args.out / "augmentation.png")
     print(table)
     print(f"wrote {args.out}/results.json, table.md and augmentation.png")
+
+
+def _int_list(text: str, flag: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if not values or any(v < 0 for v in values):
+        raise UserInputError(f"{flag} {text!r}: expected comma-separated whole numbers, e.g. 0,1,2")
+    return values

@@ -14,7 +14,7 @@ from dipa.data.specs import parse_spec
 from dipa.errors import UserInputError
 from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
 from dipa.seeding import seed_everything
-from dipa_sumo.shipped import SHIPPED_CV
+from dipa_sumo.shipped import SHIPPED_CV, with_shipped_model
 from sumo_scenarios.catalog import get_scenario
 
 
@@ -61,6 +61,7 @@ def build_predictors(specs: list[str], fit: str | None) -> tuple[dict, WindowCon
     """Load the predictors; DiPA checkpoints fix the window lengths, which must agree."""
     from dipa.model.checkpoint import read_checkpoint
 
+    specs = [with_shipped_model(t) for t in specs]
     windows = set()
     for text in specs:
         if text.startswith("dipa:"):
@@ -74,7 +75,12 @@ def build_predictors(specs: list[str], fit: str | None) -> tuple[dict, WindowCon
     def spec_for(text: str) -> str:  # plain cv with nothing to fit on: the shipped parameters
         return f"cv:{SHIPPED_CV}" if text == "cv" and fit_on is None and tf == 30 else text
 
-    return {text: load_predictor(spec_for(text), th, tf, fit_on=fit_on) for text in specs}, cfg
+    return {_label(text): load_predictor(spec_for(text), th, tf, fit_on=fit_on) for text in specs}, cfg
+
+
+def _label(spec: str) -> str:
+    """The name a predictor goes by in outputs: `dipa` for the shipped model, else the spec."""
+    return "dipa" if spec == with_shipped_model("dipa") else spec
 
 
 def print_summary(metrics: dict) -> None:

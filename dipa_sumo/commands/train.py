@@ -8,6 +8,7 @@ from pathlib import Path
 from dipa.data.datasets import load_instances
 from dipa.data.specs import parse_spec
 from dipa.errors import UserInputError
+from dipa.model.checkpoint import read_checkpoint
 from dipa.model.config import VARIANTS, DiPAConfig
 from dipa.provenance import file_digests
 from dipa.training.trainer import TrainConfig, train
@@ -27,8 +28,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate (warm-up, then cosine decay)")
-    p.add_argument("--modes", type=int, default=6, help="K, number of mixture modes")
-    p.add_argument("--hidden", type=int, default=64, help="width of the network")
+    p.add_argument("--modes", type=int, default=None, help="K, number of mixture modes (default 6, or --init's)")
+    p.add_argument("--hidden", type=int, default=None, help="width of the network (default 64, or --init's)")
+    p.add_argument("--init", type=Path, default=None, metavar="CKPT",
+                   help="start from this checkpoint's weights (e.g. pre-trained on synthetic data) and fine-tune")
     p.add_argument("--seed", type=int, default=0, help="seeds Python, numpy, torch and batch sampling")
     add_threads_option(p)
     p.set_defaults(run=run)
@@ -48,13 +51,18 @@ def run(args: argparse.Namespace) -> None:
                              "train on sources of one kind (INTERACTION and SUMO share 1 s / 3 s)")
     (th, tf), = shapes
     shares = mix_shares(args.mix, specs)
-    model_cfg = DiPAConfig(history_frames=th, future_frames=tf, modes=args.modes, hidden=args.hidden,
-                           variant=args.variant)
+    sizes = read_checkpoint(args.init)["config"] if args.init else {"modes": 6, "hidden": 64}
+    model_cfg = DiPAConfig(history_frames=th, future_frames=tf, modes=_or(args.modes, sizes["modes"]),
+                           hidden=_or(args.hidden, sizes["hidden"]), variant=args.variant)
     print(f"training {args.variant} on {sum(map(len, sources))} instances, validating on {len(val)}")
-    train(args.out, model_cfg, train_cfg, sources, val, shares=shares,
+    train(args.out, model_cfg, train_cfg, sources, val, shares=shares, init=args.init,
           data={"train": [str(s) for s in specs], "val": str(val_spec),
                 "files": file_digests([f for s in specs + [val_spec] for f in s.source.files(s.path)])})
     print(f"checkpoints in {args.out} (best.pt, last.pt)")
+
+
+def _or(value: int | None, default: int) -> int:
+    return default if value is None else value
 
 
 def mix_shares(mix: list[str], specs: list) -> list[float] | None:

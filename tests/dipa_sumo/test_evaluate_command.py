@@ -48,3 +48,18 @@ def test_bad_input_is_one_line_exit_2(data, predictor, message, tmp_path):
     assert r.returncode == 2, r.stderr
     assert message in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_bare_dipa_is_the_shipped_model_under_a_short_label(interaction_dir, tmp_path, capsys):
+    out = tmp_path / "metrics.json"
+    assert main(["evaluate", "--predictor", "dipa", "--data", f"interaction:{interaction_dir}?split=test",
+                 "--out", str(out)]) == 0
+    assert "| dipa |" in capsys.readouterr().out
+    assert json.loads(out.read_text())["K"] == 6
+
+
+@pytest.mark.parametrize("k_n", ["5", "-3", "nan"], ids=["above-one", "negative", "nan"])
+def test_k_n_outside_zero_one_is_refused(interaction_dir, tmp_path, capsys, k_n):
+    assert main(["evaluate", "--predictor", "dipa", "--data", f"interaction:{interaction_dir}",
+                 "--k-n", k_n]) == 2
+    assert "--k-n" in capsys.readouterr().err

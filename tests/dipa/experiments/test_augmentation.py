@@ -1,24 +1,52 @@
 import json
 
-from dipa.experiments.augmentation import arms, run_augmentation, source_shares
+import pytest
+
+from dipa.experiments.augmentation import (ARMS, CV_ROW, AugmentationPlan, run_augmentation, source_shares,
+                                           summarise_arms, summary_table)
 from dipa.experiments.toy_fork import fork_instances
 from dipa.model.config import DiPAConfig
 
 
-def test_arm_names_and_source_shares():
-    assert [a.name for a in arms((0.0, 0.5, 1.0))] == ["real only", "real + 50% synthetic", "synthetic only"]
+def test_source_shares_split_the_real_share_by_size():
     real = [fork_instances(30, 0), fork_instances(10, 1)]
     assert source_shares(real, 0.5) == [0.375, 0.125, 0.5]
 
 
-def test_every_arm_trains_with_the_same_budget_and_is_evaluated(tmp_path):
+@pytest.fixture(scope="module")
+def outcome(tmp_path_factory):
+    out = tmp_path_factory.mktemp("augmentation")
     real, synthetic, val = [fork_instances(64, 0)], fork_instances(64, 1), fork_instances(32, 2)
-    rows = run_augmentation(real, synthetic, val, tmp_path, budget_steps=4, seed=0,
-                            model_cfg=DiPAConfig(hidden=8, modes=2), epochs=2, shares=(0.0, 1.0), batch_size=16)
-    assert [r["arm"] for r in rows] == ["cv (fitted on real)", "real only", "synthetic only"]
-    assert all(r["metrics"]["n_instances"] == 32 for r in rows)
-    for name, mix in (("real_only", [1.0, 0.0]), ("synthetic_only", [0.0, 1.0])):
-        config = json.loads((tmp_path / "runs" / name / "config.json").read_text())
-        assert config["mix"] == mix and config["train"]["steps_per_epoch"] == 2
-        history = json.loads((tmp_path / "runs" / name / "history.json").read_text())["epochs"]
-        assert len(history) == 2
+    plan = AugmentationPlan(budget_steps=4, seeds=(0, 1), epochs=2, batch_size=16)
+    rows = run_augmentation(real, synthetic, val, fork_instances(24, 3), out, plan, DiPAConfig(hidden=8, modes=2))
+    return out, rows
+
+
+def test_every_arm_and_seed_trains_with_the_same_budget_and_is_evaluated(outcome):
+    out, rows = outcome
+    assert [(r["arm"], r["seed"]) for r in rows[1:]] == [(a.name, s) for s in (0, 1) for a in ARMS]
+    assert rows[0]["arm"] == CV_ROW
+    assert all(r["metrics"]["n_instances"] == 24 for r in rows)
+    for slug, mix in (("real_only", [1.0, 0.0]), ("mix", [0.5, 0.5]), ("synthetic_only", [0.0, 1.0])):
+        config = json.loads((out / "runs" / f"{slug}-dipa-seed1" / "config.json").read_text())
+        assert config["mix"] == mix and config["train"]["steps_per_epoch"] == 2 and config["train"]["seed"] == 1
+
+
+def test_fine_tuning_starts_from_the_synthetic_model_of_the_same_seed(outcome):
+    out, _ = outcome
+    config = json.loads((out / "runs" / "pretrain_finetune-dipa-seed1" / "config.json").read_text())
+    assert config["init"]["path"] == str(out / "runs" / "synthetic_only-dipa-seed1" / "best.pt")
+    assert config["mix"] == [1.0, 0.0]
+
+
+def test_summary_gives_mean_and_sample_std_over_seeds():
+    def row(arm, seed, fde):
+        return {"arm": arm, "variant": "dipa", "seed": seed,
+                "metrics": {"minADE": fde / 2, "minFDE": fde, "MR": 0.0, "NLL": {"3.0": 1.0}}}
+    summary = summarise_arms([row("real only", 0, 1.0), row("real only", 1, 3.0), row("mix", 0, 1.5),
+                              row("mix", 1, 1.5)])
+    real = next(s for s in summary if s["arm"] == "real only")
+    assert real["n_seeds"] == 2 and real["mean"]["minFDE"] == 2.0
+    assert real["std"]["minFDE"] == pytest.approx(2 ** 0.5)             # sample std of 1 and 3
+    table = summary_table(summary, 10)
+    assert "| mix | dipa | 2 | 0.750 ± 0.000 | 1.500 ± 0.000 |" in table and "-25.0 %" in table

@@ -105,3 +105,25 @@ def test_mixing_draws_each_source_by_share(data):
     from_small = sum(int((b.scene[:, None] == small.scene[None]).any(1).sum()) for b in sampler.epoch(0, 0))
     total = len(sampler) * 100
     assert abs(from_small / total - 0.5) < 0.1
+
+
+def test_fine_tuning_starts_from_the_initial_weights(tmp_path, data):
+    pretrained, tuned, scratch = tmp_path / "pre", tmp_path / "tuned", tmp_path / "scratch"
+    more = fork_instances(320, seed=4)
+    train(pretrained, CFG, TrainConfig(epochs=10, batch_size=32), [more], data[1], progress=False)
+    one_epoch = TrainConfig(epochs=1, batch_size=32, seed=5)
+    train(tuned, CFG, one_epoch, [data[0]], data[1], progress=False, init=pretrained / "best.pt")
+    train(scratch, CFG, one_epoch, [data[0]], data[1], progress=False)
+
+    def fde(run):
+        return json.loads((run / "history.json").read_text())["epochs"][-1]["val"]["minFDE"]
+
+    assert fde(tuned) < 0.8 * fde(scratch)
+    assert json.loads((tuned / "config.json").read_text())["init"]["path"] == str(pretrained / "best.pt")
+
+
+def test_fine_tuning_from_another_network_size_is_refused(tmp_path, data):
+    train(tmp_path / "pre", CFG, TrainConfig(epochs=1, batch_size=32), [data[0]], data[1], progress=False)
+    with pytest.raises(UserInputError, match="--init .*hidden 16 vs 8"):
+        train(tmp_path / "tuned", DiPAConfig(hidden=8, modes=2), TrainConfig(epochs=1), [data[0]], data[1],
+              progress=False, init=tmp_path / "pre" / "best.pt")

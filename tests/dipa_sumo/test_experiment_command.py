@@ -1,0 +1,43 @@
+import json
+
+import pytest
+
+from dipa_sumo.cli import main
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    from cosim.generation import ShardTask, generate_shard
+
+    out = tmp_path_factory.mktemp("synth")
+    generate_shard(ShardTask("roundabout_1lane", 0, 1.0, str(out), warmup_s=30.0))
+    return out
+
+
+def test_augmentation_end_to_end_with_report(interaction_dir, synthetic, tmp_path, capsys):
+    r = interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF"
+    out = tmp_path / "aug"
+    assert main(["experiment", "augmentation", "--real", f"interaction:{r}?split=train",
+                 "--val", f"interaction:{r}?split=val&hz=5", "--test", f"interaction:{r}?split=test&hz=5",
+                 "--synthetic", f"sumo:{synthetic}", "--out", str(out), "--budget", "4", "--epochs", "2",
+                 "--seeds", "0,1", "--threads", "1"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["plan"]["seeds"] == [0, 1] and results["test"].endswith("split=test&hz=5")
+    arms = {s["arm"]: s for s in results["summary"]}
+    assert set(arms) == {"cv (fitted on real)", "real only", "mix", "pretrain + fine-tune", "synthetic only"}
+    assert all(arms[a]["n_seeds"] == 2 for a in arms if a != "cv (fitted on real)")
+    assert "mean ± std over seeds" in (out / "table.md").read_text()
+    assert main(["report", str(out), "--out", str(tmp_path / "report")]) == 0
+    assert (tmp_path / "report" / "augmentation_aug.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    pytest.param("--seeds", "0,x", "--seeds '0,x': expected comma-separated whole numbers", id="bad-seeds"),
+    pytest.param("--variants", "dipa,best", "--variants 'dipa,best'", id="unknown-variant"),
+    pytest.param("--mix-share", "1", "--mix-share 1.0: must be strictly between 0 and 1", id="mix-of-one"),
+])
+def test_augmentation_rejects_bad_options_in_one_line(tmp_path, capsys, flag, value, message):
+    code = main(["experiment", "augmentation", "--real", "interaction:x", "--val", "interaction:x",
+                 "--synthetic", "sumo:y", "--out", str(tmp_path), flag, value])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
