@@ -139,3 +139,25 @@ def plot_augmentation(summary: list[dict], path: Path) -> Figure:
     seeds = max(s["n_seeds"] for s in arms)
     fig.suptitle(f"real evaluation set; same step budget per recipe; mean ± std over {seeds} seeds")
     return save_figure(fig, path)
+
+
+def plot_realism(result: dict, path: Path) -> Figure:
+    """One panel per quantity of realism.json: real and synthetic ECDFs (from their
+    percentiles), with the quantity's W1 / real std in the title."""
+    quantities = {k: v for k, v in result["quantities"].items() if v.get("percentiles")}
+    cols = 4
+    rows = max(1, -(-len(quantities) // cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
+    levels = np.linspace(0.0, 1.0, 101)
+    for ax, (name, q) in zip(axes.ravel(), quantities.items()):
+        ax.plot(q["percentiles"]["real"], levels, color="black", label="real")
+        ax.plot(q["percentiles"]["synthetic"], levels, color=COLOURS[1], label="synthetic")
+        r, syn = q["percentiles"]["real"], q["percentiles"]["synthetic"]
+        ax.set_xlim(min(r[1], syn[1]), max(r[99], syn[99]))   # the 1-99 % range: extremes squash the rest
+        ax.set(xlabel=f"{name} ({q['unit']})", ylabel="ECDF", title=f"W1/std = {q['normalised']:.2f}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    for ax in axes.ravel()[len(quantities):]:
+        ax.axis("off")
+    fig.suptitle(f"realism: score {result['score']:.2f} (sum of W1 / real std; lower is better)")
+    return save_figure(fig, path)

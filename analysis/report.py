@@ -13,7 +13,7 @@ from analysis.kn_sweep import kn_sweep
 from analysis.road_map import draw_sumo_network
 from analysis.runs import RunOutputs, load_run
 from analysis.scene_plot import plot_scenes
-from analysis.tables import agent_type_table, methods_table, training_runs_table
+from analysis.tables import agent_type_table, methods_table, realism_table, training_runs_table
 from dipa.atomic_io import write_text_atomic
 
 
@@ -45,6 +45,12 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
             if "summary" in r.experiment:
                 plots.plot_augmentation(r.experiment["summary"], out / f"augmentation_{r.label}.png")
                 md += [f"![augmentation](augmentation_{r.label}.png)", ""]
+    for r in runs:
+        if r.realism is not None:
+            plots.plot_realism(r.realism, out / f"realism_{r.label}.png")
+            md += [f"## Realism: {r.label}", "", f"Real {', '.join(r.realism.get('real', []))} against synthetic "
+                   f"{', '.join(r.realism.get('synthetic', []))}.", "", f"![realism ECDFs](realism_{r.label}.png)",
+                   "", realism_table(r.realism), ""]
     trained = {r.label: r.history for r in runs if r.history}
     if len(trained) > 1:
         md += ["## Training runs compared", "", "Validation minFDE per epoch (the averaged weights that "

@@ -22,6 +22,7 @@ class RunOutputs:
     online: dict | None = None                               # online_metrics.json
     history: list[dict] | None = None                        # train history.json epochs
     experiment: dict | None = None                           # experiment results.json
+    realism: dict | None = None                              # realism realism.json
 
     @property
     def label(self) -> str:
@@ -52,12 +53,15 @@ def load_run(path: Path) -> RunOutputs:
         out.history = _read_json(path / "history.json")["epochs"]
     if (path / "results.json").is_file():
         out.experiment = _read_json(path / "results.json")
+    if (path / "realism.json").is_file():
+        out.realism = _read_json(path / "realism.json")
     for metrics_file in sorted(path.glob("*metrics.json")):
         if metrics_file.name != "online_metrics.json":
             out.methods.update(_methods_of(_read_json(metrics_file), metrics_file.stem))
-    if not (out.methods or out.history or out.experiment):
-        raise UserInputError(f"{path}: holds no online_metrics.json, metrics JSON, history.json or results.json; "
-                             "pass a folder written by simulate, evaluate --out, train or experiment")
+    if not (out.methods or out.history or out.experiment or out.realism):
+        raise UserInputError(f"{path}: holds no online_metrics.json, metrics JSON, history.json, results.json or "
+                             "realism.json; pass a folder written by simulate, evaluate --out, train, experiment "
+                             "or realism")
     return out
 
 

@@ -40,3 +40,20 @@ def training_runs_table(histories: dict[str, list[dict]]) -> str:
     spread = f"{np.mean(bests):.3f} ± {np.std(bests, ddof=1):.3f}" if len(bests) > 1 else f"{bests[0]:.3f}"
     lines.append("| mean ± std | " + " | ".join([""] * n_epochs) + f" | {spread} |")
     return "\n".join(lines)
+
+
+def realism_table(result: dict) -> str:
+    """realism.json as markdown: per quantity the medians, W1 and W1 / real std, then the
+    kinematic checks of both sides."""
+    lines = ["| quantity | unit | real median | synthetic median | W1 | W1 / real std |", "|---|---|---|---|---|---|"]
+    for name, q in result["quantities"].items():
+        cells = [q.get("real_median"), q.get("synthetic_median"), q["wasserstein"], q["normalised"]]
+        lines.append(f"| {name} | {q['unit']} | " + " | ".join("n/a" if v is None else f"{v:.3f}" for v in cells)
+                     + " |")
+    lines.append(f"| **score** (sum) | | | | | **{result['score']:.3f}** |")
+    checks = result["kinematic_checks"]
+    lines += ["", "| kinematic check | real | synthetic |", "|---|---|---|"]
+    for key in checks["real"]:
+        a, b = checks["real"][key], checks["synthetic"][key]
+        lines.append(f"| {key} | " + " | ".join("n/a" if v is None else f"{v:.3g}" for v in (a, b)) + " |")
+    return "\n".join(lines)

@@ -4,6 +4,10 @@ Float rounding differs between thread counts, and with the paper's raw m^2 L_MSE
 differences decided the result (20-70 % apart in val minFDE). On 24 minutes of real SUMO
 traffic and 3 epochs, the shipped recipe must keep every run within 10 % of the others
 (measured here: 4 % apart), with the training loss falling.
+
+The split is by track here: a time split's validation block holds only 24 s of each
+shard, a few dozen vehicles, so its minFDE is itself noisy; this test is about training,
+and the track split spreads validation over the whole recording.
 """
 
 import json
@@ -26,8 +30,8 @@ def histories(tmp_path_factory):
     for scenario in ("roundabout_1lane", "junction_priority", "t_junction"):
         for seed in (0, 1):
             generate_shard(ShardTask(scenario, seed, 4.0, str(shards), warmup_s=60.0))
-    data = load_instances(parse_spec(f"sumo:{shards}?split=train"))
-    val = load_instances(parse_spec(f"sumo:{shards}?split=val&hz=5"))
+    data = load_instances(parse_spec(f"sumo:{shards}?split=train&by=track"))
+    val = load_instances(parse_spec(f"sumo:{shards}?split=val&by=track&hz=5"))
     threads_before = torch.get_num_threads()
     results = {}
     try:

@@ -1,0 +1,145 @@
+"""Quantities derived from a track table's motion, the same way for real and synthetic
+tracks: speed, accelerations, jerk and yaw rate from position differences, headway to the
+leader, and the kinematic consistency checks of ../shared/DESIGN.md.
+
+Differences are taken only between consecutive frames of one track (a gap breaks them).
+Units: m/s, m/s^2, m/s^3, rad/s, m, s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import shapely
+
+from dipa.data.tracks import FRAME_DT_S
+
+VEHICLE_TYPES: tuple[str, ...] = ("car", "truck", "bus", "motorcycle")
+# The leader: ahead along the heading, within half a lane sideways, heading within 45 deg.
+LEADER_LATERAL_M = 1.75
+LEADER_MAX_HEADING_RAD = np.pi / 4
+LEADER_MAX_GAP_M = 100.0
+MIN_HEADWAY_SPEED_MPS = 1.0
+FOOTPRINT_SHRINK = 0.9   # real footprints shrunk by 10 % never overlap (DESIGN.md)
+
+
+def motion_quantities(tracks: pd.DataFrame) -> pd.DataFrame:
+    """Per vehicle row (pedestrians and bicycles left out), where the differences exist:
+    speed_mps (central position difference), recorded_speed_mps, speed_error_mps
+    (|difference|), lateral_speed_mps (that velocity across the recorded heading),
+    lon_acc_mps2, lat_acc_mps2 (along / across the motion), jerk_mps3 (of the longitudinal
+    acceleration), yaw_rate_radps. NaN where a neighbour frame is missing."""
+    t = tracks[tracks["agent_type"].isin(VEHICLE_TYPES)].sort_values(["scene", "track_id", "frame"])
+    key = (t["scene"] + "/" + t["track_id"]).to_numpy()
+    frame = t["frame"].to_numpy(np.int64)
+    xy = t[["x", "y"]].to_numpy(float)
+    yaw = t["yaw"].to_numpy(float)
+
+    def step_ok(k: int) -> np.ndarray:
+        """Row i has a row i + k of the same track exactly k frames later."""
+        ok = np.zeros(len(t), bool)
+        if len(t) > k:
+            ok[:-k] = (key[k:] == key[:-k]) & (frame[k:] - frame[:-k] == k)
+        return ok
+
+    def forward(values: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        out = np.full(values.shape, np.nan)
+        out[:-1] = (values[1:] - values[:-1]) / FRAME_DT_S
+        out[~ok] = np.nan
+        return out
+
+    ok1 = step_ok(1)
+    vel = forward(xy, ok1)                                         # velocity over [t, t + 1]
+    central = np.full(vel.shape, np.nan)                           # over [t - 1, t + 1], at t
+    central[1:] = (vel[:-1] + vel[1:]) / 2
+    heading = np.stack([np.cos(yaw), np.sin(yaw)], -1)
+    normal = np.stack([-np.sin(yaw), np.cos(yaw)], -1)
+    speed = np.linalg.norm(central, axis=1)
+    recorded = np.hypot(t["vx"].to_numpy(float), t["vy"].to_numpy(float))
+    acc = forward(vel, ok1 & step_ok(2))                           # over [t, t + 2]
+    fwd_speed = np.linalg.norm(vel, axis=1)
+    motion_dir = np.where(fwd_speed[:, None] > 0.1, vel / np.maximum(fwd_speed, 1e-9)[:, None], heading)
+    lon_acc = (acc * motion_dir).sum(1)
+    lat_acc = (acc * np.stack([-motion_dir[:, 1], motion_dir[:, 0]], -1)).sum(1)
+    jerk = forward(lon_acc, ok1 & step_ok(3))
+    yaw_rate = np.angle(np.exp(1j * forward(yaw, ok1) * FRAME_DT_S)) / FRAME_DT_S
+    return pd.DataFrame({
+        "scene": t["scene"].to_numpy(), "track_id": t["track_id"].to_numpy(), "frame": frame,
+        "speed_mps": speed, "recorded_speed_mps": recorded, "speed_error_mps": np.abs(speed - recorded),
+        "lateral_speed_mps": np.abs((central * normal).sum(1)), "lon_acc_mps2": lon_acc, "lat_acc_mps2": lat_acc,
+        "jerk_mps3": jerk, "yaw_rate_radps": yaw_rate,
+    })
+
+
+def _frame_pairs(t: pd.DataFrame, frame_stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices (i, j), i != j, of vehicles in the same scene and frame, on every
+    `frame_stride`-th frame."""
+    t = t[t["frame"] % frame_stride == 0]
+    group = t.groupby(["scene", "frame"]).ngroup().to_numpy()
+    order = np.argsort(group, kind="stable")
+    rows = t.index.to_numpy()[order]
+    g = group[order]
+    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    sizes = np.diff(np.r_[starts, len(g)])
+    i_parts, j_parts = [], []
+    for size in np.unique(sizes):
+        if size < 2:
+            continue
+        s = starts[sizes == size]
+        a, b = np.meshgrid(np.arange(size), np.arange(size), indexing="ij")
+        off = a != b
+        i_parts.append(rows[(s[:, None] + a[off][None]).ravel()])
+        j_parts.append(rows[(s[:, None] + b[off][None]).ravel()])
+    if not i_parts:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(i_parts), np.concatenate(j_parts)
+
+
+def leader_headways(tracks: pd.DataFrame, frame_stride: int = 5) -> pd.DataFrame:
+    """Per vehicle row with a leader, on every `frame_stride`-th frame: gap_m (bumper to
+    bumper along the heading) and time_headway_s (gap / own speed, for speeds of at least
+    1 m/s, else NaN). The leader is the nearest vehicle ahead within half a lane sideways
+    heading the same way (within 45 deg), up to 100 m."""
+    t = tracks[tracks["agent_type"].isin(VEHICLE_TYPES)].reset_index(drop=True)
+    i, j = _frame_pairs(t, frame_stride)
+    xy, yaw = t[["x", "y"]].to_numpy(float), t["yaw"].to_numpy(float)
+    length = t["length"].fillna(4.5).to_numpy(float)
+    d = xy[j] - xy[i]
+    c, s = np.cos(yaw[i]), np.sin(yaw[i])
+    lon, lat = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+    same_way = np.abs(np.angle(np.exp(1j * (yaw[j] - yaw[i])))) < LEADER_MAX_HEADING_RAD
+    gap = lon - (length[i] + length[j]) / 2
+    ahead = (lon > 0) & (np.abs(lat) < LEADER_LATERAL_M) & same_way & (gap < LEADER_MAX_GAP_M)
+    pairs = pd.DataFrame({"row": i[ahead], "gap_m": gap[ahead]})
+    nearest = pairs.loc[pairs.groupby("row")["gap_m"].idxmin()] if len(pairs) else pairs
+    speed = np.hypot(t["vx"].to_numpy(float), t["vy"].to_numpy(float))[nearest["row"].to_numpy()]
+    headway = np.where(speed >= MIN_HEADWAY_SPEED_MPS, nearest["gap_m"].to_numpy() / np.maximum(speed, 1e-9),
+                       np.nan)
+    return pd.DataFrame({"gap_m": nearest["gap_m"].to_numpy(), "time_headway_s": headway})
+
+
+def footprint_overlaps(tracks: pd.DataFrame, shrink: float = FOOTPRINT_SHRINK) -> int:
+    """How many (frame, vehicle pair) footprints overlap once each is shrunk by `shrink`
+    (oriented rectangles, length x width around the centre)."""
+    t = tracks[tracks["agent_type"].isin(VEHICLE_TYPES)].reset_index(drop=True)
+    i, j = _frame_pairs(t, 1)
+    keep = i < j
+    i, j = i[keep], j[keep]
+    xy = t[["x", "y"]].to_numpy(float)
+    length = t["length"].fillna(4.5).to_numpy(float) * shrink
+    width = t["width"].fillna(1.8).to_numpy(float) * shrink
+    near = np.linalg.norm(xy[i] - xy[j], axis=1) < (np.hypot(length[i], width[i]) + np.hypot(length[j], width[j])) / 2
+    i, j = i[near], j[near]
+    if len(i) == 0:
+        return 0
+    boxes = footprints(xy, t["yaw"].to_numpy(float), length, width)
+    return int(shapely.intersects(boxes[i], boxes[j]).sum())
+
+
+def footprints(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """[N] shapely polygons: oriented rectangles length x width (m) centred at xy [N, 2]."""
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    lon = np.array([0.5, 0.5, -0.5, -0.5])[None] * length[:, None]
+    lat = np.array([0.5, -0.5, -0.5, 0.5])[None] * width[:, None]
+    corners = np.stack([xy[:, :1] + c * lon - s * lat, xy[:, 1:] + s * lon + c * lat], -1)   # [N, 4, 2]
+    return shapely.polygons(corners)

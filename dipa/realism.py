@@ -1,0 +1,102 @@
+"""How close synthetic traffic moves to real traffic (../shared/DESIGN.md, "Realism").
+
+Per quantity, the 1-Wasserstein distance between the real and the synthetic samples; the
+summary score is the sum over quantities of distance / standard deviation of the real
+quantity (0 for identical distributions; lower is more realistic). Kinematic checks say
+whether exported motion is self-consistent at all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from dipa.data.kinematics import footprint_overlaps, leader_headways, motion_quantities
+
+
+@dataclass(frozen=True)
+class Quantity:
+    name: str
+    column: str
+    unit: str
+    absolute: bool = False   # compare magnitudes: the sign depends on the layout's turning direction
+
+
+QUANTITIES: tuple[Quantity, ...] = (
+    Quantity("speed", "speed_mps", "m/s"),
+    Quantity("longitudinal acceleration", "lon_acc_mps2", "m/s^2"),
+    Quantity("lateral acceleration", "lat_acc_mps2", "m/s^2", absolute=True),
+    Quantity("jerk", "jerk_mps3", "m/s^3"),
+    Quantity("yaw rate", "yaw_rate_radps", "rad/s", absolute=True),
+    Quantity("gap to leader", "gap_m", "m"),
+    Quantity("time headway to leader", "time_headway_s", "s"),
+)
+
+
+def wasserstein_1d(u: np.ndarray, v: np.ndarray) -> float:
+    """1-Wasserstein distance between two 1-D samples [N], [M]: the area between their
+    empirical CDFs (in the samples' unit)."""
+    u, v = np.sort(np.asarray(u, float)), np.sort(np.asarray(v, float))
+    if len(u) == 0 or len(v) == 0:
+        raise ValueError("wasserstein_1d needs two non-empty samples")
+    points = np.sort(np.concatenate([u, v]))
+    widths = np.diff(points)
+    cdf_u = np.searchsorted(u, points[:-1], side="right") / len(u)
+    cdf_v = np.searchsorted(v, points[:-1], side="right") / len(v)
+    return float(np.sum(np.abs(cdf_u - cdf_v) * widths))
+
+
+def realism_samples(tracks: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Each quantity's finite samples from a track table (vehicles only)."""
+    table = pd.concat([motion_quantities(tracks), leader_headways(tracks)], axis=1)
+    out = {}
+    for q in QUANTITIES:
+        values = table[q.column].to_numpy(float)
+        values = values[np.isfinite(values)]
+        out[q.name] = np.abs(values) if q.absolute else values
+    return out
+
+
+def kinematic_checks(tracks: pd.DataFrame) -> dict[str, float | int]:
+    """Self-consistency of the motion: speed from positions against recorded speed (99th
+    percentile and max, m/s), lateral speed (m/s), frames where a standing vehicle slides
+    sideways (speed < 0.1 m/s and lateral speed > 0.5 m/s), and overlapping footprints
+    (shrunk by 10 %)."""
+    m = motion_quantities(tracks)
+    err, lat = m["speed_error_mps"].dropna(), m["lateral_speed_mps"].dropna()
+    sliding = (m["recorded_speed_mps"] < 0.1) & (m["lateral_speed_mps"] > 0.5)
+    return {"speed_error_p99_mps": float(np.percentile(err, 99)) if len(err) else None,
+            "speed_error_max_mps": float(err.max()) if len(err) else None,
+            "lateral_speed_p99_mps": float(np.percentile(lat, 99)) if len(lat) else None,
+            "lateral_speed_max_mps": float(lat.max()) if len(lat) else None,
+            "standing_sliding_frames": int(sliding.sum()),
+            "overlapping_footprints": footprint_overlaps(tracks)}
+
+
+ECDF_LEVELS = np.linspace(0.0, 1.0, 101)
+
+
+def compare(real: pd.DataFrame, synthetic: pd.DataFrame) -> dict:
+    """realism.json's content: per quantity the distance, the real spread, medians and both
+    samples' percentiles 0..100 (to draw ECDFs without the data); the score; the checks."""
+    rs, ss = realism_samples(real), realism_samples(synthetic)
+    per = {}
+    for q in QUANTITIES:
+        r, s = rs[q.name], ss[q.name]
+        if len(r) < 2 or len(s) == 0:
+            per[q.name] = {"unit": q.unit, "n_real": len(r), "n_synthetic": len(s), "wasserstein": None,
+                           "real_std": None, "normalised": None}
+            continue
+        w, sd = wasserstein_1d(r, s), float(np.std(r, ddof=1))
+        per[q.name] = {"unit": q.unit, "n_real": len(r), "n_synthetic": len(s), "wasserstein": w,
+                       "real_std": sd, "normalised": w / sd if sd > 0 else None,
+                       "real_median": float(np.median(r)), "synthetic_median": float(np.median(s)),
+                       "percentiles": {"real": np.quantile(r, ECDF_LEVELS).round(4).tolist(),
+                                       "synthetic": np.quantile(s, ECDF_LEVELS).round(4).tolist()}}
+    scored = [v["normalised"] for v in per.values() if v["normalised"] is not None]
+    result = {"score": float(np.sum(scored)), "score_quantities": len(scored), "quantities": per,
+              "kinematic_checks": {"real": kinematic_checks(real), "synthetic": kinematic_checks(synthetic)},
+              "definition": "score = sum over quantities of W1(real, synthetic) / std(real); lower is better"}
+    return result

@@ -1,0 +1,52 @@
+"""`dipa-sumo realism`: how close synthetic traffic moves to real traffic."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pandas as pd
+
+from dipa.atomic_io import refuse_overwrite, write_json_atomic
+from dipa.data.specs import load_spec, parse_spec
+from dipa.errors import UserInputError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("realism", help="compare motion distributions of real and synthetic tracks",
+                       description="Compare speed, accelerations, jerk, yaw rate and headway to the leader "
+                                   "between real and synthetic tracks (1-Wasserstein per quantity; score = sum "
+                                   "of distance / real standard deviation, lower is better) and check the "
+                                   "exported motion for consistency. Writes realism.json and realism_ecdf.png.")
+    p.add_argument("--real", action="append", required=True, help="real data spec, repeatable")
+    p.add_argument("--synthetic", action="append", required=True, help="synthetic data spec, repeatable")
+    p.add_argument("--out", type=Path, required=True, help="folder for realism.json and realism_ecdf.png")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing realism.json")
+    p.set_defaults(run=run)
+
+
+def load_tracks(texts: list[str]) -> pd.DataFrame:
+    """The rows of each spec (only those in its split, if it names one), stacked."""
+    parts = []
+    for text in texts:
+        tracks, in_split = load_spec(parse_spec(text))
+        parts.append(tracks if in_split is None else tracks[in_split.to_numpy(bool)])
+    tracks = pd.concat(parts, ignore_index=True)
+    if tracks.empty:
+        raise UserInputError(f"{', '.join(texts)}: no track rows (is the split empty?)")
+    return tracks
+
+
+def run(args: argparse.Namespace) -> None:
+    from analysis.plots import plot_realism
+    from analysis.tables import realism_table
+    from dipa.realism import compare
+
+    refuse_overwrite(args.out / "realism.json", args.overwrite)
+    result = compare(load_tracks(args.real), load_tracks(args.synthetic))
+    result.update(real=args.real, synthetic=args.synthetic)
+    write_json_atomic(args.out / "realism.json", result)
+    plot_realism(result, args.out / "realism_ecdf.png")
+    print(realism_table(result))
+    print(f"realism score {result['score']:.3f} (sum over {result['score_quantities']} quantities of "
+          f"W1 / real std; lower is better); wrote {args.out}/realism.json and realism_ecdf.png")

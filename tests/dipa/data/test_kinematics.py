@@ -1,0 +1,55 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+from dipa.data.kinematics import footprint_overlaps, leader_headways, motion_quantities
+from dipa.realism import kinematic_checks
+from tests.conftest import straight_track
+
+
+def test_constant_acceleration_by_hand():
+    # x = 0.5 a t^2 with a = 2 m/s^2: speed from positions 2 t, acceleration 2, jerk 0
+    t = np.arange(30) * 0.1
+    track = straight_track("1", 0.0, 0.0, 0.0, 0.0, range(30)).assign(x=t**2, vx=2 * t, yaw=0.0)
+    m = motion_quantities(track)
+    inner = m.iloc[1:-3]
+    np.testing.assert_allclose(inner["speed_mps"], 2 * t[1:-3], atol=1e-9)
+    np.testing.assert_allclose(inner["lon_acc_mps2"], 2.0, atol=1e-9)
+    np.testing.assert_allclose(inner["jerk_mps3"], 0.0, atol=1e-6)
+    assert np.isnan(m["speed_mps"].iloc[0]) and np.isnan(m["jerk_mps3"].iloc[-1])
+
+
+def test_a_gap_in_a_track_breaks_the_differences():
+    track = straight_track("1", 0.0, 0.0, 10.0, 0.0, list(range(10)) + list(range(15, 25)))
+    m = motion_quantities(track)
+    assert m["speed_mps"].notna().sum() == 16       # 8 inner frames on each side of the gap
+    np.testing.assert_allclose(m["speed_mps"].dropna(), 10.0)
+
+
+def test_sideways_slide_while_standing_is_found():
+    track = straight_track("1", 0.0, 0.0, 0.0, 0.0, range(20))
+    track.loc[10:, "y"] = 3.0                        # a 3 m jump sideways, recorded speed 0
+    checks = kinematic_checks(track)
+    assert checks["standing_sliding_frames"] == 2 and checks["lateral_speed_max_mps"] == pytest.approx(15.0)
+
+
+@pytest.mark.parametrize("dy, overlaps", [
+    pytest.param(1.0, 10, id="side-by-side-1-m-apart-overlap"),
+    pytest.param(1.9, 0, id="2-m-wide-cars-1.9-m-apart-shrunk-clear"),
+    pytest.param(5.0, 0, id="far-apart"),
+])
+def test_footprint_overlaps(dy, overlaps):
+    tracks = pd.concat([straight_track("1", 0.0, 0.0, 5.0, 0.0, range(10)),
+                        straight_track("2", 0.0, dy, 5.0, 0.0, range(10))], ignore_index=True)
+    assert footprint_overlaps(tracks) == overlaps
+
+
+def test_leader_is_the_nearest_ahead_in_the_lane():
+    tracks = pd.concat([straight_track("ego", 0.0, 0.0, 10.0, 0.0, range(10)),
+                        straight_track("near", 14.0, 0.5, 10.0, 0.0, range(10)),
+                        straight_track("far", 40.0, 0.0, 10.0, 0.0, range(10)),
+                        straight_track("beside", 6.0, 3.5, 10.0, 0.0, range(10)),
+                        straight_track("oncoming", 8.0, 0.0, -10.0, 0.0, range(10))], ignore_index=True)
+    h = leader_headways(tracks, frame_stride=5)
+    # ego's leader is "near": 14 m centre to centre minus one 4 m car length -> 10 m, 1 s at 10 m/s
+    assert h["gap_m"].min() == pytest.approx(10.0) and h["time_headway_s"].min() == pytest.approx(1.0)

@@ -1,0 +1,31 @@
+import json
+
+from dipa_sumo.cli import main
+
+
+def test_realism_of_a_sumo_shard_against_the_real_roundabout_with_report(interaction_dir, tmp_path, capsys):
+    from cosim.generation import ShardTask, generate_shard
+
+    generate_shard(ShardTask("roundabout_1lane", 0, 1.0, str(tmp_path / "synth"), warmup_s=30.0))
+    real = interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF"
+    out = tmp_path / "realism"
+    assert main(["realism", "--real", f"interaction:{real}", "--synthetic", f"sumo:{tmp_path / 'synth'}",
+                 "--out", str(out)]) == 0
+    result = json.loads((out / "realism.json").read_text())
+    assert result["score_quantities"] == 7 and result["score"] > 0
+    assert result["kinematic_checks"]["real"]["overlapping_footprints"] == 0
+    assert (out / "realism_ecdf.png").stat().st_size > 10_000
+    assert "realism score" in capsys.readouterr().out
+    assert main(["report", str(out), "--out", str(tmp_path / "report")]) == 0
+    assert "## Realism: realism" in (tmp_path / "report" / "report.md").read_text()
+    assert main(["realism", "--real", f"interaction:{real}", "--synthetic", f"sumo:{tmp_path / 'synth'}",
+                 "--out", str(out)]) == 2                    # never overwritten silently
+
+
+def test_realism_of_an_empty_split_is_one_clear_error(tmp_path, capsys):
+    csv = tmp_path / "vehicle_tracks_000.csv"
+    csv.write_text("track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width\n"
+                   "1,1,100,car,0,0,1,0,0,4,2\n")
+    assert main(["realism", "--real", f"interaction:{tmp_path}?split=val", "--synthetic", f"sumo:{tmp_path}",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "no track rows" in capsys.readouterr().err
