@@ -10,6 +10,7 @@ from pathlib import Path
 
 from cosim.export import write_interaction_csvs
 from cosim.simulation import SumoSimulation
+from sumo_scenarios.demand import DriverBehaviour
 from sumo_scenarios.install import sumo_version
 
 MANIFEST = "manifest.json"
@@ -23,6 +24,8 @@ class ShardTask:
     out_root: str
     warmup_s: float = 60.0
     rate_scale: float = 1.0
+    behaviour: DriverBehaviour = DriverBehaviour()
+    view_radius_m: float | None = None
 
     @property
     def folder(self) -> Path:
@@ -50,14 +53,16 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
     staging.mkdir()
     try:
         with SumoSimulation(task.scenario, task.minutes, warmup_s=task.warmup_s, rate_scale=task.rate_scale,
-                            workdir=staging / "sumo") as sim:
+                            workdir=staging / "sumo", behaviour=task.behaviour,
+                            view_radius_m=task.view_radius_m) as sim:
             sim.reset(task.seed)
             report = (lambda n: progress_queue.put(n * 0.1)) if progress_queue is not None else None
             tracks = sim.run(progress=report)
             counts = write_interaction_csvs(tracks, staging)
             manifest = {
                 "scenario": task.scenario, "seed": task.seed, "minutes": task.minutes,
-                "warmup_s": task.warmup_s, "rate_scale": task.rate_scale, "sumo_version": sumo_version(),
+                "warmup_s": task.warmup_s, "rate_scale": task.rate_scale, "view_radius_m": task.view_radius_m,
+                "sumo_version": sumo_version(),
                 "sumo_options": [Path(o).name if "/" in o else o for o in sim.options],
                 "frames": [int(tracks["frame"].min()), int(tracks["frame"].max())] if len(tracks) else [],
                 "teleports": sim.teleports, "counts": counts, "demand": sim.demand,

@@ -15,8 +15,8 @@ import pandas as pd
 from cosim.recorder import TrackRecorder, sumo_to_centre
 from dipa.data.tracks import FRAME_DT_S
 from sumo_scenarios.build import build_network
-from sumo_scenarios.catalog import Scenario, get_scenario
-from sumo_scenarios.demand import DemandConfig, write_routes
+from sumo_scenarios.catalog import CENTRE, Scenario, get_scenario
+from sumo_scenarios.demand import DemandConfig, DriverBehaviour, write_routes
 from sumo_scenarios.errors import ScenarioError
 from sumo_scenarios.install import sumo_home
 
@@ -42,11 +42,16 @@ class SumoSimulation:
     """
 
     def __init__(self, scenario: Scenario | str, minutes: float, warmup_s: float = 60.0,
-                 rate_scale: float = 1.0, workdir: Path | None = None):
+                 rate_scale: float = 1.0, workdir: Path | None = None,
+                 behaviour: DriverBehaviour = DriverBehaviour(), view_radius_m: float | None = None):
         self.scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
         self.duration_s = warmup_s + 60.0 * minutes
         self.warmup_s = warmup_s
         self.rate_scale = rate_scale
+        self.behaviour = behaviour
+        # like a drone's field of view: only agents within this distance of the junction
+        # centre are recorded (None: the whole network)
+        self.view_radius_m = view_radius_m
         self._tmp = None if workdir else tempfile.TemporaryDirectory(prefix="dipa-sumo-")
         self.workdir = Path(workdir) if workdir else Path(self._tmp.name)
         self.frame = 0
@@ -77,7 +82,7 @@ class SumoSimulation:
         net = self.net_file = build_network(self.scenario)
         routes = self.workdir / "routes.rou.xml"
         self.workdir.mkdir(parents=True, exist_ok=True)
-        self.demand = write_routes(self.scenario, DemandConfig(self.duration_s, self.rate_scale), seed, routes)
+        self.demand = write_routes(self.scenario, DemandConfig(self.duration_s, self.rate_scale, self.behaviour), seed, routes)
         error_log = self.workdir / "sumo-errors.log"
         self.options = sumo_options(net, routes, seed, error_log)
         try:
@@ -138,6 +143,10 @@ class SumoSimulation:
             ids.append(key)
             types.append(t)
         cx, cy, yaw = sumo_to_centre(xs, ys, angle, length * front)
+        if self.view_radius_m is not None:
+            seen = np.hypot(cx - CENTRE[0], cy - CENTRE[1]) <= self.view_radius_m
+            ids, types = [i for i, k in zip(ids, seen) if k], [t for t, k in zip(types, seen) if k]
+            cx, cy, yaw, speed, length, width = cx[seen], cy[seen], yaw[seen], speed[seen], length[seen], width[seen]
         self.recorder.add(self.frame, ids, cx, cy, yaw, speed, length, width, types)
 
     def tracks(self, since_frame: int | None = None) -> pd.DataFrame:

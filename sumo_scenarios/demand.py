@@ -8,7 +8,7 @@ vehicles with exponential headways at the route's share of the total rate.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -20,23 +20,53 @@ TYPES_PER_CLASS = {"car": 8, "truck": 2, "bus": 1, "motorcycle": 2, "bicycle": 2
 VCLASS = {"car": "passenger", "truck": "truck", "bus": "bus", "motorcycle": "motorcycle", "bicycle": "bicycle"}
 
 
+CAR_FOLLOW_MODELS: tuple[str, ...] = ("Krauss", "EIDM")
+
+
+@dataclass(frozen=True)
+class DriverBehaviour:
+    """Centres of the ranges every vehicle type draws its driver from (each type draws
+    uniformly within a fixed half-width around them); the defaults are SUMO-typical.
+    `dipa-sumo calibrate` searches these against a real recording."""
+
+    speed_factor: float = 1.0        # of the lane's speed limit, +- 0.1 across types
+    car_accel_mps2: float = 2.75     # +- 0.75
+    car_decel_mps2: float = 4.5      # +- 1.0
+    tau_s: float = 1.2               # +- 0.4 (desired time headway)
+    sigma: float = 0.45              # +- 0.25 (driver imperfection, 0..1)
+    impatience: float = 0.3          # +- 0.3
+    timegap_minor_s: float = 1.0     # +- 0.5 (accepted gap when yielding at a junction)
+    car_follow_model: str = "Krauss"
+
+    def __post_init__(self) -> None:
+        if self.car_follow_model not in CAR_FOLLOW_MODELS:
+            raise ValueError(f"car_follow_model {self.car_follow_model!r}: expected one of {CAR_FOLLOW_MODELS}")
+
+
 @dataclass(frozen=True)
 class DemandConfig:
     """rate_scale multiplies the scenario's total vehicle rate (and pedestrian rate)."""
 
     duration_s: float
     rate_scale: float = 1.0
+    behaviour: DriverBehaviour = DriverBehaviour()
 
 
-def _vtype(rng: np.random.Generator, cls: str, index: int, probability: float) -> dict:
-    u = rng.uniform
+def _vtype(rng: np.random.Generator, cls: str, index: int, probability: float, b: DriverBehaviour) -> dict:
+    def u(centre: float, half_width: float) -> float:
+        return rng.uniform(max(0.0, centre - half_width), centre + half_width)
+
     base = {"id": f"{cls}_{index}", "vClass": VCLASS[cls], "probability": f"{probability:.5f}",
-            "sigma": f"{u(0.2, 0.7):.3f}", "tau": f"{u(0.8, 1.6):.3f}", "impatience": f"{u(0.0, 0.6):.3f}",
-            "speedFactor": f"normc({u(0.9, 1.1):.3f},0.08,0.6,1.5)",
-            "jmTimegapMinor": f"{u(0.5, 1.5):.3f}", "jmSigmaMinor": f"{u(0.0, 0.5):.3f}",
-            "jmDriveAfterYellowTime": f"{u(0.0, 1.0):.3f}", "jmIgnoreFoeProb": "0"}
+            "carFollowModel": b.car_follow_model,
+            "sigma": f"{min(u(b.sigma, 0.25), 1.0):.3f}", "tau": f"{u(b.tau_s, 0.4):.3f}",
+            "impatience": f"{u(b.impatience, 0.3):.3f}",
+            "speedFactor": f"normc({u(b.speed_factor, 0.1):.3f},0.08,0.2,1.5)",
+            "jmTimegapMinor": f"{u(b.timegap_minor_s, 0.5):.3f}", "jmSigmaMinor": f"{rng.uniform(0.0, 0.5):.3f}",
+            "jmDriveAfterYellowTime": f"{rng.uniform(0.0, 1.0):.3f}", "jmIgnoreFoeProb": "0"}
+    u = rng.uniform
     size = {
-        "car": dict(length=u(4.0, 5.0), width=u(1.7, 1.9), accel=u(2.0, 3.5), decel=u(3.5, 5.5)),
+        "car": dict(length=u(4.0, 5.0), width=u(1.7, 1.9), accel=max(0.5, b.car_accel_mps2 + u(-0.75, 0.75)),
+                    decel=max(1.0, b.car_decel_mps2 + u(-1.0, 1.0))),
         "truck": dict(length=u(8.0, 12.0), width=2.5, accel=u(1.0, 1.5), decel=u(3.0, 4.0)),
         "bus": dict(length=12.0, width=2.5, accel=u(1.0, 1.4), decel=u(3.0, 4.0)),
         "motorcycle": dict(length=2.2, width=0.8, accel=u(3.0, 4.5), decel=u(5.0, 7.0)),
@@ -51,7 +81,7 @@ def write_routes(scenario: Scenario, cfg: DemandConfig, seed: int, path: Path) -
     types = []
     for cls, share in scenario.vehicle_mix.items():
         n = TYPES_PER_CLASS[cls]
-        types += [_vtype(rng, cls, i, share / n) for i in range(n)]
+        types += [_vtype(rng, cls, i, share / n, cfg.behaviour) for i in range(n)]
     lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>", '    <vTypeDistribution id="traffic">']
     lines += ["        <vType " + _attrs(t) + "/>" for t in types]
     lines.append("    </vTypeDistribution>")
@@ -70,7 +100,7 @@ def write_routes(scenario: Scenario, cfg: DemandConfig, seed: int, path: Path) -
                          f'period="exp({ped:.6f})"><walk from="{src}" to="{dst}"/></personFlow>')
     lines.append("</routes>")
     path.write_text("\n".join(lines) + "\n")
-    return {"total_veh_per_h": rate, "flows": flows, "pedestrians_per_h": scenario.pedestrian_rate_ph * cfg.rate_scale,
+    return {"total_veh_per_h": rate, "behaviour": asdict(cfg.behaviour), "flows": flows, "pedestrians_per_h": scenario.pedestrian_rate_ph * cfg.rate_scale,
             "vehicle_mix": scenario.vehicle_mix, "vtypes": types}
 
 

@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import argparse
 import functools
+import json
 import multiprocessing as mp
 import os
 import tempfile
 import threading
+from dataclasses import asdict
 from pathlib import Path
 
 from tqdm import tqdm
 
-from cosim.generation import ShardTask, generate_shard, shard_complete
+from cosim.generation import MANIFEST, ShardTask, generate_shard, shard_complete
 from cosim.pool import BACKENDS, run_tasks
 from dipa.errors import UserInputError
 from sumo_scenarios.catalog import get_scenario
+from sumo_scenarios.demand import DriverBehaviour
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,6 +32,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--minutes", type=float, default=10.0, help="recorded minutes per shard (after warm-up)")
     p.add_argument("--warmup", type=float, default=60.0, help="seconds simulated before recording starts")
     p.add_argument("--rate-scale", type=float, default=1.0, help="multiplies the scenario's traffic rates")
+    p.add_argument("--calibration", type=Path, default=None, metavar="CALIB.json",
+                   help="driver behaviour, rate scale and view radius found by `dipa-sumo calibrate`")
+    p.add_argument("--view-radius", type=float, default=None, metavar="M",
+                   help="record only agents within M metres of the junction centre, like a drone's view "
+                        "(default: the whole network, or the calibration's)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel simulations")
     p.add_argument("--backend", choices=BACKENDS, default="process", help="where shards run")
@@ -65,14 +73,46 @@ def run(args: argparse.Namespace) -> None:
     if args.minutes <= 0:
         raise UserInputError(f"--minutes {args.minutes}: must be positive")
     check_writable(args.out)
-    tasks = [ShardTask(s, seed, args.minutes, str(args.out), args.warmup, args.rate_scale)
+    behaviour, rate_scale, view = DriverBehaviour(), args.rate_scale, args.view_radius
+    if args.calibration:
+        behaviour, calib_rate, calib_view = read_calibration(args.calibration)
+        rate_scale = rate_scale * calib_rate
+        view = view if view is not None else calib_view
+    tasks = [ShardTask(s, seed, args.minutes, str(args.out), args.warmup, rate_scale, behaviour, view)
              for s in scenarios for seed in seeds]
+    for t in tasks:
+        if shard_complete(t):
+            check_same_settings(t)
     todo = [t for t in tasks if not shard_complete(t)]
     if len(todo) < len(tasks):
         print(f"{len(tasks) - len(todo)} of {len(tasks)} shards already complete; skipping them")
     if todo:
         _run_with_progress(todo, args)
     print(f"{len(tasks)} shards in {args.out}")
+
+
+def check_same_settings(task: ShardTask) -> None:
+    """A complete shard is reused only if it was made with the same settings."""
+    made = json.loads((task.folder / MANIFEST).read_text())
+    want = {"minutes": task.minutes, "warmup_s": task.warmup_s, "rate_scale": task.rate_scale,
+            "view_radius_m": task.view_radius_m, "behaviour": asdict(task.behaviour)}
+    have = {"behaviour": made.get("demand", {}).get("behaviour", asdict(DriverBehaviour())),
+            **{k: made.get(k) for k in want if k != "behaviour"}}
+    differ = [f"{k} {have[k]} vs {want[k]}" for k in want if have[k] != want[k]]
+    if differ:
+        raise UserInputError(f"{task.folder} was made with other settings ({'; '.join(differ)}); "
+                             "choose another --out or delete that shard")
+
+
+def read_calibration(path: Path) -> tuple[DriverBehaviour, float, float | None]:
+    """(behaviour, rate scale, view radius) from a `dipa-sumo calibrate` output file."""
+    try:
+        calib = json.loads(path.read_text())
+        return DriverBehaviour(**calib["behaviour"]), float(calib["rate_scale"]), calib.get("view_radius_m")
+    except FileNotFoundError:
+        raise UserInputError(f"--calibration {path}: file not found") from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UserInputError(f"--calibration {path}: not a file written by `dipa-sumo calibrate` ({exc})") from None
 
 
 def _run_with_progress(todo: list[ShardTask], args: argparse.Namespace) -> None:

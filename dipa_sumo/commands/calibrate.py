@@ -1,0 +1,66 @@
+"""`dipa-sumo calibrate`: search a scenario's driver behaviour to move like a real recording."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from tqdm import tqdm
+
+from dipa.atomic_io import refuse_overwrite, write_json_atomic
+from dipa.errors import UserInputError
+from dipa_sumo.commands.realism import load_tracks
+from sumo_scenarios.catalog import get_scenario
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("calibrate", help="fit a scenario's driver behaviour and demand to real tracks",
+                       description="Seeded optuna (TPE) search over driver parameters (speed factor, accel, "
+                                   "decel, tau, sigma, impatience, junction gap, car-following model) and the "
+                                   "demand rate, minimising the realism score against real tracks. Trial 0 is "
+                                   "the uncalibrated default. Resumable: trials are logged beside --out. Use "
+                                   "the result with `generate --calibration`.")
+    p.add_argument("--scenario", required=True, help="scenario name (see `dipa-sumo scenarios`)")
+    p.add_argument("--real", action="append", required=True, help="real data spec, repeatable")
+    p.add_argument("--trials", type=int, default=40, help="number of simulations in the search")
+    p.add_argument("--minutes", type=float, default=3.0, help="recorded minutes per trial")
+    p.add_argument("--view-radius", type=float, default=55.0, metavar="M",
+                   help="compare only agents within M m of the junction centre (a drone's view; 0: everywhere)")
+    p.add_argument("--seed", type=int, default=0, help="search seed and simulated seed (held-out check: seed + 1)")
+    p.add_argument("--out", type=Path, required=True, help="calibration JSON to write")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> None:
+    from cosim.calibration import CalibrationPlan, calibrate
+
+    refuse_overwrite(args.out, args.overwrite)
+    scenario = get_scenario(args.scenario).name
+    if args.trials < 1:
+        raise UserInputError(f"--trials {args.trials}: must be at least 1")
+    if not (math.isfinite(args.minutes) and 0 < args.minutes <= 60):
+        raise UserInputError(f"--minutes {args.minutes}: must be in (0, 60]")
+    plan = CalibrationPlan(scenario, args.trials, args.minutes, args.seed,
+                           args.view_radius if args.view_radius and args.view_radius > 0 else None)
+    real = load_tracks(args.real)
+    log = args.out.with_name(args.out.name + ".trials.json")
+    bar = tqdm(total=args.trials, desc=f"calibrating {scenario}", unit="trial")
+
+    def on_trial(n: int, value: float, best: float) -> None:
+        bar.n = n
+        bar.set_postfix(score=f"{value:.2f}", best=f"{best:.2f}")
+        bar.refresh()
+
+    try:
+        result = calibrate(plan, real, log, on_trial=on_trial)
+    except ValueError as exc:
+        raise UserInputError(str(exc)) from None
+    finally:
+        bar.close()
+    result["real"] = args.real
+    write_json_atomic(args.out, result)
+    print(f"realism score {result['uncalibrated_score']:.3f} uncalibrated -> {result['score']:.3f} calibrated "
+          f"(seed {args.seed}); held-out seed {result['held_out_seed']}: {result['held_out_uncalibrated_score']:.3f}"
+          f" -> {result['held_out_score']:.3f}; wrote {args.out} (trials in {log})")

@@ -1,0 +1,64 @@
+"""Calibration on a tiny budget: the search runs real SUMO, logs each trial, resumes, and
+its result drives `generate --calibration`."""
+
+import json
+
+import pytest
+
+from cosim.calibration import CalibrationPlan, calibrate
+from dipa.data.specs import load_spec, parse_spec
+from dipa_sumo.cli import main
+
+
+@pytest.fixture(scope="module")
+def real(tmp_path_factory):
+    from tests.conftest import INTERACTION_DIR
+
+    folder = INTERACTION_DIR / "recorded_trackfiles" / "DR_DEU_Roundabout_OF"
+    if not folder.is_dir():
+        pytest.skip(f"real INTERACTION excerpts not found at {INTERACTION_DIR} (../shared/data is absent)")
+    tracks, _ = load_spec(parse_spec(f"interaction:{folder}"))
+    return tracks
+
+
+def test_search_starts_from_the_defaults_logs_trials_and_resumes(real, tmp_path):
+    plan = CalibrationPlan("roundabout_1lane", trials=2, minutes=0.5, seed=3)
+    log = tmp_path / "calib.trials.json"
+    first = calibrate(plan, real, log)
+    trials = json.loads(log.read_text())["trials"]
+    assert len(trials) == 2 and trials[0]["params"]["speed_factor"] == 1.0      # trial 0: uncalibrated
+    assert first["uncalibrated_score"] == trials[0]["score"]
+    assert first["score"] == min(t["score"] for t in trials)
+    with pytest.raises(ValueError, match="another plan"):
+        calibrate(CalibrationPlan("roundabout_1lane", trials=2, minutes=1.0, seed=3), real, log)
+    resumed = calibrate(CalibrationPlan("roundabout_1lane", trials=3, minutes=0.5, seed=3), real, log)
+    assert json.loads(log.read_text())["trials"][:2] == trials and resumed["trials"] == 3
+
+
+def test_calibrate_command_then_generate_with_the_calibration(interaction_dir, tmp_path, capsys):
+    real = interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF"
+    calib = tmp_path / "calib.json"
+    assert main(["calibrate", "--scenario", "roundabout_1lane", "--real", f"interaction:{real}", "--trials", "2",
+                 "--minutes", "0.5", "--out", str(calib)]) == 0
+    result = json.loads(calib.read_text())
+    assert result["view_radius_m"] == 55.0 and "uncalibrated" in capsys.readouterr().out
+    out = tmp_path / "synth"
+    assert main(["generate", "--scenario", "roundabout_1lane", "--seeds", "0", "--minutes", "0.2",
+                 "--calibration", str(calib), "--out", str(out), "--workers", "1", "--backend", "sequential"]) == 0
+    manifest = json.loads((out / "roundabout_1lane" / "seed_0000" / "manifest.json").read_text())
+    assert manifest["demand"]["behaviour"] == result["behaviour"] and manifest["view_radius_m"] == 55.0
+    tracks, _ = load_spec(parse_spec(f"sumo:{out}"))
+    centre = 500.0
+    assert ((tracks["x"] - centre) ** 2 + (tracks["y"] - centre) ** 2).max() <= 55.0 ** 2
+    # the same folder with other settings is refused rather than silently reused
+    assert main(["generate", "--scenario", "roundabout_1lane", "--seeds", "0", "--minutes", "0.2",
+                 "--out", str(out), "--workers", "1"]) == 2
+    assert "made with other settings" in capsys.readouterr().err
+
+
+def test_bad_calibration_file_is_one_clear_error(tmp_path, capsys):
+    bad = tmp_path / "calib.json"
+    bad.write_text("{}")
+    assert main(["generate", "--scenario", "roundabout_1lane", "--calibration", str(bad),
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "not a file written by `dipa-sumo calibrate`" in capsys.readouterr().err
