@@ -35,8 +35,8 @@ class TrackRecorder:
         self._blocks: list[dict[str, np.ndarray]] = []
 
     def add(self, frame: int, track_ids: list[str], x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
-            speed: np.ndarray, length: np.ndarray, width: np.ndarray, agent_type: list[str]) -> None:
-        """Record one frame: centres (m), yaw (rad), speed (m/s) along the heading, sizes (m)."""
+            vx: np.ndarray, vy: np.ndarray, length: np.ndarray, width: np.ndarray, agent_type: list[str]) -> None:
+        """Record one frame: centres (m), yaw (rad), velocity (m/s), sizes (m)."""
         if not track_ids:
             return
         self._frames.append(frame)
@@ -44,8 +44,7 @@ class TrackRecorder:
         self._blocks.append({
             "track_id": np.asarray(track_ids, dtype=object),
             "x": np.round(x, POSITION_DECIMALS), "y": np.round(y, POSITION_DECIMALS),
-            "vx": np.round(speed * np.cos(yaw), POSITION_DECIMALS),
-            "vy": np.round(speed * np.sin(yaw), POSITION_DECIMALS),
+            "vx": np.round(vx, POSITION_DECIMALS), "vy": np.round(vy, POSITION_DECIMALS),
             "yaw": yaw, "length": np.round(length, SIZE_DECIMALS), "width": np.round(width, SIZE_DECIMALS),
             "agent_type": np.asarray(agent_type, dtype=object),
         })

@@ -20,6 +20,10 @@ from sumo_scenarios.demand import DemandConfig, DriverBehaviour, write_routes
 from sumo_scenarios.errors import ScenarioError
 from sumo_scenarios.install import sumo_home
 
+# Half a length behind the bumper along the heading is within 0.2 m of the path for a car
+# on the tightest ring here; for trucks and buses it is metres off, so only they pay for
+# the path-based centre (about 3 us a vehicle a step).
+PATH_CENTRE_MIN_LENGTH_M = 7.0
 VCLASS_TO_AGENT = {"passenger": "car", "truck": "truck", "trailer": "truck", "bus": "bus", "coach": "bus",
                    "motorcycle": "motorcycle", "moped": "motorcycle", "bicycle": "bicycle"}
 
@@ -28,8 +32,10 @@ def sumo_options(net: Path, routes: Path, seed: int, error_log: Path) -> list[st
     """The SUMO command line every run uses (also written to each shard's manifest)."""
     return ["sumo", "--net-file", str(net), "--route-files", str(routes), "--step-length", f"{FRAME_DT_S}",
             "--seed", str(seed), "--lanechange.duration", "3.0", "--time-to-teleport", "120",
-            "--collision.action", "warn", "--no-step-log", "true", "--duration-log.disable", "true",
-            "--no-warnings", "true",
+            # vehicles that collide (junctions included) are removed: their tracks end
+            # instead of exporting two overlapping footprints
+            "--collision.action", "remove", "--collision.check-junctions", "true",
+            "--no-step-log", "true", "--duration-log.disable", "true", "--no-warnings", "true",
             "--error-log", str(error_log)]
 
 
@@ -61,6 +67,8 @@ class SumoSimulation:
         self.net_file: Path | None = None
         self._static: dict[str, tuple[float, float, str]] = {}
         self._segment: dict[str, int] = {}
+        self._front_path: dict[str, tuple[list[float], list[float], list[float]]] = {}
+        self._last_centre: dict[str, tuple[int, float, float]] = {}
         self._running = False
         self.teleports = 0
 
@@ -96,22 +104,29 @@ class SumoSimulation:
         self.recorder = TrackRecorder(self.scenario.name)
         self._static.clear()
         self._segment.clear()
+        self._front_path.clear()
+        self._last_centre = {}
         self.frame = 0
         self.teleports = 0
         for _ in range(int(round(self.warmup_s / FRAME_DT_S))):
             self.step(record=False)
 
     def step(self, record: bool = True) -> None:
-        """Advance 0.1 s and (unless `record` is False) record every vehicle and person."""
+        """Advance 0.1 s and (unless `record` is False) record every vehicle and person.
+
+        Each step also ends the tracks of vehicles that teleport: their reappearance starts a
+        new track id."""
         self._sumo.simulationStep()
         self.frame += 1
         for vid in self._sumo.simulation.getStartingTeleportIDList():
             self._segment[vid] = self._segment.get(vid, 0) + 1
+            self._front_path.pop(vid, None)
             self.teleports += 1
-        if record:
-            self._record()
+        self._record(store=record)
 
-    def _record(self) -> None:
+    def _record(self, store: bool = True) -> None:
+        """Observe every agent; keep the frame in the recorder only if `store` (during the
+        warm-up the observation still feeds the long vehicles' paths and the velocities)."""
         v, p = self._sumo.vehicle, self._sumo.person
         vids = v.getIDList()
         pids = p.getIDList()
@@ -143,11 +158,50 @@ class SumoSimulation:
             ids.append(key)
             types.append(t)
         cx, cy, yaw = sumo_to_centre(xs, ys, angle, length * front)
+        for i in np.flatnonzero(length[:len(vids)] >= PATH_CENTRE_MIN_LENGTH_M):
+            cx[i], cy[i] = self._centre_on_path(vids[i], xs[i], ys[i], length[i], cx[i], cy[i])
+        if len(self._front_path) > 2 * len(vids) + 16:   # forget vehicles that have left
+            present = set(vids)
+            self._front_path = {k: path for k, path in self._front_path.items() if k in present}
+        vx, vy = self._velocities(ids, cx, cy, speed, yaw)
         if self.view_radius_m is not None:
             seen = np.hypot(cx - CENTRE[0], cy - CENTRE[1]) <= self.view_radius_m
             ids, types = [i for i, k in zip(ids, seen) if k], [t for t, k in zip(types, seen) if k]
-            cx, cy, yaw, speed, length, width = cx[seen], cy[seen], yaw[seen], speed[seen], length[seen], width[seen]
-        self.recorder.add(self.frame, ids, cx, cy, yaw, speed, length, width, types)
+            cx, cy, yaw, vx, vy, length, width = (a[seen] for a in (cx, cy, yaw, vx, vy, length, width))
+        if store:
+            self.recorder.add(self.frame, ids, cx, cy, yaw, vx, vy, length, width, types)
+
+    def _centre_on_path(self, vid: str, fx: float, fy: float, length: float, cx: float, cy: float
+                        ) -> tuple[float, float]:
+        """A long vehicle's centre where its front bumper was half a length of driving ago:
+        on the path, not half a length behind the bumper along the current heading (on a
+        junction curve that is metres off the lane). Falls back to (cx, cy) until the
+        vehicle has driven half its length."""
+        odo, px, py = self._front_path.setdefault(vid, ([], [], []))
+        # arc length along the bumper's own polyline (SUMO's odometer also counts lateral
+        # moves differently, and its increments need not match the bumper's displacement)
+        odo.append(odo[-1] + float(np.hypot(fx - px[-1], fy - py[-1])) if odo else 0.0)
+        px.append(fx)
+        py.append(fy)
+        back = odo[-1] - 0.5 * length
+        while len(odo) > 2 and odo[1] <= back:   # keep only the stretch the body covers
+            del odo[0], px[0], py[0]
+        if back < odo[0]:
+            return cx, cy
+        return float(np.interp(back, odo, px)), float(np.interp(back, odo, py))
+
+    def _velocities(self, ids: list[str], cx: np.ndarray, cy: np.ndarray, speed: np.ndarray,
+                    yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Velocity of each centre from its previous frame's centre (so exported velocities
+        agree with exported positions); SUMO's speed along the heading on a track's first frame."""
+        vx, vy = speed * np.cos(yaw), speed * np.sin(yaw)
+        last = self._last_centre
+        for i, key in enumerate(ids):
+            prev = last.get(key)
+            if prev is not None and prev[0] == self.frame - 1:
+                vx[i], vy[i] = (cx[i] - prev[1]) / FRAME_DT_S, (cy[i] - prev[2]) / FRAME_DT_S
+        self._last_centre = {key: (self.frame, cx[i], cy[i]) for i, key in enumerate(ids)}
+        return vx, vy
 
     def tracks(self, since_frame: int | None = None) -> pd.DataFrame:
         """The recorded track table (frames >= since_frame)."""

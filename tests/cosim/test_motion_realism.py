@@ -1,0 +1,49 @@
+"""Exported motion is self-consistent, checked on real generated shards (DESIGN.md's real
+INTERACTION figures: speed from positions within 0.25 m/s of the recorded speed at the
+99th percentile, lateral speed under 1.1 m/s)."""
+
+import numpy as np
+import pytest
+import shapely
+
+from cosim.generation import ShardTask, generate_shard
+from cosim.simulation import PATH_CENTRE_MIN_LENGTH_M
+from dipa.data.specs import load_spec, parse_spec
+from dipa.realism import kinematic_checks
+from sumo_scenarios.build import build_network
+from sumo_scenarios.catalog import get_scenario
+
+
+@pytest.fixture(scope="module", params=["junction_priority", "roundabout_1lane"])
+def shard(request, tmp_path_factory):
+    out = tmp_path_factory.mktemp(request.param)
+    generate_shard(ShardTask(request.param, 0, 2.0, str(out)))
+    tracks, _ = load_spec(parse_spec(f"sumo:{out}"))
+    return request.param, tracks
+
+
+def test_exported_velocity_agrees_with_positions(shard):
+    checks = kinematic_checks(shard[1])
+    assert checks["speed_error_p99_mps"] < 0.3 and checks["speed_error_max_mps"] < 1.0
+
+
+def test_lateral_speed_stays_like_real_drivers(shard):
+    assert kinematic_checks(shard[1])["lateral_speed_p99_mps"] < 1.1
+
+
+def test_standing_vehicles_never_slide_sideways(shard):
+    assert kinematic_checks(shard[1])["standing_sliding_frames"] == 0
+
+
+def test_long_vehicles_keep_their_centre_on_a_lane(shard):
+    import sumolib
+
+    name, tracks = shard
+    net = sumolib.net.readNet(str(build_network(get_scenario(name))), withInternal=True)
+    lanes = shapely.union_all([shapely.LineString(lane.getShape()) for edge in net.getEdges(withInternal=True)
+                               for lane in edge.getLanes()])
+    long = tracks[tracks["length"] >= PATH_CENTRE_MIN_LENGTH_M]
+    assert len(long) > 100
+    off = shapely.distance(shapely.points(long[["x", "y"]].to_numpy()), lanes)
+    # half a 3.2 m lane: the centre of a truck or bus stays within its lane, curves included
+    assert np.percentile(off, 99) < 1.6
