@@ -48,6 +48,12 @@ def read_checkpoint(path: Path) -> dict:
 def load_model(path: Path) -> DiPA:
     """The network stored in a checkpoint, with its own config."""
     payload = read_checkpoint(path)
+    if "config" not in payload or "state_dict" not in payload:
+        raise UserInputError(f"{path}: checkpoint lacks its config or weights; it was not written by `dipa-sumo train`")
+    bad = [k for k, v in payload["state_dict"].items() if not torch.isfinite(v).all()]
+    if bad:
+        raise UserInputError(f"{path}: weights {bad[0]!r} hold NaN or infinite values (a diverged run); "
+                             "use an earlier checkpoint or retrain")
     model = DiPA(DiPAConfig.from_dict(payload["config"]))
     try:
         model.load_state_dict(payload["state_dict"])

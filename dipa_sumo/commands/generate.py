@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import math
 import multiprocessing as mp
 import os
 import tempfile
@@ -70,8 +71,12 @@ def check_writable(folder: Path) -> None:
 def run(args: argparse.Namespace) -> None:
     scenarios = [get_scenario(name).name for name in args.scenario]
     seeds = parse_seeds(args.seeds)
-    if args.minutes <= 0:
-        raise UserInputError(f"--minutes {args.minutes}: must be positive")
+    if not (math.isfinite(args.minutes) and args.minutes > 0):
+        raise UserInputError(f"--minutes {args.minutes}: must be a positive number")
+    if not (math.isfinite(args.rate_scale) and args.rate_scale > 0):
+        raise UserInputError(f"--rate-scale {args.rate_scale}: must be a positive number")
+    if args.workers < 1:
+        raise UserInputError(f"--workers {args.workers}: must be at least 1")
     check_writable(args.out)
     behaviour, rate_scale, view = DriverBehaviour(), args.rate_scale, args.view_radius
     if args.calibration:

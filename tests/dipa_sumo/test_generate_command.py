@@ -45,3 +45,17 @@ def test_scenarios_lists_and_plots(tmp_path):
     r = run_cli("scenarios", "--plot", str(tmp_path))
     assert r.returncode == 0 and "roundabout_1lane" in r.stdout
     assert len(list(tmp_path.glob("*.png"))) == 6
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    pytest.param("--minutes", "nan", "--minutes nan: must be a positive number", id="nan-minutes"),
+    pytest.param("--minutes", "inf", "--minutes inf: must be a positive number", id="inf-minutes"),
+    pytest.param("--workers", "0", "--workers 0: must be at least 1", id="no-workers"),
+    pytest.param("--rate-scale", "-1", "--rate-scale -1.0: must be a positive number", id="negative-rate"),
+])
+def test_bad_numbers_end_in_one_line(tmp_path, capsys, flag, value, message):
+    from dipa_sumo.cli import main
+
+    assert main(["generate", "--scenario", "roundabout_1lane", "--out", str(tmp_path), flag, value]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1

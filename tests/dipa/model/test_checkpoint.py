@@ -65,3 +65,15 @@ def test_speed_cap_shortens_fast_steps_only():
     assert speed.max() <= 5.0 + 1e-4
     loose = cap_speed(pred, batch, max_speed_mps=1e6)
     torch.testing.assert_close(loose.means, pred.means, atol=1e-4, rtol=0)
+
+
+def test_checkpoints_with_non_finite_weights_or_no_config_are_refused(tmp_path):
+    model = small_model()
+    with torch.no_grad():
+        model.head_means.bias[0] = float("nan")
+    save_checkpoint(tmp_path / "nan.pt", model)
+    with pytest.raises(UserInputError, match="NaN or infinite"):
+        load_model(tmp_path / "nan.pt")
+    torch.save({"format": "dipa-checkpoint-v1", "state_dict": {}}, tmp_path / "bare.pt")
+    with pytest.raises(UserInputError, match="lacks its config"):
+        load_model(tmp_path / "bare.pt")
