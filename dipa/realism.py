@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from dipa.data.kinematics import footprint_overlaps, leader_headways, motion_quantities
+from dipa.data.kinematics import footprint_overlaps, leader_headways, motion_quantities, post_encroachment_times
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,7 @@ QUANTITIES: tuple[Quantity, ...] = (
     Quantity("yaw rate", "yaw_rate_radps", "rad/s", absolute=True),
     Quantity("gap to leader", "gap_m", "m"),
     Quantity("time headway to leader", "time_headway_s", "s"),
+    Quantity("post-encroachment time", "pet_s", "s"),   # the accepted gap at entries and crossings
 )
 
 
@@ -49,11 +50,13 @@ def wasserstein_1d(u: np.ndarray, v: np.ndarray) -> float:
 
 
 def realism_samples(tracks: pd.DataFrame) -> dict[str, np.ndarray]:
-    """Each quantity's finite samples from a track table (vehicles only)."""
+    """Each quantity's finite samples from a track table (vehicles only): one per row
+    (per vehicle pair for the post-encroachment time)."""
     table = pd.concat([motion_quantities(tracks), leader_headways(tracks)], axis=1)
+    per_pair = {"pet_s": post_encroachment_times(tracks)}
     out = {}
     for q in QUANTITIES:
-        values = table[q.column].to_numpy(float)
+        values = per_pair[q.column] if q.column in per_pair else table[q.column].to_numpy(float)
         values = values[np.isfinite(values)]
         out[q.name] = np.abs(values) if q.absolute else values
     return out

@@ -143,3 +143,41 @@ def footprints(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.nd
     lat = np.array([0.5, -0.5, -0.5, 0.5])[None] * width[:, None]
     corners = np.stack([xy[:, :1] + c * lon - s * lat, xy[:, 1:] + s * lon + c * lat], -1)   # [N, 4, 2]
     return shapely.polygons(corners)
+
+
+# Conflict points: where two vehicles' paths come within this distance at headings at
+# least this far apart (crossing or merging, not following), within this many seconds.
+CONFLICT_RADIUS_M = 1.0
+CONFLICT_MIN_ANGLE_RAD = np.pi / 6
+MAX_PET_S = 10.0
+
+
+def post_encroachment_times(tracks: pd.DataFrame, frame_stride: int = 2) -> np.ndarray:
+    """[P] post-encroachment time (s) of every pair of vehicles whose paths cross or merge:
+    the least time between the two passing the same point (within 1 m, headings at least
+    30 deg apart), up to 10 s. At a roundabout entry or a crossing this is the gap the
+    second driver accepted. Positions are sampled every `frame_stride` frames."""
+    t = tracks[tracks["agent_type"].isin(VEHICLE_TYPES) & (tracks["frame"] % frame_stride == 0)]
+    if t.empty:
+        return np.zeros(0)
+    pts = pd.DataFrame({"scene": t["scene"].to_numpy(), "track": (t["scene"] + "/" + t["track_id"]).to_numpy(),
+                        "t": t["frame"].to_numpy(np.int64) * FRAME_DT_S, "x": t["x"].to_numpy(float),
+                        "y": t["y"].to_numpy(float), "yaw": t["yaw"].to_numpy(float)})
+    pts["cx"] = np.floor(pts["x"] / CONFLICT_RADIUS_M).astype(np.int64)
+    pts["cy"] = np.floor(pts["y"] / CONFLICT_RADIUS_M).astype(np.int64)
+    # a vehicle standing still repeats its cell: one point per track, cell and second is enough
+    pts = pts.assign(sec=np.floor(pts["t"]).astype(np.int64)).drop_duplicates(["track", "cx", "cy", "sec"])
+    best: dict[tuple[str, str], float] = {}
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            other = pts.assign(cx=pts["cx"] + dx, cy=pts["cy"] + dy)
+            pairs = pts.merge(other, on=["scene", "cx", "cy"], suffixes=("_a", "_b"))
+            pairs = pairs[pairs["track_a"] < pairs["track_b"]]
+            dt = (pairs["t_a"] - pairs["t_b"]).abs()
+            close = np.hypot(pairs["x_a"] - pairs["x_b"], pairs["y_a"] - pairs["y_b"]) < CONFLICT_RADIUS_M
+            angle = np.abs(np.angle(np.exp(1j * (pairs["yaw_a"] - pairs["yaw_b"]).to_numpy())))
+            keep = close.to_numpy() & (angle >= CONFLICT_MIN_ANGLE_RAD) & (dt.to_numpy() <= MAX_PET_S)
+            hits = pd.DataFrame({"a": pairs["track_a"][keep], "b": pairs["track_b"][keep], "dt": dt[keep]})
+            for (a, b), v in hits.groupby(["a", "b"])["dt"].min().items():
+                best[(a, b)] = min(v, best.get((a, b), np.inf))
+    return np.array(sorted(best.values()))

@@ -38,4 +38,4 @@ def test_same_traffic_scores_zero_and_faster_traffic_scores_its_speed_difference
     assert faster["quantities"]["time headway to leader"]["wasserstein"] == pytest.approx(1.6 - 16 / 12, abs=1e-6)
     assert faster["quantities"]["gap to leader"]["wasserstein"] == pytest.approx(0.0, abs=1e-9)
     # a real spread of zero cannot normalise: those quantities are left out of the score
-    assert faster["score_quantities"] < 7
+    assert faster["score_quantities"] < 8

@@ -12,7 +12,7 @@ def test_realism_of_a_sumo_shard_against_the_real_roundabout_with_report(interac
     assert main(["realism", "--real", f"interaction:{real}", "--synthetic", f"sumo:{tmp_path / 'synth'}",
                  "--out", str(out)]) == 0
     result = json.loads((out / "realism.json").read_text())
-    assert result["score_quantities"] == 7 and result["score"] > 0
+    assert result["score_quantities"] == 8 and result["score"] > 0
     assert result["kinematic_checks"]["real"]["overlapping_footprints"] == 0
     assert (out / "realism_ecdf.png").stat().st_size > 10_000
     assert "realism score" in capsys.readouterr().out

@@ -2,7 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dipa.data.kinematics import footprint_overlaps, leader_headways, motion_quantities
+from dipa.data.kinematics import footprint_overlaps, leader_headways, motion_quantities, post_encroachment_times
 from dipa.realism import kinematic_checks
 from tests.conftest import straight_track
 
@@ -53,3 +53,13 @@ def test_leader_is_the_nearest_ahead_in_the_lane():
     h = leader_headways(tracks, frame_stride=5)
     # ego's leader is "near": 14 m centre to centre minus one 4 m car length -> 10 m, 1 s at 10 m/s
     assert h["gap_m"].min() == pytest.approx(10.0) and h["time_headway_s"].min() == pytest.approx(1.0)
+
+
+def test_post_encroachment_time_of_a_crossing_by_hand():
+    # a car along +x passes (0, 0) at t = 1 s; another along +y passes it at t = 3 s: PET 2 s
+    east = straight_track("east", -10.0, 0.0, 10.0, 0.0, range(0, 40))
+    north = straight_track("north", 0.0, -30.0, 10.0, 0.0, range(0, 60)).assign(
+        x=0.0, y=lambda d: -30.0 + 10.0 * 0.1 * (d["frame"] - 0), vx=0.0, vy=10.0, yaw=np.pi / 2)
+    follower = straight_track("follower", -40.0, 0.0, 10.0, 0.0, range(0, 60))   # same path, following
+    pets = post_encroachment_times(pd.concat([east, north, follower], ignore_index=True), frame_stride=1)
+    np.testing.assert_allclose(sorted(pets), [1.0, 2.0], atol=0.11)   # north vs follower (3 s vs 4 s) and vs east (3 s vs 1 s)
