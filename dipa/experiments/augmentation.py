@@ -70,9 +70,10 @@ def source_shares(real: list[InstanceSet], synthetic_share: float) -> list[float
 
 
 def run_augmentation(real: list[InstanceSet], synthetic: InstanceSet, val: InstanceSet, evaluation: InstanceSet,
-                     out: Path, plan: AugmentationPlan, model_cfg: DiPAConfig) -> list[dict]:
+                     out: Path, plan: AugmentationPlan, model_cfg: DiPAConfig, data: dict | None = None) -> list[dict]:
     """Train and evaluate every arm, variant and seed. Returns one row per run (arm,
-    variant, seed, metrics on `evaluation`) and a cv reference row fitted on the real data."""
+    variant, seed, metrics on `evaluation`) and a cv reference row fitted on the real data.
+    `data` (specs, file digests) is recorded in every run's config and checkpoints."""
     steps = max(1, plan.budget_steps // plan.epochs)
     cv = ConstantVelocity(evaluation.future.shape[2]).fit(collate(InstanceSet.concat(real)))
     rows = [{"arm": CV_ROW, "variant": "cv", "seed": None, "metrics": summarise(predict_targets(cv, evaluation))}]
@@ -90,7 +91,7 @@ def run_augmentation(real: list[InstanceSet], synthetic: InstanceSet, val: Insta
                 share = plan.mix_share if arm.synthetic_share is None else arm.synthetic_share
                 init = out / "runs" / f"{ARMS[0].slug}-{variant}-seed{seed}" / "best.pt" if arm.pretrained else None
                 train(run_dir, cfg, train_cfg, sources, val, shares=source_shares(real, share),
-                      data={"arm": arm.name}, init=init)
+                      data={**(data or {}), "arm": arm.name}, init=init)
                 model = DiPAPredictor(load_model(run_dir / "best.pt"))
                 rows.append({"arm": arm.name, "variant": variant, "seed": seed, "synthetic_share": share,
                              "metrics": summarise(predict_targets(model, evaluation))})

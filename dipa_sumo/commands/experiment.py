@@ -73,6 +73,7 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     from dipa.data.specs import parse_spec
     from dipa.experiments.augmentation import AugmentationPlan, run_augmentation, summarise_arms, summary_table
     from dipa.model.config import DiPAConfig
+    from dipa.provenance import file_digests
 
     refuse_overwrite(args.out / "results.json", args.overwrite)
     threads = apply_threads(args)
@@ -97,8 +98,11 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     (th, tf), = windows
     print(f"real {sum(map(len, real))} instances, synthetic {len(synthetic)}, validation {len(val)}, "
           f"evaluation {len(evaluation)} ({args.test or args.val})")
-    rows = run_augmentation(real, synthetic, val, evaluation, args.out, plan, DiPAConfig(history_frames=th,
-                                                                                         future_frames=tf))
+    specs = [parse_spec(t) for t in args.real + args.synthetic + [args.val] + ([args.test] if args.test else [])]
+    data = {"real": args.real, "synthetic": args.synthetic, "val": args.val, "test": args.test,
+            "files": file_digests(sorted({f for s in specs for f in s.source.files(s.path)}))}
+    rows = run_augmentation(real, synthetic, val, evaluation, args.out, plan,
+                            DiPAConfig(history_frames=th, future_frames=tf), data=data)
     summary = summarise_arms(rows)
     table = summary_table(summary, len(evaluation))
     write_json_atomic(args.out / "results.json", {
