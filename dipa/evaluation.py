@@ -49,7 +49,9 @@ def predict_targets(predictor: Predictor, instances: InstanceSet, batch_size: in
     """Predict every instance's target agent in batches."""
     parts: list[tuple[torch.Tensor, ...]] = []
     starts = range(0, len(instances), batch_size)
-    for start in tqdm(starts, desc="predicting", unit="batch", disable=not progress, leave=False):
+    # transient bars only on a terminal (None): in a log they leave escape codes
+    bar = tqdm(starts, desc="predicting", unit="batch", disable=None if progress else True, leave=False)
+    for start in bar:
         batch = collate(instances, np.arange(start, min(start + batch_size, len(instances))))
         with torch.no_grad():
             p = predictor.predict(batch, targets_only=True)

@@ -114,7 +114,7 @@ def load_spec(spec: DataSpec) -> tuple[pd.DataFrame, pd.Series | None]:
     """
     files = spec.source.files(spec.path)
     parts = [spec.source.load_file(f) for f in tqdm(files, desc=f"reading {spec.scheme}", unit="file",
-                                                    disable=len(files) < 4, leave=False)]
+                                                    disable=True if len(files) < 4 else None, leave=False)]
     tracks = validate_tracks(pd.concat(parts, ignore_index=True), source=str(spec.path))
     if spec.split is None:
         return tracks, None

@@ -116,7 +116,7 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
     best = min((h["val"]["minFDE"] for h in history), default=float("inf"))
     for epoch in range(start_epoch, train_cfg.epochs):
         model.train()
-        bar = tqdm(sampler.epoch(train_cfg.seed, epoch), total=len(sampler), disable=not progress,
+        bar = tqdm(sampler.epoch(train_cfg.seed, epoch), total=len(sampler), disable=None if progress else True,
                    desc=f"epoch {epoch + 1}/{train_cfg.epochs}", unit="batch", leave=False)
         log = _EpochLog()
         for i, part in enumerate(bar):
