@@ -27,6 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="share of each batch drawn from the sources of a scheme, e.g. sumo=0.5")
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--steps-per-epoch", type=int, default=None, metavar="N",
+                   help="optimiser steps per epoch (a fixed budget; default: one pass over the data)")
     p.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate (warm-up, then cosine decay)")
     p.add_argument("--modes", type=int, default=None, help="K, number of mixture modes (default 6, or --init's)")
     p.add_argument("--hidden", type=int, default=None, help="width of the network (default 64, or --init's)")
@@ -40,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> None:
     apply_threads(args)
     train_cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
-                            seed=args.seed)
+                            seed=args.seed, steps_per_epoch=args.steps_per_epoch)
     specs = [parse_spec(t) for t in args.data]
     val_spec = parse_spec(args.val)
     sources = [load_instances(s) for s in specs]
