@@ -90,7 +90,8 @@ class SumoSimulation:
         net = self.net_file = build_network(self.scenario)
         routes = self.workdir / "routes.rou.xml"
         self.workdir.mkdir(parents=True, exist_ok=True)
-        self.demand = write_routes(self.scenario, DemandConfig(self.duration_s, self.rate_scale, self.behaviour), seed, routes)
+        demand = DemandConfig(self.duration_s, self.rate_scale, self.behaviour)
+        self.demand = write_routes(self.scenario, demand, seed, routes)
         error_log = self.workdir / "sumo-errors.log"
         self.options = sumo_options(net, routes, seed, error_log)
         try:

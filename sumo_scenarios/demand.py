@@ -100,7 +100,8 @@ def write_routes(scenario: Scenario, cfg: DemandConfig, seed: int, path: Path) -
                          f'period="exp({ped:.6f})"><walk from="{src}" to="{dst}"/></personFlow>')
     lines.append("</routes>")
     path.write_text("\n".join(lines) + "\n")
-    return {"total_veh_per_h": rate, "behaviour": asdict(cfg.behaviour), "flows": flows, "pedestrians_per_h": scenario.pedestrian_rate_ph * cfg.rate_scale,
+    return {"total_veh_per_h": rate, "behaviour": asdict(cfg.behaviour),
+            "flows": flows, "pedestrians_per_h": scenario.pedestrian_rate_ph * cfg.rate_scale,
             "vehicle_mix": scenario.vehicle_mix, "vtypes": types}
 
 

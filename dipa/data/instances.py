@@ -150,6 +150,11 @@ class _TrackIndex:
         self.frames = cols.frame
         self.first = self.frames[self.start]
         self.last = self.frames[self.start + self.length - 1]
+        # tracks with missing frames cannot be indexed by offset from their first frame
+        self.gappy = self.last - self.first + 1 != self.length
+        self.any_gappy = bool(self.gappy.any())
+        self._frame0 = self.frames.min(initial=0)
+        self._row_key = (self.codes.astype(np.int64) << 32) | (self.frames - self._frame0) if self.any_gappy else None
         self._cols = cols
         self._keys: dict[tuple[str, str], int] | None = None
 
@@ -161,12 +166,23 @@ class _TrackIndex:
         return np.array([self._keys.get(k, -1) for k in zip(scene, track_id)], dtype=np.int64)
 
     def rows(self, track: np.ndarray, frame: np.ndarray) -> np.ndarray:
-        """Row of each (track code, frame), or -1 where that track has no such frame."""
+        """Row of each (track code, frame), or -1 where that track has no such frame.
+
+        Offset arithmetic for gap-free tracks (the hot path); a binary search over the
+        sorted rows for tracks with missing frames, so a gap masks only those frames."""
         offset = frame - self.first[track]
         inside = (offset >= 0) & (offset < self.length[track])
         row = np.where(inside, self.start[track] + np.clip(offset, 0, None), 0)
         row = np.minimum(row, len(self.frames) - 1)
-        return np.where(inside & (self.frames[row] == frame), row, -1)
+        out = np.where(inside & (self.frames[row] == frame), row, -1)
+        if self.any_gappy:
+            track, frame = np.broadcast_arrays(track, frame)
+            gap = self.gappy[track]
+            if gap.any():
+                key = (track[gap].astype(np.int64) << 32) | (frame[gap] - self._frame0)
+                pos = np.minimum(np.searchsorted(self._row_key, key), len(self._row_key) - 1)
+                out[gap] = np.where(self._row_key[pos] == key, pos, -1)
+        return out
 
 
 def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = WindowConfig(),

@@ -91,3 +91,21 @@ def test_frame_to_world_inverts_the_target_frame():
             frames = inst.frame[i] + np.arange(1, 31)
             truth = tracks[tracks["track_id"] == tid].set_index("frame").loc[frames, ["x", "y"]].to_numpy()
             np.testing.assert_allclose(world[i, a].numpy(), truth, atol=1e-4)
+
+
+def test_a_gap_drops_only_the_windows_that_span_it():
+    long = straight_track("ego", 0, 0, 1, 0, range(0, 200))
+    gappy = long[~long["frame"].between(100, 104)]
+    # windows t0-9 .. t0+30 that avoid frames 100-104: t0 <= 69 before it, t0 >= 114 after it
+    assert list(make_instances(gappy, CFG).frame) == [9, 19, 29, 39, 49, 59, 69, 119, 129, 139, 149, 159, 169]
+
+
+def test_a_neighbour_with_a_gap_masks_only_its_missing_frames():
+    ego = straight_track("ego", 0.0, 0.0, 1.0, 0.0, range(0, 60))
+    other = straight_track("other", 0.0, 5.0, 1.0, 0.0, range(0, 60))
+    other = other[~other["frame"].isin([12, 13])]          # two frames missing in ego's history
+    inst = make_instances(pd.concat([ego, other], ignore_index=True), CFG)
+    first = inst.frame.tolist().index(19)                  # history frames 10..19
+    mask = inst.history_mask[first, 1]
+    assert mask.tolist() == [True, True, False, False] + [True] * 6
+    assert inst.future_mask[first, 1].all()
