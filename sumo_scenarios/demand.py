@@ -53,15 +53,15 @@ class DemandConfig:
 
 
 def _vtype(rng: np.random.Generator, cls: str, index: int, probability: float, b: DriverBehaviour) -> dict:
-    def u(centre: float, half_width: float) -> float:
+    def around(centre: float, half_width: float) -> float:  # a type's draw around the behaviour's centre
         return rng.uniform(max(0.0, centre - half_width), centre + half_width)
 
     base = {"id": f"{cls}_{index}", "vClass": VCLASS[cls], "probability": f"{probability:.5f}",
             "carFollowModel": b.car_follow_model,
-            "sigma": f"{min(u(b.sigma, 0.25), 1.0):.3f}", "tau": f"{u(b.tau_s, 0.4):.3f}",
-            "impatience": f"{u(b.impatience, 0.3):.3f}",
-            "speedFactor": f"normc({u(b.speed_factor, 0.1):.3f},0.08,0.2,1.5)",
-            "jmTimegapMinor": f"{u(b.timegap_minor_s, 0.5):.3f}", "jmSigmaMinor": f"{rng.uniform(0.0, 0.5):.3f}",
+            "sigma": f"{min(around(b.sigma, 0.25), 1.0):.3f}", "tau": f"{around(b.tau_s, 0.4):.3f}",
+            "impatience": f"{around(b.impatience, 0.3):.3f}",
+            "speedFactor": f"normc({around(b.speed_factor, 0.1):.3f},0.08,0.2,1.5)",
+            "jmTimegapMinor": f"{around(b.timegap_minor_s, 0.5):.3f}", "jmSigmaMinor": f"{rng.uniform(0.0, 0.5):.3f}",
             "jmDriveAfterYellowTime": f"{rng.uniform(0.0, 1.0):.3f}", "jmIgnoreFoeProb": "0"}
     u = rng.uniform
     size = {
