@@ -4,8 +4,9 @@ Float rounding differs between thread counts, and with the paper's raw m^2 L_MSE
 differences decided the result (20-70 % apart in val minFDE). At full scale the shipped
 recipe keeps seeds within 7 % and 1 vs 2 threads within 6 % per epoch (assets README).
 This small case (24 minutes of real SUMO traffic, 3 epochs) overfits after the first
-epoch, and its runs were measured up to 16 % apart; the test bounds the spread at 25 %
-against gross instability and requires the training loss to fall every epoch.
+epoch at the default learning rate (runs up to 16 % apart), so it trains at 3e-4, where
+measured runs ended 0.1 % apart for 1 vs 2 threads and 7 % apart across seeds: the test
+asks 10 % for threads and 15 % for seeds, and a training loss that falls every epoch.
 
 The split is by track here: a time split's validation block holds only 24 s of each
 shard, a few dozen vehicles, so its minFDE is itself noisy; this test is about training,
@@ -40,16 +41,22 @@ def histories(tmp_path_factory):
         for name, (seed, threads) in RUNS.items():
             torch.set_num_threads(threads)
             out = tmp_path_factory.mktemp(name)
-            train(out, DiPAConfig(hidden=32), TrainConfig(epochs=3, seed=seed), [data], val, progress=False)
+            train(out, DiPAConfig(hidden=32), TrainConfig(epochs=3, seed=seed, learning_rate=3e-4), [data], val,
+                  progress=False)
             results[name] = json.loads((out / "history.json").read_text())["epochs"]
     finally:
         torch.set_num_threads(threads_before)
     return results
 
 
-def test_final_validation_min_fde_agrees_across_seeds_and_threads(histories):
-    final = {name: h[-1]["val"]["minFDE"] for name, h in histories.items()}
-    assert max(final.values()) <= 1.25 * min(final.values()), final
+def test_final_validation_min_fde_agrees_between_one_and_two_threads(histories):
+    one, two = (histories[n][-1]["val"]["minFDE"] for n in ("seed-0-1-thread", "seed-0-2-threads"))
+    assert max(one, two) <= 1.1 * min(one, two), (one, two)
+
+
+def test_final_validation_min_fde_agrees_across_seeds(histories):
+    final = {name: histories[name][-1]["val"]["minFDE"] for name in ("seed-0-1-thread", "seed-1", "seed-2")}
+    assert max(final.values()) <= 1.15 * min(final.values()), final
 
 
 @pytest.mark.parametrize("name", list(RUNS))
