@@ -20,7 +20,7 @@ import pandas as pd
 
 from cosim.simulation import SumoSimulation
 from dipa.atomic_io import write_json_atomic
-from dipa.realism import compare
+from dipa.realism import TrafficProfile, compare, profile
 from sumo_scenarios.demand import CAR_FOLLOW_MODELS, DriverBehaviour
 
 # (low, high) of each searched parameter; rate_scale multiplies the scenario's demand.
@@ -48,7 +48,7 @@ def simulate_tracks(plan: CalibrationPlan, behaviour: DriverBehaviour, rate_scal
             return sim.run()
 
 
-def score(plan: CalibrationPlan, real: pd.DataFrame, behaviour: DriverBehaviour, rate_scale: float,
+def score(plan: CalibrationPlan, real: TrafficProfile, behaviour: DriverBehaviour, rate_scale: float,
           seed: int) -> dict:
     tracks = simulate_tracks(plan, behaviour, rate_scale, seed)
     if tracks.empty:
@@ -62,10 +62,11 @@ def _params_to_settings(params: dict) -> tuple[DriverBehaviour, float]:
     return DriverBehaviour(**p), rate
 
 
-def calibrate(plan: CalibrationPlan, real: pd.DataFrame, log_path: Path,
+def calibrate(plan: CalibrationPlan, real_tracks: pd.DataFrame, log_path: Path,
               on_trial: Callable[[int, float, float], None] | None = None) -> dict:
     """Run (or resume) the search; returns the calibration file's content. `on_trial(n,
     score, best)` is called after each trial (progress)."""
+    real = profile(real_tracks)   # the real side is the same for every trial
     sampler = optuna.samplers.TPESampler(seed=plan.seed)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(direction="minimize", sampler=sampler)

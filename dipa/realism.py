@@ -49,25 +49,37 @@ def wasserstein_1d(u: np.ndarray, v: np.ndarray) -> float:
     return float(np.sum(np.abs(cdf_u - cdf_v) * widths))
 
 
-def realism_samples(tracks: pd.DataFrame) -> dict[str, np.ndarray]:
-    """Each quantity's finite samples from a track table (vehicles only): one per row
-    (per vehicle pair for the post-encroachment time)."""
-    table = pd.concat([motion_quantities(tracks), leader_headways(tracks)], axis=1)
+@dataclass(frozen=True)
+class TrafficProfile:
+    """What realism needs of one side: each quantity's finite samples (vehicles only; one
+    per row, one per vehicle pair for the post-encroachment time) and the kinematic checks.
+    Computed once per track table, so a calibration reuses the real side's."""
+
+    samples: dict[str, np.ndarray]
+    checks: dict[str, float | int | None]
+
+
+def profile(tracks: pd.DataFrame) -> TrafficProfile:
+    motion = motion_quantities(tracks)
+    table = pd.concat([motion, leader_headways(tracks)], axis=1)
     per_pair = {"pet_s": post_encroachment_times(tracks)}
-    out = {}
+    samples = {}
     for q in QUANTITIES:
         values = per_pair[q.column] if q.column in per_pair else table[q.column].to_numpy(float)
         values = values[np.isfinite(values)]
-        out[q.name] = np.abs(values) if q.absolute else values
-    return out
+        samples[q.name] = np.abs(values) if q.absolute else values
+    return TrafficProfile(samples, _kinematic_checks(motion, tracks))
 
 
-def kinematic_checks(tracks: pd.DataFrame) -> dict[str, float | int]:
+def kinematic_checks(tracks: pd.DataFrame) -> dict[str, float | int | None]:
     """Self-consistency of the motion: speed from positions against recorded speed (99th
     percentile and max, m/s), lateral speed (m/s), frames where a standing vehicle slides
     sideways (speed < 0.1 m/s and lateral speed > 0.5 m/s), and overlapping footprints
     (shrunk by 10 %)."""
-    m = motion_quantities(tracks)
+    return _kinematic_checks(motion_quantities(tracks), tracks)
+
+
+def _kinematic_checks(m: pd.DataFrame, tracks: pd.DataFrame) -> dict[str, float | int | None]:
     err, lat = m["speed_error_mps"].dropna(), m["lateral_speed_mps"].dropna()
     sliding = (m["recorded_speed_mps"] < 0.1) & (m["lateral_speed_mps"] > 0.5)
     return {"speed_error_p99_mps": float(np.percentile(err, 99)) if len(err) else None,
@@ -81,10 +93,12 @@ def kinematic_checks(tracks: pd.DataFrame) -> dict[str, float | int]:
 ECDF_LEVELS = np.linspace(0.0, 1.0, 101)
 
 
-def compare(real: pd.DataFrame, synthetic: pd.DataFrame) -> dict:
+def compare(real: pd.DataFrame | TrafficProfile, synthetic: pd.DataFrame) -> dict:
     """realism.json's content: per quantity the distance, the real spread, medians and both
     samples' percentiles 0..100 (to draw ECDFs without the data); the score; the checks."""
-    rs, ss = realism_samples(real), realism_samples(synthetic)
+    real_p = real if isinstance(real, TrafficProfile) else profile(real)
+    synth_p = profile(synthetic)
+    rs, ss = real_p.samples, synth_p.samples
     per = {}
     for q in QUANTITIES:
         r, s = rs[q.name], ss[q.name]
@@ -100,6 +114,6 @@ def compare(real: pd.DataFrame, synthetic: pd.DataFrame) -> dict:
                                        "synthetic": np.quantile(s, ECDF_LEVELS).round(4).tolist()}}
     scored = [v["normalised"] for v in per.values() if v["normalised"] is not None]
     result = {"score": float(np.sum(scored)), "score_quantities": len(scored), "quantities": per,
-              "kinematic_checks": {"real": kinematic_checks(real), "synthetic": kinematic_checks(synthetic)},
+              "kinematic_checks": {"real": real_p.checks, "synthetic": synth_p.checks},
               "definition": "score = sum over quantities of W1(real, synthetic) / std(real); lower is better"}
     return result
