@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis.gmm_arrays import PredictionArrays
+from dipa.prediction_file import PredictionArrays
 from analysis.runs import realised_paths
 from dipa import metrics
 

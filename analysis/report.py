@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis import plots
-from analysis.gmm_arrays import load_predictions
+from dipa.prediction_file import read_predictions
 from analysis.kn_sweep import kn_sweep
 from analysis.road_map import draw_sumo_network
 from analysis.runs import RunOutputs, load_run
@@ -73,7 +73,7 @@ def _online_section(r: RunOutputs, out: Path) -> list[str]:
     road = partial(draw_sumo_network, net_file=r.network) if r.network else None
     multi = [n for n, m in r.online["predictors"].items() if m["K"] > 1] or list(r.online["predictors"])
     for name in multi[:1]:
-        preds = load_predictions(preds_file, name)
+        preds = read_predictions(preds_file, name)
         plot_scenes(tracks, preds, name, out / f"scenes_{r.label}.png", run["history_frames"], road=road)
         md += ["### Chosen moments", "", f"![scenes](scenes_{r.label}.png)", ""]
         if not np.allclose(preds.weights_s, preds.weights_n):

@@ -16,7 +16,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.patches import Ellipse, Polygon  # noqa: E402
 
-from analysis.gmm_arrays import PredictionArrays  # noqa: E402
+from dipa.prediction_file import PredictionArrays  # noqa: E402
 from analysis.plots import save_figure, short_name  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 

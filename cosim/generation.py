@@ -8,12 +8,16 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from cosim.export import write_interaction_csvs
+from cosim.export import ExportIds, write_challenge_csvs, write_interaction_csvs
+from cosim.lanelet2_export import write_lanelet2_map
 from cosim.simulation import SumoSimulation
 from sumo_scenarios.demand import DriverBehaviour
 from sumo_scenarios.install import sumo_version
 
 MANIFEST = "manifest.json"
+LAYOUTS = ("recording", "challenge")
+NETWORK_FILE = "network.net.xml"
+MAP_FILE = "map.osm"
 
 
 @dataclass(frozen=True)
@@ -26,6 +30,7 @@ class ShardTask:
     rate_scale: float = 1.0
     behaviour: DriverBehaviour = DriverBehaviour()
     view_radius_m: float | None = None
+    layout: str = "recording"
 
     @property
     def folder(self) -> Path:
@@ -35,6 +40,11 @@ class ShardTask:
 def shard_complete(task: ShardTask) -> bool:
     """A shard is complete once its folder exists: it only appears by an atomic rename."""
     return (task.folder / MANIFEST).is_file()
+
+
+def challenge_scene_name(task: ShardTask) -> str:
+    """Scene name of a challenge-layout shard's files, unique across scenarios and seeds."""
+    return f"SUMO_{task.scenario}_s{task.seed:04d}"
 
 
 def generate_shard(task: ShardTask, progress_queue=None) -> dict:
@@ -58,13 +68,20 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
             sim.reset(task.seed)
             report = (lambda n: progress_queue.put(n * 0.1)) if progress_queue is not None else None
             tracks = sim.run(progress=report)
-            counts = write_interaction_csvs(tracks, staging)
+            ids = ExportIds.of(tracks)
+            if task.layout == "challenge":
+                counts = write_challenge_csvs(tracks, staging, challenge_scene_name(task), ids)
+            else:
+                counts = write_interaction_csvs(tracks, staging, ids)
+            shutil.copyfile(sim.net_file, staging / NETWORK_FILE)
+            counts["map_lanelets"] = write_lanelet2_map(sim.net_file, staging / MAP_FILE)
             manifest = {
                 "scenario": task.scenario, "seed": task.seed, "minutes": task.minutes,
                 "warmup_s": task.warmup_s, "rate_scale": task.rate_scale, "view_radius_m": task.view_radius_m,
+                "layout": task.layout, "export": ids.manifest(), "map": {"sumo": NETWORK_FILE, "lanelet2": MAP_FILE},
                 "sumo_version": sumo_version(),
                 "sumo_options": [Path(o).name if "/" in o else o for o in sim.options],
-                "frames": [int(tracks["frame"].min()), int(tracks["frame"].max())] if len(tracks) else [],
+                "frames": [1, int(ids.frame_id(tracks["frame"].max()))] if len(tracks) else [],
                 "teleports": sim.teleports, "counts": counts, "demand": sim.demand,
             }
         shutil.rmtree(staging / "sumo", ignore_errors=True)

@@ -11,20 +11,23 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from cosim.bridge import current_instances, realised_futures
-from cosim.export import write_interaction_csvs
+from cosim.export import ExportIds, write_interaction_csvs
+from cosim.generation import MAP_FILE, NETWORK_FILE
+from cosim.lanelet2_export import write_lanelet2_map
 from cosim.scoring import OnlineScorer
 from cosim.simulation import SumoSimulation
+from dipa import __version__
 from dipa.atomic_io import write_json_atomic
 from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import InstanceSet, WindowConfig
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import Predictor
 from dipa.prediction import GMMPrediction
+from dipa.prediction_file import predictions_table
 
 
 class PredictorFailed(Exception):
@@ -40,8 +43,12 @@ class OnlineResult:
 
 
 def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: WindowConfig, seed: int,
-               out_dir: Path | None, predict_every_s: float = 1.0, progress: bool = True) -> OnlineResult:
+               out_dir: Path | None, predict_every_s: float = 1.0, progress: bool = True,
+               predictor_sources: dict[str, dict] | None = None) -> OnlineResult:
     """Run the simulation to its end with online prediction and scoring.
+
+    `predictor_sources` ({label: {"spec": ..., "sha256": ...}}) goes into the predictions
+    file's metadata.
 
     Every predictor predicts exactly the same instances, so comparisons are paired. A
     prediction is only made when its whole horizon fits before the end of the run.
@@ -93,7 +100,8 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                "predictors": {name: m | {"by_scenario": {sim.scenario.name: {k: m[k] for k in (
                    "n_instances", "minADE", "minFDE", "MR", "NLL")}}} for name, m in scorer.summary().items()}}
     if out_dir is not None:
-        write_outputs(out_dir, metrics, world_rows, tracks, sim.scenario.name, seed, sim.net_file)
+        write_outputs(out_dir, metrics, world_rows, tracks, sim.scenario.name, seed, sim.net_file,
+                      predictor_sources or {name: {} for name in predictors})
     if failure:
         raise failure
     return OnlineResult(metrics, spent, wall, sim.end_frame - start_frame)
@@ -138,46 +146,34 @@ def _world_rows(instances: InstanceSet, batch, preds: dict[str, GMMPrediction]) 
     return rows
 
 
-def predictions_table(rows: list[dict]) -> pa.Table:
-    """Arrow table: one row per prediction; weights (W_o), weights_s, weights_n [K], means and
-    scales [K][Tf][2] (world m), rho [K][Tf]; K may differ between predictors; time_s is the
-    last observed time."""
-    if not rows:
-        return pa.table({"predictor": pa.array([], pa.string())})
-
-    def modes(a: np.ndarray) -> pa.Array:
-        """[N, K, ...] -> list<fixed_size_list...> with K entries per row."""
-        inner = pa.array(a.reshape(-1).astype(np.float32))
-        for size in reversed(a.shape[2:]):
-            inner = pa.FixedSizeListArray.from_arrays(inner, size)
-        offsets = pa.array(np.arange(a.shape[0] + 1, dtype=np.int32) * a.shape[1])
-        return pa.ListArray.from_arrays(offsets, inner)
-
-    tables = [pa.table({
-        "predictor": [r["predictor"]] * len(r["frame"]), "time_s": r["frame"] * FRAME_DT_S, "frame": r["frame"],
-        "track_id": r["track_id"].astype(str), "agent_type": r["agent_type"].astype(str),
-        "weights": modes(r["weights"]), "weights_s": modes(r["weights_s"]), "weights_n": modes(r["weights_n"]),
-        "means": modes(r["means"]), "scales": modes(r["scales"]),
-        "rho": modes(r["rho"])}) for r in rows]
-    return pa.concat_tables(tables)
+def _exported(rows: list[dict], ids: ExportIds) -> list[dict]:
+    """Prediction rows keyed like the exported tracks: their frame_id and track_id."""
+    return [r | {"frame": ids.frame_id(r["frame"]), "time_s": r["frame"] * FRAME_DT_S,
+                 "track_id": ids.track_id(r["track_id"]), "sumo_id": r["track_id"]} for r in rows]
 
 
 def write_outputs(out_dir: Path, metrics: dict, world_rows: list[dict], tracks: pd.DataFrame,
-                  scenario: str, seed: int, net_file: Path | None) -> None:
+                  scenario: str, seed: int, net_file: Path | None, predictor_sources: dict[str, dict]) -> None:
     """Each output through a temporary name and a rename, so none is ever half-written. The
     network is copied in, so that the run folder alone is enough to draw its scenes."""
     out_dir.mkdir(parents=True, exist_ok=True)
     if net_file is not None:
         shutil.copyfile(net_file, out_dir / f".network.{os.getpid()}.tmp")
-        os.replace(out_dir / f".network.{os.getpid()}.tmp", out_dir / "network.net.xml")
+        os.replace(out_dir / f".network.{os.getpid()}.tmp", out_dir / NETWORK_FILE)
+        write_lanelet2_map(net_file, out_dir / MAP_FILE)
+    ids = ExportIds.of(tracks)
+    run = metrics["run"]
+    meta = {"scenario": scenario, "seed": seed, "frame_dt_s": FRAME_DT_S, "history_frames": run["history_frames"],
+            "future_frames": run["future_frames"], "coordinates": "world: SUMO network metres, as the tracks csv",
+            "package_version": __version__, "predictors": predictor_sources, **ids.manifest()}
     tmp = out_dir / f".predictions.parquet.{os.getpid()}.tmp"
-    pq.write_table(predictions_table(world_rows), tmp)
+    pq.write_table(predictions_table(_exported(world_rows, ids), meta), tmp)
     os.replace(tmp, out_dir / "predictions.parquet")
     shard = out_dir / "tracks" / scenario / f"seed_{seed:04d}"
     staging = shard.parent / f".{shard.name}.partial-{os.getpid()}"
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
-    write_interaction_csvs(tracks, staging)
+    write_interaction_csvs(tracks, staging, ids)
     shutil.rmtree(shard, ignore_errors=True)
     staging.rename(shard)
     write_json_atomic(out_dir / "online_metrics.json", metrics)

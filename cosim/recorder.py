@@ -10,12 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from cosim.export import DECIMALS
 from dipa.data.instances import TrackColumns
 from dipa.data.tracks import TRACK_COLUMNS
 
-POSITION_DECIMALS = 4      # 0.1 mm
-ANGLE_DECIMALS = 6
-SIZE_DECIMALS = 3
 
 
 def sumo_to_centre(x: np.ndarray, y: np.ndarray, angle_deg: np.ndarray, length: np.ndarray
@@ -40,13 +38,13 @@ class TrackRecorder:
         if not track_ids:
             return
         self._frames.append(frame)
-        yaw = np.round(yaw, ANGLE_DECIMALS)
+        def rounded(a: np.ndarray) -> np.ndarray:
+            return np.round(a, DECIMALS) + 0.0   # + 0.0: no -0.0, which the csv would print
+
         self._blocks.append({
             "track_id": np.asarray(track_ids, dtype=object),
-            "x": np.round(x, POSITION_DECIMALS), "y": np.round(y, POSITION_DECIMALS),
-            "vx": np.round(vx, POSITION_DECIMALS), "vy": np.round(vy, POSITION_DECIMALS),
-            "yaw": yaw, "length": np.round(length, SIZE_DECIMALS), "width": np.round(width, SIZE_DECIMALS),
-            "agent_type": np.asarray(agent_type, dtype=object),
+            "x": rounded(x), "y": rounded(y), "vx": rounded(vx), "vy": rounded(vy), "yaw": rounded(yaw),
+            "length": rounded(length), "width": rounded(width), "agent_type": np.asarray(agent_type, dtype=object),
         })
 
     def _since(self, since_frame: int | None) -> tuple[list[int], list[dict[str, np.ndarray]]]:

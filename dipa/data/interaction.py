@@ -17,6 +17,11 @@ _TYPE_MAP = {
     "car": "car", "truck": "truck", "truck_bus": "truck", "bus": "bus",
     "motorcycle": "motorcycle", "bicycle": "bicycle", "pedestrian": "pedestrian",
 }
+# INTERACTION's own vocabulary, which its devkit and trajdata accept; exports write it in
+# `agent_type` and keep the finer type in SUBTYPE_COLUMN.
+INTERACTION_AGENT_TYPE = {"car": "car", "truck": "car", "bus": "car", "motorcycle": "car",
+                          "bicycle": "pedestrian/bicycle", "pedestrian": "pedestrian/bicycle"}
+SUBTYPE_COLUMN = "agent_subtype"
 _FILE_RE = re.compile(r"^(vehicle|pedestrian)_tracks_(\w+)\.csv$")
 # INTERACTION labels both as "pedestrian/bicycle"; walking is under ~2.5 m/s, cycling above.
 _CYCLIST_MEDIAN_SPEED_MPS = 2.5
@@ -83,9 +88,12 @@ def load_interaction_file(file: Path) -> pd.DataFrame:
 
 
 def _agent_type(df: pd.DataFrame, out: pd.DataFrame, file: Path) -> pd.Series:
-    if "agent_type" not in df.columns:  # v1.0 layout: vehicles only
+    if SUBTYPE_COLUMN in df.columns:   # our exports: the finer type beside INTERACTION's
+        raw = df[SUBTYPE_COLUMN].astype(str).str.strip().str.lower()
+    elif "agent_type" not in df.columns:  # v1.0 layout: vehicles only
         return pd.Series("car", index=df.index)
-    raw = df["agent_type"].str.strip().str.lower()
+    else:
+        raw = df["agent_type"].str.strip().str.lower()
     if (raw == "pedestrian/bicycle").any():
         walkers = _walker_type(out)
         raw = raw.where(raw != "pedestrian/bicycle", walkers)
@@ -93,7 +101,8 @@ def _agent_type(df: pd.DataFrame, out: pd.DataFrame, file: Path) -> pd.Series:
     if mapped.isna().any():
         i = int(np.argmax(mapped.isna().to_numpy()))
         raise UserInputError(
-            f"{file}: line {i + 2}, column 'agent_type' is {raw.iloc[i]!r}; "
+            f"{file}: line {i + 2}, column '{SUBTYPE_COLUMN if SUBTYPE_COLUMN in df.columns else 'agent_type'}' "
+            f"is {raw.iloc[i]!r}; "
             f"expected one of {', '.join(sorted(_TYPE_MAP))}"
         )
     return mapped

@@ -4,6 +4,7 @@ model and the constant-velocity baseline scored online side by side, then writes
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from cosim.online_run import run_online
@@ -11,6 +12,7 @@ from cosim.simulation import SumoSimulation
 from dipa.atomic_io import refuse_overwrite
 from dipa.seeding import seed_everything
 from dipa_sumo.commands.simulate import build_predictors, print_summary
+from sumo_scenarios.catalog import get_scenario
 
 DEFAULT_SCENARIO = "roundabout_1lane"
 
@@ -32,14 +34,30 @@ def run(args: argparse.Namespace) -> None:
     from analysis.report import build_report
 
     run_dir, report_dir = args.out / "run", args.out / "report"
+    if not args.overwrite and _same_demo_done(run_dir, args):
+        # deterministic: the same settings would write the same files again
+        report = report_dir / "report.md"
+        if not report.is_file():
+            report = build_report([run_dir], report_dir)
+        print(f"{args.out} already holds this demo (same scenario, minutes and seed); report: {report}")
+        return
     refuse_overwrite(report_dir / "report.md", args.overwrite)
     refuse_overwrite(run_dir / "online_metrics.json", args.overwrite)
     seed_everything(args.seed)
     # bare names: the shipped DiPA checkpoint and the shipped fitted cv parameters
-    predictors, window = build_predictors(["dipa", "cv"], None)
+    predictors, window, sources = build_predictors(["dipa", "cv"], None)
     print(f"simulating {args.scenario} for {args.minutes:g} min (seed {args.seed}) with the shipped DiPA and cv")
     with SumoSimulation(args.scenario, args.minutes) as sim:
-        result = run_online(sim, predictors, window, args.seed, run_dir)
+        result = run_online(sim, predictors, window, args.seed, run_dir, predictor_sources=sources)
     print_summary(result.metrics)
     report = build_report([run_dir], report_dir)
     print(f"report: {report}")
+
+
+def _same_demo_done(run_dir: Path, args: argparse.Namespace) -> bool:
+    try:
+        run = json.loads((run_dir / "online_metrics.json").read_text())["run"]
+    except (OSError, ValueError, KeyError):
+        return False
+    return (run.get("scenario"), run.get("seed"), run.get("minutes")) == (
+        get_scenario(args.scenario).name, args.seed, args.minutes)

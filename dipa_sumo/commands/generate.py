@@ -15,7 +15,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from cosim.generation import MANIFEST, ShardTask, generate_shard, shard_complete
+from cosim.generation import LAYOUTS, MANIFEST, ShardTask, generate_shard, shard_complete
 from cosim.pool import BACKENDS, run_tasks
 from dipa.errors import UserInputError
 from sumo_scenarios.catalog import get_scenario
@@ -25,8 +25,12 @@ from sumo_scenarios.demand import DriverBehaviour
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("generate", help="simulate scenarios and export INTERACTION-layout tracks",
                        description="Simulate each scenario for each seed and write OUT/SCENARIO/seed_NNNN/ "
-                                   "with vehicle_tracks_000.csv, pedestrian_tracks_000.csv (if any) and "
-                                   "manifest.json. Complete shards are skipped, so a rerun resumes.")
+                                   "with the tracks in INTERACTION's layout (vehicle_tracks_000.csv, "
+                                   "pedestrian_tracks_000.csv if any; or, with --layout challenge, the "
+                                   "prediction challenge's train/ and val/ case files), the map (network.net.xml "
+                                   "and a lanelet2 map.osm) and manifest.json. Complete shards are skipped, so "
+                                   "a rerun resumes.",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--scenario", action="append", required=True, help="scenario name, repeatable "
                                                                       "(see `dipa-sumo scenarios`)")
     p.add_argument("--seeds", default="0", help="seeds: 0-7, 3, or 0-3,8 (default 0)")
@@ -38,6 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--view-radius", type=float, default=None, metavar="M",
                    help="record only agents within M metres of the junction centre, like a drone's view "
                         "(default: the whole network, or the calibration's)")
+    p.add_argument("--layout", choices=LAYOUTS, default="recording",
+                   help="recording: INTERACTION recording files, which `sumo:` data specs read; challenge: "
+                        "40-frame cases with case_id (train/, val/), which trajdata reads")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel simulations")
     p.add_argument("--backend", choices=BACKENDS, default="process", help="where shards run")
@@ -83,7 +90,7 @@ def run(args: argparse.Namespace) -> None:
         behaviour, calib_rate, calib_view = read_calibration(args.calibration)
         rate_scale = rate_scale * calib_rate
         view = view if view is not None else calib_view
-    tasks = [ShardTask(s, seed, args.minutes, str(args.out), args.warmup, rate_scale, behaviour, view)
+    tasks = [ShardTask(s, seed, args.minutes, str(args.out), args.warmup, rate_scale, behaviour, view, args.layout)
              for s in scenarios for seed in seeds]
     for t in tasks:
         if shard_complete(t):
@@ -100,9 +107,9 @@ def check_same_settings(task: ShardTask) -> None:
     """A complete shard is reused only if it was made with the same settings."""
     made = json.loads((task.folder / MANIFEST).read_text())
     want = {"minutes": task.minutes, "warmup_s": task.warmup_s, "rate_scale": task.rate_scale,
-            "view_radius_m": task.view_radius_m, "behaviour": asdict(task.behaviour)}
+            "view_radius_m": task.view_radius_m, "behaviour": asdict(task.behaviour), "layout": task.layout}
     have = {"behaviour": made.get("demand", {}).get("behaviour", asdict(DriverBehaviour())),
-            **{k: made.get(k) for k in want if k != "behaviour"}}
+            **{k: made.get(k) for k in want if k != "behaviour"}, "layout": made.get("layout", "recording")}
     differ = [f"{k} {have[k]} vs {want[k]}" for k in want if have[k] != want[k]]
     if differ:
         raise UserInputError(f"{task.folder} was made with other settings ({'; '.join(differ)}); "

@@ -13,6 +13,7 @@ from dipa.data.instances import WindowConfig
 from dipa.data.specs import parse_spec
 from dipa.errors import UserInputError
 from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
+from dipa.provenance import file_sha256
 from dipa.seeding import seed_everything
 from dipa_sumo.shipped import SHIPPED_CV, with_shipped_model
 from sumo_scenarios.catalog import get_scenario
@@ -44,10 +45,11 @@ def run(args: argparse.Namespace) -> None:
     if args.minutes <= 0 or args.predict_every <= 0:
         raise UserInputError("--minutes and --predict-every must be positive")
     seed_everything(args.seed)
-    predictors, windows = build_predictors(args.predictor, args.fit)
+    predictors, windows, sources = build_predictors(args.predictor, args.fit)
     with SumoSimulation(scenario, args.minutes, warmup_s=args.warmup) as sim:
         try:
-            result = run_online(sim, predictors, windows, args.seed, args.out, args.predict_every)
+            result = run_online(sim, predictors, windows, args.seed, args.out, args.predict_every,
+                                predictor_sources=sources)
         except PredictorFailed as exc:
             raise UserInputError(f"{exc}; what was scored so far is in {args.out}") from None
     print_summary(result.metrics)
@@ -57,10 +59,12 @@ def run(args: argparse.Namespace) -> None:
     print(f"wrote {args.out}/online_metrics.json, predictions.parquet and tracks/")
 
 
-def build_predictors(specs: list[str], fit: str | None) -> tuple[dict, WindowConfig]:
-    """Load the predictors; DiPA checkpoints fix the window lengths, which must agree."""
+def build_predictors(specs: list[str], fit: str | None) -> tuple[dict, WindowConfig, dict[str, dict]]:
+    """Load the predictors under short labels; DiPA checkpoints fix the window lengths, which
+    must agree. Also returns each label's full spec and file sha256, for the outputs."""
     from dipa.model.checkpoint import read_checkpoint
 
+    labels = predictor_labels(specs)
     specs = [with_shipped_model(t) for t in specs]
     windows = set()
     for text in specs:
@@ -75,12 +79,30 @@ def build_predictors(specs: list[str], fit: str | None) -> tuple[dict, WindowCon
     def spec_for(text: str) -> str:  # plain cv with nothing to fit on: the shipped parameters
         return f"cv:{SHIPPED_CV}" if text == "cv" and fit_on is None and tf == 30 else text
 
-    return {_label(text): load_predictor(spec_for(text), th, tf, fit_on=fit_on) for text in specs}, cfg
+    predictors = {label: load_predictor(spec_for(text), th, tf, fit_on=fit_on) for label, text in zip(labels, specs)}
+    sources = {}
+    for label, text in zip(labels, specs):
+        file = Path(spec_for(text).partition(":")[2])
+        sources[label] = {"spec": spec_for(text), "fit_on": fit,
+                          "sha256": file_sha256(file) if file.is_file() else None}
+    return predictors, cfg, sources
 
 
-def _label(spec: str) -> str:
-    """The name a predictor goes by in outputs: `dipa` for the shipped model, else the spec."""
-    return "dipa" if spec == with_shipped_model("dipa") else spec
+def predictor_labels(specs: list[str]) -> list[str]:
+    """Short names for outputs: `dipa` and `cv` for the shipped ones, else scheme:file-stem
+    (scheme:folder/stem where two stems clash)."""
+    def label(text: str, parents: int) -> str:
+        scheme, _, rest = text.partition(":")
+        if not rest:
+            return scheme
+        path = Path(rest)
+        return f"{scheme}:" + "/".join([*path.parent.parts[len(path.parent.parts) - parents:], path.stem])
+
+    for parents in range(0, 8):
+        labels = [label(t, parents) for t in specs]
+        if len(set(labels)) == len(labels):
+            return labels
+    return specs
 
 
 def print_summary(metrics: dict) -> None:

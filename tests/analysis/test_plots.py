@@ -3,7 +3,7 @@ import pytest
 from matplotlib.patches import Ellipse, Polygon
 
 from analysis import plots
-from analysis.gmm_arrays import load_predictions
+from dipa.prediction_file import read_predictions
 from analysis.kn_sweep import kn_sweep
 from analysis.runs import load_run, realised_paths
 from analysis.scene_plot import box_corners, ellipse_of, plot_scenes
@@ -42,7 +42,7 @@ def test_timeline_plot_has_one_point_per_scoring_tick(online_run, tmp_path):
 
 def test_kn_sweep_end_points_are_w_s_and_w_n(online_run):
     run = load_run(online_run[0])
-    preds = load_predictions(online_run[0] / "predictions.parquet", "dipa")
+    preds = read_predictions(online_run[0] / "predictions.parquet", "dipa")
     tracks = run.tracks()
     k, rms, nll = kn_sweep(preds, tracks, 30, np.array([0.0, 1.0]))
     gt, mask = realised_paths(tracks, preds.track_id, preds.frame, 30)
@@ -56,7 +56,7 @@ def test_kn_sweep_end_points_are_w_s_and_w_n(online_run):
 
 def test_scene_plot_draws_boxes_history_and_ellipses(online_run, tmp_path):
     run = load_run(online_run[0])
-    preds = load_predictions(online_run[0] / "predictions.parquet", "dipa")
+    preds = read_predictions(online_run[0] / "predictions.parquet", "dipa")
     fig = plot_scenes(run.tracks(), preds, "dipa", tmp_path / "s.png", 10, moments=2)
     assert len(fig.axes) == 2
     ax = fig.axes[0]

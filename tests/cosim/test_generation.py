@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from cosim.export import ExportIds
 from cosim.generation import ShardTask, generate_shard
 from cosim.pool import run_tasks
 from cosim.simulation import SumoSimulation
@@ -29,9 +30,9 @@ def test_shard_files_manifest_and_loading(tmp_path):
     assert not result["skipped"]
     folder = tmp_path / "junction_signalised" / "seed_0002"
     assert {p.name for p in folder.iterdir()} == {"vehicle_tracks_000.csv", "pedestrian_tracks_000.csv",
-                                                  "manifest.json"}
+                                                  "manifest.json", "network.net.xml", "map.osm"}
     header = (folder / "vehicle_tracks_000.csv").read_text().splitlines()[0]
-    assert header == "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width"
+    assert header == "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width,agent_subtype,sumo_id"
     manifest = json.loads((folder / "manifest.json").read_text())
     assert manifest["seed"] == 2 and manifest["sumo_version"] == "1.28.0" and "--seed" in manifest["sumo_options"]
     assert manifest["counts"]["pedestrian_tracks"] > 0 and manifest["demand"]["total_veh_per_h"] == 1200.0
@@ -48,6 +49,9 @@ def test_exported_csv_reads_back_to_the_recorded_table(tmp_path):
         recorded = sim.run()
     generate_shard(ShardTask("roundabout_1lane", 5, 0.25, str(tmp_path), warmup_s=20.0))
     loaded, _ = load_spec(parse_spec(f"sumo:{tmp_path}"))
+    ids = ExportIds.of(recorded)
+    recorded = recorded.assign(track_id=ids.track_id(recorded["track_id"].to_numpy()),
+                               frame=ids.frame_id(recorded["frame"].to_numpy()))
     cols = ["track_id", "frame", "x", "y", "vx", "vy", "yaw", "length", "width", "agent_type"]
     a = recorded[cols].sort_values(["track_id", "frame"], ignore_index=True)
     b = loaded[cols].sort_values(["track_id", "frame"], ignore_index=True)

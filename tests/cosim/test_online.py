@@ -14,6 +14,7 @@ from dipa.data.batch import collate
 from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.specs import load_spec, parse_spec
 from dipa.evaluation import predict_targets, summarise
+from dipa.prediction_file import read_prediction_metadata
 from dipa.predictors.constant_velocity import ConstantVelocity
 
 CFG = WindowConfig()
@@ -33,6 +34,21 @@ def test_outputs_are_written(online_run):
     assert set(table["predictor"]) == {"cv", "dipa"}
     assert len(np.asarray(table[table["predictor"] == "dipa"]["weights"].iloc[0])) == 6
     assert (out / "tracks/roundabout_1lane/seed_0002/vehicle_tracks_000.csv").is_file()
+    assert (out / "map.osm").is_file() and (out / "network.net.xml").is_file()
+
+
+def test_predictions_carry_metadata_and_the_exported_ids(online_run):
+    out, _, _ = online_run
+    meta = read_prediction_metadata(out / "predictions.parquet")
+    assert meta["schema_version"] == 1 and meta["scenario"] == "roundabout_1lane" and meta["seed"] == 2
+    assert meta["units"]["means"] == "m" and meta["frame_dt_s"] == 0.1 and meta["future_frames"] == 30
+    assert set(meta["predictors"]) == {"cv", "dipa"}
+    table = pq.read_table(out / "predictions.parquet").to_pandas()
+    shard = out / "tracks/roundabout_1lane/seed_0002"
+    tracks = pd.concat([pd.read_csv(f) for f in shard.glob("*_tracks_000.csv")])   # bicycles: pedestrian file
+    exported = set(zip(tracks["track_id"].astype(str), tracks["sumo_id"]))
+    assert set(zip(table["track_id"], table["sumo_id"])) <= exported
+    assert table["frame"].min() >= 1 and set(table["frame"]) <= set(tracks["frame_id"])
 
 
 def test_censored_predictions_are_counted_and_keep_their_prefix(online_run):

@@ -23,4 +23,4 @@ def test_table_since_frame_and_rounding():
         rec.add(f, ["a"], np.array([1.234567]), np.array([0.0]), np.array([0.0]), np.array([2.0]),
                 np.array([0.0]), np.array([4.5]), np.array([1.8]), ["car"])
     t = rec.table(since_frame=2)
-    assert list(t["frame"]) == [2, 3] and t["x"].iloc[0] == 1.2346 and t["vx"].iloc[0] == 2.0
+    assert list(t["frame"]) == [2, 3] and t["x"].iloc[0] == 1.235 and t["vx"].iloc[0] == 2.0

@@ -1,0 +1,117 @@
+"""predictions.parquet: world-frame mixtures, one row per prediction, with self-describing
+metadata. Written by the co-simulation, read by `report` and by users through
+`read_predictions` and `read_prediction_metadata`.
+
+Columns (one row per predictor per target per prediction time):
+
+| column | type | meaning |
+|---|---|---|
+| predictor | str | short label (`dipa`, `cv`, `dipa:best`); the full spec is in the metadata |
+| frame | int64 | last observed frame, in the exported tracks' frame_id (0.1 s frames from 1) |
+| time_s | float64 | last observed time, SUMO's clock (s) |
+| track_id | str | the exported track id (`7`, `P3`), as in the tracks csv |
+| sumo_id | str | SUMO's vehicle or person id |
+| agent_type | str | car, truck, bus, motorcycle, bicycle or pedestrian |
+| weights, weights_s, weights_n | list<float32> [K] | W_o (the blend), W_s, W_n |
+| means, scales | list<[Tf][2] float32> [K] | per mode and future step: mean (m, world), std (m) |
+| rho | list<[Tf] float32> [K] | per mode and step: x-y correlation |
+
+The schema's key-value metadata holds one JSON document under METADATA_KEY: units, frame
+convention, time step, history and future lengths, scenario, seed, package version and
+each predictor's spec and file sha256.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from dipa.errors import UserInputError
+
+METADATA_KEY = b"dipa_sumo"
+SCHEMA_VERSION = 1
+UNITS = {"means": "m", "scales": "m", "time_s": "s", "frame": "0.1 s frames from 1", "rho": "1",
+         "weights": "1"}
+
+
+@dataclass
+class PredictionArrays:
+    """N predictions of one predictor, world frame: frame [N], track_id [N], agent_type [N],
+    weights / weights_s / weights_n [N, K], means and scales [N, K, Tf, 2] (m), rho [N, K, Tf]."""
+
+    frame: np.ndarray
+    track_id: np.ndarray
+    agent_type: np.ndarray
+    weights: np.ndarray
+    weights_s: np.ndarray
+    weights_n: np.ndarray
+    means: np.ndarray
+    scales: np.ndarray
+    rho: np.ndarray
+
+
+def _modes(a: np.ndarray) -> pa.Array:
+    """[N, K, ...] -> list<fixed_size_list...> with K entries per row."""
+    inner = pa.array(a.reshape(-1).astype(np.float32))
+    for size in reversed(a.shape[2:]):
+        inner = pa.FixedSizeListArray.from_arrays(inner, size)
+    offsets = pa.array(np.arange(a.shape[0] + 1, dtype=np.int32) * a.shape[1])
+    return pa.ListArray.from_arrays(offsets, inner)
+
+
+def predictions_table(blocks: list[dict], metadata: dict) -> pa.Table:
+    """Blocks of predictions (dicts of the columns above as numpy arrays, `predictor` a str)
+    -> one Arrow table carrying `metadata` (JSON-able) under METADATA_KEY."""
+    meta = {METADATA_KEY: json.dumps({"schema_version": SCHEMA_VERSION, "units": UNITS, **metadata},
+                                     sort_keys=True).encode()}
+    if not blocks:
+        return pa.table({"predictor": pa.array([], pa.string())}).replace_schema_metadata(meta)
+    tables = [pa.table({
+        "predictor": [b["predictor"]] * len(b["frame"]), "frame": np.asarray(b["frame"], np.int64),
+        "time_s": np.asarray(b["time_s"], np.float64), "track_id": np.asarray(b["track_id"]).astype(str),
+        "sumo_id": np.asarray(b["sumo_id"]).astype(str), "agent_type": np.asarray(b["agent_type"]).astype(str),
+        **{k: _modes(b[k]) for k in ("weights", "weights_s", "weights_n", "means", "scales", "rho")},
+    }) for b in blocks]
+    return pa.concat_tables(tables).replace_schema_metadata(meta)
+
+
+def read_prediction_metadata(path: Path) -> dict:
+    """The metadata document of a predictions.parquet ({} for files written before it existed)."""
+    try:
+        raw = (pq.read_schema(path).metadata or {}).get(METADATA_KEY)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise UserInputError(f"{path}: not a readable parquet file ({exc})") from None
+    return json.loads(raw) if raw else {}
+
+
+def predictor_names(path: Path) -> list[str]:
+    table = pq.read_table(path, columns=["predictor"])
+    return sorted(set(table.column("predictor").to_pylist()))
+
+
+def read_predictions(path: Path, predictor: str) -> PredictionArrays:
+    """One predictor's rows of a predictions.parquet as dense arrays."""
+    table = pq.read_table(path)
+    table = table.filter(pc.equal(table.column("predictor"), predictor))
+
+    def dense(name: str) -> np.ndarray:
+        arr = table.column(name).combine_chunks()
+        shape = [len(arr)]
+        while pa.types.is_list(arr.type) or pa.types.is_fixed_size_list(arr.type):
+            width = arr.type.list_size if pa.types.is_fixed_size_list(arr.type) else (
+                len(arr.flatten()) // max(len(arr), 1))
+            shape.append(width)
+            arr = arr.flatten()
+        return arr.to_numpy(zero_copy_only=False).astype(np.float64).reshape(shape)
+
+    return PredictionArrays(
+        frame=table.column("frame").to_numpy(), track_id=np.asarray(table.column("track_id").to_pylist(), object),
+        agent_type=np.asarray(table.column("agent_type").to_pylist(), object),
+        weights=dense("weights"), weights_s=dense("weights_s"), weights_n=dense("weights_n"),
+        means=dense("means"), scales=dense("scales"), rho=dense("rho"))
