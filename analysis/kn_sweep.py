@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from dipa.prediction_file import PredictionArrays
 from analysis.runs import realised_paths
 from dipa import metrics
+from dipa.prediction_file import PredictionArrays
 
 
 def kn_sweep(preds: PredictionArrays, tracks, future_frames: int,

@@ -4,6 +4,7 @@ k_n trade-off and training curves. Every function writes one PNG and returns the
 
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
 
 import matplotlib
@@ -14,6 +15,17 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+# The same predictor keeps its colour in every report: fixed for the common ones, and a
+# stable hash of the label for the rest.
+_FIXED_COLOURS = {"dipa": COLOURS[0], "cv": COLOURS[1]}
+
+
+def predictor_colour(name: str) -> str:
+    """Colour of a predictor label in every figure ('run/dipa' is coloured as 'dipa')."""
+    base = name.rsplit("/", 1)[-1] if name.rsplit("/", 1)[-1] in _FIXED_COLOURS else name
+    if base in _FIXED_COLOURS:
+        return _FIXED_COLOURS[base]
+    return COLOURS[2 + zlib.crc32(base.encode()) % (len(COLOURS) - 2)]
 
 
 def save_figure(fig: Figure, path: Path) -> Figure:
@@ -35,7 +47,7 @@ def plot_horizon(methods: dict[str, dict], path: Path, title: str = "") -> Figur
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
     for i, (name, m) in enumerate(methods.items()):
         secs = [float(s) for s in m["predRMS"]]
-        c = COLOURS[i % len(COLOURS)]
+        c = predictor_colour(name)
         axes[0].plot(secs, list(m["predRMS"].values()), "o-", color=c, label=short_name(name))
         axes[1].plot(secs, list(m["NLL"].values()), "o-", color=c, label=f"{short_name(name)} (capped)")
         axes[1].plot(secs, list(m["NLL_raw"].values()), "x:", color=c, alpha=0.6)
@@ -47,7 +59,7 @@ def plot_horizon(methods: dict[str, dict], path: Path, title: str = "") -> Figur
     for i, name in enumerate(names):
         m = methods[name]
         vals = [m["minADE"] or 0.0, m["minFDE"] or 0.0, m["MR"] or 0.0]
-        axes[2].bar(x + i * width, vals, width, color=COLOURS[i % len(COLOURS)], label=f"{short_name(name)}, K={m['K']}")
+        axes[2].bar(x + i * width, vals, width, color=predictor_colour(name), label=f"{short_name(name)}, K={m['K']}")
     axes[2].set_xticks(x + width * (len(names) - 1) / 2, ["minADE (m)", "minFDE (m)", "MR (>2 m)"])
     axes[2].set_title("closest-mode metrics")
     for ax in axes:
@@ -59,15 +71,18 @@ def plot_horizon(methods: dict[str, dict], path: Path, title: str = "") -> Figur
 
 
 def plot_timeline(online: dict, path: Path) -> Figure:
-    """Rolling (60 s window) minFDE and NLL over simulated time, one line per predictor."""
+    """Rolling (60 s window) minFDE and NLL over simulated time, one line per predictor; the
+    NLL is each prediction's mean over its known future steps (0.1 to 3 s)."""
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-    for i, (name, m) in enumerate(online["predictors"].items()):
+    horizon_s = online["run"]["future_frames"] / 10
+    for name, m in online["predictors"].items():
         t = [p["time_s"] for p in m["timeline"]]
-        c = COLOURS[i % len(COLOURS)]
+        c = predictor_colour(name)
         axes[0].plot(t, [p["rolling_minFDE"] for p in m["timeline"]], color=c, label=short_name(name))
         axes[1].plot(t, [p["rolling_NLL"] for p in m["timeline"]], color=c, label=short_name(name))
     axes[0].set(xlabel="simulated time (s)", ylabel="rolling minFDE (m)", title="online minFDE, last 60 s")
-    axes[1].set(xlabel="simulated time (s)", ylabel="rolling NLL (ln m$^{-2}$)", title="online NLL (capped), last 60 s")
+    axes[1].set(xlabel="simulated time (s)", ylabel="rolling NLL (ln m$^{-2}$)",
+                title=f"online NLL (capped), mean over steps 0.1-{horizon_s:g} s, last 60 s")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -76,9 +91,13 @@ def plot_timeline(online: dict, path: Path) -> Figure:
 
 
 def plot_kn_tradeoff(k_n: np.ndarray, pred_rms_last: np.ndarray, nll_last: np.ndarray, horizon_s: float,
-                     path: Path, name: str) -> Figure:
-    """predRMS and NLL at the last step as k_n sweeps 0...1 (paper Fig. 6)."""
+                     path: Path, name: str, model_k_n: float | None = None) -> Figure:
+    """predRMS and NLL at the last step as k_n sweeps 0...1 (paper Fig. 6); the model's own
+    k_n (its W_o) as a dotted vertical line."""
     fig, ax = plt.subplots(figsize=(6, 4))
+    if model_k_n is not None:
+        ax.axvline(model_k_n, color="grey", linestyle=":", label=f"model's k_n = {model_k_n:g}")
+        ax.legend(fontsize=8, loc="center left")
     ax.plot(k_n, pred_rms_last, "o-", color=COLOURS[0])
     ax.set_xlabel("k_n  (0: W_s, trajectory weight; 1: W_n, spatial weight)")
     ax.set_ylabel(f"predRMS at {horizon_s:.0f} s (m)", color=COLOURS[0])
@@ -160,4 +179,24 @@ def plot_realism(result: dict, path: Path) -> Figure:
     for ax in axes.ravel()[len(quantities):]:
         ax.axis("off")
     fig.suptitle(f"realism: score {result['score']:.2f} (sum of W1 / real std; lower is better)")
+    return save_figure(fig, path)
+
+
+def plot_toy_fork(outcomes: list[dict], path: Path) -> Figure:
+    """Per training variant: closest-mode ADE to each branch, and the W_o mass on modes that
+    go left against the share of test agents that did."""
+    names = [o["variant"] for o in outcomes]
+    x = np.arange(len(names))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    axes[0].bar(x - 0.2, [o["left_ade_m"] for o in outcomes], 0.4, label="left branch", color=COLOURS[0])
+    axes[0].bar(x + 0.2, [o["right_ade_m"] for o in outcomes], 0.4, label="right branch", color=COLOURS[1])
+    axes[0].set(ylabel="closest-mode ADE (m)", title="does some mode follow each branch?")
+    axes[1].bar(x, [o["left_mass"] for o in outcomes], 0.5, color=COLOURS[2], label="W_o on left-going modes")
+    axes[1].axhline(float(np.mean([o["data_left_share"] for o in outcomes])), color="black", linestyle="--",
+                    label="test agents going left")
+    axes[1].set(ylabel="share", ylim=(0, 1), title="is the left branch weighted as often as it happens?")
+    for ax in axes:
+        ax.set_xticks(x, names, fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize=8)
     return save_figure(fig, path)

@@ -8,13 +8,14 @@ from pathlib import Path
 import numpy as np
 
 from analysis import plots
-from dipa.prediction_file import read_predictions
 from analysis.kn_sweep import kn_sweep
 from analysis.road_map import draw_sumo_network
 from analysis.runs import RunOutputs, load_run
 from analysis.scene_plot import plot_scenes
-from analysis.tables import agent_type_table, methods_table, realism_table, training_runs_table
+from analysis.tables import agent_type_table, methods_table, realism_table, toy_fork_table, training_runs_table
 from dipa.atomic_io import write_text_atomic
+from dipa.experiments.toy_fork import LEFT_SHARE
+from dipa.prediction_file import read_prediction_metadata, read_predictions
 
 
 def build_report(run_paths: list[Path], out: Path) -> Path:
@@ -40,6 +41,12 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
                    f"Best epoch {best['epoch']} of {len(r.history)} (kept as best.pt): validation minFDE "
                    f"{best['val']['minFDE']:.3f} m, minADE {best['val']['minADE']:.3f} m on "
                    f"{best['val'].get('n_instances', '?')} validation instances.", ""]
+        if r.experiment and "outcomes" in r.experiment:   # experiment toy-fork
+            plots.plot_toy_fork(r.experiment["outcomes"], out / f"toy_fork_{r.label}.png")
+            md += [f"## Toy fork: {r.label}", "", f"{r.experiment.get('epochs', '?')} epochs, seed "
+                   f"{r.experiment.get('seed', '?')}.", "",
+                   toy_fork_table(r.experiment["outcomes"], r.experiment.get("left_share", LEFT_SHARE)), "",
+                   f"![toy fork](toy_fork_{r.label}.png)", ""]
         if r.experiment and "table_md" in r.experiment:
             md += [f"## Experiment: {r.label}", "", r.experiment["table_md"], ""]
             if "summary" in r.experiment:
@@ -67,7 +74,10 @@ def _online_section(r: RunOutputs, out: Path) -> list[str]:
           f"{run['history_frames'] / 10:.1f} s observed and {run['future_frames'] / 10:.1f} s predicted. "
           "Predictors are scored on the same instances.", ""]
     plots.plot_timeline(r.online, out / f"timeline_{r.label}.png")
-    md += [f"![online timeline](timeline_{r.label}.png)", "", "Per target agent type:", "", agent_type_table(r.online), ""]
+    md += [f"![online timeline](timeline_{r.label}.png)", "", "Per target agent type:", "", agent_type_table(r.online), "",
+           "*Censored*: predictions whose target left the network (or was teleported) before its horizon "
+           "ended. Their realised steps count in predRMS and NLL; they are left out of minADE, minFDE, MR "
+           "and brier-minFDE, which need the whole future.", ""]
     preds_file = r.path / "predictions.parquet"
     tracks = r.tracks()
     road = partial(draw_sumo_network, net_file=r.network) if r.network else None
@@ -78,7 +88,9 @@ def _online_section(r: RunOutputs, out: Path) -> list[str]:
         md += ["### Chosen moments", "", f"![scenes](scenes_{r.label}.png)", ""]
         if not np.allclose(preds.weights_s, preds.weights_n):
             k, rms, nll = kn_sweep(preds, tracks, run["future_frames"])
-            plots.plot_kn_tradeoff(k, rms, nll, run["future_frames"] / 10, out / f"kn_tradeoff_{r.label}.png", name)
+            model_k_n = read_prediction_metadata(preds_file).get("predictors", {}).get(name, {}).get("k_n")
+            plots.plot_kn_tradeoff(k, rms, nll, run["future_frames"] / 10, out / f"kn_tradeoff_{r.label}.png", name,
+                                   model_k_n)
             md += ["### The k_n trade-off", "", f"![k_n trade-off](kn_tradeoff_{r.label}.png)", "",
                    "| k_n | " + " | ".join(f"{v:.1f}" for v in k) + " |", "|---|" + "---|" * len(k),
                    "| predRMS@last (m) | " + " | ".join(f"{v:.2f}" for v in rms) + " |",

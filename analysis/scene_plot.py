@@ -16,12 +16,15 @@ import pandas as pd  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.patches import Ellipse, Polygon  # noqa: E402
 
-from dipa.prediction_file import PredictionArrays  # noqa: E402
-from analysis.plots import save_figure, short_name  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-HISTORY_COLOUR, FUTURE_COLOUR, GMM_COLOUR = "#e6b800", "#ff7f0e", "#1f77b4"
-TARGET_COLOUR, NEIGHBOUR_COLOUR = "#d62728", "#2ca02c"
+from analysis.plots import save_figure, short_name  # noqa: E402
+from dipa.prediction_file import PredictionArrays  # noqa: E402
+
+HISTORY_COLOUR, FUTURE_COLOUR = "#e6b800", "black"
+NEIGHBOUR_COLOUR = "#bdbdbd"
+# one colour per drawn target: its box, its modes and its label share it
+TARGET_COLOURS = ("#1f77b4", "#d62728", "#9467bd", "#2ca02c", "#8c564b")
 
 
 def box_corners(x: float, y: float, yaw: float, length: float, width: float) -> np.ndarray:
@@ -71,31 +74,40 @@ def draw_moment(ax: Axes, tracks: pd.DataFrame, preds: PredictionArrays, frame: 
         road(ax)
         ax.set_xlim(focus[0] - half_width_m, focus[0] + half_width_m)
         ax.set_ylim(focus[1] - half_width_m, focus[1] + half_width_m)
-    target_ids = set(preds.track_id[chosen])
+    colour_of = {t: TARGET_COLOURS[j % len(TARGET_COLOURS)] for j, t in enumerate(preds.track_id[chosen])}
     for _, r in now.iterrows():
         length = r["length"] if np.isfinite(r["length"]) else 0.5
         width = r["width"] if np.isfinite(r["width"]) else 0.5
-        colour = TARGET_COLOUR if r["track_id"] in target_ids else NEIGHBOUR_COLOUR
         ax.add_patch(Polygon(box_corners(r["x"], r["y"], r["yaw"], length, width), closed=True,
-                             facecolor=colour, edgecolor="black", linewidth=0.5, alpha=0.85, zorder=5))
+                             facecolor=colour_of.get(r["track_id"], NEIGHBOUR_COLOUR), edgecolor="black",
+                             linewidth=0.5, alpha=0.85, zorder=5))
     by_track = tracks.set_index("track_id")
     tf = preds.means.shape[2]
     for i in chosen:
         tid = preds.track_id[i]
+        colour = colour_of[tid]
         own = by_track.loc[[tid]]
         hist = own[(own["frame"] > frame - history_frames) & (own["frame"] <= frame)]
         fut = own[(own["frame"] > frame) & (own["frame"] <= frame + tf)]
         ax.plot(hist["x"], hist["y"], color=HISTORY_COLOUR, linewidth=2.5, zorder=6)
-        ax.plot(fut["x"], fut["y"], color=FUTURE_COLOUR, linewidth=2.0, linestyle="--", zorder=6)
+        ax.plot(fut["x"], fut["y"], color=FUTURE_COLOUR, linewidth=1.5, linestyle="--", zorder=8)
         w = preds.weights[i]
         for m in np.argsort(w):
             alpha = 0.15 + 0.85 * w[m] / w.max()
-            ax.plot(preds.means[i, m, :, 0], preds.means[i, m, :, 1], color=GMM_COLOUR, alpha=alpha,
+            ax.plot(preds.means[i, m, :, 0], preds.means[i, m, :, 1], color=colour, alpha=alpha,
                     linewidth=0.8 + 2.0 * w[m], zorder=7)
             for t in range(4, tf, 5):
                 ax.add_patch(ellipse_of(*preds.scales[i, m, t], preds.rho[i, m, t], preds.means[i, m, t],
-                                        facecolor="none", edgecolor=GMM_COLOUR, alpha=alpha * 0.8,
+                                        facecolor="none", edgecolor=colour, alpha=alpha * 0.8,
                                         linewidth=0.6, zorder=7))
+        label = f"{tid}: W_o max {w.max():.2f}"
+        if len(fut) == tf:   # censored futures (the agent left the recording) have no final error
+            end = fut[["x", "y"]].to_numpy()[-1]
+            label += f", minFDE {np.hypot(*(preds.means[i, :, -1] - end).T).min():.1f} m"
+        x0, y0 = pos.loc[tid].to_numpy()
+        ax.annotate(label, (x0, y0), xytext=(4, 4), textcoords="offset points", fontsize=7, color=colour,
+                    zorder=9, bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "alpha": 0.7,
+                                    "edgecolor": "none"})
     ax.set_title(f"t = {frame / 10:.1f} s", fontsize=9)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -109,6 +121,7 @@ def plot_scenes(tracks: pd.DataFrame, preds: PredictionArrays, predictor: str, p
     fig, axes = plt.subplots(1, len(frames), figsize=(5.2 * len(frames), 5.4), squeeze=False)
     for ax, frame in zip(axes[0], frames):
         draw_moment(ax, tracks, preds, frame, history_frames, road=road)
-    fig.suptitle(f"{short_name(predictor)}: red targets, green neighbours; yellow history, orange realised "
-                 "future, blue modes with 1σ ellipses every 0.5 s (opacity by mode weight)", fontsize=9)
+    fig.suptitle(f"{short_name(predictor)}: targets in colour (label: id, heaviest mode weight, minFDE), "
+                 "neighbours grey; yellow history, black dashed realised future, each target's modes in its "
+                 "colour with 1σ ellipses every 0.5 s (opacity by mode weight)", fontsize=9)
     return save_figure(fig, path)

@@ -57,3 +57,12 @@ def realism_table(result: dict) -> str:
         a, b = checks["real"][key], checks["synthetic"][key]
         lines.append(f"| {key} | " + " | ".join("n/a" if v is None else f"{v:.3g}" for v in (a, b)) + " |")
     return "\n".join(lines)
+
+
+def toy_fork_table(outcomes: list[dict], nominal_left_share: float) -> str:
+    """The toy-fork experiment's outcomes (results.json) as a markdown table."""
+    lines = ["| variant | min ADE to left branch (m) | min ADE to right branch (m) | W_o on left modes "
+             f"| test agents going left (nominal {nominal_left_share}) |", "|---|---|---|---|---|"]
+    lines += [f"| {o['variant']} | {o['left_ade_m']:.2f} | {o['right_ade_m']:.2f} | {o['left_mass']:.2f} | "
+              f"{o['data_left_share']:.2f} |" for o in outcomes]
+    return "\n".join(lines)

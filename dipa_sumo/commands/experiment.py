@@ -16,7 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("experiment", help="run an experiment (toy-fork, augmentation)")
     exp = p.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
     fork = exp.add_parser("toy-fork", help="paper Fig. 3: modes and weights on a 70/30 fork, every variant",
-                          description="Train every training variant on a toy fork where 70 %% of agents "
+                          description="Train every training variant on a toy fork where 70 % of agents "
                                       "go left, and report mode coverage and W_o mass per branch.")
     fork.add_argument("--out", type=Path, required=True, help="folder for results.json and table.md")
     fork.add_argument("--epochs", type=int, default=40)
@@ -47,6 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_toy_fork(args: argparse.Namespace) -> None:
+    from analysis.tables import toy_fork_table
     from dipa.experiments.toy_fork import LEFT_SHARE, run_fork
 
     refuse_overwrite(args.out / "results.json", args.overwrite)
@@ -55,12 +56,8 @@ def run_toy_fork(args: argparse.Namespace) -> None:
     for i, variant in enumerate(VARIANTS):
         print(f"[{i + 1}/{len(VARIANTS)}] training {variant} on the fork ({args.epochs} epochs)", flush=True)
         outcomes.append(run_fork(variant, args.out / "runs" / variant, epochs=args.epochs, seed=args.seed))
-    lines = ["| variant | min ADE to left branch (m) | min ADE to right branch (m) | W_o on left modes "
-             f"| test agents going left (nominal {LEFT_SHARE}) |", "|---|---|---|---|---|"]
-    lines += [f"| {o.variant} | {o.left_ade_m:.2f} | {o.right_ade_m:.2f} | {o.left_mass:.2f} | "
-              f"{o.data_left_share:.2f} |" for o in outcomes]
-    table = "\n".join(lines)
-    write_json_atomic(args.out / "results.json", {"outcomes": [asdict(o) for o in outcomes],
+    table = toy_fork_table([asdict(o) for o in outcomes], LEFT_SHARE)
+    write_json_atomic(args.out / "results.json", {"outcomes": [asdict(o) for o in outcomes], "left_share": LEFT_SHARE,
                                                   "epochs": args.epochs, "seed": args.seed, "threads": threads})
     write_text_atomic(args.out / "table.md", table + "\n")
     print(table)

@@ -29,8 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "pedestrian_tracks_000.csv if any; or, with --layout challenge, the "
                                    "prediction challenge's train/ and val/ case files), the map (network.net.xml "
                                    "and a lanelet2 map.osm) and manifest.json. Complete shards are skipped, so "
-                                   "a rerun resumes.",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                   "a rerun resumes.")
     p.add_argument("--scenario", action="append", required=True, help="scenario name, repeatable "
                                                                       "(see `dipa-sumo scenarios`)")
     p.add_argument("--seeds", default="0", help="seeds: 0-7, 3, or 0-3,8 (default 0)")

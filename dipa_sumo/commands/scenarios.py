@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from sumo_scenarios.build import build_network
-from sumo_scenarios.catalog import CENTRE, SCENARIOS
+from sumo_scenarios.catalog import SCENARIOS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,7 +25,6 @@ def run(args: argparse.Namespace) -> None:
 
         for s in SCENARIOS.values():
             out = args.plot / f"{s.name}.png"
-            zoom = CENTRE
-            plot_network_file(build_network(s), f"{s.name}: {s.description}", out, zoom_centre=zoom,
+            plot_network_file(build_network(s), f"{s.name}: {s.description}", out,
                               zoom_half_width_m=130.0 if s.name == "merge" else 45.0)
             print(f"wrote {out}")

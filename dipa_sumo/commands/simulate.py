@@ -83,8 +83,8 @@ def build_predictors(specs: list[str], fit: str | None) -> tuple[dict, WindowCon
     sources = {}
     for label, text in zip(labels, specs):
         file = Path(spec_for(text).partition(":")[2])
-        sources[label] = {"spec": spec_for(text), "fit_on": fit,
-                          "sha256": file_sha256(file) if file.is_file() else None}
+        sources[label] = {"spec": spec_for(text), "fit_on": fit, "sha256": file_sha256(file) if file.is_file() else None,
+                          "k_n": getattr(predictors[label], "k_n", None)}
     return predictors, cfg, sources
 
 

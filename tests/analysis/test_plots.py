@@ -1,13 +1,15 @@
+import re
+
 import numpy as np
 import pytest
 from matplotlib.patches import Ellipse, Polygon
 
 from analysis import plots
-from dipa.prediction_file import read_predictions
 from analysis.kn_sweep import kn_sweep
 from analysis.runs import load_run, realised_paths
 from analysis.scene_plot import box_corners, ellipse_of, plot_scenes
 from dipa import metrics
+from dipa.prediction_file import read_predictions
 
 
 def test_box_corners_by_hand():
@@ -63,3 +65,60 @@ def test_scene_plot_draws_boxes_history_and_ellipses(online_run, tmp_path):
     assert sum(isinstance(p, Ellipse) for p in ax.patches) >= 6 * 5      # K modes x 6 steps, >= 1 target
     assert sum(isinstance(p, Polygon) for p in ax.patches) >= 2           # vehicles as boxes
     assert ax.get_title().startswith("t = ")
+
+
+def test_scene_plot_labels_each_target_with_id_weight_and_error(online_run, tmp_path):
+    run = load_run(online_run[0])
+    preds = read_predictions(online_run[0] / "predictions.parquet", "dipa")
+    ax = plot_scenes(run.tracks(), preds, "dipa", tmp_path / "s.png", 10, moments=1).axes[0]
+    labels = [t.get_text() for t in ax.texts]
+    assert labels and all(re.match(r"^P?\d+: W_o max 0\.\d\d", t) for t in labels)
+    assert len({t.get_color() for t in ax.texts}) == len(labels)        # one colour per target
+
+
+def test_predictor_keeps_its_colour_across_reports():
+    assert plots.predictor_colour("dipa") == plots.predictor_colour("seed0/dipa") != plots.predictor_colour("cv")
+    assert plots.predictor_colour("dipa:best") == plots.predictor_colour("dipa:best")
+
+
+def test_kn_plot_marks_the_models_own_k_n(tmp_path):
+    k = np.linspace(0, 1, 11)
+    fig = plots.plot_kn_tradeoff(k, k + 1, k, 3.0, tmp_path / "k.png", "dipa", model_k_n=0.9)
+    lines = [line for line in fig.axes[0].lines if list(line.get_xdata()) == [0.9, 0.9]]
+    assert len(lines) == 1
+
+
+def test_timeline_says_its_nll_horizon(online_run, tmp_path):
+    run = load_run(online_run[0])
+    fig = plots.plot_timeline(run.online, tmp_path / "t.png")
+    assert "0.1-3 s" in fig.axes[1].get_title()
+
+
+def test_network_plot_shows_direction_lights_and_crossings(tmp_path):
+    import matplotlib.pyplot as plt
+
+    from analysis.road_map import draw_sumo_network, interaction_area_centre
+    from sumo_scenarios.build import build_network
+    from sumo_scenarios.catalog import get_scenario
+
+    fig, ax = plt.subplots()
+    draw_sumo_network(ax, build_network(get_scenario("junction_signalised")))
+    arrows = [t for t in ax.texts if t.arrow_patch is not None]
+    assert len(arrows) >= 8                                           # two per approach and exit lane
+    assert len(ax.lines) == 3                                         # red, amber, green lights
+    plt.close(fig)
+    # the merge's zoom holds its on-ramp's start (x = 150 m) and its joint (x = 370 m)
+    cx, _ = interaction_area_centre(build_network(get_scenario("merge")))
+    assert cx - 130 < 150 and 370 < cx + 130
+
+
+def test_lanelet2_map_is_drawn_in_the_tracks_metres(interaction_dir):
+    import matplotlib.pyplot as plt
+
+    from analysis.road_map import draw_lanelet2_map
+
+    fig, ax = plt.subplots()
+    draw_lanelet2_map(ax, interaction_dir / "maps" / "DR_DEU_Roundabout_OF.osm")
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    plt.close(fig)
+    assert 900 < x0 < x1 < 1100 and 900 < y0 < y1 < 1100               # DR_DEU_Roundabout_OF's extent

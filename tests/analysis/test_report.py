@@ -51,3 +51,14 @@ def test_report_compares_training_runs_with_mean_and_spread_of_best_epochs(tmp_p
     assert "| seed1 | 1.200 | 0.600 |  | 0.600 |" in text
     assert "| 0.700 ± 0.141 |" in text                        # mean 0.7, sample std sqrt(0.02)
     assert "Best epoch 2 of 3 (kept as best.pt): validation minFDE 0.800 m" in text
+
+
+def test_report_draws_a_toy_fork_experiment(tmp_path):
+    folder = tmp_path / "toy"
+    folder.mkdir()
+    outcome = {"left_ade_m": 0.2, "right_ade_m": 0.3, "left_mass": 0.71, "data_left_share": 0.7}
+    (folder / "results.json").write_text(json.dumps({
+        "outcomes": [{"variant": v, **outcome} for v in ("dipa", "standard-nll")], "epochs": 5, "seed": 0}))
+    text = build_report([folder], tmp_path / "out").read_text()
+    assert "## Toy fork: toy" in text and "| dipa | 0.20 | 0.30 | 0.71 | 0.70 |" in text
+    assert (tmp_path / "out" / "toy_fork_toy.png").is_file()

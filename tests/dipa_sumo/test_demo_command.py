@@ -20,3 +20,10 @@ def test_demo_writes_the_report(tmp_path, capsys):
     report = (tmp_path / "report" / "report.md").read_text()
     assert "| dipa |" in report and "| cv |" in report
     assert len(list((tmp_path / "report").glob("*.png"))) == 4
+    # a second run with the same settings is the same demo: it says so instead of failing
+    report_bytes = (tmp_path / "report" / "report.md").read_bytes()
+    assert main(["demo", "--out", str(tmp_path), "--minutes", "0.5"]) == 0
+    assert "already holds this demo" in capsys.readouterr().out
+    assert (tmp_path / "report" / "report.md").read_bytes() == report_bytes
+    # other settings into the same folder are refused, not overwritten
+    assert main(["demo", "--out", str(tmp_path), "--minutes", "0.6"]) == 2

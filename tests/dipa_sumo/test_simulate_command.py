@@ -49,3 +49,21 @@ def test_simulate_uses_the_checkpoints_window_for_every_predictor(tmp_path):
     assert r.returncode == 0, r.stderr      # cv follows the checkpoint's 3 s / 5 s window
     m = json.loads((tmp_path / "run/online_metrics.json").read_text())
     assert m["run"]["future_frames"] == 50
+
+
+@pytest.mark.parametrize("specs, labels", [
+    pytest.param(["dipa", "cv"], ["dipa", "cv"], id="shipped"),
+    pytest.param(["dipa:/runs/a/best.pt", "cv:/x/cv.json"], ["dipa:best", "cv:cv"], id="file-stems"),
+    pytest.param(["dipa:/runs/a/best.pt", "dipa:/runs/b/best.pt"], ["dipa:a/best", "dipa:b/best"], id="clash"),
+])
+def test_predictor_labels_are_short(specs, labels):
+    from dipa_sumo.commands.simulate import predictor_labels
+
+    assert predictor_labels(specs) == labels
+
+
+def test_help_states_defaults(capsys):
+    with pytest.raises(SystemExit):
+        main(["generate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: 10.0)" in text and "(default: recording)" in text and "%%" not in text

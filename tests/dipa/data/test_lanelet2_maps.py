@@ -1,0 +1,34 @@
+"""Lanelet2 maps in INTERACTION's convention: projection and point-in-lane share."""
+
+import numpy as np
+import pytest
+
+from dipa.data.interaction import load_interaction
+from dipa.data.lanelet2_maps import latlon_to_metres, metres_to_latlon, read_lanelet2_map
+
+
+def test_projection_round_trips_and_puts_the_origin_at_zero():
+    x, y = latlon_to_metres(np.array([0.0]), np.array([0.0]))
+    assert (x[0], y[0]) == pytest.approx((0.0, 0.0), abs=1e-9)
+    lat, lon = metres_to_latlon(np.array([1016.97, -250.0]), np.array([988.595, 40.0]))
+    back = latlon_to_metres(lat, lon)
+    np.testing.assert_allclose(np.stack(back, 1), [[1016.97, 988.595], [-250.0, 40.0]], atol=1e-6)
+    # about 111 km per degree near the equator, in both directions
+    assert 1 / lon[0] * 1016.97 == pytest.approx(111_320, rel=2e-3)
+
+
+def test_real_tracks_lie_on_the_real_map(interaction_dir):
+    """DESIGN.md: 0.90 of DR_DEU_Roundabout_OF's track points lie inside a lanelet (0.3 m)."""
+    lanelet_map = read_lanelet2_map(interaction_dir / "maps" / "DR_DEU_Roundabout_OF.osm")
+    tracks = load_interaction(interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF" / "vehicle_tracks_000.csv")
+    assert len(lanelet_map.lanelets) == 48
+    assert lanelet_map.share_inside(tracks[["x", "y"]].to_numpy()) == pytest.approx(0.90, abs=0.01)
+
+
+def test_a_broken_map_is_one_clear_error(tmp_path):
+    from dipa.errors import UserInputError
+
+    bad = tmp_path / "m.osm"
+    bad.write_text("<osm><node id='1'")
+    with pytest.raises(UserInputError, match="not a lanelet2 .osm map"):
+        read_lanelet2_map(bad)
