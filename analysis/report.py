@@ -9,13 +9,14 @@ import numpy as np
 
 from analysis import plots
 from analysis.kn_sweep import kn_sweep
-from analysis.road_map import draw_sumo_network
+from analysis.road_map import draw_lanelet2_map, draw_sumo_network
 from analysis.runs import RunOutputs, load_run
 from analysis.scene_plot import plot_scenes
 from analysis.tables import agent_type_table, methods_table, realism_table, toy_fork_table, training_runs_table
 from dipa.atomic_io import write_text_atomic
 from dipa.experiments.toy_fork import LEFT_SHARE
-from dipa.prediction_file import read_prediction_metadata, read_predictions
+from dipa.data.specs import load_spec, parse_spec
+from dipa.prediction_file import predictor_names, read_prediction_metadata, read_predictions
 
 
 def build_report(run_paths: list[Path], out: Path) -> Path:
@@ -34,6 +35,8 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
     for r in runs:
         if r.online is not None:
             md += _online_section(r, out)
+        if r.offline_predictions is not None:
+            md += _offline_scenes_section(r, out)
         if r.history:
             plots.plot_training(r.history, out / f"training_{r.label}.png", f"training run {r.label}")
             best = min(r.history, key=lambda h: h["val"]["minFDE"])
@@ -65,6 +68,27 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
     report = out / "report.md"
     write_text_atomic(report, "\n".join(md) + "\n")
     return report
+
+
+def _offline_scenes_section(r: RunOutputs, out: Path) -> list[str]:
+    """Chosen moments of an evaluate run, drawn on the recording's own lanelet2 map."""
+    meta = read_prediction_metadata(r.offline_predictions)
+    names = predictor_names(r.offline_predictions)
+    if not names or "data" not in meta:
+        return []
+    arrays = {n: read_predictions(r.offline_predictions, n) for n in names}
+    name = next((n for n, a in arrays.items() if a.weights.shape[1] > 1), names[0])
+    preds = arrays[name]
+    maps = meta.get("maps", {})
+    scene = next((s for s in dict.fromkeys(preds.scene) if s in maps), preds.scene[0])
+    tracks, _ = load_spec(parse_spec(meta["data"]))
+    tracks = tracks[tracks["scene"] == scene]
+    road = partial(draw_lanelet2_map, osm_file=Path(maps[scene])) if scene in maps else None
+    plot_scenes(tracks, preds.subset(preds.scene == scene), name, out / f"scenes_{r.label}.png",
+                meta["history_frames"], road=road)
+    where = f"on its map `{Path(maps[scene]).name}`" if scene in maps else "(no map found for it)"
+    return [f"## Chosen moments: {r.label}", "", f"Recording `{scene}` {where}.", "",
+            f"![scenes](scenes_{r.label}.png)", ""]
 
 
 def _online_section(r: RunOutputs, out: Path) -> list[str]:

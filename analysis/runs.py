@@ -11,6 +11,7 @@ import pandas as pd
 
 from dipa.data.interaction import load_interaction
 from dipa.errors import UserInputError
+from dipa.prediction_file import PREDICTIONS_SUFFIX
 
 
 @dataclass
@@ -23,6 +24,7 @@ class RunOutputs:
     history: list[dict] | None = None                        # train history.json epochs
     experiment: dict | None = None                           # experiment results.json
     realism: dict | None = None                              # realism realism.json
+    offline_predictions: Path | None = None                  # evaluate's OUT.predictions.parquet
 
     @property
     def label(self) -> str:
@@ -45,6 +47,8 @@ def load_run(path: Path) -> RunOutputs:
     out = RunOutputs(path)
     if path.is_file():
         out.methods = _methods_of(_read_json(path), path.stem)
+        beside = path.with_name(path.stem + PREDICTIONS_SUFFIX)
+        out.offline_predictions = beside if beside.is_file() else None
         return out
     if (path / "online_metrics.json").is_file():
         out.online = _read_json(path / "online_metrics.json")

@@ -27,7 +27,7 @@ from dipa.data.instances import InstanceSet, WindowConfig
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import Predictor
 from dipa.prediction import GMMPrediction
-from dipa.prediction_file import predictions_table
+from dipa.prediction_file import predictions_table, world_block
 
 
 class PredictorFailed(Exception):
@@ -134,22 +134,15 @@ def _predict_or_name_the_vehicle(name: str, predictor: Predictor, instances: Ins
                               f"predicting {culprit}: {type(exc).__name__}: {exc}") from None
 
 
-def _world_rows(instances: InstanceSet, batch, preds: dict[str, GMMPrediction]) -> list[dict]:
-    rows = []
-    for name, pred in preds.items():
-        world = pred.target().to_world(batch.origin, batch.yaw)
-        rows.append({"predictor": name, "frame": instances.frame, "track_id": instances.track_ids[:, 0],
-                     "agent_type": instances.agent_types[:, 0],
-                     "weights": world.weights[:, 0].float().numpy(), "weights_s": world.weights_s[:, 0].float().numpy(),
-                     "weights_n": world.weights_n[:, 0].float().numpy(), "means": world.means[:, 0].float().numpy(),
-                     "scales": world.scales[:, 0].float().numpy(), "rho": world.rho[:, 0].float().numpy()})
-    return rows
+def _world_rows(instances: InstanceSet, batch: AgentBatch, preds: dict[str, GMMPrediction]) -> list[dict]:
+    index = np.arange(len(instances))
+    return [world_block(name, index, instances, batch, pred) for name, pred in preds.items()]
 
 
 def _exported(rows: list[dict], ids: ExportIds) -> list[dict]:
     """Prediction rows keyed like the exported tracks: their frame_id and track_id."""
-    return [r | {"frame": ids.frame_id(r["frame"]), "time_s": r["frame"] * FRAME_DT_S,
-                 "track_id": ids.track_id(r["track_id"]), "sumo_id": r["track_id"]} for r in rows]
+    return [r | {"frame": ids.frame_id(r["frame"]), "track_id": ids.track_id(r["track_id"]), "sumo_id": r["track_id"]}
+            for r in rows]
 
 
 def write_outputs(out_dir: Path, metrics: dict, world_rows: list[dict], tracks: pd.DataFrame,

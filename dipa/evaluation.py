@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 import torch
@@ -45,16 +45,22 @@ class TargetPredictions:
 
 
 def predict_targets(predictor: Predictor, instances: InstanceSet, batch_size: int = 256,
-                    progress: bool = False) -> TargetPredictions:
-    """Predict every instance's target agent in batches."""
+                    progress: bool = False,
+                    on_batch: Callable[[np.ndarray, AgentBatch, GMMPrediction], None] | None = None
+                    ) -> TargetPredictions:
+    """Predict every instance's target agent in batches; `on_batch(index, batch, prediction)`
+    sees each batch (e.g. to keep world-frame predictions)."""
     parts: list[tuple[torch.Tensor, ...]] = []
     starts = range(0, len(instances), batch_size)
     # transient bars only on a terminal (None): in a log they leave escape codes
     bar = tqdm(starts, desc="predicting", unit="batch", disable=None if progress else True, leave=False)
     for start in bar:
-        batch = collate(instances, np.arange(start, min(start + batch_size, len(instances))))
+        index = np.arange(start, min(start + batch_size, len(instances)))
+        batch = collate(instances, index)
         with torch.no_grad():
             p = predictor.predict(batch, targets_only=True)
+        if on_batch is not None:
+            on_batch(index, batch, p)
         parts.append((p.means[:, 0], p.scales[:, 0], p.rho[:, 0], p.weights[:, 0],
                       batch.future[:, 0], batch.future_mask[:, 0]))
     cols = [torch.cat([p[i] for p in parts]).double() for i in range(5)]

@@ -7,6 +7,7 @@ Columns (one row per predictor per target per prediction time):
 | column | type | meaning |
 |---|---|---|
 | predictor | str | short label (`dipa`, `cv`, `dipa:best`); the full spec is in the metadata |
+| scene | str | the recording (track table scene) the prediction was made in |
 | frame | int64 | last observed frame, in the exported tracks' frame_id (0.1 s frames from 1) |
 | time_s | float64 | last observed time, SUMO's clock (s) |
 | track_id | str | the exported track id (`7`, `P3`), as in the tracks csv |
@@ -24,7 +25,7 @@ each predictor's spec and file sha256.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -32,9 +33,12 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from dipa.data.tracks import FRAME_DT_S
 from dipa.errors import UserInputError
 
 METADATA_KEY = b"dipa_sumo"
+# evaluate writes metrics.json and, beside it, metrics.predictions.parquet
+PREDICTIONS_SUFFIX = ".predictions.parquet"
 SCHEMA_VERSION = 1
 UNITS = {"means": "m", "scales": "m", "time_s": "s", "frame": "0.1 s frames from 1", "rho": "1",
          "weights": "1"}
@@ -42,9 +46,11 @@ UNITS = {"means": "m", "scales": "m", "time_s": "s", "frame": "0.1 s frames from
 
 @dataclass
 class PredictionArrays:
-    """N predictions of one predictor, world frame: frame [N], track_id [N], agent_type [N],
-    weights / weights_s / weights_n [N, K], means and scales [N, K, Tf, 2] (m), rho [N, K, Tf]."""
+    """N predictions of one predictor, world frame: scene [N], frame [N], track_id [N],
+    agent_type [N], weights / weights_s / weights_n [N, K], means and scales [N, K, Tf, 2]
+    (m), rho [N, K, Tf]."""
 
+    scene: np.ndarray
     frame: np.ndarray
     track_id: np.ndarray
     agent_type: np.ndarray
@@ -54,6 +60,10 @@ class PredictionArrays:
     means: np.ndarray
     scales: np.ndarray
     rho: np.ndarray
+
+    def subset(self, index: np.ndarray) -> "PredictionArrays":
+        """The predictions at `index` (int array or bool mask over N)."""
+        return PredictionArrays(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
 
 
 def _modes(a: np.ndarray) -> pa.Array:
@@ -65,6 +75,19 @@ def _modes(a: np.ndarray) -> pa.Array:
     return pa.ListArray.from_arrays(offsets, inner)
 
 
+def world_block(predictor: str, instances_index: np.ndarray, instances, batch, pred) -> dict:
+    """One batch's target predictions as a block of predictions_table: the world frame,
+    keyed by the instances' scene, frame and target id. `instances` is an InstanceSet,
+    `batch` its AgentBatch at `instances_index`, `pred` the batch's GMMPrediction."""
+    world = pred.target().to_world(batch.origin, batch.yaw)
+    return {"predictor": predictor, "scene": instances.scene[instances_index],
+            "frame": instances.frame[instances_index], "time_s": instances.frame[instances_index] * FRAME_DT_S,
+            "track_id": instances.track_ids[instances_index, 0], "sumo_id": np.full(len(instances_index), ""),
+            "agent_type": instances.agent_types[instances_index, 0],
+            **{k: getattr(world, k)[:, 0].float().numpy() for k in
+               ("weights", "weights_s", "weights_n", "means", "scales", "rho")}}
+
+
 def predictions_table(blocks: list[dict], metadata: dict) -> pa.Table:
     """Blocks of predictions (dicts of the columns above as numpy arrays, `predictor` a str)
     -> one Arrow table carrying `metadata` (JSON-able) under METADATA_KEY."""
@@ -73,7 +96,8 @@ def predictions_table(blocks: list[dict], metadata: dict) -> pa.Table:
     if not blocks:
         return pa.table({"predictor": pa.array([], pa.string())}).replace_schema_metadata(meta)
     tables = [pa.table({
-        "predictor": [b["predictor"]] * len(b["frame"]), "frame": np.asarray(b["frame"], np.int64),
+        "predictor": [b["predictor"]] * len(b["frame"]), "scene": np.asarray(b["scene"]).astype(str),
+        "frame": np.asarray(b["frame"], np.int64),
         "time_s": np.asarray(b["time_s"], np.float64), "track_id": np.asarray(b["track_id"]).astype(str),
         "sumo_id": np.asarray(b["sumo_id"]).astype(str), "agent_type": np.asarray(b["agent_type"]).astype(str),
         **{k: _modes(b[k]) for k in ("weights", "weights_s", "weights_n", "means", "scales", "rho")},
@@ -111,6 +135,7 @@ def read_predictions(path: Path, predictor: str) -> PredictionArrays:
         return arr.to_numpy(zero_copy_only=False).astype(np.float64).reshape(shape)
 
     return PredictionArrays(
+        scene=np.asarray(table.column("scene").to_pylist(), object),
         frame=table.column("frame").to_numpy(), track_id=np.asarray(table.column("track_id").to_pylist(), object),
         agent_type=np.asarray(table.column("agent_type").to_pylist(), object),
         weights=dense("weights"), weights_s=dense("weights_s"), weights_n=dense("weights_n"),

@@ -52,6 +52,19 @@ def scene_name(file: Path) -> str:
     return "/".join((*parents, suffix))
 
 
+def map_for(track_file: Path) -> Path | None:
+    """The lanelet2 map of a recording: a shard's own `map.osm`, or INTERACTION's
+    `maps/<scenario>.osm` beside `recorded_trackfiles/`; None if there is none."""
+    f = Path(track_file).resolve()
+    if (f.parent / "map.osm").is_file():
+        return f.parent / "map.osm"
+    for up in f.parents[1:4]:
+        candidate = up / "maps" / f"{f.parent.name}.osm"
+        if candidate.is_file():
+            return candidate
+    return None
+
+
 def load_interaction(path: Path | str) -> pd.DataFrame:
     """Load INTERACTION csv files into one validated track table (see dipa.data.tracks)."""
     frames = [load_interaction_file(f) for f in find_track_files(Path(path))]

@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 import argparse
+import os
+from dataclasses import replace
 from pathlib import Path
 
+import pyarrow.parquet as pq
+
+from dipa import __version__
 from dipa.atomic_io import refuse_overwrite, write_json_atomic
 from dipa.data.datasets import load_instances
+from dipa.data.interaction import load_interaction_file, map_for, scene_name
 from dipa.data.specs import parse_spec
+from dipa.data.tracks import FRAME_DT_S
 from dipa.errors import UserInputError
 from dipa.evaluation import format_table, predict_targets, summarise
+from dipa.prediction_file import PREDICTIONS_SUFFIX, predictions_table, world_block
 from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
 from dipa.seeding import seed_everything
 from dipa_sumo.shipped import with_shipped_model
@@ -24,7 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fit", help="data spec the cv baseline fits its covariance growth on "
                                  "(default: the evaluated data itself)")
     p.add_argument("--k-n", type=float, default=None, help="re-blend DiPA's W_o with this k_n in [0, 1]")
-    p.add_argument("--out", type=Path, help="write metrics JSON here (one predictor) or per predictor")
+    p.add_argument("--out", type=Path, help="write metrics JSON here (one predictor) or per predictor, and "
+                                            "the world-frame predictions beside it (OUT.predictions.parquet), "
+                                            "which `report` draws on the recording's map")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--seed", type=int, default=0, help="seed for Python, numpy and torch")
     p.set_defaults(run=run)
@@ -36,19 +46,45 @@ def run(args: argparse.Namespace) -> None:
         raise UserInputError(f"--k-n {args.k_n}: must be in [0, 1] (W_o = (1 - k_n) W_s + k_n W_n)")
     if args.out:
         refuse_overwrite(args.out, args.overwrite)
+        refuse_overwrite(predictions_path(args.out), args.overwrite)
     spec = parse_spec(args.data)
     instances = load_instances(spec)
     fit_on = load_instances(parse_spec(args.fit)) if args.fit else instances
-    results = {}
+    results, blocks = {}, []
     for text in args.predictor:
         th, tf = instances.history.shape[2], instances.future.shape[2]
         predictor = load_predictor(with_shipped_model(text), th, tf, fit_on=fit_on)
         if args.k_n is not None and hasattr(predictor, "k_n"):
             predictor.k_n = args.k_n
-        results[text] = summarise(predict_targets(predictor, instances, progress=True))
+        keep = (lambda i, b, p, name=text: blocks.append(world_block(name, i, instances, b, p))) if args.out else None
+        results[text] = summarise(predict_targets(predictor, instances, progress=True, on_batch=keep))
     print(f"{len(instances)} instances from {spec}")
     print(format_table(results))
     if args.out:
         payload = next(iter(results.values())) if len(results) == 1 else results
         write_json_atomic(args.out, payload)
-        print(f"wrote {args.out}")
+        write_predictions(predictions_path(args.out), blocks, spec, instances)
+        print(f"wrote {args.out} and {predictions_path(args.out)}")
+
+
+def predictions_path(metrics_file: Path) -> Path:
+    """Where evaluate keeps the predictions behind a metrics file: metrics.json ->
+    metrics.predictions.parquet."""
+    return metrics_file.with_name(metrics_file.stem + PREDICTIONS_SUFFIX)
+
+
+def write_predictions(path: Path, blocks: list[dict], spec, instances) -> None:
+    """The predictions, with the data spec and each recording's lanelet2 map (when the
+    recording has one) in the metadata, written through a temporary name."""
+    maps = {}
+    if spec.source.load_file is load_interaction_file:
+        for f in spec.source.files(spec.path):
+            found = map_for(f)
+            if found is not None:
+                maps[scene_name(f)] = str(found)
+    meta = {"data": str(replace(spec, path=spec.path.resolve())), "frame_dt_s": FRAME_DT_S, "history_frames": int(instances.history.shape[2]),
+            "future_frames": int(instances.future.shape[2]), "maps": maps, "package_version": __version__,
+            "coordinates": "world: the recording's metres"}
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    pq.write_table(predictions_table(blocks, meta), tmp)
+    os.replace(tmp, path)

@@ -63,3 +63,22 @@ def test_k_n_outside_zero_one_is_refused(interaction_dir, tmp_path, capsys, k_n)
     assert main(["evaluate", "--predictor", "dipa", "--data", f"interaction:{interaction_dir}",
                  "--k-n", k_n]) == 2
     assert "--k-n" in capsys.readouterr().err
+
+
+def test_evaluate_keeps_world_predictions_that_report_draws_on_the_real_map(interaction_dir, tmp_path):
+    from analysis.report import build_report
+    from dipa.prediction_file import read_prediction_metadata, read_predictions
+
+    out = tmp_path / "metrics.json"
+    data = f"interaction:{interaction_dir / 'recorded_trackfiles' / 'DR_DEU_Roundabout_OF'}?split=test"
+    assert main(["evaluate", "--predictor", "dipa", "--predictor", "cv", "--data", data, "--out", str(out)]) == 0
+    predictions = tmp_path / "metrics.predictions.parquet"
+    meta = read_prediction_metadata(predictions)
+    assert meta["maps"] == {"recorded_trackfiles/DR_DEU_Roundabout_OF/000":
+                            str((interaction_dir / "maps" / "DR_DEU_Roundabout_OF.osm").resolve())}
+    dipa = read_predictions(predictions, "dipa")
+    n = json.loads(out.read_text())["dipa"]["n_instances"]
+    assert len(dipa.frame) == n and dipa.means.shape[1:] == (6, 30, 2)
+    assert 950 < dipa.means[:, :, 0].mean() < 1050                   # world metres, not the target frame
+    text = build_report([out], tmp_path / "report").read_text()
+    assert "on its map `DR_DEU_Roundabout_OF.osm`" in text and (tmp_path / "report" / "scenes_metrics.png").is_file()
