@@ -8,6 +8,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import sys
 import tempfile
 import threading
 from dataclasses import asdict
@@ -127,9 +128,20 @@ def read_calibration(path: Path) -> tuple[DriverBehaviour, float, float | None]:
 
 
 def _run_with_progress(todo: list[ShardTask], args: argparse.Namespace) -> None:
+    """Two bars on a terminal; in a log (no terminal), where bars would leave escape
+    codes, one plain line per finished shard instead."""
     seconds = sum(t.minutes * 60.0 for t in todo)
-    sim_bar = tqdm(total=round(seconds), desc="simulated s", unit="s", position=1)
-    shard_bar = tqdm(total=len(todo), desc="shards", unit="shard", position=0)
+    interactive = sys.stderr.isatty()
+    sim_bar = tqdm(total=round(seconds), desc="simulated s", unit="s", position=1, disable=not interactive)
+    shard_bar = tqdm(total=len(todo), desc="shards", unit="shard", position=0, disable=not interactive)
+    done = []
+
+    def finished(result: dict) -> None:
+        shard_bar.update()
+        done.append(result)
+        if not interactive:
+            print(f"[{len(done)}/{len(todo)}] {result['shard']}", flush=True)
+
     pump, manager = None, None
     if args.backend == "ray":  # progress per shard only: Ray workers cannot reach a local queue
         fn = generate_shard
@@ -141,7 +153,7 @@ def _run_with_progress(todo: list[ShardTask], args: argparse.Namespace) -> None:
         fn = functools.partial(generate_shard, progress_queue=queue)
         pump = _QueuePump(queue, sim_bar)
     try:
-        run_tasks(fn, todo, backend=args.backend, workers=args.workers, on_result=lambda r: shard_bar.update())
+        run_tasks(fn, todo, backend=args.backend, workers=args.workers, on_result=finished)
     finally:
         if pump:
             pump.stop()

@@ -59,3 +59,15 @@ def test_bad_numbers_end_in_one_line(tmp_path, capsys, flag, value, message):
     assert main(["generate", "--scenario", "roundabout_1lane", "--out", str(tmp_path), flag, value]) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_log_gets_plain_lines_not_bar_escape_codes(tmp_path):
+    r = run_cli("generate", "--scenario", "t_junction", "--seeds", "0-1", "--minutes", "0.1", "--warmup", "10",
+                "--out", str(tmp_path), "--backend", "sequential")
+    assert r.returncode == 0, r.stderr
+    assert "\r" not in r.stderr and "\x1b[" not in r.stderr + r.stdout
+    assert "[1/2]" in r.stdout and "[2/2]" in r.stdout
+    # a rerun with another layout is refused rather than mixing layouts in one folder
+    r = run_cli("generate", "--scenario", "t_junction", "--seeds", "0", "--minutes", "0.1", "--warmup", "10",
+                "--out", str(tmp_path), "--layout", "challenge")
+    assert r.returncode == 2 and "layout recording vs challenge" in r.stderr
