@@ -15,7 +15,7 @@ import pandas as pd
 from cosim.recorder import TrackRecorder, sumo_to_centre
 from dipa.data.tracks import FRAME_DT_S
 from sumo_scenarios.build import build_network
-from sumo_scenarios.catalog import CENTRE, Scenario, get_scenario
+from sumo_scenarios.catalog import Scenario, get_scenario
 from sumo_scenarios.demand import DemandConfig, DriverBehaviour, write_routes
 from sumo_scenarios.errors import ScenarioError
 from sumo_scenarios.install import sumo_home
@@ -166,7 +166,7 @@ class SumoSimulation:
             self._front_path = {k: path for k, path in self._front_path.items() if k in present}
         vx, vy = self._velocities(ids, cx, cy, speed, yaw)
         if self.view_radius_m is not None:
-            seen = np.hypot(cx - CENTRE[0], cy - CENTRE[1]) <= self.view_radius_m
+            seen = np.hypot(cx - self.scenario.centre[0], cy - self.scenario.centre[1]) <= self.view_radius_m
             ids, types = [i for i, k in zip(ids, seen) if k], [t for t, k in zip(types, seen) if k]
             cx, cy, yaw, vx, vy, length, width = (a[seen] for a in (cx, cy, yaw, vx, vy, length, width))
         if store:

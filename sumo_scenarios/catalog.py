@@ -8,8 +8,11 @@ roundabouts circulate counter-clockwise.
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass, field
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Callable
 
 from sumo_scenarios.errors import ScenarioError
@@ -55,6 +58,7 @@ class Scenario:
     pedestrian_walks: tuple[tuple[str, str], ...] = ()
     vehicle_mix: dict[str, float] = field(default_factory=lambda: dict(
         car=0.86, truck=0.04, bus=0.02, motorcycle=0.04, bicycle=0.04))
+    centre: tuple[float, float] = CENTRE      # where streams meet (a drone's view is centred here)
 
 
 def _at(angle_deg: float, r: float) -> tuple[float, float]:
@@ -178,8 +182,54 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
 )}
 
 
+USER_SCENARIOS_ENV = "DIPA_SUMO_SCENARIOS"
+
+
+def user_scenario_dir() -> Path:
+    """Where imported scenarios live: $DIPA_SUMO_SCENARIOS, else ~/.local/share/dipa-sumo/scenarios."""
+    return Path(os.environ.get(USER_SCENARIOS_ENV, Path.home() / ".local" / "share" / "dipa-sumo" / "scenarios"))
+
+
+def save_user_scenario(scenario: Scenario, source: dict) -> Path:
+    """Store an imported scenario as JSON (plain network, routes, rate) under its name."""
+    net = scenario.network()
+    payload = {"format": "dipa-sumo-scenario-v1", "name": scenario.name, "description": scenario.description,
+               "nodes": net.nodes, "edges": net.edges, "connections": net.connections,
+               "roundabouts": net.roundabouts, "routes": [asdict(r) for r in scenario.routes],
+               "total_rate_vph": scenario.total_rate_vph, "netconvert_options": list(scenario.netconvert_options),
+               "vehicle_mix": scenario.vehicle_mix, "centre": list(scenario.centre), "source": source}
+    folder = user_scenario_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{scenario.name}.json"
+    tmp = folder / f".{scenario.name}.json.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(payload, indent=1) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def _load_user_scenario(path: Path) -> Scenario:
+    try:
+        d = json.loads(path.read_text())
+        net = PlainNetwork(d["nodes"], d["edges"], d["connections"], d.get("roundabouts", []))
+        return Scenario(d["name"], d["description"], lambda: net, tuple(Route(**r) for r in d["routes"]),
+                        float(d["total_rate_vph"]), tuple(d["netconvert_options"]),
+                        vehicle_mix=d["vehicle_mix"], centre=tuple(d["centre"]))
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ScenarioError(f"{path}: not a scenario written by `dipa-sumo import-map` ({exc}); "
+                            "import the map again") from None
+
+
+def user_scenarios() -> dict[str, Path]:
+    folder = user_scenario_dir()
+    return {p.stem: p for p in sorted(folder.glob("*.json"))} if folder.is_dir() else {}
+
+
 def get_scenario(name: str) -> Scenario:
-    """The named scenario, or one clear error listing the known names."""
-    if name not in SCENARIOS:
-        raise ScenarioError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
-    return SCENARIOS[name]
+    """The named scenario (built in, or imported with `import-map`), or one clear error
+    listing the known names."""
+    if name in SCENARIOS:
+        return SCENARIOS[name]
+    imported = user_scenarios()
+    if name in imported:
+        return _load_user_scenario(imported[name])
+    raise ScenarioError(f"unknown scenario {name!r}; known: {', '.join([*SCENARIOS, *imported])}")

@@ -15,16 +15,19 @@ INTERACTION_DIR = SHARED_DATA / "interaction"
 
 @pytest.fixture(scope="session", autouse=True)
 def isolated_cache(tmp_path_factory):
-    """Network builds and instance caches go to a fresh folder, not the user's ~/.cache."""
+    """Network builds, instance caches and imported scenarios go to fresh folders, not the
+    user's ~/.cache and ~/.local/share."""
     import os
 
-    old = os.environ.get("DIPA_SUMO_CACHE")
+    saved = {k: os.environ.get(k) for k in ("DIPA_SUMO_CACHE", "DIPA_SUMO_SCENARIOS")}
     os.environ["DIPA_SUMO_CACHE"] = str(tmp_path_factory.mktemp("cache"))
+    os.environ["DIPA_SUMO_SCENARIOS"] = str(tmp_path_factory.mktemp("scenarios"))
     yield
-    if old is None:
-        os.environ.pop("DIPA_SUMO_CACHE", None)
-    else:
-        os.environ["DIPA_SUMO_CACHE"] = old
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
 
 
 @pytest.fixture

@@ -46,17 +46,18 @@ def metres_to_latlon(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 @dataclass(frozen=True)
 class Lanelet2Map:
-    """Ways as [P, 2] polylines (m) with their tags, and lanelets as (left, right) way ids."""
+    """Ways as [P, 2] polylines (m) with their tags, and lanelets as (relation id, left way
+    id, right way id, tags)."""
 
     ways: dict[str, np.ndarray]
     way_tags: dict[str, dict[str, str]]
-    lanelets: list[tuple[str, str, dict[str, str]]]
+    lanelets: list[tuple[str, str, str, dict[str, str]]]
 
     def lanelet_polygons(self) -> list[shapely.Polygon]:
         """Each lanelet's area: its left bound, then its right bound backwards. A bound's way
         may run against the lanelet (lanelet2 allows that), so each is turned to match."""
         polys = []
-        for left, right, _ in self.lanelets:
+        for _, left, right, _ in self.lanelets:
             if left in self.ways and right in self.ways:
                 lb, rb = self.ways[left], self.ways[right]
                 if np.linalg.norm(lb[0] - rb[0]) > np.linalg.norm(lb[0] - rb[-1]):
@@ -105,5 +106,5 @@ def read_lanelet2_map(path: Path) -> Lanelet2Map:
             continue
         roles = {m.get("role"): m.get("ref") for m in r.iter("member") if m.get("type") == "way"}
         if "left" in roles and "right" in roles:
-            lanelets.append((roles["left"], roles["right"], tags))
+            lanelets.append((r.get("id"), roles["left"], roles["right"], tags))
     return Lanelet2Map(ways, way_tags, lanelets)

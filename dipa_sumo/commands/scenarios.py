@@ -6,24 +6,26 @@ import argparse
 from pathlib import Path
 
 from sumo_scenarios.build import build_network
-from sumo_scenarios.catalog import SCENARIOS
+from sumo_scenarios.catalog import SCENARIOS, get_scenario, user_scenarios
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scenarios", help="list the SUMO scenarios (and draw them with --plot)",
-                       description="List the built-in SUMO scenarios with a one-line description.")
+                       description="List the built-in SUMO scenarios, and those imported with "
+                                   "`import-map`, with a one-line description.")
     p.add_argument("--plot", type=Path, metavar="DIR", help="write one PNG per network into DIR")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> None:
-    width = max(map(len, SCENARIOS))
-    for s in SCENARIOS.values():
+    scenarios = [*SCENARIOS.values(), *(get_scenario(name) for name in user_scenarios())]
+    width = max(len(s.name) for s in scenarios)
+    for s in scenarios:
         print(f"{s.name:<{width}}  {s.description}")
     if args.plot:
         from analysis.road_map import plot_network_file
 
-        for s in SCENARIOS.values():
+        for s in scenarios:
             out = args.plot / f"{s.name}.png"
             plot_network_file(build_network(s), f"{s.name}: {s.description}", out,
                               zoom_half_width_m=130.0 if s.name == "merge" else 45.0)

@@ -44,7 +44,9 @@ def test_unwritable_output_folder(tmp_path):
 def test_scenarios_lists_and_plots(tmp_path):
     r = run_cli("scenarios", "--plot", str(tmp_path))
     assert r.returncode == 0 and "roundabout_1lane" in r.stdout
-    assert len(list(tmp_path.glob("*.png"))) == 6
+    from sumo_scenarios.catalog import SCENARIOS
+
+    assert {p.stem for p in tmp_path.glob("*.png")} >= set(SCENARIOS)     # and any imported ones
 
 
 @pytest.mark.parametrize("flag, value, message", [

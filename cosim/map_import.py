@@ -1,0 +1,216 @@
+"""A lanelet2 map (INTERACTION's) as a SUMO scenario, with demand estimated from tracks.
+
+Every road lanelet becomes a one-lane SUMO edge along its centre line (the mean of its
+bounds, resampled by arc length) with its mean width; lanelets that continue one another
+(the end of one's bounds is the start of the other's, as lanelet2 defines succession)
+meet at a node and are joined by an explicit connection, so netconvert invents no turns.
+Where streams merge, the straighter incoming lanelet has priority, which is how a
+roundabout's ring and a main road read on a map that carries no right-of-way tags SUMO
+could use.
+
+Demand: each recorded vehicle is snapped to its first and last lanelet and traced
+upstream and downstream to where the map's lanes begin and end; those entry/exit pairs,
+counted over the recording's duration, become the scenario's flows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+import shapely
+
+from dipa.data.lanelet2_maps import Lanelet2Map
+from dipa.data.tracks import FRAME_DT_S
+from sumo_scenarios.catalog import Route, Scenario
+from sumo_scenarios.plain_xml import PlainNetwork
+
+JOIN_TOLERANCE_M = 0.3      # bound end points closer than this are the same point
+STEP_M = 1.0                # centre-line resampling
+SPEED_MPS = 13.89           # 50 km/h: INTERACTION maps carry no speed limits SUMO could read
+WALKER_TYPES = ("pedestrian", "bicycle")
+IMPORT_OPTIONS = ("--no-turnarounds", "true", "--junctions.corner-detail", "6", "--junctions.limit-turn-speed", "-1")
+
+
+@dataclass
+class MapLane:
+    """One road lanelet: centre line [P, 2] (m) in its driving direction, mean width (m)."""
+
+    id: str
+    centre: np.ndarray
+    width_m: float
+    successors: list[str] = field(default_factory=list)
+    predecessors: list[str] = field(default_factory=list)
+
+
+def _resample(line: np.ndarray, n: int) -> np.ndarray:
+    seg = np.hypot(*np.diff(line, axis=0).T)
+    s = np.r_[0.0, np.cumsum(seg)]
+    t = np.linspace(0.0, s[-1], n)
+    return np.stack([np.interp(t, s, line[:, 0]), np.interp(t, s, line[:, 1])], 1)
+
+
+def map_lanes(lanelet_map: Lanelet2Map) -> list[MapLane]:
+    """The map's road lanelets with centre lines in driving direction and their succession.
+
+    A lanelet's bounds may be stored against its direction; the right bound is turned to
+    run with the left one, and both are turned if the left bound then lies on the right
+    (summed along the lanelet, so curves and short wide lanelets are judged right).
+    """
+    lanes, ends = [], []
+    for lanelet_id, left_id, right_id, tags in lanelet_map.lanelets:
+        if tags.get("subtype", "road") not in ("road", "highway") or left_id not in lanelet_map.ways:
+            continue
+        left, right = lanelet_map.ways[left_id], lanelet_map.ways[right_id]
+        if np.dot(left[-1] - left[0], right[-1] - right[0]) < 0:
+            right = right[::-1]
+        n = max(2, int(np.ceil(max(shapely.LineString(left).length, shapely.LineString(right).length) / STEP_M)) + 1)
+        lp, rp = _resample(left, n), _resample(right, n)
+        centre = 0.5 * (lp + rp)
+        tangent, across = np.gradient(centre, axis=0), lp - rp
+        if (tangent[:, 0] * across[:, 1] - tangent[:, 1] * across[:, 0]).sum() < 0:   # "left" is on the right
+            lp, rp, centre = lp[::-1], rp[::-1], centre[::-1]
+        lanes.append(MapLane(f"ll{lanelet_id}", centre, float(np.hypot(*(lp - rp).T).mean())))
+        ends.append((lp[0], rp[0], lp[-1], rp[-1]))
+    for a, (_, _, al, ar) in zip(lanes, ends):
+        for b, (bl, br, _, _) in zip(lanes, ends):
+            if a is not b and np.linalg.norm(al - bl) < JOIN_TOLERANCE_M and np.linalg.norm(ar - br) < JOIN_TOLERANCE_M:
+                a.successors.append(b.id)
+                b.predecessors.append(a.id)
+    return lanes
+
+
+def plain_network(lanes: list[MapLane]) -> PlainNetwork:
+    """Nodes where lanelets end and begin, one edge per lanelet, explicit connections."""
+    points: list[np.ndarray] = []
+
+    def node_of(p: np.ndarray) -> int:
+        for i, q in enumerate(points):
+            if np.linalg.norm(p - q) < JOIN_TOLERANCE_M:
+                return i
+        points.append(p)
+        return len(points) - 1
+
+    ends = {lane.id: (node_of(lane.centre[0]), node_of(lane.centre[-1])) for lane in lanes}
+    by_id = {lane.id: lane for lane in lanes}
+    net = PlainNetwork()
+    for i, p in enumerate(points):
+        net.node(f"n{i}", float(p[0]), float(p[1]), type="priority")
+    for lane in lanes:
+        net.edge(lane.id, f"n{ends[lane.id][0]}", f"n{ends[lane.id][1]}", 1, SPEED_MPS,
+                 shape=[tuple(map(float, p)) for p in lane.centre], width=f"{lane.width_m:.2f}",
+                 priority=str(_priority(lane, by_id)), spreadType="center")
+    for lane in lanes:
+        for succ in lane.successors:
+            net.connection(lane.id, succ, 0, 0)
+    return net
+
+
+def _heading(line: np.ndarray, at_end: bool) -> float:
+    d = line[-1] - line[-3 if len(line) > 2 else 0] if at_end else line[min(2, len(line) - 1)] - line[0]
+    return float(np.arctan2(d[1], d[0]))
+
+
+def _priority(lane: MapLane, by_id: dict[str, MapLane]) -> int:
+    """2 if the lane is the straightest of the lanes merging into its successor, else 1."""
+    if not lane.successors:
+        return 1
+    succ = by_id[lane.successors[0]]
+    rivals = [by_id[p] for p in succ.predecessors]
+    if len(rivals) < 2:
+        return 1
+    out = _heading(succ.centre, at_end=False)
+
+    def bend(x: MapLane) -> float:
+        return abs((_heading(x.centre, at_end=True) - out + np.pi) % (2 * np.pi) - np.pi)
+
+    return 2 if min(rivals, key=bend) is lane else 1
+
+
+def _walk(lanes: dict[str, MapLane], start: str, forward: bool) -> str:
+    """Follow unique successors (or predecessors) to where the map's lanes end (begin)."""
+    seen, at = {start}, start
+    while True:
+        nxt = lanes[at].successors if forward else lanes[at].predecessors
+        if len(nxt) != 1 or nxt[0] in seen:
+            return at
+        at = nxt[0]
+        seen.add(at)
+
+
+def estimate_demand(lanes: list[MapLane], tracks: pd.DataFrame) -> tuple[tuple[Route, ...], float]:
+    """Entry/exit pairs of the recorded vehicles and the total rate (veh/h) they imply.
+
+    A pair counts only if the exit lane can be reached from the entry lane.
+    """
+    vehicles = tracks[~tracks["agent_type"].isin(WALKER_TYPES)]
+    if vehicles.empty:
+        return (), 0.0
+    by_id = {lane.id: lane for lane in lanes}
+    lines = [shapely.LineString(lane.centre) for lane in lanes]
+    tree = shapely.STRtree(lines)
+
+    def nearest(xy: np.ndarray) -> list[str]:
+        return [lanes[i].id for i in tree.query_nearest(shapely.points(xy), all_matches=False)[1]]
+
+    ordered = vehicles.sort_values(["scene", "track_id", "frame"])
+    firsts = ordered.groupby(["scene", "track_id"]).first()
+    lasts = ordered.groupby(["scene", "track_id"]).last()
+    entries = [_walk(by_id, lane, forward=False) for lane in nearest(firsts[["x", "y"]].to_numpy())]
+    exits = [_walk(by_id, lane, forward=True) for lane in nearest(lasts[["x", "y"]].to_numpy())]
+    pairs = pd.Series([(a, b) for a, b in zip(entries, exits) if _reachable(by_id, a, b)]).value_counts()
+    if pairs.empty:
+        return (), 0.0
+    seconds = sum((g["frame"].max() - g["frame"].min() + 1) * FRAME_DT_S for _, g in vehicles.groupby("scene"))
+    routes = tuple(Route(a, b, "recorded", float(n / pairs.sum())) for (a, b), n in pairs.items())
+    return routes, float(pairs.sum() / seconds * 3600.0)
+
+
+def _reachable(lanes: dict[str, MapLane], a: str, b: str) -> bool:
+    todo, seen = [a], {a}
+    while todo:
+        at = todo.pop()
+        if at == b:
+            return True
+        for s in lanes[at].successors:
+            if s not in seen:
+                seen.add(s)
+                todo.append(s)
+    return False
+
+
+def scenario_from_map(name: str, lanelet_map: Lanelet2Map, tracks: pd.DataFrame | None,
+                      description: str) -> Scenario:
+    """The imported scenario; without tracks, every entry lane feeds every reachable exit
+    equally at 600 veh/h in total."""
+    lanes = map_lanes(lanelet_map)
+    if not lanes:
+        raise ValueError("the map holds no road lanelets")
+    by_id = {lane.id: lane for lane in lanes}
+    if tracks is not None:
+        routes, rate = estimate_demand(lanes, tracks)
+    else:
+        routes, rate = (), 0.0
+    if not routes:
+        sources = [lane.id for lane in lanes if not lane.predecessors]
+        sinks = [lane.id for lane in lanes if not lane.successors]
+        pairs = [(a, b) for a in sources for b in sinks if _reachable(by_id, a, b)]
+        routes = tuple(Route(a, b, "assumed", 1.0 / len(pairs)) for a, b in pairs)
+        rate = 600.0
+    net = plain_network(lanes)
+    centre = np.vstack([lane.centre for lane in lanes]).mean(0)
+    return Scenario(name, description, lambda: net, routes, rate, IMPORT_OPTIONS,
+                    centre=(float(centre[0]), float(centre[1])))
+
+
+def share_on_network(net_file, xy: np.ndarray) -> float:
+    """Share of points [N, 2] (m) on the network's lanes (junction-internal lanes included),
+    each lane its centre line widened to its width."""
+    import sumolib
+
+    net = sumolib.net.readNet(str(net_file), withInternal=True)
+    lanes = [shapely.LineString(lane.getShape()).buffer(0.5 * lane.getWidth(), cap_style="flat")
+             for edge in net.getEdges() for lane in edge.getLanes() if len(lane.getShape()) >= 2]
+    area = shapely.union_all(lanes)
+    return float(shapely.contains_xy(area, xy[:, 0], xy[:, 1]).mean()) if len(xy) else float("nan")

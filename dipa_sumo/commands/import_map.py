@@ -1,0 +1,59 @@
+"""`dipa-sumo import-map`: an INTERACTION lanelet2 map as a SUMO scenario, demand from tracks."""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+from dipa.errors import UserInputError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("import-map", help="turn a lanelet2 map (INTERACTION's) into a SUMO scenario",
+                       description="Build a SUMO scenario from a lanelet2 .osm map: one lane per road lanelet, "
+                                   "joined as the map's lanelets succeed one another, with flows between the "
+                                   "map's entries and exits estimated from recorded tracks (--tracks). The "
+                                   "scenario joins the catalog under --name, so generate, simulate, calibrate "
+                                   "and realism take it like the built-in ones.")
+    p.add_argument("--lanelet2", type=Path, required=True, metavar="MAP.osm", help="lanelet2 map")
+    p.add_argument("--name", required=True, help="scenario name (letters, digits, _ and -)")
+    p.add_argument("--tracks", metavar="SPEC", help="data spec of recordings on this map, for the demand "
+                                                    "(default: every entry to every exit, 600 veh/h)")
+    p.add_argument("--overwrite", action="store_true", help="replace an imported scenario of the same name")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> None:
+    from cosim.map_import import scenario_from_map, share_on_network
+    from dipa.data.lanelet2_maps import read_lanelet2_map
+    from dipa.data.specs import load_spec, parse_spec
+    from dipa.provenance import file_sha256
+    from sumo_scenarios.build import build_network
+    from sumo_scenarios.catalog import SCENARIOS, save_user_scenario, user_scenarios
+
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", args.name):
+        raise UserInputError(f"--name {args.name!r}: use letters, digits, _ and - only")
+    if args.name in SCENARIOS:
+        raise UserInputError(f"--name {args.name}: a built-in scenario has that name; choose another")
+    if args.name in user_scenarios() and not args.overwrite:
+        raise UserInputError(f"--name {args.name}: already imported ({user_scenarios()[args.name]}); "
+                             "pass --overwrite to replace it")
+    lanelet_map = read_lanelet2_map(args.lanelet2)
+    tracks = load_spec(parse_spec(args.tracks))[0] if args.tracks else None
+    try:
+        scenario = scenario_from_map(args.name, lanelet_map, tracks, f"imported from {args.lanelet2.name}")
+    except ValueError as exc:
+        raise UserInputError(f"{args.lanelet2}: {exc}") from None
+    net_file = build_network(scenario)
+    source = {"lanelet2": str(args.lanelet2.resolve()), "lanelet2_sha256": file_sha256(args.lanelet2),
+              "tracks": args.tracks, "lanelets": len(lanelet_map.lanelets)}
+    print(f"{len(scenario.network().edges)} lanes from {len(lanelet_map.lanelets)} lanelets; "
+          f"{len(scenario.routes)} entry-exit flows, {scenario.total_rate_vph:.0f} veh/h")
+    if tracks is not None:
+        vehicles = tracks[~tracks["agent_type"].isin(("pedestrian", "bicycle"))]
+        source["recorded_points_on_lanes"] = share_on_network(net_file, vehicles[["x", "y"]].to_numpy())
+        print(f"{source['recorded_points_on_lanes']:.1%} of the recorded vehicle positions lie on the "
+              "imported lanes")
+    path = save_user_scenario(scenario, source)
+    print(f"scenario {args.name} saved to {path}; e.g. dipa-sumo generate --scenario {args.name} ...")
