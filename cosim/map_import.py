@@ -140,7 +140,8 @@ def _walk(lanes: dict[str, MapLane], start: str, forward: bool) -> str:
 
 
 def estimate_demand(lanes: list[MapLane], tracks: pd.DataFrame) -> tuple[tuple[Route, ...], float]:
-    """Entry/exit pairs of the recorded vehicles and the total rate (veh/h) they imply.
+    """Entry/exit pairs of the recorded vehicles and the total rate (veh/h) they imply over
+    the recorded seconds (frames in which some vehicle was seen).
 
     A pair counts only if the exit lane can be reached from the entry lane.
     """
@@ -162,7 +163,8 @@ def estimate_demand(lanes: list[MapLane], tracks: pd.DataFrame) -> tuple[tuple[R
     pairs = pd.Series([(a, b) for a, b in zip(entries, exits) if _reachable(by_id, a, b)]).value_counts()
     if pairs.empty:
         return (), 0.0
-    seconds = sum((g["frame"].max() - g["frame"].min() + 1) * FRAME_DT_S for _, g in vehicles.groupby("scene"))
+    # the recorded time: distinct frames, so that a split's blocks count only their own seconds
+    seconds = vehicles.groupby("scene")["frame"].nunique().sum() * FRAME_DT_S
     routes = tuple(Route(a, b, "recorded", float(n / pairs.sum())) for (a, b), n in pairs.items())
     return routes, float(pairs.sum() / seconds * 3600.0)
 

@@ -18,8 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "and realism take it like the built-in ones.")
     p.add_argument("--lanelet2", type=Path, required=True, metavar="MAP.osm", help="lanelet2 map")
     p.add_argument("--name", required=True, help="scenario name (letters, digits, _ and -)")
-    p.add_argument("--tracks", metavar="SPEC", help="data spec of recordings on this map, for the demand "
-                                                    "(default: every entry to every exit, 600 veh/h)")
+    p.add_argument("--tracks", metavar="SPEC", help="data spec of recordings on this map, for the demand; its "
+                                                    "split only, e.g. ?split=train (default: every entry to "
+                                                    "every exit, 600 veh/h)")
     p.add_argument("--overwrite", action="store_true", help="replace an imported scenario of the same name")
     p.set_defaults(run=run)
 
@@ -40,7 +41,10 @@ def run(args: argparse.Namespace) -> None:
         raise UserInputError(f"--name {args.name}: already imported ({user_scenarios()[args.name]}); "
                              "pass --overwrite to replace it")
     lanelet_map = read_lanelet2_map(args.lanelet2)
-    tracks = load_spec(parse_spec(args.tracks))[0] if args.tracks else None
+    tracks = None
+    if args.tracks:   # only the spec's split: e.g. ?split=train keeps test seconds out of the demand
+        tracks, in_split = load_spec(parse_spec(args.tracks))
+        tracks = tracks if in_split is None else tracks[in_split.to_numpy()]
     try:
         scenario = scenario_from_map(args.name, lanelet_map, tracks, f"imported from {args.lanelet2.name}")
     except ValueError as exc:

@@ -40,7 +40,7 @@ def test_demand_counts_entry_exit_pairs_over_the_recording():
                         vehicle("4", north, 970)])
     routes, rate = estimate_demand(map_lanes(fork_map()), tracks)
     assert {(r.from_edge, r.to_edge): r.share for r in routes} == {("ll1", "ll2"): 0.75, ("ll1", "ll3"): 0.25}
-    assert rate == pytest.approx(4 / 99.0 * 3600.0)            # frames 1..990: 99 s
+    assert rate == pytest.approx(4 / 11.1 * 3600.0)            # 4 tracks seen in 30 + 30 + 30 + 21 frames
 
 
 def test_shared_map_succession_matches_lanelet2(interaction_dir):
@@ -97,7 +97,7 @@ def test_import_map_command_joins_the_catalog_and_refuses_clashes(interaction_di
     from sumo_scenarios.catalog import get_scenario
 
     osm = str(interaction_dir / "maps" / "DR_DEU_Roundabout_OF.osm")
-    spec = f"interaction:{interaction_dir / 'recorded_trackfiles' / 'DR_DEU_Roundabout_OF'}"
+    spec = f"interaction:{interaction_dir / 'recorded_trackfiles' / 'DR_DEU_Roundabout_OF'}?split=train"
     assert main(["import-map", "--lanelet2", osm, "--name", "deu_cli", "--tracks", spec]) == 0
     assert "of the recorded vehicle positions lie on the imported lanes" in capsys.readouterr().out
     assert get_scenario("deu_cli").routes
