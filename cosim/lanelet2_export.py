@@ -2,9 +2,9 @@
 
 Every lane that vehicles may use becomes a lanelet, junction-internal lanes included (the
 roundabout ring and the turns are internal lanes, and tracks drive on them). Its left and
-right bounds are the lane's centre line offset by half its width (shapely's offset
-curve). Bounds between two lanes of one road are dashed lines, the outer bounds of a road
-curbstones, and bounds inside a junction virtual, as in INTERACTION's maps.
+right bounds are the lane's centre line offset by half its width (lane_bounds). Bounds
+between two lanes of one road are dashed lines, the outer bounds of a road curbstones,
+and bounds inside a junction virtual, as in INTERACTION's maps.
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
-import shapely
 
 from dipa.data.lanelet2_maps import metres_to_latlon
 
@@ -32,11 +31,16 @@ def _bound_tags(internal: bool, outer: bool) -> dict[str, str]:
 
 
 def lane_bounds(shape: np.ndarray, width_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Centre line [P, 2] (m) -> left and right bounds [Q, 2] (m), both in driving direction."""
-    line = shapely.LineString(shape)
-    left = shapely.offset_curve(line, 0.5 * width_m, join_style="mitre", mitre_limit=2.0)
-    right = shapely.offset_curve(line, -0.5 * width_m, join_style="mitre", mitre_limit=2.0)
-    return np.asarray(left.coords), np.asarray(right.coords)
+    """Centre line [P, 2] (m) -> left and right bounds [P, 2] (m), both in driving direction.
+
+    Each vertex moves half the width along its normal (the mean of the adjoining segments'
+    directions). shapely's offset curve is not used: on the tight curves of wide junction
+    lanes it splits a bound into pieces, and lanelet2 wants one way per bound.
+    """
+    tangent = np.gradient(shape, axis=0)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], 1)
+    return shape + 0.5 * width_m * normal, shape - 0.5 * width_m * normal
 
 
 def write_lanelet2_map(net_file: Path, out: Path) -> int:
