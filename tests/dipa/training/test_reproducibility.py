@@ -34,14 +34,14 @@ def histories(tmp_path_factory):
         for seed in (0, 1):
             generate_shard(ShardTask(scenario, seed, 4.0, str(shards), warmup_s=60.0))
     data = load_instances(parse_spec(f"sumo:{shards}?split=train&by=track"))
-    val = load_instances(parse_spec(f"sumo:{shards}?split=val&by=track&hz=5"))
+    val = load_instances(parse_spec(f"sumo:{shards}?split=val&by=track&hz=10"))
     threads_before = torch.get_num_threads()
     results = {}
     try:
         for name, (seed, threads) in RUNS.items():
             torch.set_num_threads(threads)
             out = tmp_path_factory.mktemp(name)
-            train(out, DiPAConfig(hidden=32), TrainConfig(epochs=3, seed=seed, learning_rate=3e-4), [data], val,
+            train(out, DiPAConfig(hidden=32), TrainConfig(epochs=3, seed=seed, learning_rate=1e-4), [data], val,
                   progress=False)
             results[name] = json.loads((out / "history.json").read_text())["epochs"]
     finally:
@@ -56,7 +56,7 @@ def test_final_validation_min_fde_agrees_between_one_and_two_threads(histories):
 
 def test_final_validation_min_fde_agrees_across_seeds(histories):
     final = {name: histories[name][-1]["val"]["minFDE"] for name in ("seed-0-1-thread", "seed-1", "seed-2")}
-    assert max(final.values()) <= 1.15 * min(final.values()), final
+    assert max(final.values()) <= 1.1 * min(final.values()), final
 
 
 @pytest.mark.parametrize("name", list(RUNS))
