@@ -200,3 +200,32 @@ def plot_toy_fork(outcomes: list[dict], path: Path) -> Figure:
         ax.grid(alpha=0.3, axis="y")
         ax.legend(fontsize=8)
     return save_figure(fig, path)
+
+
+def plot_calibration(trials: list[dict], uncalibrated: float, path: Path) -> Figure:
+    """Realism score of every calibration trial and the best so far; trial 0 is the default."""
+    scores = np.array([t["score"] for t in trials], dtype=float)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(np.arange(len(scores)), scores, ".", color=COLOURS[0], alpha=0.6, label="trial")
+    ax.plot(np.arange(len(scores)), np.minimum.accumulate(scores), "-", color=COLOURS[1], label="best so far")
+    ax.axhline(uncalibrated, color="grey", linestyle="--", label=f"uncalibrated ({uncalibrated:.2f})")
+    ax.set(xlabel="trial", ylabel="realism score (sum of W1 / real std)", yscale="log",
+           title="calibration: realism score per trial")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def plot_tracks_on_map(tracks, osm_file: Path, path: Path, title: str) -> Figure:
+    """Every track of a recording as a thin line over its lanelet2 map, vehicles blue,
+    pedestrians and bicycles orange."""
+    from analysis.road_map import draw_lanelet2_map
+
+    fig, ax = plt.subplots(figsize=(7, 7))
+    draw_lanelet2_map(ax, osm_file)
+    for _, t in tracks.groupby("track_id"):
+        walker = t["agent_type"].iloc[0] in ("pedestrian", "bicycle")
+        ax.plot(t["x"], t["y"], color=COLOURS[1] if walker else COLOURS[0], linewidth=0.5, alpha=0.6)
+    ax.set(xlabel="x (m)", ylabel="y (m)", title=title)
+    ax.set_aspect("equal")
+    return save_figure(fig, path)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from functools import partial
 from pathlib import Path
 
@@ -15,6 +16,7 @@ from analysis.scene_plot import plot_scenes
 from analysis.tables import agent_type_table, methods_table, realism_table, toy_fork_table, training_runs_table
 from dipa.atomic_io import write_text_atomic
 from dipa.experiments.toy_fork import LEFT_SHARE
+from dipa.data.interaction import load_interaction
 from dipa.data.specs import load_spec, parse_spec
 from dipa.prediction_file import predictor_names, read_prediction_metadata, read_predictions
 
@@ -56,6 +58,10 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
                 plots.plot_augmentation(r.experiment["summary"], out / f"augmentation_{r.label}.png")
                 md += [f"![augmentation](augmentation_{r.label}.png)", ""]
     for r in runs:
+        if r.calibration is not None:
+            md += _calibration_section(r, out)
+        if r.shards and r.online is None:
+            md += _shards_section(r, out)
         if r.realism is not None:
             plots.plot_realism(r.realism, out / f"realism_{r.label}.png")
             md += [f"## Realism: {r.label}", "", f"Real {', '.join(r.realism.get('real', []))} against synthetic "
@@ -68,6 +74,46 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
     report = out / "report.md"
     write_text_atomic(report, "\n".join(md) + "\n")
     return report
+
+
+def _shards_section(r: RunOutputs, out: Path) -> list[str]:
+    """generate's output: one row per shard, and the first shard's tracks on its own map."""
+    rows = ["| shard | layout | minutes | vehicles | pedestrians and bicycles | rows | teleports |",
+            "|---|---|---|---|---|---|---|"]
+    for shard in r.shards:
+        m = json.loads((shard / "manifest.json").read_text())
+        c = m.get("counts", {})
+        rows.append(f"| {shard.relative_to(r.path) if shard != r.path else shard.name} | {m.get('layout', 'recording')} "
+                    f"| {m.get('minutes')} | {c.get('vehicle_tracks', '')} | {c.get('pedestrian_tracks', '')} | "
+                    f"{c.get('vehicle_rows', 0) + c.get('pedestrian_rows', 0) or ''} | {m.get('teleports', '')} |")
+    md = [f"## Synthetic data: {r.label}", "", f"{len(r.shards)} shards.", "", *rows, ""]
+    first = r.shards[0]
+    if (first / "map.osm").is_file() and list(first.glob("vehicle_tracks_*.csv")):
+        plots.plot_tracks_on_map(load_interaction(first), first / "map.osm", out / f"shard_{r.label}.png",
+                                 f"{first.relative_to(r.path) if first != r.path else first.name}: tracks on its map")
+        md += [f"![tracks on the shard's map](shard_{r.label}.png)", ""]
+    return md
+
+
+def _calibration_section(r: RunOutputs, out: Path) -> list[str]:
+    c = r.calibration
+    md = [f"## Calibration: {c.get('scenario', r.label)}", "",
+          f"Realism score {c['uncalibrated_score']:.2f} uncalibrated -> {c['score']:.2f} calibrated "
+          f"(seed {c.get('plan', {}).get('seed', '?')})"
+          + (f"; held-out seed {c['held_out_seed']}: {c['held_out_uncalibrated_score']:.2f} -> "
+             f"{c['held_out_score']:.2f}" if "held_out_score" in c else "") + ".", ""]
+    if c["trials"]:
+        plots.plot_calibration(c["trials"], c["uncalibrated_score"], out / f"calibration_{r.label}.png")
+        md += [f"![calibration trials](calibration_{r.label}.png)", ""]
+    default = c["trials"][0]["params"] if c["trials"] else {}
+    chosen = c["behaviour"] | {"rate_scale": c["rate_scale"]}
+    md += ["| parameter | default | calibrated |", "|---|---|---|"]
+    md += [f"| {k} | {_fmt(default.get(k, ''))} | {_fmt(v)} |" for k, v in chosen.items()]
+    return md + [""]
+
+
+def _fmt(v) -> str:
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
 
 
 def _offline_scenes_section(r: RunOutputs, out: Path) -> list[str]:

@@ -25,6 +25,8 @@ class RunOutputs:
     experiment: dict | None = None                           # experiment results.json
     realism: dict | None = None                              # realism realism.json
     offline_predictions: Path | None = None                  # evaluate's OUT.predictions.parquet
+    calibration: dict | None = None                          # calibrate's CALIB.json (+ its trial log)
+    shards: list[Path] = field(default_factory=list)         # generate's shard folders (with manifest.json)
 
     @property
     def label(self) -> str:
@@ -46,7 +48,12 @@ def load_run(path: Path) -> RunOutputs:
         raise UserInputError(f"{path}: no such run folder or metrics file")
     out = RunOutputs(path)
     if path.is_file():
-        out.methods = _methods_of(_read_json(path), path.stem)
+        payload = _read_json(path)
+        if "behaviour" in payload and "score" in payload:      # calibrate's output
+            trials = path.with_name(path.name + ".trials.json")
+            out.calibration = payload | {"trials": _read_json(trials)["trials"] if trials.is_file() else []}
+            return out
+        out.methods = _methods_of(payload, path.stem)
         beside = path.with_name(path.stem + PREDICTIONS_SUFFIX)
         out.offline_predictions = beside if beside.is_file() else None
         return out
@@ -62,10 +69,12 @@ def load_run(path: Path) -> RunOutputs:
     for metrics_file in sorted(path.glob("*metrics.json")):
         if metrics_file.name != "online_metrics.json":
             out.methods.update(_methods_of(_read_json(metrics_file), metrics_file.stem))
-    if not (out.methods or out.history or out.experiment or out.realism):
-        raise UserInputError(f"{path}: holds no online_metrics.json, metrics JSON, history.json, results.json or "
-                             "realism.json; pass a folder written by simulate, evaluate --out, train, experiment "
-                             "or realism")
+    out.shards = sorted({m.parent for pattern in ("manifest.json", "*/manifest.json", "*/*/manifest.json")
+                         for m in path.glob(pattern)})
+    if not (out.methods or out.history or out.experiment or out.realism or out.shards):
+        raise UserInputError(f"{path}: holds no online_metrics.json, metrics JSON, history.json, results.json, "
+                             "realism.json or generated shards; pass a folder written by simulate, evaluate --out, "
+                             "train, experiment, realism or generate, or a calibrate JSON")
     return out
 
 

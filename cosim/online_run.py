@@ -60,7 +60,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     sim.reset(seed)
     start_frame = sim.frame
     bar = tqdm(total=sim.end_frame - sim.frame, unit="step", desc=f"{sim.scenario.name} seed {seed}",
-               disable=not progress)
+               disable=None if progress else True)   # None: no bar in a log, where it leaves escape codes
     t_start = time.perf_counter()
     failure: PredictorFailed | None = None
     try:

@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> None:
                            args.view_radius if args.view_radius and args.view_radius > 0 else None)
     real = load_tracks(args.real)
     log = args.out.with_name(args.out.name + ".trials.json")
-    bar = tqdm(total=args.trials, desc=f"calibrating {scenario}", unit="trial")
+    bar = tqdm(total=args.trials, desc=f"calibrating {scenario}", unit="trial", disable=None)   # no bar in logs
 
     def on_trial(n: int, value: float, best: float) -> None:
         bar.n = n

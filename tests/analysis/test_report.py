@@ -62,3 +62,25 @@ def test_report_draws_a_toy_fork_experiment(tmp_path):
     text = build_report([folder], tmp_path / "out").read_text()
     assert "## Toy fork: toy" in text and "| dipa | 0.20 | 0.30 | 0.71 | 0.70 |" in text
     assert (tmp_path / "out" / "toy_fork_toy.png").is_file()
+
+
+def test_report_reads_a_calibration_and_its_trials(tmp_path):
+    calib = tmp_path / "calib.json"
+    calib.write_text(json.dumps({"scenario": "roundabout_1lane", "behaviour": {"speed_factor": 0.5}, "rate_scale": 0.4,
+                                 "score": 3.0, "uncalibrated_score": 9.0, "plan": {"seed": 0}}))
+    (tmp_path / "calib.json.trials.json").write_text(json.dumps({"trials": [
+        {"params": {"speed_factor": 1.0, "rate_scale": 1.0}, "score": 9.0},
+        {"params": {"speed_factor": 0.5, "rate_scale": 0.4}, "score": 3.0}]}))
+    text = build_report([calib], tmp_path / "out").read_text()
+    assert "Realism score 9.00 uncalibrated -> 3.00 calibrated (seed 0)." in text
+    assert "| speed_factor | 1 | 0.5 |" in text and "| rate_scale | 1 | 0.4 |" in text
+    assert (tmp_path / "out" / "calibration_calib.png").is_file()
+
+
+def test_report_summarises_generated_shards_on_their_map(tmp_path):
+    from cosim.generation import ShardTask, generate_shard
+
+    generate_shard(ShardTask("t_junction", 0, 0.2, str(tmp_path / "data"), warmup_s=20.0))
+    text = build_report([tmp_path / "data"], tmp_path / "out").read_text()
+    assert "## Synthetic data: data" in text and "| t_junction/seed_0000 | recording | 0.2 |" in text
+    assert (tmp_path / "out" / "shard_data.png").is_file()
