@@ -1,0 +1,169 @@
+"""Conflict risk between two road users from their predicted mixtures, and the same test
+on realised paths (DESIGN.md: two oriented footprints come within a margin at one step).
+
+Predicted probability, seeded Monte Carlo: each sample draws one mode per agent by its
+weight W_o, then one standard normal pair z per agent that holds along the whole horizon
+(position_t = mean_t + L_t z, L_t the Cholesky factor of step t's covariance), so a sampled
+path is as smooth as its mode's mean; the two agents are drawn independently. A sample
+conflicts if, at some step, the footprints (heading along the mode's mean path) are within
+the margin. The estimate's binomial standard error is returned with it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+DEFAULT_MARGIN_M = 0.5
+DEFAULT_SAMPLES = 256
+_STILL_M = 0.05       # shorter mean steps keep the previous heading
+
+
+@dataclass(frozen=True)
+class AgentMixture:
+    """One agent's predicted mixture in world coordinates: weights [K], means [K, T, 2] (m),
+    scales [K, T, 2] (m), rho [K, T]; its heading now (rad) and its size (m)."""
+
+    weights: np.ndarray
+    means: np.ndarray
+    scales: np.ndarray
+    rho: np.ndarray
+    yaw0: float
+    length_m: float
+    width_m: float
+
+
+def rectangle_corners(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """Centres [..., 2] (m), yaw [...] (rad), sizes [...] (m) -> corners [..., 4, 2], in order."""
+    c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
+    lon = np.array([0.5, 0.5, -0.5, -0.5]) * np.asarray(length)[..., None]
+    lat = np.array([0.5, -0.5, -0.5, 0.5]) * np.asarray(width)[..., None]
+    return np.stack([xy[..., :1] + c * lon - s * lat, xy[..., 1:] + s * lon + c * lat], -1)
+
+
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+
+
+def _separated(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Separating-axis test for rectangles a, b [..., 4, 2]: True where they do not overlap."""
+    out = np.zeros(a.shape[:-2], dtype=bool)
+    for poly in (a, b):
+        for k in range(2):        # a rectangle's two edge directions are its only axes
+            axis = poly[..., k + 1, :] - poly[..., k, :]
+            axis = np.stack([-axis[..., 1], axis[..., 0]], -1)
+            pa, pb = (a * axis[..., None, :]).sum(-1), (b * axis[..., None, :]).sum(-1)
+            out |= (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
+    return out
+
+
+def rectangle_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Exact distance (m) between rectangles a, b [..., 4, 2]; 0 where they overlap."""
+    edges_a = (a, np.roll(a, -1, axis=-2))
+    edges_b = (b, np.roll(b, -1, axis=-2))
+    d_ab = _point_segment_distance(a[..., :, None, :], edges_b[0][..., None, :, :], edges_b[1][..., None, :, :])
+    d_ba = _point_segment_distance(b[..., :, None, :], edges_a[0][..., None, :, :], edges_a[1][..., None, :, :])
+    d = np.minimum(d_ab.min((-1, -2)), d_ba.min((-1, -2)))
+    return np.where(_separated(a, b), d, 0.0)
+
+
+def mode_headings(m: AgentMixture, start_xy: np.ndarray) -> np.ndarray:
+    """[K, T] headings along each mode's mean path from the agent's position now [2]."""
+    paths = np.concatenate([np.broadcast_to(start_xy, (m.means.shape[0], 1, 2)), m.means], 1)
+    steps = np.diff(paths, axis=1)
+    yaw = np.arctan2(steps[..., 1], steps[..., 0])
+    moving = np.linalg.norm(steps, axis=-1) >= _STILL_M
+    out = np.empty(yaw.shape)
+    last = np.full(yaw.shape[0], float(m.yaw0))
+    for t in range(yaw.shape[1]):
+        last = np.where(moving[:, t], yaw[:, t], last)
+        out[:, t] = last
+    return out
+
+
+def sample_paths(m: AgentMixture, start_xy: np.ndarray, n: int, rng: np.random.Generator
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """n sampled paths [n, T, 2] (m) and their headings [n, T] (their mode's mean heading)."""
+    w = np.clip(np.asarray(m.weights, float), 0.0, None)
+    mode = rng.choice(len(w), size=n, p=w / w.sum())
+    z = rng.standard_normal((n, 2))
+    sx, sy, rho = m.scales[mode, :, 0], m.scales[mode, :, 1], np.clip(m.rho[mode], -0.999, 0.999)
+    # Cholesky of [[sx^2, rho sx sy], [rho sx sy, sy^2]]
+    dx = sx * z[:, :1]
+    dy = sy * (rho * z[:, :1] + np.sqrt(1.0 - rho**2) * z[:, 1:])
+    return m.means[mode] + np.stack([dx, dy], -1), mode_headings(m, start_xy)[mode]
+
+
+def conflict_probability(a: AgentMixture, a_xy: np.ndarray, b: AgentMixture, b_xy: np.ndarray,
+                         margin_m: float = DEFAULT_MARGIN_M, samples: int = DEFAULT_SAMPLES,
+                         rng: np.random.Generator | None = None) -> tuple[float, float]:
+    """P(the footprints of a and b come within margin_m at some future step) and its
+    standard error; a_xy, b_xy [2] are their positions now (m)."""
+    rng = rng if rng is not None else np.random.default_rng(0)
+    pa, ya = sample_paths(a, a_xy, samples, rng)
+    pb, yb = sample_paths(b, b_xy, samples, rng)
+    ca = rectangle_corners(pa, ya, a.length_m, a.width_m)
+    cb = rectangle_corners(pb, yb, b.length_m, b.width_m)
+    hit = (rectangle_distance(ca, cb) <= margin_m).any(-1)
+    p = float(hit.mean())
+    return p, float(np.sqrt(max(p * (1.0 - p), 1e-12) / samples))
+
+
+def realised_min_distance(path_a: np.ndarray, yaw_a: np.ndarray, size_a: tuple[float, float],
+                          path_b: np.ndarray, yaw_b: np.ndarray, size_b: tuple[float, float]) -> float:
+    """Least footprint distance (m) over the steps of two realised paths [T, 2], yaw [T]."""
+    ca = rectangle_corners(path_a, yaw_a, size_a[0], size_a[1])
+    cb = rectangle_corners(path_b, yaw_b, size_b[0], size_b[1])
+    return float(rectangle_distance(ca, cb).min())
+
+
+def conflict_type(yaw_a: float, yaw_b: float) -> str:
+    """following (headings within 30 degrees), crossing (more than 60 degrees apart and not
+    opposite), else merging; opposite headings (more than 150 degrees) are oncoming."""
+    d = abs((yaw_a - yaw_b + np.pi) % (2 * np.pi) - np.pi)
+    if d < np.radians(30):
+        return "following"
+    if d > np.radians(150):
+        return "oncoming"
+    return "crossing" if d > np.radians(60) else "merging"
+
+
+def brier(p: np.ndarray, y: np.ndarray) -> float:
+    """Mean squared difference of predicted probabilities [N] and outcomes [N] (0/1)."""
+    return float(np.mean((np.asarray(p, float) - np.asarray(y, float)) ** 2)) if len(p) else float("nan")
+
+
+def roc_auc(p: np.ndarray, y: np.ndarray) -> float:
+    """Area under the ROC curve (ties count half); NaN unless both outcomes occur."""
+    p, y = np.asarray(p, float), np.asarray(y, bool)
+    pos, neg = p[y], p[~y]
+    if len(pos) == 0 or len(neg) == 0:
+        return float("nan")
+    ranks = np.argsort(np.argsort(np.r_[pos, neg], kind="stable"), kind="stable").astype(float) + 1.0
+    # average ranks over ties
+    values = np.r_[pos, neg]
+    for v in np.unique(values):
+        tie = values == v
+        ranks[tie] = ranks[tie].mean()
+    return float((ranks[:len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
+
+
+def expected_calibration_error(p: np.ndarray, y: np.ndarray, bins: int = 10) -> float:
+    """Expected calibration error over `bins` equal-width bins of predicted probability."""
+    p, y = np.asarray(p, float), np.asarray(y, float)
+    if len(p) == 0:
+        return float("nan")
+    which = np.minimum((p * bins).astype(int), bins - 1)
+    return float(sum(abs(p[which == b].mean() - y[which == b].mean()) * (which == b).mean()
+                     for b in range(bins) if (which == b).any()))
+
+
+def reliability(p: np.ndarray, y: np.ndarray, bins: int = 10) -> list[dict]:
+    """Per equal-width bin: mean predicted probability, realised frequency and count."""
+    p, y = np.asarray(p, float), np.asarray(y, float)
+    which = np.minimum((p * bins).astype(int), bins - 1)
+    return [{"bin": b, "predicted": float(p[which == b].mean()), "realised": float(y[which == b].mean()),
+             "n": int((which == b).sum())} for b in range(bins) if (which == b).any()]

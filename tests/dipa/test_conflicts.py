@@ -1,0 +1,106 @@
+"""Conflict risk from predicted mixtures, hand-made cases; realised footprint distance; scores."""
+
+import numpy as np
+import pytest
+import shapely
+
+from dipa.conflicts import (AgentMixture, brier, conflict_probability, conflict_type, expected_calibration_error,
+                            rectangle_corners, rectangle_distance, realised_min_distance, roc_auc)
+
+T = 30
+
+
+def straight(x0: float, y0: float, vx: float, vy: float, sigma: float = 0.05, k: int = 1) -> AgentMixture:
+    """K identical modes along a constant-velocity path, isotropic sigma (m)."""
+    t = np.arange(1, T + 1) * 0.1
+    means = np.stack([x0 + vx * t, y0 + vy * t], -1)
+    return AgentMixture(np.full(k, 1.0 / k), np.repeat(means[None], k, 0), np.full((k, T, 2), sigma),
+                        np.zeros((k, T)), float(np.arctan2(vy, vx)), 4.5, 1.8)
+
+
+@pytest.mark.parametrize("a, b, expected", [
+    pytest.param(((0, 0), 0.0, 4, 2), ((10, 0), 0.0, 4, 2), 6.0, id="in-line-6m-gap"),
+    pytest.param(((0, 0), 0.0, 4, 2), ((0, 5), 0.0, 4, 2), 3.0, id="side-by-side-3m"),
+    pytest.param(((0, 0), 0.0, 4, 2), ((1, 0.5), 0.3, 4, 2), 0.0, id="overlapping"),
+    pytest.param(((0, 0), 0.0, 2, 2), ((3, 3), 0.0, 2, 2), np.sqrt(2), id="corner-to-corner"),
+    # turned 45 degrees, the second square's near edge is the line x + y = 6 - sqrt(2)
+    pytest.param(((0, 0), 0.0, 2, 2), ((3, 3), np.pi / 4, 2, 2), (4 - np.sqrt(2)) / np.sqrt(2), id="corner-to-edge"),
+])
+def test_rectangle_distance_by_hand(a, b, expected):
+    ca = rectangle_corners(np.array(a[0], float), np.array(a[1]), a[2], a[3])
+    cb = rectangle_corners(np.array(b[0], float), np.array(b[1]), b[2], b[3])
+    assert float(rectangle_distance(ca, cb)) == pytest.approx(expected, abs=1e-9)
+
+
+def test_rectangle_distance_matches_shapely_on_random_pairs():
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-8, 8, (500, 2, 2))
+    yaw = rng.uniform(-np.pi, np.pi, (500, 2))
+    size = rng.uniform(1, 6, (500, 2, 2))
+    corners = rectangle_corners(xy, yaw, size[..., 0], size[..., 1])
+    ours = rectangle_distance(corners[:, 0], corners[:, 1])
+    ref = shapely.distance(shapely.polygons(corners[:, 0]), shapely.polygons(corners[:, 1]))
+    np.testing.assert_allclose(ours, ref, atol=1e-9)
+
+
+def test_collision_course_is_near_certain_and_parallel_lanes_near_zero():
+    # two cars meeting at the origin in 2 s, one from the west, one from the south
+    p, _ = conflict_probability(straight(-20, 0, 10, 0), np.array([-20.0, 0]),
+                                straight(0, -20, 0, 10), np.array([0.0, -20]))
+    assert p > 0.99
+    # the same cars in parallel lanes 3.5 m apart (1.7 m between footprints)
+    p, _ = conflict_probability(straight(-20, 0, 10, 0), np.array([-20.0, 0]),
+                                straight(-20, 3.5, 10, 0), np.array([-20.0, 3.5]))
+    assert p < 0.01
+
+
+def test_a_two_mode_agent_conflicts_with_its_mode_weight():
+    """b turns into a's path with weight 0.3 and keeps clear with 0.7: P(conflict) ~ 0.3."""
+    a = straight(-20, 0, 10, 0)
+    t = np.arange(1, T + 1) * 0.1
+    crossing = np.stack([np.zeros(T), -20 + 10 * t], -1)
+    away = np.stack([np.zeros(T), -20 - 10 * t], -1)
+    b = AgentMixture(np.array([0.3, 0.7]), np.stack([crossing, away]), np.full((2, T, 2), 0.05),
+                     np.zeros((2, T)), np.pi / 2, 4.5, 1.8)
+    p, se = conflict_probability(a, np.array([-20.0, 0]), b, np.array([0.0, -20]), samples=4000,
+                                 rng=np.random.default_rng(1))
+    assert abs(p - 0.3) < 3 * se and se < 0.01
+
+
+def test_monte_carlo_error_against_a_large_sample_reference():
+    """Uncertain near-miss (b crosses 6 m behind a's path, both 1 m uncertain): the default
+    256 samples stay within 3 standard errors of a 20 000-sample reference."""
+    a, b = straight(-20, 0, 10, 0, sigma=1.0), straight(6.0, -20, 0, 10, sigma=1.0)
+    ref, ref_se = conflict_probability(a, np.array([-20.0, 0]), b, np.array([6.0, -20]), samples=20_000,
+                                       rng=np.random.default_rng(7))
+    p, se = conflict_probability(a, np.array([-20.0, 0]), b, np.array([6.0, -20]), rng=np.random.default_rng(3))
+    assert 0.2 < ref < 0.8 and ref_se < 0.005 and abs(p - ref) < 3 * se
+
+
+def test_seeded_estimates_repeat():
+    args = (straight(-20, 0, 10, 0, 1.0), np.array([-20.0, 0]), straight(2, -20, 0, 10, 1.0), np.array([2.0, -20]))
+    assert conflict_probability(*args, rng=np.random.default_rng(5)) == conflict_probability(
+        *args, rng=np.random.default_rng(5))
+
+
+def test_realised_distance_of_two_paths():
+    t = np.arange(T) * 0.1
+    a = np.stack([-20 + 10 * t, np.zeros(T)], -1)
+    b = np.stack([-20 + 10 * t, np.full(T, 5.0)], -1)
+    assert realised_min_distance(a, np.zeros(T), (4.5, 1.8), b, np.zeros(T), (4.5, 1.8)) == pytest.approx(3.2)
+
+
+@pytest.mark.parametrize("yaw_b, kind", [
+    pytest.param(0.2, "following", id="same-direction"), pytest.param(np.pi / 2, "crossing", id="right-angle"),
+    pytest.param(0.8, "merging", id="45-degrees"), pytest.param(np.pi, "oncoming", id="opposite"),
+])
+def test_conflict_types(yaw_b, kind):
+    assert conflict_type(0.0, yaw_b) == kind
+
+
+def test_scores_by_hand():
+    p, y = np.array([0.9, 0.8, 0.3, 0.1]), np.array([1, 0, 1, 0])
+    assert brier(p, y) == pytest.approx((0.01 + 0.64 + 0.49 + 0.01) / 4)
+    assert roc_auc(p, y) == pytest.approx(0.75)           # 3 of the 4 positive-negative pairs ranked right
+    # bins: [0.9] -> |0.9 - 1|, [0.8] -> |0.8 - 0|, [0.3] -> |0.3 - 1|, [0.1] -> |0.1 - 0|, each a quarter
+    assert expected_calibration_error(p, y) == pytest.approx((0.1 + 0.8 + 0.7 + 0.1) / 4)
