@@ -229,3 +229,39 @@ def plot_tracks_on_map(tracks, osm_file: Path, path: Path, title: str) -> Figure
     ax.set(xlabel="x (m)", ylabel="y (m)", title=title)
     ax.set_aspect("equal")
     return save_figure(fig, path)
+
+
+def plot_conflict_scores(conflicts: dict, pairs, path: Path) -> Figure:
+    """Reliability diagram (10 equal-width bins, point size by count) and ROC curve of each
+    predictor's conflict probability against the realised conflicts."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    axes[0].plot([0, 1], [0, 1], ":", color="grey", label="perfectly calibrated")
+    axes[1].plot([0, 1], [0, 1], ":", color="grey", label="chance")
+    for name, c in conflicts.items():
+        if not isinstance(c, dict) or "reliability" not in c:
+            continue
+        colour = predictor_colour(name)
+        bins = c["reliability"]
+        axes[0].plot([b["predicted"] for b in bins], [b["realised"] for b in bins], "-", color=colour, alpha=0.5)
+        axes[0].scatter([b["predicted"] for b in bins], [b["realised"] for b in bins],
+                        s=[10 + 90 * np.sqrt(b["n"] / max(c["n_pairs"], 1)) for b in bins], color=colour,
+                        label=f"{short_name(name)} (ECE {c['ece']:.3f})" if c["ece"] is not None else short_name(name))
+        g = pairs[pairs["predictor"] == name]
+        fpr, tpr = _roc_points(g["probability"].to_numpy(float), g["realised"].to_numpy(bool))
+        auc = f"AUC {c['auc']:.3f}" if c["auc"] is not None else "AUC n/a"
+        axes[1].plot(fpr, tpr, "-", color=colour, label=f"{short_name(name)} ({auc})")
+    n = max((c["n_pairs"] for c in conflicts.values() if isinstance(c, dict) and "n_pairs" in c), default=0)
+    axes[0].set(xlabel="predicted conflict probability", ylabel="realised conflict frequency",
+                title=f"reliability ({n} pairs)", xlim=(0, 1), ylim=(0, 1))
+    axes[1].set(xlabel="false positive rate", ylabel="true positive rate", title="ROC")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def _roc_points(p: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    order = np.argsort(-p, kind="stable")
+    y = y[order]
+    tp, fp = np.r_[0, np.cumsum(y)], np.r_[0, np.cumsum(~y)]
+    return fp / max(fp[-1], 1), tp / max(tp[-1], 1)

@@ -7,6 +7,7 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from analysis import plots
 from analysis.kn_sweep import kn_sweep
@@ -165,4 +166,26 @@ def _online_section(r: RunOutputs, out: Path) -> list[str]:
                    "| k_n | " + " | ".join(f"{v:.1f}" for v in k) + " |", "|---|" + "---|" * len(k),
                    "| predRMS@last (m) | " + " | ".join(f"{v:.2f}" for v in rms) + " |",
                    "| NLL@last (ln m^-2) | " + " | ".join(f"{v:.2f}" for v in nll) + " |", ""]
+    if "conflicts" in r.online and (r.path / "conflicts.parquet").is_file():
+        md += _conflicts_section(r, out)
     return md
+
+
+def _conflicts_section(r: RunOutputs, out: Path) -> list[str]:
+    """Reliability diagram, ROC curve and a table of the conflict scores per type."""
+    block = r.online["conflicts"]
+    pairs = pd.read_parquet(r.path / "conflicts.parquet")
+    plots.plot_conflict_scores(block, pairs, out / f"conflicts_{r.label}.png")
+
+    def fmt(v) -> str:
+        return f"{v:.3f}" if v is not None else "n/a"
+
+    rows = ["| predictor | type | pairs | realised | Brier | AUC | ECE |", "|---|---|---|---|---|---|---|"]
+    for name, c in block.items():
+        if not isinstance(c, dict) or "n_pairs" not in c:
+            continue
+        for kind, s in [("all", c), *sorted(c["by_type"].items())]:
+            rows.append(f"| {name} | {kind} | {s['n_pairs']} | {s['n_realised']} | {fmt(s['brier'])} | "
+                        f"{fmt(s['auc'])} | {fmt(s['ece'])} |")
+    return ["### Conflict risk", "", f"Conflict: {block.get('definition', '')}.", "",
+            f"![conflict reliability and ROC](conflicts_{r.label}.png)", "", *rows, ""]

@@ -24,6 +24,7 @@ from dipa import __version__
 from dipa.atomic_io import write_json_atomic
 from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import InstanceSet, WindowConfig
+from dipa.conflict_scoring import CONFLICT_DEFINITION, score_conflicts, summarise_conflicts
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import Predictor
 from dipa.prediction import GMMPrediction
@@ -44,11 +45,13 @@ class OnlineResult:
 
 def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: WindowConfig, seed: int,
                out_dir: Path | None, predict_every_s: float = 1.0, progress: bool = True,
-               predictor_sources: dict[str, dict] | None = None) -> OnlineResult:
+               predictor_sources: dict[str, dict] | None = None, conflicts: bool = False) -> OnlineResult:
     """Run the simulation to its end with online prediction and scoring.
 
     `predictor_sources` ({label: {"spec": ..., "sha256": ...}}) goes into the predictions
-    file's metadata.
+    file's metadata. With `conflicts`, every pair of agents predicted at the same time is
+    scored for conflict risk against what SUMO then realised (dipa.conflict_scoring): a
+    `conflicts` block in the metrics and conflicts.parquet.
 
     Every predictor predicts exactly the same instances, so comparisons are paired. A
     prediction is only made when its whole horizon fits before the end of the run.
@@ -99,9 +102,13 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                        "stopped_early": str(failure) if failure else None},
                "predictors": {name: m | {"by_scenario": {sim.scenario.name: {k: m[k] for k in (
                    "n_instances", "minADE", "minFDE", "MR", "NLL")}}} for name, m in scorer.summary().items()}}
+    pairs = None
+    if conflicts:
+        pairs = score_conflicts(world_rows, tracks, seed=seed)
+        metrics["conflicts"] = summarise_conflicts(pairs) | {"definition": CONFLICT_DEFINITION}
     if out_dir is not None:
         write_outputs(out_dir, metrics, world_rows, tracks, sim.scenario.name, seed, sim.net_file,
-                      predictor_sources or {name: {} for name in predictors})
+                      predictor_sources or {name: {} for name in predictors}, pairs)
     if failure:
         raise failure
     return OnlineResult(metrics, spent, wall, sim.end_frame - start_frame)
@@ -146,7 +153,8 @@ def _exported(rows: list[dict], ids: ExportIds) -> list[dict]:
 
 
 def write_outputs(out_dir: Path, metrics: dict, world_rows: list[dict], tracks: pd.DataFrame,
-                  scenario: str, seed: int, net_file: Path | None, predictor_sources: dict[str, dict]) -> None:
+                  scenario: str, seed: int, net_file: Path | None, predictor_sources: dict[str, dict],
+                  conflict_pairs: pd.DataFrame | None = None) -> None:
     """Each output through a temporary name and a rename, so none is ever half-written. The
     network is copied in, so that the run folder alone is enough to draw its scenes."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -162,6 +170,15 @@ def write_outputs(out_dir: Path, metrics: dict, world_rows: list[dict], tracks: 
     tmp = out_dir / f".predictions.parquet.{os.getpid()}.tmp"
     pq.write_table(predictions_table(_exported(world_rows, ids), meta), tmp)
     os.replace(tmp, out_dir / "predictions.parquet")
+    if conflict_pairs is not None:
+        table = conflict_pairs.assign(
+            frame=ids.frame_id(conflict_pairs["frame"].to_numpy()), time_s=conflict_pairs["frame"] * FRAME_DT_S,
+            sumo_a=conflict_pairs["track_a"], sumo_b=conflict_pairs["track_b"],
+            track_a=ids.track_id(conflict_pairs["track_a"].to_numpy()),
+            track_b=ids.track_id(conflict_pairs["track_b"].to_numpy()))
+        tmp = out_dir / f".conflicts.parquet.{os.getpid()}.tmp"
+        table.to_parquet(tmp, index=False)
+        os.replace(tmp, out_dir / "conflicts.parquet")
     shard = out_dir / "tracks" / scenario / f"seed_{seed:04d}"
     staging = shard.parent / f".{shard.name}.partial-{os.getpid()}"
     shutil.rmtree(staging, ignore_errors=True)

@@ -102,14 +102,27 @@ def conflict_probability(a: AgentMixture, a_xy: np.ndarray, b: AgentMixture, b_x
                          rng: np.random.Generator | None = None) -> tuple[float, float]:
     """P(the footprints of a and b come within margin_m at some future step) and its
     standard error; a_xy, b_xy [2] are their positions now (m)."""
+    p, se = conflict_probabilities([a, b], np.stack([a_xy, b_xy]), np.array([[0, 1]]), margin_m, samples, rng)
+    return float(p[0]), float(se[0])
+
+
+def conflict_probabilities(agents: list[AgentMixture], now_xy: np.ndarray, pairs: np.ndarray,
+                           margin_m: float = DEFAULT_MARGIN_M, samples: int = DEFAULT_SAMPLES,
+                           rng: np.random.Generator | None = None, chunk: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """Conflict probability and standard error [P] for each pair [P, 2] of `agents` (their
+    positions now [N, 2]). Each agent's paths are sampled once and shared by its pairs, so
+    every estimate is unbiased (estimates of pairs sharing an agent are correlated)."""
     rng = rng if rng is not None else np.random.default_rng(0)
-    pa, ya = sample_paths(a, a_xy, samples, rng)
-    pb, yb = sample_paths(b, b_xy, samples, rng)
-    ca = rectangle_corners(pa, ya, a.length_m, a.width_m)
-    cb = rectangle_corners(pb, yb, b.length_m, b.width_m)
-    hit = (rectangle_distance(ca, cb) <= margin_m).any(-1)
-    p = float(hit.mean())
-    return p, float(np.sqrt(max(p * (1.0 - p), 1e-12) / samples))
+    corners = []
+    for m, xy in zip(agents, now_xy):
+        paths, yaw = sample_paths(m, xy, samples, rng)
+        corners.append(rectangle_corners(paths, yaw, m.length_m, m.width_m))
+    corners = np.stack(corners) if corners else np.zeros((0, samples, 0, 4, 2))     # [N, n, T, 4, 2]
+    p = np.empty(len(pairs))
+    for start in range(0, len(pairs), chunk):
+        a, b = pairs[start:start + chunk, 0], pairs[start:start + chunk, 1]
+        p[start:start + chunk] = (rectangle_distance(corners[a], corners[b]) <= margin_m).any(-1).mean(-1)
+    return p, np.sqrt(np.maximum(p * (1.0 - p), 1e-12) / samples)
 
 
 def realised_min_distance(path_a: np.ndarray, yaw_a: np.ndarray, size_a: tuple[float, float],

@@ -10,6 +10,10 @@ several seeds, every model evaluated on the same real data:
   real only, after its synthetic steps);
 - synthetic only.
 
+The synthetic-only run (the pre-trained model) may have a budget of its own
+(`pretrain_steps`): synthetic steps are cheap, and every arm still sees the same number of
+real instances.
+
 Epochs are selected on the real validation set (best.pt); figures are reported on the
 evaluation set (a separate real test split when given). Every run folder resumes.
 """
@@ -61,6 +65,7 @@ class AugmentationPlan:
     epochs: int = 5
     batch_size: int = 64
     variants: tuple[str, ...] = ("dipa",)
+    pretrain_steps: int | None = None   # steps of the synthetic-only run; None: budget_steps
 
 
 def source_shares(real: list[InstanceSet], synthetic_share: float) -> list[float]:
@@ -83,11 +88,13 @@ def run_augmentation(real: list[InstanceSet], synthetic: InstanceSet, val: Insta
     for variant in plan.variants:
         cfg = replace(model_cfg, variant=variant)
         for seed in plan.seeds:
-            train_cfg = TrainConfig(epochs=plan.epochs, batch_size=plan.batch_size, seed=seed, steps_per_epoch=steps)
             for arm in ARMS:
                 done += 1
+                arm_steps = max(1, plan.pretrain_steps // plan.epochs) if plan.pretrain_steps and arm is ARMS[0] else steps
+                train_cfg = TrainConfig(epochs=plan.epochs, batch_size=plan.batch_size, seed=seed,
+                                        steps_per_epoch=arm_steps)
                 run_dir = out / "runs" / f"{arm.slug}-{variant}-seed{seed}"
-                print(f"[{done}/{total}] {arm.name}, {variant}, seed {seed}: {plan.epochs * steps} steps", flush=True)
+                print(f"[{done}/{total}] {arm.name}, {variant}, seed {seed}: {plan.epochs * arm_steps} steps", flush=True)
                 share = plan.mix_share if arm.synthetic_share is None else arm.synthetic_share
                 init = out / "runs" / f"{ARMS[0].slug}-{variant}-seed{seed}" / "best.pt" if arm.pretrained else None
                 train(run_dir, cfg, train_cfg, sources, val, shares=source_shares(real, share),

@@ -36,6 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     aug.add_argument("--synthetic", action="append", required=True, help="synthetic data spec, repeatable")
     aug.add_argument("--out", type=Path, required=True)
     aug.add_argument("--budget", type=int, default=2000, help="optimiser steps per arm and seed")
+    aug.add_argument("--pretrain-budget", type=int, default=None, metavar="STEPS",
+                     help="optimiser steps of the synthetic-only run, which pre-training + fine-tuning starts "
+                          "from (default: --budget); every arm still sees the same real instances")
     aug.add_argument("--epochs", type=int, default=5, help="epochs the budget is split into (validation points)")
     aug.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds")
     aug.add_argument("--mix-share", type=float, default=0.5, help="synthetic share of each batch in the mix arm")
@@ -83,7 +86,10 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
         raise UserInputError(f"--mix-share {args.mix_share}: must be strictly between 0 and 1")
     if args.budget < args.epochs or args.epochs < 1:
         raise UserInputError(f"--budget {args.budget} / --epochs {args.epochs}: need at least one step per epoch")
-    plan = AugmentationPlan(budget_steps=args.budget, seeds=seeds, mix_share=args.mix_share, epochs=args.epochs,
+    if args.pretrain_budget is not None and args.pretrain_budget < args.epochs:
+        raise UserInputError(f"--pretrain-budget {args.pretrain_budget}: need at least one step per epoch")
+    plan = AugmentationPlan(budget_steps=args.budget, pretrain_steps=args.pretrain_budget, seeds=seeds,
+                            mix_share=args.mix_share, epochs=args.epochs,
                             variants=variants)
     real = [load_instances(parse_spec(t)) for t in args.real]
     synthetic = InstanceSet.concat([load_instances(parse_spec(t)) for t in args.synthetic])

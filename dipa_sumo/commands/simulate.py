@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                  "shipped fit on synthetic SUMO traffic, for a 3 s horizon)")
     p.add_argument("--out", type=Path, help="run directory (default: runs/SCENARIO_seedS)")
     p.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
+    p.add_argument("--conflicts", action="store_true",
+                   help="also score each predictor's conflict risk for pairs of agents against the conflicts "
+                        "SUMO realises (a conflicts block in online_metrics.json, conflicts.parquet)")
     p.set_defaults(run=run)
 
 
@@ -49,7 +52,7 @@ def run(args: argparse.Namespace) -> None:
     with SumoSimulation(scenario, args.minutes, warmup_s=args.warmup) as sim:
         try:
             result = run_online(sim, predictors, windows, args.seed, args.out, args.predict_every,
-                                predictor_sources=sources)
+                                predictor_sources=sources, conflicts=args.conflicts)
         except PredictorFailed as exc:
             raise UserInputError(f"{exc}; what was scored so far is in {args.out}") from None
     print_summary(result.metrics)
@@ -115,3 +118,8 @@ def print_summary(metrics: dict) -> None:
     print(format_table(scored))
     for name, m in scored.items():
         print(f"{name}: {m['n_instances']} predictions scored, {m['n_censored']} censored")
+    for name, c in metrics.get("conflicts", {}).items():
+        if name == "definition":
+            continue
+        scores = ", ".join(f"{k} {c[k]:.3f}" if c[k] is not None else f"{k} n/a" for k in ("brier", "auc", "ece"))
+        print(f"{name} conflict risk: {c['n_pairs']} pairs, {c['n_realised']} realised conflicts; {scores}")

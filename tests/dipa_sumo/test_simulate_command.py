@@ -67,3 +67,27 @@ def test_help_states_defaults(capsys):
         main(["generate", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "(default: 10.0)" in text and "(default: recording)" in text and "%%" not in text
+
+
+def test_simulate_scores_conflict_risk_against_what_sumo_realises(tmp_path, capsys):
+    import pandas as pd
+
+    out = tmp_path / "run"
+    assert main(["simulate", "--scenario", "roundabout_1lane", "--predictor", "cv", "--minutes", "1",
+                 "--warmup", "30", "--out", str(out), "--conflicts"]) == 0
+    assert "cv conflict risk:" in capsys.readouterr().out
+    block = json.loads((out / "online_metrics.json").read_text())["conflicts"]
+    cv = block["cv"]
+    assert cv["n_pairs"] > 20 and 0 <= cv["n_realised"] <= cv["n_pairs"] and cv["margin_m"] == 0.5
+    assert 0.0 <= cv["brier"] <= 1.0 and set(cv["by_type"]) <= {"crossing", "merging", "following", "oncoming"}
+    assert "0.5 m" in block["definition"]
+    pairs = pd.read_parquet(out / "conflicts.parquet")
+    assert len(pairs) == cv["n_pairs"] and pairs["probability"].between(0, 1).all()
+    assert (pairs["realised"] == (pairs["realised_min_distance_m"] <= 0.5)).all()
+    tracks = pd.concat(pd.read_csv(f) for f in (out / "tracks").rglob("*_tracks_000.csv"))
+    assert set(pairs["track_a"]) <= set(tracks["track_id"].astype(str))      # the exported ids
+    from analysis.report import build_report
+
+    text = build_report([out], tmp_path / "report").read_text()
+    assert "### Conflict risk" in text and f"| cv | all | {cv['n_pairs']} |" in text
+    assert (tmp_path / "report" / "conflicts_run.png").is_file()
