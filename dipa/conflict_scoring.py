@@ -122,3 +122,9 @@ def _scores(g: pd.DataFrame) -> dict:
 
     return {"n_pairs": int(len(g)), "n_realised": int(y.sum()), "brier": finite(brier(p, y)),
             "auc": finite(roc_auc(p, y)), "ece": finite(expected_calibration_error(p, y))}
+
+
+def conflict_line(name: str, c: dict) -> str:
+    """One printed line of a predictor's conflict scores."""
+    scores = ", ".join(f"{k} {c[k]:.3f}" if c[k] is not None else f"{k} n/a" for k in ("brier", "auc", "ece"))
+    return f"{name} conflict risk: {c['n_pairs']} pairs, {c['n_realised']} realised conflicts; {scores}"

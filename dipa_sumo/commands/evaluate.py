@@ -11,9 +11,10 @@ import pyarrow.parquet as pq
 
 from dipa import __version__
 from dipa.atomic_io import refuse_overwrite, write_json_atomic
+from dipa.conflict_scoring import CONFLICT_DEFINITION, conflict_line, score_conflicts, summarise_conflicts
 from dipa.data.datasets import load_instances
 from dipa.data.interaction import load_interaction_file, map_for, scene_name
-from dipa.data.specs import parse_spec
+from dipa.data.specs import load_spec, parse_spec
 from dipa.data.tracks import FRAME_DT_S
 from dipa.errors import UserInputError
 from dipa.evaluation import format_table, predict_targets, summarise
@@ -36,6 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                             "the world-frame predictions beside it (OUT.predictions.parquet), "
                                             "which `report` draws on the recording's map")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument("--conflicts", action="store_true",
+                   help="also score conflict risk for pairs of agents predicted at the same time against the "
+                        "recording's realised futures (a conflicts block in --out, OUT.conflicts.parquet)")
     p.add_argument("--seed", type=int, default=0, help="seed for Python, numpy and torch")
     p.set_defaults(run=run)
 
@@ -51,17 +55,29 @@ def run(args: argparse.Namespace) -> None:
     instances = load_instances(spec)
     fit_on = load_instances(parse_spec(args.fit)) if args.fit else instances
     results, blocks = {}, []
+    keep_blocks = bool(args.out) or args.conflicts
     for text in args.predictor:
         th, tf = instances.history.shape[2], instances.future.shape[2]
         predictor = load_predictor(with_shipped_model(text), th, tf, fit_on=fit_on)
         if args.k_n is not None and hasattr(predictor, "k_n"):
             predictor.k_n = args.k_n
-        keep = (lambda i, b, p, name=text: blocks.append(world_block(name, i, instances, b, p))) if args.out else None
+        keep = (lambda i, b, p, name=text: blocks.append(world_block(name, i, instances, b, p))) if keep_blocks else None
         results[text] = summarise(predict_targets(predictor, instances, progress=True, on_batch=keep))
     print(f"{len(instances)} instances from {spec}")
     print(format_table(results))
+    conflicts = None
+    if args.conflicts:
+        conflicts = score_conflicts(blocks, load_spec(spec)[0], seed=args.seed)
+        summary = summarise_conflicts(conflicts)
+        for name, c in summary.items():
+            print(conflict_line(name, c))
     if args.out:
         payload = next(iter(results.values())) if len(results) == 1 else results
+        if conflicts is not None:
+            payload = payload | {"conflicts": summarise_conflicts(conflicts) | {"definition": CONFLICT_DEFINITION}}
+            tmp = args.out.with_name(f".{args.out.stem}.conflicts.{os.getpid()}.tmp")
+            conflicts.to_parquet(tmp, index=False)
+            os.replace(tmp, args.out.with_name(args.out.stem + ".conflicts.parquet"))
         write_json_atomic(args.out, payload)
         write_predictions(predictions_path(args.out), blocks, spec, instances)
         print(f"wrote {args.out} and {predictions_path(args.out)}")

@@ -109,6 +109,7 @@ def predictor_labels(specs: list[str]) -> list[str]:
 
 
 def print_summary(metrics: dict) -> None:
+    from dipa.conflict_scoring import conflict_line
     from dipa.evaluation import format_table
 
     scored = {k: v for k, v in metrics["predictors"].items()}
@@ -119,7 +120,5 @@ def print_summary(metrics: dict) -> None:
     for name, m in scored.items():
         print(f"{name}: {m['n_instances']} predictions scored, {m['n_censored']} censored")
     for name, c in metrics.get("conflicts", {}).items():
-        if name == "definition":
-            continue
-        scores = ", ".join(f"{k} {c[k]:.3f}" if c[k] is not None else f"{k} n/a" for k in ("brier", "auc", "ece"))
-        print(f"{name} conflict risk: {c['n_pairs']} pairs, {c['n_realised']} realised conflicts; {scores}")
+        if name != "definition":
+            print(conflict_line(name, c))

@@ -82,3 +82,15 @@ def test_evaluate_keeps_world_predictions_that_report_draws_on_the_real_map(inte
     assert 950 < dipa.means[:, :, 0].mean() < 1050                   # world metres, not the target frame
     text = build_report([out], tmp_path / "report").read_text()
     assert "on its map `DR_DEU_Roundabout_OF.osm`" in text and (tmp_path / "report" / "scenes_metrics.png").is_file()
+
+
+def test_evaluate_scores_conflict_risk_on_a_real_recording(interaction_dir, tmp_path, capsys):
+    import pandas as pd
+
+    out = tmp_path / "m.json"
+    data = f"interaction:{interaction_dir / 'recorded_trackfiles' / 'DR_DEU_Roundabout_OF'}"
+    assert main(["evaluate", "--predictor", "cv", "--data", data, "--out", str(out), "--conflicts"]) == 0
+    assert "cv conflict risk:" in capsys.readouterr().out
+    block = json.loads(out.read_text())["conflicts"]["cv"]
+    pairs = pd.read_parquet(tmp_path / "m.conflicts.parquet")
+    assert block["n_pairs"] == len(pairs) > 100 and pairs["scene"].str.contains("DR_DEU_Roundabout_OF").all()
