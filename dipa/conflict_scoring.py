@@ -15,17 +15,17 @@ import pandas as pd
 
 from dipa.conflicts import (DEFAULT_MARGIN_M, AgentMixture, brier, conflict_probabilities, conflict_type,
                             expected_calibration_error, rectangle_corners, rectangle_distance, reliability, roc_auc)
+from dipa.data.instances import DEFAULT_SIZE_M
 
 PAIR_RADIUS_M = 30.0
 CONFLICT_SAMPLES = 128
 CONFLICT_DEFINITION = (f"footprints within {DEFAULT_MARGIN_M} m at some step of the horizon; pairs of agents "
                        f"predicted at the same time within {PAIR_RADIUS_M:.0f} m of each other; predicted by "
                        f"seeded Monte Carlo, {CONFLICT_SAMPLES} samples per agent")
-DEFAULT_SIZE_M = {"pedestrian": (0.5, 0.5), "bicycle": (1.8, 0.6)}
 
 
 def _sizes(rows: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    fallback = rows["agent_type"].map(lambda t: DEFAULT_SIZE_M.get(t, (4.5, 1.8)))
+    fallback = rows["agent_type"].map(DEFAULT_SIZE_M)
     length = rows["length"].fillna(fallback.map(lambda s: s[0])).to_numpy(float)
     width = rows["width"].fillna(fallback.map(lambda s: s[1])).to_numpy(float)
     return length, width
@@ -78,7 +78,7 @@ def _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples,
     yaw = now["yaw"].to_numpy(float)
     agents = [AgentMixture(block["weights"][i], block["means"][i], block["scales"][i], block["rho"][i],
                            float(yaw[k]), float(length[k]), float(width[k])) for k, i in enumerate(index)]
-    p, se = conflict_probabilities(agents, xy, np.stack([a, b], 1), margin_m, samples, rng)
+    p, se, _ = conflict_probabilities(agents, xy, np.stack([a, b], 1), margin_m, samples, rng)
     out = []
     for (i, j, pij, sij) in zip(a, b, p, se):
         fi, fj = future[i], future[j]

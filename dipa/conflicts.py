@@ -18,6 +18,7 @@ import numpy as np
 DEFAULT_MARGIN_M = 0.5
 DEFAULT_SAMPLES = 256
 _STILL_M = 0.05       # shorter mean steps keep the previous heading
+NEAR_M = 2.0          # footprint distances are exact up to this far beyond the enclosing discs
 
 
 @dataclass(frozen=True)
@@ -102,27 +103,43 @@ def conflict_probability(a: AgentMixture, a_xy: np.ndarray, b: AgentMixture, b_x
                          rng: np.random.Generator | None = None) -> tuple[float, float]:
     """P(the footprints of a and b come within margin_m at some future step) and its
     standard error; a_xy, b_xy [2] are their positions now (m)."""
-    p, se = conflict_probabilities([a, b], np.stack([a_xy, b_xy]), np.array([[0, 1]]), margin_m, samples, rng)
+    p, se, _ = conflict_probabilities([a, b], np.stack([a_xy, b_xy]), np.array([[0, 1]]), margin_m, samples, rng)
     return float(p[0]), float(se[0])
 
 
 def conflict_probabilities(agents: list[AgentMixture], now_xy: np.ndarray, pairs: np.ndarray,
                            margin_m: float = DEFAULT_MARGIN_M, samples: int = DEFAULT_SAMPLES,
-                           rng: np.random.Generator | None = None, chunk: int = 32) -> tuple[np.ndarray, np.ndarray]:
-    """Conflict probability and standard error [P] for each pair [P, 2] of `agents` (their
-    positions now [N, 2]). Each agent's paths are sampled once and shared by its pairs, so
-    every estimate is unbiased (estimates of pairs sharing an agent are correlated)."""
+                           rng: np.random.Generator | None = None, chunk: int = 32
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Conflict probability, its standard error and the expected least footprint distance
+    (m), each [P], for each pair [P, 2] of `agents` (their positions now [N, 2]). Each
+    agent's paths are sampled once and shared by its pairs, so every estimate is unbiased
+    (estimates of pairs sharing an agent are correlated).
+
+    Footprint distances are exact where the two centres are within NEAR_M of touching
+    discs; farther apart the distance between the footprints' enclosing discs stands in
+    (a lower bound, far beyond any margin), which saves most of the exact tests."""
     rng = rng if rng is not None else np.random.default_rng(0)
-    corners = []
+    paths, corners = [], []
     for m, xy in zip(agents, now_xy):
-        paths, yaw = sample_paths(m, xy, samples, rng)
-        corners.append(rectangle_corners(paths, yaw, m.length_m, m.width_m))
-    corners = np.stack(corners) if corners else np.zeros((0, samples, 0, 4, 2))     # [N, n, T, 4, 2]
-    p = np.empty(len(pairs))
+        path, yaw = sample_paths(m, xy, samples, rng)
+        paths.append(path)
+        corners.append(rectangle_corners(path, yaw, m.length_m, m.width_m))
+    if not agents:
+        return np.empty(0), np.empty(0), np.empty(0)
+    paths, corners = np.stack(paths), np.stack(corners)               # [N, n, T, 2], [N, n, T, 4, 2]
+    radius = np.array([0.5 * np.hypot(m.length_m, m.width_m) for m in agents])
+    p, least = np.empty(len(pairs)), np.empty(len(pairs))
     for start in range(0, len(pairs), chunk):
         a, b = pairs[start:start + chunk, 0], pairs[start:start + chunk, 1]
-        p[start:start + chunk] = (rectangle_distance(corners[a], corners[b]) <= margin_m).any(-1).mean(-1)
-    return p, np.sqrt(np.maximum(p * (1.0 - p), 1e-12) / samples)
+        d = np.linalg.norm(paths[a] - paths[b], axis=-1) - (radius[a] + radius[b])[:, None, None]
+        near = d <= margin_m + NEAR_M
+        d = np.maximum(d, 0.0)
+        d[near] = rectangle_distance(corners[a][near], corners[b][near])
+        d = d.min(-1)                                                  # [chunk, n]
+        p[start:start + chunk] = (d <= margin_m).mean(-1)
+        least[start:start + chunk] = d.mean(-1)
+    return p, np.sqrt(np.maximum(p * (1.0 - p), 1e-12) / samples), least
 
 
 def realised_min_distance(path_a: np.ndarray, yaw_a: np.ndarray, size_a: tuple[float, float],

@@ -1,0 +1,199 @@
+"""What-if queries for an ego vehicle: which of its candidate plans is safest?
+
+At a decision point (the ego approaching the junction, APPROACH_M from its centre) each
+candidate plan (a target speed reached at a comfortable rate, or SUMO's own driving) is
+scored twice:
+
+- predicted risk: the ego's path under the plan (the geometry of its most probable
+  predicted mode, retimed by the plan's speed profile) against the other agents'
+  predicted mixtures at the same step: P(conflict with any of them) = 1 - prod(1 - p_j),
+  p_j from dipa.conflicts;
+- realised: the simulation is rerun with the same seed up to the decision and then the
+  ego is held to its plan with libsumo speed control for the horizon; the least footprint
+  distance to any other agent is its realised severity (closer is more severe).
+
+`rank_agreement` is the Spearman rank correlation between predicted risk and realised
+closeness (minus the least distance) over a decision's candidates; where the risks tie
+(all near zero, as when no plan comes close to anyone), the expected least distance the
+prediction implies breaks the ties, so that the ranking is still the prediction's own.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from cosim.bridge import current_instances
+from cosim.simulation import SumoSimulation
+from dipa.conflicts import DEFAULT_MARGIN_M, AgentMixture, conflict_probabilities, rectangle_corners, rectangle_distance
+from dipa.data.batch import collate
+from dipa.data.instances import HISTORY_FEATURES, WindowConfig
+from dipa.data.tracks import FRAME_DT_S
+from dipa.evaluation import Predictor
+
+APPROACH_M = (15.0, 40.0)       # the ego's distance to the junction centre at a decision
+NEIGHBOUR_RADIUS_M = 40.0
+PLAN_ACCEL_MPS2 = 2.0           # how fast a plan reaches its target speed
+PLAN_SIGMA_M = 0.3              # the ego's own spread about its planned path
+RISK_SAMPLES = 128
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A candidate: hold `target_mps` (reached at PLAN_ACCEL_MPS2), or SUMO's own driving
+    when None."""
+
+    name: str
+    target_mps: float | None
+
+
+def candidate_plans(speed_mps: float, limit_mps: float) -> list[Plan]:
+    """Go on as SUMO would, stop (yield), slow to half, keep the speed, go at the limit."""
+    return [Plan("sumo", None), Plan("stop", 0.0), Plan("slow", round(0.5 * speed_mps, 2)),
+            Plan("keep", round(speed_mps, 2)), Plan("go", round(limit_mps, 2))]
+
+
+def speed_profile(v0: float, plan: Plan, steps: int) -> np.ndarray:
+    """[steps] speeds (m/s), one per future step, moving from v0 towards the plan's target."""
+    target = v0 if plan.target_mps is None else plan.target_mps
+    dv = PLAN_ACCEL_MPS2 * FRAME_DT_S
+    v, out = v0, np.empty(steps)
+    for t in range(steps):
+        v = min(v + dv, target) if target > v else max(v - dv, target)
+        out[t] = v
+    return out
+
+
+def retimed_path(start: np.ndarray, geometry: np.ndarray, yaw0: float, speeds: np.ndarray) -> np.ndarray:
+    """Positions [T, 2] along start -> geometry [P, 2] at the speeds' arc lengths; straight
+    on along the last direction past the end of the geometry."""
+    pts = np.vstack([start, geometry])
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    s = np.r_[0.0, np.cumsum(seg)]
+    along = np.cumsum(speeds) * FRAME_DT_S
+    d = pts[-1] - pts[-2] if seg[-1] > 1e-6 else np.array([np.cos(yaw0), np.sin(yaw0)])
+    d = d / max(np.hypot(*d), 1e-9)
+    x = np.interp(along, s, pts[:, 0]) + np.maximum(along - s[-1], 0.0) * d[0]
+    y = np.interp(along, s, pts[:, 1]) + np.maximum(along - s[-1], 0.0) * d[1]
+    return np.stack([x, y], 1)
+
+
+FAR_M = 1e3     # the distance that stands for "nobody near"
+
+
+def predicted_severity(candidate: dict) -> float:
+    """Ranks candidates by predicted risk, ties broken by the expected least distance (a
+    distance term below 1e-3, so it never outweighs a difference in risk)."""
+    least = candidate["predicted_least_distance_m"]
+    return candidate["predicted_risk"] + 1e-3 / (1.0 + (FAR_M if least is None else least))
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float | None:
+    """Rank correlation (average ranks for ties); None when either side is constant."""
+    ra, rb = pd.Series(a).rank().to_numpy(), pd.Series(b).rank().to_numpy()
+    if ra.std() == 0 or rb.std() == 0:
+        return None
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def find_decisions(sim: SumoSimulation, predictor: Predictor, cfg: WindowConfig, seed: int, count: int,
+                   ego: str | None) -> list[dict]:
+    """Run until `count` decision points are found; each holds the frame, the ego, every
+    predicted target's world mixture and its state now."""
+    sim.reset(seed)
+    decisions, taken = [], set()
+    centre = np.asarray(sim.scenario.centre)
+    while not sim.done and len(decisions) < count:
+        sim.step()
+        if sim.frame % 10 or sim.frame + cfg.future_frames > sim.end_frame:
+            continue
+        instances = current_instances(sim, cfg)
+        if instances is None:
+            continue
+        ids = instances.track_ids[:, 0]
+        origin = instances.origin
+        dist = np.hypot(*(origin - centre).T)
+        speed = instances.history[:, 0, -1, HISTORY_FEATURES.index("speed")].astype(float)
+        approaching = (dist >= APPROACH_M[0]) & (dist <= APPROACH_M[1]) & (speed > 1.0)
+        approaching &= (origin - centre).T[0] * np.cos(instances.yaw) + (origin - centre).T[1] * np.sin(instances.yaw) < 0
+        chosen = [i for i in np.flatnonzero(approaching) if ids[i] not in taken and (ego is None or ids[i] == ego)]
+        if not chosen:
+            continue
+        batch = collate(instances)
+        world = predictor.predict(batch, targets_only=True).target().to_world(batch.origin, batch.yaw)
+        now = sim.tracks(since_frame=sim.frame).set_index("track_id")
+        i = chosen[0]
+        taken.add(ids[i])
+        decisions.append({"frame": sim.frame, "ego": ids[i], "ego_index": int(i), "ids": ids, "speed": speed,
+                          "limit_mps": float(sim._sumo.vehicle.getAllowedSpeed(ids[i])),
+                          "origin": origin, "yaw": instances.yaw, "now": now,
+                          "world": {k: getattr(world, k)[:, 0].double().numpy()
+                                    for k in ("weights", "means", "scales", "rho")}})
+    return decisions
+
+
+def predicted_risk(decision: dict, plan: Plan, rng: np.random.Generator, margin_m: float = DEFAULT_MARGIN_M
+                   ) -> tuple[float, float | None]:
+    """P(the ego under `plan` conflicts with any other predicted agent), and the expected
+    least footprint distance (m) to the nearest of them (None with nobody near)."""
+    w, i = decision["world"], decision["ego_index"]
+    steps = w["means"].shape[2]
+    geometry = w["means"][i][int(np.argmax(w["weights"][i]))]
+    path = retimed_path(decision["origin"][i], geometry, decision["yaw"][i],
+                        speed_profile(float(decision["speed"][i]), plan, steps))
+    now = decision["now"]
+    ego_size = now.loc[decision["ego"], ["length", "width"]].to_numpy(float)
+    others = [j for j in range(len(decision["ids"])) if j != i
+              and np.hypot(*(decision["origin"][j] - decision["origin"][i])) <= NEIGHBOUR_RADIUS_M]
+    if not others:
+        return 0.0, None
+    agents = [AgentMixture(np.ones(1), path[None], np.full((1, steps, 2), PLAN_SIGMA_M), np.zeros((1, steps)),
+                           float(decision["yaw"][i]), float(ego_size[0]), float(ego_size[1]))]
+    for j in others:
+        size = now.loc[decision["ids"][j], ["length", "width"]].to_numpy(float)
+        agents.append(AgentMixture(w["weights"][j], w["means"][j], w["scales"][j], w["rho"][j],
+                                   float(decision["yaw"][j]), *np.nan_to_num(size, nan=0.5)))
+    starts = np.vstack([decision["origin"][i], decision["origin"][others]])
+    pairs = np.stack([np.zeros(len(others), int), np.arange(1, len(others) + 1)], 1)
+    p, _, least = conflict_probabilities(agents, starts, pairs, margin_m, RISK_SAMPLES, rng)
+    return float(1.0 - np.prod(1.0 - p)), float(least.min())
+
+
+def realised_outcome(scenario, minutes: float, warmup_s: float, seed: int, decision: dict, plan: Plan,
+                     horizon: int, behaviour=None, margin_m: float = DEFAULT_MARGIN_M) -> dict:
+    """Rerun with the same seed to the decision, hold the ego to `plan` for `horizon` steps;
+    the least footprint distance (m) to any other agent, and whether it is a conflict."""
+    kwargs = {} if behaviour is None else {"behaviour": behaviour}
+    with SumoSimulation(scenario, minutes, warmup_s=warmup_s, **kwargs) as sim:
+        sim.reset(seed)
+        while sim.frame < decision["frame"]:
+            sim.step()
+        lib, ego = sim._sumo, decision["ego"]
+        speeds = speed_profile(float(decision["speed"][decision["ego_index"]]), plan, horizon)
+        if plan.target_mps is not None:
+            lib.vehicle.setSpeedMode(ego, 0)      # a committed plan: no right-of-way yielding, no braking
+        for t in range(horizon):
+            if plan.target_mps is not None and ego in lib.vehicle.getIDList():
+                lib.vehicle.setSpeed(ego, float(speeds[t]))
+            sim.step()
+        after = sim.tracks(since_frame=decision["frame"] + 1)
+    own = after[after["track_id"] == ego].set_index("frame")
+    others = after[after["track_id"] != ego]
+    best = np.inf
+    if not own.empty:
+        ego_corners = rectangle_corners(own[["x", "y"]].to_numpy(), own["yaw"].to_numpy(),
+                                        own["length"].to_numpy(), own["width"].to_numpy())
+        frame_index = {f: k for k, f in enumerate(own.index)}
+        rows = others[others["frame"].isin(own.index)]
+        if not rows.empty:
+            k = rows["frame"].map(frame_index).to_numpy()
+            corners = rectangle_corners(rows[["x", "y"]].to_numpy(), rows["yaw"].to_numpy(),
+                                        rows["length"].fillna(0.5).to_numpy(), rows["width"].fillna(0.5).to_numpy())
+            best = float(rectangle_distance(ego_corners[k], corners).min())
+    # the ego removed by a collision before the horizon ended counts as a conflict at 0 m
+    collided = len(own) < horizon
+    distance = 0.0 if collided else best
+    return {"min_distance_m": None if not np.isfinite(distance) else distance,
+            "conflict": bool(collided or distance <= margin_m), "ego_collided": bool(collided)}

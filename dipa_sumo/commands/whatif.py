@@ -1,0 +1,91 @@
+"""`dipa-sumo whatif`: an ego's candidate plans at decision points, predicted risk against
+what SUMO realises when the ego is held to each plan."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from dipa.errors import UserInputError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("whatif", help="rank an ego vehicle's candidate plans by predicted conflict risk and "
+                                      "check them against counterfactual SUMO runs",
+                       description="Simulate a scenario; at decision points (an ego approaching the junction) "
+                                   "score each candidate plan (SUMO's own driving, stop, slow, keep speed, go "
+                                   "at the limit) by its predicted conflict risk against the other agents' "
+                                   "predicted mixtures, then rerun the same seed to the decision with the ego "
+                                   "held to each plan and record the realised least footprint distance. Writes "
+                                   "whatif.json with each decision's candidates and the rank agreement.")
+    p.add_argument("--scenario", required=True, help="scenario name (see `dipa-sumo scenarios`)")
+    p.add_argument("--seed", type=int, default=0, help="seeds demand, SUMO, Python, numpy and torch")
+    p.add_argument("--predictor", default="dipa", help="predictor spec (dipa, dipa:CKPT, cv)")
+    p.add_argument("--ego", default="auto", help="SUMO id of the ego vehicle, or auto: each vehicle that "
+                                                 "reaches a decision point in turn")
+    p.add_argument("--decisions", type=int, default=5, help="decision points to query")
+    p.add_argument("--minutes", type=float, default=3.0, help="longest simulated time searched (after warm-up)")
+    p.add_argument("--warmup", type=float, default=60.0, help="seconds simulated before recording")
+    p.add_argument("--out", type=Path, required=True, help="output folder for whatif.json")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier whatif.json")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> None:
+    import numpy as np
+
+    from cosim.simulation import SumoSimulation
+    from cosim.whatif import (FAR_M, candidate_plans, find_decisions, predicted_risk, predicted_severity,
+                              realised_outcome, spearman)
+    from dipa.atomic_io import refuse_overwrite, write_json_atomic
+    from dipa.conflicts import DEFAULT_MARGIN_M
+    from dipa.data.tracks import FRAME_DT_S
+    from dipa.seeding import seed_everything
+    from dipa_sumo.commands.simulate import build_predictors
+    from sumo_scenarios.catalog import get_scenario
+
+    if args.decisions < 1 or not args.minutes > 0:
+        raise UserInputError("--decisions and --minutes must be positive")
+    scenario = get_scenario(args.scenario)
+    refuse_overwrite(args.out / "whatif.json", args.overwrite)
+    seed_everything(args.seed)
+    predictors, window, sources = build_predictors([args.predictor], None)
+    (label, predictor), = predictors.items()
+    ego = None if args.ego == "auto" else args.ego
+    with SumoSimulation(scenario, args.minutes, warmup_s=args.warmup) as sim:
+        decisions = find_decisions(sim, predictor, window, args.seed, args.decisions, ego)
+    if not decisions:
+        raise UserInputError(f"no decision point found in {args.minutes:g} min of {scenario.name}"
+                             + (f" for vehicle {ego!r}" if ego else "") + "; run longer or pick another --ego")
+    rng = np.random.default_rng(args.seed)
+    out = []
+    for n, d in enumerate(decisions, 1):
+        speed = float(d["speed"][d["ego_index"]])
+        plans = candidate_plans(speed, d["limit_mps"])
+        print(f"[{n}/{len(decisions)}] ego {d['ego']} at t = {d['frame'] * FRAME_DT_S:.1f} s, {speed:.1f} m/s: "
+              f"{len(plans)} plans", flush=True)
+        candidates = []
+        for plan in plans:
+            risk, least = predicted_risk(d, plan, rng)
+            realised = realised_outcome(scenario, args.minutes, args.warmup, args.seed, d, plan, window.future_frames)
+            candidates.append({"plan": plan.name, "target_mps": plan.target_mps, "predicted_risk": risk,
+                               "predicted_least_distance_m": least, "realised": realised})
+        agreement = spearman(np.array([predicted_severity(c) for c in candidates]),
+                             np.array([-(c["realised"]["min_distance_m"] if c["realised"]["min_distance_m"] is not None
+                                         else FAR_M) for c in candidates]))
+        out.append({"frame": d["frame"], "time_s": d["frame"] * FRAME_DT_S, "ego": d["ego"], "ego_speed_mps": speed,
+                    "candidates": candidates, "rank_agreement": agreement})
+    valid = [d["rank_agreement"] for d in out if d["rank_agreement"] is not None]
+    result = {"scenario": scenario.name, "seed": args.seed, "predictor": label, "predictor_source": sources[label],
+              "margin_m": DEFAULT_MARGIN_M, "horizon_s": window.future_frames * FRAME_DT_S,
+              "definition": "predicted_risk: P(conflict with any other agent within the horizon) for the ego "
+                            "on its plan; realised: least footprint distance to any other agent when the ego "
+                            "is held to the plan from the same state; rank_agreement: Spearman correlation of "
+                            "predicted risk and realised closeness over a decision's candidates",
+              "decisions": out, "rank_agreement": float(np.mean(valid)) if valid else None}
+    write_json_atomic(args.out / "whatif.json", result)
+    for d in out:
+        best = min(d["candidates"], key=lambda c: c["predicted_risk"])
+        print(f"ego {d['ego']}: safest predicted plan {best['plan']} (risk {best['predicted_risk']:.2f}); "
+              f"rank agreement {d['rank_agreement'] if d['rank_agreement'] is None else round(d['rank_agreement'], 2)}")
+    print(f"mean rank agreement {result['rank_agreement']}; wrote {args.out / 'whatif.json'}")
