@@ -184,8 +184,13 @@ def _conflicts_section(r: RunOutputs, out: Path) -> list[str]:
     for name, c in block.items():
         if not isinstance(c, dict) or "n_pairs" not in c:
             continue
-        for kind, s in [("all", c), *sorted(c["by_type"].items())]:
+        extra = [("SUMO SSM device", c["ssm"])] if "ssm" in c else []
+        for kind, s in [("all", c), *sorted(c["by_type"].items()), *extra]:
             rows.append(f"| {name} | {kind} | {s['n_pairs']} | {s['n_realised']} | {fmt(s['brier'])} | "
                         f"{fmt(s['auc'])} | {fmt(s['ece'])} |")
-    return ["### Conflict risk", "", f"Conflict: {block.get('definition', '')}.", "",
+    ssm = next((c["ssm"]["thresholds"] for c in block.values() if isinstance(c, dict) and "ssm" in c), None)
+    against = (f" The SUMO SSM device rows score the same probabilities against the device's conflicts "
+               f"(TTC < {ssm['TTC']} s, DRAC > {ssm['DRAC']} m/s², PET < {ssm['PET']} s within the horizon)."
+               if ssm else "")
+    return ["### Conflict risk", "", f"Conflict: {block.get('definition', '')}.{against}", "",
             f"![conflict reliability and ROC](conflicts_{r.label}.png)", "", *rows, ""]

@@ -20,6 +20,7 @@ from cosim.generation import MAP_FILE, NETWORK_FILE
 from cosim.lanelet2_export import write_lanelet2_map
 from cosim.scoring import OnlineScorer
 from cosim.simulation import SumoSimulation
+from cosim.ssm import SSM_THRESHOLDS, read_ssm, ssm_flags
 from dipa import __version__
 from dipa.atomic_io import write_json_atomic
 from dipa.data.batch import AgentBatch, collate
@@ -51,7 +52,9 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     `predictor_sources` ({label: {"spec": ..., "sha256": ...}}) goes into the predictions
     file's metadata. With `conflicts`, every pair of agents predicted at the same time is
     scored for conflict risk against what SUMO then realised (dipa.conflict_scoring): a
-    `conflicts` block in the metrics and conflicts.parquet.
+    `conflicts` block in the metrics and conflicts.parquet; a simulation made with
+    `ssm=True` also scores against its surrogate-safety device (TTC, DRAC, PET), and the
+    run is closed at its end so that the device's log is complete.
 
     Every predictor predicts exactly the same instances, so comparisons are paired. A
     prediction is only made when its whole horizon fits before the end of the run.
@@ -105,7 +108,14 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     pairs = None
     if conflicts:
         pairs = score_conflicts(world_rows, tracks, seed=seed)
-        metrics["conflicts"] = summarise_conflicts(pairs) | {"definition": CONFLICT_DEFINITION}
+        block = summarise_conflicts(pairs)
+        if sim.ssm_log is not None:
+            sim.close()            # SUMO completes the device's log when the run ends
+            pairs["ssm_conflict"] = ssm_flags(pairs, read_ssm(sim.ssm_log), FRAME_DT_S, cfg.future_frames)
+            for name, c in block.items():
+                c["ssm"] = summarise_conflicts(pairs.assign(realised=pairs["ssm_conflict"]))[name] | {
+                    "thresholds": SSM_THRESHOLDS}
+        metrics["conflicts"] = block | {"definition": CONFLICT_DEFINITION}
     if out_dir is not None:
         write_outputs(out_dir, metrics, world_rows, tracks, sim.scenario.name, seed, sim.net_file,
                       predictor_sources or {name: {} for name in predictors}, pairs)

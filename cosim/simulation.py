@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 
 from cosim.recorder import TrackRecorder, sumo_to_centre
+from cosim.ssm import ssm_options
 from dipa.data.tracks import FRAME_DT_S
 from sumo_scenarios.build import build_network
 from sumo_scenarios.catalog import Scenario, get_scenario
@@ -49,7 +50,8 @@ class SumoSimulation:
 
     def __init__(self, scenario: Scenario | str, minutes: float, warmup_s: float = 60.0,
                  rate_scale: float = 1.0, workdir: Path | None = None,
-                 behaviour: DriverBehaviour = DriverBehaviour(), view_radius_m: float | None = None):
+                 behaviour: DriverBehaviour = DriverBehaviour(), view_radius_m: float | None = None,
+                 ssm: bool = False):
         self.scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
         self.duration_s = warmup_s + 60.0 * minutes
         self.warmup_s = warmup_s
@@ -60,6 +62,8 @@ class SumoSimulation:
         self.view_radius_m = view_radius_m
         self._tmp = None if workdir else tempfile.TemporaryDirectory(prefix="dipa-sumo-")
         self.workdir = Path(workdir) if workdir else Path(self._tmp.name)
+        # with `ssm`, SUMO's surrogate-safety device logs here (complete once the run is closed)
+        self.ssm_log = self.workdir / "ssm.xml" if ssm else None
         self.frame = 0
         self.recorder = TrackRecorder(self.scenario.name)
         self.demand: dict = {}
@@ -93,7 +97,7 @@ class SumoSimulation:
         demand = DemandConfig(self.duration_s, self.rate_scale, self.behaviour)
         self.demand = write_routes(self.scenario, demand, seed, routes)
         error_log = self.workdir / "sumo-errors.log"
-        self.options = sumo_options(net, routes, seed, error_log)
+        self.options = sumo_options(net, routes, seed, error_log) + (ssm_options(self.ssm_log) if self.ssm_log else [])
         try:
             libsumo.start(self.options)
         except Exception as exc:  # libsumo raises TraCIException; its text or the log holds SUMO's words

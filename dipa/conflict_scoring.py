@@ -126,5 +126,10 @@ def _scores(g: pd.DataFrame) -> dict:
 
 def conflict_line(name: str, c: dict) -> str:
     """One printed line of a predictor's conflict scores."""
-    scores = ", ".join(f"{k} {c[k]:.3f}" if c[k] is not None else f"{k} n/a" for k in ("brier", "auc", "ece"))
-    return f"{name} conflict risk: {c['n_pairs']} pairs, {c['n_realised']} realised conflicts; {scores}"
+    def scores(d: dict) -> str:
+        return ", ".join(f"{k} {d[k]:.3f}" if d[k] is not None else f"{k} n/a" for k in ("brier", "auc", "ece"))
+
+    line = f"{name} conflict risk: {c['n_pairs']} pairs, {c['n_realised']} realised conflicts; {scores(c)}"
+    if "ssm" in c:
+        line += f"; against SUMO's SSM device ({c['ssm']['n_realised']} conflicts): {scores(c['ssm'])}"
+    return line

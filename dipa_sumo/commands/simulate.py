@@ -37,7 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
     p.add_argument("--conflicts", action="store_true",
                    help="also score each predictor's conflict risk for pairs of agents against the conflicts "
-                        "SUMO realises (a conflicts block in online_metrics.json, conflicts.parquet)")
+                        "SUMO realises: footprints within 0.5 m, and SUMO's surrogate-safety device (TTC < 1.5 s, "
+                        "DRAC > 3.4 m/s^2, PET < 1.0 s); a conflicts block in online_metrics.json, conflicts.parquet")
     p.set_defaults(run=run)
 
 
@@ -49,7 +50,7 @@ def run(args: argparse.Namespace) -> None:
         raise UserInputError("--minutes and --predict-every must be positive")
     seed_everything(args.seed)
     predictors, windows, sources = build_predictors(args.predictor, args.fit)
-    with SumoSimulation(scenario, args.minutes, warmup_s=args.warmup) as sim:
+    with SumoSimulation(scenario, args.minutes, warmup_s=args.warmup, ssm=args.conflicts) as sim:
         try:
             result = run_online(sim, predictors, windows, args.seed, args.out, args.predict_every,
                                 predictor_sources=sources, conflicts=args.conflicts)

@@ -43,7 +43,7 @@ def test_rectangle_distance_matches_shapely_on_random_pairs():
     np.testing.assert_allclose(ours, ref, atol=1e-9)
 
 
-def test_collision_course_is_near_certain_and_parallel_lanes_near_zero():
+def test_collision_course_is_near_certain_parallel_lanes_and_far_apart_near_zero():
     # two cars meeting at the origin in 2 s, one from the west, one from the south
     p, _ = conflict_probability(straight(-20, 0, 10, 0), np.array([-20.0, 0]),
                                 straight(0, -20, 0, 10), np.array([0.0, -20]))
@@ -52,6 +52,10 @@ def test_collision_course_is_near_certain_and_parallel_lanes_near_zero():
     p, _ = conflict_probability(straight(-20, 0, 10, 0), np.array([-20.0, 0]),
                                 straight(-20, 3.5, 10, 0), np.array([-20.0, 3.5]))
     assert p < 0.01
+    # far apart: 200 m between them, driving away from each other
+    p, _ = conflict_probability(straight(-100, 0, -10, 0), np.array([-100.0, 0]),
+                                straight(100, 0, 10, 0), np.array([100.0, 0]))
+    assert p == 0.0
 
 
 def test_a_two_mode_agent_conflicts_with_its_mode_weight():

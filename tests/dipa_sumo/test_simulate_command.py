@@ -81,6 +81,7 @@ def test_simulate_scores_conflict_risk_against_what_sumo_realises(tmp_path, caps
     assert cv["n_pairs"] > 20 and 0 <= cv["n_realised"] <= cv["n_pairs"] and cv["margin_m"] == 0.5
     assert 0.0 <= cv["brier"] <= 1.0 and set(cv["by_type"]) <= {"crossing", "merging", "following", "oncoming"}
     assert "0.5 m" in block["definition"]
+    assert cv["ssm"]["thresholds"] == {"TTC": 1.5, "DRAC": 3.4, "PET": 1.0} and cv["ssm"]["n_pairs"] == cv["n_pairs"]
     pairs = pd.read_parquet(out / "conflicts.parquet")
     assert len(pairs) == cv["n_pairs"] and pairs["probability"].between(0, 1).all()
     assert (pairs["realised"] == (pairs["realised_min_distance_m"] <= 0.5)).all()
