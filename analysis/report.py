@@ -13,7 +13,7 @@ from analysis import plots
 from analysis.kn_sweep import kn_sweep
 from analysis.road_map import draw_lanelet2_map, draw_sumo_network
 from analysis.runs import RunOutputs, load_run
-from analysis.scene_plot import plot_scenes
+from analysis.scene_plot import plot_risky_pair, plot_scenes
 from analysis.tables import agent_type_table, methods_table, realism_table, toy_fork_table, training_runs_table
 from dipa.atomic_io import write_text_atomic
 from dipa.experiments.toy_fork import LEFT_SHARE
@@ -63,6 +63,10 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
             md += _calibration_section(r, out)
         if r.shards and r.online is None:
             md += _shards_section(r, out)
+        if r.whatif is not None:
+            md += _whatif_section(r)
+        if r.cv_parameters is not None:
+            md += _cv_section(r)
         if r.realism is not None:
             plots.plot_realism(r.realism, out / f"realism_{r.label}.png")
             md += [f"## Realism: {r.label}", "", f"Real {', '.join(r.realism.get('real', []))} against synthetic "
@@ -75,6 +79,34 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
     report = out / "report.md"
     write_text_atomic(report, "\n".join(md) + "\n")
     return report
+
+
+def _whatif_section(r: RunOutputs) -> list[str]:
+    w = r.whatif
+    mean = w.get("rank_agreement")
+    md = [f"## What-if: {w['scenario']}, seed {w['seed']}, {w['predictor']}", "", w.get("definition", "") + ".", "",
+          f"Mean rank agreement over {len(w['decisions'])} decisions: "
+          f"{'n/a' if mean is None else f'{mean:.2f}'}.", "",
+          "| ego | t (s) | speed (m/s) | " + " | ".join(c["plan"] for c in w["decisions"][0]["candidates"])
+          + " | rank agreement |", "|---|---|---|" + "---|" * (len(w["decisions"][0]["candidates"]) + 1)]
+    for d in w["decisions"]:
+        cells = []
+        for c in d["candidates"]:
+            dist = c["realised"]["min_distance_m"]
+            cells.append(f"{c['predicted_risk']:.2f} / {'-' if dist is None else f'{dist:.1f} m'}")
+        ra = d["rank_agreement"]
+        md.append(f"| {d['ego']} | {d['time_s']:.1f} | {d['ego_speed_mps']:.1f} | " + " | ".join(cells)
+                  + f" | {'n/a' if ra is None else f'{ra:.2f}'} |")
+    return md + ["", "Cells: predicted conflict risk / realised least footprint distance.", ""]
+
+
+def _cv_section(r: RunOutputs) -> list[str]:
+    c = r.cv_parameters
+    steps = {s: i for s, i in ((1.0, 9), (2.0, 19), (3.0, 29)) if i < len(c["sigma_lon_m"])}
+    return [f"## Constant-velocity parameters: {r.label}", "",
+            "| horizon (s) | " + " | ".join(f"{s:g}" for s in steps) + " |", "|---|" + "---|" * len(steps),
+            "| spread along the heading (m) | " + " | ".join(f"{c['sigma_lon_m'][i]:.2f}" for i in steps.values()) + " |",
+            "| spread across it (m) | " + " | ".join(f"{c['sigma_lat_m'][i]:.2f}" for i in steps.values()) + " |", ""]
 
 
 def _shards_section(r: RunOutputs, out: Path) -> list[str]:
@@ -188,9 +220,20 @@ def _conflicts_section(r: RunOutputs, out: Path) -> list[str]:
         for kind, s in [("all", c), *sorted(c["by_type"].items()), *extra]:
             rows.append(f"| {name} | {kind} | {s['n_pairs']} | {s['n_realised']} | {fmt(s['brier'])} | "
                         f"{fmt(s['auc'])} | {fmt(s['ece'])} |")
+    scene = []
+    multi = [n for n, m in r.online["predictors"].items() if m["K"] > 1] or list(r.online["predictors"])
+    risky = pairs[pairs["predictor"] == multi[0]].sort_values("probability", ascending=False).head(1)
+    if not risky.empty:
+        top = risky.iloc[0]
+        road = partial(draw_sumo_network, net_file=r.network) if r.network else None
+        plot_risky_pair(r.tracks(), read_predictions(r.path / "predictions.parquet", multi[0]), multi[0],
+                        out / f"risky_pair_{r.label}.png", r.online["run"]["history_frames"], int(top["frame"]),
+                        (str(top["track_a"]), str(top["track_b"])), float(top["probability"]),
+                        float(top["realised_min_distance_m"]), road=road)
+        scene = [f"![the riskiest predicted pair](risky_pair_{r.label}.png)", ""]
     ssm = next((c["ssm"]["thresholds"] for c in block.values() if isinstance(c, dict) and "ssm" in c), None)
     against = (f" The SUMO SSM device rows score the same probabilities against the device's conflicts "
                f"(TTC < {ssm['TTC']} s, DRAC > {ssm['DRAC']} m/s², PET < {ssm['PET']} s within the horizon)."
                if ssm else "")
     return ["### Conflict risk", "", f"Conflict: {block.get('definition', '')}.{against}", "",
-            f"![conflict reliability and ROC](conflicts_{r.label}.png)", "", *rows, ""]
+            f"![conflict reliability and ROC](conflicts_{r.label}.png)", "", *rows, "", *scene]

@@ -27,6 +27,8 @@ class RunOutputs:
     offline_predictions: Path | None = None                  # evaluate's OUT.predictions.parquet
     calibration: dict | None = None                          # calibrate's CALIB.json (+ its trial log)
     shards: list[Path] = field(default_factory=list)         # generate's shard folders (with manifest.json)
+    whatif: dict | None = None                               # whatif's whatif.json
+    cv_parameters: dict | None = None                        # fit-cv's parameters JSON
 
     @property
     def label(self) -> str:
@@ -49,6 +51,9 @@ def load_run(path: Path) -> RunOutputs:
     out = RunOutputs(path)
     if path.is_file():
         payload = _read_json(path)
+        if payload.get("predictor") == "constant_velocity":    # fit-cv's output
+            out.cv_parameters = payload
+            return out
         if "behaviour" in payload and "score" in payload:      # calibrate's output
             trials = path.with_name(path.name + ".trials.json")
             out.calibration = payload | {"trials": _read_json(trials)["trials"] if trials.is_file() else []}
@@ -69,12 +74,15 @@ def load_run(path: Path) -> RunOutputs:
     for metrics_file in sorted(path.glob("*metrics.json")):
         if metrics_file.name != "online_metrics.json":
             out.methods.update(_methods_of(_read_json(metrics_file), metrics_file.stem))
+    if (path / "whatif.json").is_file():
+        out.whatif = _read_json(path / "whatif.json")
     out.shards = sorted({m.parent for pattern in ("manifest.json", "*/manifest.json", "*/*/manifest.json")
                          for m in path.glob(pattern)})
-    if not (out.methods or out.history or out.experiment or out.realism or out.shards):
+    if not (out.methods or out.history or out.experiment or out.realism or out.shards or out.whatif):
         raise UserInputError(f"{path}: holds no online_metrics.json, metrics JSON, history.json, results.json, "
-                             "realism.json or generated shards; pass a folder written by simulate, evaluate --out, "
-                             "train, experiment, realism or generate, or a calibrate JSON")
+                             "realism.json, whatif.json or generated shards; pass a folder written by simulate, "
+                             "evaluate --out, train, experiment, realism, whatif or generate, or a calibrate or "
+                             "fit-cv JSON")
     return out
 
 

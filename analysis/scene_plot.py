@@ -125,3 +125,23 @@ def plot_scenes(tracks: pd.DataFrame, preds: PredictionArrays, predictor: str, p
                  "neighbours grey; yellow history, black dashed realised future, each target's modes in its "
                  "colour with 1σ ellipses every 0.5 s (opacity by mode weight)", fontsize=9)
     return save_figure(fig, path)
+
+
+def plot_risky_pair(tracks: pd.DataFrame, preds: PredictionArrays, predictor: str, path: Path, history_frames: int,
+                    frame: int, pair: tuple[str, str], probability: float, realised_m: float,
+                    road: Callable[[Axes], None] | None = None) -> Figure:
+    """The moment of the riskiest predicted pair: the scene as plot_scenes draws it, the two
+    agents' predictions, and a red link between them labelled with the conflict probability
+    and the least footprint distance that followed."""
+    keep = (preds.frame == frame) & np.isin(preds.track_id, list(pair))
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    draw_moment(ax, tracks, preds.subset(keep), frame, history_frames, targets=2, road=road)
+    now = tracks[(tracks["frame"] == frame) & tracks["track_id"].isin(pair)].set_index("track_id")
+    (xa, ya), (xb, yb) = now.loc[pair[0], ["x", "y"]], now.loc[pair[1], ["x", "y"]]
+    ax.plot([xa, xb], [ya, yb], "-", color="red", linewidth=2.5, zorder=10)
+    ax.annotate(f"P(conflict) {probability:.2f}\nrealised least distance {realised_m:.1f} m",
+                ((xa + xb) / 2, (ya + yb) / 2), xytext=(6, -18), textcoords="offset points", color="red",
+                fontsize=8, zorder=11, bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "alpha": 0.8,
+                                             "edgecolor": "none"})
+    fig.suptitle(f"{short_name(predictor)}: the riskiest predicted pair, {pair[0]} and {pair[1]}", fontsize=9)
+    return save_figure(fig, path)

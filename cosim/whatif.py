@@ -5,9 +5,9 @@ candidate plan (a target speed reached at a comfortable rate, or SUMO's own driv
 scored twice:
 
 - predicted risk: the ego's path under the plan (the geometry of its most probable
-  predicted mode, retimed by the plan's speed profile) against the other agents'
-  predicted mixtures at the same step: P(conflict with any of them) = 1 - prod(1 - p_j),
-  p_j from dipa.conflicts;
+  predicted mode, retimed by the plan's speed profile; for SUMO's own driving, the ego's
+  own predicted mixture) against the other agents' predicted mixtures at the same step:
+  P(conflict with any of them) = 1 - prod(1 - p_j), p_j from dipa.conflicts;
 - realised: the simulation is rerun with the same seed up to the decision and then the
   ego is held to its plan with libsumo speed control for the horizon; the least footprint
   distance to any other agent is its realised severity (closer is more severe).
@@ -149,8 +149,13 @@ def predicted_risk(decision: dict, plan: Plan, rng: np.random.Generator, margin_
               and np.hypot(*(decision["origin"][j] - decision["origin"][i])) <= NEIGHBOUR_RADIUS_M]
     if not others:
         return 0.0, None
-    agents = [AgentMixture(np.ones(1), path[None], np.full((1, steps, 2), PLAN_SIGMA_M), np.zeros((1, steps)),
-                           float(decision["yaw"][i]), float(ego_size[0]), float(ego_size[1]))]
+    if plan.target_mps is None:     # SUMO's own driving: what the predictor expects the ego to do
+        ego_agent = AgentMixture(w["weights"][i], w["means"][i], w["scales"][i], w["rho"][i],
+                                 float(decision["yaw"][i]), float(ego_size[0]), float(ego_size[1]))
+    else:
+        ego_agent = AgentMixture(np.ones(1), path[None], np.full((1, steps, 2), PLAN_SIGMA_M), np.zeros((1, steps)),
+                                 float(decision["yaw"][i]), float(ego_size[0]), float(ego_size[1]))
+    agents = [ego_agent]
     for j in others:
         size = now.loc[decision["ids"][j], ["length", "width"]].to_numpy(float)
         agents.append(AgentMixture(w["weights"][j], w["means"][j], w["scales"][j], w["rho"][j],

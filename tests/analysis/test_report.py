@@ -84,3 +84,19 @@ def test_report_summarises_generated_shards_on_their_map(tmp_path):
     text = build_report([tmp_path / "data"], tmp_path / "out").read_text()
     assert "## Synthetic data: data" in text and "| t_junction/seed_0000 | recording | 0.2 |" in text
     assert (tmp_path / "out" / "shard_data.png").is_file()
+
+
+def test_report_reads_whatif_and_cv_parameters(tmp_path):
+    from dipa_sumo.shipped import SHIPPED_CV
+
+    folder = tmp_path / "whatif"
+    folder.mkdir()
+    candidate = {"plan": "stop", "target_mps": 0.0, "predicted_risk": 0.25, "predicted_least_distance_m": 3.0,
+                 "realised": {"min_distance_m": 1.5, "conflict": False, "ego_collided": False}}
+    (folder / "whatif.json").write_text(json.dumps({
+        "scenario": "roundabout_1lane", "seed": 0, "predictor": "cv", "rank_agreement": 0.5, "definition": "d",
+        "decisions": [{"ego": "a", "time_s": 61.0, "ego_speed_mps": 7.0, "candidates": [candidate],
+                       "rank_agreement": 0.5}]}))
+    text = build_report([folder, SHIPPED_CV], tmp_path / "out").read_text()
+    assert "| a | 61.0 | 7.0 | 0.25 / 1.5 m | 0.50 |" in text
+    assert "## Constant-velocity parameters: cv_synthetic" in text and "| spread along the heading (m) |" in text

@@ -91,4 +91,4 @@ def test_simulate_scores_conflict_risk_against_what_sumo_realises(tmp_path, caps
 
     text = build_report([out], tmp_path / "report").read_text()
     assert "### Conflict risk" in text and f"| cv | all | {cv['n_pairs']} |" in text
-    assert (tmp_path / "report" / "conflicts_run.png").is_file()
+    assert (tmp_path / "report" / "conflicts_run.png").is_file() and (tmp_path / "report" / "risky_pair_run.png").is_file()
