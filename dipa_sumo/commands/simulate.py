@@ -15,6 +15,7 @@ from dipa.errors import UserInputError
 from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
 from dipa.provenance import file_sha256
 from dipa.seeding import seed_everything
+from dipa_sumo.commands.threads import add_threads_option, apply_threads
 from dipa_sumo.shipped import SHIPPED_CV, with_shipped_model
 from sumo_scenarios.catalog import get_scenario
 
@@ -35,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                  "shipped fit on synthetic SUMO traffic, for a 3 s horizon)")
     p.add_argument("--out", type=Path, help="run directory (default: runs/SCENARIO_seedS)")
     p.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
+    add_threads_option(p)
     p.add_argument("--conflicts", action="store_true",
                    help="also score each predictor's conflict risk for pairs of agents against the conflicts "
                         "SUMO realises: footprints within 0.5 m, and SUMO's surrogate-safety device (TTC < 1.5 s, "
@@ -49,6 +51,7 @@ def run(args: argparse.Namespace) -> None:
     if args.minutes <= 0 or args.predict_every <= 0:
         raise UserInputError("--minutes and --predict-every must be positive")
     seed_everything(args.seed)
+    apply_threads(args)
     predictors, windows, sources = build_predictors(args.predictor, args.fit)
     with SumoSimulation(scenario, args.minutes, warmup_s=args.warmup, ssm=args.conflicts) as sim:
         try:

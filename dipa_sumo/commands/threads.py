@@ -1,4 +1,5 @@
-"""`--threads N`, shared by every command that trains or predicts with torch."""
+"""`--threads N`, shared by every command that trains or predicts with torch (a second busy
+process on the same cores makes torch's default of one thread per core slower, not faster)."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ ENV = "DIPA_SUMO_THREADS"
 
 def add_threads_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=None, metavar="N",
-                   help=f"torch CPU threads (default: ${ENV}, else torch's default, one per core); "
-                        "recorded in the run config")
+                   help=f"torch CPU threads (default: ${ENV}, else torch's default, one per core); a "
+                        "training run records it in its config")
 
 
 def apply_threads(args: argparse.Namespace) -> int:

@@ -92,3 +92,18 @@ def test_simulate_scores_conflict_risk_against_what_sumo_realises(tmp_path, caps
     text = build_report([out], tmp_path / "report").read_text()
     assert "### Conflict risk" in text and f"| cv | all | {cv['n_pairs']} |" in text
     assert (tmp_path / "report" / "conflicts_run.png").is_file() and (tmp_path / "report" / "risky_pair_run.png").is_file()
+
+
+def test_threads_flag_sets_torchs_threads_and_refuses_zero(tmp_path, capsys):
+    import torch
+
+    before = torch.get_num_threads()
+    try:
+        assert main(["simulate", "--scenario", "t_junction", "--predictor", "cv", "--minutes", "0.2", "--warmup", "10",
+                     "--out", str(tmp_path / "r"), "--threads", "1"]) == 0
+        assert torch.get_num_threads() == 1
+        assert main(["simulate", "--scenario", "t_junction", "--predictor", "cv", "--out", str(tmp_path / "s"),
+                     "--threads", "0"]) == 2
+        assert "--threads" in capsys.readouterr().err
+    finally:
+        torch.set_num_threads(before)
