@@ -19,6 +19,13 @@ def cache_root() -> Path:
     return Path(os.environ.get("DIPA_SUMO_CACHE", Path.home() / ".cache" / "dipa-sumo"))
 
 
+def _complete(net: Path) -> bool:
+    """A network file netconvert finished: it ends with the closing </net> tag."""
+    with open(net, "rb") as fh:
+        fh.seek(max(0, net.stat().st_size - 64))
+        return b"</net>" in fh.read()
+
+
 def build_network(scenario: Scenario) -> Path:
     """Path of the scenario's .net.xml, building it on first use.
 
@@ -35,7 +42,10 @@ def build_network(scenario: Scenario) -> Path:
         target = cache_root() / "networks" / f"{scenario.name}-{digest.hexdigest()[:12]}"
         net = target / f"{scenario.name}.net.xml"
         if net.exists():
-            return net
+            if _complete(net):
+                return net
+            # a cache entry damaged after it was built (a full disk, a stray edit): build it again
+            shutil.rmtree(target, ignore_errors=True)
         target.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}."))
         try:

@@ -34,7 +34,9 @@ def find_track_files(path: Path) -> list[Path]:
         return [path]
     if not path.exists():
         raise UserInputError(f"{path}: no such file or directory")
-    files = sorted(p for p in path.rglob("*.csv") if _FILE_RE.match(p.name))
+    # hidden folders are staging areas of unfinished runs (cosim.generation): never data
+    files = sorted(p for p in path.rglob("*.csv") if _FILE_RE.match(p.name)
+                   and not any(part.startswith(".") for part in p.relative_to(path).parts))
     if not files:
         raise UserInputError(
             f"{path}: no vehicle_tracks_*.csv or pedestrian_tracks_*.csv found under this directory"

@@ -51,19 +51,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+MAX_SEEDS = 10_000
+
+
 def parse_seeds(text: str) -> list[int]:
-    """'0-3,8' -> [0, 1, 2, 3, 8]; one clear error otherwise."""
-    seeds: list[int] = []
+    """'0-3,8' -> [0, 1, 2, 3, 8]; one clear error otherwise (also past MAX_SEEDS seeds)."""
+    seeds: set[int] = set()
     try:
         for part in text.split(","):
             lo, sep, hi = part.strip().partition("-")
             a, b = int(lo), int(hi) if sep else int(lo)
             if b < a or a < 0:
                 raise ValueError
-            seeds += range(a, b + 1)
+            if b - a + 1 + len(seeds) > MAX_SEEDS:
+                raise UserInputError(f"--seeds {text!r}: more than {MAX_SEEDS} seeds; generate in smaller ranges")
+            seeds.update(range(a, b + 1))
     except ValueError:
         raise UserInputError(f"--seeds {text!r}: expected non-negative seeds like 0-7, 3 or 0-3,8") from None
-    return sorted(set(seeds))
+    return sorted(seeds)
 
 
 def check_writable(folder: Path) -> None:
@@ -85,6 +90,7 @@ def run(args: argparse.Namespace) -> None:
     if args.workers < 1:
         raise UserInputError(f"--workers {args.workers}: must be at least 1")
     check_writable(args.out)
+    lock = hold_folder_lock(args.out)     # released when this process ends
     behaviour, rate_scale, view = DriverBehaviour(), args.rate_scale, args.view_radius
     if args.calibration:
         behaviour, calib_rate, calib_view = read_calibration(args.calibration)
@@ -101,6 +107,31 @@ def run(args: argparse.Namespace) -> None:
     if todo:
         _run_with_progress(todo, args)
     print(f"{len(tasks)} shards in {args.out}")
+    lock.close()
+
+
+LOCK_FILE = ".generate.lock"
+
+
+def hold_folder_lock(folder: Path):
+    """An exclusive lock on `folder` for this generate run; one clear error if another run
+    holds it (two runs writing one folder would race for the same shards)."""
+    import fcntl
+
+    fh = open(folder / LOCK_FILE, "a+")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.seek(0)
+        holder = fh.read().strip() or "another process"
+        fh.close()
+        raise UserInputError(f"--out {folder}: another generate run ({holder}) is writing into it; wait for it "
+                             "to finish or choose another --out") from None
+    fh.seek(0)
+    fh.truncate()
+    fh.write(f"pid {os.getpid()}")
+    fh.flush()
+    return fh
 
 
 def check_same_settings(task: ShardTask) -> None:

@@ -73,3 +73,19 @@ def test_a_log_gets_plain_lines_not_bar_escape_codes(tmp_path):
     r = run_cli("generate", "--scenario", "t_junction", "--seeds", "0", "--minutes", "0.1", "--warmup", "10",
                 "--out", str(tmp_path), "--layout", "challenge")
     assert r.returncode == 2 and "layout recording vs challenge" in r.stderr
+
+
+def test_huge_seed_ranges_are_refused_before_any_work():
+    with pytest.raises(UserInputError, match="more than 10000 seeds"):
+        parse_seeds("0-99999999999")
+
+
+def test_a_second_generate_into_the_same_folder_is_refused(tmp_path):
+    from dipa_sumo.commands.generate import hold_folder_lock
+
+    held = hold_folder_lock(tmp_path)
+    try:
+        r = run_cli("generate", "--scenario", "t_junction", "--minutes", "0.1", "--out", str(tmp_path))
+        assert r.returncode == 2 and "another generate run (pid" in r.stderr
+    finally:
+        held.close()

@@ -47,3 +47,15 @@ def test_build_is_cached(tmp_path, monkeypatch):
     first = build_network(get_scenario("t_junction"))
     mtime = first.stat().st_mtime_ns
     assert build_network(get_scenario("t_junction")) == first and first.stat().st_mtime_ns == mtime
+
+
+def test_a_damaged_cached_network_is_built_again():
+    from sumo_scenarios.build import build_network
+    from sumo_scenarios.catalog import get_scenario
+
+    net = build_network(get_scenario("t_junction"))
+    good = net.read_bytes()
+    net.write_bytes(good[: len(good) // 2])                   # truncated, as by a full disk
+    rebuilt = build_network(get_scenario("t_junction")).read_bytes()
+    # the same network; only netconvert's header comment (its timestamp) may differ
+    assert rebuilt[rebuilt.index(b"<net "):] == good[good.index(b"<net "):]

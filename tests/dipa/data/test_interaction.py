@@ -81,3 +81,13 @@ def test_loads_every_real_excerpt(interaction_dir):
     assert per_scene["recorded_trackfiles/Roundabout_v1_0_excerpt/000"] == 36
     walkers = t[t["track_id"].str.startswith("P")]
     assert set(walkers["agent_type"]) <= {"pedestrian", "bicycle"} and walkers["length"].isna().all()
+
+
+def test_hidden_staging_folders_of_unfinished_runs_are_not_data(tmp_path):
+    from dipa.data.interaction import find_track_files
+
+    (tmp_path / "t" / ".seed_0000.partial-1").mkdir(parents=True)
+    (tmp_path / "t" / ".seed_0000.partial-1" / "vehicle_tracks_000.csv").write_text(V11)
+    (tmp_path / "t" / "seed_0001").mkdir()
+    (tmp_path / "t" / "seed_0001" / "vehicle_tracks_000.csv").write_text(V11)
+    assert [p.parent.name for p in find_track_files(tmp_path)] == ["seed_0001"]
