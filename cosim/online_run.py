@@ -23,9 +23,9 @@ from cosim.simulation import SumoSimulation
 from cosim.ssm import SSM_THRESHOLDS, read_ssm, ssm_flags
 from dipa import __version__
 from dipa.atomic_io import write_json_atomic
+from dipa.conflict_scoring import CONFLICT_DEFINITION, score_conflicts, summarise_conflicts
 from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import InstanceSet, WindowConfig
-from dipa.conflict_scoring import CONFLICT_DEFINITION, score_conflicts, summarise_conflicts
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import Predictor
 from dipa.prediction import GMMPrediction
