@@ -46,6 +46,8 @@ def histories(tmp_path_factory):
             results[name] = json.loads((out / "history.json").read_text())["epochs"]
     finally:
         torch.set_num_threads(threads_before)
+    # `pytest -s` shows the figures the assertions below judge
+    print({name: [round(e["val"]["minFDE"], 3) for e in epochs] for name, epochs in results.items()})
     return results
 
 
