@@ -194,6 +194,8 @@ def write_outputs(out_dir: Path, metrics: dict, world_rows: list[dict], tracks: 
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
     write_interaction_csvs(tracks, staging, ids)
+    if net_file is not None:   # the shard carries its map, as generate's shards do
+        shutil.copyfile(out_dir / MAP_FILE, staging / MAP_FILE)
     shutil.rmtree(shard, ignore_errors=True)
     staging.rename(shard)
     write_json_atomic(out_dir / "online_metrics.json", metrics)

@@ -35,6 +35,7 @@ def test_outputs_are_written(online_run):
     assert len(np.asarray(table[table["predictor"] == "dipa"]["weights"].iloc[0])) == 6
     assert (out / "tracks/roundabout_1lane/seed_0002/vehicle_tracks_000.csv").is_file()
     assert (out / "map.osm").is_file() and (out / "network.net.xml").is_file()
+    assert (out / "tracks/roundabout_1lane/seed_0002/map.osm").is_file()
 
 
 def test_predictions_carry_metadata_and_the_exported_ids(online_run):
