@@ -16,6 +16,8 @@ import pandas as pd
 from dipa.conflicts import (DEFAULT_MARGIN_M, AgentMixture, brier, conflict_probabilities, conflict_type,
                             expected_calibration_error, rectangle_corners, rectangle_distance, reliability, roc_auc)
 from dipa.data.instances import DEFAULT_SIZE_M
+from dipa.data.kinematics import CONFLICT_MIN_ANGLE_RAD, CONFLICT_RADIUS_M
+from dipa.data.tracks import FRAME_DT_S
 
 PAIR_RADIUS_M = 30.0
 CONFLICT_SAMPLES = 128
@@ -34,7 +36,9 @@ def _sizes(rows: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
 def score_conflicts(blocks: list[dict], tracks: pd.DataFrame, margin_m: float = DEFAULT_MARGIN_M,
                     radius_m: float = PAIR_RADIUS_M, samples: int = CONFLICT_SAMPLES, seed: int = 0) -> pd.DataFrame:
     """One row per predictor and scored pair: scene, frame, track_a, track_b, type,
-    probability (and its standard error), realised_min_distance_m, realised.
+    probability (and its standard error), realised_min_distance_m, realised, and two
+    realised surrogate measures from the tracks: ttc_s (time to collision at constant
+    velocity from now) and pet_s (post-encroachment time over the realised paths).
 
     `blocks` are prediction blocks (dipa.prediction_file.world_block); `tracks` the track
     table holding the realised futures, keyed like the blocks (scene, track_id, frame).
@@ -46,7 +50,7 @@ def score_conflicts(blocks: list[dict], tracks: pd.DataFrame, margin_m: float = 
         for (scene, frame), index in _ticks(block):
             rows += _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples, rng)
     columns = ["predictor", "scene", "frame", "track_a", "track_b", "type", "probability", "probability_se",
-               "realised_min_distance_m", "realised"]
+               "realised_min_distance_m", "realised", "ttc_s", "pet_s"]
     return pd.DataFrame(rows, columns=columns)
 
 
@@ -85,10 +89,40 @@ def _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples,
         ci = rectangle_corners(fi[:, :2], fi[:, 2], length[i], width[i])
         cj = rectangle_corners(fj[:, :2], fj[:, 2], length[j], width[j])
         dist = float(rectangle_distance(ci, cj).min())
+        vel = now[["vx", "vy"]].to_numpy(float)
         out.append({"predictor": block["predictor"], "scene": scene, "frame": int(frame), "track_a": ids[i],
                     "track_b": ids[j], "type": conflict_type(yaw[i], yaw[j]), "probability": float(pij),
-                    "probability_se": float(sij), "realised_min_distance_m": dist, "realised": dist <= margin_m})
+                    "probability_se": float(sij), "realised_min_distance_m": dist, "realised": dist <= margin_m,
+                    "ttc_s": time_to_collision(xy[[i, j]], vel[[i, j]], yaw[[i, j]], length[[i, j]], width[[i, j]],
+                                               len(fi)),
+                    "pet_s": post_encroachment_time(np.vstack([xy[i], fi[:, :2]]), np.vstack([xy[j], fj[:, :2]]))})
     return out
+
+
+def time_to_collision(xy: np.ndarray, velocity: np.ndarray, yaw: np.ndarray, length: np.ndarray,
+                      width: np.ndarray, steps: int) -> float:
+    """Seconds until the two footprints touch if both kept their velocity now (xy, velocity
+    [2, 2], yaw, sizes [2]); NaN if they do not within `steps` frames or touch already."""
+    t = np.arange(1, steps + 1) * FRAME_DT_S
+    paths = xy[:, None, :] + velocity[:, None, :] * t[None, :, None]            # [2, T, 2]
+    corners = [rectangle_corners(paths[k], np.full(steps, yaw[k]), length[k], width[k]) for k in (0, 1)]
+    now = [rectangle_corners(xy[k], np.array(yaw[k]), length[k], width[k]) for k in (0, 1)]
+    if float(rectangle_distance(now[0], now[1])) == 0.0:
+        return float("nan")
+    hit = np.flatnonzero(rectangle_distance(corners[0], corners[1]) == 0.0)
+    return float(t[hit[0]]) if len(hit) else float("nan")
+
+
+def post_encroachment_time(path_a: np.ndarray, path_b: np.ndarray) -> float:
+    """Seconds between one agent leaving a point and the other reaching it, over two realised
+    paths [T, 2] that cross (centres within CONFLICT_RADIUS_M, headings at least
+    CONFLICT_MIN_ANGLE_RAD apart, as the realism's conflict points); NaN where they do not."""
+    d = np.linalg.norm(path_a[:, None, :] - path_b[None, :, :], axis=-1)
+    ha = np.arctan2(*np.gradient(path_a, axis=0)[:, ::-1].T)
+    hb = np.arctan2(*np.gradient(path_b, axis=0)[:, ::-1].T)
+    angle = np.abs((ha[:, None] - hb[None, :] + np.pi) % (2 * np.pi) - np.pi)
+    i, j = np.nonzero((d <= CONFLICT_RADIUS_M) & (angle >= CONFLICT_MIN_ANGLE_RAD))
+    return float(np.abs(i - j).min() * FRAME_DT_S) if len(i) else float("nan")
 
 
 def _future(by_key: pd.DataFrame, scene: str, track_id: str, frame: int, horizon: int) -> np.ndarray | None:

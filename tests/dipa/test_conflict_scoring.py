@@ -48,3 +48,19 @@ def test_summary_scores_and_nulls():
     assert s["n_pairs"] == 3 and s["n_realised"] == 1 and s["auc"] == 1.0
     assert s["brier"] == pytest.approx((0.01 + 0.04 + 0.01) / 3)
     assert s["by_type"]["following"]["auc"] is None                    # one outcome only
+
+
+def test_time_to_collision_and_post_encroachment_time_by_hand():
+    from dipa.conflict_scoring import post_encroachment_time, time_to_collision
+
+    # head-on at 10 m/s each, 24 m apart, cars 4 m long: the bumpers meet after 20 m, in 1.0 s
+    ttc = time_to_collision(np.array([[0.0, 0.0], [24.0, 0.0]]), np.array([[10.0, 0.0], [-10.0, 0.0]]),
+                            np.array([0.0, np.pi]), np.array([4.0, 4.0]), np.array([2.0, 2.0]), 30)
+    assert ttc == pytest.approx(1.0)
+    # a crosses the origin at step 10, b (northwards) at step 25; the closest moments in time
+    # at which their centres are within 1 m: a at (1, 0) at step 11, b at (0, 0) at step 25
+    t = np.arange(31)
+    a = np.stack([-10.0 + t, np.zeros(31)], -1)
+    b = np.stack([np.zeros(31), -25.0 + t], -1)
+    assert post_encroachment_time(a, b) == pytest.approx(1.4)
+    assert np.isnan(post_encroachment_time(a, a + [0.0, 5.0]))          # parallel paths never cross
