@@ -48,10 +48,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel simulations")
     p.add_argument("--backend", choices=BACKENDS, default="process", help="where shards run")
+    p.add_argument("--force", action="store_true", help=f"start even when the request is larger than "
+                                                        f"{LARGE_REQUEST_MIN / 60:.0f} simulated hours in all")
     p.set_defaults(run=run)
 
 
 MAX_SEEDS = 10_000
+# Measured on the built-in scenarios (README, bench_generate): about 0.9 MB of csv per
+# simulated shard-minute, and at least 266 simulated seconds per wall second per worker.
+MB_PER_SHARD_MINUTE = 0.9
+SIMULATED_S_PER_WALL_S = 266.0
+LARGE_REQUEST_MIN = 24 * 60.0
+
+
+def request_estimate(shards: int, minutes: float, workers: int) -> tuple[float, float, float]:
+    """(simulated minutes, disk MB, wall hours at worst) of generating `shards` shards."""
+    total = shards * minutes
+    return total, total * MB_PER_SHARD_MINUTE, total * 60.0 / SIMULATED_S_PER_WALL_S / max(workers, 1) / 3600.0
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -102,6 +115,14 @@ def run(args: argparse.Namespace) -> None:
         if shard_complete(t):
             check_same_settings(t)
     todo = [t for t in tasks if not shard_complete(t)]
+    total, mb, hours = request_estimate(len(todo), args.minutes, args.workers)
+    if total > LARGE_REQUEST_MIN and not args.force:
+        raise UserInputError(f"{len(todo)} shards x {args.minutes:g} min is {total:.3g} simulated minutes: about "
+                             f"{mb / 1e3:.3g} GB and up to {hours:.3g} h with {args.workers} workers; pass --force "
+                             "to start it anyway")
+    if todo:
+        took = "under a minute" if hours < 1 / 60 else f"up to {hours * 60:.0f} min"
+        print(f"{len(todo)} shards, {total:g} simulated minutes: about {mb:.1f} MB, {took}", flush=True)
     if len(todo) < len(tasks):
         print(f"{len(tasks) - len(todo)} of {len(tasks)} shards already complete; skipping them")
     if todo:

@@ -89,3 +89,12 @@ def test_a_second_generate_into_the_same_folder_is_refused(tmp_path):
         assert r.returncode == 2 and "another generate run (pid" in r.stderr
     finally:
         held.close()
+
+
+def test_a_huge_request_is_estimated_and_refused_without_force(tmp_path, capsys):
+    from dipa_sumo.cli import main
+
+    assert main(["generate", "--scenario", "t_junction", "--minutes", "1e9", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "simulated minutes: about" in err and "--force" in err and len(err.strip().splitlines()) == 1
+    assert not list(tmp_path.glob("t_junction/*"))                       # nothing was started
