@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from dipa.errors import UserInputError
@@ -50,6 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     except (UserInputError, ScenarioError) as exc:
         print(f"dipa-sumo {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (`| head`): not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except OSError as exc:  # an output folder that cannot be written, a disk that is full
         where = f" ({exc.filename})" if exc.filename else ""
         print(f"dipa-sumo {args.command}: error: {exc.strerror or exc}{where}; check the path and free space",
