@@ -38,6 +38,12 @@ NEIGHBOUR_RADIUS_M = 40.0
 PLAN_ACCEL_MPS2 = 2.0           # how fast a plan reaches its target speed
 PLAN_SIGMA_M = 0.3              # the ego's own spread about its planned path
 RISK_SAMPLES = 128
+DECISION_EVERY_FRAMES = round(1.0 / FRAME_DT_S)     # decision points are looked for once a second
+
+
+def sumo_vehicle_id(track_id: str) -> str:
+    """A track's SUMO vehicle: a teleport starts track '<id>#1' of the same vehicle."""
+    return track_id.split("#", 1)[0]
 
 
 @dataclass(frozen=True)
@@ -107,7 +113,7 @@ def find_decisions(sim: SumoSimulation, predictor: Predictor, cfg: WindowConfig,
     centre = np.asarray(sim.scenario.centre)
     while not sim.done and len(decisions) < count:
         sim.step()
-        if sim.frame % 10 or sim.frame + cfg.future_frames > sim.end_frame:
+        if sim.frame % DECISION_EVERY_FRAMES or sim.frame + cfg.future_frames > sim.end_frame:
             continue
         instances = current_instances(sim, cfg)
         if instances is None:
@@ -127,7 +133,7 @@ def find_decisions(sim: SumoSimulation, predictor: Predictor, cfg: WindowConfig,
         i = chosen[0]
         taken.add(ids[i])
         decisions.append({"frame": sim.frame, "ego": ids[i], "ego_index": int(i), "ids": ids, "speed": speed,
-                          "limit_mps": float(sim._sumo.vehicle.getAllowedSpeed(ids[i])),
+                          "limit_mps": float(sim._sumo.vehicle.getAllowedSpeed(sumo_vehicle_id(ids[i]))),
                           "origin": origin, "yaw": instances.yaw, "now": now,
                           "world": {k: getattr(world, k)[:, 0].double().numpy()
                                     for k in ("weights", "means", "scales", "rho")}})
@@ -175,7 +181,7 @@ def realised_outcome(scenario, minutes: float, warmup_s: float, seed: int, decis
         sim.reset(seed)
         while sim.frame < decision["frame"]:
             sim.step()
-        lib, ego = sim._sumo, decision["ego"]
+        lib, ego = sim._sumo, sumo_vehicle_id(decision["ego"])
         speeds = speed_profile(float(decision["speed"][decision["ego_index"]]), plan, horizon)
         if plan.target_mps is not None:
             lib.vehicle.setSpeedMode(ego, 0)      # a committed plan: no right-of-way yielding, no braking
@@ -184,8 +190,8 @@ def realised_outcome(scenario, minutes: float, warmup_s: float, seed: int, decis
                 lib.vehicle.setSpeed(ego, float(speeds[t]))
             sim.step()
         after = sim.tracks(since_frame=decision["frame"] + 1)
-    own = after[after["track_id"] == ego].set_index("frame")
-    others = after[after["track_id"] != ego]
+    own = after[after["track_id"] == decision["ego"]].set_index("frame")
+    others = after[after["track_id"] != decision["ego"]]
     best = np.inf
     if not own.empty:
         ego_corners = rectangle_corners(own[["x", "y"]].to_numpy(), own["yaw"].to_numpy(),
