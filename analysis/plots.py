@@ -14,6 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from dipa.data.interaction import WALKER_TYPES  # noqa: E402
+
 COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 # The same predictor keeps its colour in every report: fixed for the common ones, and a
 # stable hash of the label for the rest.
@@ -224,7 +226,7 @@ def plot_tracks_on_map(tracks, osm_file: Path, path: Path, title: str) -> Figure
     fig, ax = plt.subplots(figsize=(7, 7))
     draw_lanelet2_map(ax, osm_file)
     for _, t in tracks.groupby("track_id"):
-        walker = t["agent_type"].iloc[0] in ("pedestrian", "bicycle")
+        walker = t["agent_type"].iloc[0] in WALKER_TYPES
         ax.plot(t["x"], t["y"], color=COLOURS[1] if walker else COLOURS[0], linewidth=0.5, alpha=0.6)
     ax.set(xlabel="x (m)", ylabel="y (m)", title=title)
     ax.set_aspect("equal")

@@ -76,6 +76,8 @@ def load_run(path: Path) -> RunOutputs:
             out.methods.update(_methods_of(_read_json(metrics_file), metrics_file.stem))
     if (path / "whatif.json").is_file():
         out.whatif = _read_json(path / "whatif.json")
+        if not out.whatif.get("decisions"):
+            raise UserInputError(f"{path / 'whatif.json'}: holds no decisions; was it written by `dipa-sumo whatif`?")
     out.shards = sorted({m.parent for pattern in ("manifest.json", "*/manifest.json", "*/*/manifest.json")
                          for m in path.glob(pattern)})
     if not (out.methods or out.history or out.experiment or out.realism or out.shards or out.whatif):

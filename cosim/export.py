@@ -17,7 +17,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.csv as pa_csv
 
-from dipa.data.interaction import INTERACTION_AGENT_TYPE, SUBTYPE_COLUMN
+from dipa.data.interaction import INTERACTION_AGENT_TYPE, SUBTYPE_COLUMN, WALKER_TYPES
 from dipa.data.splits import split_by_time
 from dipa.data.tracks import FRAME_DT_S
 
@@ -29,7 +29,6 @@ SUMO_ID_COLUMN = "sumo_id"
 EXTRA_COLUMNS = (SUBTYPE_COLUMN, SUMO_ID_COLUMN)
 CASE_FRAMES = 40          # the challenge's cases: 1 s observed + 3 s future at 10 Hz
 DECIMALS = 3              # INTERACTION's precision: 1 mm, 1 mrad, 1 mm/s
-WALKER_TYPES = frozenset(t for t, label in INTERACTION_AGENT_TYPE.items() if label == "pedestrian/bicycle")
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 import shapely
 
+from dipa.data.interaction import WALKER_TYPES
 from dipa.data.lanelet2_maps import Lanelet2Map
 from dipa.data.tracks import FRAME_DT_S
 from sumo_scenarios.catalog import Route, Scenario
@@ -29,7 +30,6 @@ from sumo_scenarios.plain_xml import PlainNetwork
 JOIN_TOLERANCE_M = 0.3      # bound end points closer than this are the same point
 STEP_M = 1.0                # centre-line resampling
 SPEED_MPS = 13.89           # 50 km/h: INTERACTION maps carry no speed limits SUMO could read
-WALKER_TYPES = ("pedestrian", "bicycle")
 IMPORT_OPTIONS = ("--no-turnarounds", "true", "--junctions.corner-detail", "6", "--junctions.limit-turn-speed", "-1")
 
 

@@ -135,7 +135,9 @@ def read_predictions(path: Path, predictor: str) -> PredictionArrays:
         return arr.to_numpy(zero_copy_only=False).astype(np.float64).reshape(shape)
 
     return PredictionArrays(
-        scene=np.asarray(table.column("scene").to_pylist(), object),
+        # files written before the scene column existed hold one run's scene
+        scene=np.asarray(table.column("scene").to_pylist() if "scene" in table.column_names
+                         else [""] * table.num_rows, object),
         frame=table.column("frame").to_numpy(), track_id=np.asarray(table.column("track_id").to_pylist(), object),
         agent_type=np.asarray(table.column("agent_type").to_pylist(), object),
         weights=dense("weights"), weights_s=dense("weights_s"), weights_n=dense("weights_n"),

@@ -22,6 +22,8 @@ _TYPE_MAP = {
 INTERACTION_AGENT_TYPE = {"car": "car", "truck": "car", "bus": "car", "motorcycle": "car",
                           "bicycle": "pedestrian/bicycle", "pedestrian": "pedestrian/bicycle"}
 SUBTYPE_COLUMN = "agent_subtype"
+# the types INTERACTION files as pedestrian/bicycle (its pedestrian files)
+WALKER_TYPES = frozenset(t for t, label in INTERACTION_AGENT_TYPE.items() if label == "pedestrian/bicycle")
 _FILE_RE = re.compile(r"^(vehicle|pedestrian)_tracks_(\w+)\.csv$")
 # INTERACTION labels both as "pedestrian/bicycle"; walking is under ~2.5 m/s, cycling above.
 _CYCLIST_MEDIAN_SPEED_MPS = 2.5

@@ -27,6 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> None:
     from cosim.map_import import scenario_from_map, share_on_network
+    from dipa.data.interaction import WALKER_TYPES
     from dipa.data.lanelet2_maps import read_lanelet2_map
     from dipa.data.specs import load_spec, parse_spec
     from dipa.provenance import file_sha256
@@ -55,7 +56,7 @@ def run(args: argparse.Namespace) -> None:
     print(f"{len(scenario.network().edges)} lanes from {len(lanelet_map.lanelets)} lanelets; "
           f"{len(scenario.routes)} entry-exit flows, {scenario.total_rate_vph:.0f} veh/h")
     if tracks is not None:
-        vehicles = tracks[~tracks["agent_type"].isin(("pedestrian", "bicycle"))]
+        vehicles = tracks[~tracks["agent_type"].isin(WALKER_TYPES)]
         source["recorded_points_on_lanes"] = share_on_network(net_file, vehicles[["x", "y"]].to_numpy())
         print(f"{source['recorded_points_on_lanes']:.1%} of the recorded vehicle positions lie on the "
               "imported lanes")
