@@ -49,14 +49,16 @@ def main() -> None:
     torch.manual_seed(0)
     dipa = DiPAPredictor(DiPA(DiPAConfig()))
     out: dict = {"minutes": args.minutes, "repeats": args.repeats, "cases": {}}
+    arms = (("sim_only", None), ("cv", ConstantVelocity(30)), ("dipa", dipa))
     for case, (scenario, scale) in CASES.items():
-        row = {}
-        for label, predictor in (("sim_only", None), ("cv", ConstantVelocity(30)), ("dipa", dipa)):
-            runs = [steps_per_s(scenario, scale, args.minutes, predictor) for _ in range(args.repeats)]
-            row[f"steps_per_s_{label}"] = statistics.median(r[0] for r in runs)
-            row["agents_per_frame"] = runs[0][1]
-        row["ratio_cv"] = row["steps_per_s_cv"] / row["steps_per_s_sim_only"]
-        row["ratio_dipa"] = row["steps_per_s_dipa"] / row["steps_per_s_sim_only"]
+        # arms interleaved within each repeat, ratios taken within a repeat: a slow spell
+        # of a shared machine then hits all three alike instead of one arm
+        runs = [{label: steps_per_s(scenario, scale, args.minutes, predictor) for label, predictor in arms}
+                for _ in range(args.repeats)]
+        row = {f"steps_per_s_{label}": statistics.median(r[label][0] for r in runs) for label, _ in arms}
+        row["agents_per_frame"] = runs[0]["sim_only"][1]
+        for label in ("cv", "dipa"):
+            row[f"ratio_{label}"] = statistics.median(r[label][0] / r["sim_only"][0] for r in runs)
         out["cases"][case] = {"scenario": scenario, "rate_scale": scale, **row}
     busy = out["cases"]["busy_junction"]
     out.update(steps_per_s_sim_only=busy["steps_per_s_sim_only"], ratio_cv=busy["ratio_cv"],

@@ -1,38 +1,38 @@
 """The bridge: the simulation's recent states -> DiPA agent-set instances, through the very
-featuriser offline datasets use (dipa.data.instances.make_instances)."""
+featuriser offline datasets use (dipa.data.instances), in scene form (dipa.data.scenes):
+each agent is featurised once per prediction time however many instances hold it."""
 
 from __future__ import annotations
 
 from dataclasses import replace
 
 import numpy as np
-import pandas as pd
 
 from cosim.simulation import SumoSimulation
-from dipa.data.instances import InstanceSet, TrackColumns, WindowConfig, make_instances
+from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
+from dipa.data.scenes import SceneSet, make_scene
 
 
-def current_instances(sim: SumoSimulation, cfg: WindowConfig) -> InstanceSet | None:
+def current_scene(sim: SumoSimulation, cfg: WindowConfig, cols: TrackColumns | None = None) -> SceneSet | None:
     """One instance per vehicle (not pedestrian) present now with a full history window.
 
-    Neighbours are every agent present now, pedestrians included, as offline.
-    """
+    Neighbours are every agent present now, pedestrians included, as offline. `cols`: the
+    recorded states of at least the history window, when the caller has them already."""
     now = sim.frame
-    cols = sim.recorder.columns(since_frame=now - cfg.history_frames + 1)
+    if cols is None:
+        cols = sim.recorder.columns(since_frame=now - cfg.history_frames + 1)
     if cols is None:
         return None
-    last = np.r_[cols.track_code[1:] != cols.track_code[:-1], True]        # each track's last row
-    first = np.r_[True, cols.track_code[1:] != cols.track_code[:-1]]
-    rows_per_track = np.diff(np.r_[np.flatnonzero(first), len(cols.frame)])
-    full = last & (cols.frame == now) & (cols.agent_type != "pedestrian")
-    full[last] &= rows_per_track == cfg.history_frames
+    in_window = cols.frame >= now - cfg.history_frames + 1
+    rows_in_window = np.bincount(cols.track_code[in_window], minlength=int(cols.track_code[-1]) + 1)
+    present = cols.frame == now       # a track's newest row: nothing is recorded after now
+    full = present & (cols.agent_type != "pedestrian") & (rows_in_window[cols.track_code] == cfg.history_frames)
     if not full.any():
         return None
-    anchors = pd.DataFrame({"scene": cols.scene[full], "track_id": cols.track_id[full], "frame": now})
-    return make_instances(cols, cfg, anchors=anchors, require_future=False)
+    return make_scene(cols, cfg, now, full[present])
 
 
-def realised_futures(cols: TrackColumns, keys: pd.DataFrame, cfg: WindowConfig) -> tuple[np.ndarray, np.ndarray]:
+def realised_futures(cols: TrackColumns, keys: Anchors, cfg: WindowConfig) -> tuple[np.ndarray, np.ndarray]:
     """Target futures [N, Tf, 2] (target frame, m) and masks [N, Tf] for (scene, track_id,
     frame) keys, from track columns that cover their windows. Neighbours play no part in
     a target's own future, so they are not gathered."""

@@ -14,7 +14,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from cosim.bridge import current_instances, realised_futures
+from cosim.bridge import current_scene, realised_futures
 from cosim.export import ExportIds, write_interaction_csvs
 from cosim.generation import MAP_FILE, NETWORK_FILE
 from cosim.lanelet2_export import write_lanelet2_map
@@ -24,12 +24,12 @@ from cosim.ssm import SSM_THRESHOLDS, read_ssm, ssm_flags
 from dipa import __version__
 from dipa.atomic_io import write_json_atomic
 from dipa.conflict_scoring import CONFLICT_DEFINITION, score_conflicts, summarise_conflicts
-from dipa.data.batch import AgentBatch, collate
-from dipa.data.instances import InstanceSet, WindowConfig
+from dipa.data.instances import TrackColumns, WindowConfig
+from dipa.data.scenes import SceneBatch, SceneSet
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import Predictor
 from dipa.prediction import GMMPrediction
-from dipa.prediction_file import predictions_table, world_block
+from dipa.prediction_file import predictions_table
 
 
 class PredictorFailed(Exception):
@@ -61,7 +61,6 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     """
     every = max(1, round(predict_every_s / FRAME_DT_S))
     scorer = OnlineScorer(cfg.future_frames)
-    world_rows: list[dict] = []
     spent = {name: 0.0 for name in predictors}
     sim.reset(seed)
     start_frame = sim.frame
@@ -75,20 +74,20 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
             bar.update()
             if sim.frame % every or not predictors:
                 continue
-            _resolve_due(sim, scorer, cfg)
+            # one table of recent states per tick serves both the scoring and the new scene
+            cols = _resolve_due(sim, scorer, cfg)
             if sim.frame + cfg.future_frames > sim.end_frame:
                 continue
-            instances = current_instances(sim, cfg)
-            if instances is None:
+            scene = current_scene(sim, cfg, cols)
+            if scene is None:
                 continue
-            batch = collate(instances)
+            tensors = scene.tensors()
             preds = {}
             for name, predictor in predictors.items():
                 t = time.perf_counter()
-                preds[name] = _predict_or_name_the_vehicle(name, predictor, instances, batch, sim.frame)
+                preds[name] = _predict_or_name_the_vehicle(name, predictor, scene, tensors, sim.frame)
                 spent[name] += time.perf_counter() - t
-            scorer.add(instances, preds)
-            world_rows += _world_rows(instances, batch, preds)
+            scorer.add(scene.target_instances(), preds)
             if progress:
                 bar.set_postfix({f"minFDE[{n}]": f"{scorer.rolling(n):.2f}m" for n in predictors
                                  if scorer.rolling(n) is not None}, refresh=False)
@@ -97,6 +96,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     finally:
         bar.close()
     _resolve_due(sim, scorer, cfg)
+    world_rows = scorer.world_blocks()
     wall = time.perf_counter() - t_start
     tracks = sim.tracks()
     metrics = {"run": {"scenario": sim.scenario.name, "seed": seed, "minutes": (sim.end_frame - start_frame) / 600,
@@ -124,36 +124,32 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     return OnlineResult(metrics, spent, wall, sim.end_frame - start_frame)
 
 
-def _resolve_due(sim: SumoSimulation, scorer: OnlineScorer, cfg: WindowConfig) -> None:
+def _resolve_due(sim: SumoSimulation, scorer: OnlineScorer, cfg: WindowConfig) -> TrackColumns | None:
+    """Score the blocks whose horizon has been realised; returns the recorded states since
+    the oldest of them or the current history window, whichever starts first."""
     due = scorer.due(sim.frame)
-    if not due:
-        return
-    first = min(int(b.keys["frame"].iloc[0]) for b in due)
-    cols = sim.recorder.columns(since_frame=first - cfg.history_frames + 1)
-    for block in due:
+    since = min([b.frame for b in due] + [sim.frame - cfg.history_frames + 1])
+    cols = sim.recorder.columns(since_frame=since)
+    for block in due:     # their targets were recorded at block.frame >= since, so cols exist
         future, mask = realised_futures(cols, block.keys, cfg)
         scorer.resolve(block, future, mask, sim.frame)
+    return cols
 
 
-def _predict_or_name_the_vehicle(name: str, predictor: Predictor, instances: InstanceSet, batch: AgentBatch,
+def _predict_or_name_the_vehicle(name: str, predictor: Predictor, scene: SceneSet, tensors: SceneBatch,
                                  frame: int) -> GMMPrediction:
     try:
-        return predictor.predict(batch, targets_only=True)
+        return predictor.predict_scene(tensors)
     except Exception as exc:
         culprit = "one of the vehicles"
-        for i in range(len(instances)):  # find the first instance that fails on its own
+        for i in range(len(scene)):  # find the first instance that fails on its own
             try:
-                predictor.predict(collate(instances, np.array([i])), targets_only=True)
+                predictor.predict_scene(scene.subset(np.array([i])).tensors())
             except Exception:
-                culprit = f"vehicle {instances.track_ids[i, 0]!r}"
+                culprit = f"vehicle {scene.agents.track_ids[scene.targets[i], 0]!r}"
                 break
         raise PredictorFailed(f"predictor {name!r} failed at step {frame} (t = {frame * FRAME_DT_S:.1f} s) "
                               f"predicting {culprit}: {type(exc).__name__}: {exc}") from None
-
-
-def _world_rows(instances: InstanceSet, batch: AgentBatch, preds: dict[str, GMMPrediction]) -> list[dict]:
-    index = np.arange(len(instances))
-    return [world_block(name, index, instances, batch, pred) for name, pred in preds.items()]
 
 
 def _exported(rows: list[dict], ids: ExportIds) -> list[dict]:

@@ -31,6 +31,7 @@ class TrackRecorder:
         self.scene = scene
         self._frames: list[int] = []
         self._blocks: list[dict[str, np.ndarray]] = []
+        self._key_of: dict[str, int] = {}       # track id -> integer key, given on first use
 
     def add(self, frame: int, track_ids: list[str], x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
             vx: np.ndarray, vy: np.ndarray, length: np.ndarray, width: np.ndarray, agent_type: list[str]) -> None:
@@ -56,9 +57,13 @@ class TrackRecorder:
         frames, blocks = self._since(since_frame)
         if not blocks:
             return None
-        cols = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+        for b in blocks:
+            if "key" not in b:   # each frame's ids are looked up once, when first needed
+                b["key"] = np.array([self._key_of.setdefault(t, len(self._key_of)) for t in b["track_id"]], np.int64)
+        cols = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0] if k != "key"}
         frame = np.repeat(frames, [len(b["x"]) for b in blocks]).astype(np.int64)
-        return TrackColumns.from_arrays(scene=np.full(len(frame), self.scene, dtype=object), frame=frame, **cols)
+        return TrackColumns.from_arrays(scene=np.full(len(frame), self.scene, dtype=object), frame=frame, **cols,
+                                        track_key=np.concatenate([b["key"] for b in blocks]))
 
     def table(self, since_frame: int | None = None) -> pd.DataFrame:
         """Track table of the recorded frames >= since_frame, sorted by track then frame."""

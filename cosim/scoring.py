@@ -9,76 +9,83 @@ left out of minADE, minFDE, MR and brier-minFDE.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
-import pandas as pd
 import torch
 
 from dipa import metrics
-from dipa.data.instances import InstanceSet
+from dipa.data.instances import Anchors, InstanceSet
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import TargetPredictions, summarise
 from dipa.prediction import GMMPrediction
+from dipa.prediction_file import prediction_block
 
 
 @dataclass
 class _Pending:
-    keys: pd.DataFrame            # scene, track_id, frame (t0)
+    frame: int                    # t0, shared by the block
+    keys: Anchors                 # scene, track_id, frame of each target
     agent_type: np.ndarray        # [N]
     preds: dict[str, GMMPrediction]   # per predictor, target only, target frame
+    origin: np.ndarray            # [N, 2] world m: the targets' frames
+    yaw: np.ndarray               # [N] rad
 
 
 @dataclass
 class ScoredBlock:
-    keys: pd.DataFrame
+    keys: Anchors
     agent_type: np.ndarray
     future: np.ndarray            # [N, Tf, 2] target frame
     mask: np.ndarray              # [N, Tf]
     preds: dict[str, GMMPrediction]
+    resolved_frame: int           # when its horizon was realised
+    origin: np.ndarray
+    yaw: np.ndarray
+    frame: int
 
 
 @dataclass
 class OnlineScorer:
-    """Collects predictions of several predictors on the same instances and scores them."""
+    """Collects predictions of several predictors on the same instances and scores them.
+
+    Resolving a block costs only its minFDE (for the rolling figure a progress bar shows);
+    the per-instance NLL of the timeline is computed once, over every block, by summary()."""
 
     future_frames: int
     window_s: float = 60.0
     pending: list[_Pending] = field(default_factory=list)
     scored: list[ScoredBlock] = field(default_factory=list)
-    timeline: dict[str, list[dict]] = field(default_factory=dict)
     _recent: dict[str, deque] = field(default_factory=dict)
 
     def add(self, instances: InstanceSet, preds: dict[str, GMMPrediction]) -> None:
-        self.pending.append(_Pending(instances.target_keys(), instances.agent_types[:, 0].copy(),
-                                     {k: p.target().detach() for k, p in preds.items()}))
+        keys = Anchors(instances.scene, instances.track_ids[:, 0], instances.frame)
+        self.pending.append(_Pending(int(instances.frame[0]), keys, instances.agent_types[:, 0].copy(),
+                                     {k: p.target().detach() for k, p in preds.items()},
+                                     instances.origin, instances.yaw))
 
     def due(self, now: int) -> list[_Pending]:
         """Pending blocks whose horizon has been realised by frame `now`."""
-        return [p for p in self.pending if int(p.keys["frame"].iloc[0]) + self.future_frames <= now]
+        return [p for p in self.pending if p.frame + self.future_frames <= now]
 
     def resolve(self, block: _Pending, future: np.ndarray, mask: np.ndarray, now: int) -> None:
         self.pending.remove(block)
-        scored = ScoredBlock(block.keys, block.agent_type, future, mask, block.preds)
-        self.scored.append(scored)
+        self.scored.append(ScoredBlock(block.keys, block.agent_type, future, mask, block.preds, now,
+                                       block.origin, block.yaw, block.frame))
         for name, pred in block.preds.items():
             recent = self._recent.setdefault(name, deque())
-            recent.append((now, _per_instance(pred, future, mask)))
+            recent.append((now, _min_fde(pred, future, mask)))
             while recent and recent[0][0] < now - self.window_s / FRAME_DT_S:
                 recent.popleft()
-            fde = np.concatenate([r[1][0] for r in recent])
-            nll = np.concatenate([r[1][1] for r in recent])
-            self.timeline.setdefault(name, []).append({
-                "time_s": now * FRAME_DT_S, "rolling_minFDE": float(np.nanmean(fde)) if np.isfinite(fde).any() else None,
-                "rolling_NLL": float(np.nanmean(nll)) if np.isfinite(nll).any() else None,
-                "n_scored": sum(len(b.keys) for b in self.scored)})
 
     def rolling(self, name: str) -> float | None:
-        t = self.timeline.get(name)
-        return t[-1]["rolling_minFDE"] if t else None
+        """Mean minFDE (m) of the last window_s of resolved predictions (None before any)."""
+        fde = np.concatenate([r[1] for r in self._recent.get(name, ())] or [np.empty(0)])
+        return float(np.nanmean(fde)) if np.isfinite(fde).any() else None
 
     def summary(self) -> dict[str, dict]:
-        """Per predictor: the evaluate keys plus n_censored and per-agent-type breakdowns."""
+        """Per predictor: the evaluate keys plus n_censored, per-agent-type breakdowns and
+        the timeline (rolling minFDE and NLL over window_s at each resolve time)."""
         if not self.scored:
             return {}
         types = np.concatenate([b.agent_type for b in self.scored])
@@ -92,9 +99,51 @@ class OnlineScorer:
                 sel = torch.from_numpy(types == t)
                 sub = TargetPredictions(*(getattr(tp, f)[sel] for f in ("mu", "sigma", "rho", "weights", "gt", "mask")))
                 result["by_agent_type"][t] = summarise(sub) | {"n_censored": int((~sub.mask.all(1)).sum())}
-            result["timeline"] = self.timeline.get(name, [])
+            result["timeline"] = self._timeline(tp)
             out[name] = result
         return out
+
+    def world_blocks(self) -> list[dict]:
+        """Every prediction made, scored or not, as predictions_table blocks in the world
+        frame: one per prediction time and predictor, in time order. Converted in one batch
+        per predictor at the end rather than once per tick."""
+        blocks = sorted(self.scored + self.pending, key=lambda b: b.frame)
+        if not blocks:
+            return []
+        origin = torch.from_numpy(np.concatenate([b.origin for b in blocks]))
+        yaw = torch.from_numpy(np.concatenate([b.yaw for b in blocks]))
+        sizes = [len(b.agent_type) for b in blocks]
+        world = {}
+        for name in blocks[0].preds:
+            joined = GMMPrediction(*(torch.cat([getattr(b.preds[name], f.name) for b in blocks])
+                                     for f in fields(GMMPrediction)))
+            world[name] = joined.to_world(origin, yaw)
+        out, start = [], 0
+        for block, n in zip(blocks, sizes):
+            for name, w in world.items():
+                part = GMMPrediction(*(getattr(w, f.name)[start:start + n] for f in fields(GMMPrediction)))
+                out.append(prediction_block(name, block.keys.scene, block.keys.frame, block.keys.track_id,
+                                            block.agent_type, part))
+            start += n
+        return out
+
+    def _timeline(self, tp: TargetPredictions) -> list[dict]:
+        full = tp.mask.all(1).numpy()
+        fde = np.full(len(full), np.nan)
+        if full.any():
+            fde[full] = metrics.min_fde(tp.mu[full], tp.gt[full]).numpy()
+        nll = metrics.nll_per_instance(tp.mu, tp.sigma, tp.rho, tp.weights, tp.gt).numpy()
+        m = tp.mask.numpy().astype(float)
+        with np.errstate(invalid="ignore"):
+            nll = (nll * m).sum(1) / m.sum(1)
+        resolved = np.repeat([b.resolved_frame for b in self.scored], [len(b.agent_type) for b in self.scored])
+        window = self.window_s / FRAME_DT_S
+        points = []
+        for now in dict.fromkeys(resolved):     # resolve times in order, once each
+            sel = (resolved <= now) & (resolved >= now - window)
+            points.append({"time_s": now * FRAME_DT_S, "rolling_minFDE": _finite_mean(fde[sel]),
+                           "rolling_NLL": _finite_mean(nll[sel]), "n_scored": int((resolved <= now).sum())})
+        return points
 
     def _target_predictions(self, name: str) -> TargetPredictions:
         def cat(attr: str) -> torch.Tensor:
@@ -105,16 +154,13 @@ class OnlineScorer:
                                  torch.from_numpy(np.concatenate([b.mask for b in self.scored])))
 
 
-def _per_instance(pred: GMMPrediction, future: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """minFDE per instance (NaN if censored) and NLL per instance over its known steps."""
-    mu, gt = pred.means[:, 0].double(), torch.from_numpy(future).double()
-    full = mask.all(1)
-    fde = np.full(len(full), np.nan)
-    if full.any():
-        fde[full] = metrics.min_fde(mu[full], gt[full]).numpy()
-    nll = metrics.nll_per_instance(mu, pred.scales[:, 0].double(), pred.rho[:, 0].double(),
-                                   pred.weights[:, 0].double(), gt).numpy()
-    m = mask.astype(float)
-    with np.errstate(invalid="ignore"):
-        per = (nll * m).sum(1) / m.sum(1)
-    return fde, per
+def _min_fde(pred: GMMPrediction, future: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """[N] minFDE (m) of each instance; NaN where censored."""
+    end = pred.means[:, 0, :, -1].numpy()                                   # [N, K, 2]
+    fde = np.linalg.norm(end - future[:, None, -1], axis=-1).min(1)
+    return np.where(mask.all(1), fde, np.nan)
+
+
+def _finite_mean(values: np.ndarray) -> float | None:
+    finite = values[np.isfinite(values)]
+    return float(finite.mean()) if len(finite) else None

@@ -25,10 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from cosim.bridge import current_instances
+from cosim.bridge import current_scene
 from cosim.simulation import SumoSimulation
 from dipa.conflicts import DEFAULT_MARGIN_M, AgentMixture, conflict_probabilities, rectangle_corners, rectangle_distance
-from dipa.data.batch import collate
 from dipa.data.instances import HISTORY_FEATURES, WindowConfig
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import Predictor
@@ -115,9 +114,10 @@ def find_decisions(sim: SumoSimulation, predictor: Predictor, cfg: WindowConfig,
         sim.step()
         if sim.frame % DECISION_EVERY_FRAMES or sim.frame + cfg.future_frames > sim.end_frame:
             continue
-        instances = current_instances(sim, cfg)
-        if instances is None:
+        scene = current_scene(sim, cfg)
+        if scene is None:
             continue
+        instances = scene.target_instances()
         ids = instances.track_ids[:, 0]
         origin = instances.origin
         dist = np.hypot(*(origin - centre).T)
@@ -127,8 +127,9 @@ def find_decisions(sim: SumoSimulation, predictor: Predictor, cfg: WindowConfig,
         chosen = [i for i in np.flatnonzero(approaching) if ids[i] not in taken and (ego is None or ids[i] == ego)]
         if not chosen:
             continue
-        batch = collate(instances)
-        world = predictor.predict(batch, targets_only=True).target().to_world(batch.origin, batch.yaw)
+        tensors = scene.tensors()
+        batch = tensors.target_batch()
+        world = predictor.predict_scene(tensors).to_world(batch.origin, batch.yaw)
         now = sim.tracks(since_frame=sim.frame).set_index("track_id")
         i = chosen[0]
         taken.add(ids[i])

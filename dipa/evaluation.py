@@ -12,6 +12,7 @@ from tqdm import tqdm
 from dipa import metrics
 from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import InstanceSet
+from dipa.data.scenes import SceneBatch
 from dipa.data.tracks import FRAME_DT_S
 from dipa.prediction import GMMPrediction
 
@@ -24,9 +25,14 @@ UNITS = {
 
 
 class Predictor(Protocol):
+    """Predicts the agents of a batch of instances, or the targets of a scene (the online
+    form of the same instances, dipa.data.scenes), in the batch / each target's frame."""
+
     k: int
 
     def predict(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction: ...
+
+    def predict_scene(self, scene: SceneBatch) -> GMMPrediction: ...
 
 
 @dataclass

@@ -6,8 +6,6 @@ from dataclasses import dataclass, fields, replace
 
 import torch
 
-from dipa.data.batch import frame_to_world, rotation
-
 
 @dataclass
 class GMMPrediction:
@@ -39,15 +37,13 @@ class GMMPrediction:
         return GMMPrediction(**{f.name: getattr(self, f.name)[:, :1] for f in fields(self)})
 
     def to_world(self, origin: torch.Tensor, yaw: torch.Tensor) -> "GMMPrediction":
-        """Rotate and shift means and covariances from the target frame to world (float64)."""
-        means = frame_to_world(self.means, origin, yaw)
-        sx, sy = self.scales[..., 0].double(), self.scales[..., 1].double()
-        cxy = self.rho.double() * sx * sy
-        cov = torch.stack([torch.stack([sx**2, cxy], -1), torch.stack([cxy, sy**2], -1)], -2)
-        rot = rotation(yaw.double()).reshape(-1, 1, 1, 1, 2, 2)
-        cov = rot @ cov @ rot.transpose(-1, -2)
-        scales = torch.stack([cov[..., 0, 0], cov[..., 1, 1]], -1).sqrt()
-        rho = cov[..., 0, 1] / (scales[..., 0] * scales[..., 1])
+        """Rotate and shift means and covariances from the target frame (origin [B, 2] m,
+        yaw [B] rad in the world) to the world (float64)."""
+        b, a = self.means.shape[:2]
+        yaw = yaw.double()
+        heading = torch.stack([torch.cos(yaw), torch.sin(yaw)], -1)[:, None].expand(b, a, 2)
+        means, scales, rho = agent_frame_to_batch(self.means.double(), self.scales.double(), self.rho.double(),
+                                                  origin.double()[:, None].expand(b, a, 2), heading)
         return replace(self, means=means, scales=scales, rho=rho)
 
 

@@ -79,11 +79,17 @@ def world_block(predictor: str, instances_index: np.ndarray, instances, batch, p
     """One batch's target predictions as a block of predictions_table: the world frame,
     keyed by the instances' scene, frame and target id. `instances` is an InstanceSet,
     `batch` its AgentBatch at `instances_index`, `pred` the batch's GMMPrediction."""
-    world = pred.target().to_world(batch.origin, batch.yaw)
-    return {"predictor": predictor, "scene": instances.scene[instances_index],
-            "frame": instances.frame[instances_index], "time_s": instances.frame[instances_index] * FRAME_DT_S,
-            "track_id": instances.track_ids[instances_index, 0], "sumo_id": np.full(len(instances_index), ""),
-            "agent_type": instances.agent_types[instances_index, 0],
+    return prediction_block(predictor, instances.scene[instances_index], instances.frame[instances_index],
+                            instances.track_ids[instances_index, 0], instances.agent_types[instances_index, 0],
+                            pred.target().to_world(batch.origin, batch.yaw))
+
+
+def prediction_block(predictor: str, scene: np.ndarray, frame: np.ndarray, track_id: np.ndarray,
+                     agent_type: np.ndarray, world) -> dict:
+    """A block of predictions_table from N targets' keys ([N] each) and their world-frame
+    GMMPrediction [N, 1, ...]."""
+    return {"predictor": predictor, "scene": scene, "frame": frame, "time_s": frame * FRAME_DT_S,
+            "track_id": track_id, "sumo_id": np.full(len(frame), ""), "agent_type": agent_type,
             **{k: getattr(world, k)[:, 0].float().numpy() for k in
                ("weights", "weights_s", "weights_n", "means", "scales", "rho")}}
 

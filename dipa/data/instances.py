@@ -18,6 +18,7 @@ from dipa.data.tracks import AGENT_TYPES, TRACK_COLUMNS, validate_tracks
 
 HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy", "speed")
 ATTRIBUTE_FEATURES: tuple[str, ...] = ("length", "width") + tuple(f"is_{t}" for t in AGENT_TYPES)
+_TYPE_CODE = {t: i for i, t in enumerate(AGENT_TYPES)}
 # Pedestrian files carry no size; these stand in so attributes stay finite.
 DEFAULT_SIZE_M: dict[str, tuple[float, float]] = {
     "car": (4.5, 1.8), "truck": (10.0, 2.5), "bus": (12.0, 2.5), "motorcycle": (2.2, 0.8),
@@ -125,9 +126,18 @@ class TrackColumns:
     @staticmethod
     def from_arrays(scene: np.ndarray, track_id: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray,
                     vx: np.ndarray, vy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray,
-                    agent_type: np.ndarray, in_split: np.ndarray | None = None) -> "TrackColumns":
+                    agent_type: np.ndarray, in_split: np.ndarray | None = None,
+                    track_key: np.ndarray | None = None) -> "TrackColumns":
+        """`track_key`: optional integer label per row, one per track id, so that only the
+        distinct ids are sorted by name (the recorder's fast path)."""
         scene_code, scenes = pd.factorize(scene, sort=True)
-        track_code, _ = pd.factorize(track_id, sort=True)
+        if track_key is None:
+            track_code, _ = pd.factorize(track_id, sort=True)
+        else:
+            keys, first, inverse = np.unique(track_key, return_index=True, return_inverse=True)
+            rank = np.empty(len(keys), np.int64)
+            rank[np.argsort(np.asarray(track_id, dtype=object)[first].astype(str), kind="stable")] = np.arange(len(keys))
+            track_code = rank[inverse.reshape(-1)]
         order = np.lexsort((frame, track_code, scene_code))
         scene_code, track_code = scene_code[order], track_code[order]
         pair = np.r_[True, (scene_code[1:] != scene_code[:-1]) | (track_code[1:] != track_code[:-1])]
@@ -140,7 +150,7 @@ class TrackColumns:
             in_split=flag[order], scene_code=scene_code, track_code=np.cumsum(pair) - 1)
 
 
-class _TrackIndex:
+class TrackIndex:
     """Row lookup for (track, frame) pairs over rows sorted by track code, then frame."""
 
     def __init__(self, cols: TrackColumns):
@@ -185,8 +195,24 @@ class _TrackIndex:
         return out
 
 
+@dataclass(frozen=True)
+class Anchors:
+    """Named instance times: target (scene, track_id) and last observed frame t0, [N] each.
+
+    The array form of make_instances' anchors table, for hot paths that build no DataFrame."""
+
+    scene: np.ndarray
+    track_id: np.ndarray
+    frame: np.ndarray
+
+    @staticmethod
+    def of(table: pd.DataFrame) -> "Anchors":
+        return Anchors(table["scene"].astype(str).to_numpy(object), table["track_id"].astype(str).to_numpy(object),
+                       table["frame"].to_numpy(np.int64))
+
+
 def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = WindowConfig(),
-                   anchors: pd.DataFrame | None = None, in_split: pd.Series | None = None,
+                   anchors: pd.DataFrame | Anchors | None = None, in_split: pd.Series | None = None,
                    require_future: bool = True) -> InstanceSet:
     """Window a track table into instances.
 
@@ -202,13 +228,20 @@ def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = Wind
         cols = tracks
     else:
         cols = TrackColumns.from_table(tracks, None if in_split is None else in_split.to_numpy(bool))
-    idx = _TrackIndex(cols)
-    th, tf = cfg.history_frames, cfg.future_frames
+    idx = TrackIndex(cols)
     if anchors is None:
         target, t0 = _grid_anchors(cols, idx, cfg, require_future)
     else:
-        target, t0 = _given_anchors(idx, anchors)
-    agents = _neighbours(cols, idx, target, t0, cfg)                          # [N, A]
+        target, t0 = _given_anchors(idx, anchors if isinstance(anchors, Anchors) else Anchors.of(anchors))
+    return featurise(cols, idx, cfg, t0, neighbour_codes(cols, idx, target, t0, cfg))
+
+
+def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.ndarray,
+              agents: np.ndarray) -> InstanceSet:
+    """Instances of the agents `agents` [N, A] (track codes, -1 padding; column 0 the
+    target) at frames t0 [N], in each target's frame."""
+    th, tf = cfg.history_frames, cfg.future_frames
+    target = agents[:, 0]
     valid_agent = agents >= 0
     n, a = agents.shape
     safe = np.where(valid_agent, agents, 0)
@@ -267,7 +300,7 @@ def _rotate(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], -1)
 
 
-def _grid_anchors(cols: TrackColumns, idx: _TrackIndex, cfg: WindowConfig,
+def _grid_anchors(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig,
                   require_future: bool) -> tuple[np.ndarray, np.ndarray]:
     th, tf = cfg.history_frames, cfg.future_frames
     scene_min = pd.Series(cols.frame).groupby(cols.scene_code).transform("min").to_numpy()[idx.start]
@@ -287,18 +320,19 @@ def _grid_anchors(cols: TrackColumns, idx: _TrackIndex, cfg: WindowConfig,
     return target[keep], t0[keep]
 
 
-def _given_anchors(idx: _TrackIndex, anchors: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    target = idx.code_of(anchors["scene"].astype(str).to_numpy(object),
-                         anchors["track_id"].astype(str).to_numpy(object))
+def _given_anchors(idx: TrackIndex, anchors: Anchors) -> tuple[np.ndarray, np.ndarray]:
+    target = idx.code_of(anchors.scene, anchors.track_id)
     if (target < 0).any():
-        bad = anchors.iloc[int(np.argmax(target < 0))]
-        raise KeyError(f"anchor track {bad['track_id']!r} not in scene {bad['scene']!r}")
-    return target, anchors["frame"].to_numpy(np.int64)
+        bad = int(np.argmax(target < 0))
+        raise KeyError(f"anchor track {anchors.track_id[bad]!r} not in scene {anchors.scene[bad]!r}")
+    return target, np.asarray(anchors.frame, np.int64)
 
 
-def _neighbours(cols: TrackColumns, idx: _TrackIndex, target: np.ndarray, t0: np.ndarray,
+def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0: np.ndarray,
                 cfg: WindowConfig) -> np.ndarray:
     """[N, 1 + k] track codes: the target, then up to max_neighbours nearest present at t0."""
+    if cfg.max_neighbours == 0:
+        return target[:, None]
     scene_of_track = cols.scene_code[idx.start]
     key = cols.scene_code.astype(np.int64) << 32 | cols.frame
     order = np.argsort(key, kind="stable")
@@ -324,10 +358,10 @@ def _neighbours(cols: TrackColumns, idx: _TrackIndex, target: np.ndarray, t0: np
     return np.concatenate([target[:, None], neighbours], 1)
 
 
-def _attributes(cols: TrackColumns, idx: _TrackIndex, tracks: np.ndarray) -> np.ndarray:
+def _attributes(cols: TrackColumns, idx: TrackIndex, tracks: np.ndarray) -> np.ndarray:
     """[..., C] length, width (type defaults where missing) and one-hot type of track codes."""
     first = idx.start
-    type_code = pd.Index(AGENT_TYPES).get_indexer(cols.agent_type[first])[tracks]
+    type_code = np.array([_TYPE_CODE[t] for t in cols.agent_type[first]], np.int64)[tracks]
     default = np.array([DEFAULT_SIZE_M[t] for t in AGENT_TYPES])
     length = cols.length[first][tracks]
     width = cols.width[first][tracks]

@@ -59,7 +59,7 @@ def dipa_loss(pred: GMMPrediction, gt: torch.Tensor, mask: torch.Tensor, cfg: Di
     n_agents = agents.sum().clamp_min(1)
     mu, sigma, rho = pred.means, pred.scales, pred.rho
     log_n = component_log_density(mu, sigma, rho, gt)                             # [B, A, K, T]
-    log_n_fixed = component_log_density(mu.detach(), sigma.detach(), rho.detach(), gt)
+    log_n_fixed = log_n.detach()     # the density of the detached parameters, without computing it twice
     m = mask.to(mu.dtype)
 
     # L_MSE: W_s learns which mode is nearest; mu is held constant.

@@ -15,6 +15,7 @@ from torch import nn
 
 from dipa.data.batch import AgentBatch
 from dipa.data.instances import HISTORY_FEATURES
+from dipa.data.scenes import SceneBatch
 from dipa.data.tracks import FRAME_DT_S
 from dipa.model.config import DiPAConfig
 from dipa.prediction import GMMPrediction, agent_frame_to_batch
@@ -23,6 +24,7 @@ _X, _Y, _COS, _SIN, _VX, _VY, _SPEED = range(len(HISTORY_FEATURES))
 # Fixed input scales so that features are O(1): positions /10 m, speeds /10 m/s, sizes /5 m.
 _POS_SCALE, _VEL_SCALE, _SIZE_SCALE = 10.0, 10.0, 5.0
 PAIR_FEATURES = 8
+_CONTEXT_CHUNK = 8      # instances per gather of their pair blocks (forward_scene)
 
 
 def local_history(batch: AgentBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -47,16 +49,19 @@ def local_history(batch: AgentBatch) -> tuple[torch.Tensor, torch.Tensor, torch.
     return local, pos, last[..., [_COS, _SIN]]
 
 
-def pair_features(pos: torch.Tensor, heading: torch.Tensor, vel: torch.Tensor) -> torch.Tensor:
-    """[B, A, A, PAIR_FEATURES]: agent j as seen from agent i's frame (row i, column j):
-    relative position, distance, relative velocity, relative heading (cos, sin), closing speed."""
-    c, s = heading[..., 0][:, :, None], heading[..., 1][:, :, None]
-    d = pos[:, None, :, :] - pos[:, :, None, :]
-    dv = vel[:, None, :, :] - vel[:, :, None, :]
+def pair_features(d: torch.Tensor, dv: torch.Tensor, heading_i: torch.Tensor, heading_j: torch.Tensor
+                  ) -> torch.Tensor:
+    """[..., PAIR_FEATURES]: agent j as seen from agent i's frame: relative position,
+    distance, relative velocity, relative heading (cos, sin), closing speed.
+
+    d = position_j - position_i and dv = velocity_j - velocity_i [..., 2] (m, m/s) and the
+    headings [..., 2] (cos, sin) are in any one common frame; the features do not depend on
+    which (broadcasting over the leading axes)."""
+    c, s = heading_i[..., 0], heading_i[..., 1]
     dx, dy = c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]
     dvx, dvy = c * dv[..., 0] + s * dv[..., 1], -s * dv[..., 0] + c * dv[..., 1]
-    hc = c * heading[..., 0][:, None] + s * heading[..., 1][:, None]
-    hs = -s * heading[..., 0][:, None] + c * heading[..., 1][:, None]
+    hc = c * heading_j[..., 0] + s * heading_j[..., 1]
+    hs = -s * heading_j[..., 0] + c * heading_j[..., 1]
     dist = torch.sqrt(dx**2 + dy**2 + 1e-6)
     closing = -(dx * dvx + dy * dvy) / dist
     return torch.stack([dx / _POS_SCALE, dy / _POS_SCALE, dist / _POS_SCALE, dvx / _VEL_SCALE,
@@ -64,7 +69,12 @@ def pair_features(pos: torch.Tensor, heading: torch.Tensor, vel: torch.Tensor) -
 
 
 class DiPA(nn.Module):
-    """forward(batch) -> GMMPrediction in the batch frame, for every agent of the batch."""
+    """forward(batch) -> GMMPrediction in the batch frame, for every agent of the batch;
+    forward_scene(scene) -> the same for each instance's target, from a SceneBatch.
+
+    Both run the same three stages: `encode` (each agent's history and size, in its own
+    frame), `edges` (each ordered pair of agents) with max reductions to each agent's
+    summary and the instance's context, and `decode` (mixtures in each agent's frame)."""
 
     def __init__(self, cfg: DiPAConfig):
         super().__init__()
@@ -77,7 +87,7 @@ class DiPA(nn.Module):
         self.agent = nn.Sequential(nn.Linear(h * cfg.history_frames + cfg.attribute_features, h), nn.ReLU(),
                                    nn.Linear(h, h), nn.ReLU())
         # First edge layer on concat(e_i, e_j, pair_ij) split into three linear maps: the
-        # same function, without materialising the [B, A, A, 2H + P] concatenation.
+        # same function, without materialising the [..., 2H + P] concatenation.
         self.edge_i = nn.Linear(h, h)
         self.edge_j = nn.Linear(h, h, bias=False)
         self.edge_pair = nn.Linear(PAIR_FEATURES, h, bias=False)
@@ -94,32 +104,34 @@ class DiPA(nn.Module):
         scale = torch.tensor([1 / _POS_SCALE] * 2 + [1.0, 1.0] + [1 / _VEL_SCALE] * 3)
         self.register_buffer("feature_scale", scale, persistent=False)
 
-    def forward(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
-        """Predict every agent, or only agent 0 of each instance (`targets_only`: the
-        interaction still sees every agent; decoding the rest is skipped)."""
+    def encode(self, local: torch.Tensor, history_mask: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
+        """Agent encodings [..., H] from own-frame histories [..., Th, F], their masks
+        [..., Th] and attributes [..., C] (sizes in m)."""
+        lead, (th, _) = local.shape[:-2], local.shape[-2:]
+        x = torch.cat([local * self.feature_scale, history_mask[..., None].to(local.dtype)], -1)
+        x = x.reshape(-1, th, x.shape[-1])                                            # [M, Th, F + 1]
+        for layer in self.temporal:
+            x = _conv_over_time(x, layer) if isinstance(layer, nn.Conv1d) else layer(x)
+        enc = x.transpose(1, 2).reshape(*lead, -1)          # channel-major, as Conv1d's output flattens
+        attrs = torch.cat([attributes[..., :2] / _SIZE_SCALE, attributes[..., 2:]], -1)
+        return self.agent(torch.cat([enc, attrs], -1))
+
+    def edges(self, from_i: torch.Tensor, from_j: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
+        """Edge encodings [..., H] of pairs (i, j) from edge_i(e_i), edge_j(e_j) [..., H] and
+        the pair features [..., PAIR_FEATURES] (broadcasting). The agent terms come in
+        projected so that each agent is projected once, not once per pair."""
+        # in place where autograd allows: at a busy junction these are megabytes per call
+        x = torch.relu_(torch.add(from_i, from_j).add_(self.edge_pair(pairs)))
+        return torch.relu_(self.edge_out(x))
+
+    def decode(self, e: torch.Tensor, summary: torch.Tensor, context: torch.Tensor, local: torch.Tensor,
+               position: torch.Tensor, heading: torch.Tensor) -> GMMPrediction:
+        """Mixtures for agents with encodings e, summaries and contexts [B, A, H], own-frame
+        histories local [B, A, Th, F], moved into the frame where they stand at position
+        [B, A, 2] (m) with heading [B, A, 2] (cos, sin)."""
         cfg = self.cfg
-        b, a, th, _ = batch.history.shape
-        mask = batch.agent_mask
-        local, pos, heading = local_history(batch)
-        x = torch.cat([local * self.feature_scale,
-                       batch.history_mask[..., None].to(local.dtype)], -1)
-        enc = self.temporal(x.reshape(b * a, th, -1).transpose(1, 2)).reshape(b, a, -1)
-        attrs = batch.attributes.clone()
-        attrs[..., :2] = attrs[..., :2] / _SIZE_SCALE
-        e = self.agent(torch.cat([enc, attrs], -1))                                   # [B, A, H]
-
-        pairs = pair_features(pos, heading, batch.history[:, :, -1, [_VX, _VY]])                                     # [B, A, A, P]
-        edges = torch.relu(self.edge_i(e)[:, :, None] + self.edge_j(e)[:, None] + self.edge_pair(pairs))
-        edges = torch.relu(self.edge_out(edges))                                      # [B, A, A, H]
-        edges = edges.masked_fill(~mask[:, None, :, None], float("-inf"))
-        summary = edges.max(2).values                                                 # [B, A, H]
-        summary = summary.masked_fill(~mask[..., None], 0.0)
-        context = summary.masked_fill(~mask[..., None], float("-inf")).max(1).values  # [B, H]
-        context = torch.where(torch.isfinite(context), context, torch.zeros_like(context))
-        if targets_only:
-            e, summary, local, pos, heading, a = e[:, :1], summary[:, :1], local[:, :1], pos[:, :1], heading[:, :1], 1
-        z = self.decoder(torch.cat([e, summary, context[:, None].expand(b, a, -1)], -1))
-
+        b, a = e.shape[:2]
+        z = self.decoder(torch.cat([e, summary, context], -1))
         k, tf = cfg.modes, cfg.future_frames
         v_lon = local[:, :, -1, _VX][..., None, None]
         v_lat = local[:, :, -1, _VY][..., None, None]
@@ -132,8 +144,87 @@ class DiPA(nn.Module):
         growth = nn.functional.softplus(self.head_scales(z).reshape(b, a, k, tf, 2))
         scales = cfg.sigma_min_m + torch.cumsum(growth, -2) * FRAME_DT_S
         rho = 0.95 * torch.tanh(self.head_rho(z).reshape(b, a, k, tf))
-        means, scales, rho = agent_frame_to_batch(means, scales, rho, pos, heading)
+        means, scales, rho = agent_frame_to_batch(means, scales, rho, position, heading)
         w_s = torch.softmax(self.head_w_s(z), -1)
         w_n = torch.softmax(self.head_w_n(z), -1)
         w_o = (1.0 - cfg.k_n) * w_s + cfg.k_n * w_n
         return GMMPrediction(means, scales, rho, w_o, w_s, w_n)
+
+    def forward(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
+        """Predict every agent, or only agent 0 of each instance (`targets_only`: the
+        interaction still sees every agent; decoding the rest is skipped)."""
+        b, a = batch.agent_mask.shape
+        mask = batch.agent_mask
+        local, pos, heading = local_history(batch)
+        e = self.encode(local, batch.history_mask, batch.attributes)                   # [B, A, H]
+        vel = batch.history[:, :, -1, [_VX, _VY]]
+        pairs = pair_features(pos[:, None] - pos[:, :, None], vel[:, None] - vel[:, :, None],
+                              heading[:, :, None], heading[:, None])                 # [B, A, A, P]
+        edges = self.edges(self.edge_i(e)[:, :, None], self.edge_j(e)[:, None], pairs)  # [B, A, A, H]
+        edges = edges.masked_fill(~mask[:, None, :, None], float("-inf"))
+        summary, context = _reduce(edges, mask)
+        if targets_only:
+            e, summary, local, pos, heading, a = e[:, :1], summary[:, :1], local[:, :1], pos[:, :1], heading[:, :1], 1
+        return self.decode(e, summary, context[:, None].expand(b, a, -1), local, pos, heading)
+
+    def forward_scene(self, scene: SceneBatch) -> GMMPrediction:
+        """Each instance's target [N, 1, ...] in its own frame (the instance frame), from a
+        scene: every agent encoded once, every pair that shares an instance encoded once."""
+        agents, members = scene.agents, scene.members
+        local, pos, heading = local_history(agents)               # [S, 1, ...]: each agent in its own frame
+        e = self.encode(local[:, 0], agents.history_mask[:, 0], agents.attributes[:, 0])       # [S, H]
+        n_agents = e.shape[0]
+        valid = members >= 0
+        in_pair = valid[:, :, None] & valid[:, None, :]
+        code = (members.clamp_min(0)[:, :, None] * n_agents + members.clamp_min(0)[:, None, :])   # [N, A, A]
+        needed = torch.zeros(n_agents * n_agents, dtype=torch.bool, device=e.device)
+        needed[code[in_pair]] = True
+        pair = needed.nonzero()[:, 0]
+        i, j = pair // n_agents, pair % n_agents
+        # world pose and velocity of every agent, gathered once per side of the pairs
+        yaw = agents.yaw.double()
+        world_heading = torch.stack([torch.cos(yaw), torch.sin(yaw)], -1)
+        vel = _rotate(agents.history[:, 0, -1, _VX:_VY + 1].double(), world_heading)      # world m/s
+        state = torch.cat([agents.origin.double(), vel, world_heading], -1)                # [S, 6]
+        si, sj = state.index_select(0, i), state.index_select(0, j)
+        pairs = pair_features(sj[:, :2] - si[:, :2], sj[:, 2:4] - si[:, 2:4], si[:, 4:], sj[:, 4:]).to(e.dtype)
+        edge = self.edges(self.edge_i(e).index_select(0, i), self.edge_j(e).index_select(0, j), pairs)   # [U, H]
+        # each instance's pairs gathered from the unique ones (padding reads -inf): the
+        # target's summary is the max over its row, the context the max over the block
+        slot = torch.full((n_agents * n_agents,), len(pair), dtype=torch.long, device=e.device)
+        slot[pair] = torch.arange(len(pair), device=e.device)
+        table = torch.cat([edge, edge.new_full((1, edge.shape[1]), float("-inf"))])
+        block = torch.where(in_pair, slot[code], len(pair))                                    # [N, A, A]
+        n, a = block.shape[:2]
+        # in chunks of instances: a few small blocks stay in cache, one large one is written
+        # to fresh memory and read back, which costs 2-3x more
+        context = torch.cat([table.index_select(0, b.reshape(-1)).view(len(b), a * a, -1).amax(1)
+                             for b in block.split(_CONTEXT_CHUNK)])                            # [N, H]
+        summary = table.index_select(0, block[:, 0].reshape(-1)).view(n, a, -1).amax(1)       # [N, H]
+        t = members[:, 0]
+        return self.decode(e.index_select(0, t)[:, None], summary[:, None], context[:, None],
+                           local.index_select(0, t), pos.index_select(0, t), heading.index_select(0, t))
+
+
+def _reduce(edges: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Max reductions of edges [B, A, A, H] (-inf where j is padding): each agent's summary
+    [B, A, H] (over j; 0 for padding agents) and the instance's context [B, H] (over agents)."""
+    summary = edges.max(2).values.masked_fill(~mask[..., None], 0.0)
+    context = summary.masked_fill(~mask[..., None], float("-inf")).max(1).values
+    return summary, torch.where(torch.isfinite(context), context, torch.zeros_like(context))
+
+
+def _conv_over_time(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
+    """conv applied along time to x [M, T, C] -> [M, T, H]: the same sums as the Conv1d
+    (kernel 3, padding 1), as one matrix product over stacked shifts, which on CPU is 3-7x
+    faster than the convolution kernel for these short sequences, forward and backward."""
+    xp = nn.functional.pad(x, (0, 0, 1, 1))
+    shifted = torch.cat([xp[:, :-2], xp[:, 1:-1], xp[:, 2:]], -1)                     # [M, T, 3C]
+    weight = conv.weight.permute(0, 2, 1).reshape(conv.out_channels, -1)             # [H, 3C], shift-major
+    return nn.functional.linear(shifted, weight, conv.bias)
+
+
+def _rotate(v: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+    """Vectors [..., 2] from a frame with the given heading [..., 2] (cos, sin) into its parent."""
+    c, s = heading[..., 0], heading[..., 1]
+    return torch.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], -1)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import torch
 
 from dipa.data.batch import AgentBatch
+from dipa.data.scenes import SceneBatch
 from dipa.data.tracks import FRAME_DT_S
 from dipa.model.network import DiPA
 from dipa.prediction import GMMPrediction
@@ -26,6 +27,15 @@ class DiPAPredictor:
         pred = self.model(batch, targets_only=targets_only).reblend(self.k_n)
         if self.max_speed_mps is not None:
             pred = cap_speed(pred, batch, self.max_speed_mps)
+        return pred
+
+    @torch.no_grad()
+    def predict_scene(self, scene: SceneBatch) -> GMMPrediction:
+        """Each instance's target [N, 1, ...] in its own frame, as predict(targets_only)
+        gives for the same instances."""
+        pred = self.model.forward_scene(scene).reblend(self.k_n)
+        if self.max_speed_mps is not None:
+            pred = cap_speed(pred, scene.target_batch(), self.max_speed_mps)
         return pred
 
 

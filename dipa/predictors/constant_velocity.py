@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 
 from dipa.data.batch import AgentBatch
+from dipa.data.scenes import SceneBatch
 from dipa.data.instances import HISTORY_FEATURES
 from dipa.data.tracks import FRAME_DT_S
 from dipa.prediction import GMMPrediction, agent_frame_to_batch
@@ -63,6 +64,10 @@ class ConstantVelocity:
                                                   pos, heading)
         w = torch.ones(b, a, 1)
         return GMMPrediction(means, scales, rho, w, w, w)
+
+    def predict_scene(self, scene: SceneBatch) -> GMMPrediction:
+        """Each instance's target [N, 1, ...] in its own frame; neighbours play no part."""
+        return self.predict(scene.target_batch(), targets_only=True)
 
     def to_json(self) -> dict:
         """Plain parameters: per-step standard deviations (m) along and across the heading."""

@@ -1,10 +1,16 @@
 from dataclasses import replace
 
+import numpy as np
+import pandas as pd
 import pytest
 import torch
 
+from dipa.data.batch import collate
+from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
+from dipa.data.scenes import make_scene
 from dipa.model.network import DiPA
 from dipa.model.config import DiPAConfig
+from tests.conftest import straight_track
 from tests.dipa.model.helpers import random_batch, small_model
 
 
@@ -88,3 +94,25 @@ def test_target_only_decoding_equals_agent_zero_of_the_full_prediction():
     full, target = model(batch), model(batch, targets_only=True)
     for field in ("means", "scales", "rho", "weights"):
         torch.testing.assert_close(getattr(target, field), getattr(full, field)[:, :1])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_scene_prediction_equals_instance_prediction(seed):
+    """forward_scene (each agent and pair encoded once per scene) gives each target what
+    forward(targets_only) gives on its own padded instance, up to float rounding."""
+    rng = np.random.default_rng(seed)
+    frames = range(0, 10)
+    tracks = pd.concat([straight_track(f"a{i}", *rng.uniform(-30, 30, 2), *rng.uniform(-8, 8, 2), frames)
+                        for i in range(12)], ignore_index=True)
+    cfg = WindowConfig(max_neighbours=5, neighbour_radius_m=30.0)
+    cols = TrackColumns.from_table(tracks)
+    scene = make_scene(cols, cfg, 9, np.ones(12, bool))
+    targets = scene.target_instances()
+    inst = make_instances(tracks, cfg, anchors=Anchors(targets.scene, targets.track_ids[:, 0], targets.frame),
+                          require_future=False)
+    model = small_model(seed=seed).eval()
+    with torch.no_grad():
+        dense = model(collate(inst), targets_only=True)
+        sparse = model.forward_scene(scene.tensors())
+    for field in ("means", "scales", "rho", "weights", "weights_s", "weights_n"):
+        torch.testing.assert_close(getattr(sparse, field), getattr(dense, field), atol=1e-4, rtol=1e-4)
