@@ -1,11 +1,20 @@
-"""DiPA inference and training speed on this CPU (figures, not a timed test).
+"""DiPA inference and training speed on this machine (figures, not a timed test).
 
-Prints the median latency of one call predicting 20 agents (K = 6, 30 future steps), the
-same for the constant-velocity baseline as the in-run reference, latency at 20/50/100/200
-agents, batched throughput (agent predictions per second) and training throughput
-(instances per second). The paper reports 16 ms per 20-agent call on a 2080Ti GPU.
+Prints, for DiPA (K = 6, 30 future steps, hidden 64) on synthetic straight-driving traffic
+built by the real featuriser:
 
-    python benchmarks/bench_inference.py [--json] [--repeats N]
+- latency_ms_20_agents: one call predicting 20 agents jointly (the paper's 16 ms per call is
+  on a 2080Ti GPU), and the constant-velocity baseline's in the same run;
+- latency_ms_by_agents: one call predicting every agent of a scene of 20 ... 200 agents,
+  each with its own 20 nearest neighbours within 50 m (the online workload: cost linear in
+  agents), and joint_latency_ms_by_agents, all of them as one instance (quadratic);
+- agents_per_s_batched: agent predictions per second in batches of 64 x 20 joint agents,
+  and scene_agents_per_s for a 1000-agent scene;
+- train_instances_per_s (64 x 21 agents) and train_instances_per_s_10_agents (64 x 10);
+  train_instances_per_s_real_counts with agent counts as in generated data (mean 6), in
+  random batches padded to their widest and in batches bucketed by agent count (--bucket).
+
+    python benchmarks/bench_inference.py [--json] [--repeats N] [--threads N] [--device cpu|cuda|auto]
 """
 
 from __future__ import annotations
@@ -20,23 +29,30 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from dipa.devices import resolve_device, synchronise  # noqa: E402
 from dipa.model.config import DiPAConfig  # noqa: E402
 from dipa.model.losses import dipa_loss  # noqa: E402
 from dipa.model.network import DiPA  # noqa: E402
 from dipa.model.predictor import DiPAPredictor  # noqa: E402
 from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
-from tests.dipa.model.helpers import random_batch  # noqa: E402
+from dipa.data.batch import collate  # noqa: E402
+from dipa.training.sampling import BUCKET_POOL, BatchSampler  # noqa: E402
+from synthetic_scenes import joint_batch, joint_instances, real_like_agent_counts, scene_batch  # noqa: E402
 
 PAPER_MS_20_AGENTS_GPU = 16.0
+AGENT_COUNTS = (20, 50, 100, 200)
 
 
-def median_ms(fn, repeats: int, warmup: int = 5) -> float:
+def median_ms(fn, repeats: int, device: torch.device, warmup: int = 5) -> float:
     for _ in range(warmup):
         fn()
     times = []
     for _ in range(repeats):
+        synchronise(device)
         t = time.perf_counter()
         fn()
+        synchronise(device)
         times.append((time.perf_counter() - t) * 1e3)
     return statistics.median(times)
 
@@ -45,30 +61,42 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     parser.add_argument("--repeats", type=int, default=100)
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's own)")
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or auto (default: cpu)")
     args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    device = resolve_device(args.device)
     torch.manual_seed(0)
-    model = DiPA(DiPAConfig())
+    model = DiPA(DiPAConfig()).to(device)
     predictor = DiPAPredictor(model)
     cv = ConstantVelocity(30)
-    out: dict = {"threads": torch.get_num_threads()}
+    out: dict = {"device": str(device), "threads": torch.get_num_threads()}
+    few = max(args.repeats // 4, 5)
 
-    one = random_batch(b=1, a=20)
-    out["latency_ms_20_agents"] = median_ms(lambda: predictor.predict(one), args.repeats)
-    out["cv_latency_ms_20_agents"] = median_ms(lambda: cv.predict(one), args.repeats)
+    one = joint_batch(20).to(device)
+    out["latency_ms_20_agents"] = median_ms(lambda: predictor.predict(one), args.repeats, device)
+    cpu_one = joint_batch(20)
+    out["cv_latency_ms_20_agents"] = median_ms(lambda: cv.predict(cpu_one), args.repeats, torch.device("cpu"))
     out["ratio_to_cv"] = out["latency_ms_20_agents"] / out["cv_latency_ms_20_agents"]
     out["ratio_to_paper_16ms_gpu"] = out["latency_ms_20_agents"] / PAPER_MS_20_AGENTS_GPU
-    out["latency_ms_by_agents"] = {
-        a: median_ms(lambda b=random_batch(b=1, a=a): predictor.predict(b), max(args.repeats // 4, 5))
-        for a in (20, 50, 100, 200)
-    }
-    batched = random_batch(b=64, a=20)
-    ms = median_ms(lambda: predictor.predict(batched), max(args.repeats // 5, 5))
+    scenes = {a: scene_batch(a).to(device) for a in AGENT_COUNTS}
+    out["latency_ms_by_agents"] = {a: median_ms(lambda s=s: predictor.predict_scene(s), few, device)
+                                   for a, s in scenes.items()}
+    out["latency_ratio_200_to_20"] = out["latency_ms_by_agents"][200] / out["latency_ms_by_agents"][20]
+    out["joint_latency_ms_by_agents"] = {
+        a: median_ms(lambda b=joint_batch(a).to(device): predictor.predict(b), few, device) for a in AGENT_COUNTS}
+    batched = joint_batch(20, instances=64).to(device)
+    ms = median_ms(lambda: predictor.predict(batched), max(args.repeats // 5, 5), device)
     out["agents_per_s_batched"] = 64 * 20 / (ms / 1e3)
+    big = scene_batch(1000).to(device)
+    ms = median_ms(lambda: predictor.predict_scene(big), max(args.repeats // 10, 3), device)
+    out["scene_agents_per_s"] = 1000 / (ms / 1e3)
 
     model.train()
     opt = torch.optim.Adam(model.parameters(), 1e-3)
     for agents in (21, 10):  # a full neighbour set, and a typical intersection instance
-        train_batch = random_batch(b=64, a=agents)
+        train_batch = joint_batch(agents, instances=64, seed=1).to(device)
 
         def step(batch=train_batch) -> None:
             terms = dipa_loss(model(batch), batch.future, batch.future_mask, model.cfg)
@@ -77,24 +105,47 @@ def main() -> None:
             opt.step()
 
         key = "train_instances_per_s" + ("" if agents == 21 else f"_{agents}_agents")
-        out[key] = 64 / (median_ms(step, max(args.repeats // 5, 5)) / 1e3)
+        out[key] = 64 / (median_ms(step, max(args.repeats // 5, 5), device) / 1e3)
+    pool = joint_instances(real_like_agent_counts(64 * BUCKET_POOL), seed=2)
+    for bucket in (False, True):
+        sampler = BatchSampler([pool], 64, bucket=bucket)
+        batches = [collate(part).to(device) for part in sampler.epoch(0, 0)]
+        steps = iter(range(10**9))
+
+        def real_step() -> None:
+            batch = batches[next(steps) % len(batches)]
+            terms = dipa_loss(model(batch), batch.future, batch.future_mask, model.cfg)
+            opt.zero_grad()
+            terms.total.backward()
+            opt.step()
+
+        # one pass over the pool's batches per repeat, so both arms see the same instances
+        per_pass = median_ms(lambda: [real_step() for _ in batches], 3, device, warmup=1)
+        out["train_instances_per_s_real_counts" + ("_bucketed" if bucket else "")] = len(pool) / (per_pass / 1e3)
+    out["bucketing_speedup"] = out["train_instances_per_s_real_counts_bucketed"] / out["train_instances_per_s_real_counts"]
     out["train_minutes_per_100k_instances"] = 100_000 / out["train_instances_per_s"] / 60
     out["train_minutes_per_100k_instances_10_agents"] = 100_000 / out["train_instances_per_s_10_agents"] / 60
 
     if args.json:
         print(json.dumps(out, indent=2))
         return
-    print(f"torch threads: {out['threads']}")
-    print(f"latency, 20 agents, K=6, 30 steps: {out['latency_ms_20_agents']:.2f} ms (median)  "
+    print(f"device: {out['device']}, torch threads: {out['threads']}")
+    print(f"latency, 20 agents jointly, K=6, 30 steps: {out['latency_ms_20_agents']:.2f} ms (median)  "
           f"[cv {out['cv_latency_ms_20_agents']:.3f} ms, ratio {out['ratio_to_cv']:.1f}x; "
           f"paper 16 ms on GPU, ratio {out['ratio_to_paper_16ms_gpu']:.2f}]")
-    for a, v in out["latency_ms_by_agents"].items():
-        print(f"latency, {a:>3} agents: {v:.2f} ms")
-    print(f"batched (64 x 20 agents): {out['agents_per_s_batched']:.0f} agent predictions/s")
+    for a in AGENT_COUNTS:
+        print(f"latency, scene of {a:>3} agents (20 neighbours each): {out['latency_ms_by_agents'][a]:6.2f} ms;"
+              f"  all {a:>3} in one instance: {out['joint_latency_ms_by_agents'][a]:6.2f} ms")
+    print(f"scene latency 200 / 20 agents: {out['latency_ratio_200_to_20']:.1f}x")
+    print(f"batched (64 x 20 agents jointly): {out['agents_per_s_batched']:.0f} agent predictions/s; "
+          f"1000-agent scene: {out['scene_agents_per_s']:.0f} agent predictions/s")
     print(f"training (batch 64 x 21 agents): {out['train_instances_per_s']:.0f} instances/s "
           f"= {out['train_minutes_per_100k_instances']:.2f} min per 100k instances")
     print(f"training (batch 64 x 10 agents): {out['train_instances_per_s_10_agents']:.0f} instances/s "
           f"= {out['train_minutes_per_100k_instances_10_agents']:.2f} min per 100k instances")
+    print(f"training, real agent counts (mean 6): {out['train_instances_per_s_real_counts']:.0f} instances/s in "
+          f"random batches, {out['train_instances_per_s_real_counts_bucketed']:.0f} bucketed "
+          f"({out['bucketing_speedup']:.1f}x)")
 
 
 if __name__ == "__main__":

@@ -28,6 +28,9 @@ class GMMPrediction:
     def detach(self) -> "GMMPrediction":
         return GMMPrediction(**{f.name: getattr(self, f.name).detach() for f in fields(self)})
 
+    def to(self, device: torch.device | str) -> "GMMPrediction":
+        return GMMPrediction(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+
     def reblend(self, k_n: float) -> "GMMPrediction":
         """W_o = (1 - k_n) W_s + k_n W_n, without retraining."""
         return replace(self, weights=(1.0 - k_n) * self.weights_s + k_n * self.weights_n)

@@ -13,10 +13,15 @@ from dipa.prediction import GMMPrediction
 
 
 class DiPAPredictor:
-    """`predict(batch) -> GMMPrediction` for a trained network; W_o re-blended with `k_n`."""
+    """`predict(batch) -> GMMPrediction` for a trained network; W_o re-blended with `k_n`.
 
-    def __init__(self, model: DiPA, k_n: float | None = None, max_speed_mps: float | None = None):
-        self.model = model.eval()
+    The network runs on `device`; inputs and outputs stay on the CPU, where the data and
+    the metrics live."""
+
+    def __init__(self, model: DiPA, k_n: float | None = None, max_speed_mps: float | None = None,
+                 device: torch.device | str = "cpu"):
+        self.device = torch.device(device)
+        self.model = model.eval().to(self.device)
         self.k = model.cfg.modes
         self.k_n = model.cfg.k_n if k_n is None else k_n
         self.max_speed_mps = max_speed_mps
@@ -24,7 +29,7 @@ class DiPAPredictor:
     @torch.no_grad()
     def predict(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
         """All agents [B, A, ...], or with `targets_only` agent 0 alone [B, 1, ...]."""
-        pred = self.model(batch, targets_only=targets_only).reblend(self.k_n)
+        pred = self.model(batch.to(self.device), targets_only=targets_only).reblend(self.k_n).to("cpu")
         if self.max_speed_mps is not None:
             pred = cap_speed(pred, batch, self.max_speed_mps)
         return pred
@@ -33,7 +38,7 @@ class DiPAPredictor:
     def predict_scene(self, scene: SceneBatch) -> GMMPrediction:
         """Each instance's target [N, 1, ...] in its own frame, as predict(targets_only)
         gives for the same instances."""
-        pred = self.model.forward_scene(scene).reblend(self.k_n)
+        pred = self.model.forward_scene(scene.to(self.device)).reblend(self.k_n).to("cpu")
         if self.max_speed_mps is not None:
             pred = cap_speed(pred, scene.target_batch(), self.max_speed_mps)
         return pred

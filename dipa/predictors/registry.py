@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import torch
+
 from dipa.data.batch import collate
 from dipa.data.instances import InstanceSet
 from dipa.errors import UserInputError
@@ -16,8 +18,9 @@ PREDICTOR_SCHEMES = ("cv", "cv:PARAMS.json", "dipa (the shipped model)", "dipa:C
 
 
 def load_predictor(text: str, history_frames: int, future_frames: int,
-                   fit_on: InstanceSet | None = None) -> Predictor:
-    """Build the predictor a spec names; `cv` is fitted on `fit_on` when given."""
+                   fit_on: InstanceSet | None = None, device: torch.device | str = "cpu") -> Predictor:
+    """Build the predictor a spec names; `cv` is fitted on `fit_on` when given. DiPA runs
+    on `device` (cv always on the CPU: it is cheaper than the copy to a GPU)."""
     scheme, _, arg = text.partition(":")
     if scheme == "cv" and not arg:
         cv = ConstantVelocity(future_frames)
@@ -27,7 +30,7 @@ def load_predictor(text: str, history_frames: int, future_frames: int,
     if scheme == "dipa" and arg:
         from dipa.model.checkpoint import load_checkpoint_predictor  # torch model only when asked
 
-        return load_checkpoint_predictor(Path(arg), history_frames, future_frames)
+        return load_checkpoint_predictor(Path(arg), history_frames, future_frames, device)
     raise UserInputError(f"predictor {text!r}: unknown; expected one of {', '.join(PREDICTOR_SCHEMES)}")
 
 

@@ -1,10 +1,17 @@
-"""Which instances each training batch holds: one shuffled pass, or a mix of sources by share."""
+"""Which instances each training batch holds: one shuffled pass, or a mix of sources by share;
+optionally bucketed by agent count."""
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 
 from dipa.data.instances import InstanceSet
+
+# Batches regrouped together when bucketing: enough to find similar widths, few enough that
+# the order of an epoch stays random at the scale of a few percent of it.
+BUCKET_POOL = 32
 
 
 class BatchSampler:
@@ -15,14 +22,21 @@ class BatchSampler:
     source, sampled with replacement, so a small source is not drowned by a large one;
     an epoch then has as many batches as one pass over all instances would, unless
     `steps_per_epoch` fixes the number of batches (a training budget).
+
+    With `bucket`, each run of BUCKET_POOL consecutive batches is regrouped so that each
+    batch holds instances of similar agent counts (then the pool's batches are shuffled):
+    a batch is padded to its widest instance, and real instances hold 6 agents on average
+    against 21 for the widest, so unbucketed batches spend most of their time on padding.
+    Which instances an epoch sees is unchanged; only how they are grouped.
     """
 
     def __init__(self, sources: list[InstanceSet], batch_size: int, shares: list[float] | None = None,
-                 steps_per_epoch: int | None = None):
+                 steps_per_epoch: int | None = None, bucket: bool = False):
         self.sources = sources
         self.batch_size = batch_size
         self.shares = shares
         self.steps_per_epoch = steps_per_epoch
+        self.bucket = bucket
         self.total = sum(len(s) for s in sources)
         self.joined = InstanceSet.concat(sources) if shares is None else None
 
@@ -31,6 +45,18 @@ class BatchSampler:
 
     def epoch(self, seed: int, epoch: int):
         rng = np.random.default_rng([seed, epoch])
+        batches = self._batches(rng)
+        if not self.bucket:
+            yield from batches
+            return
+        while pool := list(itertools.islice(batches, BUCKET_POOL)):
+            joined = InstanceSet.concat(pool)
+            order = np.argsort(joined.agent_mask.sum(1), kind="stable")
+            groups = [order[i:i + self.batch_size] for i in range(0, len(order), self.batch_size)]
+            for g in rng.permutation(len(groups)):
+                yield joined.subset(groups[g])
+
+    def _batches(self, rng: np.random.Generator):
         if self.joined is not None:
             order = rng.permutation(self.total)
             if self.steps_per_epoch:  # a fixed budget: keep drawing fresh permutations

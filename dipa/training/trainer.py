@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from dipa.atomic_io import write_json_atomic
@@ -24,11 +25,12 @@ from dipa.errors import UserInputError
 from dipa.evaluation import predict_targets, summarise
 from dipa.model.checkpoint import read_checkpoint, save_checkpoint
 from dipa.model.config import DiPAConfig
-from dipa.model.losses import dipa_loss
+from dipa.model.losses import LossTerms, dipa_loss
 from dipa.model.network import DiPA
 from dipa.model.predictor import DiPAPredictor
 from dipa.provenance import code_commit, file_sha256
 from dipa.seeding import seed_everything
+from dipa.training.distributed import process_group
 from dipa.training.sampling import BatchSampler
 from dipa.training.schedule import WeightAverage, learning_rate_factor
 
@@ -50,6 +52,7 @@ class TrainConfig:
     final_lr_fraction: float = 0.05      # the cosine decay ends at this share of learning_rate
     grad_clip_norm: float = 10.0         # max global gradient norm; 0 turns clipping off
     ema_decay: float = 0.999             # 0: no averaging, checkpoints hold the raw weights
+    bucket_batches: bool = False         # group instances of similar agent counts (BatchSampler)
 
     def __post_init__(self) -> None:
         checks = [
@@ -73,22 +76,31 @@ class TrainConfig:
 
 def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources: list[InstanceSet],
           val: InstanceSet, shares: list[float] | None = None, data: dict | None = None,
-          progress: bool = True, init: Path | None = None) -> dict:
+          progress: bool = True, init: Path | None = None, device: torch.device | str = "cpu") -> dict:
     """Train, validating the averaged weights each epoch; resumes from run_dir/last.pt when
     its config matches (the learning-rate schedule spans all epochs, so a longer run is a
     new run). `init`: a checkpoint whose weights the run starts from (pre-training, then
-    fine-tuning); its network sizes must match `model_cfg`.
+    fine-tuning); its network sizes must match `model_cfg`. `device`: where the network
+    trains (checkpoints load on any device).
 
     The best checkpoint is the epoch with the lowest validation minFDE. Returns the last
     epoch's validation metrics.
     """
     config = {"model": model_cfg.to_dict(), "train": asdict(train_cfg), "data": data or {}, "mix": shares,
               "init": None if init is None else {"path": str(init), "sha256": file_sha256(init)}}
-    runtime = {"threads": torch.get_num_threads(), "torch": str(torch.__version__), "commit": code_commit()}
+    device = torch.device(device)
+    group = process_group(device)          # several processes under torchrun, else None
+    if group is not None:
+        device = group.device
+    main = group is None or group.is_main
+    runtime = {"threads": torch.get_num_threads(), "torch": str(torch.__version__), "commit": code_commit(),
+               "device": str(device), "processes": 1 if group is None else group.world}
     seed_everything(train_cfg.seed)
     model = DiPA(model_cfg)
     if init is not None:
         _load_initial_weights(model, init)
+    model.to(device)
+    net = model if group is None else DistributedDataParallel(model)
     opt = torch.optim.AdamW(model.parameters(), lr=train_cfg.learning_rate, weight_decay=train_cfg.weight_decay)
     average = WeightAverage(model, train_cfg.ema_decay)
     history: list[dict] = []
@@ -103,15 +115,20 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
         history = json.loads(state["history"])
         start_epoch = int(state["epoch"]) + 1
         if start_epoch >= train_cfg.epochs:
-            print(f"{run_dir}: already trained for {start_epoch} epochs; nothing to do")
+            if main:
+                print(f"{run_dir}: already trained for {start_epoch} epochs; nothing to do")
             return history[-1]["val"] if history else {}
-        print(f"{run_dir}: resuming after epoch {start_epoch}")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(run_dir / "config.json", {**config, "runtime": runtime})
+        if main:
+            print(f"{run_dir}: resuming after epoch {start_epoch}")
+    progress = progress and main
+    if main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(run_dir / "config.json", {**config, "runtime": runtime})
     if progress and len(val) < SMALL_VALIDATION:
         print(f"note: {len(val)} validation instances rank epochs noisily; {SMALL_VALIDATION}+ are advised "
               "(e.g. a denser validation spec, ?hz=10)")
-    sampler = BatchSampler(sources, train_cfg.batch_size, shares, train_cfg.steps_per_epoch)
+    sampler = BatchSampler(sources, train_cfg.batch_size, shares, train_cfg.steps_per_epoch,
+                           bucket=train_cfg.bucket_batches)
     total_steps = len(sampler) * train_cfg.epochs
     best = min((h["val"]["minFDE"] for h in history), default=float("inf"))
     for epoch in range(start_epoch, train_cfg.epochs):
@@ -122,21 +139,30 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
         for i, part in enumerate(bar):
             factor = learning_rate_factor(epoch * len(sampler) + i, total_steps, train_cfg.warmup_fraction,
                                           train_cfg.final_lr_fraction)
-            for group in opt.param_groups:
-                group["lr"] = train_cfg.learning_rate * factor
-            batch = collate(part)
-            terms = dipa_loss(model(batch), batch.future, batch.future_mask, model_cfg)
+            for params in opt.param_groups:
+                params["lr"] = train_cfg.learning_rate * factor
+            part, weight = (part, 1.0) if group is None else group.share(part)
+            batch = collate(part).to(device)
+            terms = dipa_loss(net(batch), batch.future, batch.future_mask, model_cfg)
+            if group is not None:      # the global batch's loss terms, the same on every process
+                terms, local = LossTerms(*group.mean(torch.stack(
+                    [terms.total, terms.spatial, terms.mse, terms.dist]) * weight)), terms.total * weight
+            else:
+                local = terms.total
             if not torch.isfinite(terms.total):
                 raise UserInputError(f"{run_dir}: training loss became {terms.total.item()} at epoch {epoch + 1}, "
                                      f"batch {i + 1}; check the data for extreme values or lower --lr")
             opt.zero_grad()
-            terms.total.backward()
+            local.backward()
             grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip_norm or math.inf)
             opt.step()
             average.update(model)
             log.add(terms, float(grad_norm), train_cfg.grad_clip_norm)
             bar.set_postfix(loss=f"{log.mean('total'):.3f}")
-        val_metrics = summarise(predict_targets(DiPAPredictor(average.model), val))
+        if not main:           # rank 0 validates and writes; the others wait for it
+            group.barrier()
+            continue
+        val_metrics = summarise(predict_targets(DiPAPredictor(average.model, device=device), val))
         history.append({"epoch": epoch + 1, "train_loss": log.mean("total"), **log.summary(),
                         "learning_rate": train_cfg.learning_rate * factor, "val": val_metrics})
         extra = {"run_config": config, "epoch": epoch, "history": json.dumps(history),
@@ -152,7 +178,9 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
             print(f"epoch {epoch + 1}/{train_cfg.epochs}: loss {log.mean('total'):.3f}  val minADE "
                   f"{val_metrics['minADE']:.3f} m  minFDE {val_metrics['minFDE']:.3f} m  "
                   f"NLL@{list(val_metrics['NLL'])[-1]}s {list(val_metrics['NLL'].values())[-1]:.3f}")
-    return history[-1]["val"]
+        if group is not None:
+            group.barrier()
+    return history[-1]["val"] if main else {}
 
 
 class _EpochLog:
@@ -190,9 +218,15 @@ def _load_initial_weights(model: DiPA, path: Path) -> None:
     model.load_state_dict(state["state_dict"])
 
 
+# What runs written before a training option existed did, so that they still resume.
+_BEFORE_OPTION_EXISTED = {"bucket_batches": False}
+
+
 def _check_same_run(run_dir: Path, stored: dict, current: dict) -> None:
     for part in ("model", "train", "data", "mix", "init"):
         a, b = stored.get(part), current.get(part)
+        if part == "train" and a is not None:
+            a = {**_BEFORE_OPTION_EXISTED, **a}
         if a != b:
             raise UserInputError(f"{run_dir} holds a run with another {part} config ({a} vs {b}); "
                                  "choose a new --out to start a different run")

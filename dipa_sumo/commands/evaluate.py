@@ -21,7 +21,7 @@ from dipa.evaluation import format_table, predict_targets, summarise
 from dipa.prediction_file import PREDICTIONS_SUFFIX, predictions_table, world_block
 from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
 from dipa.seeding import seed_everything
-from dipa_sumo.commands.threads import add_threads_option, apply_threads
+from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 from dipa_sumo.shipped import with_shipped_model
 
 
@@ -38,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                             "the world-frame predictions beside it (OUT.predictions.parquet), "
                                             "which `report` draws on the recording's map")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
-    add_threads_option(p)
+    add_compute_options(p)
     p.add_argument("--conflicts", action="store_true",
                    help="also score conflict risk for pairs of agents predicted at the same time against the "
                         "recording's realised futures (a conflicts block in --out, OUT.conflicts.parquet)")
@@ -49,6 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> None:
     seed_everything(args.seed)
     apply_threads(args)
+    device = apply_device(args)
     if args.k_n is not None and not 0.0 <= args.k_n <= 1.0:
         raise UserInputError(f"--k-n {args.k_n}: must be in [0, 1] (W_o = (1 - k_n) W_s + k_n W_n)")
     if args.out:
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> None:
     keep_blocks = bool(args.out) or args.conflicts
     for text in args.predictor:
         th, tf = instances.history.shape[2], instances.future.shape[2]
-        predictor = load_predictor(with_shipped_model(text), th, tf, fit_on=fit_on)
+        predictor = load_predictor(with_shipped_model(text), th, tf, fit_on=fit_on, device=device)
         if args.k_n is not None and hasattr(predictor, "k_n"):
             predictor.k_n = args.k_n
         keep = (lambda i, b, p, name=text: blocks.append(world_block(name, i, instances, b, p))) if keep_blocks else None

@@ -9,7 +9,7 @@ from pathlib import Path
 from dipa.atomic_io import refuse_overwrite, write_json_atomic, write_text_atomic
 from dipa.errors import UserInputError
 from dipa.model.config import VARIANTS
-from dipa_sumo.commands.threads import add_threads_option, apply_threads
+from dipa_sumo.commands.compute import add_compute_options, apply_threads
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     fork.add_argument("--epochs", type=int, default=40)
     fork.add_argument("--seed", type=int, default=0)
     fork.add_argument("--overwrite", action="store_true", help="replace an existing results.json")
-    add_threads_option(fork)
+    add_compute_options(fork, device=False)
     fork.set_defaults(run=run_toy_fork)
     aug = exp.add_parser("augmentation", help="real only vs mix vs pre-train + fine-tune vs synthetic only",
                          description="Train DiPA with the same step budget on real data only, a real + "
@@ -45,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     aug.add_argument("--variants", default="dipa",
                      help=f"comma-separated training variants to run every arm with ({', '.join(VARIANTS)})")
     aug.add_argument("--overwrite", action="store_true", help="replace an existing results.json")
-    add_threads_option(aug)
+    add_compute_options(aug, device=False)
     aug.set_defaults(run=run_augmentation_cmd)
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import torch
+
 from cosim.online_run import PredictorFailed, run_online
 from cosim.simulation import SumoSimulation
 from dipa.atomic_io import refuse_overwrite
@@ -15,7 +17,7 @@ from dipa.errors import UserInputError
 from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
 from dipa.provenance import file_sha256
 from dipa.seeding import seed_everything
-from dipa_sumo.commands.threads import add_threads_option, apply_threads
+from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 from dipa_sumo.shipped import SHIPPED_CV, with_shipped_model
 from sumo_scenarios.catalog import get_scenario
 
@@ -36,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                  "shipped fit on synthetic SUMO traffic, for a 3 s horizon)")
     p.add_argument("--out", type=Path, help="run directory (default: runs/SCENARIO_seedS)")
     p.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
-    add_threads_option(p)
+    add_compute_options(p)
     p.add_argument("--conflicts", action="store_true",
                    help="also score each predictor's conflict risk for pairs of agents against the conflicts "
                         "SUMO realises: footprints within 0.5 m, and SUMO's surrogate-safety device (TTC < 1.5 s, "
@@ -52,7 +54,7 @@ def run(args: argparse.Namespace) -> None:
         raise UserInputError("--minutes and --predict-every must be positive")
     seed_everything(args.seed)
     apply_threads(args)
-    predictors, windows, sources = build_predictors(args.predictor, args.fit)
+    predictors, windows, sources = build_predictors(args.predictor, args.fit, apply_device(args))
     with SumoSimulation(scenario, args.minutes, warmup_s=args.warmup, ssm=args.conflicts) as sim:
         try:
             result = run_online(sim, predictors, windows, args.seed, args.out, args.predict_every,
@@ -66,7 +68,8 @@ def run(args: argparse.Namespace) -> None:
     print(f"wrote {args.out}/online_metrics.json, predictions.parquet and tracks/")
 
 
-def build_predictors(specs: list[str], fit: str | None) -> tuple[dict, WindowConfig, dict[str, dict]]:
+def build_predictors(specs: list[str], fit: str | None, device: torch.device | str = "cpu"
+                     ) -> tuple[dict, WindowConfig, dict[str, dict]]:
     """Load the predictors under short labels; DiPA checkpoints fix the window lengths, which
     must agree. Also returns each label's full spec and file sha256, for the outputs."""
     from dipa.model.checkpoint import read_checkpoint
@@ -86,7 +89,8 @@ def build_predictors(specs: list[str], fit: str | None) -> tuple[dict, WindowCon
     def spec_for(text: str) -> str:  # plain cv with nothing to fit on: the shipped parameters
         return f"cv:{SHIPPED_CV}" if text == "cv" and fit_on is None and tf == 30 else text
 
-    predictors = {label: load_predictor(spec_for(text), th, tf, fit_on=fit_on) for label, text in zip(labels, specs)}
+    predictors = {label: load_predictor(spec_for(text), th, tf, fit_on=fit_on, device=device)
+                  for label, text in zip(labels, specs)}
     sources = {}
     for label, text in zip(labels, specs):
         file = Path(spec_for(text).partition(":")[2])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from dipa.data.datasets import load_instances
@@ -12,7 +13,7 @@ from dipa.model.checkpoint import read_checkpoint
 from dipa.model.config import VARIANTS, DiPAConfig
 from dipa.provenance import file_digests
 from dipa.training.trainer import TrainConfig, train
-from dipa_sumo.commands.threads import add_threads_option, apply_threads
+from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,15 +35,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--hidden", type=int, default=None, help="width of the network (default 64, or --init's)")
     p.add_argument("--init", type=Path, default=None, metavar="CKPT",
                    help="start from this checkpoint's weights (e.g. pre-trained on synthetic data) and fine-tune")
+    p.add_argument("--bucket", action="store_true",
+                   help="group instances of similar agent counts into batches instead of padding random "
+                        "batches to their widest instance (faster: time follows the real neighbour count); "
+                        "off by default so that the published recipes rerun exactly")
     p.add_argument("--seed", type=int, default=0, help="seeds Python, numpy, torch and batch sampling")
-    add_threads_option(p)
+    add_compute_options(p)
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> None:
     apply_threads(args)
+    device = apply_device(args)
     train_cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
-                            seed=args.seed, steps_per_epoch=args.steps_per_epoch)
+                            seed=args.seed, steps_per_epoch=args.steps_per_epoch, bucket_batches=args.bucket)
     specs = [parse_spec(t) for t in args.data]
     val_spec = parse_spec(args.val)
     sources = [load_instances(s) for s in specs]
@@ -56,11 +62,14 @@ def run(args: argparse.Namespace) -> None:
     sizes = read_checkpoint(args.init)["config"] if args.init else {"modes": 6, "hidden": 64}
     model_cfg = DiPAConfig(history_frames=th, future_frames=tf, modes=_or(args.modes, sizes["modes"]),
                            hidden=_or(args.hidden, sizes["hidden"]), variant=args.variant)
-    print(f"training {args.variant} on {sum(map(len, sources))} instances, validating on {len(val)}")
-    train(args.out, model_cfg, train_cfg, sources, val, shares=shares, init=args.init,
+    main = os.environ.get("RANK", "0") == "0"     # under torchrun only the first process reports
+    if main:
+        print(f"training {args.variant} on {sum(map(len, sources))} instances, validating on {len(val)}")
+    train(args.out, model_cfg, train_cfg, sources, val, shares=shares, init=args.init, device=device,
           data={"train": [str(s) for s in specs], "val": str(val_spec),
                 "files": file_digests([f for s in specs + [val_spec] for f in s.source.files(s.path)])})
-    print(f"checkpoints in {args.out} (best.pt, last.pt)")
+    if main:
+        print(f"checkpoints in {args.out} (best.pt, last.pt)")
 
 
 def _or(value: int | None, default: int) -> int:

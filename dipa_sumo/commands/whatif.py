@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from dipa.errors import UserInputError
-from dipa_sumo.commands.threads import add_threads_option, apply_threads
+from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--decisions", type=int, default=5, help="decision points to query")
     p.add_argument("--minutes", type=float, default=3.0, help="longest simulated time searched (after warm-up)")
     p.add_argument("--warmup", type=float, default=60.0, help="seconds simulated before recording")
-    add_threads_option(p)
+    add_compute_options(p)
     p.add_argument("--out", type=Path, required=True, help="output folder for whatif.json")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier whatif.json")
     p.set_defaults(run=run)
@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> None:
     refuse_overwrite(args.out / "whatif.json", args.overwrite)
     seed_everything(args.seed)
     apply_threads(args)
-    predictors, window, sources = build_predictors([args.predictor], None)
+    predictors, window, sources = build_predictors([args.predictor], None, apply_device(args))
     (label, predictor), = predictors.items()
     ego = None if args.ego == "auto" else args.ego
     with SumoSimulation(scenario, args.minutes, warmup_s=args.warmup) as sim:
