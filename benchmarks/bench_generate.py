@@ -54,7 +54,7 @@ def shard_seconds(name: str, minutes: float, seeds: list[int], workers: int) -> 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
-    parser.add_argument("--minutes", type=float, default=2.0, help="recorded minutes per shard")
+    parser.add_argument("--minutes", type=float, default=5.0, help="recorded minutes per shard")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenario", action="append", help="default: every scenario")
     args = parser.parse_args()

@@ -49,7 +49,9 @@ def _run_ray(fn, items, workers, on_result):
     if started:
         ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
     try:
-        remote = ray.remote(num_cpus=1, max_calls=1)(fn)   # a fresh process per libsumo run
+        # workers are reused across tasks: a libsumo run closes its simulation at its end,
+        # and the next one starts afresh in the same process, without its start-up cost
+        remote = ray.remote(num_cpus=1)(fn)
         refs = [remote.remote(item) for item in items]
         index = {ref: i for i, ref in enumerate(refs)}
         out: list[Any] = [None] * len(items)

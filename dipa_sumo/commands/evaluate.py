@@ -4,25 +4,34 @@ from __future__ import annotations
 
 import argparse
 import os
-from dataclasses import replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
+import numpy as np
 import pyarrow.parquet as pq
+import torch
+from tqdm import tqdm
 
+from cosim.pool import BACKENDS, run_tasks
 from dipa import __version__
 from dipa.atomic_io import refuse_overwrite, write_json_atomic
 from dipa.conflict_scoring import CONFLICT_DEFINITION, conflict_line, score_conflicts, summarise_conflicts
 from dipa.data.datasets import load_instances
+from dipa.data.instances import InstanceSet
 from dipa.data.interaction import load_interaction_file, map_for, scene_name
 from dipa.data.specs import load_spec, parse_spec
 from dipa.data.tracks import FRAME_DT_S
 from dipa.errors import UserInputError
-from dipa.evaluation import format_table, predict_targets, summarise
+from dipa.evaluation import Predictor, TargetPredictions, format_table, predict_targets, summarise
 from dipa.prediction_file import PREDICTIONS_SUFFIX, predictions_table, world_block
 from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
 from dipa.seeding import seed_everything
-from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
+from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads, usable_cores
 from dipa_sumo.shipped import with_shipped_model
+
+
+# Parts per worker: several, so that one slow part does not leave the other workers idle.
+PARTS_PER_WORKER = 4
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,6 +52,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also score conflict risk for pairs of agents predicted at the same time against the "
                         "recording's realised futures (a conflicts block in --out, OUT.conflicts.parquet)")
     p.add_argument("--seed", type=int, default=0, help="seed for Python, numpy and torch")
+    p.add_argument("--workers", type=int, default=1,
+                   help="parallel prediction processes over parts of the data (many recordings); each "
+                        "takes an equal share of the cores")
+    p.add_argument("--backend", choices=BACKENDS, default="process",
+                   help="where parts run with --workers > 1: local processes or a Ray cluster")
     p.set_defaults(run=run)
 
 
@@ -60,13 +74,21 @@ def run(args: argparse.Namespace) -> None:
     fit_on = load_instances(parse_spec(args.fit)) if args.fit else instances
     results, blocks = {}, []
     keep_blocks = bool(args.out) or args.conflicts
+    if args.workers < 1:
+        raise UserInputError(f"--workers {args.workers}: must be at least 1")
     for text in args.predictor:
         th, tf = instances.history.shape[2], instances.future.shape[2]
         predictor = load_predictor(with_shipped_model(text), th, tf, fit_on=fit_on, device=device)
         if args.k_n is not None and hasattr(predictor, "k_n"):
             predictor.k_n = args.k_n
-        keep = (lambda i, b, p, name=text: blocks.append(world_block(name, i, instances, b, p))) if keep_blocks else None
-        results[text] = summarise(predict_targets(predictor, instances, progress=True, on_batch=keep))
+        if args.workers == 1:
+            keep = (lambda i, b, p, name=text: blocks.append(world_block(name, i, instances, b, p))) if keep_blocks else None
+            predictions = predict_targets(predictor, instances, progress=True, on_batch=keep)
+        else:
+            predictions, part_blocks = predict_in_parallel(predictor, text, instances, keep_blocks, args.workers,
+                                                           args.backend)
+            blocks += part_blocks
+        results[text] = summarise(predictions)
     print(f"{len(instances)} instances from {spec}")
     print(format_table(results))
     conflicts = None
@@ -85,6 +107,39 @@ def run(args: argparse.Namespace) -> None:
         write_json_atomic(args.out, payload)
         write_predictions(predictions_path(args.out), blocks, spec, instances)
         print(f"wrote {args.out} and {predictions_path(args.out)}")
+
+
+@dataclass(frozen=True)
+class _Part:
+    predictor: Predictor
+    label: str
+    instances: InstanceSet
+    keep_blocks: bool
+    threads: int
+
+
+def _predict_part(part: _Part) -> tuple[TargetPredictions, list[dict]]:
+    """One worker's share: its instances' target predictions and, if kept, world blocks."""
+    torch.set_num_threads(part.threads)
+    blocks: list[dict] = []
+    keep = (lambda i, b, p: blocks.append(world_block(part.label, i, part.instances, b, p))) if part.keep_blocks else None
+    return predict_targets(part.predictor, part.instances, on_batch=keep), blocks
+
+
+def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet, keep_blocks: bool, workers: int,
+                        backend: str) -> tuple[TargetPredictions, list[dict]]:
+    """predict_targets over `workers` processes (local or Ray), each on contiguous parts of
+    the instances (which are ordered by recording); the parts' predictions are joined in
+    instance order. Local workers share the cores: cores // workers torch threads each."""
+    parts = [p for p in np.array_split(np.arange(len(instances)), min(len(instances), workers * PARTS_PER_WORKER))
+             if len(p)]
+    threads = max(1, usable_cores() // workers)
+    tasks = [_Part(predictor, label, instances.subset(p), keep_blocks, threads) for p in parts]
+    bar = tqdm(total=len(tasks), desc=f"predicting {label}", unit="part", disable=None, leave=False)
+    done = run_tasks(_predict_part, tasks, backend=backend, workers=workers, on_result=lambda _: bar.update())
+    bar.close()
+    joined = TargetPredictions(*(torch.cat([getattr(tp, f.name) for tp, _ in done]) for f in fields(TargetPredictions)))
+    return joined, [b for _, blocks in done for b in blocks]
 
 
 def predictions_path(metrics_file: Path) -> Path:

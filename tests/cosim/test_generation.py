@@ -98,6 +98,7 @@ def test_process_pool_and_ray_give_the_same_shards(tmp_path):
     pytest.importorskip("ray", reason="Ray is the optional 'ray' extra")
     tasks = lambda root: [ShardTask("t_junction", s, 0.2, str(root), warmup_s=10.0) for s in (0, 1)]  # noqa: E731
     run_tasks(generate_shard, tasks(tmp_path / "proc"), backend="process", workers=2)
-    run_tasks(generate_shard, tasks(tmp_path / "ray"), backend="ray", workers=2)
+    # one Ray worker runs both shards: libsumo restarted in a reused process gives the same bytes
+    run_tasks(generate_shard, tasks(tmp_path / "ray"), backend="ray", workers=1)
     for seed in ("seed_0000", "seed_0001"):
         assert shard_bytes(tmp_path / "proc/t_junction" / seed) == shard_bytes(tmp_path / "ray/t_junction" / seed)

@@ -94,3 +94,21 @@ def test_evaluate_scores_conflict_risk_on_a_real_recording(interaction_dir, tmp_
     block = json.loads(out.read_text())["conflicts"]["cv"]
     pairs = pd.read_parquet(tmp_path / "m.conflicts.parquet")
     assert block["n_pairs"] == len(pairs) > 100 and pairs["scene"].str.contains("DR_DEU_Roundabout_OF").all()
+
+
+@pytest.mark.parametrize("backend", ["process", "ray"])
+def test_parallel_evaluation_scores_what_one_process_scores(interaction_dir, tmp_path, backend):
+    if backend == "ray":
+        pytest.importorskip("ray", reason="Ray is in the test extra; not installed here")
+    data = f"interaction:{interaction_dir}?split=test"
+    one, many = tmp_path / "one.json", tmp_path / "many.json"
+    assert main(["evaluate", "--predictor", "dipa", "--data", data, "--out", str(one)]) == 0
+    assert main(["evaluate", "--predictor", "dipa", "--data", data, "--out", str(many), "--workers", "2",
+                 "--backend", backend]) == 0
+    a, b = json.loads(one.read_text()), json.loads(many.read_text())
+    assert b["n_instances"] == a["n_instances"]
+    for key in ("minADE", "minFDE", "MR", "brier_minFDE"):
+        assert b[key] == pytest.approx(a[key], rel=1e-5), key
+    assert b["NLL"] == pytest.approx(a["NLL"], rel=1e-5)
+    from dipa.prediction_file import read_predictions
+    assert len(read_predictions(tmp_path / "many.predictions.parquet", "dipa").frame) == a["n_instances"]
