@@ -2,18 +2,21 @@
 
 Per scenario: steps per second of the bare libsumo loop (no state read), simulated seconds
 per wall second and exported rows per second of a full shard (record + csv export) with
-one worker, and the same work for two shards on one vs two worker processes.
+one worker, and the same work for four shards on one vs two worker processes.
 
     python benchmarks/bench_generate.py [--json] [--minutes M] [--repeats R] [--scenario NAME ...]
 
 export_overhead_ratio = bare steps/s / recorded-and-exported steps/s (1.0 = free);
-scaling_2_workers = shards per second with two worker processes / with one worker process.
+scaling_2_workers = shards per second with two worker processes / with one worker process,
+for four shards: each worker starts once and is reused for the next shard, as in a
+`generate` run of several seeds, so its start-up (imports, libsumo) is paid once per worker.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -27,6 +30,7 @@ from cosim.simulation import SumoSimulation  # noqa: E402
 from sumo_scenarios.catalog import SCENARIOS  # noqa: E402
 
 WARMUP_S = 60.0
+SCALING_SEEDS = [0, 1, 2, 3]
 
 
 def bare_steps_per_s(name: str, minutes: float) -> float:
@@ -68,8 +72,8 @@ def main() -> None:
         rows = one[0][1]
         # end-to-end includes warm-up, network build check and csv writing: compare steps fairly
         steps = (sim_s + WARMUP_S) * 10
-        seq = statistics.median(shard_seconds(name, args.minutes, [0, 1], 1)[0] for _ in range(args.repeats))
-        par = statistics.median(shard_seconds(name, args.minutes, [0, 1], 2)[0] for _ in range(args.repeats))
+        seq = statistics.median(shard_seconds(name, args.minutes, SCALING_SEEDS, 1)[0] for _ in range(args.repeats))
+        par = statistics.median(shard_seconds(name, args.minutes, SCALING_SEEDS, 2)[0] for _ in range(args.repeats))
         per[name] = {
             "bare_steps_per_s": bare, "shard_steps_per_s": steps / wall1,
             "realtime_factor": sim_s / wall1, "rows_per_s": rows / wall1,
@@ -77,10 +81,13 @@ def main() -> None:
         }
     summary = {k: statistics.median(v[k] for v in per.values())
                for k in ("realtime_factor", "export_overhead_ratio", "scaling_2_workers")}
-    out = {**summary, "minutes": args.minutes, "repeats": args.repeats, "per_scenario": per}
+    # SUMO runs on the CPU only; the cores are what the worker scaling can use
+    out = {**summary, "device": "cpu", "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+           else os.cpu_count(), "minutes": args.minutes, "repeats": args.repeats, "per_scenario": per}
     if args.json:
         print(json.dumps(out, indent=2))
         return
+    print(f"device: cpu (SUMO), {out['cores']} cores")
     print(f"{'scenario':<20} {'bare steps/s':>12} {'shard steps/s':>13} {'sim s/wall s':>12} "
           f"{'rows/s':>9} {'overhead':>8} {'2-worker x':>10}")
     for name, v in per.items():

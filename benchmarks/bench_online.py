@@ -5,7 +5,7 @@ per second of the recorded simulation with no predictor, with constant velocity,
 DiPA (K = 6, 30 steps) predicting every vehicle every 1 s, all in one run. Ratios are
 steps/s with the predictor over steps/s without (1.0 = free; the aim is >= 0.5 for DiPA).
 
-    python benchmarks/bench_online.py [--json] [--minutes M] [--repeats R]
+    python benchmarks/bench_online.py [--json] [--minutes M] [--repeats R] [--device cpu|cuda|auto]
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cosim.online_run import run_online  # noqa: E402
 from cosim.simulation import SumoSimulation  # noqa: E402
 from dipa.data.instances import WindowConfig  # noqa: E402
+from dipa.devices import resolve_device  # noqa: E402
 from dipa.model.config import DiPAConfig  # noqa: E402
 from dipa.model.network import DiPA  # noqa: E402
 from dipa.model.predictor import DiPAPredictor  # noqa: E402
@@ -45,10 +46,13 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--minutes", type=float, default=1.0)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--device", default="cpu", help="where DiPA runs: cpu, cuda or auto (default: cpu)")
     args = parser.parse_args()
     torch.manual_seed(0)
-    dipa = DiPAPredictor(DiPA(DiPAConfig()))
-    out: dict = {"minutes": args.minutes, "repeats": args.repeats, "cases": {}}
+    device = resolve_device(args.device)
+    dipa = DiPAPredictor(DiPA(DiPAConfig()), device=device)
+    out: dict = {"device": str(device), "threads": torch.get_num_threads(), "minutes": args.minutes,
+                 "repeats": args.repeats, "cases": {}}
     arms = (("sim_only", None), ("cv", ConstantVelocity(30)), ("dipa", dipa))
     for case, (scenario, scale) in CASES.items():
         # arms interleaved within each repeat, ratios taken within a repeat: a slow spell
@@ -66,6 +70,7 @@ def main() -> None:
     if args.json:
         print(json.dumps(out, indent=2))
         return
+    print(f"device: {out['device']}, torch threads: {out['threads']}")
     for case, r in out["cases"].items():
         print(f"{case} ({r['scenario']} x{r['rate_scale']}, {r['agents_per_frame']:.0f} agents/frame): "
               f"sim only {r['steps_per_s_sim_only']:.0f} steps/s, cv {r['steps_per_s_cv']:.0f} "

@@ -36,6 +36,10 @@ class PredictorFailed(Exception):
     """A predictor raised mid-run; outputs scored so far were written."""
 
 
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C mid-run; outputs scored so far were written, marked as stopped early."""
+
+
 @dataclass
 class OnlineResult:
     metrics: dict
@@ -58,6 +62,9 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
 
     Every predictor predicts exactly the same instances, so comparisons are paired. A
     prediction is only made when its whole horizon fits before the end of the run.
+
+    A predictor that fails (PredictorFailed) or Ctrl-C (RunInterrupted) stops the run: what
+    was scored until then is written, with `run.stopped_early` saying why, then it is raised.
     """
     every = max(1, round(predict_every_s / FRAME_DT_S))
     scorer = OnlineScorer(cfg.future_frames)
@@ -67,7 +74,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     bar = tqdm(total=sim.end_frame - sim.frame, unit="step", desc=f"{sim.scenario.name} seed {seed}",
                disable=None if progress else True)   # None: no bar in a log, where it leaves escape codes
     t_start = time.perf_counter()
-    failure: PredictorFailed | None = None
+    failure: PredictorFailed | RunInterrupted | None = None
     try:
         while not sim.done:
             sim.step()
@@ -93,6 +100,9 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                                  if scorer.rolling(n) is not None}, refresh=False)
     except PredictorFailed as exc:
         failure = exc
+    except KeyboardInterrupt:
+        failure = RunInterrupted(f"interrupted (Ctrl-C) at step {sim.frame} (t = {sim.frame * FRAME_DT_S:.1f} s); "
+                                 "the outputs hold the predictions resolved until then")
     finally:
         bar.close()
     _resolve_due(sim, scorer, cfg)

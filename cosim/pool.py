@@ -1,12 +1,14 @@
 """One `map(task, items)` with sequential, local-process and Ray back ends.
 
 libsumo keeps one simulation per process, so parallel work means processes (spawned,
-never forked, so that no libsumo state is inherited).
+never forked, so that no libsumo state is inherited). With $RAY_ADDRESS set, the Ray back
+end joins that running cluster instead of starting one on this machine.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Callable, Iterable
 
@@ -30,12 +32,19 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
         return results
     if backend == "process":
         out: list[Any] = [None] * len(items)
-        with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=mp.get_context("spawn")) as pool:
+        pool = ProcessPoolExecutor(max_workers=max(1, workers), mp_context=mp.get_context("spawn"))
+        try:
             futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
             for fut in as_completed(futures):
                 out[futures[fut]] = fut.result()
                 if on_result:
                     on_result(out[futures[fut]])
+        except BaseException:
+            # Ctrl-C or a failed task: queued tasks never start (the workers got the same
+            # Ctrl-C and drop what they were doing), instead of running them all first
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
         return out
     return _run_ray(fn, items, workers, on_result)
 
@@ -46,7 +55,9 @@ def _run_ray(fn, items, workers, on_result):
     except ImportError:
         raise ScenarioError("--backend ray needs Ray: pip install 'dipa-sumo[ray]'") from None
     started = not ray.is_initialized()
-    if started:
+    if started and os.environ.get("RAY_ADDRESS"):   # a running cluster (`ray start`): its nodes set the CPUs
+        ray.init(log_to_driver=False)
+    elif started:                                   # a private one on this machine
         ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
     try:
         # workers are reused across tasks: a libsumo run closes its simulation at its end,

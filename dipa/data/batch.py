@@ -51,15 +51,11 @@ def collate(instances: InstanceSet, index: np.ndarray | slice | None = None) -> 
     )
 
 
-def rotation(yaw: torch.Tensor) -> torch.Tensor:
-    """[B] yaw (rad) -> [B, 2, 2] rotation matrices, counter-clockwise."""
-    c, s = torch.cos(yaw), torch.sin(yaw)
-    return torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)
-
-
 def frame_to_world(points: torch.Tensor, origin: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
-    """Target-frame points [B, ..., 2] -> world points [B, ..., 2] (float64)."""
-    rot = rotation(yaw.double())
-    flat = points.double().reshape(points.shape[0], -1, 2) if points.dim() > 2 else points.double()[:, None]
-    world = flat @ rot.transpose(1, 2) + origin.double()[:, None, :]
-    return world.reshape(points.shape)
+    """Target-frame points [B, ..., 2] -> world points [B, ..., 2] (float64), for each of B
+    frames with origin [B, 2] (m) and yaw [B] (rad, counter-clockwise)."""
+    shape = (points.shape[0],) + (1,) * (points.dim() - 2)
+    yaw = yaw.double().reshape(shape)
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    x, y = points[..., 0].double(), points[..., 1].double()
+    return torch.stack([c * x - s * y, s * x + c * y], -1) + origin.double().reshape(*shape, 2)

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import torch
 
-from cosim.online_run import PredictorFailed, run_online
+from cosim.online_run import PredictorFailed, RunInterrupted, run_online
 from cosim.simulation import SumoSimulation
 from dipa.atomic_io import refuse_overwrite
 from dipa.data.datasets import load_instances
@@ -61,6 +62,10 @@ def run(args: argparse.Namespace) -> None:
                                 predictor_sources=sources, conflicts=args.conflicts)
         except PredictorFailed as exc:
             raise UserInputError(f"{exc}; what was scored so far is in {args.out}") from None
+        except RunInterrupted as exc:
+            print(f"dipa-sumo simulate: {exc}; written to {args.out} (online_metrics.json run.stopped_early)",
+                  file=sys.stderr)
+            raise SystemExit(130) from None
     print_summary(result.metrics)
     spent = ", ".join(f"{name} {sec:.1f} s" for name, sec in result.predict_seconds.items())
     print(f"{result.steps} steps in {result.wall_seconds:.1f} s ({result.steps / result.wall_seconds:.0f} steps/s); "

@@ -8,13 +8,13 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from cosim.online_run import PredictorFailed, run_online
+from cosim.online_run import PredictorFailed, RunInterrupted, run_online
 from cosim.simulation import SumoSimulation
 from dipa.data.batch import collate
 from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.specs import load_spec, parse_spec
 from dipa.evaluation import predict_targets, summarise
-from dipa.prediction_file import read_prediction_metadata
+from dipa.prediction_file import read_prediction_metadata, read_predictions
 from dipa.predictors.constant_velocity import ConstantVelocity
 
 CFG = WindowConfig()
@@ -101,3 +101,22 @@ def test_a_failing_predictor_names_step_and_vehicle_and_keeps_outputs(tmp_path):
             run_online(sim, {"x": Exploding(30)}, CFG, seed=0, out_dir=tmp_path, progress=False)
     metrics = json.loads((tmp_path / "online_metrics.json").read_text())
     assert metrics["run"]["stopped_early"].startswith("predictor 'x' failed")
+
+
+def test_ctrl_c_writes_what_was_scored_marked_as_stopped_early(tmp_path):
+    class InterruptedAtTick11(ConstantVelocity):   # Ctrl-C arrives during the eleventh prediction
+        def predict_scene(self, scene):
+            if self.calls == 10:
+                raise KeyboardInterrupt
+            self.calls += 1
+            return super().predict_scene(scene)
+
+    cv = InterruptedAtTick11(30)
+    cv.calls = 0
+    with SumoSimulation("roundabout_1lane", minutes=0.5, warmup_s=40.0) as sim:
+        with pytest.raises(RunInterrupted, match=r"interrupted \(Ctrl-C\) at step \d+"):
+            run_online(sim, {"cv": cv}, CFG, seed=0, out_dir=tmp_path, progress=False)
+    metrics = json.loads((tmp_path / "online_metrics.json").read_text())
+    assert metrics["run"]["stopped_early"].startswith("interrupted (Ctrl-C)")
+    scored = metrics["predictors"]["cv"]["n_instances"]
+    assert scored > 0 and len(read_predictions(tmp_path / "predictions.parquet", "cv").frame) >= scored
