@@ -102,7 +102,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
         failure = exc
     except KeyboardInterrupt:
         failure = RunInterrupted(f"interrupted (Ctrl-C) at step {sim.frame} (t = {sim.frame * FRAME_DT_S:.1f} s); "
-                                 "the outputs hold the predictions resolved until then")
+                                 "the metrics score the predictions resolved until then")
     finally:
         bar.close()
     _resolve_due(sim, scorer, cfg)
