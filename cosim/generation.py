@@ -11,6 +11,7 @@ from pathlib import Path
 from cosim.export import ExportIds, write_challenge_csvs, write_interaction_csvs
 from cosim.lanelet2_export import write_lanelet2_map
 from cosim.simulation import SumoSimulation
+from dipa.data.tracks import FRAME_DT_S
 from sumo_scenarios.demand import DriverBehaviour
 from sumo_scenarios.install import sumo_version
 
@@ -66,7 +67,7 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
                             workdir=staging / "sumo", behaviour=task.behaviour,
                             view_radius_m=task.view_radius_m) as sim:
             sim.reset(task.seed)
-            report = (lambda n: progress_queue.put(n * 0.1)) if progress_queue is not None else None
+            report = (lambda n: progress_queue.put(n * FRAME_DT_S)) if progress_queue is not None else None
             tracks = sim.run(progress=report)
             ids = ExportIds.of(tracks)
             if task.layout == "challenge":

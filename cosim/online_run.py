@@ -32,6 +32,9 @@ from dipa.prediction import GMMPrediction
 from dipa.prediction_file import predictions_table
 
 
+FRAMES_PER_MINUTE = round(60 / FRAME_DT_S)
+
+
 class PredictorFailed(Exception):
     """A predictor raised mid-run; outputs scored so far were written."""
 
@@ -109,7 +112,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     world_rows = scorer.world_blocks()
     wall = time.perf_counter() - t_start
     tracks = sim.tracks()
-    metrics = {"run": {"scenario": sim.scenario.name, "seed": seed, "minutes": (sim.end_frame - start_frame) / 600,
+    metrics = {"run": {"scenario": sim.scenario.name, "seed": seed, "minutes": (sim.end_frame - start_frame) / FRAMES_PER_MINUTE,
                        "predict_every_s": every * FRAME_DT_S, "history_frames": cfg.history_frames,
                        "future_frames": cfg.future_frames, "teleports": sim.teleports,
                        "stopped_early": str(failure) if failure else None},

@@ -126,12 +126,17 @@ class DiPA(nn.Module):
 
     def decode(self, e: torch.Tensor, summary: torch.Tensor, context: torch.Tensor, local: torch.Tensor,
                position: torch.Tensor, heading: torch.Tensor) -> GMMPrediction:
-        """Mixtures for agents with encodings e, summaries and contexts [B, A, H], own-frame
-        histories local [B, A, Th, F], moved into the frame where they stand at position
-        [B, A, 2] (m) with heading [B, A, 2] (cos, sin)."""
+        """Mixtures for agents with encodings e and summaries [B, A, H] in instances with
+        context [B, H], own-frame histories local [B, A, Th, F], moved into the frame where
+        they stand at position [B, A, 2] (m) with heading [B, A, 2] (cos, sin)."""
         cfg = self.cfg
-        b, a = e.shape[:2]
-        z = self.decoder(torch.cat([e, summary, context], -1))
+        b, a, h = e.shape
+        # the first layer on concat(e, summary, context) as three maps, the context's once
+        # per instance rather than once per agent
+        first, w = self.decoder[0], self.decoder[0].weight
+        z = (nn.functional.linear(e, w[:, :h], first.bias) + nn.functional.linear(summary, w[:, h:2 * h])
+             + nn.functional.linear(context, w[:, 2 * h:])[:, None])
+        z = self.decoder[1:](z)
         k, tf = cfg.modes, cfg.future_frames
         v_lon = local[:, :, -1, _VX][..., None, None]
         v_lat = local[:, :, -1, _VY][..., None, None]
@@ -153,7 +158,6 @@ class DiPA(nn.Module):
     def forward(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
         """Predict every agent, or only agent 0 of each instance (`targets_only`: the
         interaction still sees every agent; decoding the rest is skipped)."""
-        b, a = batch.agent_mask.shape
         mask = batch.agent_mask
         local, pos, heading = local_history(batch)
         e = self.encode(local, batch.history_mask, batch.attributes)                   # [B, A, H]
@@ -164,8 +168,8 @@ class DiPA(nn.Module):
         edges = edges.masked_fill(~mask[:, None, :, None], float("-inf"))
         summary, context = _reduce(edges, mask)
         if targets_only:
-            e, summary, local, pos, heading, a = e[:, :1], summary[:, :1], local[:, :1], pos[:, :1], heading[:, :1], 1
-        return self.decode(e, summary, context[:, None].expand(b, a, -1), local, pos, heading)
+            e, summary, local, pos, heading = e[:, :1], summary[:, :1], local[:, :1], pos[:, :1], heading[:, :1]
+        return self.decode(e, summary, context, local, pos, heading)
 
     def forward_scene(self, scene: SceneBatch) -> GMMPrediction:
         """Each instance's target [N, 1, ...] in its own frame (the instance frame), from a
@@ -202,7 +206,7 @@ class DiPA(nn.Module):
                              for b in block.split(_CONTEXT_CHUNK)])                            # [N, H]
         summary = table.index_select(0, block[:, 0].reshape(-1)).view(n, a, -1).amax(1)       # [N, H]
         t = members[:, 0]
-        return self.decode(e.index_select(0, t)[:, None], summary[:, None], context[:, None],
+        return self.decode(e.index_select(0, t)[:, None], summary[:, None], context,
                            local.index_select(0, t), pos.index_select(0, t), heading.index_select(0, t))
 
 
