@@ -9,7 +9,7 @@ left out of minADE, minFDE, MR and brier-minFDE.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -17,7 +17,7 @@ import torch
 from dipa import metrics
 from dipa.data.instances import Anchors, InstanceSet
 from dipa.data.tracks import FRAME_DT_S
-from dipa.evaluation import TargetPredictions, summarise
+from dipa.evaluation import SUMMARY_CHUNK, TargetPredictions, summarise
 from dipa.prediction import GMMPrediction
 from dipa.prediction_file import prediction_block
 
@@ -105,37 +105,28 @@ class OnlineScorer:
 
     def world_blocks(self) -> list[dict]:
         """Every prediction made, scored or not, as predictions_table blocks in the world
-        frame: one per prediction time and predictor, in time order. Converted in one batch
-        per predictor at the end rather than once per tick."""
-        blocks = sorted(self.scored + self.pending, key=lambda b: b.frame)
-        if not blocks:
-            return []
-        origin = torch.from_numpy(np.concatenate([b.origin for b in blocks]))
-        yaw = torch.from_numpy(np.concatenate([b.yaw for b in blocks]))
-        sizes = [len(b.agent_type) for b in blocks]
-        world = {}
-        for name in blocks[0].preds:
-            joined = GMMPrediction(*(torch.cat([getattr(b.preds[name], f.name) for b in blocks])
-                                     for f in fields(GMMPrediction)))
-            world[name] = joined.to_world(origin, yaw)
-        out, start = [], 0
-        for block, n in zip(blocks, sizes):
-            for name, w in world.items():
-                part = GMMPrediction(*(getattr(w, f.name)[start:start + n] for f in fields(GMMPrediction)))
+        frame: one per prediction time and predictor, in time order. Converted block by
+        block: joined into one batch, the float64 intermediates of a long run take GBs."""
+        out = []
+        for block in sorted(self.scored + self.pending, key=lambda b: b.frame):
+            origin, yaw = torch.from_numpy(block.origin), torch.from_numpy(block.yaw)
+            for name, pred in block.preds.items():
                 out.append(prediction_block(name, block.keys.scene, block.keys.frame, block.keys.track_id,
-                                            block.agent_type, part))
-            start += n
+                                            block.agent_type, pred.to_world(origin, yaw)))
         return out
 
     def _timeline(self, tp: TargetPredictions) -> list[dict]:
-        full = tp.mask.all(1).numpy()
-        fde = np.full(len(full), np.nan)
-        if full.any():
-            fde[full] = metrics.min_fde(tp.mu[full], tp.gt[full]).numpy()
-        nll = metrics.nll_per_instance(tp.mu, tp.sigma, tp.rho, tp.weights, tp.gt).numpy()
-        m = tp.mask.numpy().astype(float)
-        with np.errstate(invalid="ignore"):
-            nll = (nll * m).sum(1) / m.sum(1)
+        fde, nll = np.full(len(tp.mask), np.nan), np.full(len(tp.mask), np.nan)
+        for start in range(0, len(tp.mask), SUMMARY_CHUNK):     # float64 intermediates stay small
+            part = slice(start, start + SUMMARY_CHUNK)
+            mu, gt, mask = tp.mu[part].double(), tp.gt[part].double(), tp.mask[part].numpy()
+            full = mask.all(1)
+            if full.any():
+                fde[start:start + len(mask)][full] = metrics.min_fde(mu[full], gt[full]).numpy()
+            per = metrics.nll_per_instance(mu, tp.sigma[part].double(), tp.rho[part].double(),
+                                           tp.weights[part].double(), gt).numpy()
+            with np.errstate(invalid="ignore"):
+                nll[part] = (per * mask).sum(1) / mask.sum(1)
         resolved = np.repeat([b.resolved_frame for b in self.scored], [len(b.agent_type) for b in self.scored])
         window = self.window_s / FRAME_DT_S
         points = []
@@ -146,11 +137,11 @@ class OnlineScorer:
         return points
 
     def _target_predictions(self, name: str) -> TargetPredictions:
-        def cat(attr: str) -> torch.Tensor:
-            return torch.cat([getattr(b.preds[name], attr)[:, 0] for b in self.scored]).double()
+        def cat(attr: str) -> torch.Tensor:    # as predicted (float32): summarise works in float64 chunks
+            return torch.cat([getattr(b.preds[name], attr)[:, 0] for b in self.scored])
 
         return TargetPredictions(cat("means"), cat("scales"), cat("rho"), cat("weights"),
-                                 torch.from_numpy(np.concatenate([b.future for b in self.scored])).double(),
+                                 torch.from_numpy(np.concatenate([b.future for b in self.scored])),
                                  torch.from_numpy(np.concatenate([b.mask for b in self.scored])))
 
 

@@ -79,28 +79,53 @@ def horizon_steps(future_frames: int) -> dict[str, int]:
     return {f"{float(s):.1f}": s * per_s - 1 for s in range(1, future_frames // per_s + 1)}
 
 
+# Instances scored at a time: the metrics' float64 intermediates are [N, K, T, 2]; whole
+# they took GBs for an hour of a busy junction.
+SUMMARY_CHUNK = 4096
+
+
 def summarise(tp: TargetPredictions) -> dict:
     """The evaluate JSON: n_instances, K, minADE, minFDE, MR, brier_minFDE (means over
-    fully observed instances) and predRMS, NLL, NLL_raw per whole second of horizon."""
-    full = tp.mask.all(1)
-    mu, w, gt = tp.mu[full], tp.weights[full], tp.gt[full]
+    fully observed instances) and predRMS, NLL, NLL_raw per whole second of horizon.
+
+    Computed over chunks of SUMMARY_CHUNK instances (in float64), so memory does not grow
+    with the number of instances beyond the predictions themselves."""
     steps = horizon_steps(tp.gt.shape[1])
-    rms = metrics.pred_rms(tp.mu, tp.weights, tp.gt, mask=tp.mask)
-    nll = metrics.nll(tp.mu, tp.sigma, tp.rho, tp.weights, tp.gt, mask=tp.mask)
-    nll_raw = metrics.nll(tp.mu, tp.sigma, tp.rho, tp.weights, tp.gt, thresholded=False, mask=tp.mask)
-    n_full = int(full.sum())
-    # the ground truth's heading and speed at the end, from its last step of motion
-    last_step = gt[:, -1] - gt[:, -2] if gt.shape[1] > 1 else torch.zeros_like(gt[:, -1])
-    gt_yaw = torch.atan2(last_step[:, 1], last_step[:, 0])
-    gt_speed = torch.linalg.vector_norm(last_step, dim=-1) / FRAME_DT_S
+    n_full = 0
+    sums = {k: 0.0 for k in ("minADE", "minFDE", "MR", "MR_interpret", "brier_minFDE")}
+    per_step = {k: torch.zeros(tp.gt.shape[1], dtype=torch.float64) for k in ("sq", "nll", "nll_raw")}
+    known = torch.zeros(tp.gt.shape[1], dtype=torch.float64)
+    for start in range(0, int(tp.mu.shape[0]), SUMMARY_CHUNK):
+        part = slice(start, start + SUMMARY_CHUNK)
+        mu_all, gt_all, w_all = tp.mu[part].double(), tp.gt[part].double(), tp.weights[part].double()
+        sigma, rho, mask = tp.sigma[part].double(), tp.rho[part].double(), tp.mask[part].bool()
+        m = mask.double()
+        known += m.sum(0)
+        per_step["sq"] += (metrics.best_mode_sq_error(mu_all, w_all, gt_all) * m).sum(0)
+        per_step["nll"] += (metrics.nll_per_instance(mu_all, sigma, rho, w_all, gt_all) * m).sum(0)
+        per_step["nll_raw"] += (metrics.nll_per_instance(mu_all, sigma, rho, w_all, gt_all, thresholded=False)
+                                * m).sum(0)
+        full = mask.all(1)
+        n = int(full.sum())
+        if n == 0:
+            continue
+        mu, w, gt = mu_all[full], w_all[full], gt_all[full]
+        # the ground truth's heading and speed at the end, from its last step of motion
+        last_step = gt[:, -1] - gt[:, -2] if gt.shape[1] > 1 else torch.zeros_like(gt[:, -1])
+        gt_yaw = torch.atan2(last_step[:, 1], last_step[:, 0])
+        gt_speed = torch.linalg.vector_norm(last_step, dim=-1) / FRAME_DT_S
+        n_full += n
+        sums["minADE"] += float(metrics.min_ade(mu, gt).sum())
+        sums["minFDE"] += float(metrics.min_fde(mu, gt).sum())
+        sums["MR"] += metrics.miss_rate(mu, gt) * n
+        sums["MR_interpret"] += metrics.miss_rate_interpret(mu, gt, gt_yaw, gt_speed) * n
+        sums["brier_minFDE"] += float(metrics.brier_min_fde(mu, w, gt).sum())
+    rms = (per_step["sq"] / known).sqrt()
+    nll, nll_raw = per_step["nll"] / known, per_step["nll_raw"] / known
     return {
         "n_instances": int(tp.mu.shape[0]),
         "K": int(tp.mu.shape[1]),
-        "minADE": float(metrics.min_ade(mu, gt).mean()) if n_full else None,
-        "minFDE": float(metrics.min_fde(mu, gt).mean()) if n_full else None,
-        "MR": metrics.miss_rate(mu, gt) if n_full else None,
-        "MR_interpret": metrics.miss_rate_interpret(mu, gt, gt_yaw, gt_speed) if n_full else None,
-        "brier_minFDE": float(metrics.brier_min_fde(mu, w, gt).mean()) if n_full else None,
+        **{k: (v / n_full if n_full else None) for k, v in sums.items()},
         "predRMS": {s: float(rms[i]) for s, i in steps.items()},
         "NLL": {s: float(nll[i]) for s, i in steps.items()},
         "NLL_raw": {s: float(nll_raw[i]) for s, i in steps.items()},

@@ -81,12 +81,16 @@ def _masked_mean_over_n(values: torch.Tensor, mask: torch.Tensor | None) -> torc
 
 
 @_torch_in_out
+def best_mode_sq_error(mu: Array, weights: Array, gt: Array) -> Array:
+    """[N, T] squared error (m^2) of each instance's most probable mode (argmax weights)."""
+    chosen = mu[torch.arange(mu.shape[0]), weights.argmax(-1)]              # [N, T, 2]
+    return ((chosen - gt) ** 2).sum(-1)
+
+
+@_torch_in_out
 def pred_rms(mu: Array, weights: Array, gt: Array, mask: Array | None = None) -> Array:
     """[T] RMS over instances of the error of the most probable mode (argmax weights), m."""
-    best = weights.argmax(-1)
-    chosen = mu[torch.arange(mu.shape[0]), best]                            # [N, T, 2]
-    sq = ((chosen - gt) ** 2).sum(-1)
-    return _masked_mean_over_n(sq, None if mask is None else mask.bool()).sqrt()
+    return _masked_mean_over_n(best_mode_sq_error(mu, weights, gt), None if mask is None else mask.bool()).sqrt()
 
 
 def component_log_density(mu: torch.Tensor, sigma: torch.Tensor, rho: torch.Tensor,

@@ -1,0 +1,81 @@
+"""Memory of a long co-simulation run (figures, not a timed test).
+
+Runs `simulate`'s loop (run_online) on the busy junction with constant velocity and with
+DiPA predicting every vehicle every 1 s, sampling the resident set size (RSS) every
+simulated minute; prints MB per simulated minute (least-squares slope over the run) and
+the peak RSS while the outputs are written.
+
+    python benchmarks/bench_memory.py [--json] [--minutes M] [--predictor cv|dipa ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from cosim import online_run  # noqa: E402
+from cosim.simulation import SumoSimulation  # noqa: E402
+from dipa.data.instances import WindowConfig  # noqa: E402
+from dipa.model.config import DiPAConfig  # noqa: E402
+from dipa.model.network import DiPA  # noqa: E402
+from dipa.model.predictor import DiPAPredictor  # noqa: E402
+from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
+
+SCENARIO, RATE_SCALE, WARMUP_S = "junction_signalised", 3.5, 120.0
+
+
+def rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def measure(predictor, minutes: float) -> dict:
+    samples: list[tuple[float, float]] = []
+    step = SumoSimulation.step
+
+    def sampled_step(self, record: bool = True) -> None:
+        step(self, record)
+        if record and self.frame % 600 == 0:
+            samples.append((self.frame / 600, rss_mb()))
+
+    SumoSimulation.step = sampled_step
+    try:
+        with tempfile.TemporaryDirectory() as out, SumoSimulation(SCENARIO, minutes, warmup_s=WARMUP_S,
+                                                                  rate_scale=RATE_SCALE) as sim:
+            online_run.run_online(sim, {"p": predictor}, WindowConfig(), seed=0, out_dir=Path(out), progress=False)
+    finally:
+        SumoSimulation.step = step
+    t, mb = np.array(samples).T
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return {"mb_per_simulated_minute": float(np.polyfit(t, mb, 1)[0]), "rss_mb_at_end_of_run": float(mb[-1]),
+            "peak_rss_mb": float(peak), "samples": [[float(a), round(float(b), 1)] for a, b in samples]}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--predictor", action="append", choices=["cv", "dipa"], help="default: both, one run each")
+    args = parser.parse_args()
+    torch.manual_seed(0)
+    make = {"cv": lambda: ConstantVelocity(30), "dipa": lambda: DiPAPredictor(DiPA(DiPAConfig()))}
+    out = {"scenario": SCENARIO, "rate_scale": RATE_SCALE, "minutes": args.minutes,
+           "runs": {name: measure(make[name](), args.minutes) for name in (args.predictor or ["cv", "dipa"])}}
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return
+    for name, r in out["runs"].items():
+        print(f"{name}: {r['mb_per_simulated_minute']:.1f} MB per simulated minute, {r['rss_mb_at_end_of_run']:.0f} MB "
+              f"at the end of {args.minutes:g} min, peak {r['peak_rss_mb']:.0f} MB while writing")
+
+
+if __name__ == "__main__":
+    main()
