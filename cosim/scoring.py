@@ -127,14 +127,14 @@ class OnlineScorer:
                                            tp.weights[part].double(), gt).numpy()
             with np.errstate(invalid="ignore"):
                 nll[part] = (per * mask).sum(1) / mask.sum(1)
+        # blocks are scored in time order: each window is a contiguous run of instances
         resolved = np.repeat([b.resolved_frame for b in self.scored], [len(b.agent_type) for b in self.scored])
-        window = self.window_s / FRAME_DT_S
-        points = []
-        for now in dict.fromkeys(resolved):     # resolve times in order, once each
-            sel = (resolved <= now) & (resolved >= now - window)
-            points.append({"time_s": now * FRAME_DT_S, "rolling_minFDE": _finite_mean(fde[sel]),
-                           "rolling_NLL": _finite_mean(nll[sel]), "n_scored": int((resolved <= now).sum())})
-        return points
+        times = np.unique(resolved)
+        hi = np.searchsorted(resolved, times, "right")
+        lo = np.searchsorted(resolved, times - self.window_s / FRAME_DT_S, "left")
+        rolling_fde, rolling_nll = _window_means(fde, lo, hi), _window_means(nll, lo, hi)
+        return [{"time_s": float(now * FRAME_DT_S), "rolling_minFDE": f, "rolling_NLL": n, "n_scored": int(h)}
+                for now, f, n, h in zip(times, rolling_fde, rolling_nll, hi)]
 
     def _target_predictions(self, name: str) -> TargetPredictions:
         def cat(attr: str) -> torch.Tensor:    # as predicted (float32): summarise works in float64 chunks
@@ -152,6 +152,10 @@ def _min_fde(pred: GMMPrediction, future: np.ndarray, mask: np.ndarray) -> np.nd
     return np.where(mask.all(1), fde, np.nan)
 
 
-def _finite_mean(values: np.ndarray) -> float | None:
-    finite = values[np.isfinite(values)]
-    return float(finite.mean()) if len(finite) else None
+def _window_means(values: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[float | None]:
+    """Mean of the finite values[lo:hi] for each window (None where there are none)."""
+    ok = np.isfinite(values)
+    total = np.r_[0.0, np.cumsum(np.where(ok, values, 0.0))]
+    count = np.r_[0, np.cumsum(ok)]
+    n = count[hi] - count[lo]
+    return [float((total[h] - total[lo_]) / k) if k else None for lo_, h, k in zip(lo, hi, n)]
