@@ -20,6 +20,7 @@ evaluation set (a separate real test split when given). Every run folder resumes
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -33,6 +34,9 @@ from dipa.model.config import DiPAConfig
 from dipa.model.predictor import DiPAPredictor
 from dipa.predictors.constant_velocity import ConstantVelocity
 from dipa.training.trainer import TrainConfig, train
+
+log = logging.getLogger(__name__)
+
 
 @dataclass(frozen=True)
 class Arm:
@@ -94,7 +98,8 @@ def run_augmentation(real: list[InstanceSet], synthetic: InstanceSet, val: Insta
                 train_cfg = TrainConfig(epochs=plan.epochs, batch_size=plan.batch_size, seed=seed,
                                         steps_per_epoch=arm_steps)
                 run_dir = out / "runs" / f"{arm.slug}-{variant}-seed{seed}"
-                print(f"[{done}/{total}] {arm.name}, {variant}, seed {seed}: {plan.epochs * arm_steps} steps", flush=True)
+                log.info("[%d/%d] %s, %s, seed %d: %d steps", done, total, arm.name, variant, seed,
+                         plan.epochs * arm_steps)
                 share = plan.mix_share if arm.synthetic_share is None else arm.synthetic_share
                 init = out / "runs" / f"{ARMS[0].slug}-{variant}-seed{seed}" / "best.pt" if arm.pretrained else None
                 train(run_dir, cfg, train_cfg, sources, val, shares=source_shares(real, share),

@@ -9,6 +9,7 @@ checkpoints hold for prediction.
 from __future__ import annotations
 
 import json
+import logging
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -33,6 +34,8 @@ from dipa.seeding import seed_everything
 from dipa.training.distributed import process_group
 from dipa.training.sampling import BatchSampler
 from dipa.training.schedule import WeightAverage, learning_rate_factor
+
+log = logging.getLogger(__name__)
 
 # Fewer validation instances than this rank epochs by noise more than by quality.
 SMALL_VALIDATION = 500
@@ -116,17 +119,17 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
         start_epoch = int(state["epoch"]) + 1
         if start_epoch >= train_cfg.epochs:
             if main:
-                print(f"{run_dir}: already trained for {start_epoch} epochs; nothing to do")
+                log.info("%s: already trained for %d epochs; nothing to do", run_dir, start_epoch)
             return history[-1]["val"] if history else {}
         if main:
-            print(f"{run_dir}: resuming after epoch {start_epoch}")
+            log.info("%s: resuming after epoch %d", run_dir, start_epoch)
     progress = progress and main
     if main:
         run_dir.mkdir(parents=True, exist_ok=True)
         write_json_atomic(run_dir / "config.json", {**config, "runtime": runtime})
     if progress and len(val) < SMALL_VALIDATION:
-        print(f"note: {len(val)} validation instances rank epochs noisily; {SMALL_VALIDATION}+ are advised "
-              "(e.g. a denser validation spec, ?hz=10)")
+        log.warning("note: %d validation instances rank epochs noisily; %d+ are advised "
+                    "(e.g. a denser validation spec, ?hz=10)", len(val), SMALL_VALIDATION)
     sampler = BatchSampler(sources, train_cfg.batch_size, shares, train_cfg.steps_per_epoch,
                            bucket=train_cfg.bucket_batches)
     total_steps = len(sampler) * train_cfg.epochs
@@ -135,7 +138,7 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
         model.train()
         bar = tqdm(sampler.epoch(train_cfg.seed, epoch), total=len(sampler), disable=None if progress else True,
                    desc=f"epoch {epoch + 1}/{train_cfg.epochs}", unit="batch", leave=False)
-        log = _EpochLog()
+        epoch_log = _EpochLog()
         for i, part in enumerate(bar):
             factor = learning_rate_factor(epoch * len(sampler) + i, total_steps, train_cfg.warmup_fraction,
                                           train_cfg.final_lr_fraction)
@@ -157,13 +160,13 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
             grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip_norm or math.inf)
             opt.step()
             average.update(model)
-            log.add(terms, float(grad_norm), train_cfg.grad_clip_norm)
-            bar.set_postfix(loss=f"{log.mean('total'):.3f}")
+            epoch_log.add(terms, float(grad_norm), train_cfg.grad_clip_norm)
+            bar.set_postfix(loss=f"{epoch_log.mean('total'):.3f}")
         if not main:           # rank 0 validates and writes; the others wait for it
             group.barrier()
             continue
         val_metrics = summarise(predict_targets(DiPAPredictor(average.model, device=device), val))
-        history.append({"epoch": epoch + 1, "train_loss": log.mean("total"), **log.summary(),
+        history.append({"epoch": epoch + 1, "train_loss": epoch_log.mean("total"), **epoch_log.summary(),
                         "learning_rate": train_cfg.learning_rate * factor, "val": val_metrics})
         extra = {"run_config": config, "epoch": epoch, "history": json.dumps(history),
                  "provenance": {**runtime, "seed": train_cfg.seed, "data": data or {}},
@@ -175,9 +178,9 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
         save_checkpoint(last, average.model, **extra)
         write_json_atomic(run_dir / "history.json", {"epochs": history, "val_instances": len(val)})
         if progress:
-            print(f"epoch {epoch + 1}/{train_cfg.epochs}: loss {log.mean('total'):.3f}  val minADE "
-                  f"{val_metrics['minADE']:.3f} m  minFDE {val_metrics['minFDE']:.3f} m  "
-                  f"NLL@{list(val_metrics['NLL'])[-1]}s {list(val_metrics['NLL'].values())[-1]:.3f}")
+            log.info(f"epoch {epoch + 1}/{train_cfg.epochs}: loss {epoch_log.mean('total'):.3f}  val minADE "
+                     f"{val_metrics['minADE']:.3f} m  minFDE {val_metrics['minFDE']:.3f} m  "
+                     f"NLL@{list(val_metrics['NLL'])[-1]}s {list(val_metrics['NLL'].values())[-1]:.3f}")
         if group is not None:
             group.barrier()
     return history[-1]["val"] if main else {}
