@@ -71,9 +71,10 @@ class SceneBatch:
         return AgentBatch(**{f.name: getattr(self.agents, f.name)[t] for f in fields(AgentBatch)})
 
 
-def make_scene(cols: TrackColumns, cfg: WindowConfig, frame: int, is_target: np.ndarray) -> SceneSet:
+def make_scene(cols: TrackColumns, cfg: WindowConfig, frame: int, is_target: np.ndarray | None = None) -> SceneSet:
     """The scene of `cols` at `frame` (one scene only): every agent with a row at `frame`,
-    and one instance per agent where `is_target` (bool per such agent, in row order).
+    and one instance per agent where `is_target` (bool per such agent, in row order;
+    default: every agent).
 
     Neighbours follow WindowConfig exactly as make_instances does (nearest first within
     neighbour_radius_m, at most max_neighbours, agents present at `frame`)."""
@@ -82,7 +83,7 @@ def make_scene(cols: TrackColumns, cfg: WindowConfig, frame: int, is_target: np.
     codes = cols.track_code[rows]
     t0 = np.full(len(codes), frame, np.int64)
     agents = featurise(cols, idx, replace(cfg, max_neighbours=0), t0, codes[:, None])
-    target_codes = codes[np.asarray(is_target, bool)]
+    target_codes = codes if is_target is None else codes[np.asarray(is_target, bool)]
     neighbours = neighbour_codes(cols, idx, target_codes, t0[:len(target_codes)], cfg)      # [N, A] track codes
     agent_of_code = np.full(len(idx.start), -1, np.int64)
     agent_of_code[codes] = np.arange(len(codes))
