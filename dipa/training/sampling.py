@@ -8,6 +8,7 @@ import itertools
 import numpy as np
 
 from dipa.data.instances import InstanceSet
+from dipa.errors import UserInputError
 
 # Batches regrouped together when bucketing: enough to find similar widths, few enough that
 # the order of an epoch stays random at the scale of a few percent of it.
@@ -71,3 +72,30 @@ class BatchSampler:
             counts = rng.multinomial(self.batch_size, self.shares)
             parts = [src.subset(rng.integers(0, len(src), n)) for src, n in zip(self.sources, counts) if n]
             yield InstanceSet.concat(parts)
+
+
+def mix_shares(mix: list[str], schemes: list[str]) -> list[float] | None:
+    """Per-source shares of each batch from `train --mix SCHEME=SHARE` options, for sources
+    of the given data schemes (one per source): a scheme's share is split evenly among its
+    sources; schemes not named share what is left. None without options (one pass)."""
+    if not mix:
+        return None
+    named: dict[str, float] = {}
+    for item in mix:
+        scheme, _, value = item.partition("=")
+        try:
+            share = float(value)
+        except ValueError:
+            share = -1.0
+        if not 0.0 <= share <= 1.0:
+            raise UserInputError(f"--mix {item!r}: expected SCHEME=SHARE with SHARE in [0, 1]")
+        if scheme not in set(schemes):
+            raise UserInputError(f"--mix {item!r}: no --data source uses scheme {scheme!r}")
+        named[scheme] = share
+    rest = [s for s in schemes if s not in named]
+    left = 1.0 - sum(named.values())
+    if left < -1e-9 or (not rest and abs(left) > 1e-9):
+        raise UserInputError(f"--mix shares sum to {1 - left:g}; they must sum to 1 over the --data sources")
+    per_scheme = {**named, **({r: left / len(set(rest)) for r in set(rest)} if rest else {})}
+    counts = {sc: schemes.count(sc) for sc in per_scheme}
+    return [per_scheme[s] / counts[s] for s in schemes]

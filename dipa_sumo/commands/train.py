@@ -12,6 +12,7 @@ from dipa.errors import UserInputError
 from dipa.model.checkpoint import read_checkpoint
 from dipa.model.config import VARIANTS, DiPAConfig
 from dipa.provenance import file_digests
+from dipa.training.sampling import mix_shares
 from dipa.training.trainer import TrainConfig, train
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 
@@ -58,7 +59,7 @@ def run(args: argparse.Namespace) -> None:
         raise UserInputError(f"data specs window to different history/future lengths {sorted(shapes)}; "
                              "train on sources of one kind (INTERACTION and SUMO share 1 s / 3 s)")
     (th, tf), = shapes
-    shares = mix_shares(args.mix, specs)
+    shares = mix_shares(args.mix, [s.scheme for s in specs])
     sizes = read_checkpoint(args.init)["config"] if args.init else {"modes": 6, "hidden": 64}
     model_cfg = DiPAConfig(history_frames=th, future_frames=tf, modes=_or(args.modes, sizes["modes"]),
                            hidden=_or(args.hidden, sizes["hidden"]), variant=args.variant)
@@ -74,29 +75,3 @@ def run(args: argparse.Namespace) -> None:
 
 def _or(value: int | None, default: int) -> int:
     return default if value is None else value
-
-
-def mix_shares(mix: list[str], specs: list) -> list[float] | None:
-    """Per-source shares from SCHEME=SHARE options; a scheme's share is split evenly among
-    its sources; schemes not named share what is left."""
-    if not mix:
-        return None
-    named: dict[str, float] = {}
-    for item in mix:
-        scheme, _, value = item.partition("=")
-        try:
-            share = float(value)
-        except ValueError:
-            share = -1.0
-        if not 0.0 <= share <= 1.0:
-            raise UserInputError(f"--mix {item!r}: expected SCHEME=SHARE with SHARE in [0, 1]")
-        if scheme not in {s.scheme for s in specs}:
-            raise UserInputError(f"--mix {item!r}: no --data source uses scheme {scheme!r}")
-        named[scheme] = share
-    rest = [s.scheme for s in specs if s.scheme not in named]
-    left = 1.0 - sum(named.values())
-    if left < -1e-9 or (not rest and abs(left) > 1e-9):
-        raise UserInputError(f"--mix shares sum to {1 - left:g}; they must sum to 1 over the --data sources")
-    per_scheme = {**named, **({r: left / len(set(rest)) for r in set(rest)} if rest else {})}
-    counts = {sc: sum(1 for s in specs if s.scheme == sc) for sc in per_scheme}
-    return [per_scheme[s.scheme] / counts[s.scheme] for s in specs]

@@ -1,0 +1,43 @@
+import numpy as np
+import pytest
+
+from dipa.errors import UserInputError
+from dipa.experiments.toy_fork import fork_instances
+from dipa.training.sampling import BatchSampler, mix_shares
+
+
+@pytest.mark.parametrize("mix, schemes, expected", [
+    pytest.param([], ["interaction", "sumo"], None, id="no-mix-one-pass"),
+    pytest.param(["sumo=0.5"], ["interaction", "sumo"], [0.5, 0.5], id="named-and-rest"),
+    pytest.param(["sumo=0.6"], ["interaction", "sumo", "sumo"], [0.4, 0.3, 0.3], id="split-among-a-schemes-sources"),
+    pytest.param(["sumo=0.2", "interaction=0.8"], ["interaction", "sumo"], [0.8, 0.2], id="all-named"),
+])
+def test_mix_shares(mix, schemes, expected):
+    shares = mix_shares(mix, schemes)
+    assert shares == (None if expected is None else pytest.approx(expected))
+
+
+@pytest.mark.parametrize("mix, message", [
+    pytest.param(["sumo=1.5"], "SHARE in [0, 1]", id="share-above-one"),
+    pytest.param(["sumo=nan"], "SHARE in [0, 1]", id="share-nan"),
+    pytest.param(["ngsim=0.5"], "no --data source uses scheme 'ngsim'", id="unknown-scheme"),
+    pytest.param(["sumo=0.3", "interaction=0.3"], "sum to 0.6", id="named-shares-short-of-one"),
+])
+def test_mix_shares_rejects(mix, message):
+    with pytest.raises(UserInputError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        mix_shares(mix, ["interaction", "sumo"])
+
+
+def test_bucketing_groups_similar_widths_and_keeps_the_epochs_instances():
+    data = fork_instances(256, seed=0).pad_agents(8)     # 1 to 8 agents per instance
+    widths = np.random.default_rng(0).integers(1, data.agent_mask.shape[1] + 1, len(data))
+    data.agent_mask[:] = np.arange(data.agent_mask.shape[1])[None] < widths[:, None]
+    data.frame[:] = np.arange(len(data))            # an id per instance
+    plain = list(BatchSampler([data], 16).epoch(0, 0))
+    bucketed = list(BatchSampler([data], 16, bucket=True).epoch(0, 0))
+    assert sorted(np.concatenate([b.frame for b in bucketed])) == sorted(np.concatenate([b.frame for b in plain]))
+
+    def padding(batches):   # agents a batch pads beyond its instances' own, summed
+        return sum(int((b.agent_mask.sum(1).max() - b.agent_mask.sum(1)).sum()) for b in batches)
+
+    assert padding(bucketed) < padding(plain) / 3
