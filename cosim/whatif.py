@@ -27,10 +27,11 @@ import pandas as pd
 
 from cosim.bridge import current_scene
 from cosim.simulation import SumoSimulation
-from dipa.conflicts import DEFAULT_MARGIN_M, AgentMixture, conflict_probabilities, rectangle_corners, rectangle_distance
+from dipa.conflicts import DEFAULT_MARGIN_M, AgentMixture, conflict_probabilities, rectangle_distance
 from dipa.data.instances import HISTORY_FEATURES, WindowConfig
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import Predictor
+from dipa.geometry import rectangle_corners
 
 APPROACH_M = (15.0, 40.0)       # the ego's distance to the junction centre at a decision
 NEIGHBOUR_RADIUS_M = 40.0

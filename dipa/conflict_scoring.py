@@ -14,10 +14,11 @@ import numpy as np
 import pandas as pd
 
 from dipa.conflicts import (DEFAULT_MARGIN_M, AgentMixture, brier, conflict_probabilities, conflict_type,
-                            expected_calibration_error, rectangle_corners, rectangle_distance, reliability, roc_auc)
+                            expected_calibration_error, rectangle_distance, reliability, roc_auc)
 from dipa.data.instances import DEFAULT_SIZE_M
 from dipa.data.kinematics import CONFLICT_MIN_ANGLE_RAD, CONFLICT_RADIUS_M
 from dipa.data.tracks import FRAME_DT_S
+from dipa.geometry import rectangle_corners
 
 PAIR_RADIUS_M = 30.0
 CONFLICT_SAMPLES = 128

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dipa.geometry import rectangle_corners
+
 DEFAULT_MARGIN_M = 0.5
 DEFAULT_SAMPLES = 256
 _STILL_M = 0.05       # shorter mean steps keep the previous heading
@@ -34,13 +36,6 @@ class AgentMixture:
     length_m: float
     width_m: float
 
-
-def rectangle_corners(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
-    """Centres [..., 2] (m), yaw [...] (rad), sizes [...] (m) -> corners [..., 4, 2], in order."""
-    c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
-    lon = np.array([0.5, 0.5, -0.5, -0.5]) * np.asarray(length)[..., None]
-    lat = np.array([0.5, -0.5, -0.5, 0.5]) * np.asarray(width)[..., None]
-    return np.stack([xy[..., :1] + c * lon - s * lat, xy[..., 1:] + s * lon + c * lat], -1)
 
 
 def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -13,6 +13,8 @@ from typing import Callable, TypeVar
 import numpy as np
 import torch
 
+from dipa.geometry import to_frame
+
 Array = TypeVar("Array", np.ndarray, torch.Tensor)
 
 NLL_SIGMA_FLOOR_M = 0.1
@@ -65,9 +67,7 @@ def miss_rate_interpret(mu: Array, gt: Array, gt_yaw: Array, gt_speed: Array) ->
     ground truth's heading frame (gt_yaw [N] rad, gt_speed [N] m/s), is within 1 m laterally
     and within a longitudinal bound of 1 m below 1.4 m/s, 2 m above 11 m/s, linear between."""
     err = mu[..., -1, :] - gt[:, None, -1, :]                               # [N, K, 2]
-    c, s = torch.cos(gt_yaw)[:, None], torch.sin(gt_yaw)[:, None]
-    lon = (c * err[..., 0] + s * err[..., 1]).abs()
-    lat = (-s * err[..., 0] + c * err[..., 1]).abs()
+    lon, lat = to_frame(err, torch.cos(gt_yaw)[:, None], torch.sin(gt_yaw)[:, None]).abs().unbind(-1)
     lon_bound = 1.0 + torch.clamp((gt_speed - 1.4) / (11.0 - 1.4), 0.0, 1.0)
     hit = (lat <= 1.0) & (lon <= lon_bound[:, None])
     return float((~hit.any(-1)).double().mean())

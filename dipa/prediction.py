@@ -6,6 +6,8 @@ from dataclasses import dataclass, fields, replace
 
 import torch
 
+from dipa.geometry import from_frame
+
 
 @dataclass
 class GMMPrediction:
@@ -61,8 +63,7 @@ def agent_frame_to_batch(means: torch.Tensor, scales: torch.Tensor, rho: torch.T
     """
     c = heading[..., 0][..., None, None]
     s = heading[..., 1][..., None, None]
-    mx, my = means[..., 0], means[..., 1]
-    out_means = torch.stack([c * mx - s * my, s * mx + c * my], -1) + position[:, :, None, None, :]
+    out_means = from_frame(means, c, s) + position[:, :, None, None, :]
     sx, sy = scales[..., 0], scales[..., 1]
     cxy = rho * sx * sy
     # Sigma' = R Sigma R^T written out for 2x2

@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from dipa.data.instances import InstanceSet
+from dipa.geometry import from_frame
 
 
 @dataclass
@@ -56,6 +57,4 @@ def frame_to_world(points: torch.Tensor, origin: torch.Tensor, yaw: torch.Tensor
     frames with origin [B, 2] (m) and yaw [B] (rad, counter-clockwise)."""
     shape = (points.shape[0],) + (1,) * (points.dim() - 2)
     yaw = yaw.double().reshape(shape)
-    c, s = torch.cos(yaw), torch.sin(yaw)
-    x, y = points[..., 0].double(), points[..., 1].double()
-    return torch.stack([c * x - s * y, s * x + c * y], -1) + origin.double().reshape(*shape, 2)
+    return from_frame(points.double(), torch.cos(yaw), torch.sin(yaw)) + origin.double().reshape(*shape, 2)

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from dipa.data.tracks import AGENT_TYPES, TRACK_COLUMNS, validate_tracks
+from dipa.geometry import to_frame
 
 HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy", "speed")
 ATTRIBUTE_FEATURES: tuple[str, ...] = ("length", "width") + tuple(f"is_{t}" for t in AGENT_TYPES)
@@ -295,9 +296,9 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
 
 
 def _rotate(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Vectors [M, ..., 2] into the frames of headings (c, s) [M]."""
     shape = (len(c),) + (1,) * (v.ndim - 2)
-    c, s = c.reshape(shape), s.reshape(shape)
-    return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], -1)
+    return to_frame(v, c.reshape(shape), s.reshape(shape))
 
 
 def _grid_anchors(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig,

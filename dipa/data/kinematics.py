@@ -13,6 +13,7 @@ import pandas as pd
 import shapely
 
 from dipa.data.tracks import FRAME_DT_S
+from dipa.geometry import rectangle_corners, to_frame
 
 VEHICLE_TYPES: tuple[str, ...] = ("car", "truck", "bus", "motorcycle")
 # The leader: ahead along the heading, within half a lane sideways, heading within 45 deg.
@@ -105,8 +106,7 @@ def leader_headways(tracks: pd.DataFrame, frame_stride: int = 5) -> pd.DataFrame
     xy, yaw = t[["x", "y"]].to_numpy(float), t["yaw"].to_numpy(float)
     length = t["length"].fillna(4.5).to_numpy(float)
     d = xy[j] - xy[i]
-    c, s = np.cos(yaw[i]), np.sin(yaw[i])
-    lon, lat = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+    lon, lat = to_frame(d, np.cos(yaw[i]), np.sin(yaw[i])).T
     same_way = np.abs(np.angle(np.exp(1j * (yaw[j] - yaw[i])))) < LEADER_MAX_HEADING_RAD
     gap = lon - (length[i] + length[j]) / 2
     ahead = (lon > 0) & (np.abs(lat) < LEADER_LATERAL_M) & same_way & (gap < LEADER_MAX_GAP_M)
@@ -138,11 +138,7 @@ def footprint_overlaps(tracks: pd.DataFrame, shrink: float = FOOTPRINT_SHRINK) -
 
 def footprints(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
     """[N] shapely polygons: oriented rectangles length x width (m) centred at xy [N, 2]."""
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    lon = np.array([0.5, 0.5, -0.5, -0.5])[None] * length[:, None]
-    lat = np.array([0.5, -0.5, -0.5, 0.5])[None] * width[:, None]
-    corners = np.stack([xy[:, :1] + c * lon - s * lat, xy[:, 1:] + s * lon + c * lat], -1)   # [N, 4, 2]
-    return shapely.polygons(corners)
+    return shapely.polygons(rectangle_corners(xy, yaw, length, width))
 
 
 # Conflict points: where two vehicles' paths come within this distance at headings at

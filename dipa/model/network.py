@@ -17,6 +17,7 @@ from dipa.data.batch import AgentBatch
 from dipa.data.instances import HISTORY_FEATURES
 from dipa.data.scenes import SceneBatch
 from dipa.data.tracks import FRAME_DT_S
+from dipa.geometry import from_frame, to_frame
 from dipa.model.config import DiPAConfig
 from dipa.prediction import GMMPrediction, agent_frame_to_batch
 
@@ -37,14 +38,11 @@ def local_history(batch: AgentBatch) -> tuple[torch.Tensor, torch.Tensor, torch.
     last = h[:, :, -1]
     pos = last[..., [_X, _Y]]
     c, s = last[..., _COS][..., None], last[..., _SIN][..., None]
-    d = h[..., [_X, _Y]] - pos[:, :, None]
-    hc, hs = h[..., _COS], h[..., _SIN]
-    vx, vy = h[..., _VX], h[..., _VY]
-    local = torch.stack([
-        c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1],
-        c * hc + s * hs, -s * hc + c * hs,
-        c * vx + s * vy, -s * vx + c * vy,
-        h[..., _SPEED],
+    local = torch.cat([
+        to_frame(h[..., [_X, _Y]] - pos[:, :, None], c, s),
+        to_frame(h[..., [_COS, _SIN]], c, s),
+        to_frame(h[..., [_VX, _VY]], c, s),
+        h[..., _SPEED:_SPEED + 1],
     ], -1) * batch.history_mask[..., None]
     return local, pos, last[..., [_COS, _SIN]]
 
@@ -58,10 +56,9 @@ def pair_features(d: torch.Tensor, dv: torch.Tensor, heading_i: torch.Tensor, he
     headings [..., 2] (cos, sin) are in any one common frame; the features do not depend on
     which (broadcasting over the leading axes)."""
     c, s = heading_i[..., 0], heading_i[..., 1]
-    dx, dy = c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]
-    dvx, dvy = c * dv[..., 0] + s * dv[..., 1], -s * dv[..., 0] + c * dv[..., 1]
-    hc = c * heading_j[..., 0] + s * heading_j[..., 1]
-    hs = -s * heading_j[..., 0] + c * heading_j[..., 1]
+    dx, dy = to_frame(d, c, s).unbind(-1)
+    dvx, dvy = to_frame(dv, c, s).unbind(-1)
+    hc, hs = to_frame(heading_j, c, s).unbind(-1)
     dist = torch.sqrt(dx**2 + dy**2 + 1e-6)
     closing = -(dx * dvx + dy * dvy) / dist
     return torch.stack([dx / _POS_SCALE, dy / _POS_SCALE, dist / _POS_SCALE, dvx / _VEL_SCALE,
@@ -188,7 +185,7 @@ class DiPA(nn.Module):
         # world pose and velocity of every agent, gathered once per side of the pairs
         yaw = agents.yaw.double()
         world_heading = torch.stack([torch.cos(yaw), torch.sin(yaw)], -1)
-        vel = _rotate(agents.history[:, 0, -1, _VX:_VY + 1].double(), world_heading)      # world m/s
+        vel = from_frame(agents.history[:, 0, -1, _VX:_VY + 1].double(), *world_heading.unbind(-1))  # world m/s
         state = torch.cat([agents.origin.double(), vel, world_heading], -1)                # [S, 6]
         si, sj = state.index_select(0, i), state.index_select(0, j)
         pairs = pair_features(sj[:, :2] - si[:, :2], sj[:, 2:4] - si[:, 2:4], si[:, 4:], sj[:, 4:]).to(e.dtype)
@@ -227,8 +224,3 @@ def _conv_over_time(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
     weight = conv.weight.permute(0, 2, 1).reshape(conv.out_channels, -1)             # [H, 3C], shift-major
     return nn.functional.linear(shifted, weight, conv.bias)
 
-
-def _rotate(v: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
-    """Vectors [..., 2] from a frame with the given heading [..., 2] (cos, sin) into its parent."""
-    c, s = heading[..., 0], heading[..., 1]
-    return torch.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], -1)

@@ -8,6 +8,7 @@ from dipa.data.batch import AgentBatch
 from dipa.data.scenes import SceneBatch
 from dipa.data.instances import HISTORY_FEATURES
 from dipa.data.tracks import FRAME_DT_S
+from dipa.geometry import from_frame, to_frame
 from dipa.prediction import GMMPrediction, agent_frame_to_batch
 
 _X, _Y, _COS, _SIN, _VX, _VY = (HISTORY_FEATURES.index(n) for n in ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy"))
@@ -32,9 +33,7 @@ class ConstantVelocity:
         last = batch.history[:, :, -1]                                        # [B, A, F]
         heading = last[..., [_COS, _SIN]]
         vel = last[..., [_VX, _VY]]
-        c, s = heading[..., 0], heading[..., 1]
-        v_lon = c * vel[..., 0] + s * vel[..., 1]
-        v_lat = -s * vel[..., 0] + c * vel[..., 1]
+        v_lon, v_lat = to_frame(vel, heading[..., 0], heading[..., 1]).unbind(-1)
         t = torch.arange(1, self.future_frames + 1, dtype=last.dtype) * FRAME_DT_S
         local = torch.stack([v_lon[..., None] * t, v_lat[..., None] * t], -1)  # [B, A, Tf, 2]
         return local, last[..., [_X, _Y]], heading
@@ -42,10 +41,9 @@ class ConstantVelocity:
     def fit(self, batch: AgentBatch) -> "ConstantVelocity":
         """Fit the per-step along/across standard deviations on the batch's known futures."""
         local, pos, heading = self._local_means(batch)
-        err = batch.future - pos[:, :, None] - _rotate_to_batch(local, heading)
         c, s = heading[..., 0][..., None], heading[..., 1][..., None]
-        e_lon = c * err[..., 0] + s * err[..., 1]
-        e_lat = -s * err[..., 0] + c * err[..., 1]
+        err = batch.future - pos[:, :, None] - from_frame(local, c, s)
+        e_lon, e_lat = to_frame(err, c, s).unbind(-1)
         m = batch.future_mask.to(err.dtype)
         n = m.sum((0, 1)).clamp_min(1.0)
         self.sigma_lon = ((e_lon**2 * m).sum((0, 1)) / n).sqrt().clamp_min(1e-3)
@@ -80,7 +78,3 @@ class ConstantVelocity:
         return ConstantVelocity(int(d["future_frames"]), torch.tensor(d["sigma_lon_m"], dtype=torch.float32),
                                 torch.tensor(d["sigma_lat_m"], dtype=torch.float32))
 
-
-def _rotate_to_batch(local: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
-    c, s = heading[..., 0][..., None], heading[..., 1][..., None]
-    return torch.stack([c * local[..., 0] - s * local[..., 1], s * local[..., 0] + c * local[..., 1]], -1)

@@ -5,7 +5,8 @@ import pytest
 import shapely
 
 from dipa.conflicts import (AgentMixture, brier, conflict_probability, conflict_type, expected_calibration_error,
-                            rectangle_corners, rectangle_distance, realised_min_distance, roc_auc)
+                            rectangle_distance, realised_min_distance, roc_auc)
+from dipa.geometry import rectangle_corners
 
 T = 30
 
