@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bucket", action="store_true",
                    help="group instances of similar agent counts into batches instead of padding random "
                         "batches to their widest instance (faster: time follows the real neighbour count); "
-                        "off by default so that the published recipes rerun exactly")
+                        "off by default: the published recipes were trained without it")
     p.add_argument("--seed", type=int, default=0, help="seeds Python, numpy, torch and batch sampling")
     add_compute_options(p)
     p.set_defaults(run=run)
