@@ -52,6 +52,18 @@ def test_an_interrupted_run_resumes_to_the_same_weights_as_one_run(tmp_path, dat
         torch.testing.assert_close(a["state_dict"][k], b["state_dict"][k])
 
 
+def test_a_run_written_before_bucketing_existed_still_resumes(tmp_path, data):
+    cfg = TrainConfig(epochs=1, batch_size=32)
+    first = train(tmp_path, CFG, cfg, [data[0]], data[1], progress=False)
+    state = read_checkpoint(tmp_path / "last.pt")
+    del state["run_config"]["train"]["bucket_batches"]           # as written by the release before
+    torch.save(state, tmp_path / "last.pt")
+    assert train(tmp_path, CFG, cfg, [data[0]], data[1], progress=False) == first   # found complete, not refused
+    with pytest.raises(UserInputError, match="another train config"):               # unbucketed, as it was
+        train(tmp_path, CFG, TrainConfig(epochs=1, batch_size=32, bucket_batches=True), [data[0]], data[1],
+              progress=False)
+
+
 def test_checkpoints_record_seed_threads_commit_and_data(tmp_path, data):
     train(tmp_path, CFG, TrainConfig(epochs=1, batch_size=32, seed=3), [data[0]], data[1],
           data={"train": ["x"], "files": {"x.csv": "ab12"}}, progress=False)
