@@ -92,10 +92,6 @@ class InstanceSet:
             out[f.name] = a
         return InstanceSet(**out)
 
-    def target_keys(self) -> pd.DataFrame:
-        """(scene, track_id, frame) of each instance's target: the instance times."""
-        return pd.DataFrame({"scene": self.scene, "track_id": self.track_ids[:, 0], "frame": self.frame})
-
 
 @dataclass
 class TrackColumns:

@@ -82,12 +82,11 @@ def run(args: argparse.Namespace) -> None:
         if args.k_n is not None and hasattr(predictor, "k_n"):
             predictor.k_n = args.k_n
         if args.workers == 1:
-            keep = (lambda i, b, p, name=text: blocks.append(world_block(name, i, instances, b, p))) if keep_blocks else None
-            predictions = predict_targets(predictor, instances, progress=True, on_batch=keep)
+            predictions, kept = predict_and_keep(predictor, text, instances, keep_blocks, progress=True)
         else:
-            predictions, part_blocks = predict_in_parallel(predictor, text, instances, keep_blocks, args.workers,
-                                                           args.backend)
-            blocks += part_blocks
+            predictions, kept = predict_in_parallel(predictor, text, instances, keep_blocks, args.workers,
+                                                    args.backend)
+        blocks += kept
         results[text] = summarise(predictions)
     print(f"{len(instances)} instances from {spec}")
     print(format_table(results))
@@ -118,12 +117,18 @@ class _Part:
     threads: int
 
 
-def _predict_part(part: _Part) -> tuple[TargetPredictions, list[dict]]:
-    """One worker's share: its instances' target predictions and, if kept, world blocks."""
-    torch.set_num_threads(part.threads)
+def predict_and_keep(predictor: Predictor, label: str, instances: InstanceSet, keep_blocks: bool,
+                     progress: bool = False) -> tuple[TargetPredictions, list[dict]]:
+    """The instances' target predictions and, if kept, their world-frame blocks."""
     blocks: list[dict] = []
-    keep = (lambda i, b, p: blocks.append(world_block(part.label, i, part.instances, b, p))) if part.keep_blocks else None
-    return predict_targets(part.predictor, part.instances, on_batch=keep), blocks
+    keep = (lambda i, b, p: blocks.append(world_block(label, i, instances, b, p))) if keep_blocks else None
+    return predict_targets(predictor, instances, progress=progress, on_batch=keep), blocks
+
+
+def _predict_part(part: _Part) -> tuple[TargetPredictions, list[dict]]:
+    """One worker's share, with its share of the cores."""
+    torch.set_num_threads(part.threads)
+    return predict_and_keep(part.predictor, part.label, part.instances, part.keep_blocks)
 
 
 def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet, keep_blocks: bool, workers: int,
