@@ -15,6 +15,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from dipa.data.interaction import WALKER_TYPES  # noqa: E402
+from dipa.data.tracks import FRAME_DT_S
 
 COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 # The same predictor keeps its colour in every report: fixed for the common ones, and a
@@ -76,7 +77,7 @@ def plot_timeline(online: dict, path: Path) -> Figure:
     """Rolling (60 s window) minFDE and NLL over simulated time, one line per predictor; the
     NLL is each prediction's mean over its known future steps (0.1 to 3 s)."""
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-    horizon_s = online["run"]["future_frames"] / 10
+    horizon_s = online["run"]["future_frames"] * FRAME_DT_S
     for name, m in online["predictors"].items():
         t = [p["time_s"] for p in m["timeline"]]
         c = predictor_colour(name)

@@ -20,6 +20,7 @@ from dipa.experiments.toy_fork import LEFT_SHARE
 from dipa.data.interaction import load_interaction
 from dipa.data.specs import load_spec, parse_spec
 from dipa.prediction_file import predictor_names, read_prediction_metadata, read_predictions
+from dipa.data.tracks import FRAME_DT_S
 
 
 def build_report(run_paths: list[Path], out: Path) -> Path:
@@ -174,7 +175,7 @@ def _online_section(r: RunOutputs, out: Path) -> list[str]:
     run = r.online["run"]
     md = [f"## Online co-simulation: {run['scenario']}, seed {run['seed']}", "",
           f"{run['minutes']:.1f} simulated minutes, predictions every {run['predict_every_s']:.1f} s, "
-          f"{run['history_frames'] / 10:.1f} s observed and {run['future_frames'] / 10:.1f} s predicted. "
+          f"{run['history_frames'] * FRAME_DT_S:.1f} s observed and {run['future_frames'] * FRAME_DT_S:.1f} s predicted. "
           "Predictors are scored on the same instances.", ""]
     plots.plot_timeline(r.online, out / f"timeline_{r.label}.png")
     md += [f"![online timeline](timeline_{r.label}.png)", "", "Per target agent type:", "", agent_type_table(r.online), "",
@@ -192,7 +193,7 @@ def _online_section(r: RunOutputs, out: Path) -> list[str]:
         if not np.allclose(preds.weights_s, preds.weights_n):
             k, rms, nll = kn_sweep(preds, tracks, run["future_frames"])
             model_k_n = read_prediction_metadata(preds_file).get("predictors", {}).get(name, {}).get("k_n")
-            plots.plot_kn_tradeoff(k, rms, nll, run["future_frames"] / 10, out / f"kn_tradeoff_{r.label}.png", name,
+            plots.plot_kn_tradeoff(k, rms, nll, run["future_frames"] * FRAME_DT_S, out / f"kn_tradeoff_{r.label}.png", name,
                                    model_k_n)
             md += ["### The k_n trade-off", "", f"![k_n trade-off](kn_tradeoff_{r.label}.png)", "",
                    "| k_n | " + " | ".join(f"{v:.1f}" for v in k) + " |", "|---|" + "---|" * len(k),

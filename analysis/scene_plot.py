@@ -20,6 +20,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from analysis.plots import save_figure, short_name  # noqa: E402
 from dipa.prediction_file import PredictionArrays  # noqa: E402
+from dipa.data.tracks import FRAME_DT_S
 
 HISTORY_COLOUR, FUTURE_COLOUR = "#e6b800", "black"
 NEIGHBOUR_COLOUR = "#bdbdbd"
@@ -108,7 +109,7 @@ def draw_moment(ax: Axes, tracks: pd.DataFrame, preds: PredictionArrays, frame: 
         ax.annotate(label, (x0, y0), xytext=(4, 4), textcoords="offset points", fontsize=7, color=colour,
                     zorder=9, bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "alpha": 0.7,
                                     "edgecolor": "none"})
-    ax.set_title(f"t = {frame / 10:.1f} s", fontsize=9)
+    ax.set_title(f"t = {frame * FRAME_DT_S:.1f} s", fontsize=9)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     return len(chosen)

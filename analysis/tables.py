@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from analysis.plots import short_name
-from dipa.evaluation import format_table
+from dipa.metrics_summary import MetricsSummary, format_table
 
 
 def methods_table(methods: dict[str, dict]) -> str:
-    return format_table({short_name(k): v for k, v in methods.items()})
+    return format_table({short_name(k): MetricsSummary.from_json(v) for k, v in methods.items()})
 
 
 def agent_type_table(online: dict) -> str:

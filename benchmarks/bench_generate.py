@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cosim.generation import ShardTask, generate_shard  # noqa: E402
 from cosim.pool import run_tasks  # noqa: E402
 from cosim.simulation import SumoSimulation  # noqa: E402
+from dipa.data.tracks import FRAME_DT_S  # noqa: E402
 from sumo_scenarios.catalog import SCENARIOS  # noqa: E402
 
 WARMUP_S = 60.0
@@ -71,7 +72,7 @@ def main() -> None:
         wall1 = statistics.median(w for w, _ in one)
         rows = one[0][1]
         # end-to-end includes warm-up, network build check and csv writing: compare steps fairly
-        steps = (sim_s + WARMUP_S) * 10
+        steps = (sim_s + WARMUP_S) / FRAME_DT_S
         seq = statistics.median(shard_seconds(name, args.minutes, SCALING_SEEDS, 1)[0] for _ in range(args.repeats))
         par = statistics.median(shard_seconds(name, args.minutes, SCALING_SEEDS, 2)[0] for _ in range(args.repeats))
         per[name] = {

@@ -2,8 +2,9 @@
 
 Runs `simulate`'s loop (run_online) on the busy junction with constant velocity and with
 DiPA predicting every vehicle every 1 s, sampling the resident set size (RSS) every
-simulated minute; prints MB per simulated minute (least-squares slope over the run) and
-the peak RSS while the outputs are written.
+simulated minute; prints MB per simulated minute (least-squares slope from the third
+recorded minute on, after the first predictions have been scored, written and spilled)
+and the peak RSS while the outputs are written.
 
     python benchmarks/bench_memory.py [--json] [--minutes M] [--predictor cv|dipa ...]
 """
@@ -28,6 +29,7 @@ from dipa.model.config import DiPAConfig  # noqa: E402
 from dipa.model.network import DiPA  # noqa: E402
 from dipa.model.predictor import DiPAPredictor  # noqa: E402
 from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
+from dipa.data.tracks import FRAMES_PER_MINUTE  # noqa: E402
 
 SCENARIO, RATE_SCALE, WARMUP_S = "junction_signalised", 3.5, 120.0
 
@@ -43,8 +45,8 @@ def measure(predictor, minutes: float) -> dict:
 
     def sampled_step(self, record: bool = True) -> None:
         step(self, record)
-        if record and self.frame % 600 == 0:
-            samples.append((self.frame / 600, rss_mb()))
+        if record and self.frame % FRAMES_PER_MINUTE == 0:
+            samples.append((self.frame / FRAMES_PER_MINUTE, rss_mb()))
 
     SumoSimulation.step = sampled_step
     try:
@@ -55,7 +57,9 @@ def measure(predictor, minutes: float) -> dict:
         SumoSimulation.step = step
     t, mb = np.array(samples).T
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    return {"mb_per_simulated_minute": float(np.polyfit(t, mb, 1)[0]), "rss_mb_at_end_of_run": float(mb[-1]),
+    steady = slice(2, None) if len(t) > 3 else slice(None)
+    return {"mb_per_simulated_minute": float(np.polyfit(t[steady], mb[steady], 1)[0]),
+            "rss_mb_at_end_of_run": float(mb[-1]),
             "peak_rss_mb": float(peak), "samples": [[float(a), round(float(b), 1)] for a, b in samples]}
 
 

@@ -22,6 +22,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cosim.whatif import RISK_SAMPLES, Plan, predicted_risk  # noqa: E402
+from dipa.data.tracks import FRAME_DT_S  # noqa: E402
 
 K, T = 6, 30
 
@@ -31,7 +32,7 @@ def decision(neighbours: int, rng: np.random.Generator) -> dict:
     n = neighbours + 1
     origin = np.vstack([[0.0, 0.0], rng.uniform(-25, 25, (neighbours, 2))])
     yaw = np.r_[0.0, rng.uniform(-np.pi, np.pi, neighbours)]
-    t = np.arange(1, T + 1) * 0.1
+    t = np.arange(1, T + 1) * FRAME_DT_S
     heading = yaw[:, None, None] + rng.normal(0, 0.3, (n, K, 1))
     means = origin[:, None, None, :] + 8.0 * t[None, None, :, None] * np.stack([np.cos(heading), np.sin(heading)], -1)
     ids = np.array([f"v{i}" for i in range(n)], dtype=object)

@@ -32,9 +32,11 @@ def current_scene(sim: SumoSimulation, cfg: WindowConfig, cols: TrackColumns | N
     return make_scene(cols, cfg, now, full[present])
 
 
-def realised_futures(cols: TrackColumns, keys: Anchors, cfg: WindowConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Target futures [N, Tf, 2] (target frame, m) and masks [N, Tf] for (scene, track_id,
-    frame) keys, from track columns that cover their windows. Neighbours play no part in
-    a target's own future, so they are not gathered."""
+def realised_futures(cols: TrackColumns, keys: Anchors, cfg: WindowConfig
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Target futures [N, Tf, 2] (target frame, m), masks [N, Tf] and ends [N, 2] (recorded
+    yaw in the target frame, rad, and speed, m/s, at the last step; NaN if unseen) for
+    (scene, track_id, frame) keys, from track columns that cover their windows. Neighbours
+    play no part in a target's own future, so they are not gathered."""
     inst = make_instances(cols, replace(cfg, max_neighbours=0), anchors=keys, require_future=False)
-    return inst.future[:, 0], inst.future_mask[:, 0]
+    return inst.future[:, 0], inst.future_mask[:, 0], inst.target_end

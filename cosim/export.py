@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO, Iterable
 
 import numpy as np
 import pandas as pd
@@ -93,24 +94,47 @@ def interaction_table(tracks: pd.DataFrame, ids: ExportIds, walkers: bool) -> pd
 
 
 def _write_csv(table: pd.DataFrame, path: Path) -> None:
-    """Shortest exact float form (Arrow's writer, 15x faster than pandas' here), no quoting."""
     with open(path, "wb") as fh:
-        fh.write((",".join(table.columns) + "\n").encode())
-        pa_csv.write_csv(pa.Table.from_pandas(table, preserve_index=False), fh,
-                         pa_csv.WriteOptions(include_header=False, quoting_style="none"))
+        _write_header(table, fh)
+        _write_rows(table, fh)
 
 
-def write_interaction_csvs(tracks: pd.DataFrame, folder: Path, ids: ExportIds, number: str = "000"
-                           ) -> dict[str, int]:
-    """Write vehicle_tracks_<n>.csv and, if any, pedestrian_tracks_<n>.csv; returns row counts."""
-    counts = {}
-    for name, walkers in (("vehicle", False), ("pedestrian", True)):
-        table = interaction_table(tracks, ids, walkers)
-        if walkers and table.empty:
-            continue
-        _write_csv(table, folder / f"{name}_tracks_{number}.csv")
-        counts[f"{name}_rows"] = int(len(table))
-        counts[f"{name}_tracks"] = int(table["track_id"].nunique())
+def _write_header(table: pd.DataFrame, fh: BinaryIO) -> None:
+    fh.write((",".join(table.columns) + "\n").encode())
+
+
+def _write_rows(table: pd.DataFrame, fh: BinaryIO) -> None:
+    """Shortest exact float form (Arrow's writer, 15x faster than pandas' here), no quoting."""
+    pa_csv.write_csv(pa.Table.from_pandas(table, preserve_index=False), fh,
+                     pa_csv.WriteOptions(include_header=False, quoting_style="none"))
+
+
+def write_interaction_csvs(tracks: pd.DataFrame | Iterable[pd.DataFrame], folder: Path, ids: ExportIds,
+                           number: str = "000") -> dict[str, int]:
+    """Write vehicle_tracks_<n>.csv and, if any, pedestrian_tracks_<n>.csv; returns row counts.
+
+    `tracks` is one track table, or chunks of whole tracks in the exported ids' order
+    (TrackRecorder.track_chunks), written one after another so that only a chunk is held."""
+    counts: dict[str, int] = {}
+    files: dict[str, BinaryIO] = {}
+    try:
+        for chunk in [tracks] if isinstance(tracks, pd.DataFrame) else tracks:
+            for name, walkers in (("vehicle", False), ("pedestrian", True)):
+                table = interaction_table(chunk, ids, walkers)
+                if name not in files and (walkers and table.empty):
+                    continue
+                if name not in files:
+                    files[name] = open(folder / f"{name}_tracks_{number}.csv", "wb")
+                    _write_header(table, files[name])
+                _write_rows(table, files[name])
+                counts[f"{name}_rows"] = counts.get(f"{name}_rows", 0) + int(len(table))
+                counts[f"{name}_tracks"] = counts.get(f"{name}_tracks", 0) + int(table["track_id"].nunique())
+        if "vehicle" not in files:     # a recording without vehicles still has its vehicle file
+            _write_csv(pd.DataFrame(columns=list(VEHICLE_COLUMNS + EXTRA_COLUMNS)), folder / f"vehicle_tracks_{number}.csv")
+            counts |= {"vehicle_rows": 0, "vehicle_tracks": 0}
+    finally:
+        for fh in files.values():
+            fh.close()
     return counts
 
 

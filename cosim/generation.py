@@ -8,7 +8,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from cosim.export import ExportIds, write_challenge_csvs, write_interaction_csvs
+from cosim.export import write_challenge_csvs, write_interaction_csvs
 from cosim.lanelet2_export import write_lanelet2_map
 from cosim.simulation import SumoSimulation
 from dipa.data.tracks import FRAME_DT_S
@@ -68,12 +68,12 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
                             view_radius_m=task.view_radius_m) as sim:
             sim.reset(task.seed)
             report = (lambda n: progress_queue.put(n * FRAME_DT_S)) if progress_queue is not None else None
-            tracks = sim.run(progress=report)
-            ids = ExportIds.of(tracks)
-            if task.layout == "challenge":
-                counts = write_challenge_csvs(tracks, staging, challenge_scene_name(task), ids)
+            sim.run_to_end(progress=report)
+            ids = sim.recorder.export_ids()
+            if task.layout == "challenge":   # cases span tracks: this layout holds the whole table
+                counts = write_challenge_csvs(sim.tracks(), staging, challenge_scene_name(task), ids)
             else:
-                counts = write_interaction_csvs(tracks, staging, ids)
+                counts = write_interaction_csvs(sim.recorder.track_chunks(), staging, ids)
             shutil.copyfile(sim.net_file, staging / NETWORK_FILE)
             counts["map_lanelets"] = write_lanelet2_map(sim.net_file, staging / MAP_FILE)
             manifest = {
@@ -82,7 +82,7 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
                 "layout": task.layout, "export": ids.manifest(), "map": {"sumo": NETWORK_FILE, "lanelet2": MAP_FILE},
                 "sumo_version": sumo_version(),
                 "sumo_options": [Path(o).name if "/" in o else o for o in sim.options],
-                "frames": [1, int(ids.frame_id(tracks["frame"].max()))] if len(tracks) else [],
+                "frames": [1, int(ids.frame_id(sim.recorder.last_frame))] if sim.recorder.last_frame is not None else [],
                 "teleports": sim.teleports, "counts": counts, "demand": sim.demand,
             }
         shutil.rmtree(staging / "sumo", ignore_errors=True)

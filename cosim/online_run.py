@@ -11,28 +11,25 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from cosim.bridge import current_scene, realised_futures
 from cosim.export import ExportIds, write_interaction_csvs
 from cosim.generation import MAP_FILE, NETWORK_FILE
 from cosim.lanelet2_export import write_lanelet2_map
-from cosim.scoring import OnlineScorer
+from cosim.scoring import OnlineScorer, ScoredBlock
 from cosim.simulation import SumoSimulation
 from cosim.ssm import SSM_THRESHOLDS, read_ssm, ssm_flags
 from dipa import __version__
 from dipa.atomic_io import write_json_atomic
-from dipa.conflict_scoring import CONFLICT_DEFINITION, score_conflicts, summarise_conflicts
+from dipa.conflict_scoring import CONFLICT_DEFINITION, PAIR_COLUMNS, score_conflicts, summarise_conflicts
 from dipa.data.instances import TrackColumns, WindowConfig
 from dipa.data.scenes import SceneBatch, SceneSet
-from dipa.data.tracks import FRAME_DT_S
+from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
 from dipa.evaluation import Predictor
 from dipa.prediction import GMMPrediction
-from dipa.prediction_file import predictions_table
-
-
-FRAMES_PER_MINUTE = round(60 / FRAME_DT_S)
+from dipa.metrics_summary import SUMMARY_CHUNK
+from dipa.prediction_file import PredictionWriter
 
 
 class PredictorFailed(Exception):
@@ -68,9 +65,20 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
 
     A predictor that fails (PredictorFailed) or Ctrl-C (RunInterrupted) stops the run: what
     was scored until then is written, with `run.stopped_early` saying why, then it is raised.
+
+    Memory stays flat however long the run: every simulated minute (or every SUMMARY_CHUNK
+    resolved predictions) the scored predictions go to predictions.parquet and into the
+    streaming metrics, and recorded frames no prediction still needs go to the recorder's
+    parquet parts; the tracks csv is written from those a chunk of whole tracks at a time.
     """
+    for name, predictor in predictors.items():
+        predictor.window.require(cfg.history_frames, cfg.future_frames, f"predictor {name!r}")
     every = max(1, round(predict_every_s / FRAME_DT_S))
     scorer = OnlineScorer(cfg.future_frames)
+    sink = _OutputSink(sim, out_dir, conflicts, np.random.default_rng(seed), {
+        "scenario": sim.scenario.name, "seed": seed, "frame_dt_s": FRAME_DT_S, "history_frames": cfg.history_frames,
+        "future_frames": cfg.future_frames, "coordinates": "world: SUMO network metres, as the tracks csv",
+        "package_version": __version__, "predictors": predictor_sources or {name: {} for name in predictors}})
     spent = {name: 0.0 for name in predictors}
     sim.reset(seed)
     start_frame = sim.frame
@@ -82,10 +90,16 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
         while not sim.done:
             sim.step()
             bar.update()
+            if sim.frame % FRAMES_PER_MINUTE == 0:   # memory stays flat: scored blocks and old frames to disk
+                sink.write_scored(scorer.drain())
+                oldest = scorer.oldest_frame()
+                sim.recorder.spill(min(sim.frame - cfg.history_frames + 1, sim.frame if oldest is None else oldest))
             if sim.frame % every or not predictors:
                 continue
             # one table of recent states per tick serves both the scoring and the new scene
             cols = _resolve_due(sim, scorer, cfg)
+            if scorer.buffered_predictions >= SUMMARY_CHUNK:
+                sink.write_scored(scorer.drain())
             if sim.frame + cfg.future_frames > sim.end_frame:
                 continue
             scene = current_scene(sim, cfg, cols)
@@ -109,9 +123,9 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     finally:
         bar.close()
     _resolve_due(sim, scorer, cfg)
-    world_rows = scorer.world_blocks()
+    sink.write_scored(scorer.drain())
+    sink.write_unscored(sorted(scorer.pending, key=lambda b: b.frame))
     wall = time.perf_counter() - t_start
-    tracks = sim.tracks()
     metrics = {"run": {"scenario": sim.scenario.name, "seed": seed, "minutes": (sim.end_frame - start_frame) / FRAMES_PER_MINUTE,
                        "predict_every_s": every * FRAME_DT_S, "history_frames": cfg.history_frames,
                        "future_frames": cfg.future_frames, "teleports": sim.teleports,
@@ -120,7 +134,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                    "n_instances", "minADE", "minFDE", "MR", "NLL")}}} for name, m in scorer.summary().items()}}
     pairs = None
     if conflicts:
-        pairs = score_conflicts(world_rows, tracks, seed=seed)
+        pairs = sink.conflict_pairs()
         block = summarise_conflicts(pairs)
         if sim.ssm_log is not None:
             sim.close()            # SUMO completes the device's log when the run ends
@@ -130,11 +144,60 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                     "thresholds": SSM_THRESHOLDS}
         metrics["conflicts"] = block | {"definition": CONFLICT_DEFINITION}
     if out_dir is not None:
-        write_outputs(out_dir, metrics, world_rows, tracks, sim.scenario.name, seed, sim.net_file,
-                      predictor_sources or {name: {} for name in predictors}, pairs)
+        write_outputs(out_dir, metrics, sink, sim, seed, pairs)
     if failure:
         raise failure
     return OnlineResult(metrics, spent, wall, sim.end_frame - start_frame)
+
+
+class _OutputSink:
+    """Where resolved and unresolved predictions go as the run proceeds: predictions.parquet
+    (written a flush at a time, renamed into place at the end) and, with `conflicts`, the
+    conflict scores of each flush against the recorded futures. Nothing is converted to the
+    world frame when neither is wanted (a run without an output folder)."""
+
+    def __init__(self, sim: SumoSimulation, out_dir: Path | None, conflicts: bool, rng: np.random.Generator,
+                 metadata: dict):
+        self._sim, self._out_dir, self._conflicts, self._rng = sim, out_dir, conflicts, rng
+        self._metadata = metadata
+        self._writer: PredictionWriter | None = None
+        self._pairs: list[pd.DataFrame] = []
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+
+    def write_scored(self, blocks: list[ScoredBlock]) -> None:
+        world = self._world(blocks)
+        if self._conflicts and world:
+            recent = self._sim.recorder.table(since_frame=min(b.frame for b in blocks))
+            pairs = score_conflicts(world, recent, seed=self._rng)
+            if len(pairs):
+                self._pairs.append(pairs)
+        self._write(world)
+
+    def write_unscored(self, blocks: list) -> None:
+        self._write(self._world(blocks))
+
+    def conflict_pairs(self) -> pd.DataFrame:
+        return pd.concat(self._pairs, ignore_index=True) if self._pairs else pd.DataFrame(columns=list(PAIR_COLUMNS))
+
+    def close(self, ids: ExportIds) -> None:
+        """Put predictions.parquet in place (an empty one if nothing was predicted)."""
+        if self._out_dir is None:
+            return
+        self._open(ids).close()
+
+    def _world(self, blocks: list) -> list[dict]:
+        return OnlineScorer.world_blocks(blocks) if blocks and (self._out_dir is not None or self._conflicts) else []
+
+    def _write(self, world: list[dict]) -> None:
+        if self._out_dir is not None and world:
+            ids = self._sim.recorder.export_ids()
+            self._open(ids).write(_exported(world, ids))
+
+    def _open(self, ids: ExportIds) -> PredictionWriter:
+        if self._writer is None:   # the export ids' first frame is known once something was recorded
+            self._writer = PredictionWriter(self._out_dir / "predictions.parquet", self._metadata | ids.manifest())
+        return self._writer
 
 
 def _resolve_due(sim: SumoSimulation, scorer: OnlineScorer, cfg: WindowConfig) -> TrackColumns | None:
@@ -144,8 +207,8 @@ def _resolve_due(sim: SumoSimulation, scorer: OnlineScorer, cfg: WindowConfig) -
     since = min([b.frame for b in due] + [sim.frame - cfg.history_frames + 1])
     cols = sim.recorder.columns(since_frame=since)
     for block in due:     # their targets were recorded at block.frame >= since, so cols exist
-        future, mask = realised_futures(cols, block.keys, cfg)
-        scorer.resolve(block, future, mask, sim.frame)
+        future, mask, end = realised_futures(cols, block.keys, cfg)
+        scorer.resolve(block, future, mask, end, sim.frame)
     return cols
 
 
@@ -171,24 +234,19 @@ def _exported(rows: list[dict], ids: ExportIds) -> list[dict]:
             for r in rows]
 
 
-def write_outputs(out_dir: Path, metrics: dict, world_rows: list[dict], tracks: pd.DataFrame,
-                  scenario: str, seed: int, net_file: Path | None, predictor_sources: dict[str, dict],
+def write_outputs(out_dir: Path, metrics: dict, sink: _OutputSink, sim: SumoSimulation, seed: int,
                   conflict_pairs: pd.DataFrame | None = None) -> None:
     """Each output through a temporary name and a rename, so none is ever half-written. The
-    network is copied in, so that the run folder alone is enough to draw its scenes."""
+    network is copied in, so that the run folder alone is enough to draw its scenes; the
+    tracks are written a chunk of whole tracks at a time."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    net_file = sim.net_file
     if net_file is not None:
         shutil.copyfile(net_file, out_dir / f".network.{os.getpid()}.tmp")
         os.replace(out_dir / f".network.{os.getpid()}.tmp", out_dir / NETWORK_FILE)
         write_lanelet2_map(net_file, out_dir / MAP_FILE)
-    ids = ExportIds.of(tracks)
-    run = metrics["run"]
-    meta = {"scenario": scenario, "seed": seed, "frame_dt_s": FRAME_DT_S, "history_frames": run["history_frames"],
-            "future_frames": run["future_frames"], "coordinates": "world: SUMO network metres, as the tracks csv",
-            "package_version": __version__, "predictors": predictor_sources, **ids.manifest()}
-    tmp = out_dir / f".predictions.parquet.{os.getpid()}.tmp"
-    pq.write_table(predictions_table(_exported(world_rows, ids), meta), tmp)
-    os.replace(tmp, out_dir / "predictions.parquet")
+    ids = sim.recorder.export_ids()
+    sink.close(ids)
     if conflict_pairs is not None:
         table = conflict_pairs.assign(
             frame=ids.frame_id(conflict_pairs["frame"].to_numpy()), time_s=conflict_pairs["frame"] * FRAME_DT_S,
@@ -198,14 +256,14 @@ def write_outputs(out_dir: Path, metrics: dict, world_rows: list[dict], tracks: 
         tmp = out_dir / f".conflicts.parquet.{os.getpid()}.tmp"
         table.to_parquet(tmp, index=False)
         os.replace(tmp, out_dir / "conflicts.parquet")
+    scenario = sim.scenario.name
     shard = out_dir / "tracks" / scenario / f"seed_{seed:04d}"
     staging = shard.parent / f".{shard.name}.partial-{os.getpid()}"
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
-    write_interaction_csvs(tracks, staging, ids)
+    write_interaction_csvs(sim.recorder.track_chunks(), staging, ids)
     if net_file is not None:   # the shard carries its map, as generate's shards do
         shutil.copyfile(out_dir / MAP_FILE, staging / MAP_FILE)
     shutil.rmtree(shard, ignore_errors=True)
     staging.rename(shard)
     write_json_atomic(out_dir / "online_metrics.json", metrics)
-

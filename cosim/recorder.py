@@ -3,17 +3,35 @@
 SUMO reports a vehicle's front bumper centre and its angle in degrees clockwise from
 north; the table holds the centre and yaw counter-clockwise from +x. Values are rounded
 to what the csv export writes, so a table rebuilt from the exported files is identical.
+
+Long runs keep memory flat: `spill(before_frame)` moves older frames to parquet parts in a
+temporary folder, and every reader (columns, table, track_chunks) sees both.
 """
 
 from __future__ import annotations
 
+import functools
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
 
-from cosim.export import DECIMALS
+from cosim.export import DECIMALS, ExportIds
 from dipa.data.instances import TrackColumns
+from dipa.data.interaction import WALKER_TYPES
 from dipa.data.tracks import TRACK_COLUMNS
 
+_FLOATS = ("x", "y", "vx", "vy", "yaw", "length", "width")
+_OBJECTS = ("track_id", "agent_type")
+# rows per chunk of whole tracks that track_chunks yields: about 50 MB of Python objects
+# and 150 MB of peak RSS while writing, and no slower than larger chunks
+CHUNK_ROWS = 100_000
 
 
 def sumo_to_centre(x: np.ndarray, y: np.ndarray, angle_deg: np.ndarray, length: np.ndarray
@@ -24,55 +42,168 @@ def sumo_to_centre(x: np.ndarray, y: np.ndarray, angle_deg: np.ndarray, length: 
     return x - 0.5 * length * np.cos(yaw), y - 0.5 * length * np.sin(yaw), yaw
 
 
+@dataclass(frozen=True)
+class _Part:
+    path: Path
+    first_frame: int
+    last_frame: int
+
+
 class TrackRecorder:
-    """Accumulates one block of arrays per recorded frame; tables are built on demand."""
+    """Accumulates one block of arrays per recorded frame; tables are built on demand.
+
+    Tracks get integer keys in order of first appearance (ties by SUMO id), which is also
+    the order of the exported ids (cosim.export.ExportIds), kept up to date as tracks appear.
+    """
 
     def __init__(self, scene: str):
         self.scene = scene
         self._frames: list[int] = []
         self._blocks: list[dict[str, np.ndarray]] = []
-        self._key_of: dict[str, int] = {}       # track id -> integer key, given on first use
+        self._key_of: dict[str, int] = {}
+        self._export_id: dict[str, str] = {}
+        self._walkers = self._vehicles = 0
+        self._first_frame: int | None = None
+        # per key: first and last recorded frame, and the number of rows
+        self._span = np.zeros((0, 3), np.int64)
+        self._parts: list[_Part] = []
+        self._spill_dir: tempfile.TemporaryDirectory | None = None
 
     def add(self, frame: int, track_ids: list[str], x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
             vx: np.ndarray, vy: np.ndarray, length: np.ndarray, width: np.ndarray, agent_type: list[str]) -> None:
         """Record one frame: centres (m), yaw (rad), velocity (m/s), sizes (m)."""
         if not track_ids:
             return
+        if self._first_frame is None:
+            self._first_frame = frame
+        new = sorted((t, k) for t, k in zip(track_ids, agent_type) if t not in self._key_of)
+        if new:
+            self._name_new_tracks(frame, new)
+        keys = np.fromiter((self._key_of[t] for t in track_ids), np.int64, len(track_ids))
+        self._span[keys, 1] = frame
+        self._span[keys, 2] += 1
         self._frames.append(frame)
+
         def rounded(a: np.ndarray) -> np.ndarray:
             return np.round(a, DECIMALS) + 0.0   # + 0.0: no -0.0, which the csv would print
 
         self._blocks.append({
-            "track_id": np.asarray(track_ids, dtype=object),
+            "track_id": np.asarray(track_ids, dtype=object), "key": keys,
             "x": rounded(x), "y": rounded(y), "vx": rounded(vx), "vy": rounded(vy), "yaw": rounded(yaw),
             "length": rounded(length), "width": rounded(width), "agent_type": np.asarray(agent_type, dtype=object),
         })
 
-    def _since(self, since_frame: int | None) -> tuple[list[int], list[dict[str, np.ndarray]]]:
-        start = 0 if since_frame is None else int(np.searchsorted(self._frames, since_frame))
-        return self._frames[start:], self._blocks[start:]
+    def _name_new_tracks(self, frame: int, new: list[tuple[str, str]]) -> None:
+        start = len(self._key_of)
+        for t, agent_type in new:
+            self._key_of[t] = len(self._key_of)
+            if agent_type in WALKER_TYPES:
+                self._walkers += 1
+                self._export_id[t] = f"P{self._walkers}"
+            else:
+                self._vehicles += 1
+                self._export_id[t] = str(self._vehicles)
+        if len(self._key_of) > len(self._span):
+            grown = np.zeros((max(2 * len(self._span), len(self._key_of), 256), 3), np.int64)
+            grown[:len(self._span)] = self._span
+            self._span = grown
+        self._span[start:len(self._key_of), 0] = frame
+
+    def export_ids(self) -> ExportIds:
+        """The exported ids of every track recorded so far (the same as ExportIds.of(table()))."""
+        return ExportIds(self._first_frame if self._first_frame is not None else 1, self._export_id)
+
+    @property
+    def frames_in_memory(self) -> int:
+        return len(self._frames)
+
+    @property
+    def last_frame(self) -> int | None:
+        return self._frames[-1] if self._frames else (self._parts[-1].last_frame if self._parts else None)
+
+    def spill(self, before_frame: int) -> None:
+        """Move the frames before `before_frame` out of memory, into a parquet part."""
+        n = int(np.searchsorted(self._frames, before_frame))
+        if n == 0:
+            return
+        if self._spill_dir is None:
+            self._spill_dir = tempfile.TemporaryDirectory(prefix="dipa-tracks-")
+        frames, blocks = self._frames[:n], self._blocks[:n]
+        path = Path(self._spill_dir.name) / f"part-{len(self._parts):05d}.parquet"
+        pq.write_table(pa.table(self._join(frames, blocks)), path)
+        self._parts.append(_Part(path, frames[0], frames[-1]))
+        del self._frames[:n], self._blocks[:n]
+
+    def close(self) -> None:
+        """Remove the spilled parts: only the frames still in memory remain readable."""
+        if self._spill_dir is not None:
+            self._spill_dir.cleanup()
+            self._spill_dir = None
+            self._parts.clear()
+
+    @staticmethod
+    def _join(frames: list[int], blocks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        cols = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+        cols["frame"] = np.repeat(frames, [len(b["x"]) for b in blocks]).astype(np.int64)
+        return cols
+
+    def _arrays(self, lo: int | None = None, hi: int | None = None,
+                keys: np.ndarray | None = None) -> dict[str, np.ndarray] | None:
+        """Columns (frame, key, track_id, x, ..., agent_type) of frames lo..hi (inclusive,
+        None: open), of the tracks `keys` only if given; spilled parts first, in frame order."""
+        pieces = []
+        for part in self._parts:
+            if (lo is not None and part.last_frame < lo) or (hi is not None and part.first_frame > hi):
+                continue
+            t = pq.read_table(part.path)
+            keep = [pc.greater_equal(t["frame"], lo)] if lo is not None else []
+            keep += [pc.less_equal(t["frame"], hi)] if hi is not None else []
+            keep += [pc.is_in(t["key"], pa.array(keys))] if keys is not None else []
+            if keep:
+                t = t.filter(functools.reduce(pc.and_, keep))
+            pieces.append({c: np.asarray(t[c].to_pylist(), object) if c in _OBJECTS else t[c].to_numpy()
+                           for c in t.column_names})
+        start = 0 if lo is None else int(np.searchsorted(self._frames, lo))
+        stop = len(self._frames) if hi is None else int(np.searchsorted(self._frames, hi, "right"))
+        if stop > start:
+            cols = self._join(self._frames[start:stop], self._blocks[start:stop])
+            if keys is not None:
+                sel = np.isin(cols["key"], keys)
+                cols = {k: v[sel] for k, v in cols.items()}
+            pieces.append(cols)
+        pieces = [p for p in pieces if len(p["frame"])]
+        if not pieces:
+            return None
+        return {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
 
     def columns(self, since_frame: int | None = None) -> TrackColumns | None:
         """The featuriser's arrays for frames >= since_frame, built without pandas (hot path)."""
-        frames, blocks = self._since(since_frame)
-        if not blocks:
+        cols = self._arrays(lo=since_frame)
+        if cols is None:
             return None
-        for b in blocks:
-            if "key" not in b:   # each frame's ids are looked up once, when first needed
-                b["key"] = np.array([self._key_of.setdefault(t, len(self._key_of)) for t in b["track_id"]], np.int64)
-        cols = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0] if k != "key"}
-        frame = np.repeat(frames, [len(b["x"]) for b in blocks]).astype(np.int64)
-        return TrackColumns.from_arrays(scene=np.full(len(frame), self.scene, dtype=object), frame=frame, **cols,
-                                        track_key=np.concatenate([b["key"] for b in blocks]))
+        key = cols.pop("key")
+        return TrackColumns.from_arrays(scene=np.full(len(key), self.scene, dtype=object), **cols, track_key=key)
 
     def table(self, since_frame: int | None = None) -> pd.DataFrame:
         """Track table of the recorded frames >= since_frame, sorted by track then frame."""
-        frames, blocks = self._since(since_frame)
-        if not blocks:
+        return self._table(self._arrays(lo=since_frame))
+
+    def _table(self, cols: dict[str, np.ndarray] | None) -> pd.DataFrame:
+        if cols is None:
             return pd.DataFrame({c: pd.Series(dtype=object if c in ("scene", "track_id", "agent_type") else float)
                                  for c in TRACK_COLUMNS}).astype({"frame": np.int64})
-        cols = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
-        df = pd.DataFrame({"scene": self.scene, "track_id": cols["track_id"],
-                           "frame": np.repeat(frames, [len(b["x"]) for b in blocks]).astype(np.int64),
-                           **{k: cols[k] for k in ("x", "y", "vx", "vy", "yaw", "length", "width", "agent_type")}})
+        df = pd.DataFrame({"scene": self.scene, **{c: cols[c] for c in ("track_id", "frame") + _FLOATS + ("agent_type",)}})
         return df.sort_values(["track_id", "frame"], kind="stable", ignore_index=True)[list(TRACK_COLUMNS)]
+
+    def track_chunks(self, max_rows: int = CHUNK_ROWS) -> Iterator[pd.DataFrame]:
+        """The whole recording as track tables of complete tracks, about `max_rows` rows
+        each, in order of the tracks' first appearance (the exported ids' order)."""
+        n = len(self._key_of)
+        span = self._span[:n]
+        start = 0
+        while start < n:
+            stop = start + max(1, int(np.searchsorted(np.cumsum(span[start:, 2]), max_rows, "right")))
+            group = span[start:stop]
+            cols = self._arrays(int(group[:, 0].min()), int(group[:, 1].max()), np.arange(start, stop))
+            yield self._table(cols)
+            start = stop

@@ -4,6 +4,10 @@ the same metrics as offline evaluation.
 A target that leaves the network or teleports (its track ends) before the horizon is
 censored: its realised prefix counts for the per-step metrics (predRMS, NLL), and it is
 left out of minADE, minFDE, MR and brier-minFDE.
+
+Memory stays flat over long runs: resolved blocks wait in a buffer of about SUMMARY_CHUNK
+predictions, then `drain()` adds them to streaming accumulators and hands them back (the
+run writes them to disk); only a few numbers per prediction stay, for the timeline.
 """
 
 from __future__ import annotations
@@ -17,7 +21,8 @@ import torch
 from dipa import metrics
 from dipa.data.instances import Anchors, InstanceSet
 from dipa.data.tracks import FRAME_DT_S
-from dipa.evaluation import SUMMARY_CHUNK, TargetPredictions, summarise
+from dipa.evaluation import TargetPredictions
+from dipa.metrics_summary import SUMMARY_CHUNK, MetricsAccumulator
 from dipa.prediction import GMMPrediction
 from dipa.prediction_file import prediction_block
 
@@ -38,6 +43,7 @@ class ScoredBlock:
     agent_type: np.ndarray
     future: np.ndarray            # [N, Tf, 2] target frame
     mask: np.ndarray              # [N, Tf]
+    end: np.ndarray               # [N, 2] recorded yaw (target frame) and speed at the last step
     preds: dict[str, GMMPrediction]
     resolved_frame: int           # when its horizon was realised
     origin: np.ndarray
@@ -46,16 +52,30 @@ class ScoredBlock:
 
 
 @dataclass
+class _Scores:
+    """One predictor's running scores: overall and per target agent type, and per scored
+    prediction its minFDE (NaN if censored) and mean NLL for the timeline."""
+
+    overall: MetricsAccumulator = field(default_factory=MetricsAccumulator)
+    by_type: dict[str, MetricsAccumulator] = field(default_factory=dict)
+    censored: dict[str, int] = field(default_factory=dict)
+    fde: list[np.ndarray] = field(default_factory=list)
+    nll: list[np.ndarray] = field(default_factory=list)
+
+
+@dataclass
 class OnlineScorer:
     """Collects predictions of several predictors on the same instances and scores them.
 
     Resolving a block costs only its minFDE (for the rolling figure a progress bar shows);
-    the per-instance NLL of the timeline is computed once, over every block, by summary()."""
+    the rest is computed over a buffer of resolved blocks at a time, by drain()."""
 
     future_frames: int
     window_s: float = 60.0
     pending: list[_Pending] = field(default_factory=list)
-    scored: list[ScoredBlock] = field(default_factory=list)
+    buffered: list[ScoredBlock] = field(default_factory=list)
+    _scores: dict[str, _Scores] = field(default_factory=dict)
+    _resolved_frames: list[np.ndarray] = field(default_factory=list)
     _recent: dict[str, deque] = field(default_factory=dict)
 
     def add(self, instances: InstanceSet, preds: dict[str, GMMPrediction]) -> None:
@@ -68,15 +88,45 @@ class OnlineScorer:
         """Pending blocks whose horizon has been realised by frame `now`."""
         return [p for p in self.pending if p.frame + self.future_frames <= now]
 
-    def resolve(self, block: _Pending, future: np.ndarray, mask: np.ndarray, now: int) -> None:
+    def resolve(self, block: _Pending, future: np.ndarray, mask: np.ndarray, end: np.ndarray, now: int) -> None:
+        """Score `block` against its realised future [N, Tf, 2], mask [N, Tf] and end [N, 2]
+        (recorded yaw in the target frame, rad, and speed, m/s, at the last step)."""
         self.pending.remove(block)
-        self.scored.append(ScoredBlock(block.keys, block.agent_type, future, mask, block.preds, now,
-                                       block.origin, block.yaw, block.frame))
+        self.buffered.append(ScoredBlock(block.keys, block.agent_type, future, mask, end, block.preds, now,
+                                         block.origin, block.yaw, block.frame))
         for name, pred in block.preds.items():
             recent = self._recent.setdefault(name, deque())
             recent.append((now, _min_fde(pred, future, mask)))
             while recent and recent[0][0] < now - self.window_s / FRAME_DT_S:
                 recent.popleft()
+
+    @property
+    def buffered_predictions(self) -> int:
+        return sum(len(b.agent_type) for b in self.buffered)
+
+    def oldest_frame(self) -> int | None:
+        """The earliest prediction time still held (buffered or pending)."""
+        return min((b.frame for b in self.buffered + self.pending), default=None)
+
+    def drain(self) -> list[ScoredBlock]:
+        """Add the buffered blocks to the scores and hand them back (in time order)."""
+        blocks, self.buffered = self.buffered, []
+        if not blocks:
+            return blocks
+        types = np.concatenate([b.agent_type for b in blocks])
+        self._resolved_frames.append(np.repeat([b.resolved_frame for b in blocks], [len(b.agent_type) for b in blocks]))
+        for name in blocks[0].preds:
+            tp = _target_predictions(blocks, name)
+            scores = self._scores.setdefault(name, _Scores())
+            scores.overall.add(tp)
+            for t in sorted(set(types)):
+                sel = torch.from_numpy(types == t)
+                scores.by_type.setdefault(t, MetricsAccumulator()).add(tp.subset(sel))
+                scores.censored[t] = scores.censored.get(t, 0) + int((~tp.mask[sel].all(1)).sum())
+            fde, nll = _per_prediction(tp)
+            scores.fde.append(fde)
+            scores.nll.append(nll)
+        return blocks
 
     def rolling(self, name: str) -> float | None:
         """Mean minFDE (m) of the last window_s of resolved predictions (None before any)."""
@@ -85,50 +135,35 @@ class OnlineScorer:
 
     def summary(self) -> dict[str, dict]:
         """Per predictor: the evaluate keys plus n_censored, per-agent-type breakdowns and
-        the timeline (rolling minFDE and NLL over window_s at each resolve time)."""
-        if not self.scored:
-            return {}
-        types = np.concatenate([b.agent_type for b in self.scored])
+        the timeline (rolling minFDE and NLL over window_s at each resolve time), over
+        every drained block (drain() first)."""
+        if self.buffered:
+            raise RuntimeError("OnlineScorer.summary: drain() the buffered blocks first")
         out = {}
-        for name in self.scored[0].preds:
-            tp = self._target_predictions(name)
-            result = summarise(tp)
-            result["n_censored"] = int((~tp.mask.all(1)).sum())
-            result["by_agent_type"] = {}
-            for t in sorted(set(types)):
-                sel = torch.from_numpy(types == t)
-                sub = TargetPredictions(*(getattr(tp, f)[sel] for f in ("mu", "sigma", "rho", "weights", "gt", "mask")))
-                result["by_agent_type"][t] = summarise(sub) | {"n_censored": int((~sub.mask.all(1)).sum())}
-            result["timeline"] = self._timeline(tp)
+        for name, scores in self._scores.items():
+            result = scores.overall.result().to_json()
+            result["n_censored"] = sum(scores.censored.values())
+            result["by_agent_type"] = {t: scores.by_type[t].result().to_json() | {"n_censored": scores.censored[t]}
+                                       for t in sorted(scores.by_type)}
+            result["timeline"] = self._timeline(np.concatenate(scores.fde), np.concatenate(scores.nll))
             out[name] = result
         return out
 
-    def world_blocks(self) -> list[dict]:
-        """Every prediction made, scored or not, as predictions_table blocks in the world
-        frame: one per prediction time and predictor, in time order. Converted block by
-        block: joined into one batch, the float64 intermediates of a long run take GBs."""
+    @staticmethod
+    def world_blocks(blocks: list[ScoredBlock] | list[_Pending]) -> list[dict]:
+        """`blocks` as predictions_table blocks in the world frame, one per block and
+        predictor, in the order given."""
         out = []
-        for block in sorted(self.scored + self.pending, key=lambda b: b.frame):
+        for block in blocks:
             origin, yaw = torch.from_numpy(block.origin), torch.from_numpy(block.yaw)
             for name, pred in block.preds.items():
                 out.append(prediction_block(name, block.keys.scene, block.keys.frame, block.keys.track_id,
                                             block.agent_type, pred.to_world(origin, yaw)))
         return out
 
-    def _timeline(self, tp: TargetPredictions) -> list[dict]:
-        fde, nll = np.full(len(tp.mask), np.nan), np.full(len(tp.mask), np.nan)
-        for start in range(0, len(tp.mask), SUMMARY_CHUNK):     # float64 intermediates stay small
-            part = slice(start, start + SUMMARY_CHUNK)
-            mu, gt, mask = tp.mu[part].double(), tp.gt[part].double(), tp.mask[part].numpy()
-            full = mask.all(1)
-            if full.any():
-                fde[start:start + len(mask)][full] = metrics.min_fde(mu[full], gt[full]).numpy()
-            per = metrics.nll_per_instance(mu, tp.sigma[part].double(), tp.rho[part].double(),
-                                           tp.weights[part].double(), gt).numpy()
-            with np.errstate(invalid="ignore"):
-                nll[part] = (per * mask).sum(1) / mask.sum(1)
-        # blocks are scored in time order: each window is a contiguous run of instances
-        resolved = np.repeat([b.resolved_frame for b in self.scored], [len(b.agent_type) for b in self.scored])
+    def _timeline(self, fde: np.ndarray, nll: np.ndarray) -> list[dict]:
+        # blocks are scored in time order: each window is a contiguous run of predictions
+        resolved = np.concatenate(self._resolved_frames)
         times = np.unique(resolved)
         hi = np.searchsorted(resolved, times, "right")
         lo = np.searchsorted(resolved, times - self.window_s / FRAME_DT_S, "left")
@@ -136,13 +171,33 @@ class OnlineScorer:
         return [{"time_s": float(now * FRAME_DT_S), "rolling_minFDE": f, "rolling_NLL": n, "n_scored": int(h)}
                 for now, f, n, h in zip(times, rolling_fde, rolling_nll, hi)]
 
-    def _target_predictions(self, name: str) -> TargetPredictions:
-        def cat(attr: str) -> torch.Tensor:    # as predicted (float32): summarise works in float64 chunks
-            return torch.cat([getattr(b.preds[name], attr)[:, 0] for b in self.scored])
 
-        return TargetPredictions(cat("means"), cat("scales"), cat("rho"), cat("weights"),
-                                 torch.from_numpy(np.concatenate([b.future for b in self.scored])),
-                                 torch.from_numpy(np.concatenate([b.mask for b in self.scored])))
+def _target_predictions(blocks: list[ScoredBlock], name: str) -> TargetPredictions:
+    def cat(attr: str) -> torch.Tensor:    # as predicted (float32): the metrics work in float64 chunks
+        return torch.cat([getattr(b.preds[name], attr)[:, 0] for b in blocks])
+
+    def stack(attr: str) -> torch.Tensor:
+        return torch.from_numpy(np.concatenate([getattr(b, attr) for b in blocks]))
+
+    end = stack("end")
+    return TargetPredictions(cat("means"), cat("scales"), cat("rho"), cat("weights"), stack("future"),
+                             stack("mask"), end[:, 0], end[:, 1])
+
+
+def _per_prediction(tp: TargetPredictions) -> tuple[np.ndarray, np.ndarray]:
+    """[N] minFDE (m, NaN if censored) and [N] NLL averaged over the observed steps."""
+    fde, nll = np.full(len(tp.mask), np.nan), np.full(len(tp.mask), np.nan)
+    for start in range(0, len(tp.mask), SUMMARY_CHUNK):     # float64 intermediates stay small
+        part = slice(start, start + SUMMARY_CHUNK)
+        mu, gt, mask = tp.mu[part].double(), tp.gt[part].double(), tp.mask[part].numpy()
+        full = mask.all(1)
+        if full.any():
+            fde[part][full] = metrics.min_fde(mu[full], gt[full]).numpy()
+        per = metrics.nll_per_instance(mu, tp.sigma[part].double(), tp.rho[part].double(),
+                                       tp.weights[part].double(), gt).numpy()
+        with np.errstate(invalid="ignore"):
+            nll[part] = (per * mask).sum(1) / mask.sum(1)
+    return fde, nll
 
 
 def _min_fde(pred: GMMPrediction, future: np.ndarray, mask: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ import pandas as pd
 
 from cosim.recorder import TrackRecorder, sumo_to_centre
 from cosim.ssm import ssm_options
-from dipa.data.tracks import FRAME_DT_S
+from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
 from sumo_scenarios.build import build_network
 from sumo_scenarios.catalog import Scenario, get_scenario
 from sumo_scenarios.demand import DemandConfig, DriverBehaviour, write_routes
@@ -106,6 +106,7 @@ class SumoSimulation:
             msg = " ".join(str(exc).split()) if str(exc) and str(exc) != "Process Error" else logged or "no message"
             raise ScenarioError(f"SUMO failed to start for {self.scenario.name}: {msg}") from None
         self._running = True
+        self.recorder.close()
         self.recorder = TrackRecorder(self.scenario.name)
         self._static.clear()
         self._segment.clear()
@@ -213,13 +214,21 @@ class SumoSimulation:
         return self.recorder.table(since_frame)
 
     def run(self, progress=None) -> pd.DataFrame:
-        """Step to the end; `progress(frames)` is called every simulated second."""
+        """Step to the end and return the track table; `progress(frames)` is called every
+        simulated second."""
+        self.run_to_end(progress)
+        return self.tracks()
+
+    def run_to_end(self, progress=None) -> None:
+        """Step to the end with memory flat: every simulated minute the recorded frames go to
+        the recorder's parquet parts (read them with recorder.track_chunks())."""
         per_s = int(round(1.0 / FRAME_DT_S))
         while not self.done:
             self.step()
             if progress is not None and self.frame % per_s == 0:
                 progress(per_s)
-        return self.tracks()
+            if self.frame % FRAMES_PER_MINUTE == 0:
+                self.recorder.spill(self.frame + 1)
 
     def close(self) -> None:
         if self._running:
@@ -231,5 +240,6 @@ class SumoSimulation:
 
     def __exit__(self, *exc) -> None:
         self.close()
+        self.recorder.close()
         if self._tmp is not None:
             self._tmp.cleanup()

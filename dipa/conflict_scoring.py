@@ -34,8 +34,13 @@ def _sizes(rows: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     return length, width
 
 
+PAIR_COLUMNS = ("predictor", "scene", "frame", "track_a", "track_b", "type", "probability", "probability_se",
+                "realised_min_distance_m", "realised", "ttc_s", "pet_s")
+
+
 def score_conflicts(blocks: list[dict], tracks: pd.DataFrame, margin_m: float = DEFAULT_MARGIN_M,
-                    radius_m: float = PAIR_RADIUS_M, samples: int = CONFLICT_SAMPLES, seed: int = 0) -> pd.DataFrame:
+                    radius_m: float = PAIR_RADIUS_M, samples: int = CONFLICT_SAMPLES,
+                    seed: int | np.random.Generator = 0) -> pd.DataFrame:
     """One row per predictor and scored pair: scene, frame, track_a, track_b, type,
     probability (and its standard error), realised_min_distance_m, realised, and two
     realised surrogate measures from the tracks: ttc_s (time to collision at constant
@@ -43,6 +48,7 @@ def score_conflicts(blocks: list[dict], tracks: pd.DataFrame, margin_m: float = 
 
     `blocks` are prediction blocks (dipa.prediction_file.world_block); `tracks` the track
     table holding the realised futures, keyed like the blocks (scene, track_id, frame).
+    `seed` may be a Generator, so that blocks scored in several calls draw one sequence.
     """
     rng = np.random.default_rng(seed)
     by_key = tracks.set_index(["scene", "track_id", "frame"]).sort_index()
@@ -50,9 +56,7 @@ def score_conflicts(blocks: list[dict], tracks: pd.DataFrame, margin_m: float = 
     for block in blocks:
         for (scene, frame), index in _ticks(block):
             rows += _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples, rng)
-    columns = ["predictor", "scene", "frame", "track_a", "track_b", "type", "probability", "probability_se",
-               "realised_min_distance_m", "realised", "ttc_s", "pet_s"]
-    return pd.DataFrame(rows, columns=columns)
+    return pd.DataFrame(rows, columns=list(PAIR_COLUMNS))
 
 
 def _ticks(block: dict):

@@ -6,7 +6,46 @@ from dataclasses import dataclass, fields, replace
 
 import torch
 
+from dipa.data.instances import WindowConfig
+from dipa.data.tracks import FRAME_DT_S
+from dipa.errors import UserInputError
 from dipa.geometry import from_frame
+
+
+@dataclass(frozen=True)
+class PredictionWindow:
+    """What a predictor reads and predicts: `history_frames` observed frames (None: any
+    number, as constant velocity needs only the last) and `future_frames` predicted ones,
+    `frame_dt_s` seconds apart. The predictor owns it; data and runs are windowed by it."""
+
+    history_frames: int | None
+    future_frames: int
+    frame_dt_s: float = FRAME_DT_S
+
+    def require(self, history_frames: int, future_frames: int, who: str) -> None:
+        """Refuse data windowed otherwise (one clear line naming `who`)."""
+        for name, have, want in (("history_frames", self.history_frames, history_frames),
+                                 ("future_frames", self.future_frames, future_frames)):
+            if have is not None and have != want:
+                raise UserInputError(f"{who}: predicts with {name}={have} but the data has {want}; "
+                                     "use data windowed like its training data")
+
+    def windowing(self) -> WindowConfig:
+        """How to cut instances for this predictor (the default history where any will do)."""
+        return WindowConfig(history_frames=self.history_frames or WindowConfig.history_frames,
+                            future_frames=self.future_frames)
+
+
+def common_window(windows: dict[str, PredictionWindow]) -> PredictionWindow:
+    """The one window that predictors (by label) share: one horizon, and the history of
+    those that fix one (constant velocity takes any)."""
+    horizons = {w.future_frames for w in windows.values()}
+    histories = {w.history_frames for w in windows.values()} - {None}
+    if len(horizons) > 1 or len(histories) > 1:
+        listed = ", ".join(f"{label}: {w.history_frames} + {w.future_frames} frames" for label, w in windows.items())
+        raise UserInputError(f"the predictors use different history/future lengths ({listed}); "
+                             "predict together only with models trained on one window")
+    return PredictionWindow(histories.pop() if histories else None, horizons.pop())
 
 
 @dataclass
@@ -16,8 +55,10 @@ class GMMPrediction:
     means [B, A, K, Tf, 2] (m), scales [B, A, K, Tf, 2] (standard deviations, m),
     rho [B, A, K, Tf] (correlation in (-1, 1)), weights [B, A, K] (W_o, sums to 1),
     weights_s / weights_n [B, A, K] (DiPA's trajectory- and distribution-based weights;
-    equal to `weights` for predictors without them). Coordinates are those of the batch
-    (the target frame) unless `to_world` was applied.
+    equal to `weights` for predictors without them), log_weights_n [B, A, K] or None: ln W_n
+    straight from log_softmax where a network has it, so that the losses stay exact where
+    W_n underflows. Coordinates are those of the batch (the target frame) unless
+    `to_world` was applied.
     """
 
     means: torch.Tensor
@@ -26,12 +67,17 @@ class GMMPrediction:
     weights: torch.Tensor
     weights_s: torch.Tensor
     weights_n: torch.Tensor
+    log_weights_n: torch.Tensor | None = None
+
+    def _map(self, fn) -> "GMMPrediction":
+        return GMMPrediction(**{f.name: None if getattr(self, f.name) is None else fn(getattr(self, f.name))
+                                for f in fields(self)})
 
     def detach(self) -> "GMMPrediction":
-        return GMMPrediction(**{f.name: getattr(self, f.name).detach() for f in fields(self)})
+        return self._map(lambda t: t.detach())
 
     def to(self, device: torch.device | str) -> "GMMPrediction":
-        return GMMPrediction(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+        return self._map(lambda t: t.to(device))
 
     def reblend(self, k_n: float) -> "GMMPrediction":
         """W_o = (1 - k_n) W_s + k_n W_n, without retraining."""
@@ -39,7 +85,7 @@ class GMMPrediction:
 
     def target(self) -> "GMMPrediction":
         """Only agent 0 of each instance (the evaluated target), keeping the agent axis."""
-        return GMMPrediction(**{f.name: getattr(self, f.name)[:, :1] for f in fields(self)})
+        return self._map(lambda t: t[:, :1])
 
     def to_world(self, origin: torch.Tensor, yaw: torch.Tensor) -> "GMMPrediction":
         """Rotate and shift means and covariances from the target frame (origin [B, 2] m,

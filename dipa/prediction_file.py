@@ -25,6 +25,7 @@ each predictor's spec and file sha256.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -109,6 +110,32 @@ def predictions_table(blocks: list[dict], metadata: dict) -> pa.Table:
         **{k: _modes(b[k]) for k in ("weights", "weights_s", "weights_n", "means", "scales", "rho")},
     }) for b in blocks]
     return pa.concat_tables(tables).replace_schema_metadata(meta)
+
+
+class PredictionWriter:
+    """A predictions.parquet written a few blocks at a time, through a temporary name that
+    close() renames into place: memory holds only the blocks of one write."""
+
+    def __init__(self, path: Path, metadata: dict):
+        self.path = path
+        self._tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        self._metadata = metadata
+        self._writer: pq.ParquetWriter | None = None
+
+    def write(self, blocks: list[dict]) -> None:
+        if not blocks:
+            return
+        table = predictions_table(blocks, self._metadata)
+        if self._writer is None:
+            self._writer = pq.ParquetWriter(self._tmp, table.schema)
+        self._writer.write_table(table)
+
+    def close(self) -> None:
+        if self._writer is None:
+            pq.write_table(predictions_table([], self._metadata), self._tmp)
+        else:
+            self._writer.close()
+        os.replace(self._tmp, self.path)
 
 
 def read_prediction_metadata(path: Path) -> dict:

@@ -16,7 +16,9 @@ class AgentBatch:
     """B instances of A agents (agent 0 is the target), in each instance's target frame.
 
     history [B, A, Th, F], history_mask [B, A, Th], attributes [B, A, C], agent_mask [B, A],
-    future [B, A, Tf, 2] (m), future_mask [B, A, Tf], origin [B, 2] (world m), yaw [B] (rad).
+    future [B, A, Tf, 2] (m), future_mask [B, A, Tf], target_end [B, 2] (the target's recorded
+    yaw, rad in the target frame, and speed, m/s, at the last future step; NaN if unseen),
+    origin [B, 2] (world m), yaw [B] (rad).
     """
 
     history: torch.Tensor
@@ -25,6 +27,7 @@ class AgentBatch:
     agent_mask: torch.Tensor
     future: torch.Tensor
     future_mask: torch.Tensor
+    target_end: torch.Tensor
     origin: torch.Tensor
     yaw: torch.Tensor
 
@@ -47,6 +50,7 @@ def collate(instances: InstanceSet, index: np.ndarray | slice | None = None) -> 
         agent_mask=torch.from_numpy(np.ascontiguousarray(sub.agent_mask[:, :width])),
         future=torch.from_numpy(np.ascontiguousarray(sub.future[:, :width])),
         future_mask=torch.from_numpy(np.ascontiguousarray(sub.future_mask[:, :width])),
+        target_end=torch.from_numpy(sub.target_end),
         origin=torch.from_numpy(sub.origin),
         yaw=torch.from_numpy(sub.yaw),
     )

@@ -20,7 +20,7 @@ from dipa.data.instances import InstanceSet, WindowConfig
 from dipa.provenance import file_sha256
 
 # Bump when the featuriser's output changes, so old entries are not reused.
-FEATURISER_VERSION = 2
+FEATURISER_VERSION = 3
 _TEXT_FIELDS = ("scene", "track_ids", "agent_types")
 
 

@@ -45,7 +45,9 @@ class InstanceSet:
     history [N, A, Th, F] float32 (HISTORY_FEATURES, target frame, m and m/s),
     history_mask [N, A, Th] bool, attributes [N, A, C] float32 (ATTRIBUTE_FEATURES),
     agent_mask [N, A] bool, future [N, A, Tf, 2] float32 (target frame, m),
-    future_mask [N, A, Tf] bool, origin [N, 2] float64 (world m), yaw [N] float64 (rad),
+    future_mask [N, A, Tf] bool, target_end [N, 2] float32 (the target's recorded yaw, rad in
+    the target frame, and speed, m/s, at the last future frame; NaN where not observed),
+    origin [N, 2] float64 (world m), yaw [N] float64 (rad),
     scene [N] str, frame [N] int64 (t0), track_ids [N, A] str ('' for padding),
     agent_types [N, A] str ('' for padding).
     """
@@ -56,6 +58,7 @@ class InstanceSet:
     agent_mask: np.ndarray
     future: np.ndarray
     future_mask: np.ndarray
+    target_end: np.ndarray
     origin: np.ndarray
     yaw: np.ndarray
     scene: np.ndarray
@@ -86,7 +89,7 @@ class InstanceSet:
         out = {}
         for f in fields(self):
             a = getattr(self, f.name)
-            if a.ndim >= 2 and f.name not in ("origin",):
+            if a.ndim >= 2 and f.name not in ("origin", "target_end"):
                 pad = [(0, 0), (0, extra)] + [(0, 0)] * (a.ndim - 2)
                 a = np.pad(a, pad, constant_values="" if a.dtype == object else 0)
             out[f.name] = a
@@ -275,6 +278,12 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
     if future_mask.any():
         future[vi, va] = np.where(future_mask[vi, va][..., None], to_frame(cols.xy, fut_rows), 0.0)
 
+    target_end = np.full((n, 2), np.nan, np.float32)
+    end_row = fut_rows[va == 0, -1]                     # pairs are in (instance, agent) order
+    seen = end_row >= 0
+    target_end[seen, 0] = cols.yaw[end_row[seen]] - yaw0[seen]
+    target_end[seen, 1] = np.hypot(*cols.vel[end_row[seen]].T)
+
     first_row = idx.start[safe]
     types = cols.agent_type[first_row]
     attributes = _attributes(cols, idx, safe)
@@ -284,7 +293,7 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
     return InstanceSet(
         history=history, history_mask=history_mask,
         attributes=attributes.astype(np.float32), agent_mask=valid_agent,
-        future=future, future_mask=future_mask,
+        future=future, future_mask=future_mask, target_end=target_end,
         origin=origin.astype(np.float64), yaw=yaw0.astype(np.float64),
         scene=cols.scene[target_row].astype(object), frame=t0.astype(np.int64),
         track_ids=track_ids.astype(object), agent_types=types.astype(object),

@@ -8,6 +8,7 @@ import pandas as pd
 from dipa.errors import UserInputError
 
 FRAME_DT_S = 0.1
+FRAMES_PER_MINUTE = round(60 / FRAME_DT_S)
 
 TRACK_COLUMNS: tuple[str, ...] = (
     "scene", "track_id", "frame", "x", "y", "vx", "vy", "yaw", "length", "width", "agent_type",

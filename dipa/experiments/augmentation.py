@@ -28,7 +28,8 @@ import numpy as np
 
 from dipa.data.batch import collate
 from dipa.data.instances import InstanceSet
-from dipa.evaluation import predict_targets, summarise
+from dipa.evaluation import predict_targets
+from dipa.metrics_summary import summarise
 from dipa.model.checkpoint import load_model
 from dipa.model.config import DiPAConfig
 from dipa.model.predictor import DiPAPredictor
@@ -85,7 +86,7 @@ def run_augmentation(real: list[InstanceSet], synthetic: InstanceSet, val: Insta
     `data` (specs, file digests) is recorded in every run's config and checkpoints."""
     steps = max(1, plan.budget_steps // plan.epochs)
     cv = ConstantVelocity(evaluation.future.shape[2]).fit(collate(InstanceSet.concat(real)))
-    rows = [{"arm": CV_ROW, "variant": "cv", "seed": None, "metrics": summarise(predict_targets(cv, evaluation))}]
+    rows = [{"arm": CV_ROW, "variant": "cv", "seed": None, "metrics": summarise(predict_targets(cv, evaluation)).to_json()}]
     sources = real + [synthetic]
     total = len(plan.variants) * len(plan.seeds) * len(ARMS)
     done = 0
@@ -106,7 +107,7 @@ def run_augmentation(real: list[InstanceSet], synthetic: InstanceSet, val: Insta
                       data={**(data or {}), "arm": arm.name}, init=init)
                 model = DiPAPredictor(load_model(run_dir / "best.pt"))
                 rows.append({"arm": arm.name, "variant": variant, "seed": seed, "synthetic_share": share,
-                             "metrics": summarise(predict_targets(model, evaluation))})
+                             "metrics": summarise(predict_targets(model, evaluation)).to_json()})
     return rows
 
 

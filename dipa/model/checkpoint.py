@@ -63,13 +63,6 @@ def load_model(path: Path) -> DiPA:
     return model
 
 
-def load_checkpoint_predictor(path: Path, history_frames: int | None = None,
-                              future_frames: int | None = None, device: torch.device | str = "cpu") -> DiPAPredictor:
-    """A ready predictor on `device`; refuses data windowed with other history or future lengths."""
-    model = load_model(path)
-    for name, want in (("history_frames", history_frames), ("future_frames", future_frames)):
-        have = getattr(model.cfg, name)
-        if want is not None and have != want:
-            raise UserInputError(f"{path}: model was trained with {name}={have} but the data has {want}; "
-                                 "use data windowed like its training data")
-    return DiPAPredictor(model, device=device)
+def load_checkpoint_predictor(path: Path, device: torch.device | str = "cpu") -> DiPAPredictor:
+    """A ready predictor on `device`; its `window` says how the data must be cut."""
+    return DiPAPredictor(load_model(path), device=device)

@@ -46,9 +46,10 @@ def posterior_mode_weights(log_n: torch.Tensor, mask: torch.Tensor) -> torch.Ten
     return (post * m).sum(-1) / m.sum(-1).clamp_min(1.0)
 
 
-def _mixture_nll(log_n: torch.Tensor, weights: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """[B, A] -1/T sum_t ln sum_m W_m N_mt over known steps."""
-    log_mix = torch.logsumexp(log_n + torch.log(weights.clamp_min(1e-12))[..., None], dim=-2)
+def _mixture_nll(log_n: torch.Tensor, log_weights: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """[B, A] -1/T sum_t ln sum_m W_m N_mt over known steps, from ln W [B, A, K] (-inf allowed
+    for modes of weight 0)."""
+    log_mix = torch.logsumexp(log_n + log_weights[..., None], dim=-2)
     m = mask.to(log_mix.dtype)
     return -(log_mix * m).sum(-1) / m.sum(-1).clamp_min(1.0)
 
@@ -61,6 +62,8 @@ def dipa_loss(pred: GMMPrediction, gt: torch.Tensor, mask: torch.Tensor, cfg: Di
     log_n = component_log_density(mu, sigma, rho, gt)                             # [B, A, K, T]
     log_n_fixed = log_n.detach()     # the density of the detached parameters, without computing it twice
     m = mask.to(mu.dtype)
+    # ln W_n exact from the network's log_softmax; other predictors give only W_n
+    log_w_n = pred.log_weights_n if pred.log_weights_n is not None else torch.log(pred.weights_n)
 
     # L_MSE: W_s learns which mode is nearest; mu is held constant.
     sq = ((mu.detach() - gt[..., None, :, :]) ** 2).sum(-1)
@@ -74,16 +77,16 @@ def dipa_loss(pred: GMMPrediction, gt: torch.Tensor, mask: torch.Tensor, cfg: Di
     l_mse = (pred.weights_s * mse_per_mode).sum(-1)
 
     if cfg.variant == "standard-nll":
-        l_spatial = _mixture_nll(log_n, pred.weights_n, mask)    # trains mu, Sigma and W_n together
+        l_spatial = _mixture_nll(log_n, log_w_n, mask)    # trains mu, Sigma and W_n together
         l_dist = torch.zeros_like(l_spatial)
     else:
         k_r = cfg.training_k_r
         w_c = closest_mode_weights(mu.detach(), gt, mask)
         w_p = posterior_mode_weights(log_n_fixed, mask)
         w_r = ((1.0 - k_r) * w_c + k_r * w_p).detach()
-        l_spatial = _mixture_nll(log_n, w_r, mask)
-        kl = (w_r * (torch.log(w_r.clamp_min(1e-12)) - torch.log(pred.weights_n.clamp_min(1e-12)))).sum(-1)
-        l_dist = _mixture_nll(log_n_fixed, pred.weights_n, mask) + kl
+        l_spatial = _mixture_nll(log_n, torch.log(w_r), mask)
+        kl = (torch.xlogy(w_r, w_r) - w_r * log_w_n).sum(-1)    # xlogy: 0 ln 0 = 0 for modes W_r leaves out
+        l_dist = _mixture_nll(log_n_fixed, log_w_n, mask) + kl
 
     def mean(v: torch.Tensor) -> torch.Tensor:
         return (v * agents).sum() / n_agents

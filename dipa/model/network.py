@@ -148,9 +148,10 @@ class DiPA(nn.Module):
         rho = 0.95 * torch.tanh(self.head_rho(z).reshape(b, a, k, tf))
         means, scales, rho = agent_frame_to_batch(means, scales, rho, position, heading)
         w_s = torch.softmax(self.head_w_s(z), -1)
-        w_n = torch.softmax(self.head_w_n(z), -1)
+        log_w_n = torch.log_softmax(self.head_w_n(z), -1)
+        w_n = log_w_n.exp()
         w_o = (1.0 - cfg.k_n) * w_s + cfg.k_n * w_n
-        return GMMPrediction(means, scales, rho, w_o, w_s, w_n)
+        return GMMPrediction(means, scales, rho, w_o, w_s, w_n, log_w_n)
 
     def forward(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
         """Predict every agent, or only agent 0 of each instance (`targets_only`: the

@@ -9,7 +9,7 @@ from dipa.data.batch import AgentBatch
 from dipa.data.scenes import SceneBatch
 from dipa.data.tracks import FRAME_DT_S
 from dipa.model.network import DiPA
-from dipa.prediction import GMMPrediction
+from dipa.prediction import GMMPrediction, PredictionWindow
 
 
 class DiPAPredictor:
@@ -23,6 +23,7 @@ class DiPAPredictor:
         self.device = torch.device(device)
         self.model = model.eval().to(self.device)
         self.k = model.cfg.modes
+        self.window = PredictionWindow(model.cfg.history_frames, model.cfg.future_frames)
         self.k_n = model.cfg.k_n if k_n is None else k_n
         self.max_speed_mps = max_speed_mps
 
@@ -45,7 +46,7 @@ class DiPAPredictor:
 
 
 def cap_speed(pred: GMMPrediction, batch: AgentBatch, max_speed_mps: float) -> GMMPrediction:
-    """Shorten every predicted step longer than max_speed_mps * 0.1 s, keeping its direction;
+    """Shorten every predicted step longer than max_speed_mps * FRAME_DT_S, keeping its direction;
     later steps move with the shortened path. Means [B, A, K, Tf, 2]; the rest is unchanged."""
     start = batch.history[:, :pred.means.shape[1], -1, :2][:, :, None, None]       # [B, A, 1, 1, 2]
     path = torch.cat([start.expand(*pred.means.shape[:3], 1, 2), pred.means], -2)

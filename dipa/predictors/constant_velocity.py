@@ -9,7 +9,7 @@ from dipa.data.scenes import SceneBatch
 from dipa.data.instances import HISTORY_FEATURES
 from dipa.data.tracks import FRAME_DT_S
 from dipa.geometry import from_frame, to_frame
-from dipa.prediction import GMMPrediction, agent_frame_to_batch
+from dipa.prediction import GMMPrediction, PredictionWindow, agent_frame_to_batch
 
 _X, _Y, _COS, _SIN, _VX, _VY = (HISTORY_FEATURES.index(n) for n in ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy"))
 
@@ -28,6 +28,11 @@ class ConstantVelocity:
         # Until fitted: 0.5 m/s along and 0.2 m/s across track, an arbitrary but sane start.
         self.sigma_lon = sigma_lon if sigma_lon is not None else 0.1 + 0.5 * t
         self.sigma_lat = sigma_lat if sigma_lat is not None else 0.1 + 0.2 * t
+
+    @property
+    def window(self) -> PredictionWindow:
+        """Any history (only its last frame is read), `future_frames` predicted."""
+        return PredictionWindow(None, self.future_frames)
 
     def _local_means(self, batch: AgentBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         last = batch.history[:, :, -1]                                        # [B, A, F]

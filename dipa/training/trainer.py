@@ -23,7 +23,8 @@ from dipa.atomic_io import write_json_atomic
 from dipa.data.batch import collate
 from dipa.data.instances import InstanceSet
 from dipa.errors import UserInputError
-from dipa.evaluation import predict_targets, summarise
+from dipa.evaluation import predict_targets
+from dipa.metrics_summary import summarise
 from dipa.model.checkpoint import read_checkpoint, save_checkpoint
 from dipa.model.config import DiPAConfig
 from dipa.model.losses import LossTerms, dipa_loss
@@ -167,20 +168,21 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
             continue
         val_metrics = summarise(predict_targets(DiPAPredictor(average.model, device=device), val))
         history.append({"epoch": epoch + 1, "train_loss": epoch_log.mean("total"), **epoch_log.summary(),
-                        "learning_rate": train_cfg.learning_rate * factor, "val": val_metrics})
+                        "learning_rate": train_cfg.learning_rate * factor, "val": val_metrics.to_json()})
         extra = {"run_config": config, "epoch": epoch, "history": json.dumps(history),
                  "provenance": {**runtime, "seed": train_cfg.seed, "data": data or {}},
                  "train_state": {"weights": model.state_dict(), "average": average.state_dict(),
                                  "optimizer": opt.state_dict()}}
-        if val_metrics["minFDE"] < best:
-            best = val_metrics["minFDE"]
+        if val_metrics.min_fde < best:
+            best = val_metrics.min_fde
             save_checkpoint(run_dir / "best.pt", average.model, **extra)
         save_checkpoint(last, average.model, **extra)
         write_json_atomic(run_dir / "history.json", {"epochs": history, "val_instances": len(val)})
         if progress:
+            last_s = max(val_metrics.nll)
             log.info(f"epoch {epoch + 1}/{train_cfg.epochs}: loss {epoch_log.mean('total'):.3f}  val minADE "
-                     f"{val_metrics['minADE']:.3f} m  minFDE {val_metrics['minFDE']:.3f} m  "
-                     f"NLL@{list(val_metrics['NLL'])[-1]}s {list(val_metrics['NLL'].values())[-1]:.3f}")
+                     f"{val_metrics.min_ade:.3f} m  minFDE {val_metrics.min_fde:.3f} m  "
+                     f"NLL@{last_s:.1f}s {val_metrics.nll[last_s]:.3f}")
         if group is not None:
             group.barrier()
     return history[-1]["val"] if main else {}

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +22,8 @@ from dipa.data.interaction import load_interaction_file, map_for, scene_name
 from dipa.data.specs import load_spec, parse_spec
 from dipa.data.tracks import FRAME_DT_S
 from dipa.errors import UserInputError
-from dipa.evaluation import Predictor, TargetPredictions, format_table, predict_targets, summarise
+from dipa.evaluation import Predictor, TargetPredictions, predict_targets
+from dipa.metrics_summary import format_table, summarise
 from dipa.prediction_file import PREDICTIONS_SUFFIX, predictions_table, world_block
 from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
 from dipa.seeding import seed_everything
@@ -66,6 +67,8 @@ def run(args: argparse.Namespace) -> None:
     device = apply_device(args)
     if args.k_n is not None and not 0.0 <= args.k_n <= 1.0:
         raise UserInputError(f"--k-n {args.k_n}: must be in [0, 1] (W_o = (1 - k_n) W_s + k_n W_n)")
+    if args.workers < 1:
+        raise UserInputError(f"--workers {args.workers}: must be at least 1")
     if args.out:
         refuse_overwrite(args.out, args.overwrite)
         refuse_overwrite(predictions_path(args.out), args.overwrite)
@@ -74,11 +77,9 @@ def run(args: argparse.Namespace) -> None:
     fit_on = load_instances(parse_spec(args.fit)) if args.fit else instances
     results, blocks = {}, []
     keep_blocks = bool(args.out) or args.conflicts
-    if args.workers < 1:
-        raise UserInputError(f"--workers {args.workers}: must be at least 1")
     for text in args.predictor:
-        th, tf = instances.history.shape[2], instances.future.shape[2]
-        predictor = load_predictor(with_shipped_model(text), th, tf, fit_on=fit_on, device=device)
+        predictor = load_predictor(with_shipped_model(text), fit_on=fit_on, device=device)
+        predictor.window.require(instances.history.shape[2], instances.future.shape[2], f"predictor {text!r}")
         if args.k_n is not None and hasattr(predictor, "k_n"):
             predictor.k_n = args.k_n
         if args.workers == 1:
@@ -97,7 +98,8 @@ def run(args: argparse.Namespace) -> None:
         for name, c in summary.items():
             print(conflict_line(name, c))
     if args.out:
-        payload = next(iter(results.values())) if len(results) == 1 else results
+        payload = (next(iter(results.values())).to_json() if len(results) == 1
+                   else {k: v.to_json() for k, v in results.items()})
         if conflicts is not None:
             payload = payload | {"conflicts": summarise_conflicts(conflicts) | {"definition": CONFLICT_DEFINITION}}
             tmp = args.out.with_name(f".{args.out.stem}.conflicts.{os.getpid()}.tmp")
@@ -143,7 +145,7 @@ def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet
     bar = tqdm(total=len(tasks), desc=f"predicting {label}", unit="part", disable=None, leave=False)
     done = run_tasks(_predict_part, tasks, backend=backend, workers=workers, on_result=lambda _: bar.update())
     bar.close()
-    joined = TargetPredictions(*(torch.cat([getattr(tp, f.name) for tp, _ in done]) for f in fields(TargetPredictions)))
+    joined = TargetPredictions.concat([tp for tp, _ in done])
     return joined, [b for _, blocks in done for b in blocks]
 
 

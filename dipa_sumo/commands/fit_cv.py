@@ -10,6 +10,7 @@ from dipa.data.batch import collate
 from dipa.data.datasets import load_instances
 from dipa.data.specs import parse_spec
 from dipa.predictors.constant_velocity import ConstantVelocity
+from dipa.data.tracks import FRAME_DT_S
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -28,5 +29,5 @@ def run(args: argparse.Namespace) -> None:
     cv = ConstantVelocity(instances.future.shape[2]).fit(collate(instances))
     write_json_atomic(args.out, cv.to_json())
     last = cv.to_json()
-    print(f"fitted on {len(instances)} instances: sigma at {cv.future_frames / 10:.1f} s = "
+    print(f"fitted on {len(instances)} instances: sigma at {cv.future_frames * FRAME_DT_S:.1f} s = "
           f"{last['sigma_lon_m'][-1]:.2f} m along, {last['sigma_lat_m'][-1]:.2f} m across; wrote {args.out}")

@@ -11,12 +11,9 @@ import torch
 from cosim.online_run import PredictorFailed, RunInterrupted, run_online
 from cosim.simulation import SumoSimulation
 from dipa.atomic_io import refuse_overwrite
-from dipa.data.datasets import load_instances
 from dipa.data.instances import WindowConfig
-from dipa.data.specs import parse_spec
 from dipa.errors import UserInputError
-from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
-from dipa.provenance import file_sha256
+from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictors, predictor_labels
 from dipa.seeding import seed_everything
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 from dipa_sumo.shipped import SHIPPED_CV, with_shipped_model
@@ -75,61 +72,23 @@ def run(args: argparse.Namespace) -> None:
 
 def build_predictors(specs: list[str], fit: str | None, device: torch.device | str = "cpu"
                      ) -> tuple[dict, WindowConfig, dict[str, dict]]:
-    """Load the predictors under short labels; DiPA checkpoints fix the window lengths, which
-    must agree. Also returns each label's full spec and file sha256, for the outputs."""
-    from dipa.model.checkpoint import read_checkpoint
-
+    """The command line's predictors under short labels, the window they share, and what
+    the outputs record of each: a bare `dipa` is the shipped model, and a plain `cv`
+    without --fit the shipped cv parameters."""
     labels = predictor_labels(specs)
-    specs = [with_shipped_model(t) for t in specs]
-    windows = set()
-    for text in specs:
-        if text.startswith("dipa:"):
-            cfg = read_checkpoint(Path(text.partition(":")[2]))["config"]
-            windows.add((cfg["history_frames"], cfg["future_frames"]))
-    if len(windows) > 1:
-        raise UserInputError(f"the DiPA checkpoints use different history/future lengths {sorted(windows)}")
-    th, tf = windows.pop() if windows else (WindowConfig.history_frames, WindowConfig.future_frames)
-    cfg = WindowConfig(history_frames=th, future_frames=tf)
-    fit_on = load_instances(parse_spec(fit), cfg) if fit else None
-    def spec_for(text: str) -> str:  # plain cv with nothing to fit on: the shipped parameters
-        return f"cv:{SHIPPED_CV}" if text == "cv" and fit_on is None and tf == 30 else text
-
-    predictors = {label: load_predictor(spec_for(text), th, tf, fit_on=fit_on, device=device)
-                  for label, text in zip(labels, specs)}
-    sources = {}
-    for label, text in zip(labels, specs):
-        file = Path(spec_for(text).partition(":")[2])
-        sources[label] = {"spec": spec_for(text), "fit_on": fit, "sha256": file_sha256(file) if file.is_file() else None,
-                          "k_n": getattr(predictors[label], "k_n", None)}
-    return predictors, cfg, sources
-
-
-def predictor_labels(specs: list[str]) -> list[str]:
-    """Short names for outputs: `dipa` and `cv` for the shipped ones, else scheme:file-stem
-    (scheme:folder/stem where two stems clash)."""
-    def label(text: str, parents: int) -> str:
-        scheme, _, rest = text.partition(":")
-        if not rest:
-            return scheme
-        path = Path(rest)
-        return f"{scheme}:" + "/".join([*path.parent.parts[len(path.parent.parts) - parents:], path.stem])
-
-    for parents in range(0, 8):
-        labels = [label(t, parents) for t in specs]
-        if len(set(labels)) == len(labels):
-            return labels
-    return specs
+    loaded = load_predictors(dict(zip(labels, map(with_shipped_model, specs))), fit, device, plain_cv=str(SHIPPED_CV))
+    return loaded.predictors, loaded.window.windowing(), loaded.sources
 
 
 def print_summary(metrics: dict) -> None:
     from dipa.conflict_scoring import conflict_line
-    from dipa.evaluation import format_table
+    from dipa.metrics_summary import MetricsSummary, format_table
 
-    scored = {k: v for k, v in metrics["predictors"].items()}
+    scored = metrics["predictors"]
     if not scored:
         print("no prediction was scored: run longer than the horizon")
         return
-    print(format_table(scored))
+    print(format_table({k: MetricsSummary.from_json(v) for k, v in scored.items()}))
     for name, m in scored.items():
         print(f"{name}: {m['n_instances']} predictions scored, {m['n_censored']} censored")
     for name, c in metrics.get("conflicts", {}).items():

@@ -13,7 +13,9 @@ from cosim.simulation import SumoSimulation
 from dipa.data.batch import collate
 from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.specs import load_spec, parse_spec
-from dipa.evaluation import predict_targets, summarise
+from dipa.data.tracks import FRAMES_PER_MINUTE
+from dipa.evaluation import predict_targets
+from dipa.metrics_summary import summarise
 from dipa.prediction_file import read_prediction_metadata, read_predictions
 from dipa.predictors.constant_velocity import ConstantVelocity
 
@@ -66,7 +68,7 @@ def test_offline_evaluation_of_exported_tracks_matches_online_scores(online_run)
         times = table[table["predictor"] == name]
         anchors = pd.DataFrame({"scene": tracks["scene"].iloc[0], "track_id": times["track_id"],
                                 "frame": times["frame"]})
-        offline = summarise(predict_targets(predictor, make_instances(tracks, CFG, anchors=anchors)))
+        offline = summarise(predict_targets(predictor, make_instances(tracks, CFG, anchors=anchors))).to_json()
         online = result.metrics["predictors"][name]
         assert offline["n_instances"] == online["n_instances"]
         for key in ("minADE", "minFDE", "MR", "brier_minFDE"):
@@ -120,3 +122,16 @@ def test_ctrl_c_writes_what_was_scored_marked_as_stopped_early(tmp_path):
     assert metrics["run"]["stopped_early"].startswith("interrupted (Ctrl-C)")
     scored = metrics["predictors"]["cv"]["n_instances"]
     assert scored > 0 and len(read_predictions(tmp_path / "predictions.parquet", "cv").frame) >= scored
+
+
+def test_a_long_run_holds_only_recent_frames_and_writes_every_recorded_row(tmp_path):
+    with SumoSimulation("roundabout_1lane", minutes=2.5, warmup_s=40.0) as sim:
+        result = run_online(sim, {"cv": ConstantVelocity(30)}, CFG, seed=1, out_dir=tmp_path, progress=False)
+        # spilled each simulated minute, keeping what the pending predictions still need
+        assert sim.recorder.frames_in_memory <= FRAMES_PER_MINUTE + CFG.future_frames + CFG.history_frames
+        recorded = len(sim.tracks())
+    shard = tmp_path / "tracks/roundabout_1lane/seed_0001"
+    assert sum(len(pd.read_csv(f)) for f in shard.glob("*_tracks_000.csv")) == recorded
+    written = read_predictions(tmp_path / "predictions.parquet", "cv")
+    assert len(written.frame) >= result.metrics["predictors"]["cv"]["n_instances"] > 1000
+    assert (np.diff(written.frame) >= 0).all()          # flushed in time order

@@ -1,6 +1,8 @@
 import numpy as np
+import pandas as pd
 import pytest
 
+from cosim.export import ExportIds, write_interaction_csvs
 from cosim.recorder import TrackRecorder, sumo_to_centre
 
 
@@ -24,3 +26,52 @@ def test_table_since_frame_and_rounding():
                 np.array([0.0]), np.array([4.5]), np.array([1.8]), ["car"])
     t = rec.table(since_frame=2)
     assert list(t["frame"]) == [2, 3] and t["x"].iloc[0] == 1.235 and t["vx"].iloc[0] == 2.0
+
+
+# five tracks that come and go, two of them first seen together (ties go by SUMO id), and a walker
+SPANS = {"veh_b": (1, 30), "veh_a": (1, 12), "ped_1": (5, 40), "veh_c": (20, 60), "veh_d": (35, 41)}
+
+
+def recorded(spill_every: int | None) -> TrackRecorder:
+    rec = TrackRecorder("s")
+    rng = np.random.default_rng(0)
+    for f in range(1, 61):
+        ids = [t for t, (lo, hi) in SPANS.items() if lo <= f <= hi]
+        n = len(ids)
+        rec.add(f, ids, *(rng.normal(size=n) for _ in range(5)), np.full(n, 4.5), np.full(n, 1.8),
+                ["pedestrian" if t.startswith("ped") else "car" for t in ids])
+        if spill_every and f % spill_every == 0:
+            rec.spill(f - 3)
+    return rec
+
+
+def test_spilled_frames_read_back_exactly():
+    kept, spilled = recorded(None), recorded(spill_every=10)
+    assert spilled.frames_in_memory <= 10 and kept.frames_in_memory == 60
+    pd.testing.assert_frame_equal(spilled.table(), kept.table())
+    pd.testing.assert_frame_equal(spilled.table(since_frame=25), kept.table(since_frame=25))
+    a, b = spilled.columns(since_frame=8), kept.columns(since_frame=8)
+    for name in ("track_id", "frame", "xy", "vel", "yaw", "track_code"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_export_ids_follow_first_appearance_as_the_table_says():
+    rec = recorded(spill_every=10)
+    assert rec.export_ids() == ExportIds.of(rec.table())
+    assert rec.export_ids().track_ids == {"veh_a": "1", "veh_b": "2", "ped_1": "P1", "veh_c": "3", "veh_d": "4"}
+
+
+def test_chunks_hold_whole_tracks_in_id_order_and_write_the_same_csv(tmp_path):
+    rec = recorded(spill_every=10)
+    chunks = list(rec.track_chunks(max_rows=40))
+    assert len(chunks) > 2
+    assert [t for c in chunks for t in c["track_id"].unique()] == ["veh_a", "veh_b", "ped_1", "veh_c", "veh_d"]
+    for c in chunks:
+        for t, rows in c.groupby("track_id"):
+            assert len(rows) == SPANS[t][1] - SPANS[t][0] + 1
+    one, streamed = tmp_path / "one", tmp_path / "streamed"
+    one.mkdir(), streamed.mkdir()
+    counts = write_interaction_csvs(rec.table(), one, rec.export_ids())
+    assert write_interaction_csvs(rec.track_chunks(max_rows=40), streamed, rec.export_ids()) == counts
+    for name in ("vehicle_tracks_000.csv", "pedestrian_tracks_000.csv"):
+        assert (streamed / name).read_bytes() == (one / name).read_bytes()

@@ -27,8 +27,12 @@ def test_timeline_is_the_rolling_mean_over_the_window_at_each_resolve_time():
     for t0, error in ((10, 1.0), (20, 2.0), (30, 3.0)):
         scorer.add(one_instance(t0), {"p": prediction_ending_at(error)})
     future, mask = np.zeros((1, 2, 2), np.float32), np.ones((1, 2), bool)   # the target stood still
+    end = np.zeros((1, 2), np.float32)
     for block, now in zip(list(scorer.pending), (12, 22, 32)):
-        scorer.resolve(block, future, mask, now)
+        scorer.resolve(block, future, mask, end, now)
+        if now == 22:
+            scorer.drain()      # draining in parts must not change the timeline
+    scorer.drain()
     timeline = scorer.summary()["p"]["timeline"]
     assert [p["time_s"] for p in timeline] == pytest.approx([1.2, 2.2, 3.2])
     # window 1 s = 10 frames: at 22 the block resolved at 12 still counts, at 32 it does not

@@ -109,3 +109,13 @@ def test_a_neighbour_with_a_gap_masks_only_its_missing_frames():
     mask = inst.history_mask[first, 1]
     assert mask.tolist() == [True, True, False, False] + [True] * 6
     assert inst.future_mask[first, 1].all()
+
+
+def test_target_end_is_the_recorded_heading_and_speed_at_the_last_future_frame():
+    track = north_car()
+    turn = track["frame"] >= 35                # it turns west (yaw pi) and speeds up to 2 m/s
+    track.loc[turn, ["yaw", "vx", "vy"]] = [np.pi, -2.0, 0.0]
+    inst = make_instances(track, CFG, anchors=pd.DataFrame({"scene": ["s", "s"], "track_id": ["ego", "ego"],
+                                                            "frame": [9, 15]}), require_future=False)
+    np.testing.assert_allclose(inst.target_end[0], [np.pi / 2, 2.0], atol=1e-6)   # relative to the t0 yaw
+    assert np.isnan(inst.target_end[1]).all()                                     # frame 45 is not recorded

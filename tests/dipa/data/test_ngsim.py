@@ -5,7 +5,8 @@ from dipa.data.datasets import load_instances
 from dipa.data.ngsim import FEET_TO_M
 from dipa.data.specs import load_spec, parse_spec
 from dipa.errors import UserInputError
-from dipa.evaluation import predict_targets, summarise
+from dipa.evaluation import predict_targets
+from dipa.metrics_summary import summarise
 from dipa.predictors.constant_velocity import ConstantVelocity
 from tests.dipa.data.ngsim_fixture import ngsim_rows, write_ngsim
 
@@ -38,9 +39,9 @@ def test_known_acceleration_gives_the_known_cv_error_in_metres(tmp_path):
     inst = load_instances(parse_spec(f"ngsim:{tmp_path}"))
     assert inst.history.shape[2] == 30 and inst.future.shape[2] == 50 and len(inst) == 1
     result = summarise(predict_targets(ConstantVelocity(50), inst))
-    assert result["minFDE"] == pytest.approx(50 * FEET_TO_M, rel=1e-4)
-    assert list(result["predRMS"]) == ["1.0", "2.0", "3.0", "4.0", "5.0"]
-    assert result["predRMS"]["1.0"] == pytest.approx(0.5 * 4.0 * 1.0 * FEET_TO_M, rel=1e-3)
+    assert result.min_fde == pytest.approx(50 * FEET_TO_M, rel=1e-4)
+    assert list(result.pred_rms) == [1.0, 2.0, 3.0, 4.0, 5.0]
+    assert result.pred_rms[1.0] == pytest.approx(0.5 * 4.0 * 1.0 * FEET_TO_M, rel=1e-3)
 
 
 def test_split_by_vehicle_id_order_and_other_splits_are_context_only(tmp_path):

@@ -18,6 +18,7 @@ def random_batch(b: int = 3, a: int = 5, th: int = 10, tf: int = 30, seed: int =
         history=history, history_mask=torch.ones(b, a, th, dtype=torch.bool),
         attributes=torch.rand(b, a, 8, generator=g), agent_mask=agent_mask,
         future=torch.randn(b, a, tf, 2, generator=g) * 3, future_mask=torch.ones(b, a, tf, dtype=torch.bool),
+        target_end=torch.zeros(b, 2),
         origin=torch.zeros(b, 2, dtype=torch.float64), yaw=torch.zeros(b, dtype=torch.float64),
     )
 

@@ -39,7 +39,7 @@ def test_other_horizon_is_refused(tmp_path):
     path = tmp_path / "m.pt"
     save_checkpoint(path, small_model())
     with pytest.raises(UserInputError, match="future_frames=30 but the data has 50"):
-        load_checkpoint_predictor(path, 10, 50)
+        load_checkpoint_predictor(path).window.require(10, 50, str(path))
 
 
 def test_missing_checkpoint(tmp_path):

@@ -102,3 +102,24 @@ def test_normalised_l_mse_gradient_does_not_grow_with_the_error_scale():
         dipa_loss(_one_agent_prediction(mu, w_s), gt, mask, DiPAConfig(modes=2)).mse.backward()
         grads.append(w_s.grad)
     torch.testing.assert_close(grads[0], grads[1])
+
+
+def test_l_dist_stays_exact_and_trains_a_mode_whose_weight_underflows():
+    """W_n = softmax(0, -120): in float32 the second weight is exactly 0. The ground truth
+    sits on that mode, so W_r puts all weight on it: KL(W_r || W_n) is 120 nats, and the
+    logits must get a gradient that raises it (a clamped ln W_n gave 27.6 and none)."""
+    from dipa.prediction import GMMPrediction
+
+    mu = torch.tensor([[[[[5.0, 0.0], [5.0, 0.0]], [[0.0, 0.0], [0.0, 0.0]]]]])        # mode 1 on the truth
+    logits = torch.tensor([[[0.0, -120.0]]], requires_grad=True)
+    log_w_n = torch.log_softmax(logits, -1)
+    w_n = log_w_n.exp()
+    assert w_n[0, 0, 1].item() == 0.0
+    w_s = torch.tensor([[[0.5, 0.5]]])
+    pred = GMMPrediction(mu, torch.ones_like(mu), torch.zeros(mu.shape[:-1]), w_n, w_s, w_n, log_w_n)
+    gt, mask = torch.zeros(1, 1, 2, 2), torch.ones(1, 1, 2, dtype=torch.bool)
+    cfg = DiPAConfig(modes=2, variant="closest-mode")  # W_r = W_c: one-hot on the closest mode
+    dist = dipa_loss(pred, gt, mask, cfg).dist
+    assert math.isfinite(dist.item()) and dist.item() > 120.0
+    dist.backward()
+    assert logits.grad[0, 0, 1].item() < -0.99          # descending the loss raises the suppressed mode
