@@ -28,7 +28,6 @@ from dipa.data.interaction import WALKER_TYPES
 from dipa.data.tracks import TRACK_COLUMNS
 
 _FLOATS = ("x", "y", "vx", "vy", "yaw", "length", "width")
-_OBJECTS = ("track_id", "agent_type")
 # rows per chunk of whole tracks that track_chunks yields: about 50 MB of Python objects
 # and 150 MB of peak RSS while writing, and no slower than larger chunks
 CHUNK_ROWS = 100_000
@@ -54,6 +53,7 @@ class TrackRecorder:
 
     Tracks get integer keys in order of first appearance (ties by SUMO id), which is also
     the order of the exported ids (cosim.export.ExportIds), kept up to date as tracks appear.
+    Frames hold only keys and numbers; a track's id and type are kept once, by key.
     """
 
     def __init__(self, scene: str):
@@ -64,8 +64,10 @@ class TrackRecorder:
         self._export_id: dict[str, str] = {}
         self._walkers = self._vehicles = 0
         self._first_frame: int | None = None
-        # per key: first and last recorded frame, and the number of rows
+        # per key: first and last recorded frame, and the number of rows; SUMO id and type
         self._span = np.zeros((0, 3), np.int64)
+        self._names = np.empty(0, object)
+        self._types = np.empty(0, object)
         self._parts: list[_Part] = []
         self._spill_dir: tempfile.TemporaryDirectory | None = None
 
@@ -88,9 +90,8 @@ class TrackRecorder:
             return np.round(a, DECIMALS) + 0.0   # + 0.0: no -0.0, which the csv would print
 
         self._blocks.append({
-            "track_id": np.asarray(track_ids, dtype=object), "key": keys,
-            "x": rounded(x), "y": rounded(y), "vx": rounded(vx), "vy": rounded(vy), "yaw": rounded(yaw),
-            "length": rounded(length), "width": rounded(width), "agent_type": np.asarray(agent_type, dtype=object),
+            "key": keys, "x": rounded(x), "y": rounded(y), "vx": rounded(vx), "vy": rounded(vy), "yaw": rounded(yaw),
+            "length": rounded(length), "width": rounded(width),
         })
 
     def _name_new_tracks(self, frame: int, new: list[tuple[str, str]]) -> None:
@@ -104,10 +105,14 @@ class TrackRecorder:
                 self._vehicles += 1
                 self._export_id[t] = str(self._vehicles)
         if len(self._key_of) > len(self._span):
-            grown = np.zeros((max(2 * len(self._span), len(self._key_of), 256), 3), np.int64)
-            grown[:len(self._span)] = self._span
-            self._span = grown
-        self._span[start:len(self._key_of), 0] = frame
+            size = max(2 * len(self._span), len(self._key_of), 256)
+            self._span = np.concatenate([self._span, np.zeros((size - len(self._span), 3), np.int64)])
+            self._names = np.concatenate([self._names, np.empty(size - len(self._names), object)])
+            self._types = np.concatenate([self._types, np.empty(size - len(self._types), object)])
+        stop = len(self._key_of)
+        self._span[start:stop, 0] = frame
+        self._names[start:stop] = [t for t, _ in new]
+        self._types[start:stop] = [k for _, k in new]
 
     def export_ids(self) -> ExportIds:
         """The exported ids of every track recorded so far (the same as ExportIds.of(table()))."""
@@ -161,8 +166,7 @@ class TrackRecorder:
             keep += [pc.is_in(t["key"], pa.array(keys))] if keys is not None else []
             if keep:
                 t = t.filter(functools.reduce(pc.and_, keep))
-            pieces.append({c: np.asarray(t[c].to_pylist(), object) if c in _OBJECTS else t[c].to_numpy()
-                           for c in t.column_names})
+            pieces.append({c: t[c].to_numpy() for c in t.column_names})
         start = 0 if lo is None else int(np.searchsorted(self._frames, lo))
         stop = len(self._frames) if hi is None else int(np.searchsorted(self._frames, hi, "right"))
         if stop > start:
@@ -174,7 +178,8 @@ class TrackRecorder:
         pieces = [p for p in pieces if len(p["frame"])]
         if not pieces:
             return None
-        return {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
+        cols = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
+        return cols | {"track_id": self._names[cols["key"]], "agent_type": self._types[cols["key"]]}
 
     def columns(self, since_frame: int | None = None) -> TrackColumns | None:
         """The featuriser's arrays for frames >= since_frame, built without pandas (hot path)."""

@@ -18,11 +18,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from dipa import metrics
 from dipa.data.instances import Anchors, InstanceSet
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import TargetPredictions
-from dipa.metrics_summary import SUMMARY_CHUNK, MetricsAccumulator
+from dipa.metrics_summary import MetricsAccumulator, instance_metrics
 from dipa.prediction import GMMPrediction
 from dipa.prediction_file import prediction_block
 
@@ -117,15 +116,16 @@ class OnlineScorer:
         self._resolved_frames.append(np.repeat([b.resolved_frame for b in blocks], [len(b.agent_type) for b in blocks]))
         for name in blocks[0].preds:
             tp = _target_predictions(blocks, name)
+            values = instance_metrics(tp)      # each metric once; the breakdowns are sums of its parts
+            k = int(tp.mu.shape[1])
             scores = self._scores.setdefault(name, _Scores())
-            scores.overall.add(tp)
+            scores.overall.add_values(values, k)
             for t in sorted(set(types)):
                 sel = torch.from_numpy(types == t)
-                scores.by_type.setdefault(t, MetricsAccumulator()).add(tp.subset(sel))
-                scores.censored[t] = scores.censored.get(t, 0) + int((~tp.mask[sel].all(1)).sum())
-            fde, nll = _per_prediction(tp)
-            scores.fde.append(fde)
-            scores.nll.append(nll)
+                scores.by_type.setdefault(t, MetricsAccumulator()).add_values(values.subset(sel), k)
+                scores.censored[t] = scores.censored.get(t, 0) + int((~values.full[sel]).sum())
+            scores.fde.append(values.min_fde.numpy())
+            scores.nll.append(values.mean_nll().numpy())
         return blocks
 
     def rolling(self, name: str) -> float | None:
@@ -182,22 +182,6 @@ def _target_predictions(blocks: list[ScoredBlock], name: str) -> TargetPredictio
     end = stack("end")
     return TargetPredictions(cat("means"), cat("scales"), cat("rho"), cat("weights"), stack("future"),
                              stack("mask"), end[:, 0], end[:, 1])
-
-
-def _per_prediction(tp: TargetPredictions) -> tuple[np.ndarray, np.ndarray]:
-    """[N] minFDE (m, NaN if censored) and [N] NLL averaged over the observed steps."""
-    fde, nll = np.full(len(tp.mask), np.nan), np.full(len(tp.mask), np.nan)
-    for start in range(0, len(tp.mask), SUMMARY_CHUNK):     # float64 intermediates stay small
-        part = slice(start, start + SUMMARY_CHUNK)
-        mu, gt, mask = tp.mu[part].double(), tp.gt[part].double(), tp.mask[part].numpy()
-        full = mask.all(1)
-        if full.any():
-            fde[part][full] = metrics.min_fde(mu[full], gt[full]).numpy()
-        per = metrics.nll_per_instance(mu, tp.sigma[part].double(), tp.rho[part].double(),
-                                       tp.weights[part].double(), gt).numpy()
-        with np.errstate(invalid="ignore"):
-            nll[part] = (per * mask).sum(1) / mask.sum(1)
-    return fde, nll
 
 
 def _min_fde(pred: GMMPrediction, future: np.ndarray, mask: np.ndarray) -> np.ndarray:

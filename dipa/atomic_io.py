@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -17,8 +18,20 @@ def refuse_overwrite(path: Path, overwrite: bool) -> None:
 
 
 def write_json_atomic(path: Path, payload: dict) -> None:
-    """Write JSON through a temporary file in the same folder, then rename over `path`."""
-    write_text_atomic(path, json.dumps(payload, indent=2, sort_keys=False) + "\n")
+    """Write JSON through a temporary file in the same folder, then rename over `path`.
+    A value that cannot be computed (NaN, infinite) is written as null: bare NaN is not
+    JSON, and strict readers (browsers, jq, most languages) refuse the whole file."""
+    write_text_atomic(path, json.dumps(_finite_or_null(payload), indent=2, sort_keys=False, allow_nan=False) + "\n")
+
+
+def _finite_or_null(value):
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_null(v) for v in value]
+    return value
 
 
 def write_text_atomic(path: Path, text: str) -> None:

@@ -62,15 +62,22 @@ def miss_rate(mu: Array, gt: Array, threshold: float = 2.0) -> float:
 
 
 @_torch_in_out
-def miss_rate_interpret(mu: Array, gt: Array, gt_yaw: Array, gt_speed: Array) -> float:
-    """INTERPRET challenge miss rule at the last step: a mode hits when its error, in the
+def missed_interpret(mu: Array, gt: Array, gt_yaw: Array, gt_speed: Array) -> Array:
+    """[N] INTERPRET challenge miss rule at the last step: a mode hits when its error, in the
     ground truth's heading frame (gt_yaw [N] rad, gt_speed [N] m/s), is within 1 m laterally
-    and within a longitudinal bound of 1 m below 1.4 m/s, 2 m above 11 m/s, linear between."""
+    and within a longitudinal bound of 1 m below 1.4 m/s, 2 m above 11 m/s, linear between;
+    True where no mode hits."""
     err = mu[..., -1, :] - gt[:, None, -1, :]                               # [N, K, 2]
     lon, lat = to_frame(err, torch.cos(gt_yaw)[:, None], torch.sin(gt_yaw)[:, None]).abs().unbind(-1)
     lon_bound = 1.0 + torch.clamp((gt_speed - 1.4) / (11.0 - 1.4), 0.0, 1.0)
     hit = (lat <= 1.0) & (lon <= lon_bound[:, None])
-    return float((~hit.any(-1)).double().mean())
+    return ~hit.any(-1)
+
+
+@_torch_in_out
+def miss_rate_interpret(mu: Array, gt: Array, gt_yaw: Array, gt_speed: Array) -> float:
+    """Fraction of instances missed under the INTERPRET rule (`missed_interpret`)."""
+    return float(missed_interpret(mu, gt, gt_yaw, gt_speed).double().mean())
 
 
 def _masked_mean_over_n(values: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:

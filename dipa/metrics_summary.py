@@ -70,6 +70,53 @@ class MetricsSummary:
         return cls(**values)
 
 
+@dataclass
+class InstanceMetrics:
+    """Each instance's metric values (float64): full [N] bool (every future step observed);
+    min_ade, min_fde, brier_min_fde [N] (m) and missed, missed_interpret [N] (0 or 1), NaN
+    where not full; sq_error [N, T] (m^2, most probable mode), nll and nll_raw [N, T]
+    (ln m^-2, capped and raw), mask [N, T] (the steps that count)."""
+
+    full: torch.Tensor
+    min_ade: torch.Tensor
+    min_fde: torch.Tensor
+    brier_min_fde: torch.Tensor
+    missed: torch.Tensor
+    missed_interpret: torch.Tensor
+    sq_error: torch.Tensor
+    nll: torch.Tensor
+    nll_raw: torch.Tensor
+    mask: torch.Tensor
+
+    def subset(self, index: torch.Tensor | slice) -> "InstanceMetrics":
+        return InstanceMetrics(*(getattr(self, f.name)[index] for f in fields(self)))
+
+    def mean_nll(self) -> torch.Tensor:
+        """[N] capped NLL averaged over each instance's observed steps (NaN where none)."""
+        m = self.mask.double()
+        return (self.nll * m).sum(1) / m.sum(1)
+
+
+def instance_metrics(tp: TargetPredictions) -> InstanceMetrics:
+    """Every metric of every instance of `tp`, in chunks of SUMMARY_CHUNK instances."""
+    parts = []
+    for start in range(0, int(tp.mu.shape[0]), SUMMARY_CHUNK):
+        c = tp.subset(slice(start, start + SUMMARY_CHUNK))
+        mu, gt, w = c.mu.double(), c.gt.double(), c.weights.double()
+        full = c.mask.bool().all(1)
+
+        def where_full(values: torch.Tensor) -> torch.Tensor:
+            return torch.where(full, values.double(), torch.nan)
+
+        fde = metrics.min_fde(mu, gt)
+        raw = metrics.nll_per_instance(mu, c.sigma.double(), c.rho.double(), w, gt, thresholded=False)
+        parts.append(InstanceMetrics(
+            full, where_full(metrics.min_ade(mu, gt)), where_full(fde), where_full(metrics.brier_min_fde(mu, w, gt)),
+            where_full(fde > 2.0), where_full(metrics.missed_interpret(mu, gt, c.end_yaw.double(), c.end_speed.double())),
+            metrics.best_mode_sq_error(mu, w, gt), raw.clamp_min(metrics.NLL_MIN), raw, c.mask.bool()))
+    return InstanceMetrics(*(torch.cat([getattr(p, f.name) for p in parts]) for f in fields(InstanceMetrics)))
+
+
 class MetricsAccumulator:
     """Sums of every metric over the instances added so far; `result()` turns them into a
     MetricsSummary. Adding in any number of parts gives the same summary, up to rounding."""
@@ -83,36 +130,27 @@ class MetricsAccumulator:
         self._known: torch.Tensor | None = None
 
     def add(self, tp: TargetPredictions) -> None:
-        n, self.k = int(tp.mu.shape[0]), int(tp.mu.shape[1])
-        self.n_instances += n
-        if self._known is None:
-            steps = tp.gt.shape[1]
-            self._known = torch.zeros(steps, dtype=torch.float64)
-            self._per_step = {k: torch.zeros(steps, dtype=torch.float64) for k in ("sq", "nll", "nll_raw")}
-        for start in range(0, n, SUMMARY_CHUNK):
-            self._add_chunk(tp.subset(slice(start, start + SUMMARY_CHUNK)))
+        for start in range(0, int(tp.mu.shape[0]), SUMMARY_CHUNK):
+            part = tp.subset(slice(start, start + SUMMARY_CHUNK))
+            self.add_values(instance_metrics(part), int(tp.mu.shape[1]))
 
-    def _add_chunk(self, tp: TargetPredictions) -> None:
-        mu_all, gt_all, w_all = tp.mu.double(), tp.gt.double(), tp.weights.double()
-        sigma, rho, mask = tp.sigma.double(), tp.rho.double(), tp.mask.bool()
-        m = mask.double()
+    def add_values(self, values: InstanceMetrics, k: int) -> None:
+        """Add instances already scored by instance_metrics (K modes each)."""
+        self.k = k
+        self.n_instances += len(values.full)
+        if self._known is None:
+            steps = values.mask.shape[1]
+            self._known = torch.zeros(steps, dtype=torch.float64)
+            self._per_step = {key: torch.zeros(steps, dtype=torch.float64) for key in ("sq", "nll", "nll_raw")}
+        m = values.mask.double()
         self._known += m.sum(0)
-        self._per_step["sq"] += (metrics.best_mode_sq_error(mu_all, w_all, gt_all) * m).sum(0)
-        self._per_step["nll"] += (metrics.nll_per_instance(mu_all, sigma, rho, w_all, gt_all) * m).sum(0)
-        self._per_step["nll_raw"] += (metrics.nll_per_instance(mu_all, sigma, rho, w_all, gt_all, thresholded=False)
-                                      * m).sum(0)
-        full = mask.all(1)
-        n = int(full.sum())
-        if n == 0:
-            return
-        mu, w, gt = mu_all[full], w_all[full], gt_all[full]
-        self._n_full += n
-        self._sums["min_ade"] += float(metrics.min_ade(mu, gt).sum())
-        self._sums["min_fde"] += float(metrics.min_fde(mu, gt).sum())
-        self._sums["miss_rate"] += metrics.miss_rate(mu, gt) * n
-        self._sums["miss_rate_interpret"] += metrics.miss_rate_interpret(
-            mu, gt, tp.end_yaw[full].double(), tp.end_speed[full].double()) * n
-        self._sums["brier_min_fde"] += float(metrics.brier_min_fde(mu, w, gt).sum())
+        for key, per_step in (("sq", values.sq_error), ("nll", values.nll), ("nll_raw", values.nll_raw)):
+            self._per_step[key] += (per_step * m).sum(0)
+        full = values.full
+        self._n_full += int(full.sum())
+        for key, per in (("min_ade", values.min_ade), ("min_fde", values.min_fde), ("miss_rate", values.missed),
+                         ("miss_rate_interpret", values.missed_interpret), ("brier_min_fde", values.brier_min_fde)):
+            self._sums[key] += float(per[full].sum())
 
     def result(self) -> MetricsSummary:
         steps = horizon_steps(len(self._known)) if self._known is not None else {}

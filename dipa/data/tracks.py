@@ -16,6 +16,9 @@ TRACK_COLUMNS: tuple[str, ...] = (
 AGENT_TYPES: tuple[str, ...] = ("car", "truck", "bus", "motorcycle", "bicycle", "pedestrian")
 _NUMERIC = ("x", "y", "vx", "vy", "yaw", "length", "width")
 _MUST_BE_FINITE = ("x", "y", "vx", "vy", "yaw")
+# Faster than anything on a road (360 km/h): a track moving faster between two of its rows
+# holds a corrupt position, which would otherwise score as metres of error or train as noise.
+MAX_SPEED_MPS = 100.0
 
 
 def validate_tracks(tracks: pd.DataFrame, source: str = "track table") -> pd.DataFrame:
@@ -66,4 +69,16 @@ def validate_tracks(tracks: pd.DataFrame, source: str = "track table") -> pd.Dat
         raise UserInputError(
             f"{source}: frames not sorted within scene {r.scene!r}, track {r.track_id!r} "
             f"(frame {r.frame} after a later one); sort by scene, track_id, frame")
+    same = pair[in_order][1:] == pair[in_order][:-1]
+    xy = out[["x", "y"]].to_numpy()[in_order]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        speed = np.hypot(*np.diff(xy, axis=0).T) / (np.diff(frame[in_order]) * FRAME_DT_S)
+    fast = same & (speed > MAX_SPEED_MPS)
+    if fast.any():
+        i = int(np.argmax(fast))
+        a, b = out.iloc[in_order[i]], out.iloc[in_order[i + 1]]
+        raise UserInputError(
+            f"{source}: track {b.track_id!r} in scene {b.scene!r} moves {np.hypot(b.x - a.x, b.y - a.y):.4g} m "
+            f"from frame {a.frame} to {b.frame} ({speed[i]:.4g} m/s, above {MAX_SPEED_MPS:g} m/s; row "
+            f"{out.index[in_order[i + 1]]}); repair or drop that row")
     return out.reset_index(drop=True)
