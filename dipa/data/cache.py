@@ -30,10 +30,12 @@ def cache_dir() -> Path:
 
 
 def cache_key(files: list[Path], scheme: str, split: str | None, cfg: WindowConfig) -> str:
-    """sha256 over every file's bytes (not its path), the scheme, split and windowing."""
+    """sha256 over every file's bytes, the scheme, split and windowing, and the two folders
+    above each file: scene names (and splits drawn from them) come from those, so the same
+    bytes elsewhere are other scenes. Moving the data higher up keeps the cache."""
     h = hashlib.sha256()
     for f in sorted(files):
-        h.update(f.name.encode())
+        h.update("/".join((*Path(f).resolve().parent.parts[-2:], f.name)).encode())
         h.update(file_sha256(f).encode())
     h.update(json.dumps({"scheme": scheme, "split": split, "window": asdict(cfg),
                          "version": FEATURISER_VERSION}, sort_keys=True).encode())

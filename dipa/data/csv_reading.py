@@ -10,6 +10,29 @@ import pandas as pd
 from dipa.errors import UserInputError
 
 
+GZIP_MAGIC = b"\x1f\x8b"
+
+
+def first_line(path: Path, expected: str) -> str:
+    """The file's first line as text, or one UserInputError for what a csv reader would trip
+    over: a missing or empty file, gzip or other binary bytes, text that is not UTF-8."""
+    if not path.is_file():
+        raise UserInputError(f"{path}: file not found")
+    with open(path, "rb") as fh:
+        head = fh.read(65536)
+    if not head:
+        raise UserInputError(f"{path}: file is empty; expected {expected}")
+    if head.startswith(GZIP_MAGIC):
+        raise UserInputError(f"{path}: is gzip-compressed; decompress it first (gunzip -c {path.name} > plain.csv)")
+    line = head.split(b"\n", 1)[0]
+    try:
+        if b"\0" in head:
+            raise UnicodeDecodeError("utf-8", head, 0, 1, "NUL byte")
+        return line.decode("utf-8").rstrip("\r")
+    except UnicodeDecodeError:
+        raise UserInputError(f"{path}: holds binary or non-UTF-8 bytes, not csv text; expected {expected}") from None
+
+
 def read_csv_checked(path: Path, required: tuple[str, ...], numeric: tuple[str, ...],
                      first_data_line: int = 2, **read_kwargs) -> pd.DataFrame:
     """Read a csv, requiring columns and finite numeric values; errors name file, line, column.
@@ -17,13 +40,10 @@ def read_csv_checked(path: Path, required: tuple[str, ...], numeric: tuple[str, 
     Line numbers are as an editor shows them: data starts on `first_data_line` (2 after a
     header line, 1 without).
     """
-    if not path.is_file():
-        raise UserInputError(f"{path}: file not found")
-    if path.stat().st_size == 0:
-        raise UserInputError(f"{path}: file is empty; expected a header with {', '.join(required)}")
-    names = read_kwargs.get("names") or pd.read_csv(path, nrows=0, sep=read_kwargs.get("sep", ",")).columns
-    text_cols = [c for c in names if c not in numeric]
+    first_line(path, f"a header with {', '.join(required)}")
     try:
+        names = read_kwargs.get("names") or pd.read_csv(path, nrows=0, sep=read_kwargs.get("sep", ",")).columns
+        text_cols = [c for c in names if c not in numeric]
         df = pd.read_csv(path, dtype={c: str for c in text_cols}, keep_default_na=False, na_values=[""],
                          **read_kwargs)
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:

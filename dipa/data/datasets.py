@@ -29,6 +29,8 @@ def load_instances(spec: DataSpec, cfg: WindowConfig | None = None, use_cache: b
     instances = cache.load_cached(key) if key else None
     if instances is None:
         tracks, in_split = load_spec(spec)
+        if tracks.empty:
+            raise UserInputError(f"{spec}: the files hold no track rows (a header only?)")
         instances = make_instances(tracks, cfg, in_split=in_split)
         if key:
             cache.store(key, instances)

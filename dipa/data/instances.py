@@ -140,7 +140,8 @@ class TrackColumns:
             track_code = rank[inverse.reshape(-1)]
         order = np.lexsort((frame, track_code, scene_code))
         scene_code, track_code = scene_code[order], track_code[order]
-        pair = np.r_[True, (scene_code[1:] != scene_code[:-1]) | (track_code[1:] != track_code[:-1])]
+        # [:n]: an empty table has no first row
+        pair = np.r_[True, (scene_code[1:] != scene_code[:-1]) | (track_code[1:] != track_code[:-1])][:len(frame)]
         flag = np.ones(len(frame), bool) if in_split is None else np.asarray(in_split, bool)
         return TrackColumns(
             scene=np.asarray(scenes, dtype=object)[scene_code], track_id=np.asarray(track_id, dtype=object)[order],
@@ -155,7 +156,7 @@ class TrackIndex:
 
     def __init__(self, cols: TrackColumns):
         self.codes = cols.track_code
-        self.start = np.flatnonzero(np.r_[True, self.codes[1:] != self.codes[:-1]])
+        self.start = np.flatnonzero(np.r_[True, self.codes[1:] != self.codes[:-1]][:len(self.codes)])
         self.length = np.diff(np.r_[self.start, len(self.codes)])
         self.frames = cols.frame
         self.first = self.frames[self.start]

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from dipa.data.csv_reading import read_csv_checked
+from dipa.data.csv_reading import first_line, read_csv_checked
 from dipa.data.tracks import validate_tracks
 from dipa.errors import UserInputError
 
@@ -77,12 +77,7 @@ def load_interaction(path: Path | str) -> pd.DataFrame:
 
 def load_interaction_file(file: Path) -> pd.DataFrame:
     """One INTERACTION csv as a track table; the layout is told apart by its header."""
-    if not file.is_file():
-        raise UserInputError(f"{file}: file not found")
-    try:
-        header = set(pd.read_csv(file, nrows=0).columns)
-    except pd.errors.EmptyDataError:
-        raise UserInputError(f"{file}: file is empty; expected an INTERACTION csv header") from None
+    header = {c.strip() for c in first_line(file, "an INTERACTION csv header").split(",")}
     # pedestrian files have neither heading nor size; a vehicle file missing one is an error
     pedestrian = file.name.startswith("pedestrian_tracks") or not header & {"psi_rad", "length", "width"}
     required = ("track_id", "frame_id", "x", "y", "vx", "vy") + (() if pedestrian else ("psi_rad", "length", "width"))

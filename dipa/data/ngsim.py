@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from dipa.data.csv_reading import read_csv_checked
+from dipa.data.csv_reading import first_line, read_csv_checked
 from dipa.data.tracks import validate_tracks
 from dipa.errors import UserInputError
 
@@ -38,9 +38,7 @@ def find_ngsim_files(path: Path) -> list[Path]:
 
 
 def _read(file: Path) -> pd.DataFrame:
-    if not file.is_file():
-        raise UserInputError(f"{file}: file not found")
-    first = file.open().readline()
+    first = first_line(file, f"an NGSIM trajectory file ({', '.join(NGSIM_COLUMNS[:3])}, ...)")
     sep = "," if "," in first else r"\s+"
     has_header = "Vehicle_ID" in first
     fields = len(first.split(",")) if sep == "," else len(first.split())

@@ -52,3 +52,14 @@ def test_corrupt_entry_is_rebuilt_not_trusted(spec, monkeypatch):
     assert len(calls) == 2
     np.testing.assert_array_equal(first.future, again.future)
     assert cache.load_cached(entry.stem) is not None        # the rebuilt entry is whole again
+
+
+def test_the_same_bytes_in_another_recording_folder_are_other_scenes(spec, monkeypatch, tmp_path):
+    calls = count_builds(monkeypatch)
+    other = tmp_path / "elsewhere" / "us-101"
+    other.mkdir(parents=True)
+    (other / "r.txt").write_bytes((tmp_path / "data" / "r.txt").read_bytes())
+    first = datasets.load_instances(spec)
+    second = datasets.load_instances(parse_spec(f"ngsim:{other}"))
+    assert len(calls) == 2                                   # not served from the first folder's entry
+    assert set(first.scene) == {"data/r"} and set(second.scene) == {"us-101/r"}

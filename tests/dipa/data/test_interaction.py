@@ -1,9 +1,12 @@
+import gzip
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from dipa.data.datasets import load_instances
 from dipa.data.interaction import load_interaction
+from dipa.data.specs import parse_spec
 from dipa.errors import UserInputError
 
 V11 = ("track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width\n"
@@ -91,3 +94,22 @@ def test_hidden_staging_folders_of_unfinished_runs_are_not_data(tmp_path):
     (tmp_path / "t" / "seed_0001").mkdir()
     (tmp_path / "t" / "seed_0001" / "vehicle_tracks_000.csv").write_text(V11)
     assert [p.parent.name for p in find_track_files(tmp_path)] == ["seed_0001"]
+
+
+@pytest.mark.parametrize("content, message", [
+    pytest.param(gzip.compress(V11.encode()), "is gzip-compressed; decompress it first", id="gzip-named-csv"),
+    pytest.param(bytes(range(256)) * 4, "holds binary or non-UTF-8 bytes", id="binary-named-csv"),
+    pytest.param(b"", "file is empty", id="empty"),
+])
+def test_files_that_are_not_csv_text_are_one_clear_error(tmp_path, content, message):
+    path = tmp_path / "rec" / "vehicle_tracks_000.csv"
+    path.parent.mkdir()
+    path.write_bytes(content)
+    with pytest.raises(UserInputError, match=message):
+        load_interaction(path)
+
+
+def test_a_header_only_recording_is_one_clear_error(tmp_path):
+    write(tmp_path, "vehicle_tracks_000.csv", V11.splitlines()[0] + "\n")
+    with pytest.raises(UserInputError, match="the files hold no track rows"):
+        load_instances(parse_spec(f"interaction:{tmp_path}"))
