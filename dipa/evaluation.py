@@ -29,8 +29,21 @@ class Predictor(Protocol):
     def predict_scene(self, scene: SceneBatch) -> GMMPrediction: ...
 
 
+class StackedRows:
+    """For dataclasses whose fields are all tensors with one row per instance (axis 0)."""
+
+    def subset(self, index: torch.Tensor | slice):
+        """The rows at `index` (int or bool tensor, or slice)."""
+        return type(self)(*(getattr(self, f.name)[index] for f in fields(self)))
+
+    @classmethod
+    def concat(cls, parts: list):
+        """The parts' rows, one after another."""
+        return cls(*(torch.cat([getattr(p, f.name) for p in parts]) for f in fields(cls)))
+
+
 @dataclass
-class TargetPredictions:
+class TargetPredictions(StackedRows):
     """Target-agent predictions and ground truth, stacked over instances, target frame.
 
     mu [N, K, T, 2], sigma [N, K, T, 2], rho [N, K, T], weights [N, K], gt [N, T, 2],
@@ -45,13 +58,6 @@ class TargetPredictions:
     mask: torch.Tensor
     end_yaw: torch.Tensor
     end_speed: torch.Tensor
-
-    def subset(self, index: torch.Tensor | slice) -> "TargetPredictions":
-        return TargetPredictions(*(getattr(self, f.name)[index] for f in fields(self)))
-
-    @staticmethod
-    def concat(parts: list["TargetPredictions"]) -> "TargetPredictions":
-        return TargetPredictions(*(torch.cat([getattr(p, f.name) for p in parts]) for f in fields(TargetPredictions)))
 
 
 def predict_targets(predictor: Predictor, instances: InstanceSet, batch_size: int = 256,

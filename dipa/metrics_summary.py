@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 import torch
 
 from dipa import metrics
-from dipa.evaluation import TargetPredictions, horizon_steps
+from dipa.evaluation import StackedRows, TargetPredictions, horizon_steps
 
 # Python field -> the name in the JSON outputs and tables (the field's usual spelling)
 JSON_NAMES = {"n_instances": "n_instances", "k": "K", "min_ade": "minADE", "min_fde": "minFDE",
@@ -71,7 +71,7 @@ class MetricsSummary:
 
 
 @dataclass
-class InstanceMetrics:
+class InstanceMetrics(StackedRows):
     """Each instance's metric values (float64): full [N] bool (every future step observed);
     min_ade, min_fde, brier_min_fde [N] (m) and missed, missed_interpret [N] (0 or 1), NaN
     where not full; sq_error [N, T] (m^2, most probable mode), nll and nll_raw [N, T]
@@ -87,9 +87,6 @@ class InstanceMetrics:
     nll: torch.Tensor
     nll_raw: torch.Tensor
     mask: torch.Tensor
-
-    def subset(self, index: torch.Tensor | slice) -> "InstanceMetrics":
-        return InstanceMetrics(*(getattr(self, f.name)[index] for f in fields(self)))
 
     def mean_nll(self) -> torch.Tensor:
         """[N] capped NLL averaged over each instance's observed steps (NaN where none)."""
@@ -114,7 +111,7 @@ def instance_metrics(tp: TargetPredictions) -> InstanceMetrics:
             full, where_full(metrics.min_ade(mu, gt)), where_full(fde), where_full(metrics.brier_min_fde(mu, w, gt)),
             where_full(fde > 2.0), where_full(metrics.missed_interpret(mu, gt, c.end_yaw.double(), c.end_speed.double())),
             metrics.best_mode_sq_error(mu, w, gt), raw.clamp_min(metrics.NLL_MIN), raw, c.mask.bool()))
-    return InstanceMetrics(*(torch.cat([getattr(p, f.name) for p in parts]) for f in fields(InstanceMetrics)))
+    return InstanceMetrics.concat(parts)
 
 
 class MetricsAccumulator:
