@@ -69,7 +69,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     Memory stays flat however long the run: every simulated minute (or every SUMMARY_CHUNK
     resolved predictions) the scored predictions go to predictions.parquet and into the
     streaming metrics, and recorded frames no prediction still needs go to the recorder's
-    parquet parts; the tracks csv is written from those a chunk of whole tracks at a time.
+    Arrow parts; the tracks csv is written from those a chunk of whole tracks at a time.
     """
     for name, predictor in predictors.items():
         predictor.window.require(cfg.history_frames, cfg.future_frames, f"predictor {name!r}")
