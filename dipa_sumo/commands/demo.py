@@ -12,6 +12,7 @@ from cosim.simulation import SumoSimulation
 from dipa.atomic_io import refuse_overwrite
 from dipa.seeding import seed_everything
 from dipa_sumo.commands.simulate import build_predictors, print_summary
+from dipa_sumo.commands.run_length import add_force_option, check_run_length
 from sumo_scenarios.catalog import get_scenario
 
 DEFAULT_SCENARIO = "roundabout_1lane"
@@ -27,12 +28,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--minutes", type=float, default=3.0, help="simulated minutes after warm-up (default: 3)")
     p.add_argument("--seed", type=int, default=100, help="seed (default 100: not a seed the model was trained on)")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier demo in --out")
+    add_force_option(p)
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> None:
     from analysis.report import build_report
 
+    check_run_length(args)
     run_dir, report_dir = args.out / "run", args.out / "report"
     if not args.overwrite and _same_demo_done(run_dir, args):
         # deterministic: the same settings would write the same files again

@@ -21,6 +21,7 @@ from cosim.pool import BACKENDS, run_tasks
 from dipa.errors import UserInputError
 from sumo_scenarios.catalog import get_scenario
 from sumo_scenarios.demand import DriverBehaviour
+from dipa_sumo.commands.run_length import check_run_length
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -96,8 +97,7 @@ def check_writable(folder: Path) -> None:
 def run(args: argparse.Namespace) -> None:
     scenarios = [get_scenario(name).name for name in args.scenario]
     seeds = parse_seeds(args.seeds)
-    if not (math.isfinite(args.minutes) and args.minutes > 0):
-        raise UserInputError(f"--minutes {args.minutes}: must be a positive number")
+    check_run_length(args, refuse_long=False)    # the request's estimate below covers every shard
     if not (math.isfinite(args.rate_scale) and args.rate_scale > 0):
         raise UserInputError(f"--rate-scale {args.rate_scale}: must be a positive number")
     if args.workers < 1:

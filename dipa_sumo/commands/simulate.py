@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from dipa.errors import UserInputError
 from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictors, predictor_labels
 from dipa.seeding import seed_everything
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
+from dipa_sumo.commands.run_length import add_force_option, check_run_length
 from dipa_sumo.shipped import SHIPPED_CV, with_shipped_model
 from sumo_scenarios.catalog import get_scenario
 
@@ -37,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, help="run directory (default: runs/SCENARIO_seedS)")
     p.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
     add_compute_options(p)
+    add_force_option(p)
     p.add_argument("--conflicts", action="store_true",
                    help="also score each predictor's conflict risk for pairs of agents against the conflicts "
                         "SUMO realises: footprints within 0.5 m, and SUMO's surrogate-safety device (TTC < 1.5 s, "
@@ -48,8 +51,9 @@ def run(args: argparse.Namespace) -> None:
     scenario = get_scenario(args.scenario)
     args.out = args.out or Path("runs") / f"{scenario.name}_seed{args.seed}"
     refuse_overwrite(args.out / "online_metrics.json", args.overwrite)
-    if args.minutes <= 0 or args.predict_every <= 0:
-        raise UserInputError("--minutes and --predict-every must be positive")
+    check_run_length(args)
+    if not (math.isfinite(args.predict_every) and args.predict_every > 0):
+        raise UserInputError(f"--predict-every {args.predict_every:g}: must be a positive number of seconds")
     seed_everything(args.seed)
     apply_threads(args)
     predictors, windows, sources = build_predictors(args.predictor, args.fit, apply_device(args))

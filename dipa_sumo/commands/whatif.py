@@ -8,6 +8,7 @@ from pathlib import Path
 
 from dipa.errors import UserInputError
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
+from dipa_sumo.commands.run_length import add_force_option, check_run_length
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--decisions", type=int, default=5, help="decision points to query")
     p.add_argument("--minutes", type=float, default=3.0, help="longest simulated time searched (after warm-up)")
     p.add_argument("--warmup", type=float, default=60.0, help="seconds simulated before recording")
+    add_force_option(p)
     add_compute_options(p)
     p.add_argument("--out", type=Path, required=True, help="output folder for whatif.json")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier whatif.json")
@@ -46,8 +48,9 @@ def run(args: argparse.Namespace) -> None:
     from dipa_sumo.commands.simulate import build_predictors
     from sumo_scenarios.catalog import get_scenario
 
-    if args.decisions < 1 or not args.minutes > 0:
-        raise UserInputError("--decisions and --minutes must be positive")
+    check_run_length(args)
+    if args.decisions < 1:
+        raise UserInputError(f"--decisions {args.decisions}: must be at least 1")
     scenario = get_scenario(args.scenario)
     refuse_overwrite(args.out / "whatif.json", args.overwrite)
     seed_everything(args.seed)

@@ -29,6 +29,16 @@ def test_simulate_roundabout_with_cv_writes_the_three_outputs(tmp_path, capsys):
                  id="missing-checkpoint"),
     pytest.param(["--scenario", "roundabout_9", "--predictor", "cv"], "unknown scenario 'roundabout_9'",
                  id="unknown-scenario"),
+    pytest.param(["--scenario", "roundabout_1lane", "--predictor", "cv", "--minutes", "nan"],
+                 "--minutes nan: must be a positive number", id="nan-minutes"),
+    pytest.param(["--scenario", "roundabout_1lane", "--predictor", "cv", "--minutes", "inf"],
+                 "--minutes inf: must be a positive number", id="inf-minutes"),
+    pytest.param(["--scenario", "roundabout_1lane", "--predictor", "cv", "--minutes", "1e9"],
+                 "simulated hours, more than 24; pass --force", id="a-typo-sized-run"),
+    pytest.param(["--scenario", "roundabout_1lane", "--predictor", "cv", "--warmup", "-5"],
+                 "--warmup -5: must be a number of seconds", id="negative-warmup"),
+    pytest.param(["--scenario", "roundabout_1lane", "--predictor", "cv", "--predict-every", "0"],
+                 "--predict-every 0: must be a positive number", id="no-prediction-interval"),
 ])
 def test_simulate_bad_input(args, message, tmp_path):
     r = subprocess.run([sys.executable, "-m", "dipa_sumo.cli", "simulate", *args, "--out", str(tmp_path)],
