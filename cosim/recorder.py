@@ -56,8 +56,11 @@ class TrackRecorder:
     Frames hold only keys and numbers; a track's id and type are kept once, by key.
     """
 
-    def __init__(self, scene: str):
+    def __init__(self, scene: str, spill_root: Path | None = None):
+        """`spill_root`: where spilled parts go (a temporary folder inside it; default: the
+        system's temporary folder)."""
         self.scene = scene
+        self._spill_root = spill_root
         self._frames: list[int] = []
         self._blocks: list[dict[str, np.ndarray]] = []
         self._key_of: dict[str, int] = {}
@@ -134,7 +137,7 @@ class TrackRecorder:
         if n == 0:
             return
         if self._spill_dir is None:
-            self._spill_dir = tempfile.TemporaryDirectory(prefix="dipa-tracks-")
+            self._spill_dir = tempfile.TemporaryDirectory(prefix="dipa-tracks-", dir=self._spill_root)
         frames, blocks = self._frames[:n], self._blocks[:n]
         path = Path(self._spill_dir.name) / f"part-{len(self._parts):05d}.arrow"
         feather.write_feather(pa.table(self._join(frames, blocks)), path, compression="lz4")

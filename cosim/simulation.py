@@ -107,7 +107,7 @@ class SumoSimulation:
             raise ScenarioError(f"SUMO failed to start for {self.scenario.name}: {msg}") from None
         self._running = True
         self.recorder.close()
-        self.recorder = TrackRecorder(self.scenario.name)
+        self.recorder = TrackRecorder(self.scenario.name, spill_root=self.workdir)
         self._static.clear()
         self._segment.clear()
         self._front_path.clear()
