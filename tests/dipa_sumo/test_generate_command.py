@@ -98,3 +98,16 @@ def test_a_huge_request_is_estimated_and_refused_without_force(tmp_path, capsys)
     err = capsys.readouterr().err
     assert "simulated minutes: about" in err and "--force" in err and len(err.strip().splitlines()) == 1
     assert not list(tmp_path.glob("t_junction/*"))                       # nothing was started
+
+
+def test_a_rerun_with_other_settings_is_refused_not_skipped(tmp_path, capsys):
+    from dipa_sumo.cli import main
+
+    base = ["generate", "--scenario", "t_junction", "--seeds", "0", "--warmup", "5", "--out", str(tmp_path)]
+    assert main(base + ["--minutes", "0.1"]) == 0
+    assert main(base + ["--minutes", "0.1"]) == 0                      # the same request: reused
+    assert main(base + ["--minutes", "0.2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "was made with other settings (minutes 0.1 vs 0.2)" in err
+    assert main(base + ["--minutes", "0.1", "--rate-scale", "2"]) == 2
+    assert "rate_scale 1.0 vs 2.0" in capsys.readouterr().err
