@@ -336,28 +336,50 @@ def _given_anchors(idx: TrackIndex, anchors: Anchors) -> tuple[np.ndarray, np.nd
 
 
 def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0: np.ndarray,
-                cfg: WindowConfig) -> np.ndarray:
-    """[N, 1 + k] track codes: the target, then up to max_neighbours nearest present at t0."""
-    if cfg.max_neighbours == 0:
+                    cfg: WindowConfig) -> np.ndarray:
+    """[N, 1 + k] track codes: the target, then up to max_neighbours nearest present at t0
+    (ties by row order).
+
+    A uniform grid of neighbour_radius_m cells indexes the agents present at each target's
+    frame: only the 3 x 3 cells around a target can hold agents within the radius, so the
+    work per target follows the local density, not the number of agents in the frame."""
+    if cfg.max_neighbours == 0 or len(target) == 0:
         return target[:, None]
+    radius = cfg.neighbour_radius_m
+    # the rows at the targets' frames, keyed by (scene, frame, cell x, cell y)
     scene_of_track = cols.scene_code[idx.start]
-    key = cols.scene_code.astype(np.int64) << 32 | cols.frame
-    order = np.argsort(key, kind="stable")
-    sorted_key = key[order]
-    q = scene_of_track[target].astype(np.int64) << 32 | t0
-    lo = np.searchsorted(sorted_key, q, "left")
-    hi = np.searchsorted(sorted_key, q, "right")
+    frame_key = cols.scene_code.astype(np.int64) << 32 | cols.frame
+    query_key = scene_of_track[target].astype(np.int64) << 32 | t0
+    rows = np.flatnonzero(np.isin(frame_key, query_key))
+    cell = np.floor(cols.xy[rows] / radius).astype(np.int64)
+    lo_cell = cell.min(0) - 1
+    span = cell.max(0) - lo_cell + 2                                      # room for the +-1 neighbours
+    frames, frame_id = np.unique(frame_key[rows], return_inverse=True)
+
+    def key(frame_ids: np.ndarray, cx: np.ndarray, cy: np.ndarray) -> np.ndarray:
+        return (frame_ids.astype(np.int64) * span[0] + (cx - lo_cell[0])) * span[1] + (cy - lo_cell[1])
+
+    row_key = key(frame_id, cell[:, 0], cell[:, 1])
+    order = np.lexsort((rows, row_key))                                   # by cell, then row
+    sorted_key, sorted_rows = row_key[order], rows[order]
+    target_row = idx.rows(target, t0)
+    target_xy = cols.xy[target_row]
+    target_cell = np.floor(target_xy / radius).astype(np.int64)
+    target_frame = np.searchsorted(frames, query_key)
+    offsets = np.array([(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)])
+    keys = key(target_frame[:, None], target_cell[:, None, 0] + offsets[:, 0], target_cell[:, None, 1] + offsets[:, 1])
+    lo = np.searchsorted(sorted_key, keys, "left")                        # [N, 9]
+    hi = np.searchsorted(sorted_key, keys, "right")
     width = int((hi - lo).max(initial=1))
-    cand_pos = lo[:, None] + np.arange(width)[None]
-    cand_ok = cand_pos < hi[:, None]
-    cand_rows = order[np.minimum(cand_pos, len(order) - 1)]
+    cand_pos = (lo[..., None] + np.arange(width)).reshape(len(target), -1)     # [N, 9 * width]
+    cand_ok = (cand_pos < np.repeat(hi, width, axis=1)) & (cand_pos < len(sorted_rows))
+    cand_rows = sorted_rows[np.minimum(cand_pos, len(sorted_rows) - 1)]
     cand_track = idx.codes[cand_rows]
-    target_xy = cols.xy[idx.rows(target, t0)]
     dist = np.hypot(*(cols.xy[cand_rows] - target_xy[:, None]).transpose(2, 0, 1))
-    cand_ok &= (cand_track != target[:, None]) & (dist <= cfg.neighbour_radius_m)
+    cand_ok &= (cand_track != target[:, None]) & (dist <= radius)
     dist = np.where(cand_ok, dist, np.inf)
-    k = min(cfg.max_neighbours, width)
-    nearest = np.argsort(dist, axis=1, kind="stable")[:, :k]
+    k = min(cfg.max_neighbours, cand_pos.shape[1])
+    nearest = np.lexsort((cand_rows, dist), axis=1)[:, :k]                 # nearest first, ties by row
     chosen = np.take_along_axis(cand_track, nearest, 1)
     chosen_ok = np.take_along_axis(cand_ok, nearest, 1)
     used = int(chosen_ok.sum(1).max(initial=0))

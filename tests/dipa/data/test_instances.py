@@ -119,3 +119,32 @@ def test_target_end_is_the_recorded_heading_and_speed_at_the_last_future_frame()
                                                             "frame": [9, 15]}), require_future=False)
     np.testing.assert_allclose(inst.target_end[0], [np.pi / 2, 2.0], atol=1e-6)   # relative to the t0 yaw
     assert np.isnan(inst.target_end[1]).all()                                     # frame 45 is not recorded
+
+
+def brute_force_neighbours(table: pd.DataFrame, track: str, frame: int, cfg: WindowConfig) -> list[str]:
+    """Every other agent at `frame` within the radius, nearest first, ties by table order."""
+    now = table[table["frame"] == frame]
+    me = now[now["track_id"] == track].iloc[0]
+    others = now[now["track_id"] != track].assign(d=lambda t: np.hypot(t["x"] - me["x"], t["y"] - me["y"]))
+    others = others[others["d"] <= cfg.neighbour_radius_m]
+    return list(others.sort_values("d", kind="stable")["track_id"][:cfg.max_neighbours])
+
+
+@pytest.mark.parametrize("seed, extent_m", [
+    pytest.param(0, 60.0, id="dense-scene-within-two-cells"),
+    pytest.param(1, 600.0, id="sparse-scene-over-many-cells"),
+    pytest.param(2, 100.0, id="integer-positions-with-tied-distances"),
+])
+def test_grid_neighbour_search_finds_what_comparing_every_pair_finds(seed, extent_m):
+    rng = np.random.default_rng(seed)
+    cfg = WindowConfig(history_frames=2, future_frames=1, stride=1, max_neighbours=5, neighbour_radius_m=25.0)
+    xy = rng.uniform(-extent_m, extent_m, size=(80, 2))
+    if seed == 2:
+        xy = np.round(xy / 10.0) * 10.0                                    # many equal distances
+    table = pd.concat([straight_track(f"t{i:02d}", x, y, 1.0, 0.0, range(0, 3)) for i, (x, y) in enumerate(xy)])
+    table = table.sort_values(["scene", "track_id", "frame"], ignore_index=True)
+    inst = make_instances(table, cfg)
+    # rows of one frame are in track order, which is the table's order at that frame
+    for i in range(len(inst)):
+        got = [t for t in inst.track_ids[i, 1:] if t]
+        assert got == brute_force_neighbours(table, inst.track_ids[i, 0], int(inst.frame[i]), cfg), i

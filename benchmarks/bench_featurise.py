@@ -1,0 +1,56 @@
+"""Featuriser speed on scenes of many agents (figures, not a timed test).
+
+Prints featurise_ms_by_agents: milliseconds to cut the scene form (dipa.data.scenes.
+make_scene: every agent a target with its 20 nearest neighbours within 50 m) of one frame
+of synthetic traffic at a busy junction's density (one agent per 200 m^2), for 100 ... 10 000
+agents; and the ratio of 10 000 to 1 000 agents (10 for a cost linear in agents, 100 for
+one that compares every pair).
+
+    python benchmarks/bench_featurise.py [--json] [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from dipa.data.instances import TrackColumns, WindowConfig  # noqa: E402
+from dipa.data.scenes import make_scene  # noqa: E402
+from synthetic_scenes import HISTORY_FRAMES, synthetic_tracks  # noqa: E402
+
+AGENT_COUNTS = (100, 1000, 3000, 10000)
+
+
+def scene_ms(agents: int, repeats: int) -> float:
+    cols = TrackColumns.from_table(synthetic_tracks(agents))
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        make_scene(cols, WindowConfig(), frame=HISTORY_FRAMES - 1)
+        times.append(1000 * (time.perf_counter() - start))
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    ms = {a: scene_ms(a, args.repeats) for a in AGENT_COUNTS}
+    out = {"featurise_ms_by_agents": ms, "featurise_ratio_10000_to_1000": ms[10000] / ms[1000]}
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return
+    for a, v in ms.items():
+        print(f"scene of {a:>5} agents: {v:8.1f} ms")
+    print(f"10 000 / 1 000 agents: {out['featurise_ratio_10000_to_1000']:.1f}x (10x is linear)")
+
+
+if __name__ == "__main__":
+    main()
