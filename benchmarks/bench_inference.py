@@ -12,7 +12,8 @@ built by the real featuriser:
   and scene_agents_per_s for a 1000-agent scene;
 - train_instances_per_s (64 x 21 agents) and train_instances_per_s_10_agents (64 x 10);
   train_instances_per_s_real_counts with agent counts as in generated data (mean 6), in
-  random batches padded to their widest and in batches bucketed by agent count (--bucket).
+  random batches padded to their widest and in batches bucketed by agent count (--bucket),
+  and loader_ms_per_batch[_bucketed]: drawing, gathering and collating one such batch.
 
     python benchmarks/bench_inference.py [--json] [--repeats N] [--threads N] [--device cpu|cuda|auto]
 """
@@ -109,6 +110,9 @@ def main() -> None:
     pool = joint_instances(real_like_agent_counts(64 * BUCKET_POOL), seed=2)
     for bucket in (False, True):
         sampler = BatchSampler([pool], 64, bucket=bucket)
+        # the loader's share of a step: drawing, gathering and collating one batch
+        per_epoch = median_ms(lambda: [collate(part) for part in sampler.epoch(0, 0)], 5, device, warmup=1)
+        out["loader_ms_per_batch" + ("_bucketed" if bucket else "")] = per_epoch / len(sampler)
         batches = [collate(part).to(device) for part in sampler.epoch(0, 0)]
         steps = iter(range(10**9))
 
@@ -146,6 +150,8 @@ def main() -> None:
     print(f"training, real agent counts (mean 6): {out['train_instances_per_s_real_counts']:.0f} instances/s in "
           f"random batches, {out['train_instances_per_s_real_counts_bucketed']:.0f} bucketed "
           f"({out['bucketing_speedup']:.1f}x)")
+    print(f"loader (draw, gather, collate): {out['loader_ms_per_batch']:.2f} ms per batch, "
+          f"{out['loader_ms_per_batch_bucketed']:.2f} ms bucketed")
 
 
 if __name__ == "__main__":

@@ -40,24 +40,48 @@ class BatchSampler:
         self.bucket = bucket
         self.total = sum(len(s) for s in sources)
         self.joined = InstanceSet.concat(sources) if shares is None else None
+        # agents per instance, per source (the joined set is source 0 of one pass)
+        self._agents = [s.agent_mask.sum(1) for s in ([self.joined] if self.joined is not None else sources)]
 
     def __len__(self) -> int:
         return self.steps_per_epoch or max(1, -(-self.total // self.batch_size))
 
     def epoch(self, seed: int, epoch: int):
         rng = np.random.default_rng([seed, epoch])
-        batches = self._batches(rng)
+        batches = self._batch_indices(rng)
         if not self.bucket:
-            yield from batches
+            for source, index in batches:
+                yield self._take(source, index)
             return
+        # regrouped as indices: gathering and padding a pool of instances took longer than
+        # a training step's data needs
         while pool := list(itertools.islice(batches, BUCKET_POOL)):
-            joined = InstanceSet.concat(pool)
-            order = np.argsort(joined.agent_mask.sum(1), kind="stable")
+            source = np.concatenate([s for s, _ in pool])
+            index = np.concatenate([i for _, i in pool])
+            order = np.argsort(self._count(source, index), kind="stable")
             groups = [order[i:i + self.batch_size] for i in range(0, len(order), self.batch_size)]
             for g in rng.permutation(len(groups)):
-                yield joined.subset(groups[g])
+                yield self._take(source[groups[g]], index[groups[g]])
 
-    def _batches(self, rng: np.random.Generator):
+    def _count(self, source: np.ndarray, index: np.ndarray) -> np.ndarray:
+        """[M] agents of instance index[m] of source[m]."""
+        counts = np.empty(len(index), np.int64)
+        for k in np.unique(source):
+            at = source == k
+            counts[at] = self._agents[k][index[at]]
+        return counts
+
+    def _take(self, source: np.ndarray, index: np.ndarray) -> InstanceSet:
+        """The instances (source[m], index[m]), in that order."""
+        if self.joined is not None:
+            return self.joined.subset(index)
+        keys = np.unique(source)
+        batch = InstanceSet.concat([self.sources[k].subset(index[source == k]) for k in keys])
+        grouped = np.concatenate([np.flatnonzero(source == k) for k in keys])   # where each row came from
+        return batch if (np.diff(grouped) > 0).all() else batch.subset(np.argsort(grouped))
+
+    def _batch_indices(self, rng: np.random.Generator):
+        """(source [B], index [B]) of each batch; one shuffled pass uses the joined set (source 0)."""
         if self.joined is not None:
             order = rng.permutation(self.total)
             if self.steps_per_epoch:  # a fixed budget: keep drawing fresh permutations
@@ -66,12 +90,14 @@ class BatchSampler:
             for step, start in enumerate(range(0, len(order), self.batch_size)):
                 if step == len(self):
                     return
-                yield self.joined.subset(order[start:start + self.batch_size])
+                index = order[start:start + self.batch_size]
+                yield np.zeros(len(index), np.int64), index
             return
         for _ in range(len(self)):
             counts = rng.multinomial(self.batch_size, self.shares)
-            parts = [src.subset(rng.integers(0, len(src), n)) for src, n in zip(self.sources, counts) if n]
-            yield InstanceSet.concat(parts)
+            draws = [(k, rng.integers(0, len(src), n)) for k, (src, n) in enumerate(zip(self.sources, counts)) if n]
+            yield (np.concatenate([np.full(len(i), k) for k, i in draws]),
+                   np.concatenate([i for _, i in draws]))
 
 
 def mix_shares(mix: list[str], schemes: list[str]) -> list[float] | None:
