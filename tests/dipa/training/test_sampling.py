@@ -41,3 +41,18 @@ def test_bucketing_groups_similar_widths_and_keeps_the_epochs_instances():
         return sum(int((b.agent_mask.sum(1).max() - b.agent_mask.sum(1)).sum()) for b in batches)
 
     assert padding(bucketed) < padding(plain) / 3
+
+
+def test_bucketing_a_mix_of_sources_keeps_the_draws_and_sorts_each_batch_by_width():
+    sources = []
+    for k, n in enumerate((120, 40)):
+        data = fork_instances(n, seed=k).pad_agents(6)
+        widths = np.random.default_rng(k).integers(1, 7, n)
+        data.agent_mask[:] = np.arange(6)[None] < widths[:, None]
+        data.frame[:] = 1000 * k + np.arange(n)          # source and index in one id
+        sources.append(data)
+    plain = list(BatchSampler(sources, 16, shares=[0.75, 0.25], steps_per_epoch=12).epoch(3, 0))
+    bucketed = list(BatchSampler(sources, 16, shares=[0.75, 0.25], steps_per_epoch=12, bucket=True).epoch(3, 0))
+    assert sorted(np.concatenate([b.frame for b in bucketed])) == sorted(np.concatenate([b.frame for b in plain]))
+    for b in bucketed:      # a pool sorted by agent count, cut into batches
+        assert (np.diff(b.agent_mask.sum(1)) >= 0).all()
