@@ -24,13 +24,13 @@ def first_line(path: Path, expected: str) -> str:
         raise UserInputError(f"{path}: file is empty; expected {expected}")
     if head.startswith(GZIP_MAGIC):
         raise UserInputError(f"{path}: is gzip-compressed; decompress it first (gunzip -c {path.name} > plain.csv)")
-    line = head.split(b"\n", 1)[0]
+    not_text = f"{path}: holds binary or non-UTF-8 bytes, not csv text; expected {expected}"
+    if b"\0" in head:
+        raise UserInputError(not_text)
     try:
-        if b"\0" in head:
-            raise UnicodeDecodeError("utf-8", head, 0, 1, "NUL byte")
-        return line.decode("utf-8").rstrip("\r")
+        return head.split(b"\n", 1)[0].decode("utf-8").rstrip("\r")
     except UnicodeDecodeError:
-        raise UserInputError(f"{path}: holds binary or non-UTF-8 bytes, not csv text; expected {expected}") from None
+        raise UserInputError(not_text) from None
 
 
 def read_csv_checked(path: Path, required: tuple[str, ...], numeric: tuple[str, ...],

@@ -53,8 +53,7 @@ class BatchSampler:
             for source, index in batches:
                 yield self._take(source, index)
             return
-        # regrouped as indices: gathering and padding a pool of instances took longer than
-        # a training step's data needs
+        # regrouped as indices, so that a pool's instances are gathered (and padded) once
         while pool := list(itertools.islice(batches, BUCKET_POOL)):
             source = np.concatenate([s for s, _ in pool])
             index = np.concatenate([i for _, i in pool])
