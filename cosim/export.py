@@ -121,7 +121,7 @@ def write_interaction_csvs(tracks: pd.DataFrame | Iterable[pd.DataFrame], folder
         for chunk in [tracks] if isinstance(tracks, pd.DataFrame) else tracks:
             for name, walkers in (("vehicle", False), ("pedestrian", True)):
                 table = interaction_table(chunk, ids, walkers)
-                if name not in files and (walkers and table.empty):
+                if walkers and table.empty and name not in files:
                     continue
                 if name not in files:
                     files[name] = open(folder / f"{name}_tracks_{number}.csv", "wb")
