@@ -132,7 +132,8 @@ class TrackRecorder:
 
     def spill(self, before_frame: int) -> None:
         """Move the frames before `before_frame` out of memory, into an Arrow IPC part (lz4):
-        about 3 MB a minute at 140 agents, written in 15 ms where parquet took 40."""
+        several times faster to write and read back than parquet, and these parts are
+        temporary."""
         n = int(np.searchsorted(self._frames, before_frame))
         if n == 0:
             return
