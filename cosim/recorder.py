@@ -160,7 +160,7 @@ class TrackRecorder:
 
     def _arrays(self, lo: int | None = None, hi: int | None = None,
                 keys: np.ndarray | None = None) -> dict[str, np.ndarray] | None:
-        """Columns (frame, key, track_id, x, ..., agent_type) of frames lo..hi (inclusive,
+        """Columns (frame, key, x, ..., width) of frames lo..hi (inclusive,
         None: open), of the tracks `keys` only if given; spilled parts first, in frame order."""
         pieces = []
         for part in self._parts:
@@ -184,16 +184,14 @@ class TrackRecorder:
         pieces = [p for p in pieces if len(p["frame"])]
         if not pieces:
             return None
-        cols = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
-        return cols | {"track_id": self._names[cols["key"]], "agent_type": self._types[cols["key"]]}
+        return {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
 
     def columns(self, since_frame: int | None = None) -> TrackColumns | None:
         """The featuriser's arrays for frames >= since_frame, built without pandas (hot path)."""
         cols = self._arrays(lo=since_frame)
         if cols is None:
             return None
-        key = cols.pop("key")
-        return TrackColumns.from_arrays(scene=np.full(len(key), self.scene, dtype=object), **cols, track_key=key)
+        return TrackColumns.from_keyed(self.scene, cols["key"], self._names, self._types, cols)
 
     def table(self, since_frame: int | None = None) -> pd.DataFrame:
         """Track table of the recorded frames >= since_frame, sorted by track then frame."""
@@ -203,7 +201,8 @@ class TrackRecorder:
         if cols is None:
             return pd.DataFrame({c: pd.Series(dtype=object if c in ("scene", "track_id", "agent_type") else float)
                                  for c in TRACK_COLUMNS}).astype({"frame": np.int64})
-        df = pd.DataFrame({"scene": self.scene, **{c: cols[c] for c in ("track_id", "frame") + _FLOATS + ("agent_type",)}})
+        df = pd.DataFrame({"scene": self.scene, "track_id": self._names[cols["key"]], "frame": cols["frame"],
+                           **{c: cols[c] for c in _FLOATS}, "agent_type": self._types[cols["key"]]})
         return df.sort_values(["track_id", "frame"], kind="stable", ignore_index=True)[list(TRACK_COLUMNS)]
 
     def track_chunks(self, max_rows: int = CHUNK_ROWS) -> Iterator[pd.DataFrame]:

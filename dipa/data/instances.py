@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import pandas as pd
 
-from dipa.data.tracks import AGENT_TYPES, TRACK_COLUMNS, validate_tracks
+from dipa.data.tracks import AGENT_TYPES, validate_tracks
 from dipa.geometry import to_frame
 
 HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy", "speed")
@@ -98,57 +98,72 @@ class InstanceSet:
 
 @dataclass
 class TrackColumns:
-    """A track table as numpy arrays sorted by scene, track and frame (names in sort order).
+    """A track table as numpy arrays: R rows sorted by scene, track and frame, and T tracks
+    coded 0..T-1 in that order (by scene name, then track id).
 
-    The featuriser's working form. `from_table` validates a DataFrame; `from_arrays` takes
-    arrays that are valid by construction (the SUMO recorder's), skipping pandas entirely
-    on the simulation's hot path.
+    The featuriser's working form. Per row: frame [R] int64, xy [R, 2] and vel [R, 2] (m,
+    m/s), yaw [R] (rad), length and width [R] (m), in_split [R] bool, scene_code and
+    track_code [R]. Per track: track_scene, track_name and track_type [T] str (a track's
+    type is that of its first row). `from_table` validates a DataFrame; `from_keyed` takes
+    the SUMO recorder's arrays, valid by construction, and builds no per-row strings on the
+    simulation's hot path.
     """
 
-    scene: np.ndarray
-    track_id: np.ndarray
     frame: np.ndarray
     xy: np.ndarray
     vel: np.ndarray
     yaw: np.ndarray
     length: np.ndarray
     width: np.ndarray
-    agent_type: np.ndarray
     in_split: np.ndarray
     scene_code: np.ndarray
-    track_code: np.ndarray      # one code per (scene, track), increasing along the rows
+    track_code: np.ndarray      # increasing along the rows
+    track_scene: np.ndarray
+    track_name: np.ndarray
+    track_type: np.ndarray
 
     @staticmethod
     def from_table(tracks: pd.DataFrame, in_split: np.ndarray | None = None) -> "TrackColumns":
         t = validate_tracks(tracks)  # keeps row order, so in_split still lines up
-        return TrackColumns.from_arrays(**{c: t[c].to_numpy() for c in TRACK_COLUMNS}, in_split=in_split)
+        scene_code, scenes = pd.factorize(t["scene"].to_numpy(), sort=True)
+        name_code, names = pd.factorize(t["track_id"].to_numpy(), sort=True)
+        order = np.lexsort((t["frame"].to_numpy(), name_code, scene_code))
+        scene_code, name_code = scene_code[order], name_code[order]
+        # [:n]: an empty table has no first row
+        new_track = np.r_[True, (scene_code[1:] != scene_code[:-1]) | (name_code[1:] != name_code[:-1])][:len(order)]
+        flag = np.ones(len(order), bool) if in_split is None else np.asarray(in_split, bool)[order]
+        return TrackColumns._sorted(
+            t, order, flag, scene_code, np.cumsum(new_track) - 1, np.asarray(scenes, dtype=object)[scene_code[new_track]],
+            np.asarray(names, dtype=object)[name_code[new_track]], t["agent_type"].to_numpy(dtype=object)[order[new_track]])
 
     @staticmethod
-    def from_arrays(scene: np.ndarray, track_id: np.ndarray, frame: np.ndarray, x: np.ndarray, y: np.ndarray,
-                    vx: np.ndarray, vy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray,
-                    agent_type: np.ndarray, in_split: np.ndarray | None = None,
-                    track_key: np.ndarray | None = None) -> "TrackColumns":
-        """`track_key`: optional integer label per row, one per track id, so that only the
-        distinct ids are sorted by name (the recorder's fast path)."""
-        scene_code, scenes = pd.factorize(scene, sort=True)
-        if track_key is None:
-            track_code, _ = pd.factorize(track_id, sort=True)
-        else:
-            keys, first, inverse = np.unique(track_key, return_index=True, return_inverse=True)
-            rank = np.empty(len(keys), np.int64)
-            rank[np.argsort(np.asarray(track_id, dtype=object)[first].astype(str), kind="stable")] = np.arange(len(keys))
-            track_code = rank[inverse.reshape(-1)]
-        order = np.lexsort((frame, track_code, scene_code))
-        scene_code, track_code = scene_code[order], track_code[order]
-        # [:n]: an empty table has no first row
-        pair = np.r_[True, (scene_code[1:] != scene_code[:-1]) | (track_code[1:] != track_code[:-1])][:len(frame)]
-        flag = np.ones(len(frame), bool) if in_split is None else np.asarray(in_split, bool)
+    def from_keyed(scene: str, key: np.ndarray, names: np.ndarray, types: np.ndarray,
+                   columns: dict[str, np.ndarray]) -> "TrackColumns":
+        """One scene's rows, each naming its track by an integer `key` [R] into `names` and
+        `types` [K] (the recorder's track ids and agent types); `columns`: frame, x, y, vx,
+        vy, yaw, length, width [R]. Only the tracks present are sorted by name."""
+        present = np.zeros(len(names), bool)
+        present[key] = True
+        keys = np.flatnonzero(present)
+        by_name = keys[np.argsort(names[keys].astype(str), kind="stable")]
+        code_of_key = np.empty(len(names), np.int64)
+        code_of_key[by_name] = np.arange(len(by_name))
+        track_code = code_of_key[key]
+        order = np.lexsort((columns["frame"], track_code))
+        return TrackColumns._sorted(
+            columns, order, np.ones(len(order), bool), np.zeros(len(order), np.int64), track_code[order],
+            np.full(len(by_name), scene, dtype=object), names[by_name].astype(object), types[by_name].astype(object))
+
+    @staticmethod
+    def _sorted(columns, order: np.ndarray, in_split: np.ndarray, scene_code: np.ndarray, track_code: np.ndarray,
+                track_scene: np.ndarray, track_name: np.ndarray, track_type: np.ndarray) -> "TrackColumns":
+        def col(name: str) -> np.ndarray:
+            return np.asarray(columns[name], np.float64)[order]
         return TrackColumns(
-            scene=np.asarray(scenes, dtype=object)[scene_code], track_id=np.asarray(track_id, dtype=object)[order],
-            frame=np.asarray(frame, np.int64)[order], xy=np.stack([x, y], -1)[order],
-            vel=np.stack([vx, vy], -1)[order], yaw=np.asarray(yaw)[order], length=np.asarray(length)[order],
-            width=np.asarray(width)[order], agent_type=np.asarray(agent_type, dtype=object)[order],
-            in_split=flag[order], scene_code=scene_code, track_code=np.cumsum(pair) - 1)
+            frame=np.asarray(columns["frame"], np.int64)[order], xy=np.stack([col("x"), col("y")], -1),
+            vel=np.stack([col("vx"), col("vy")], -1), yaw=col("yaw"), length=col("length"), width=col("width"),
+            in_split=in_split, scene_code=scene_code, track_code=track_code,
+            track_scene=track_scene, track_name=track_name, track_type=track_type)
 
 
 class TrackIndex:
@@ -172,8 +187,7 @@ class TrackIndex:
     def code_of(self, scene: np.ndarray, track_id: np.ndarray) -> np.ndarray:
         """Track code of each (scene, track_id), -1 if absent."""
         if self._keys is None:
-            starts = self.start.tolist()
-            self._keys = {(self._cols.scene[r], self._cols.track_id[r]): i for i, r in enumerate(starts)}
+            self._keys = {k: i for i, k in enumerate(zip(self._cols.track_scene, self._cols.track_name))}
         return np.array([self._keys.get(k, -1) for k in zip(scene, track_id)], dtype=np.int64)
 
     def rows(self, track: np.ndarray, frame: np.ndarray) -> np.ndarray:
@@ -285,18 +299,16 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
     target_end[seen, 0] = cols.yaw[end_row[seen]] - yaw0[seen]
     target_end[seen, 1] = np.hypot(*cols.vel[end_row[seen]].T)
 
-    first_row = idx.start[safe]
-    types = cols.agent_type[first_row]
     attributes = _attributes(cols, idx, safe)
     attributes[~valid_agent] = 0.0
-    types = np.where(valid_agent, types, "")
-    track_ids = np.where(valid_agent, cols.track_id[first_row], "")
+    types = np.where(valid_agent, cols.track_type[safe], "")
+    track_ids = np.where(valid_agent, cols.track_name[safe], "")
     return InstanceSet(
         history=history, history_mask=history_mask,
         attributes=attributes.astype(np.float32), agent_mask=valid_agent,
         future=future, future_mask=future_mask, target_end=target_end,
         origin=origin.astype(np.float64), yaw=yaw0.astype(np.float64),
-        scene=cols.scene[target_row].astype(object), frame=t0.astype(np.int64),
+        scene=cols.track_scene[target].astype(object), frame=t0.astype(np.int64),
         track_ids=track_ids.astype(object), agent_types=types.astype(object),
     )
 
@@ -390,7 +402,7 @@ def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0:
 def _attributes(cols: TrackColumns, idx: TrackIndex, tracks: np.ndarray) -> np.ndarray:
     """[..., C] length, width (type defaults where missing) and one-hot type of track codes."""
     first = idx.start
-    type_code = np.array([_TYPE_CODE[t] for t in cols.agent_type[first]], np.int64)[tracks]
+    type_code = np.array([_TYPE_CODE[t] for t in cols.track_type], np.int64)[tracks]
     default = np.array([DEFAULT_SIZE_M[t] for t in AGENT_TYPES])
     length = cols.length[first][tracks]
     width = cols.width[first][tracks]

@@ -1,9 +1,12 @@
+from dataclasses import fields
+
 import numpy as np
 import pandas as pd
 import pytest
 
 from cosim.export import ExportIds, write_interaction_csvs
 from cosim.recorder import TrackRecorder, sumo_to_centre
+from dipa.data.instances import TrackColumns
 
 
 @pytest.mark.parametrize("angle, centre, yaw", [
@@ -51,8 +54,15 @@ def test_spilled_frames_read_back_exactly():
     pd.testing.assert_frame_equal(spilled.table(), kept.table())
     pd.testing.assert_frame_equal(spilled.table(since_frame=25), kept.table(since_frame=25))
     a, b = spilled.columns(since_frame=8), kept.columns(since_frame=8)
-    for name in ("track_id", "frame", "xy", "vel", "yaw", "track_code"):
+    for name in ("track_name", "frame", "xy", "vel", "yaw", "track_code"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_the_recorders_columns_are_those_of_its_table():
+    rec = recorded(spill_every=10)
+    fast, validated = rec.columns(since_frame=8), TrackColumns.from_table(rec.table(since_frame=8))
+    for f in fields(TrackColumns):
+        np.testing.assert_array_equal(getattr(fast, f.name), getattr(validated, f.name), err_msg=f.name)
 
 
 def test_export_ids_follow_first_appearance_as_the_table_says():

@@ -44,7 +44,7 @@ def test_each_agent_is_featurised_once_in_its_own_frame():
 def test_members_are_make_instances_neighbours(target, expected):
     tracks = crossing_scene()
     cols = TrackColumns.from_table(tracks)
-    agents_at_9 = cols.track_id[cols.frame == 9]
+    agents_at_9 = cols.track_name[cols.track_code[cols.frame == 9]]
     scene = make_scene(cols, CFG, 9, agents_at_9 == target)
     members = scene.agents.track_ids[scene.members[0][scene.members[0] >= 0], 0]
     assert list(members) == expected
