@@ -372,7 +372,7 @@ def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0:
         return (frame_ids.astype(np.int64) * span[0] + (cx - lo_cell[0])) * span[1] + (cy - lo_cell[1])
 
     row_key = key(frame_id, cell[:, 0], cell[:, 1])
-    order = np.lexsort((rows, row_key))                                   # by cell, then row
+    order = np.argsort(row_key, kind="stable")                            # by cell, then row
     sorted_key, sorted_rows = row_key[order], rows[order]
     target_row = idx.rows(target, t0)
     target_xy = cols.xy[target_row]
@@ -380,22 +380,44 @@ def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0:
     target_frame = np.searchsorted(frames, query_key)
     offsets = np.array([(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)])
     keys = key(target_frame[:, None], target_cell[:, None, 0] + offsets[:, 0], target_cell[:, None, 1] + offsets[:, 1])
-    lo = np.searchsorted(sorted_key, keys, "left")                        # [N, 9]
-    hi = np.searchsorted(sorted_key, keys, "right")
-    width = int((hi - lo).max(initial=1))
-    cand_pos = (lo[..., None] + np.arange(width)).reshape(len(target), -1)     # [N, 9 * width]
-    cand_ok = (cand_pos < np.repeat(hi, width, axis=1)) & (cand_pos < len(sorted_rows))
-    cand_rows = sorted_rows[np.minimum(cand_pos, len(sorted_rows) - 1)]
+    lo = np.searchsorted(sorted_key, keys, "left").ravel()               # [N * 9] segments of candidates
+    count = np.searchsorted(sorted_key, keys, "right").ravel() - lo
+    # ragged, not padded to the fullest cell: a crowded cell then costs its own agents once
+    # per target near it, not once per target of the scene
+    seg_end = np.cumsum(count)
+    cand_pos = np.arange(seg_end[-1] if len(seg_end) else 0) + np.repeat(lo - (seg_end - count), count)
+    cand_of = np.repeat(np.arange(len(target)), count.reshape(len(target), -1).sum(1))   # target of each
+    sorted_x, sorted_y = cols.xy[sorted_rows, 0], cols.xy[sorted_rows, 1]
+    dist = np.hypot(sorted_x[cand_pos] - target_xy[cand_of, 0], sorted_y[cand_pos] - target_xy[cand_of, 1])
+    cand_rows = sorted_rows[cand_pos]
     cand_track = idx.codes[cand_rows]
-    dist = np.hypot(*(cols.xy[cand_rows] - target_xy[:, None]).transpose(2, 0, 1))
-    cand_ok &= (cand_track != target[:, None]) & (dist <= radius)
-    dist = np.where(cand_ok, dist, np.inf)
-    k = min(cfg.max_neighbours, cand_pos.shape[1])
-    nearest = np.lexsort((cand_rows, dist), axis=1)[:, :k]                 # nearest first, ties by row
-    chosen = np.take_along_axis(cand_track, nearest, 1)
-    chosen_ok = np.take_along_axis(cand_ok, nearest, 1)
-    used = int(chosen_ok.sum(1).max(initial=0))
-    neighbours = np.where(chosen_ok, chosen, -1)[:, :used]
+    ok = (cand_track != target[cand_of]) & (dist <= radius)
+    cand_of, cand_rows, cand_track, dist = cand_of[ok], cand_rows[ok], cand_track[ok], dist[ok]
+    k = cfg.max_neighbours
+    first = np.searchsorted(cand_of, np.arange(len(target)))
+    per_target = np.diff(np.r_[first, len(cand_of)])
+    if per_target.max(initial=0) > k:
+        # only candidates no farther than a target's k-th nearest can be kept: one partition
+        # of a [N, most candidates] block instead of sorting every candidate
+        block = np.full((len(target), per_target.max()), np.inf)
+        block[cand_of, np.arange(len(cand_of)) - first[cand_of]] = dist
+        kth = np.partition(block, k - 1, axis=1)[:, k - 1]
+        near = dist <= kth[cand_of]
+        cand_of, cand_rows, cand_track, dist = cand_of[near], cand_rows[near], cand_track[near], dist[near]
+        first = np.searchsorted(cand_of, np.arange(len(target)))
+    # nearest first, ties by row: one float sort of (target, distance) in one key, since
+    # targets' keys lie further apart than any distance; only if rounding makes two keys
+    # of a target equal does the exact three-key sort decide
+    key = cand_of * (2.0 * radius + 1.0) + dist
+    order = np.argsort(key)
+    if (np.diff(key[order]) == 0).any():
+        order = np.lexsort((cand_rows, dist, cand_of))
+    cand_of, cand_track = cand_of[order], cand_track[order]
+    rank = np.arange(len(cand_of)) - first[cand_of]
+    keep = rank < k
+    used = int(rank[keep].max(initial=-1)) + 1
+    neighbours = np.full((len(target), used), -1, np.int64)
+    neighbours[cand_of[keep], rank[keep]] = cand_track[keep]
     return np.concatenate([target[:, None], neighbours], 1)
 
 
