@@ -15,6 +15,7 @@ from tqdm import tqdm
 
 from cosim.bridge import current_scene, realised_futures
 from cosim.export import ExportIds, write_interaction_csvs
+from cosim.garbage_collection import startup_objects_frozen
 from cosim.generation import MAP_FILE, NETWORK_FILE
 from cosim.lanelet2_export import write_lanelet2_map
 from cosim.scoring import OnlineScorer, ScoredBlock
@@ -84,44 +85,45 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     start_frame = sim.frame
     bar = tqdm(total=sim.end_frame - sim.frame, unit="step", desc=f"{sim.scenario.name} seed {seed}",
                disable=None if progress else True)   # None: no bar in a log, where it leaves escape codes
-    t_start = time.perf_counter()
-    failure: PredictorFailed | RunInterrupted | None = None
-    try:
-        while not sim.done:
-            sim.step()
-            bar.update()
-            if sim.frame % FRAMES_PER_MINUTE == 0:   # memory stays flat: scored blocks and old frames to disk
-                sink.write_scored(scorer.drain())
-                oldest = scorer.oldest_frame()
-                sim.recorder.spill(min(sim.frame - cfg.history_frames + 1, sim.frame if oldest is None else oldest))
-            if sim.frame % every or not predictors:
-                continue
-            # one table of recent states per tick serves both the scoring and the new scene
-            cols = _resolve_due(sim, scorer, cfg)
-            if scorer.buffered_predictions >= SUMMARY_CHUNK:
-                sink.write_scored(scorer.drain())
-            if sim.frame + cfg.future_frames > sim.end_frame:
-                continue
-            scene = current_scene(sim, cfg, cols)
-            if scene is None:
-                continue
-            tensors = scene.tensors()
-            preds = {}
-            for name, predictor in predictors.items():
-                t = time.perf_counter()
-                preds[name] = _predict_or_name_the_vehicle(name, predictor, scene, tensors, sim.frame)
-                spent[name] += time.perf_counter() - t
-            scorer.add(scene.target_instances(), preds)
-            if progress:
-                bar.set_postfix({f"minFDE[{n}]": f"{scorer.rolling(n):.2f}m" for n in predictors
-                                 if scorer.rolling(n) is not None}, refresh=False)
-    except PredictorFailed as exc:
-        failure = exc
-    except KeyboardInterrupt:
-        failure = RunInterrupted(f"interrupted (Ctrl-C) at step {sim.frame} (t = {sim.frame * FRAME_DT_S:.1f} s); "
-                                 "the metrics score the predictions resolved until then")
-    finally:
-        bar.close()
+    with startup_objects_frozen():   # no 90 ms full collection over the imported modules mid-run
+        t_start = time.perf_counter()
+        failure: PredictorFailed | RunInterrupted | None = None
+        try:
+            while not sim.done:
+                sim.step()
+                bar.update()
+                if sim.frame % FRAMES_PER_MINUTE == 0:   # memory stays flat: scored blocks and old frames to disk
+                    sink.write_scored(scorer.drain())
+                    oldest = scorer.oldest_frame()
+                    sim.recorder.spill(min(sim.frame - cfg.history_frames + 1, sim.frame if oldest is None else oldest))
+                if sim.frame % every or not predictors:
+                    continue
+                # one table of recent states per tick serves both the scoring and the new scene
+                cols = _resolve_due(sim, scorer, cfg)
+                if scorer.buffered_predictions >= SUMMARY_CHUNK:
+                    sink.write_scored(scorer.drain())
+                if sim.frame + cfg.future_frames > sim.end_frame:
+                    continue
+                scene = current_scene(sim, cfg, cols)
+                if scene is None:
+                    continue
+                tensors = scene.tensors()
+                preds = {}
+                for name, predictor in predictors.items():
+                    t = time.perf_counter()
+                    preds[name] = _predict_or_name_the_vehicle(name, predictor, scene, tensors, sim.frame)
+                    spent[name] += time.perf_counter() - t
+                scorer.add(scene.target_instances(), preds)
+                if progress:
+                    bar.set_postfix({f"minFDE[{n}]": f"{scorer.rolling(n):.2f}m" for n in predictors
+                                     if scorer.rolling(n) is not None}, refresh=False)
+        except PredictorFailed as exc:
+            failure = exc
+        except KeyboardInterrupt:
+            failure = RunInterrupted(f"interrupted (Ctrl-C) at step {sim.frame} (t = {sim.frame * FRAME_DT_S:.1f} s); "
+                                     "the metrics score the predictions resolved until then")
+        finally:
+            bar.close()
     _resolve_due(sim, scorer, cfg)
     sink.write_scored(scorer.drain())
     sink.write_unscored(sorted(scorer.pending, key=lambda b: b.frame))

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cosim.garbage_collection import startup_objects_frozen
 from cosim.recorder import TrackRecorder, sumo_to_centre
 from cosim.ssm import ssm_options
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
@@ -221,14 +222,15 @@ class SumoSimulation:
 
     def run_to_end(self, progress=None) -> None:
         """Step to the end with memory flat: every simulated minute the recorded frames go to
-        the recorder's parquet parts (read them with recorder.track_chunks())."""
+        the recorder's Arrow parts (read them with recorder.track_chunks())."""
         per_s = int(round(1.0 / FRAME_DT_S))
-        while not self.done:
-            self.step()
-            if progress is not None and self.frame % per_s == 0:
-                progress(per_s)
-            if self.frame % FRAMES_PER_MINUTE == 0:
-                self.recorder.spill(self.frame + 1)
+        with startup_objects_frozen():
+            while not self.done:
+                self.step()
+                if progress is not None and self.frame % per_s == 0:
+                    progress(per_s)
+                if self.frame % FRAMES_PER_MINUTE == 0:
+                    self.recorder.spill(self.frame + 1)
 
     def close(self) -> None:
         if self._running:

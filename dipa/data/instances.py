@@ -155,7 +155,8 @@ class TrackColumns:
             np.full(len(by_name), scene, dtype=object), names[by_name].astype(object), types[by_name].astype(object))
 
     @staticmethod
-    def _sorted(columns, order: np.ndarray, in_split: np.ndarray, scene_code: np.ndarray, track_code: np.ndarray,
+    def _sorted(columns: pd.DataFrame | dict[str, np.ndarray], order: np.ndarray, in_split: np.ndarray,
+                scene_code: np.ndarray, track_code: np.ndarray,
                 track_scene: np.ndarray, track_name: np.ndarray, track_type: np.ndarray) -> "TrackColumns":
         def col(name: str) -> np.ndarray:
             return np.asarray(columns[name], np.float64)[order]

@@ -1,0 +1,24 @@
+import gc
+
+from cosim.garbage_collection import startup_objects_frozen
+
+
+def test_objects_alive_at_the_start_are_frozen_until_the_outermost_block_ends():
+    alive = [object() for _ in range(100)]
+    assert gc.get_freeze_count() == 0
+    with startup_objects_frozen():
+        frozen = gc.get_freeze_count()
+        assert frozen >= len(alive)
+        with startup_objects_frozen():
+            pass
+        assert gc.get_freeze_count() == frozen      # the inner block does not thaw the outer's
+    assert gc.get_freeze_count() == 0
+
+
+def test_an_error_in_the_block_still_thaws():
+    try:
+        with startup_objects_frozen():
+            raise ValueError("boom")
+    except ValueError:
+        pass
+    assert gc.get_freeze_count() == 0
