@@ -8,7 +8,7 @@ import torch
 from dipa.data.batch import collate
 from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
 from dipa.data.scenes import make_scene
-from dipa.model.network import DiPA
+from dipa.model.network import DiPA, _reduce
 from dipa.model.config import DiPAConfig
 from tests.conftest import straight_track
 from tests.dipa.model.helpers import random_batch, small_model
@@ -116,3 +116,27 @@ def test_scene_prediction_equals_instance_prediction(seed):
         sparse = model.forward_scene(scene.tensors())
     for field in ("means", "scales", "rho", "weights", "weights_s", "weights_n"):
         torch.testing.assert_close(getattr(sparse, field), getattr(dense, field), atol=1e-4, rtol=1e-4)
+
+
+def test_the_max_reductions_train_exactly_as_argmax_reductions_would():
+    # edges come out of a ReLU: many exact zeros tie for the maximum of a row
+    torch.manual_seed(0)
+    pre = torch.randn(3, 5, 5, 4)
+    pre[0, 1] = -1.0                                   # a whole row at zero after the ReLU
+    mask = torch.ones(3, 5, dtype=torch.bool)
+    mask[2, 3:] = False
+
+    def grads(reduce):
+        x = pre.clone().requires_grad_(True)
+        edges = torch.relu(x).masked_fill(~mask[:, None, :, None], float("-inf"))
+        summary, context = reduce(edges)
+        (summary.sum() + 2 * context.sum()).backward()
+        return summary.detach(), context.detach(), x.grad
+
+    def by_argmax(edges):
+        summary = edges.max(2).values.masked_fill(~mask[..., None], 0.0)
+        context = summary.masked_fill(~mask[..., None], float("-inf")).max(1).values
+        return summary, torch.where(torch.isfinite(context), context, torch.zeros_like(context))
+
+    for ours, reference in zip(grads(lambda e: _reduce(e, mask)), grads(by_argmax)):
+        torch.testing.assert_close(ours, reference, rtol=0, atol=0)
