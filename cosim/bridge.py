@@ -26,7 +26,8 @@ def current_scene(sim: SumoSimulation, cfg: WindowConfig, cols: TrackColumns | N
     in_window = cols.frame >= now - cfg.history_frames + 1
     rows_in_window = np.bincount(cols.track_code[in_window], minlength=int(cols.track_code[-1]) + 1)
     present = cols.frame == now       # a track's newest row: nothing is recorded after now
-    full = present & (cols.track_type != "pedestrian")[cols.track_code] & (rows_in_window[cols.track_code] == cfg.history_frames)
+    vehicle = (cols.track_type != "pedestrian")[cols.track_code]
+    full = present & vehicle & (rows_in_window[cols.track_code] == cfg.history_frames)
     if not full.any():
         return None
     return make_scene(cols, cfg, now, full[present])

@@ -133,8 +133,9 @@ class TrackColumns:
         new_track = np.r_[True, (scene_code[1:] != scene_code[:-1]) | (name_code[1:] != name_code[:-1])][:len(order)]
         flag = np.ones(len(order), bool) if in_split is None else np.asarray(in_split, bool)[order]
         return TrackColumns._sorted(
-            t, order, flag, scene_code, np.cumsum(new_track) - 1, np.asarray(scenes, dtype=object)[scene_code[new_track]],
-            np.asarray(names, dtype=object)[name_code[new_track]], t["agent_type"].to_numpy(dtype=object)[order[new_track]])
+            t, order, flag, scene_code, np.cumsum(new_track) - 1,
+            np.asarray(scenes, dtype=object)[scene_code[new_track]], np.asarray(names, dtype=object)[name_code[new_track]],
+            t["agent_type"].to_numpy(dtype=object)[order[new_track]])
 
     @staticmethod
     def from_keyed(scene: str, key: np.ndarray, names: np.ndarray, types: np.ndarray,
