@@ -1,10 +1,10 @@
 """Keeping Python's full garbage-collection passes short during a simulation loop.
 
 With torch, pandas and libsumo imported a process holds ~200 k objects that live until it
-exits, and every full (generation 2) pass walks all of them: about 90 ms on this project's
-2-core machine, a third of a 1-minute roundabout run's wall time when it strikes inside
-it. Freezing the objects alive when the loop starts leaves them out of every pass; what
-the loop itself creates is collected as before.
+exits, and every full (generation 2) pass walks all of them: as long as dozens of
+simulation steps, which in a short benchmark run is a large share of its wall time.
+Freezing the objects alive when the loop starts leaves them out of every pass; what the
+loop itself creates is collected as before.
 """
 
 from __future__ import annotations

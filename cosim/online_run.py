@@ -85,7 +85,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     start_frame = sim.frame
     bar = tqdm(total=sim.end_frame - sim.frame, unit="step", desc=f"{sim.scenario.name} seed {seed}",
                disable=None if progress else True)   # None: no bar in a log, where it leaves escape codes
-    with startup_objects_frozen():   # no 90 ms full collection over the imported modules mid-run
+    with startup_objects_frozen():   # no full collection over the imported modules mid-run
         t_start = time.perf_counter()
         failure: PredictorFailed | RunInterrupted | None = None
         try:
