@@ -13,21 +13,17 @@ import gc
 from contextlib import contextmanager
 from typing import Iterator
 
-_depth = 0
-
 
 @contextmanager
 def startup_objects_frozen() -> Iterator[None]:
     """Within the block, objects alive at its start are not walked by the collector
-    (gc.freeze); at its end they are collectable again (gc.unfreeze). Nested blocks keep
-    the outermost's freeze."""
-    global _depth
-    if _depth == 0:
+    (gc.freeze); at its end they are collectable again (gc.unfreeze). A freeze already in
+    place (an outer block's, or the caller's own) is left exactly as it is."""
+    ours = gc.get_freeze_count() == 0
+    if ours:
         gc.freeze()
-    _depth += 1
     try:
         yield
     finally:
-        _depth -= 1
-        if _depth == 0:
+        if ours:
             gc.unfreeze()

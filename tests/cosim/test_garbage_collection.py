@@ -22,3 +22,14 @@ def test_an_error_in_the_block_still_thaws():
     except ValueError:
         pass
     assert gc.get_freeze_count() == 0
+
+
+def test_a_freeze_the_caller_made_is_left_in_place():
+    gc.freeze()
+    try:
+        before = gc.get_freeze_count()
+        with startup_objects_frozen():
+            pass
+        assert gc.get_freeze_count() == before
+    finally:
+        gc.unfreeze()
