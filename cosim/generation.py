@@ -83,7 +83,7 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
                 "sumo_version": sumo_version(),
                 "sumo_options": [Path(o).name if "/" in o else o for o in sim.options],
                 "frames": [1, int(ids.frame_id(sim.recorder.last_frame))] if sim.recorder.last_frame is not None else [],
-                "teleports": sim.teleports, "counts": counts, "demand": sim.demand,
+                "teleports": sim.teleports, "overlap_removals": sim.overlap_removals, "counts": counts, "demand": sim.demand,
             }
         shutil.rmtree(staging / "sumo", ignore_errors=True)
         (staging / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")

@@ -1,9 +1,10 @@
 """A lanelet2 map (INTERACTION's) as a SUMO scenario, with demand estimated from tracks.
 
-Every road lanelet becomes a one-lane SUMO edge along its centre line (the mean of its
-bounds, resampled by arc length) with its mean width; lanelets that continue one another
-(the end of one's bounds is the start of the other's, as lanelet2 defines succession)
-meet at a node and are joined by an explicit connection, so netconvert invents no turns.
+Every road lanelet is a lane along its centre line (the mean of its bounds, resampled by
+arc length) with its mean width; lanelets succeed one another where the end of one's bounds
+is the start of the other's, as lanelet2 defines succession. Runs of lanelets that continue
+only one another become one SUMO edge; where streams merge or split, edges meet at a node
+and are joined by explicit connections, so netconvert invents no turns.
 Where streams merge, the straighter incoming lanelet has priority, which is how a
 roundabout's ring and a main road read on a map that carries no right-of-way tags SUMO
 could use.
@@ -15,7 +16,7 @@ counted over the recording's duration, become the scenario's flows.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
@@ -81,8 +82,48 @@ def map_lanes(lanelet_map: Lanelet2Map) -> list[MapLane]:
     return lanes
 
 
-def plain_network(lanes: list[MapLane]) -> PlainNetwork:
-    """Nodes where lanelets end and begin, one edge per lanelet, explicit connections."""
+def lanelet_chains(lanes: list[MapLane]) -> list[list[MapLane]]:
+    """The lanes cut where streams merge or split: each chain follows lanelets that continue
+    only one another (A's one successor is B, B's one predecessor is A), in driving order.
+
+    One SUMO edge per chain, not per lanelet: netconvert builds a junction wherever edges
+    meet and cuts every edge back from it by about the lanes' width, so on INTERACTION's
+    short, 7 m wide roundabout lanelets the edges shrank to stubs and the internal lanes
+    joining them ran backwards (vehicles jumped back and forth by up to a metre).
+    A chain that closes on itself is cut in two (an edge cannot start and end at one node).
+    """
+    by_id = {lane.id: lane for lane in lanes}
+
+    def continues(a: MapLane) -> MapLane | None:
+        if len(a.successors) == 1 and len(by_id[a.successors[0]].predecessors) == 1:
+            return by_id[a.successors[0]]
+        return None
+
+    continued = {b.id for a in lanes if (b := continues(a)) is not None}
+    chains, seen = [], set()
+    # chain starts first; lanes left over lie on closed loops of continuations
+    for start in [lane for lane in lanes if lane.id not in continued] + lanes:
+        if start.id in seen:
+            continue
+        chain, at = [start], continues(start)
+        seen.add(start.id)
+        while at is not None and at.id not in seen:
+            chain.append(at)
+            seen.add(at.id)
+            at = continues(at)
+        if at is start and len(chain) > 1:
+            chains += [chain[:len(chain) // 2], chain[len(chain) // 2:]]
+        else:
+            chains.append(chain)
+    return chains
+
+
+def plain_network(lanes: list[MapLane]) -> tuple[PlainNetwork, dict[str, str]]:
+    """Nodes where streams merge, split, begin and end; one edge per chain of lanelets
+    (its centre lines joined, its length-weighted mean width), explicit connections.
+    Returns the network and the edge id of every lanelet (a chain's edge is named after
+    its first lanelet)."""
+    chains = lanelet_chains(lanes)
     points: list[np.ndarray] = []
 
     def node_of(p: np.ndarray) -> int:
@@ -92,19 +133,23 @@ def plain_network(lanes: list[MapLane]) -> PlainNetwork:
         points.append(p)
         return len(points) - 1
 
-    ends = {lane.id: (node_of(lane.centre[0]), node_of(lane.centre[-1])) for lane in lanes}
+    edge_of = {lane.id: chain[0].id for chain in chains for lane in chain}
     by_id = {lane.id: lane for lane in lanes}
     net = PlainNetwork()
+    ends = [(node_of(chain[0].centre[0]), node_of(chain[-1].centre[-1])) for chain in chains]
     for i, p in enumerate(points):
         net.node(f"n{i}", float(p[0]), float(p[1]), type="priority")
-    for lane in lanes:
-        net.edge(lane.id, f"n{ends[lane.id][0]}", f"n{ends[lane.id][1]}", 1, SPEED_MPS,
-                 shape=[tuple(map(float, p)) for p in lane.centre], width=f"{lane.width_m:.2f}",
-                 priority=str(_priority(lane, by_id)), spreadType="center")
-    for lane in lanes:
-        for succ in lane.successors:
-            net.connection(lane.id, succ, 0, 0)
-    return net
+    for chain, (a, b) in zip(chains, ends):
+        # successive centre lines share their joint point (their bounds' shared ends)
+        centre = np.vstack([chain[0].centre] + [lane.centre[1:] for lane in chain[1:]])
+        lengths = np.array([np.hypot(*np.diff(lane.centre, axis=0).T).sum() for lane in chain])
+        width = float(np.average([lane.width_m for lane in chain], weights=lengths + 1e-9))
+        net.edge(chain[0].id, f"n{a}", f"n{b}", 1, SPEED_MPS, shape=[tuple(map(float, p)) for p in centre],
+                 width=f"{width:.2f}", priority=str(_priority(chain[-1], by_id)), spreadType="center")
+    for chain in chains:
+        for succ in chain[-1].successors:
+            net.connection(chain[0].id, edge_of[succ], 0, 0)
+    return net, edge_of
 
 
 def _heading(line: np.ndarray, at_end: bool) -> float:
@@ -200,7 +245,8 @@ def scenario_from_map(name: str, lanelet_map: Lanelet2Map, tracks: pd.DataFrame 
         pairs = [(a, b) for a in sources for b in sinks if _reachable(by_id, a, b)]
         routes = tuple(Route(a, b, "assumed", 1.0 / len(pairs)) for a, b in pairs)
         rate = 600.0
-    net = plain_network(lanes)
+    net, edge_of = plain_network(lanes)
+    routes = tuple(replace(r, from_edge=edge_of[r.from_edge], to_edge=edge_of[r.to_edge]) for r in routes)
     centre = np.vstack([lane.centre for lane in lanes]).mean(0)
     return Scenario(name, description, lambda: net, routes, rate, IMPORT_OPTIONS,
                     centre=(float(centre[0]), float(centre[1])))

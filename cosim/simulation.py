@@ -15,6 +15,7 @@ import pandas as pd
 from cosim.garbage_collection import startup_objects_frozen
 from cosim.recorder import TrackRecorder, sumo_to_centre
 from cosim.ssm import ssm_options
+from dipa.data.kinematics import VEHICLE_TYPES, overlapping_footprint_pairs
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
 from sumo_scenarios.build import build_network
 from sumo_scenarios.catalog import Scenario, get_scenario
@@ -76,6 +77,7 @@ class SumoSimulation:
         self._last_centre: dict[str, tuple[int, float, float]] = {}
         self._running = False
         self.teleports = 0
+        self.overlap_removals = 0   # vehicles removed because their footprints overlapped
 
     @property
     def end_frame(self) -> int:
@@ -115,6 +117,7 @@ class SumoSimulation:
         self._last_centre = {}
         self.frame = 0
         self.teleports = 0
+        self.overlap_removals = 0
         for _ in range(int(round(self.warmup_s / FRAME_DT_S))):
             self.step(record=False)
 
@@ -167,6 +170,12 @@ class SumoSimulation:
         cx, cy, yaw = sumo_to_centre(xs, ys, angle, length * front)
         for i in np.flatnonzero(length[:len(vids)] >= PATH_CENTRE_MIN_LENGTH_M):
             cx[i], cy[i] = self._centre_on_path(vids[i], xs[i], ys[i], length[i], cx[i], cy[i])
+        removed = self._remove_overlapping(vids, types, cx, cy, yaw, length, width)
+        if removed is not None:
+            keep = np.ones(n, bool)
+            keep[removed] = False
+            ids, types = [i for i, k in zip(ids, keep) if k], [t for t, k in zip(types, keep) if k]
+            cx, cy, yaw, speed, length, width = (a[keep] for a in (cx, cy, yaw, speed, length, width))
         if len(self._front_path) > 2 * len(vids) + 16:   # forget vehicles that have left
             present = set(vids)
             self._front_path = {k: path for k, path in self._front_path.items() if k in present}
@@ -177,6 +186,28 @@ class SumoSimulation:
             cx, cy, yaw, vx, vy, length, width = (a[seen] for a in (cx, cy, yaw, vx, vy, length, width))
         if store:
             self.recorder.add(self.frame, ids, cx, cy, yaw, vx, vy, length, width, types)
+
+    def _remove_overlapping(self, vids: tuple[str, ...], types: list[str], cx: np.ndarray, cy: np.ndarray,
+                            yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray | None:
+        """Remove from SUMO both vehicles of every pair whose footprints overlap (shrunk as
+        the realism check shrinks them), as --collision.action remove does for the
+        collisions SUMO sees; their tracks end on the frame before. SUMO checks only
+        vehicles on one lane or one junction, so two lanes drawn closer than the vehicles
+        are wide, or two internal lanes leaving one approach, let bodies overlap unseen.
+        Returns the removed rows (None: none)."""
+        rows = np.array([k for k, t in enumerate(types[:len(vids)]) if t in VEHICLE_TYPES], np.int64)
+        if len(rows) < 2:
+            return None
+        i, j = overlapping_footprint_pairs(np.stack([cx[rows], cy[rows]], 1), yaw[rows], length[rows],
+                                           width[rows])
+        if len(i) == 0:
+            return None
+        removed = np.unique(rows[np.concatenate([i, j])])
+        for k in removed:
+            self._sumo.vehicle.remove(vids[k])
+            self._front_path.pop(vids[k], None)
+        self.overlap_removals += len(removed)
+        return removed
 
     def _centre_on_path(self, vid: str, fx: float, fy: float, length: float, cx: float, cy: float
                         ) -> tuple[float, float]:

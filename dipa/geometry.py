@@ -33,3 +33,21 @@ def rectangle_corners(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width
     offsets = np.stack([np.array([0.5, 0.5, -0.5, -0.5]) * np.asarray(length)[..., None],
                         np.array([0.5, -0.5, -0.5, 0.5]) * np.asarray(width)[..., None]], -1)   # [..., 4, 2]
     return xy[..., None, :] + from_frame(offsets, np.cos(yaw)[..., None], np.sin(yaw)[..., None])
+
+
+def rectangles_overlap(xy_a: np.ndarray, yaw_a: np.ndarray, length_a: np.ndarray, width_a: np.ndarray,
+                       xy_b: np.ndarray, yaw_b: np.ndarray, length_b: np.ndarray, width_b: np.ndarray) -> np.ndarray:
+    """[...] whether oriented rectangles a and b (centres [..., 2] (m), yaw [...] (rad),
+    sizes [...] (m)) overlap, touching included: the separating-axis test on the four
+    edge directions, with each rectangle's extent along an axis from its half-sizes, so no
+    corners are built."""
+    d = xy_b - xy_a
+    ca, sa, cb, sb = np.cos(yaw_a), np.sin(yaw_a), np.cos(yaw_b), np.sin(yaw_b)
+    la, wa, lb, wb = length_a / 2, width_a / 2, length_b / 2, width_b / 2
+    cos_ab = np.abs(ca * cb + sa * sb)          # |cos| and |sin| of the heading difference
+    sin_ab = np.abs(sa * cb - ca * sb)
+    dx, dy = d[..., 0], d[..., 1]
+    return ((np.abs(ca * dx + sa * dy) <= la + lb * cos_ab + wb * sin_ab)
+            & (np.abs(-sa * dx + ca * dy) <= wa + lb * sin_ab + wb * cos_ab)
+            & (np.abs(cb * dx + sb * dy) <= lb + la * cos_ab + wa * sin_ab)
+            & (np.abs(-sb * dx + cb * dy) <= wb + la * sin_ab + wa * cos_ab))

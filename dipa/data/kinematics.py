@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-import shapely
 
 from dipa.data.tracks import FRAME_DT_S
-from dipa.geometry import rectangle_corners, to_frame
+from dipa.geometry import rectangles_overlap, to_frame
 
 VEHICLE_TYPES: tuple[str, ...] = ("car", "truck", "bus", "motorcycle")
 # The leader: ahead along the heading, within half a lane sideways, heading within 45 deg.
@@ -124,21 +123,48 @@ def footprint_overlaps(tracks: pd.DataFrame, shrink: float = FOOTPRINT_SHRINK) -
     t = tracks[tracks["agent_type"].isin(VEHICLE_TYPES)].reset_index(drop=True)
     i, j = _frame_pairs(t, 1)
     keep = i < j
-    i, j = i[keep], j[keep]
-    xy = t[["x", "y"]].to_numpy(float)
-    length = t["length"].fillna(4.5).to_numpy(float) * shrink
-    width = t["width"].fillna(1.8).to_numpy(float) * shrink
-    near = np.linalg.norm(xy[i] - xy[j], axis=1) < (np.hypot(length[i], width[i]) + np.hypot(length[j], width[j])) / 2
-    i, j = i[near], j[near]
-    if len(i) == 0:
-        return 0
-    boxes = footprints(xy, t["yaw"].to_numpy(float), length, width)
-    return int(shapely.intersects(boxes[i], boxes[j]).sum())
+    return int(_footprints_intersect(t[["x", "y"]].to_numpy(float), t["yaw"].to_numpy(float),
+                                     t["length"].fillna(4.5).to_numpy(float) * shrink,
+                                     t["width"].fillna(1.8).to_numpy(float) * shrink, i[keep], j[keep]).sum())
 
 
-def footprints(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
-    """[N] shapely polygons: oriented rectangles length x width (m) centred at xy [N, 2]."""
-    return shapely.polygons(rectangle_corners(xy, yaw, length, width))
+def overlapping_footprint_pairs(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray,
+                                shrink: float = FOOTPRINT_SHRINK) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i, j) of one frame's vehicles whose footprints overlap once each is
+    shrunk by `shrink`: centres xy [N, 2] (m), yaw [N] (rad), sizes [N] (m).
+
+    Sweeps along x over the enclosing discs' extents, so the cost follows the number of
+    vehicles side by side in x, not N^2 (the simulation runs this every step)."""
+    length, width = length * shrink, width * shrink
+    radius = np.hypot(length, width) / 2
+    left = xy[:, 0] - radius
+    order = np.argsort(left)
+    left = left[order]
+    # two extents overlap exactly when one's left end lies within the other: pair each
+    # vehicle with those whose left end lies between its own two ends
+    stop = np.searchsorted(left, left + 2 * radius[order], "right")
+    counts = stop - np.arange(len(left)) - 1
+    if not counts.any():
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    a = np.repeat(np.arange(len(left)), counts)
+    b = a + 1 + np.arange(len(a)) - np.repeat(np.cumsum(counts) - counts, counts)
+    i, j = order[a], order[b]
+    hit = _footprints_intersect(xy, yaw, length, width, i, j)
+    return i[hit], j[hit]
+
+
+def _footprints_intersect(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray,
+                          i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """[P] whether rectangles i and j overlap (rectangles: centres xy [N, 2], yaw [N],
+    sizes [N]); only pairs whose enclosing discs meet are tested exactly."""
+    radius = np.hypot(length, width) / 2
+    d = xy[i] - xy[j]
+    hit = np.hypot(d[:, 0], d[:, 1]) < radius[i] + radius[j]
+    near = np.flatnonzero(hit)
+    if len(near):
+        a, b = i[near], j[near]
+        hit[near] = rectangles_overlap(xy[a], yaw[a], length[a], width[a], xy[b], yaw[b], length[b], width[b])
+    return hit
 
 
 # Conflict points: where two vehicles' paths come within this distance at headings at

@@ -12,7 +12,8 @@ from dipa.errors import UserInputError
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("import-map", help="turn a lanelet2 map (INTERACTION's) into a SUMO scenario",
                        description="Build a SUMO scenario from a lanelet2 .osm map: one lane per road lanelet, "
-                                   "joined as the map's lanelets succeed one another, with flows between the "
+                                   "joined as the map's lanelets succeed one another (one SUMO edge per run of "
+                                   "lanelets between merges and splits), with flows between the "
                                    "map's entries and exits estimated from recorded tracks (--tracks). The "
                                    "scenario joins the catalog under --name, so generate, simulate, calibrate "
                                    "and realism take it like the built-in ones.")
@@ -53,7 +54,7 @@ def run(args: argparse.Namespace) -> None:
     net_file = build_network(scenario)
     source = {"lanelet2": str(args.lanelet2.resolve()), "lanelet2_sha256": file_sha256(args.lanelet2),
               "tracks": args.tracks, "lanelets": len(lanelet_map.lanelets)}
-    print(f"{len(scenario.network().edges)} lanes from {len(lanelet_map.lanelets)} lanelets; "
+    print(f"{len(scenario.network().edges)} SUMO edges from {len(lanelet_map.lanelets)} lanelets; "
           f"{len(scenario.routes)} entry-exit flows, {scenario.total_rate_vph:.0f} veh/h")
     if tracks is not None:
         vehicles = tracks[~tracks["agent_type"].isin(WALKER_TYPES)]

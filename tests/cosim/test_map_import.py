@@ -4,9 +4,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cosim.map_import import estimate_demand, map_lanes, scenario_from_map, share_on_network
+from cosim.map_import import (MapLane, estimate_demand, lanelet_chains, map_lanes, plain_network, scenario_from_map,
+                              share_on_network)
 from dipa.data.interaction import load_interaction
 from dipa.data.lanelet2_maps import Lanelet2Map, read_lanelet2_map
+from dipa.realism import kinematic_checks
 from sumo_scenarios.build import build_network
 
 
@@ -31,6 +33,33 @@ def test_succession_and_direction_on_a_hand_made_fork():
     assert lanes["ll1"].successors == ["ll2", "ll3"] and lanes["ll3"].predecessors == ["ll1"]
     assert lanes["ll3"].centre[0] == pytest.approx([20.0, 0.0]) and lanes["ll3"].centre[-1][1] == pytest.approx(20.0)
     assert lanes["ll1"].width_m == pytest.approx(3.5)
+
+
+def chain_map() -> Lanelet2Map:
+    """Lanelets 1 -> 2 -> 3 in a row (x 0..10..25..30 m), then 3 splits into 4 and 5: one
+    run of lanelets that continue only one another, then two branches."""
+    xs = {"1": (0, 10), "2": (10, 25), "3": (25, 30), "4": (30, 50)}
+    ways = {f"{k}_{side}": [(a, y), (b, y)] for k, (a, b) in xs.items() for side, y in (("l", 1.75), ("r", -1.75))}
+    ways |= {"5_l": [(30, 1.75), (40, 20)], "5_r": [(30, -1.75), (43.5, 20)]}
+    road = {"type": "lanelet", "subtype": "road"}
+    return Lanelet2Map({k: np.asarray(v, float) for k, v in ways.items()}, {},
+                       [(k, f"{k}_l", f"{k}_r", road) for k in ("1", "2", "3", "4", "5")])
+
+
+def test_lanelets_that_continue_only_one_another_are_one_edge():
+    lanes = map_lanes(chain_map())
+    assert [[lane.id for lane in chain] for chain in lanelet_chains(lanes)] == [["ll1", "ll2", "ll3"], ["ll4"], ["ll5"]]
+    net, edge_of = plain_network(lanes)
+    assert edge_of == {"ll1": "ll1", "ll2": "ll1", "ll3": "ll1", "ll4": "ll4", "ll5": "ll5"}
+    xs = [float(p.split(",")[0]) for p in net.edges[0]["shape"].split()]
+    assert xs[0] == 0.0 and xs[-1] == 30.0 and len(xs) == len(set(xs))     # joint points not repeated
+    assert sorted((c["from"], c["to"]) for c in net.connections) == [("ll1", "ll4"), ("ll1", "ll5")]
+
+
+def test_a_closed_loop_of_continuations_is_cut_in_two():
+    ring = [MapLane(f"ll{k}", np.array([[k, 0.0], [k + 1, 0.0]]), 3.5, [f"ll{(k + 1) % 4}"], [f"ll{(k - 1) % 4}"])
+            for k in range(4)]
+    assert [[lane.id for lane in chain] for chain in lanelet_chains(ring)] == [["ll0", "ll1"], ["ll2", "ll3"]]
 
 
 def test_demand_counts_entry_exit_pairs_over_the_recording():
@@ -90,6 +119,9 @@ def test_imported_scenario_simulates_on_the_real_map(imported):
         synthetic = sim.run()
     assert synthetic["track_id"].nunique() >= 5 and sim.teleports == 0
     assert lanelet_map.share_inside(synthetic[["x", "y"]].to_numpy()) >= 0.95
+    # one edge per lanelet made stubs joined backwards: 6.6 m/s jumps, a p99 of 1.1 m/s here
+    checks = kinematic_checks(synthetic)
+    assert checks["speed_error_p99_mps"] < 0.5 and checks["speed_error_max_mps"] < 1.0
 
 
 def test_import_map_command_joins_the_catalog_and_refuses_clashes(interaction_dir, capsys):

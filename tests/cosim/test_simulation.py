@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 
 from cosim.simulation import SumoSimulation
+from dipa.data.kinematics import footprint_overlaps
 from dipa.data.tracks import validate_tracks
-from sumo_scenarios.catalog import SCENARIOS
+from sumo_scenarios.catalog import SCENARIOS, Route, Scenario
+from sumo_scenarios.plain_xml import PlainNetwork
 
 
 @pytest.fixture(scope="module")
@@ -73,3 +75,32 @@ def test_same_seed_same_tracks_other_seed_other_tracks():
     a, b, c = run(3), run(3), run(4)
     assert a.equals(b)
     assert not a.equals(c)
+
+
+def _two_lanes_closer_than_a_car_is_wide() -> Scenario:
+    """Two parallel one-lane roads whose centre lines are 1 m apart, each with the same
+    flow: side by side, the cars' bodies overlap, and SUMO, which checks only vehicles on
+    one lane, sees no collision."""
+    def network() -> PlainNetwork:
+        net = PlainNetwork()
+        for road, y in (("a", 0.0), ("b", 1.0)):
+            net.node(f"{road}0", 0.0, y, type="priority")
+            net.node(f"{road}1", 300.0, y, type="priority")
+            net.edge(road, f"{road}0", f"{road}1", 1, 13.89)
+        return net
+
+    return Scenario("close_lanes", "two lanes 1 m apart", network,
+                    (Route("a", "a", "straight", 0.5), Route("b", "b", "straight", 0.5)), 1800.0,
+                    vehicle_mix={"car": 1.0})
+
+
+def test_vehicles_whose_bodies_overlap_are_removed_and_their_tracks_end():
+    with SumoSimulation(_two_lanes_closer_than_a_car_is_wide(), minutes=1.0, warmup_s=10.0) as sim:
+        sim.reset(0)
+        tracks = sim.run()
+        removed = sim.overlap_removals
+    assert removed >= 4                      # 30 cars a minute on each road meet side by side
+    assert footprint_overlaps(tracks) == 0
+    # a removed car's track ends before the road does (300 m, the others leave near x = 300)
+    last_x = tracks.sort_values("frame").groupby("track_id")["x"].last()
+    assert (last_x < 250).sum() >= removed - 2

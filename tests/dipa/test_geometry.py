@@ -2,11 +2,12 @@
 
 import numpy as np
 import pytest
+import shapely
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dipa.geometry import from_frame, rectangle_corners, to_frame
+from dipa.geometry import from_frame, rectangle_corners, rectangles_overlap, to_frame
 
 FINITE = st.floats(-1e4, 1e4)
 
@@ -29,3 +30,34 @@ def test_to_frame_is_the_inverse_rotation_and_from_frame_undoes_it(x, y, yaw, ba
 def test_rectangle_corners_front_left_first(yaw, expected):
     corners = rectangle_corners(np.array([10.0, 20.0]), np.array(yaw), 4.0, 2.0)
     np.testing.assert_allclose(corners, np.array(expected, float) + [10.0, 20.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("b_xy, b_yaw, overlap", [
+    pytest.param((3.9, 0.0), 0.0, True, id="nose-to-tail-0.1-m-overlap"),
+    pytest.param((4.1, 0.0), 0.0, False, id="nose-to-tail-0.1-m-gap"),
+    pytest.param((0.0, 2.1), 0.0, False, id="side-by-side-0.1-m-gap"),
+    # a 4 x 2 car turned 90 deg reaches 2 m along x: its near side is at 3.5 - 1 = 2.5 m
+    pytest.param((3.5, 0.0), np.pi / 2, False, id="crossing-0.5-m-clear"),
+    pytest.param((2.9, 0.0), np.pi / 2, True, id="crossing-0.1-m-in"),
+    # turned 45 deg, its corner reaches (4 + 2) / 2 / sqrt(2) = 2.12 m along x: clear at 4.2 m
+    pytest.param((4.2, 0.0), np.pi / 4, False, id="diagonal-corner-clear"),
+    pytest.param((4.0, 0.0), np.pi / 4, True, id="diagonal-corner-in"),
+])
+def test_rectangles_overlap_hand_computed(b_xy, b_yaw, overlap):
+    # car a: 4 x 2 m at the origin heading +x
+    assert bool(rectangles_overlap(np.zeros(2), np.float64(0.0), 4.0, 2.0,
+                                   np.array(b_xy), np.float64(b_yaw), 4.0, 2.0)) == overlap
+
+
+def test_rectangles_overlap_agrees_with_shapely_on_random_pairs():
+    rng = np.random.default_rng(0)
+    n = 2000
+    xy = rng.uniform(-6, 6, (n, 2))
+    yaw_a, yaw_b = rng.uniform(-np.pi, np.pi, (2, n))
+    la, lb = rng.uniform(1, 12, (2, n))
+    wa, wb = rng.uniform(0.5, 2.6, (2, n))
+    got = rectangles_overlap(np.zeros((n, 2)), yaw_a, la, wa, xy, yaw_b, lb, wb)
+    boxes_a = shapely.polygons(rectangle_corners(np.zeros((n, 2)), yaw_a, la, wa))
+    boxes_b = shapely.polygons(rectangle_corners(xy, yaw_b, lb, wb))
+    want = shapely.intersects(boxes_a, boxes_b)
+    assert 0.2 < want.mean() < 0.8 and (got == want).all()
