@@ -1,6 +1,6 @@
 """Frame transforms: the one place where vectors turn between a parent frame and a frame
 rotated by a heading (cos, sin). Arrays or tensors [..., 2]; c and s broadcast against
-the leading axes."""
+the leading axes. Also the oriented rectangles (vehicle footprints) built on them."""
 
 from __future__ import annotations
 

@@ -123,7 +123,7 @@ def footprint_overlaps(tracks: pd.DataFrame, shrink: float = FOOTPRINT_SHRINK) -
     t = tracks[tracks["agent_type"].isin(VEHICLE_TYPES)].reset_index(drop=True)
     i, j = _frame_pairs(t, 1)
     keep = i < j
-    return int(_footprints_intersect(t[["x", "y"]].to_numpy(float), t["yaw"].to_numpy(float),
+    return int(_footprints_overlap(t[["x", "y"]].to_numpy(float), t["yaw"].to_numpy(float),
                                      t["length"].fillna(4.5).to_numpy(float) * shrink,
                                      t["width"].fillna(1.8).to_numpy(float) * shrink, i[keep], j[keep]).sum())
 
@@ -149,11 +149,11 @@ def overlapping_footprint_pairs(xy: np.ndarray, yaw: np.ndarray, length: np.ndar
     a = np.repeat(np.arange(len(left)), counts)
     b = a + 1 + np.arange(len(a)) - np.repeat(np.cumsum(counts) - counts, counts)
     i, j = order[a], order[b]
-    hit = _footprints_intersect(xy, yaw, length, width, i, j)
+    hit = _footprints_overlap(xy, yaw, length, width, i, j)
     return i[hit], j[hit]
 
 
-def _footprints_intersect(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray,
+def _footprints_overlap(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray,
                           i: np.ndarray, j: np.ndarray) -> np.ndarray:
     """[P] whether rectangles i and j overlap (rectangles: centres xy [N, 2], yaw [N],
     sizes [N]); only pairs whose enclosing discs meet are tested exactly."""

@@ -35,6 +35,10 @@ def test_standing_vehicles_never_slide_sideways(shard):
     assert kinematic_checks(shard[1])["standing_sliding_frames"] == 0
 
 
+def test_no_two_footprints_overlap(shard):
+    assert kinematic_checks(shard[1])["overlapping_footprints"] == 0
+
+
 def test_long_vehicles_keep_their_centre_on_a_lane(shard):
     import sumolib
 

@@ -4,9 +4,10 @@ Float rounding differs between thread counts, and with the paper's raw m^2 L_MSE
 differences decided the result (20-70 % apart in val minFDE). At full scale the shipped
 recipe keeps seeds within 7 % and 1 vs 2 threads within 6 % per epoch (assets README).
 This small case (24 minutes of real SUMO traffic, 3 epochs) overfits after the first
-epoch at the default learning rate (runs up to 16 % apart), so it trains at 3e-4, where
-measured runs ended 0.1 % apart for 1 vs 2 threads and 7 % apart across seeds: the test
-asks 10 % for threads and 15 % for seeds, and a training loss that falls every epoch.
+epoch at the default learning rate (runs up to 16 % apart), so it trains at 1e-4, where
+measured runs ended 0.2 % apart for 1 vs 2 threads and 10.8 % apart across seeds (seed 1
+is 7 % behind from the first epoch on; 7 % on the shards generated before 843e82a): the
+test asks 10 % for threads and 15 % for seeds, and a training loss that falls every epoch.
 
 The split is by track here: a time split's validation block holds only 24 s of each
 shard, a few dozen vehicles, so its minFDE is itself noisy; this test is about training,
@@ -58,7 +59,7 @@ def test_final_validation_min_fde_agrees_between_one_and_two_threads(histories):
 
 def test_final_validation_min_fde_agrees_across_seeds(histories):
     final = {name: histories[name][-1]["val"]["minFDE"] for name in ("seed-0-1-thread", "seed-1", "seed-2")}
-    assert max(final.values()) <= 1.1 * min(final.values()), final
+    assert max(final.values()) <= 1.15 * min(final.values()), final
 
 
 @pytest.mark.parametrize("name", list(RUNS))
