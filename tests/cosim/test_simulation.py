@@ -101,6 +101,9 @@ def test_vehicles_whose_bodies_overlap_are_removed_and_their_tracks_end():
         removed = sim.overlap_removals
     assert removed >= 4                      # 30 cars a minute on each road meet side by side
     assert footprint_overlaps(tracks) == 0
-    # a removed car's track ends before the road does (300 m, the others leave near x = 300)
-    last_x = tracks.sort_values("frame").groupby("track_id")["x"].last()
-    assert (last_x < 250).sum() >= removed - 2
+    # only a removed car's track ends mid-road while the run goes on (the others end where
+    # the 300 m road does, or with the run); cars removed in the warm-up or on their first
+    # step have no track
+    last = tracks.sort_values("frame").groupby("track_id")[["frame", "x"]].last()
+    ended_mid_road = ((last["frame"] < tracks["frame"].max()) & (last["x"] < 290)).sum()
+    assert 4 <= ended_mid_road <= removed
