@@ -2,7 +2,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dipa.data.kinematics import footprint_overlaps, leader_headways, motion_quantities, post_encroachment_times
+from dipa.data.kinematics import (FOOTPRINT_SHRINK, footprint_overlaps, leader_headways, motion_quantities,
+                                  overlapping_footprint_pairs, post_encroachment_times)
+from dipa.geometry import rectangles_overlap
 from dipa.realism import kinematic_checks
 from tests.conftest import straight_track
 
@@ -63,3 +65,18 @@ def test_post_encroachment_time_of_a_crossing_by_hand():
     follower = straight_track("follower", -40.0, 0.0, 10.0, 0.0, range(0, 60))   # same path, following
     pets = post_encroachment_times(pd.concat([east, north, follower], ignore_index=True), frame_stride=1)
     np.testing.assert_allclose(sorted(pets), [1.0, 2.0], atol=0.11)   # north vs follower (3 s vs 4 s) and vs east (3 s vs 1 s)
+
+
+def test_overlapping_pairs_of_a_frame_are_those_every_pair_comparison_finds():
+    rng = np.random.default_rng(1)
+    n = 300                                        # dense: about 2 vehicles per 10 x 10 m
+    xy = rng.uniform(0, 120, (n, 2))
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    length = rng.choice([4.5, 12.0], n, p=[0.9, 0.1])
+    width = np.where(length > 10, 2.5, 1.8)
+    i, j = overlapping_footprint_pairs(xy, yaw, length, width)
+    a, b = np.triu_indices(n, 1)
+    every = rectangles_overlap(xy[a], yaw[a], length[a] * FOOTPRINT_SHRINK, width[a] * FOOTPRINT_SHRINK,
+                               xy[b], yaw[b], length[b] * FOOTPRINT_SHRINK, width[b] * FOOTPRINT_SHRINK)
+    found = {(min(p, q), max(p, q)) for p, q in zip(i, j)}
+    assert len(found) == len(i) > 20 and found == set(zip(a[every], b[every]))
