@@ -25,7 +25,7 @@ def load_instances(spec: DataSpec, cfg: WindowConfig | None = None, use_cache: b
     """
     cfg = cfg or window_for(spec)
     key = cache.cache_key(spec.source.files(spec.path), spec.scheme,
-                          spec.split and f"{spec.split}/{spec.split_rule}", cfg) if use_cache else None
+                          spec.split_key, cfg) if use_cache else None
     instances = cache.load_cached(key) if key else None
     if instances is None:
         tracks, in_split = load_spec(spec)

@@ -1,8 +1,9 @@
-"""Data specs `SCHEME:PATH[?split=train|val|test]`: which loader reads a source, which split."""
+"""Data specs `SCHEME:PATH[?split=train|val|test]`: which loader reads a source, which split
+(and, for cross-validation over time blocks, which fold)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -11,7 +12,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from dipa.data.interaction import find_track_files, load_interaction_file
-from dipa.data.splits import SPLITS, split_by_hash, split_by_id_order, split_by_time
+from dipa.data.splits import FOLDS, SPLITS, split_by_hash, split_by_id_order, split_by_time
 from dipa.data.tracks import validate_tracks
 from dipa.errors import UserInputError
 
@@ -55,17 +56,35 @@ SCHEMES: dict[str, Scheme] = {
 class DataSpec:
     """A parsed data spec; `split` None means every track; `by` names the split rule
     (None: the scheme's default); `hz` overrides the scheme's instance sampling rate
-    (instances per second along a track, at most 10)."""
+    (instances per second along a track, at most 10); `fold` picks a cross-validation fold
+    of the time rule (dipa.data.splits.fold_blocks; None: its fixed TIME_BLOCKS)."""
 
     scheme: str
     path: Path
     split: str | None = None
     hz: float | None = None
     by: str | None = None
+    fold: int | None = None
 
     @property
     def split_rule(self) -> str:
         return self.by or self.source.default_split_rule
+
+    @property
+    def split_key(self) -> str | None:
+        """What picks the targets' rows, e.g. 'test/time/fold2'; None: every row."""
+        if self.split is None:
+            return None
+        return f"{self.split}/{self.split_rule}" + ("" if self.fold is None else f"/fold{self.fold}")
+
+    def in_fold(self, fold: int) -> "DataSpec":
+        """This spec in cross-validation fold `fold`; a spec with no split (every track) is
+        the same in every fold."""
+        if self.split is None:
+            return self
+        if self.split_rule != "time":
+            raise UserInputError(f"data spec {self}: folds cut time blocks; drop by={self.split_rule} to use them")
+        return replace(self, fold=fold)
 
     @property
     def stride(self) -> int:
@@ -78,20 +97,20 @@ class DataSpec:
 
     def __str__(self) -> str:
         query = (([f"split={self.split}"] if self.split else []) + ([f"by={self.by}"] if self.by else [])
-                 + ([f"hz={self.hz:g}"] if self.hz else []))
+                 + ([f"hz={self.hz:g}"] if self.hz else []) + ([f"fold={self.fold}"] if self.fold is not None else []))
         return f"{self.scheme}:{self.path}" + ("?" + "&".join(query) if query else "")
 
 
 def parse_spec(text: str) -> DataSpec:
     """Parse 'interaction:../data?split=val' (query keys: split=train|val|test,
-    by=time|track|id, hz=N) into a DataSpec, or raise one clear UserInputError."""
+    by=time|track|id, hz=N, fold=K) into a DataSpec, or raise one clear UserInputError."""
     scheme, sep, rest = text.partition(":")
     if not sep or not rest:
         raise UserInputError(f"data spec {text!r}: expected SCHEME:PATH, e.g. interaction:data/")
     if scheme not in SCHEMES:
         raise UserInputError(f"data spec {text!r}: unknown scheme {scheme!r}; known: {', '.join(SCHEMES)}")
     path, _, query = rest.partition("?")
-    split, hz, by = None, None, None
+    split, hz, by, fold = None, None, None, None
     for item in filter(None, query.split("&")):
         key, _, value = item.partition("=")
         if key == "split" and value in SPLITS:
@@ -100,10 +119,15 @@ def parse_spec(text: str) -> DataSpec:
             hz = float(value)
         elif key == "by" and value in SPLIT_RULES:
             by = value
+        elif key == "fold" and value.isdigit() and int(value) < FOLDS:
+            fold = int(value)
         else:
             raise UserInputError(f"data spec {text!r}: query keys are split=train|val|test, "
-                                 f"by={'|'.join(SPLIT_RULES)} and hz=N (0 < N <= 10)")
-    return DataSpec(scheme, Path(path), split, hz, by)
+                                 f"by={'|'.join(SPLIT_RULES)}, hz=N (0 < N <= 10) and fold=K (0 <= K < {FOLDS})")
+    spec = DataSpec(scheme, Path(path), split, hz, by)
+    if fold is not None and split is None:
+        raise UserInputError(f"data spec {text!r}: fold=K picks the blocks of a split; add split=train|val|test")
+    return spec if fold is None else spec.in_fold(fold)
 
 
 def load_spec(spec: DataSpec) -> tuple[pd.DataFrame, pd.Series | None]:
@@ -118,4 +142,5 @@ def load_spec(spec: DataSpec) -> tuple[pd.DataFrame, pd.Series | None]:
     tracks = validate_tracks(pd.concat(parts, ignore_index=True), source=str(spec.path))
     if spec.split is None:
         return tracks, None
-    return tracks, SPLIT_RULES[spec.split_rule](tracks) == spec.split
+    split = split_by_time(tracks, spec.fold) if spec.fold is not None else SPLIT_RULES[spec.split_rule](tracks)
+    return tracks, split == spec.split

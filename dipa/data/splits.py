@@ -1,7 +1,8 @@
 """Deterministic train/val/test assignment of track-table rows.
 
 Three rules: `time` (contiguous time blocks per scene, the default for recordings: no
-second of one split is in another), `track` (a hash of the track id; a track never sits
+second of one split is in another; `fold` rotates which blocks are tested, for
+cross-validation), `track` (a hash of the track id; a track never sits
 in two splits, but splits share the same seconds) and `id` (NGSIM's id order, Deo &
 Trivedi). The featuriser keeps only instances whose whole window (history and future)
 lies in the split, so instances of two splits never share a frame.
@@ -19,17 +20,31 @@ SPLIT_FRACTIONS: tuple[float, float, float] = (0.7, 0.1, 0.2)
 # The time rule cuts each scene into 10 equal blocks, in this order (7 train, 1 val, 2 test
 # spread over the recording, so that no split holds only its start or its end).
 TIME_BLOCKS: tuple[str, ...] = ("train", "train", "test", "train", "train", "val", "train", "train", "test", "train")
+# Cross-validation over the same ten blocks: fold k tests blocks k and k + 5 and validates on
+# block k + 3, so over the FOLDS folds every block is tested exactly once, each fold's two
+# test blocks lie half a recording apart, and its validation block lies between them.
+FOLDS = 5
 
 
-def split_by_time(tracks: pd.DataFrame) -> pd.Series:
+def fold_blocks(fold: int) -> tuple[str, ...]:
+    """The split of each of the ten time blocks in cross-validation fold `fold` (0..FOLDS-1)."""
+    if not 0 <= fold < FOLDS:
+        raise ValueError(f"fold {fold}: expected 0..{FOLDS - 1}")
+    n = len(TIME_BLOCKS)
+    return tuple("test" if b % FOLDS == fold else "val" if b == (fold + 3) % n else "train" for b in range(n))
+
+
+def split_by_time(tracks: pd.DataFrame, fold: int | None = None) -> pd.Series:
     """Split per row from the row's frame: each scene's frame range is cut into
-    len(TIME_BLOCKS) contiguous blocks of equal duration, assigned as TIME_BLOCKS."""
+    len(TIME_BLOCKS) contiguous blocks of equal duration, assigned as TIME_BLOCKS, or as
+    fold_blocks(fold) for a cross-validation fold."""
+    blocks = TIME_BLOCKS if fold is None else fold_blocks(fold)
     frame = tracks["frame"].to_numpy(np.int64)
     by_scene = tracks.groupby("scene")["frame"]
     first = by_scene.transform("min").to_numpy(np.int64)
     span = by_scene.transform("max").to_numpy(np.int64) - first + 1
     block = np.minimum((frame - first) * len(TIME_BLOCKS) // span, len(TIME_BLOCKS) - 1)
-    return pd.Series(np.asarray(TIME_BLOCKS, dtype=object)[block], index=tracks.index)
+    return pd.Series(np.asarray(blocks, dtype=object)[block], index=tracks.index)
 
 
 def split_by_hash(tracks: pd.DataFrame) -> pd.Series:

@@ -16,18 +16,29 @@ real instances.
 
 Epochs are selected on the real validation set (best.pt); figures are reported on the
 evaluation set (a separate real test split when given). Every run folder resumes.
+
+Cross-validation over time blocks runs the whole plan once per fold (its own real train,
+validation and test blocks; dipa.data.splits.fold_blocks), each fold's runs in runs/fold<K>/.
+Besides mean ± std per arm, the summary pairs each run with the real-only run of the same
+variant, fold and seed: those paired changes separate the recipes' effect from how hard a
+fold's test blocks are and how lucky a seed is.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
+import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from dipa.data.batch import collate
+from dipa.data.datasets import load_instances
 from dipa.data.instances import InstanceSet
+from dipa.data.specs import DataSpec, parse_spec
 from dipa.evaluation import predict_targets
 from dipa.metrics_summary import summarise
 from dipa.model.checkpoint import load_model
@@ -80,35 +91,114 @@ def source_shares(real: list[InstanceSet], synthetic_share: float) -> list[float
 
 
 def run_augmentation(real: list[InstanceSet], synthetic: InstanceSet, val: InstanceSet, evaluation: InstanceSet,
-                     out: Path, plan: AugmentationPlan, model_cfg: DiPAConfig, data: dict | None = None) -> list[dict]:
+                     out: Path, plan: AugmentationPlan, model_cfg: DiPAConfig, data: dict | None = None,
+                     fold: int | None = None) -> list[dict]:
     """Train and evaluate every arm, variant and seed. Returns one row per run (arm,
-    variant, seed, metrics on `evaluation`) and a cv reference row fitted on the real data.
-    `data` (specs, file digests) is recorded in every run's config and checkpoints."""
-    steps = max(1, plan.budget_steps // plan.epochs)
-    cv = ConstantVelocity(evaluation.future.shape[2]).fit(collate(InstanceSet.concat(real)))
-    rows = [{"arm": CV_ROW, "variant": "cv", "seed": None, "metrics": summarise(predict_targets(cv, evaluation)).to_json()}]
-    sources = real + [synthetic]
-    total = len(plan.variants) * len(plan.seeds) * len(ARMS)
-    done = 0
+    variant, seed, fold, metrics on `evaluation`) after a cv reference row fitted on the real
+    data. `data` (specs, file digests) is recorded in every run's config and checkpoints;
+    with a cross-validation `fold`, the real sets are that fold's and the runs go to
+    out/runs/fold<K>/."""
+    rows = [cv_row(real, evaluation, fold)]
     for variant in plan.variants:
-        cfg = replace(model_cfg, variant=variant)
         for seed in plan.seeds:
-            for arm in ARMS:
-                done += 1
-                arm_steps = max(1, plan.pretrain_steps // plan.epochs) if plan.pretrain_steps and arm is ARMS[0] else steps
-                train_cfg = TrainConfig(epochs=plan.epochs, batch_size=plan.batch_size, seed=seed,
-                                        steps_per_epoch=arm_steps)
-                run_dir = out / "runs" / f"{arm.slug}-{variant}-seed{seed}"
-                log.info("[%d/%d] %s, %s, seed %d: %d steps", done, total, arm.name, variant, seed,
-                         plan.epochs * arm_steps)
-                share = plan.mix_share if arm.synthetic_share is None else arm.synthetic_share
-                init = out / "runs" / f"{ARMS[0].slug}-{variant}-seed{seed}" / "best.pt" if arm.pretrained else None
-                train(run_dir, cfg, train_cfg, sources, val, shares=source_shares(real, share),
-                      data={**(data or {}), "arm": arm.name}, init=init)
-                model = DiPAPredictor(load_model(run_dir / "best.pt"))
-                rows.append({"arm": arm.name, "variant": variant, "seed": seed, "synthetic_share": share,
-                             "metrics": summarise(predict_targets(model, evaluation)).to_json()})
+            rows += train_seed(real, synthetic, val, evaluation, out, plan, replace(model_cfg, variant=variant), seed,
+                               data, fold)
     return rows
+
+
+def cv_row(real: list[InstanceSet], evaluation: InstanceSet, fold: int | None = None) -> dict:
+    """The reference row: constant velocity with its spreads fitted on the real training data."""
+    cv = ConstantVelocity(evaluation.future.shape[2]).fit(collate(InstanceSet.concat(real)))
+    return {"arm": CV_ROW, "variant": "cv", "seed": None, "fold": fold,
+            "metrics": summarise(predict_targets(cv, evaluation)).to_json()}
+
+
+def train_seed(real: list[InstanceSet], synthetic: InstanceSet, val: InstanceSet, evaluation: InstanceSet,
+               out: Path, plan: AugmentationPlan, cfg: DiPAConfig, seed: int, data: dict | None = None,
+               fold: int | None = None) -> list[dict]:
+    """The four arms of one seed and variant (cfg.variant), in ARMS order: synthetic only
+    first, since fine-tuning starts from it. One row per arm."""
+    steps = max(1, plan.budget_steps // plan.epochs)
+    runs = out / "runs" / ("" if fold is None else f"fold{fold}")
+    where = ("" if fold is None else f"fold {fold}, ") + f"seed {seed}, {cfg.variant}"
+    rows = []
+    for i, arm in enumerate(ARMS):
+        arm_steps = max(1, plan.pretrain_steps // plan.epochs) if plan.pretrain_steps and arm is ARMS[0] else steps
+        train_cfg = TrainConfig(epochs=plan.epochs, batch_size=plan.batch_size, seed=seed, steps_per_epoch=arm_steps)
+        run_dir = runs / f"{arm.slug}-{cfg.variant}-seed{seed}"
+        log.info("[%s: %d/%d] %s, %d steps", where, i + 1, len(ARMS), arm.name, plan.epochs * arm_steps)
+        share = plan.mix_share if arm.synthetic_share is None else arm.synthetic_share
+        init = runs / f"{ARMS[0].slug}-{cfg.variant}-seed{seed}" / "best.pt" if arm.pretrained else None
+        train(run_dir, cfg, train_cfg, real + [synthetic], val, shares=source_shares(real, share),
+              data={**(data or {}), "arm": arm.name}, init=init)
+        model = DiPAPredictor(load_model(run_dir / "best.pt"))
+        rows.append({"arm": arm.name, "variant": cfg.variant, "seed": seed, "fold": fold, "synthetic_share": share,
+                     "metrics": summarise(predict_targets(model, evaluation)).to_json()})
+    return rows
+
+
+@dataclass(frozen=True)
+class ExperimentSpecs:
+    """The experiment's data specs as given (a fold is applied on loading)."""
+
+    real: tuple[str, ...]
+    synthetic: tuple[str, ...]
+    val: str
+    test: str | None = None
+
+    def in_fold(self, fold: int | None) -> tuple[list[DataSpec], DataSpec, DataSpec]:
+        """Real training, validation and evaluation specs of `fold` (None: as given)."""
+        def spec(text: str) -> DataSpec:
+            return parse_spec(text) if fold is None else parse_spec(text).in_fold(fold)
+        val = spec(self.val)
+        return [spec(t) for t in self.real], val, spec(self.test) if self.test else val
+
+    def load(self, fold: int | None) -> tuple[list[InstanceSet], InstanceSet, InstanceSet, InstanceSet]:
+        """(real, synthetic, val, evaluation) instance sets of `fold`, each loaded once per
+        process (the synthetic set, the same in every fold, is the large one)."""
+        real, val, evaluation = self.in_fold(fold)
+        return ([_load(s) for s in real], _load_synthetic(self.synthetic), _load(val), _load(evaluation))
+
+
+@functools.lru_cache(maxsize=None)
+def _load(spec: DataSpec) -> InstanceSet:
+    return load_instances(spec)
+
+
+@functools.lru_cache(maxsize=1)
+def _load_synthetic(specs: tuple[str, ...]) -> InstanceSet:
+    return InstanceSet.concat([load_instances(parse_spec(t)) for t in specs])
+
+
+def release_loaded_synthetic() -> None:
+    """Free this process's synthetic set (before handing the training to worker processes)."""
+    _load_synthetic.cache_clear()
+
+
+@dataclass(frozen=True)
+class SeedTask:
+    """train_seed's work for a worker process, which loads its data from the specs (the
+    instance cache makes that quick)."""
+
+    specs: ExperimentSpecs
+    fold: int | None
+    seed: int
+    out: str
+    plan: AugmentationPlan
+    cfg: DiPAConfig
+    data: dict
+    threads: int
+
+
+def run_seed_task(task: SeedTask) -> list[dict]:
+    """Run one SeedTask in this process with its own torch threads; its log lines name the
+    fold and seed, since workers' lines interleave."""
+    torch.set_num_threads(task.threads)
+    prefix = ("" if task.fold is None else f"fold {task.fold} ") + f"seed {task.seed}"
+    logging.basicConfig(level=logging.INFO, format=f"[{prefix}] %(message)s", stream=sys.stdout)
+    real, synthetic, val, evaluation = task.specs.load(task.fold)
+    return train_seed(real, synthetic, val, evaluation, Path(task.out), task.plan, task.cfg, task.seed, task.data,
+                      task.fold)
 
 
 def metric_value(metrics: dict, name: str) -> float:
@@ -118,32 +208,50 @@ def metric_value(metrics: dict, name: str) -> float:
 
 
 def summarise_arms(rows: list[dict]) -> list[dict]:
-    """Mean and sample standard deviation over seeds per (arm, variant):
-    {"arm", "variant", "n_seeds", "mean": {metric: v}, "std": {metric: v}}."""
+    """Mean and sample standard deviation over the runs (seeds, and folds) per (arm,
+    variant), and the change in minFDE against the real-only run of the same variant, fold
+    and seed: {"arm", "variant", "n_seeds", "n_folds", "mean": {metric: v}, "std": {metric: v},
+    "paired_minFDE_change": {"mean_percent", "std_percent", "better", "pairs"} or None}."""
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
-        groups.setdefault((r["arm"], r["variant"]), []).append(r["metrics"])
+        groups.setdefault((r["arm"], r["variant"]), []).append(r)
+    real_only = {(r["variant"], r.get("fold"), r["seed"]): metric_value(r["metrics"], "minFDE")
+                 for r in rows if r["arm"] == "real only"}
     out = []
-    for (arm, variant), ms in groups.items():
-        values = {m: np.array([metric_value(x, m) for x in ms]) for m in SUMMARY_METRICS}
-        out.append({"arm": arm, "variant": variant, "n_seeds": len(ms),
+    for (arm, variant), rs in groups.items():
+        values = {m: np.array([metric_value(r["metrics"], m) for r in rs]) for m in SUMMARY_METRICS}
+        change = np.array([100.0 * (metric_value(r["metrics"], "minFDE") / real_only[key] - 1.0) for r in rs
+                           if (key := (variant, r.get("fold"), r["seed"])) in real_only])
+        paired = None if arm in ("real only", CV_ROW) or not len(change) else {
+            "mean_percent": float(change.mean()), "std_percent": float(change.std(ddof=1)) if len(change) > 1 else 0.0,
+            "better": int((change < 0).sum()), "pairs": len(change)}
+        out.append({"arm": arm, "variant": variant, "n_seeds": len({r["seed"] for r in rs}),
+                    "n_folds": len({r.get("fold") for r in rs}),
                     "mean": {m: float(v.mean()) for m, v in values.items()},
-                    "std": {m: float(v.std(ddof=1)) if len(v) > 1 else 0.0 for m, v in values.items()}})
+                    "std": {m: float(v.std(ddof=1)) if len(v) > 1 else 0.0 for m, v in values.items()},
+                    "paired_minFDE_change": paired})
     return out
 
 
 def summary_table(summary: list[dict], n_instances: int) -> str:
-    """Markdown: one row per arm and variant, mean ± std over seeds, units in the header;
-    the last column compares minFDE with real only (same variant): negative is better."""
+    """Markdown: one row per arm and variant, mean ± std over the runs (seeds, and folds),
+    units in the header; the last columns compare minFDE with real only (same variant):
+    the change of the means, and the paired change per fold and seed (mean ± std, and in
+    how many of the pairs the arm was better). Negative is better."""
     real_only = {s["variant"]: s["mean"]["minFDE"] for s in summary if s["arm"] == "real only"}
-    head = ["arm", "variant", "seeds", "minADE (m)", "minFDE (m)", "MR (>2 m)", "NLL@3s (ln m^-2)",
-            "minFDE vs real only"]
-    lines = [f"Evaluated on {n_instances} real instances; mean ± std over seeds.", "",
+    folds = max(s.get("n_folds", 1) for s in summary)   # results written before folds have none
+    head = ["arm", "variant", "seeds" if folds == 1 else "seeds x folds", "minADE (m)", "minFDE (m)", "MR (>2 m)",
+            "NLL@3s (ln m^-2)", "minFDE vs real only", "paired (better / pairs)"]
+    over = "seeds" if folds == 1 else f"seeds and {folds} cross-validation folds (each fold's own test blocks)"
+    lines = [f"Evaluated on {n_instances} real instances; mean ± std over {over}.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for s in summary:
-        cells = [s["arm"], s["variant"], str(s["n_seeds"])]
+        cells = [s["arm"], s["variant"], str(s["n_seeds"]) if folds == 1 else f"{s['n_seeds']} x {s['n_folds']}"]
         cells += [f"{s['mean'][m]:.3f} ± {s['std'][m]:.3f}" for m in SUMMARY_METRICS]
         base = real_only.get(s["variant"])
         cells.append(f"{100 * (s['mean']['minFDE'] / base - 1):+.1f} %" if base and s["arm"] != CV_ROW else "")
+        paired = s.get("paired_minFDE_change")
+        cells.append(f"{paired['mean_percent']:+.1f} ± {paired['std_percent']:.1f} % ({paired['better']} / "
+                     f"{paired['pairs']})" if paired else "")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

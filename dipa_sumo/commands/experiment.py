@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import asdict
+import os
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from dipa.atomic_io import refuse_overwrite, write_json_atomic, write_text_atomic
+from dipa.data.specs import parse_spec
+from dipa.data.splits import FOLDS
 from dipa.errors import UserInputError
 from dipa.model.config import VARIANTS
-from dipa_sumo.commands.compute import add_compute_options, apply_threads
+from dipa_sumo.commands.compute import ENV as THREADS_ENV, add_compute_options, apply_threads, usable_cores
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -41,9 +44,17 @@ def register(sub: argparse._SubParsersAction) -> None:
                           "from (default: --budget); every arm still sees the same real instances")
     aug.add_argument("--epochs", type=int, default=5, help="epochs the budget is split into (validation points)")
     aug.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds")
+    aug.add_argument("--folds", default=None, metavar="K,...",
+                     help="cross-validate over time blocks: run every arm and seed in each of these folds "
+                          f"(0-{FOLDS - 1}; fold=K on every real spec with a split), e.g. 0,1,2,3,4 "
+                          "(default: the specs' own split)")
     aug.add_argument("--mix-share", type=float, default=0.5, help="synthetic share of each batch in the mix arm")
     aug.add_argument("--variants", default="dipa",
                      help=f"comma-separated training variants to run every arm with ({', '.join(VARIANTS)})")
+    aug.add_argument("--jobs", type=int, default=1, metavar="N",
+                     help="train N seeds (or folds) at once in worker processes, each with cores / N torch "
+                          "threads unless --threads says otherwise; with the same --threads, the runs are those "
+                          "of one process (default: 1)")
     aug.add_argument("--overwrite", action="store_true", help="replace an existing results.json")
     add_compute_options(aug, device=False)
     aug.set_defaults(run=run_augmentation_cmd)
@@ -68,20 +79,25 @@ def run_toy_fork(args: argparse.Namespace) -> None:
 
 def run_augmentation_cmd(args: argparse.Namespace) -> None:
     from analysis.plots import plot_augmentation
-    from dipa.data.datasets import load_instances
-    from dipa.data.instances import InstanceSet
-    from dipa.data.specs import parse_spec
-    from dipa.experiments.augmentation import AugmentationPlan, run_augmentation, summarise_arms, summary_table
+    from cosim.pool import run_tasks
+    from dipa.experiments.augmentation import (AugmentationPlan, ExperimentSpecs, SeedTask, cv_row,
+                                               release_loaded_synthetic, run_augmentation, run_seed_task,
+                                               summarise_arms, summary_table)
     from dipa.model.config import DiPAConfig
     from dipa.provenance import file_digests
 
     refuse_overwrite(args.out / "results.json", args.overwrite)
     threads = apply_threads(args)
     seeds = _int_list(args.seeds, "--seeds")
+    folds: tuple[int | None, ...] = (None,) if args.folds is None else _int_list(args.folds, "--folds")
+    if any(f is not None and f >= FOLDS for f in folds):
+        raise UserInputError(f"--folds {args.folds!r}: folds are 0 to {FOLDS - 1}")
     variants = tuple(v for v in args.variants.split(",") if v)
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown or not variants:
         raise UserInputError(f"--variants {args.variants!r}: expected comma-separated names from {', '.join(VARIANTS)}")
+    if args.jobs < 1:
+        raise UserInputError(f"--jobs {args.jobs}: expected a whole number of at least 1")
     if not 0.0 < args.mix_share < 1.0:
         raise UserInputError(f"--mix-share {args.mix_share}: must be strictly between 0 and 1")
     if args.budget < args.epochs or args.epochs < 1:
@@ -91,25 +107,43 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     plan = AugmentationPlan(budget_steps=args.budget, pretrain_steps=args.pretrain_budget, seeds=seeds,
                             mix_share=args.mix_share, epochs=args.epochs,
                             variants=variants)
-    real = [load_instances(parse_spec(t)) for t in args.real]
-    synthetic = InstanceSet.concat([load_instances(parse_spec(t)) for t in args.synthetic])
-    val = load_instances(parse_spec(args.val))
-    evaluation = load_instances(parse_spec(args.test)) if args.test else val
-    windows = {(i.history.shape[2], i.future.shape[2]) for i in real + [synthetic, val, evaluation]}
-    if len(windows) > 1:
-        raise UserInputError(f"real, synthetic and validation data window differently {sorted(windows)}")
-    (th, tf), = windows
-    print(f"real {sum(map(len, real))} instances, synthetic {len(synthetic)}, validation {len(val)}, "
-          f"evaluation {len(evaluation)} ({args.test or args.val})")
-    specs = [parse_spec(t) for t in args.real + args.synthetic + [args.val] + ([args.test] if args.test else [])]
-    data = {"real": args.real, "synthetic": args.synthetic, "val": args.val, "test": args.test,
-            "files": file_digests(sorted({f for s in specs for f in s.source.files(s.path)}))}
-    rows = run_augmentation(real, synthetic, val, evaluation, args.out, plan,
-                            DiPAConfig(history_frames=th, future_frames=tf), data=data)
+    specs = ExperimentSpecs(tuple(args.real), tuple(args.synthetic), args.val, args.test)
+    parsed = [parse_spec(t) for t in args.real + args.synthetic + [args.val] + ([args.test] if args.test else [])]
+    files = file_digests(sorted({f for s in parsed for f in s.source.files(s.path)}))
+    jobs = args.jobs
+    if jobs > 1 and args.threads is None and THREADS_ENV not in os.environ:
+        threads = apply_threads(argparse.Namespace(threads=max(1, usable_cores() // jobs)))
+    rows, tasks, evaluated = [], [], 0
+    for fold in folds:
+        real, synthetic, val, evaluation = specs.load(fold)
+        windows = {(i.history.shape[2], i.future.shape[2]) for i in real + [synthetic, val, evaluation]}
+        if len(windows) > 1:
+            raise UserInputError(f"real, synthetic and validation data window differently {sorted(windows)}")
+        (th, tf), = windows
+        print(("" if fold is None else f"fold {fold}: ") + f"real {sum(map(len, real))} instances, synthetic "
+              f"{len(synthetic)}, validation {len(val)}, evaluation {len(evaluation)} ({specs.in_fold(fold)[2]})",
+              flush=True)
+        data = {"real": args.real, "synthetic": args.synthetic, "val": args.val, "test": args.test, "files": files,
+                **({} if fold is None else {"fold": fold})}
+        model_cfg = DiPAConfig(history_frames=th, future_frames=tf)
+        evaluated += len(evaluation)
+        if jobs == 1:
+            rows += run_augmentation(real, synthetic, val, evaluation, args.out, plan, model_cfg, data=data, fold=fold)
+            continue
+        rows.append(cv_row(real, evaluation, fold))   # the seeds' rows follow once the workers are done
+        tasks += [SeedTask(specs, fold, seed, str(args.out), plan, replace(model_cfg, variant=v), data, threads)
+                  for v in plan.variants for seed in plan.seeds]
+    if tasks:
+        release_loaded_synthetic()   # each worker loads its own copy from the instance cache
+        print(f"{len(tasks)} seeds' runs in {jobs} worker processes, {threads} torch threads each", flush=True)
+        done = run_tasks(run_seed_task, tasks, backend="process", workers=jobs)
+        # in the one-process order: per fold its cv row, then variant by variant, seed by seed
+        rows = [r for cv in rows for r in [cv] + [x for t, xs in zip(tasks, done) if t.fold == cv["fold"] for x in xs]]
     summary = summarise_arms(rows)
-    table = summary_table(summary, len(evaluation))
+    table = summary_table(summary, evaluated)
     write_json_atomic(args.out / "results.json", {
-        "rows": rows, "summary": summary, "plan": asdict(plan), "real": args.real, "synthetic": args.synthetic,
+        "rows": rows, "summary": summary, "plan": asdict(plan), "folds": list(folds) if args.folds else None,
+        "real": args.real, "synthetic": args.synthetic,
         "val": args.val, "test": args.test or args.val, "threads": threads, "table_md": table})
     write_text_atomic(args.out / "table.md", table + "\n")
     plot_augmentation(summary, args.out / "augmentation.png")

@@ -31,10 +31,30 @@ def test_augmentation_end_to_end_with_report(interaction_dir, synthetic, tmp_pat
     assert (tmp_path / "report" / "augmentation_aug.png").stat().st_size > 10_000
 
 
+def test_folds_in_two_worker_processes_give_the_runs_of_one(interaction_dir, synthetic, tmp_path):
+    r = interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF"
+    common = ["experiment", "augmentation", "--real", f"interaction:{r}?split=train",
+              "--val", f"interaction:{r}?split=val&hz=2", "--test", f"interaction:{r}?split=test&hz=2",
+              "--synthetic", f"sumo:{synthetic}", "--budget", "2", "--epochs", "1", "--seeds", "0",
+              "--folds", "1,3", "--threads", "1"]
+    assert main(common + ["--out", str(tmp_path / "two"), "--jobs", "2"]) == 0
+    assert main(common + ["--out", str(tmp_path / "one")]) == 0
+    two, one = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("two", "one"))
+    assert [(x["arm"], x["fold"]) for x in two["rows"]] == [(x["arm"], x["fold"]) for x in one["rows"]]
+    assert [x["metrics"]["minFDE"] for x in two["rows"]] == [x["metrics"]["minFDE"] for x in one["rows"]]
+    assert {x["fold"] for x in two["rows"]} == {1, 3} and two["folds"] == [1, 3]
+    assert (tmp_path / "two" / "runs" / "fold3" / "pretrain_finetune-dipa-seed0" / "best.pt").exists()
+    # each fold is evaluated on its own test blocks
+    assert len({x["metrics"]["n_instances"] for x in two["rows"]}) == 2
+    assert "2 cross-validation folds" in (tmp_path / "two" / "table.md").read_text()
+
+
 @pytest.mark.parametrize("flag, value, message", [
     pytest.param("--seeds", "0,x", "--seeds '0,x': expected comma-separated whole numbers", id="bad-seeds"),
     pytest.param("--variants", "dipa,best", "--variants 'dipa,best'", id="unknown-variant"),
     pytest.param("--mix-share", "1", "--mix-share 1.0: must be strictly between 0 and 1", id="mix-of-one"),
+    pytest.param("--folds", "0,5", "--folds '0,5': folds are 0 to 4", id="fold-out-of-range"),
+    pytest.param("--jobs", "0", "--jobs 0: expected a whole number of at least 1", id="no-jobs"),
 ])
 def test_augmentation_rejects_bad_options_in_one_line(tmp_path, capsys, flag, value, message):
     code = main(["experiment", "augmentation", "--real", "interaction:x", "--val", "interaction:x",

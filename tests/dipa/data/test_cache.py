@@ -63,3 +63,16 @@ def test_the_same_bytes_in_another_recording_folder_are_other_scenes(spec, monke
     second = datasets.load_instances(parse_spec(f"ngsim:{other}"))
     assert len(calls) == 2                                   # not served from the first folder's entry
     assert set(first.scene) == {"data/r"} and set(second.scene) == {"us-101/r"}
+
+
+
+def test_another_split_rule_or_fold_is_another_entry(spec, monkeypatch, tmp_path):
+    # 200 s of one vehicle: each of the ten time blocks holds whole windows
+    write_ngsim(tmp_path / "data" / "r.txt", ngsim_rows(1, np.arange(0, 2000), 12.0, 0.0, 20.0))
+    calls = count_builds(monkeypatch)
+    frames = {}
+    for query in ("split=train", "split=train&by=time", "split=train&by=time&fold=0", "split=train&by=time&fold=1",
+                  "split=train&by=time&fold=1"):
+        frames[query] = set(datasets.load_instances(parse_spec(f"{spec}?{query}")).frame)
+    assert len(calls) == 4
+    assert len({frozenset(f) for f in frames.values()}) == 4

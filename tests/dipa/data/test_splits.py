@@ -1,4 +1,5 @@
-"""Split rules: time blocks by default (no shared seconds), track hash and NGSIM id order on request."""
+"""Split rules: time blocks by default (no shared seconds), cross-validation folds of those
+blocks, track hash and NGSIM id order on request."""
 
 import numpy as np
 import pandas as pd
@@ -6,7 +7,7 @@ import pytest
 
 from dipa.data.datasets import load_instances
 from dipa.data.specs import parse_spec
-from dipa.data.splits import split_by_time
+from dipa.data.splits import FOLDS, fold_blocks, split_by_time
 from dipa.errors import UserInputError
 
 
@@ -21,6 +22,28 @@ def test_time_blocks_by_hand(frame, expected):
     # one scene of frames 1..100: ten blocks of ten frames, blocks 0-9 assigned as TIME_BLOCKS
     tracks = pd.DataFrame({"scene": "s", "frame": np.arange(1, 101)})
     assert split_by_time(tracks).iloc[frame - 1] == expected
+
+
+@pytest.mark.parametrize("fold, frame, expected", [
+    pytest.param(0, 1, "test", id="fold0-block-0"),
+    pytest.param(0, 35, "val", id="fold0-block-3"),
+    pytest.param(0, 55, "test", id="fold0-block-5"),
+    pytest.param(0, 25, "train", id="fold0-block-2"),
+    pytest.param(4, 45, "test", id="fold4-block-4"),
+    pytest.param(4, 100, "test", id="fold4-last-frame-block-9"),
+    pytest.param(4, 75, "val", id="fold4-block-7"),
+])
+def test_fold_blocks_by_hand(fold, frame, expected):
+    # fold k: blocks k and k + 5 test, block k + 3 validation
+    tracks = pd.DataFrame({"scene": "s", "frame": np.arange(1, 101)})
+    assert split_by_time(tracks, fold).iloc[frame - 1] == expected
+
+
+def test_every_block_is_tested_in_exactly_one_fold_and_validated_at_most_once():
+    folds = [fold_blocks(k) for k in range(FOLDS)]
+    assert [sum(f[b] == "test" for f in folds) for b in range(10)] == [1] * 10
+    assert all(sum(f[b] == "val" for f in folds) <= 1 for b in range(10))
+    assert all(f.count("test") == 2 and f.count("val") == 1 for f in folds)
 
 
 def test_each_scene_is_cut_on_its_own_frame_range():
@@ -42,6 +65,19 @@ def test_time_split_instances_share_no_second_and_use_all_three_splits(interacti
     assert not frames["val"] & frames["test"]
 
 
+def test_fold_test_instances_cover_the_recording_once_and_share_no_second_with_their_training(interaction_dir):
+    d = interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF"
+    tests = []
+    for k in (0, 3):
+        frames = {s: _window_frames(load_instances(parse_spec(f"interaction:{d}?split={s}&hz=10&fold={k}"),
+                                                   use_cache=False)) for s in ("train", "val", "test")}
+        assert all(frames.values())
+        assert not frames["train"] & frames["test"] and not frames["val"] & frames["test"]
+        assert not frames["train"] & frames["val"]
+        tests.append(frames["test"])
+    assert not tests[0] & tests[1]
+
+
 def test_track_split_on_request_keeps_tracks_apart_but_shares_seconds(interaction_dir):
     d = interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF"
     train = load_instances(parse_spec(f"interaction:{d}?split=train&by=track"), use_cache=False)
@@ -53,6 +89,7 @@ def test_track_split_on_request_keeps_tracks_apart_but_shares_seconds(interactio
 @pytest.mark.parametrize("spec, shown", [
     pytest.param("interaction:x?split=val&by=track", "interaction:x?split=val&by=track", id="track"),
     pytest.param("sumo:x?split=test", "sumo:x?split=test", id="default-rule-not-spelled-out"),
+    pytest.param("interaction:x?fold=2&split=test&hz=5", "interaction:x?split=test&hz=5&fold=2", id="fold"),
 ])
 def test_spec_round_trips_its_split_rule(spec, shown):
     assert str(parse_spec(spec)) == shown
@@ -61,3 +98,13 @@ def test_spec_round_trips_its_split_rule(spec, shown):
 def test_unknown_split_rule_is_one_clear_error():
     with pytest.raises(UserInputError, match=r"by=time\|track\|id"):
         parse_spec("interaction:x?split=val&by=hash")
+
+
+@pytest.mark.parametrize("spec, message", [
+    pytest.param("interaction:x?split=test&fold=5", r"fold=K \(0 <= K < 5\)", id="fold-out-of-range"),
+    pytest.param("interaction:x?fold=1", "fold=K picks the blocks of a split; add split=", id="fold-without-split"),
+    pytest.param("interaction:x?split=val&by=track&fold=1", "folds cut time blocks; drop by=track", id="fold-of-hash"),
+])
+def test_bad_fold_is_one_clear_error(spec, message):
+    with pytest.raises(UserInputError, match=message):
+        parse_spec(spec)

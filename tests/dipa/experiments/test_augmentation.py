@@ -39,6 +39,36 @@ def test_fine_tuning_starts_from_the_synthetic_model_of_the_same_seed(outcome):
     assert config["mix"] == [1.0, 0.0]
 
 
+def test_a_fold_trains_in_its_own_folder_and_its_rows_name_it(tmp_path):
+    real, synthetic, val = [fork_instances(32, 0)], fork_instances(32, 1), fork_instances(16, 2)
+    plan = AugmentationPlan(budget_steps=2, seeds=(0,), epochs=1, batch_size=8)
+    rows = run_augmentation(real, synthetic, val, val, tmp_path, plan, DiPAConfig(hidden=8, modes=2), fold=3)
+    assert {r["fold"] for r in rows} == {3}
+    assert sorted(p.name for p in (tmp_path / "runs" / "fold3").iterdir()) == sorted(
+        f"{a.slug}-dipa-seed0" for a in ARMS)
+    config = json.loads((tmp_path / "runs" / "fold3" / "pretrain_finetune-dipa-seed0" / "config.json").read_text())
+    assert config["init"]["path"] == str(tmp_path / "runs" / "fold3" / "synthetic_only-dipa-seed0" / "best.pt")
+
+
+def test_paired_change_compares_each_run_with_real_only_of_its_fold_and_seed():
+    def row(arm, fold, seed, fde):
+        return {"arm": arm, "variant": "dipa", "seed": seed, "fold": fold,
+                "metrics": {"minADE": fde / 2, "minFDE": fde, "MR": 0.0, "NLL": {"3.0": 1.0}}}
+    # fold 0 is hard (real only 2.0 m), fold 1 easy (1.0 m); the mix is 10 % better in both,
+    # except seed 1 of fold 1, 10 % worse: changes -10, -10, -10, +10 %
+    rows = [row("real only", 0, 0, 2.0), row("real only", 0, 1, 2.0), row("real only", 1, 0, 1.0),
+            row("real only", 1, 1, 1.0), row("mix", 0, 0, 1.8), row("mix", 0, 1, 1.8), row("mix", 1, 0, 0.9),
+            row("mix", 1, 1, 1.1)]
+    mix = next(s for s in summarise_arms(rows) if s["arm"] == "mix")
+    assert mix["n_seeds"] == 2 and mix["n_folds"] == 2
+    assert mix["paired_minFDE_change"]["mean_percent"] == pytest.approx(-5.0)
+    assert mix["paired_minFDE_change"]["std_percent"] == pytest.approx(10.0)      # sample std of -10, -10, -10, 10
+    assert mix["paired_minFDE_change"]["better"] == 3 and mix["paired_minFDE_change"]["pairs"] == 4
+    table = summary_table(summarise_arms(rows), 40)
+    assert "2 cross-validation folds" in table and "| mix | dipa | 2 x 2 |" in table
+    assert "-5.0 ± 10.0 % (3 / 4)" in table
+
+
 def test_summary_gives_mean_and_sample_std_over_seeds():
     def row(arm, seed, fde):
         return {"arm": arm, "variant": "dipa", "seed": seed,
