@@ -4,14 +4,22 @@ the leading axes. Also the oriented rectangles (vehicle footprints) built on the
 
 from __future__ import annotations
 
-import numpy as np
-import torch
+import sys
+from typing import TYPE_CHECKING
 
-Vectors = np.ndarray | torch.Tensor
+import numpy as np
+
+if TYPE_CHECKING:
+    import torch
+
+    Vectors = np.ndarray | torch.Tensor
 
 
 def _stack(a: Vectors, b: Vectors) -> Vectors:
-    return torch.stack([a, b], -1) if isinstance(a, torch.Tensor) else np.stack([a, b], -1)
+    # torch is not imported here: a tensor exists only where torch is already loaded, and
+    # processes that only simulate (generation workers) would pay its import at every start
+    torch = sys.modules.get("torch")
+    return torch.stack([a, b], -1) if torch is not None and isinstance(a, torch.Tensor) else np.stack([a, b], -1)
 
 
 def to_frame(v: Vectors, c: Vectors, s: Vectors) -> Vectors:

@@ -104,6 +104,14 @@ def test_process_pool_and_ray_give_the_same_shards(tmp_path):
         assert shard_bytes(tmp_path / "proc/t_junction" / seed) == shard_bytes(tmp_path / "ray/t_junction" / seed)
 
 
+def test_a_generation_worker_does_not_import_torch():
+    # importing torch is most of a spawned worker's start-up, which short shards pay per worker
+    code = "import sys, cosim.generation; print(sorted(m for m in ('torch', 'matplotlib') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[2])
+    assert out.stdout.strip() == "[]"
+
+
 def test_ctrl_c_stops_generate_promptly_keeping_finished_shards(tmp_path):
     """Ctrl-C (SIGINT to the terminal's process group) after the first of six shards: the
     command exits with status 130, the finished shard kept, no queued shard started and no
