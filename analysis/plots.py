@@ -142,12 +142,15 @@ def plot_training(history: list[dict], path: Path, title: str) -> Figure:
     return save_figure(fig, path)
 
 
-def plot_augmentation(summary: list[dict], path: Path) -> Figure:
-    """minFDE and NLL at 3 s per training recipe (mean ± std over seeds as error bars);
-    the cv reference as a dashed line."""
+def plot_augmentation(summary: list[dict], path: Path, rows: list[dict] | None = None) -> Figure:
+    """minFDE and NLL at 3 s per training recipe (mean ± std over seeds, and folds, as error
+    bars); the cv reference as a dashed line. With the rows of a cross-validated experiment,
+    a third panel gives each recipe's minFDE per fold (mean over seeds): whether a recipe
+    wins on every fold, not only on average."""
     arms = [s for s in summary if s["variant"] != "cv"]
     labels = [s["arm"] if len({a["variant"] for a in arms}) == 1 else f"{s['arm']}\n{s['variant']}" for s in arms]
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    folds = sorted({r["fold"] for r in rows or [] if r.get("fold") is not None})
+    fig, axes = plt.subplots(1, 3 if len(folds) > 1 else 2, figsize=(18 if len(folds) > 1 else 12, 4.5))
     for ax, key, label in ((axes[0], "minFDE", "minFDE (m)"), (axes[1], "NLL@3.0", "NLL at 3 s (ln m$^{-2}$)")):
         ax.bar(range(len(arms)), [s["mean"][key] for s in arms], yerr=[s["std"][key] for s in arms],
                capsize=5, color=[COLOURS[i % len(COLOURS)] for i in range(len(arms))])
@@ -157,9 +160,21 @@ def plot_augmentation(summary: list[dict], path: Path) -> Figure:
         ax.set_xticks(range(len(arms)), labels, rotation=15, fontsize=8)
         ax.set(ylabel=label)
         ax.grid(alpha=0.3, axis="y")
+        if ax.get_legend_handles_labels()[0]:   # the cv line, when the experiment has its row
+            ax.legend(fontsize=8)
+    if len(folds) > 1:
+        ax = axes[2]
+        for i, (s, label) in enumerate(zip(arms, labels)):
+            per_fold = [np.mean([r["metrics"]["minFDE"] for r in rows if (r["arm"], r["variant"], r.get("fold"))
+                                 == (s["arm"], s["variant"], f)]) for f in folds]
+            ax.plot(folds, per_fold, marker="o", color=COLOURS[i % len(COLOURS)], label=label.replace("\n", ", "))
+        ax.set(xlabel="cross-validation fold (its own test blocks)", ylabel="minFDE (m), mean over seeds",
+               xticks=folds)
+        ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    seeds = max(s["n_seeds"] for s in arms)
-    fig.suptitle(f"real evaluation set; same step budget per recipe; mean ± std over {seeds} seeds")
+    seeds, n_folds = max(s["n_seeds"] for s in arms), max(s.get("n_folds", 1) for s in arms)
+    runs = f"{seeds} seeds" + (f" x {n_folds} cross-validation folds" if n_folds > 1 else "")
+    fig.suptitle(f"real evaluation set; same step budget per recipe; mean ± std over {runs}")
     return save_figure(fig, path)
 
 

@@ -57,7 +57,8 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
         if r.experiment and "table_md" in r.experiment:
             md += [f"## Experiment: {r.label}", "", r.experiment["table_md"], ""]
             if "summary" in r.experiment:
-                plots.plot_augmentation(r.experiment["summary"], out / f"augmentation_{r.label}.png")
+                plots.plot_augmentation(r.experiment["summary"], out / f"augmentation_{r.label}.png",
+                                        r.experiment.get("rows"))
                 md += [f"![augmentation](augmentation_{r.label}.png)", ""]
     for r in runs:
         if r.calibration is not None:

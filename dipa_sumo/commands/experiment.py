@@ -135,7 +135,7 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
                   for v in plan.variants for seed in plan.seeds]
     if tasks:
         release_loaded_synthetic()   # each worker loads its own copy from the instance cache
-        print(f"{len(tasks)} seeds' runs in {jobs} worker processes, {threads} torch threads each", flush=True)
+        print(f"{len(tasks)} seeds' runs in {jobs} worker processes (torch threads: {threads} each)", flush=True)
         done = run_tasks(run_seed_task, tasks, backend="process", workers=jobs)
         # in the one-process order: per fold its cv row, then variant by variant, seed by seed
         rows = [r for cv in rows for r in [cv] + [x for t, xs in zip(tasks, done) if t.fold == cv["fold"] for x in xs]]
@@ -146,7 +146,7 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
         "real": args.real, "synthetic": args.synthetic,
         "val": args.val, "test": args.test or args.val, "threads": threads, "table_md": table})
     write_text_atomic(args.out / "table.md", table + "\n")
-    plot_augmentation(summary, args.out / "augmentation.png")
+    plot_augmentation(summary, args.out / "augmentation.png", rows)
     print(table)
     print(f"wrote {args.out}/results.json, table.md and augmentation.png")
 

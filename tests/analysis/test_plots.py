@@ -122,3 +122,20 @@ def test_lanelet2_map_is_drawn_in_the_tracks_metres(interaction_dir):
     (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
     plt.close(fig)
     assert 900 < x0 < x1 < 1100 and 900 < y0 < y1 < 1100               # DR_DEU_Roundabout_OF's extent
+
+
+def test_cross_validated_augmentation_plot_draws_each_recipe_per_fold(tmp_path):
+    from dipa.experiments.augmentation import summarise_arms
+
+    def row(arm, fold, seed, fde):
+        return {"arm": arm, "variant": "dipa", "seed": seed, "fold": fold,
+                "metrics": {"minADE": fde / 2, "minFDE": fde, "MR": 0.0, "NLL": {"3.0": 1.0}}}
+    rows = [row("real only", f, s, 1.0 + f) for f in (0, 1, 2) for s in (0, 1)]
+    rows += [row("pretrain + fine-tune", f, s, 0.8 + f + 0.1 * s) for f in (0, 1, 2) for s in (0, 1)]
+    fig = plots.plot_augmentation(summarise_arms(rows), tmp_path / "a.png", rows)
+    assert len(fig.axes) == 3 and (tmp_path / "a.png").stat().st_size > 10_000
+    per_fold = {line.get_label(): list(line.get_ydata()) for line in fig.axes[2].lines}
+    assert per_fold["real only"] == [1.0, 2.0, 3.0]
+    assert per_fold["pretrain + fine-tune"] == pytest.approx([0.85, 1.85, 2.85])   # mean of seeds 0 and 1
+    assert "2 seeds x 3 cross-validation folds" in fig._suptitle.get_text()
+    assert len(plots.plot_augmentation(summarise_arms(rows[:2]), tmp_path / "b.png", rows[:2]).axes) == 2
