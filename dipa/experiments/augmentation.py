@@ -195,7 +195,8 @@ def run_seed_task(task: SeedTask) -> list[dict]:
     fold and seed, since workers' lines interleave."""
     torch.set_num_threads(task.threads)
     prefix = ("" if task.fold is None else f"fold {task.fold} ") + f"seed {task.seed}"
-    logging.basicConfig(level=logging.INFO, format=f"[{prefix}] %(message)s", stream=sys.stdout)
+    # force: a worker runs several tasks, and each one's lines must name its own fold and seed
+    logging.basicConfig(level=logging.INFO, format=f"[{prefix}] %(message)s", stream=sys.stdout, force=True)
     real, synthetic, val, evaluation = task.specs.load(task.fold)
     return train_seed(real, synthetic, val, evaluation, Path(task.out), task.plan, task.cfg, task.seed, task.data,
                       task.fold)

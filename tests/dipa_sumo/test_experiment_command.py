@@ -1,4 +1,5 @@
 import json
+import re
 
 import pytest
 
@@ -31,13 +32,16 @@ def test_augmentation_end_to_end_with_report(interaction_dir, synthetic, tmp_pat
     assert (tmp_path / "report" / "augmentation_aug.png").stat().st_size > 10_000
 
 
-def test_folds_in_two_worker_processes_give_the_runs_of_one(interaction_dir, synthetic, tmp_path):
+def test_folds_in_two_worker_processes_give_the_runs_of_one(interaction_dir, synthetic, tmp_path, capfd):
     r = interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF"
     common = ["experiment", "augmentation", "--real", f"interaction:{r}?split=train",
               "--val", f"interaction:{r}?split=val&hz=2", "--test", f"interaction:{r}?split=test&hz=2",
-              "--synthetic", f"sumo:{synthetic}", "--budget", "2", "--epochs", "1", "--seeds", "0",
+              "--synthetic", f"sumo:{synthetic}", "--budget", "2", "--epochs", "1", "--seeds", "0,1",
               "--folds", "1,3", "--threads", "1"]
     assert main(common + ["--out", str(tmp_path / "two"), "--jobs", "2"]) == 0
+    # four seeds' runs on two workers: a reused worker's lines name the fold and seed it runs now
+    starts = re.findall(r"\[fold (\d) seed (\d)\] \[fold (\d), seed (\d)", capfd.readouterr().out)
+    assert len(starts) == 16 and all(a == c and b == d for a, b, c, d in starts)
     assert main(common + ["--out", str(tmp_path / "one")]) == 0
     two, one = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("two", "one"))
     assert [(x["arm"], x["fold"]) for x in two["rows"]] == [(x["arm"], x["fold"]) for x in one["rows"]]
