@@ -10,6 +10,8 @@ export_overhead_ratio = bare steps/s / recorded-and-exported steps/s (1.0 = free
 scaling_2_workers = shards per second with two worker processes / with one worker process,
 for four shards: each worker starts once and is reused for the next shard, as in a
 `generate` run of several seeds, so its start-up (imports, libsumo) is paid once per worker.
+worker_start_s = seconds from starting one spawned worker until it returns a first, empty
+result, having imported what a generation worker imports (median of the repeats).
 """
 
 from __future__ import annotations
@@ -56,6 +58,17 @@ def shard_seconds(name: str, minutes: float, seeds: list[int], workers: int) -> 
     return wall, rows
 
 
+def _started(_: object) -> None:
+    """A task that does nothing: a worker that runs it has imported this module, and so
+    cosim.generation and everything generate_shard needs."""
+
+
+def worker_start_seconds() -> float:
+    t = time.perf_counter()
+    run_tasks(_started, [None], backend="process", workers=1)
+    return time.perf_counter() - t
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
@@ -64,6 +77,7 @@ def main() -> None:
     parser.add_argument("--scenario", action="append", help="default: every scenario")
     args = parser.parse_args()
     names = args.scenario or list(SCENARIOS)
+    start_s = statistics.median(worker_start_seconds() for _ in range(args.repeats))
     sim_s = args.minutes * 60.0
     per: dict[str, dict] = {}
     for name in names:
@@ -84,7 +98,8 @@ def main() -> None:
                for k in ("realtime_factor", "export_overhead_ratio", "scaling_2_workers")}
     # SUMO runs on the CPU only; the cores are what the worker scaling can use
     out = {**summary, "device": "cpu", "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-           else os.cpu_count(), "minutes": args.minutes, "repeats": args.repeats, "per_scenario": per}
+           else os.cpu_count(), "minutes": args.minutes, "repeats": args.repeats, "worker_start_s": start_s,
+           "per_scenario": per}
     if args.json:
         print(json.dumps(out, indent=2))
         return
@@ -96,7 +111,8 @@ def main() -> None:
               f"{v['realtime_factor']:>12.0f} {v['rows_per_s']:>9.0f} {v['export_overhead_ratio']:>8.2f} "
               f"{v['scaling_2_workers']:>10.2f}")
     print(f"median over scenarios: realtime factor {summary['realtime_factor']:.0f}, export overhead "
-          f"{summary['export_overhead_ratio']:.2f}x, 2-worker scaling {summary['scaling_2_workers']:.2f}x")
+          f"{summary['export_overhead_ratio']:.2f}x, 2-worker scaling {summary['scaling_2_workers']:.2f}x; "
+          f"a worker starts in {start_s:.2f} s")
 
 
 if __name__ == "__main__":
