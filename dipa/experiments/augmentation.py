@@ -212,7 +212,9 @@ def summarise_arms(rows: list[dict]) -> list[dict]:
     """Mean and sample standard deviation over the runs (seeds, and folds) per (arm,
     variant), and the change in minFDE against the real-only run of the same variant, fold
     and seed: {"arm", "variant", "n_seeds", "n_folds", "mean": {metric: v}, "std": {metric: v},
-    "paired_minFDE_change": {"mean_percent", "std_percent", "better", "pairs"} or None}."""
+    "paired_minFDE_change": {"mean_percent", "std_percent", "better", "pairs"} or None,
+    "by_fold": [{"fold", "minFDE", "paired_percent"}, ...] (means over seeds; cross-validated
+    rows only)}."""
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
         groups.setdefault((r["arm"], r["variant"]), []).append(r)
@@ -221,8 +223,9 @@ def summarise_arms(rows: list[dict]) -> list[dict]:
     out = []
     for (arm, variant), rs in groups.items():
         values = {m: np.array([metric_value(r["metrics"], m) for r in rs]) for m in SUMMARY_METRICS}
-        change = np.array([100.0 * (metric_value(r["metrics"], "minFDE") / real_only[key] - 1.0) for r in rs
-                           if (key := (variant, r.get("fold"), r["seed"])) in real_only])
+        changes = {id(r): 100.0 * (metric_value(r["metrics"], "minFDE") / real_only[key] - 1.0) for r in rs
+                   if (key := (variant, r.get("fold"), r["seed"])) in real_only}
+        change = np.array(list(changes.values()))
         paired = None if arm in ("real only", CV_ROW) or not len(change) else {
             "mean_percent": float(change.mean()), "std_percent": float(change.std(ddof=1)) if len(change) > 1 else 0.0,
             "better": int((change < 0).sum()), "pairs": len(change)}
@@ -230,7 +233,19 @@ def summarise_arms(rows: list[dict]) -> list[dict]:
                     "n_folds": len({r.get("fold") for r in rs}),
                     "mean": {m: float(v.mean()) for m, v in values.items()},
                     "std": {m: float(v.std(ddof=1)) if len(v) > 1 else 0.0 for m, v in values.items()},
-                    "paired_minFDE_change": paired})
+                    "paired_minFDE_change": paired, "by_fold": _by_fold(rs, changes if paired else {})})
+    return out
+
+
+def _by_fold(rs: list[dict], changes: dict[int, float]) -> list[dict]:
+    """Per cross-validation fold: mean minFDE over seeds, and the mean paired change."""
+    folds = sorted({r["fold"] for r in rs if r.get("fold") is not None})
+    out = []
+    for f in folds:
+        of_fold = [r for r in rs if r.get("fold") == f]
+        paired = [changes[id(r)] for r in of_fold if id(r) in changes]
+        out.append({"fold": f, "minFDE": float(np.mean([metric_value(r["metrics"], "minFDE") for r in of_fold])),
+                    "paired_percent": float(np.mean(paired)) if paired else None})
     return out
 
 
@@ -255,4 +270,15 @@ def summary_table(summary: list[dict], n_instances: int) -> str:
         cells.append(f"{paired['mean_percent']:+.1f} ± {paired['std_percent']:.1f} % ({paired['better']} / "
                      f"{paired['pairs']})" if paired else "")
         lines.append("| " + " | ".join(cells) + " |")
+    if folds > 1:   # does a recipe win on every fold, or only on average?
+        fold_ids = sorted({b["fold"] for s in summary for b in s.get("by_fold", [])})
+        lines += ["", "minFDE per fold (m, mean over seeds), and the paired change against real only:", "",
+                  "| arm | variant | " + " | ".join(f"fold {f}" for f in fold_ids) + " |",
+                  "|" + "---|" * (2 + len(fold_ids))]
+        for s in summary:
+            by = {b["fold"]: b for b in s.get("by_fold", [])}
+            cells = [f"{by[f]['minFDE']:.3f}" + ("" if by[f]["paired_percent"] is None
+                                                  else f" ({by[f]['paired_percent']:+.1f} %)") if f in by else ""
+                     for f in fold_ids]
+            lines.append("| " + " | ".join([s["arm"], s["variant"]] + cells) + " |")
     return "\n".join(lines)

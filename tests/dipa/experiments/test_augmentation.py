@@ -67,6 +67,8 @@ def test_paired_change_compares_each_run_with_real_only_of_its_fold_and_seed():
     table = summary_table(summarise_arms(rows), 40)
     assert "2 cross-validation folds" in table and "| mix | dipa | 2 x 2 |" in table
     assert "-5.0 ± 10.0 % (3 / 4)" in table
+    assert [(b["fold"], b["paired_percent"]) for b in mix["by_fold"]] == [(0, pytest.approx(-10.0)), (1, pytest.approx(0.0, abs=1e-9))]
+    assert "| mix | dipa | 1.800 (-10.0 %) | 1.000 (+0.0 %) |" in table and "| real only | dipa | 2.000 | 1.000 |" in table
 
 
 def test_summary_gives_mean_and_sample_std_over_seeds():
