@@ -4,12 +4,10 @@ each agent is featurised once per prediction time however many instances hold it
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from cosim.simulation import SumoSimulation
-from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
+from dipa.data.instances import Anchors, TrackColumns, WindowConfig, target_futures
 from dipa.data.scenes import SceneSet, make_scene
 
 
@@ -37,7 +35,5 @@ def realised_futures(cols: TrackColumns, keys: Anchors, cfg: WindowConfig
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Target futures [N, Tf, 2] (target frame, m), masks [N, Tf] and ends [N, 2] (recorded
     yaw in the target frame, rad, and speed, m/s, at the last step; NaN if unseen) for
-    (scene, track_id, frame) keys, from track columns that cover their windows. Neighbours
-    play no part in a target's own future, so they are not gathered."""
-    inst = make_instances(cols, replace(cfg, max_neighbours=0), anchors=keys, require_future=False)
-    return inst.future[:, 0], inst.future_mask[:, 0], inst.target_end
+    (scene, track_id, frame) keys, from track columns that cover their windows."""
+    return target_futures(cols, keys, cfg.future_frames)

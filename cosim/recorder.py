@@ -62,7 +62,11 @@ class TrackRecorder:
         self.scene = scene
         self._spill_root = spill_root
         self._frames: list[int] = []
-        self._blocks: list[dict[str, np.ndarray]] = []
+        # per frame: its tracks' keys [n] and their _FLOATS [7, n], one array each, so that
+        # joining the recent frames every prediction tick is two concatenations, not eight
+        # (and each column of the join is contiguous, as Arrow wants it)
+        self._keys: list[np.ndarray] = []
+        self._values: list[np.ndarray] = []
         self._key_of: dict[str, int] = {}
         self._export_id: dict[str, str] = {}
         self._walkers = self._vehicles = 0
@@ -89,14 +93,10 @@ class TrackRecorder:
         keys = np.array(keys, np.int64)
         self._span[keys, 1] = frame
         self._frames.append(frame)
-
-        def rounded(a: np.ndarray) -> np.ndarray:
-            return np.round(a, DECIMALS) + 0.0   # + 0.0: no -0.0, which the csv would print
-
-        self._blocks.append({
-            "key": keys, "x": rounded(x), "y": rounded(y), "vx": rounded(vx), "vy": rounded(vy), "yaw": rounded(yaw),
-            "length": rounded(length), "width": rounded(width),
-        })
+        self._keys.append(keys)
+        values = np.round(np.stack([x, y, vx, vy, yaw, length, width]).astype(np.float64), DECIMALS)  # _FLOATS
+        values += 0.0      # no -0.0, which the csv would print
+        self._values.append(values)
 
     def _name_new_tracks(self, frame: int, new: list[tuple[str, str]]) -> None:
         start = len(self._key_of)
@@ -139,11 +139,10 @@ class TrackRecorder:
             return
         if self._spill_dir is None:
             self._spill_dir = tempfile.TemporaryDirectory(prefix="dipa-tracks-", dir=self._spill_root)
-        frames, blocks = self._frames[:n], self._blocks[:n]
         path = Path(self._spill_dir.name) / f"part-{len(self._parts):05d}.arrow"
-        feather.write_feather(pa.table(self._join(frames, blocks)), path, compression="lz4")
-        self._parts.append(_Part(path, frames[0], frames[-1]))
-        del self._frames[:n], self._blocks[:n]
+        feather.write_feather(pa.table(self._join(0, n)), path, compression="lz4")
+        self._parts.append(_Part(path, self._frames[0], self._frames[n - 1]))
+        del self._frames[:n], self._keys[:n], self._values[:n]
 
     def close(self) -> None:
         """Remove the spilled parts: only the frames still in memory remain readable."""
@@ -152,11 +151,13 @@ class TrackRecorder:
             self._spill_dir = None
             self._parts.clear()
 
-    @staticmethod
-    def _join(frames: list[int], blocks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-        cols = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
-        cols["frame"] = np.repeat(frames, [len(b["x"]) for b in blocks]).astype(np.int64)
-        return cols
+    def _join(self, start: int, stop: int) -> dict[str, np.ndarray]:
+        """Columns of the in-memory frames start..stop-1 (positions in self._frames)."""
+        keys = self._keys[start:stop]
+        values = np.concatenate(self._values[start:stop], axis=1)
+        cols = {"key": np.concatenate(keys),
+                "frame": np.repeat(self._frames[start:stop], [len(k) for k in keys]).astype(np.int64)}
+        return cols | dict(zip(_FLOATS, values))
 
     def _arrays(self, lo: int | None = None, hi: int | None = None,
                 keys: np.ndarray | None = None) -> dict[str, np.ndarray] | None:
@@ -176,14 +177,14 @@ class TrackRecorder:
         start = 0 if lo is None else int(np.searchsorted(self._frames, lo))
         stop = len(self._frames) if hi is None else int(np.searchsorted(self._frames, hi, "right"))
         if stop > start:
-            cols = self._join(self._frames[start:stop], self._blocks[start:stop])
+            cols = self._join(start, stop)
             if keys is not None:
                 sel = np.isin(cols["key"], keys)
                 cols = {k: v[sel] for k, v in cols.items()}
             pieces.append(cols)
         pieces = [p for p in pieces if len(p["frame"])]
-        if not pieces:
-            return None
+        if len(pieces) <= 1:
+            return pieces[0] if pieces else None
         return {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
 
     def columns(self, since_frame: int | None = None) -> TrackColumns | None:

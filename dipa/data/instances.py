@@ -150,7 +150,14 @@ class TrackColumns:
         code_of_key = np.empty(len(names), np.int64)
         code_of_key[by_name] = np.arange(len(by_name))
         track_code = code_of_key[key]
-        order = np.lexsort((columns["frame"], track_code))
+        frame = np.asarray(columns["frame"])
+        if (frame[1:] >= frame[:-1]).all():
+            # rows in frame order, as the recorder keeps them: a stable sort by track alone
+            # keeps each track's rows in that order, and numpy sorts 16-bit keys by radix,
+            # about 8x faster than the two-key lexsort (this runs every prediction tick)
+            order = np.argsort(track_code.astype(np.uint16) if len(by_name) <= 2**16 else track_code, kind="stable")
+        else:
+            order = np.lexsort((frame, track_code))
         return TrackColumns._sorted(
             columns, order, np.ones(len(order), bool), np.zeros(len(order), np.int64), track_code[order],
             np.full(len(by_name), scene, dtype=object), names[by_name].astype(object), types[by_name].astype(object))
@@ -173,8 +180,9 @@ class TrackIndex:
 
     def __init__(self, cols: TrackColumns):
         self.codes = cols.track_code
-        self.start = np.flatnonzero(np.r_[True, self.codes[1:] != self.codes[:-1]][:len(self.codes)])
-        self.length = np.diff(np.r_[self.start, len(self.codes)])
+        # np.concatenate, not np.r_: this runs every prediction tick, and np.r_ costs ~10 us
+        self.start = np.flatnonzero(np.concatenate([[True], self.codes[1:] != self.codes[:-1]])[:len(self.codes)])
+        self.length = np.diff(self.start, append=len(self.codes))
         self.frames = cols.frame
         self.first = self.frames[self.start]
         self.last = self.frames[self.start + self.length - 1]
@@ -266,11 +274,7 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
     vi, va = np.nonzero(valid_agent)
     codes, pair_t0 = agents[vi, va], t0[vi]
     hist_rows = idx.rows(codes[:, None], pair_t0[:, None] + np.arange(-th + 1, 1)[None])      # [M, Th]
-    if len(t0) and cols.frame.max(initial=0) > t0.min():
-        fut_rows = idx.rows(codes[:, None], pair_t0[:, None] + np.arange(1, tf + 1)[None])    # [M, Tf]
-        fut_rows[(fut_rows >= 0) & ~cols.in_split[np.maximum(fut_rows, 0)]] = -1
-    else:  # online, at the newest frame: nothing of the future exists yet
-        fut_rows = np.full((len(codes), tf), -1)
+    fut_rows = _future_rows(cols, idx, codes, pair_t0, tf)                                    # [M, Tf]
 
     target_row = idx.rows(target, t0)
     origin = cols.xy[target_row]                                               # [N, 2]
@@ -295,11 +299,7 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
     if future_mask.any():
         future[vi, va] = np.where(future_mask[vi, va][..., None], to_frame(cols.xy, fut_rows), 0.0)
 
-    target_end = np.full((n, 2), np.nan, np.float32)
-    end_row = fut_rows[va == 0, -1]                     # pairs are in (instance, agent) order
-    seen = end_row >= 0
-    target_end[seen, 0] = cols.yaw[end_row[seen]] - yaw0[seen]
-    target_end[seen, 1] = np.hypot(*cols.vel[end_row[seen]].T)
+    target_end = _target_end(cols, fut_rows[va == 0, -1], yaw0)    # pairs are in (instance, agent) order
 
     attributes = _attributes(cols, idx, safe)
     attributes[~valid_agent] = 0.0
@@ -313,6 +313,42 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
         scene=cols.track_scene[target].astype(object), frame=t0.astype(np.int64),
         track_ids=track_ids.astype(object), agent_types=types.astype(object),
     )
+
+
+def target_futures(cols: TrackColumns, anchors: Anchors, future_frames: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The anchors' targets' recorded futures, each in its own frame at t0: future [N, Tf, 2]
+    float32 (m), future_mask [N, Tf] and target_end [N, 2], exactly make_instances' future[:,
+    0], future_mask[:, 0] and target_end, without the histories and neighbours it also
+    builds (online scoring needs only these)."""
+    idx = TrackIndex(cols)
+    target, t0 = _given_anchors(idx, anchors)
+    rows = _future_rows(cols, idx, target, t0, future_frames)
+    target_row = idx.rows(target, t0)
+    yaw0 = cols.yaw[target_row]
+    xy = _rotate(cols.xy[np.maximum(rows, 0)] - cols.xy[target_row][:, None], np.cos(yaw0), np.sin(yaw0))
+    mask = rows >= 0
+    return np.where(mask[..., None], xy, 0.0).astype(np.float32), mask, _target_end(cols, rows[:, -1], yaw0)
+
+
+def _future_rows(cols: TrackColumns, idx: TrackIndex, codes: np.ndarray, t0: np.ndarray, tf: int) -> np.ndarray:
+    """[M, Tf] rows of frames t0 + 1 .. t0 + Tf of tracks `codes` [M]; -1 where unrecorded or
+    out of the split."""
+    if not (len(t0) and cols.frame.max(initial=0) > t0.min()):
+        return np.full((len(codes), tf), -1)     # online, at the newest frame: no future exists yet
+    rows = idx.rows(codes[:, None], t0[:, None] + np.arange(1, tf + 1)[None])
+    rows[(rows >= 0) & ~cols.in_split[np.maximum(rows, 0)]] = -1
+    return rows
+
+
+def _target_end(cols: TrackColumns, end_row: np.ndarray, yaw0: np.ndarray) -> np.ndarray:
+    """[N, 2] float32 recorded yaw (relative to yaw0, rad) and speed (m/s) at rows end_row
+    [N]; NaN where -1."""
+    target_end = np.full((len(end_row), 2), np.nan, np.float32)
+    seen = end_row >= 0
+    target_end[seen, 0] = cols.yaw[end_row[seen]] - yaw0[seen]
+    target_end[seen, 1] = np.hypot(*cols.vel[end_row[seen]].T)
+    return target_end
 
 
 def _rotate(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -364,11 +400,14 @@ def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0:
     scene_of_track = cols.scene_code[idx.start]
     frame_key = cols.scene_code.astype(np.int64) << 32 | cols.frame
     query_key = scene_of_track[target].astype(np.int64) << 32 | t0
-    rows = np.flatnonzero(np.isin(frame_key, query_key))
+    # every target has a row at its frame, so these are exactly the frames the rows hold;
+    # a scene's targets share one, which a comparison finds 15x faster than isin
+    frames = np.unique(query_key)
+    rows = np.flatnonzero(frame_key == frames[0] if len(frames) == 1 else np.isin(frame_key, frames))
     cell = np.floor(cols.xy[rows] / radius).astype(np.int64)
     lo_cell = cell.min(0) - 1
     span = cell.max(0) - lo_cell + 2                                      # room for the +-1 neighbours
-    frames, frame_id = np.unique(frame_key[rows], return_inverse=True)
+    frame_id = np.searchsorted(frames, frame_key[rows])
 
     def key(frame_ids: np.ndarray, cx: np.ndarray, cy: np.ndarray) -> np.ndarray:
         return (frame_ids.astype(np.int64) * span[0] + (cx - lo_cell[0])) * span[1] + (cy - lo_cell[1])
@@ -397,7 +436,7 @@ def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0:
     cand_of, cand_rows, cand_track, dist = cand_of[ok], cand_rows[ok], cand_track[ok], dist[ok]
     k = cfg.max_neighbours
     first = np.searchsorted(cand_of, np.arange(len(target)))
-    per_target = np.diff(np.r_[first, len(cand_of)])
+    per_target = np.diff(first, append=len(cand_of))
     if per_target.max(initial=0) > k:
         # only candidates no farther than a target's k-th nearest can be kept: one partition
         # of a [N, most candidates] block instead of sorting every candidate

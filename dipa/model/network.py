@@ -118,14 +118,17 @@ class DiPA(nn.Module):
         the pair features [..., PAIR_FEATURES] (broadcasting). The agent terms come in
         projected so that each agent is projected once, not once per pair."""
         # in place where autograd allows: at a busy junction these are megabytes per call
-        x = torch.relu_(torch.add(from_i, from_j).add_(self.edge_pair(pairs)))
+        x = torch.add(from_i, from_j)
+        x.view(-1, x.shape[-1]).addmm_(pairs.reshape(-1, pairs.shape[-1]), self.edge_pair.weight.t())
+        x = torch.relu_(x)
         return torch.relu_(self.edge_out(x))
 
     def decode(self, e: torch.Tensor, summary: torch.Tensor, context: torch.Tensor, local: torch.Tensor,
-               position: torch.Tensor, heading: torch.Tensor) -> GMMPrediction:
+               position: torch.Tensor | None, heading: torch.Tensor | None) -> GMMPrediction:
         """Mixtures for agents with encodings e and summaries [B, A, H] in instances with
         context [B, H], own-frame histories local [B, A, Th, F], moved into the frame where
-        they stand at position [B, A, 2] (m) with heading [B, A, 2] (cos, sin)."""
+        they stand at position [B, A, 2] (m) with heading [B, A, 2] (cos, sin); None for
+        both: left in each agent's own frame."""
         cfg = self.cfg
         b, a, h = e.shape
         # the first layer on concat(e, summary, context) as three maps, the context's once
@@ -146,7 +149,8 @@ class DiPA(nn.Module):
         growth = nn.functional.softplus(self.head_scales(z).reshape(b, a, k, tf, 2))
         scales = cfg.sigma_min_m + torch.cumsum(growth, -2) * FRAME_DT_S
         rho = 0.95 * torch.tanh(self.head_rho(z).reshape(b, a, k, tf))
-        means, scales, rho = agent_frame_to_batch(means, scales, rho, position, heading)
+        if position is not None:
+            means, scales, rho = agent_frame_to_batch(means, scales, rho, position, heading)
         w_s = torch.softmax(self.head_w_s(z), -1)
         log_w_n = torch.log_softmax(self.head_w_n(z), -1)
         w_n = log_w_n.exp()
@@ -173,39 +177,46 @@ class DiPA(nn.Module):
         """Each instance's target [N, 1, ...] in its own frame (the instance frame), from a
         scene: every agent encoded once, every pair that shares an instance encoded once."""
         agents, members = scene.agents, scene.members
-        local, pos, heading = local_history(agents)               # [S, 1, ...]: each agent in its own frame
-        e = self.encode(local[:, 0], agents.history_mask[:, 0], agents.attributes[:, 0])       # [S, H]
+        # a scene's agents are featurised in their own frames (SceneSet), at the origin and
+        # heading along +x: their histories are already what local_history would return,
+        # and each target's mixture is already in its instance's frame
+        local = agents.history[:, 0]                                                      # [S, Th, F]
+        e = self.encode(local, agents.history_mask[:, 0], agents.attributes[:, 0])       # [S, H]
         n_agents = e.shape[0]
         valid = members >= 0
         in_pair = valid[:, :, None] & valid[:, None, :]
         code = (members.clamp_min(0)[:, :, None] * n_agents + members.clamp_min(0)[:, None, :])   # [N, A, A]
-        needed = torch.zeros(n_agents * n_agents, dtype=torch.bool, device=e.device)
-        needed[code[in_pair]] = True
-        pair = needed.nonzero()[:, 0]
+        # padding marks one slot past the pairs instead of being masked out: a scatter with
+        # no boolean indexing, which would first count and compact the [N, A, A] block
+        needed = torch.zeros(n_agents * n_agents + 1, dtype=torch.bool, device=e.device)
+        needed[torch.where(in_pair, code, n_agents * n_agents)] = True
+        pair = needed[:-1].nonzero()[:, 0]
         i, j = pair // n_agents, pair % n_agents
-        # world pose and velocity of every agent, gathered once per side of the pairs
+        # world pose and velocity of every agent, gathered once per side of the pairs;
+        # positions relative to the scene's first agent, so that float32 keeps centimetres
+        # however far the map's origin is
         yaw = agents.yaw.double()
         world_heading = torch.stack([torch.cos(yaw), torch.sin(yaw)], -1)
         vel = from_frame(agents.history[:, 0, -1, _VX:_VY + 1].double(), *world_heading.unbind(-1))  # world m/s
-        state = torch.cat([agents.origin.double(), vel, world_heading], -1)                # [S, 6]
+        state = torch.cat([agents.origin - agents.origin[:1], vel, world_heading], -1).to(e.dtype)   # [S, 6]
         si, sj = state.index_select(0, i), state.index_select(0, j)
-        pairs = pair_features(sj[:, :2] - si[:, :2], sj[:, 2:4] - si[:, 2:4], si[:, 4:], sj[:, 4:]).to(e.dtype)
+        pairs = pair_features(sj[:, :2] - si[:, :2], sj[:, 2:4] - si[:, 2:4], si[:, 4:], sj[:, 4:])
         edge = self.edges(self.edge_i(e).index_select(0, i), self.edge_j(e).index_select(0, j), pairs)   # [U, H]
-        # each instance's pairs gathered from the unique ones (padding reads -inf): the
-        # target's summary is the max over its row, the context the max over the block
-        slot = torch.full((n_agents * n_agents,), len(pair), dtype=torch.long, device=e.device)
+        # each instance's pairs gathered from the unique ones: the target's summary is the
+        # max over its row, the context the max over the block. Padding reads the target's
+        # pair with itself, which both maxima hold anyway, so no -inf row is appended
+        slot = torch.empty(n_agents * n_agents, dtype=torch.long, device=e.device)
         slot[pair] = torch.arange(len(pair), device=e.device)
-        table = torch.cat([edge, edge.new_full((1, edge.shape[1]), float("-inf"))])
-        block = torch.where(in_pair, slot[code], len(pair))                                    # [N, A, A]
+        t = members[:, 0]
+        block = torch.where(in_pair, slot[code], slot[t * (n_agents + 1)][:, None, None])      # [N, A, A]
         n, a = block.shape[:2]
         # in chunks of instances: a few small blocks stay in cache, one large one is written
         # to fresh memory and read back, which costs 2-3x more
-        context = torch.cat([table.index_select(0, b.reshape(-1)).view(len(b), a * a, -1).amax(1)
+        context = torch.cat([edge.index_select(0, b.reshape(-1)).view(len(b), a * a, -1).amax(1)
                              for b in block.split(_CONTEXT_CHUNK)])                            # [N, H]
-        summary = table.index_select(0, block[:, 0].reshape(-1)).view(n, a, -1).amax(1)       # [N, H]
-        t = members[:, 0]
+        summary = edge.index_select(0, block[:, 0].reshape(-1)).view(n, a, -1).amax(1)        # [N, H]
         return self.decode(e.index_select(0, t)[:, None], summary[:, None], context,
-                           local.index_select(0, t), pos.index_select(0, t), heading.index_select(0, t))
+                           local.index_select(0, t)[:, None], None, None)
 
 
 def _reduce(edges: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

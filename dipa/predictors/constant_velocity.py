@@ -25,6 +25,7 @@ class ConstantVelocity:
                  sigma_lat: torch.Tensor | None = None):
         self.future_frames = future_frames
         t = torch.arange(1, future_frames + 1, dtype=torch.float32) * FRAME_DT_S
+        self._horizon_s = t
         # Until fitted: 0.5 m/s along and 0.2 m/s across track, an arbitrary but sane start.
         self.sigma_lon = sigma_lon if sigma_lon is not None else 0.1 + 0.5 * t
         self.sigma_lat = sigma_lat if sigma_lat is not None else 0.1 + 0.2 * t
@@ -39,7 +40,7 @@ class ConstantVelocity:
         heading = last[..., [_COS, _SIN]]
         vel = last[..., [_VX, _VY]]
         v_lon, v_lat = to_frame(vel, heading[..., 0], heading[..., 1]).unbind(-1)
-        t = torch.arange(1, self.future_frames + 1, dtype=last.dtype) * FRAME_DT_S
+        t = self._horizon_s.to(last.dtype)
         local = torch.stack([v_lon[..., None] * t, v_lat[..., None] * t], -1)  # [B, A, Tf, 2]
         return local, last[..., [_X, _Y]], heading
 
@@ -68,9 +69,20 @@ class ConstantVelocity:
         w = torch.ones(b, a, 1)
         return GMMPrediction(means, scales, rho, w, w, w)
 
+    @torch.no_grad()
     def predict_scene(self, scene: SceneBatch) -> GMMPrediction:
-        """Each instance's target [N, 1, ...] in its own frame; neighbours play no part."""
-        return self.predict(scene.target_batch(), targets_only=True)
+        """Each instance's target [N, 1, ...] in its own frame; neighbours play no part.
+
+        A scene's agents stand in their own frames (at the origin, heading +x), so the
+        last velocity is already along and across the heading, and the mixture needs no
+        move into another frame: the same values as predict(targets_only) on instances."""
+        vel = scene.agents.history[scene.members[:, 0], 0, -1, _VX:_VY + 1]   # [N, 2]
+        t = self._horizon_s.to(vel.dtype)
+        n, tf = len(vel), self.future_frames
+        means = (vel[:, None, :] * t[:, None]).reshape(n, 1, 1, tf, 2)
+        scales = torch.stack([self.sigma_lon, self.sigma_lat], -1).to(vel.dtype).expand(n, 1, 1, tf, 2)
+        w = torch.ones(n, 1, 1)
+        return GMMPrediction(means, scales, torch.zeros(n, 1, 1, tf), w, w, w)
 
     def to_json(self) -> dict:
         """Plain parameters: per-step standard deviations (m) along and across the heading."""

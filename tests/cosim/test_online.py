@@ -93,10 +93,10 @@ def test_world_frame_predictions_match_offline_predictions(online_run):
 
 def test_a_failing_predictor_names_step_and_vehicle_and_keeps_outputs(tmp_path):
     class Exploding(ConstantVelocity):
-        def predict(self, batch, targets_only=False):
-            if batch.size > 0 and (batch.history[:, 0, -1, 6] > 8.0).any():   # a fast vehicle
+        def predict_scene(self, scene):
+            if (scene.target_batch().history[:, 0, -1, 6] > 8.0).any():   # a fast vehicle
                 raise ValueError("boom")
-            return super().predict(batch, targets_only)
+            return super().predict_scene(scene)
 
     with SumoSimulation("roundabout_1lane", minutes=0.5, warmup_s=40.0) as sim:
         with pytest.raises(PredictorFailed, match=r"predictor 'x' failed at step \d+ .* vehicle '.+': ValueError"):

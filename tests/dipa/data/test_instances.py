@@ -3,7 +3,8 @@ import pandas as pd
 import pytest
 
 from dipa.data.batch import collate, frame_to_world
-from dipa.data.instances import HISTORY_FEATURES, WindowConfig, make_instances
+from dipa.data.instances import (HISTORY_FEATURES, Anchors, TrackColumns, WindowConfig, make_instances,
+                                 target_futures)
 from tests.conftest import straight_track
 
 CFG = WindowConfig(history_frames=10, future_frames=30, stride=10)
@@ -81,6 +82,24 @@ def test_given_anchors_and_partial_future():
     assert inst.frame[0] == 30 and inst.future_mask[0, 0].sum() == 9   # frames 31..39
 
 
+def test_target_futures_are_the_instances_target_futures():
+    # a turning target with a full future, one censored by its track's end and one out of
+    # the split: the scorer's future-only path must give exactly what the featuriser gives
+    track = north_car()
+    track.loc[track["frame"] >= 35, ["yaw", "vx", "vy"]] = [np.pi, -2.0, 0.0]
+    other = straight_track("other", 12.0, 20.0, -1.0, 0.5, range(0, 40))
+    tracks = pd.concat([track, other], ignore_index=True)
+    in_split = tracks["frame"] < 38
+    anchors = Anchors(np.array(["s"] * 3, object), np.array(["ego", "ego", "other"], object), np.array([9, 15, 5]))
+    cols = TrackColumns.from_table(tracks, in_split.to_numpy())
+    inst = make_instances(cols, WindowConfig(max_neighbours=0), anchors=anchors, require_future=False)
+    future, mask, end = target_futures(cols, anchors, CFG.future_frames)
+    assert mask.sum(1).tolist() == [28, 22, 30]
+    np.testing.assert_array_equal(future, inst.future[:, 0])
+    np.testing.assert_array_equal(mask, inst.future_mask[:, 0])
+    np.testing.assert_array_equal(end, inst.target_end)
+
+
 def test_frame_to_world_inverts_the_target_frame():
     tracks = pd.concat([north_car(), straight_track("b", 15.0, 25.0, -1.0, 0.5, range(0, 40))])
     inst = make_instances(tracks, CFG)
@@ -148,3 +167,22 @@ def test_grid_neighbour_search_finds_what_comparing_every_pair_finds(seed, exten
     for i in range(len(inst)):
         got = [t for t in inst.track_ids[i, 1:] if t]
         assert got == brute_force_neighbours(table, inst.track_ids[i, 0], int(inst.frame[i]), cfg), i
+
+
+@pytest.mark.parametrize("shuffled", [False, True], ids=["rows_in_frame_order", "rows_shuffled"])
+def test_keyed_rows_give_the_columns_of_the_same_table(shuffled):
+    # the recorder's keyed rows come in frame order (the radix path); any other order takes
+    # the two-key sort: both must give exactly what the validated table gives
+    tracks = pd.concat([straight_track(name, x0, 0.0, 2.0, 1.0, range(f0, f0 + 5))
+                        for name, x0, f0 in (("b", 0.0, 0), ("a", 10.0, 2), ("c", 20.0, 1))], ignore_index=True)
+    tracks = tracks.sort_values(["frame", "track_id"], kind="stable", ignore_index=True)
+    if shuffled:
+        tracks = tracks.sample(frac=1.0, random_state=0).reset_index(drop=True)
+    names = np.array(["c", "b", "a"], object)                     # keys by first appearance, not by name
+    key = pd.Series(names).reset_index().set_index(0)["index"][tracks["track_id"]].to_numpy()
+    keyed = TrackColumns.from_keyed("s", key, names, np.array(["car"] * 3, object),
+                                    {c: tracks[c].to_numpy() for c in ("frame", "x", "y", "vx", "vy", "yaw", "length", "width")})
+    expected = TrackColumns.from_table(tracks.sort_values(["track_id", "frame"], ignore_index=True))
+    assert list(keyed.track_name) == ["a", "b", "c"]
+    for f in ("frame", "xy", "track_code", "track_name"):
+        np.testing.assert_array_equal(getattr(keyed, f), getattr(expected, f))

@@ -3,7 +3,8 @@ import pandas as pd
 import torch
 
 from dipa.data.batch import collate
-from dipa.data.instances import WindowConfig, make_instances
+from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
+from dipa.data.scenes import make_scene
 from dipa.predictors.constant_velocity import ConstantVelocity
 from tests.conftest import straight_track
 
@@ -45,3 +46,19 @@ def test_scales_follow_agent_heading():
     pred = cv.predict(batch)
     torch.testing.assert_close(pred.scales[0, 1, 0, 0], torch.tensor([0.5, 2.0]), atol=1e-4, rtol=0)
     torch.testing.assert_close(pred.scales[0, 0, 0, 0], torch.tensor([2.0, 0.5]), atol=1e-4, rtol=0)
+
+
+def test_scene_prediction_equals_target_prediction_on_instances():
+    # targets heading every way: the scene form skips the move into the target frame, which
+    # for a target at its own origin facing +x must change nothing
+    rng = np.random.default_rng(0)
+    tracks = pd.concat([straight_track(f"a{i}", *rng.uniform(-30, 30, 2), *rng.uniform(-8, 8, 2), range(10))
+                        for i in range(8)], ignore_index=True)
+    scene = make_scene(TrackColumns.from_table(tracks), CFG, 9)
+    targets = scene.target_instances()
+    inst = make_instances(tracks, CFG, anchors=Anchors(targets.scene, targets.track_ids[:, 0], targets.frame),
+                          require_future=False)
+    cv = ConstantVelocity(30, sigma_lon=torch.linspace(0.2, 3.0, 30), sigma_lat=torch.linspace(0.1, 1.0, 30))
+    dense, sparse = cv.predict(collate(inst), targets_only=True), cv.predict_scene(scene.tensors())
+    for field in ("means", "scales", "rho", "weights"):
+        torch.testing.assert_close(getattr(sparse, field), getattr(dense, field), atol=1e-5, rtol=1e-5)
