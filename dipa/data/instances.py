@@ -20,6 +20,10 @@ from dipa.geometry import to_frame
 HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy", "speed")
 ATTRIBUTE_FEATURES: tuple[str, ...] = ("length", "width") + tuple(f"is_{t}" for t in AGENT_TYPES)
 _TYPE_CODE = {t: i for i, t in enumerate(AGENT_TYPES)}
+# Targets x agents of one frame up to which neighbour_codes compares every pair instead of
+# searching a grid: at a busy junction's density (benchmarks/synthetic_scenes.py) that is
+# 2x faster for 50 agents, 1.25x for 100 and even at about 150
+DENSE_NEIGHBOUR_PAIRS = 16_000
 # Pedestrian files carry no size; these stand in so attributes stay finite.
 DEFAULT_SIZE_M: dict[str, tuple[float, float]] = {
     "car": (4.5, 1.8), "truck": (10.0, 2.5), "bus": (12.0, 2.5), "motorcycle": (2.2, 0.8),
@@ -404,6 +408,8 @@ def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0:
     # a scene's targets share one, which a comparison finds 15x faster than isin
     frames = np.unique(query_key)
     rows = np.flatnonzero(frame_key == frames[0] if len(frames) == 1 else np.isin(frame_key, frames))
+    if len(frames) == 1 and len(target) * len(rows) <= DENSE_NEIGHBOUR_PAIRS:
+        return _neighbours_in_one_frame(cols, idx, target, t0, rows, cfg)
     cell = np.floor(cols.xy[rows] / radius).astype(np.int64)
     lo_cell = cell.min(0) - 1
     span = cell.max(0) - lo_cell + 2                                      # room for the +-1 neighbours
@@ -460,6 +466,22 @@ def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0:
     neighbours = np.full((len(target), used), -1, np.int64)
     neighbours[cand_of[keep], rank[keep]] = cand_track[keep]
     return np.concatenate([target[:, None], neighbours], 1)
+
+
+def _neighbours_in_one_frame(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0: np.ndarray,
+                             rows: np.ndarray, cfg: WindowConfig) -> np.ndarray:
+    """neighbour_codes for targets that share one frame, whose agents are `rows` (ascending):
+    every target-agent distance at once, which for a junction's hundred-odd agents takes
+    fewer numpy calls than the grid. The same choice: nearest first, ties by row."""
+    target_xy = cols.xy[idx.rows(target, t0)]
+    xy, track = cols.xy[rows], idx.codes[rows]
+    # hypot, as the grid search: the same rounding, so near-ties fall the same way
+    dist = np.hypot(xy[None, :, 0] - target_xy[:, None, 0], xy[None, :, 1] - target_xy[:, None, 1])   # [N, R]
+    dist[(track[None, :] == target[:, None]) | ~(dist <= cfg.neighbour_radius_m)] = np.inf
+    order = np.argsort(dist, axis=1, kind="stable")[:, :cfg.max_neighbours]    # stable: ties by row
+    found = np.isfinite(np.take_along_axis(dist, order, 1))
+    used = int(found.sum(1).max(initial=0))
+    return np.concatenate([target[:, None], np.where(found, track[order], -1)[:, :used]], 1)
 
 
 def _attributes(cols: TrackColumns, idx: TrackIndex, tracks: np.ndarray) -> np.ndarray:

@@ -2,6 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from dipa.data import instances
 from dipa.data.batch import collate, frame_to_world
 from dipa.data.instances import (HISTORY_FEATURES, Anchors, TrackColumns, WindowConfig, make_instances,
                                  target_futures)
@@ -167,6 +168,29 @@ def test_grid_neighbour_search_finds_what_comparing_every_pair_finds(seed, exten
     for i in range(len(inst)):
         got = [t for t in inst.track_ids[i, 1:] if t]
         assert got == brute_force_neighbours(table, inst.track_ids[i, 0], int(inst.frame[i]), cfg), i
+
+
+@pytest.mark.parametrize("dense_pairs", [0, instances.DENSE_NEIGHBOUR_PAIRS], ids=["grid", "every-pair"])
+@pytest.mark.parametrize("seed, extent_m", [
+    pytest.param(0, 60.0, id="dense-scene"),
+    pytest.param(2, 100.0, id="integer-positions-with-tied-distances"),
+])
+def test_one_frames_neighbours_are_the_nearest_by_either_search(seed, extent_m, dense_pairs, monkeypatch):
+    # every target at one frame, as online: small scenes compare every pair, larger ones use
+    # the grid; both must choose what comparing every pair by hand chooses
+    monkeypatch.setattr(instances, "DENSE_NEIGHBOUR_PAIRS", dense_pairs)
+    rng = np.random.default_rng(seed)
+    cfg = WindowConfig(history_frames=2, future_frames=1, stride=1, max_neighbours=5, neighbour_radius_m=25.0)
+    xy = rng.uniform(-extent_m, extent_m, size=(80, 2))
+    if seed == 2:
+        xy = np.round(xy / 10.0) * 10.0
+    table = pd.concat([straight_track(f"t{i:02d}", x, y, 1.0, 0.0, range(0, 3)) for i, (x, y) in enumerate(xy)])
+    table = table.sort_values(["scene", "track_id", "frame"], ignore_index=True)
+    anchors = Anchors(np.array(["s"] * 80, object), np.array([f"t{i:02d}" for i in range(80)], object), np.full(80, 2))
+    inst = make_instances(table, cfg, anchors=anchors, require_future=False)
+    for i in range(len(inst)):
+        got = [t for t in inst.track_ids[i, 1:] if t]
+        assert got == brute_force_neighbours(table, inst.track_ids[i, 0], 2, cfg), i
 
 
 @pytest.mark.parametrize("shuffled", [False, True], ids=["rows_in_frame_order", "rows_shuffled"])
