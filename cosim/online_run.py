@@ -75,7 +75,6 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     for name, predictor in predictors.items():
         predictor.window.require(cfg.history_frames, cfg.future_frames, f"predictor {name!r}")
     every = max(1, round(predict_every_s / FRAME_DT_S))
-    scorer = OnlineScorer(cfg.future_frames)
     sink = _OutputSink(sim, out_dir, conflicts, np.random.default_rng(seed), {
         "scenario": sim.scenario.name, "seed": seed, "frame_dt_s": FRAME_DT_S, "history_frames": cfg.history_frames,
         "future_frames": cfg.future_frames, "coordinates": "world: SUMO network metres, as the tracks csv",
@@ -85,6 +84,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     start_frame = sim.frame
     bar = tqdm(total=sim.end_frame - sim.frame, unit="step", desc=f"{sim.scenario.name} seed {seed}",
                disable=None if progress else True)   # None: no bar in a log, where it leaves escape codes
+    scorer = OnlineScorer(cfg.future_frames, track_rolling=not bar.disable)
     with startup_objects_frozen():   # no full collection over the imported modules mid-run
         t_start = time.perf_counter()
         failure: PredictorFailed | RunInterrupted | None = None
@@ -114,7 +114,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                     preds[name] = _predict_or_name_the_vehicle(name, predictor, scene, tensors, sim.frame)
                     spent[name] += time.perf_counter() - t
                 scorer.add(scene.target_instances(), preds)
-                if progress:
+                if not bar.disable:
                     bar.set_postfix({f"minFDE[{n}]": f"{scorer.rolling(n):.2f}m" for n in predictors
                                      if scorer.rolling(n) is not None}, refresh=False)
         except PredictorFailed as exc:

@@ -71,6 +71,9 @@ class OnlineScorer:
 
     future_frames: int
     window_s: float = 60.0
+    # keep the last window_s of minFDE for rolling(), a progress bar's figure: one minFDE
+    # per block and predictor at every resolve, which a run without a bar need not pay
+    track_rolling: bool = True
     pending: list[_Pending] = field(default_factory=list)
     buffered: list[ScoredBlock] = field(default_factory=list)
     _scores: dict[str, _Scores] = field(default_factory=dict)
@@ -93,7 +96,7 @@ class OnlineScorer:
         self.pending.remove(block)
         self.buffered.append(ScoredBlock(block.keys, block.agent_type, future, mask, end, block.preds, now,
                                          block.origin, block.yaw, block.frame))
-        for name, pred in block.preds.items():
+        for name, pred in block.preds.items() if self.track_rolling else ():
             recent = self._recent.setdefault(name, deque())
             recent.append((now, _min_fde(pred, future, mask)))
             while recent and recent[0][0] < now - self.window_s / FRAME_DT_S:
@@ -129,7 +132,8 @@ class OnlineScorer:
         return blocks
 
     def rolling(self, name: str) -> float | None:
-        """Mean minFDE (m) of the last window_s of resolved predictions (None before any)."""
+        """Mean minFDE (m) of the last window_s of resolved predictions (None before any, or
+        without track_rolling)."""
         fde = np.concatenate([r[1] for r in self._recent.get(name, ())] or [np.empty(0)])
         return float(np.nanmean(fde)) if np.isfinite(fde).any() else None
 

@@ -39,3 +39,17 @@ def test_timeline_is_the_rolling_mean_over_the_window_at_each_resolve_time():
     assert [p["rolling_minFDE"] for p in timeline] == pytest.approx([1.0, 1.5, 2.5])
     assert [p["n_scored"] for p in timeline] == [1, 2, 3]
     assert scorer.rolling("p") == pytest.approx(2.5)
+
+
+def test_without_a_progress_bar_the_scores_are_the_same_and_no_rolling_figure_is_kept():
+    summaries = {}
+    for track in (True, False):
+        scorer = OnlineScorer(future_frames=2, window_s=1.0, track_rolling=track)
+        for t0, error in ((10, 1.0), (20, 2.0)):
+            scorer.add(one_instance(t0), {"p": prediction_ending_at(error)})
+        for block, now in zip(list(scorer.pending), (12, 22)):
+            scorer.resolve(block, np.zeros((1, 2, 2), np.float32), np.ones((1, 2), bool), np.zeros((1, 2), np.float32), now)
+        scorer.drain()
+        summaries[track] = scorer.summary()
+        assert (scorer.rolling("p") is None) == (not track)
+    assert summaries[True] == summaries[False]
