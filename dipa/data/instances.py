@@ -280,7 +280,7 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
     hist_rows = idx.rows(codes[:, None], pair_t0[:, None] + np.arange(-th + 1, 1)[None])      # [M, Th]
     fut_rows = _future_rows(cols, idx, codes, pair_t0, tf)                                    # [M, Tf]
 
-    target_row = idx.rows(target, t0)
+    target_row = hist_rows[va == 0, -1]      # each target's row at t0: pairs are in (instance, agent) order
     origin = cols.xy[target_row]                                               # [N, 2]
     yaw0 = cols.yaw[target_row]                                                # [N]
     c, s = np.cos(yaw0)[vi], np.sin(yaw0)[vi]                                  # per pair
