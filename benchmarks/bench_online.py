@@ -5,7 +5,7 @@ per second of the recorded simulation with no predictor, with constant velocity,
 DiPA (K = 6, 30 steps) predicting every vehicle every 1 s, all in one run. Ratios are
 steps/s with the predictor over steps/s without (1.0 = free; the aim is >= 0.5 for DiPA).
 
-    python benchmarks/bench_online.py [--json] [--minutes M] [--repeats R] [--device cpu|cuda|auto]
+    python benchmarks/bench_online.py [--json] [--minutes M] [--repeats R] [--threads N] [--device cpu|cuda|auto]
 """
 
 from __future__ import annotations
@@ -46,8 +46,11 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--minutes", type=float, default=1.0)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's own)")
     parser.add_argument("--device", default="cpu", help="where DiPA runs: cpu, cuda or auto (default: cpu)")
     args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     device = resolve_device(args.device)
     dipa = DiPAPredictor(DiPA(DiPAConfig()), device=device)
