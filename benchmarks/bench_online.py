@@ -4,6 +4,9 @@ For a busy signalised junction (about 150 agents) and the single-lane roundabout
 per second of the recorded simulation with no predictor, with constant velocity, and with
 DiPA (K = 6, 30 steps) predicting every vehicle every 1 s, all in one run. Ratios are
 steps/s with the predictor over steps/s without (1.0 = free; the aim is >= 0.5 for DiPA).
+tick_ms_<arm> splits a prediction tick (10 simulated steps) into the bridge (recent states,
+scene, tensors), scoring (realised futures, scores, streaming metrics) and the predictor,
+in milliseconds; sim_ms_per_tick is the simulation's own time for those 10 steps.
 
     python benchmarks/bench_online.py [--json] [--minutes M] [--repeats R] [--threads N] [--device cpu|cuda|auto]
 """
@@ -30,15 +33,20 @@ from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
 
 CASES = {"busy_junction": ("junction_signalised", 3.5), "roundabout": ("roundabout_1lane", 1.0)}
 WARMUP_S = 120.0
+PREDICT_EVERY_STEPS = 10      # run_online's default: every 1 s of 0.1 s steps
 
 
-def steps_per_s(scenario: str, scale: float, minutes: float, predictor) -> tuple[float, float]:
-    """(steps per second, mean agents per frame) over the recorded part of one run."""
+def one_run(scenario: str, scale: float, minutes: float, predictor) -> dict:
+    """Steps per second and mean agents per frame over the recorded part of one run, and
+    the milliseconds of a prediction tick in the bridge, scoring and the predictor."""
     with SumoSimulation(scenario, minutes, warmup_s=WARMUP_S, rate_scale=scale) as sim:
         predictors = {} if predictor is None else {"p": predictor}
         result = run_online(sim, predictors, WindowConfig(), seed=0, out_dir=None, progress=False)
         agents = sim.tracks().groupby("frame").size().mean()
-    return result.steps / result.wall_seconds, float(agents)
+    ticks = max(result.prediction_ticks, 1)
+    return {"steps_per_s": result.steps / result.wall_seconds, "agents": float(agents),
+            "tick_ms": {"bridge": 1e3 * result.bridge_seconds / ticks, "scoring": 1e3 * result.scoring_seconds / ticks,
+                        "predict": 1e3 * sum(result.predict_seconds.values()) / ticks}}
 
 
 def main() -> None:
@@ -60,12 +68,15 @@ def main() -> None:
     for case, (scenario, scale) in CASES.items():
         # arms interleaved within each repeat, ratios taken within a repeat: a slow spell
         # of a shared machine then hits all three alike instead of one arm
-        runs = [{label: steps_per_s(scenario, scale, args.minutes, predictor) for label, predictor in arms}
+        runs = [{label: one_run(scenario, scale, args.minutes, predictor) for label, predictor in arms}
                 for _ in range(args.repeats)]
-        row = {f"steps_per_s_{label}": statistics.median(r[label][0] for r in runs) for label, _ in arms}
-        row["agents_per_frame"] = runs[0]["sim_only"][1]
+        row = {f"steps_per_s_{label}": statistics.median(r[label]["steps_per_s"] for r in runs) for label, _ in arms}
+        row["agents_per_frame"] = runs[0]["sim_only"]["agents"]
+        row["sim_ms_per_tick"] = 1e3 * PREDICT_EVERY_STEPS / row["steps_per_s_sim_only"]
         for label in ("cv", "dipa"):
-            row[f"ratio_{label}"] = statistics.median(r[label][0] / r["sim_only"][0] for r in runs)
+            row[f"ratio_{label}"] = statistics.median(r[label]["steps_per_s"] / r["sim_only"]["steps_per_s"] for r in runs)
+            row[f"tick_ms_{label}"] = {part: statistics.median(r[label]["tick_ms"][part] for r in runs)
+                                       for part in ("bridge", "scoring", "predict")}
         out["cases"][case] = {"scenario": scenario, "rate_scale": scale, **row}
     busy = out["cases"]["busy_junction"]
     out.update(steps_per_s_sim_only=busy["steps_per_s_sim_only"], ratio_cv=busy["ratio_cv"],
@@ -78,6 +89,10 @@ def main() -> None:
         print(f"{case} ({r['scenario']} x{r['rate_scale']}, {r['agents_per_frame']:.0f} agents/frame): "
               f"sim only {r['steps_per_s_sim_only']:.0f} steps/s, cv {r['steps_per_s_cv']:.0f} "
               f"(ratio {r['ratio_cv']:.2f}), DiPA {r['steps_per_s_dipa']:.0f} (ratio {r['ratio_dipa']:.2f})")
+        for label in ("cv", "dipa"):
+            t = r[f"tick_ms_{label}"]
+            print(f"  {label} per tick: bridge {t['bridge']:.2f} ms, scoring {t['scoring']:.2f} ms, "
+                  f"predict {t['predict']:.2f} ms, against {r['sim_ms_per_tick']:.2f} ms of simulation")
 
 
 if __name__ == "__main__":

@@ -43,10 +43,18 @@ class RunInterrupted(KeyboardInterrupt):
 
 @dataclass
 class OnlineResult:
+    """What a run measured of itself besides its metrics: wall time over `steps` simulated
+    steps, and the seconds spent at its `prediction_ticks` prediction times in each
+    predictor, in the bridge (recent states to columns, the scene and its tensors) and in
+    scoring (realised futures, scores, streaming metrics)."""
+
     metrics: dict
     predict_seconds: dict[str, float]
     wall_seconds: float
     steps: int
+    bridge_seconds: float = 0.0
+    scoring_seconds: float = 0.0
+    prediction_ticks: int = 0
 
 
 def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: WindowConfig, seed: int,
@@ -80,6 +88,8 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
         "future_frames": cfg.future_frames, "coordinates": "world: SUMO network metres, as the tracks csv",
         "package_version": __version__, "predictors": predictor_sources or {name: {} for name in predictors}})
     spent = {name: 0.0 for name in predictors}
+    bridge_s = scoring_s = 0.0
+    ticks = 0
     sim.reset(seed)
     start_frame = sim.frame
     bar = tqdm(total=sim.end_frame - sim.frame, unit="step", desc=f"{sim.scenario.name} seed {seed}",
@@ -99,21 +109,30 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                 if sim.frame % every or not predictors:
                     continue
                 # one table of recent states per tick serves both the scoring and the new scene
-                cols = _resolve_due(sim, scorer, cfg)
+                t = time.perf_counter()
+                cols = _recent_columns(sim, scorer, cfg)
+                t_cols = time.perf_counter()
+                _resolve_due(scorer, cols, cfg, sim.frame)
                 if scorer.buffered_predictions >= SUMMARY_CHUNK:
                     sink.write_scored(scorer.drain())
+                t_scored = time.perf_counter()
+                bridge_s, scoring_s = bridge_s + t_cols - t, scoring_s + t_scored - t_cols
                 if sim.frame + cfg.future_frames > sim.end_frame:
                     continue
                 scene = current_scene(sim, cfg, cols)
                 if scene is None:
                     continue
                 tensors = scene.tensors()
+                bridge_s += time.perf_counter() - t_scored
+                ticks += 1
                 preds = {}
                 for name, predictor in predictors.items():
                     t = time.perf_counter()
                     preds[name] = _predict_or_name_the_vehicle(name, predictor, scene, tensors, sim.frame)
                     spent[name] += time.perf_counter() - t
+                t = time.perf_counter()
                 scorer.add(scene.target_instances(), preds)
+                scoring_s += time.perf_counter() - t
                 if not bar.disable:
                     bar.set_postfix({f"minFDE[{n}]": f"{scorer.rolling(n):.2f}m" for n in predictors
                                      if scorer.rolling(n) is not None}, refresh=False)
@@ -124,7 +143,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                                      "the metrics score the predictions resolved until then")
         finally:
             bar.close()
-    _resolve_due(sim, scorer, cfg)
+    _resolve_due(scorer, _recent_columns(sim, scorer, cfg), cfg, sim.frame)
     sink.write_scored(scorer.drain())
     sink.write_unscored(sorted(scorer.pending, key=lambda b: b.frame))
     wall = time.perf_counter() - t_start
@@ -149,7 +168,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
         write_outputs(out_dir, metrics, sink, sim, seed, pairs)
     if failure:
         raise failure
-    return OnlineResult(metrics, spent, wall, sim.end_frame - start_frame)
+    return OnlineResult(metrics, spent, wall, sim.end_frame - start_frame, bridge_s, scoring_s, ticks)
 
 
 class _OutputSink:
@@ -202,16 +221,19 @@ class _OutputSink:
         return self._writer
 
 
-def _resolve_due(sim: SumoSimulation, scorer: OnlineScorer, cfg: WindowConfig) -> TrackColumns | None:
-    """Score the blocks whose horizon has been realised; returns the recorded states since
-    the oldest of them or the current history window, whichever starts first."""
-    due = scorer.due(sim.frame)
-    since = min([b.frame for b in due] + [sim.frame - cfg.history_frames + 1])
-    cols = sim.recorder.columns(since_frame=since)
-    for block in due:     # their targets were recorded at block.frame >= since, so cols exist
+def _recent_columns(sim: SumoSimulation, scorer: OnlineScorer, cfg: WindowConfig) -> TrackColumns | None:
+    """The recorded states since the oldest block due now or the current history window,
+    whichever starts first."""
+    since = min([b.frame for b in scorer.due(sim.frame)] + [sim.frame - cfg.history_frames + 1])
+    return sim.recorder.columns(since_frame=since)
+
+
+def _resolve_due(scorer: OnlineScorer, cols: TrackColumns | None, cfg: WindowConfig, now: int) -> None:
+    """Score the blocks whose horizon has been realised by frame `now`, from `cols`
+    (_recent_columns)."""
+    for block in scorer.due(now):     # their targets were recorded at block.frame >= cols' first frame
         future, mask, end = realised_futures(cols, block.keys, cfg)
-        scorer.resolve(block, future, mask, end, sim.frame)
-    return cols
+        scorer.resolve(block, future, mask, end, now)
 
 
 def _predict_or_name_the_vehicle(name: str, predictor: Predictor, scene: SceneSet, tensors: SceneBatch,

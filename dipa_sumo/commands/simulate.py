@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> None:
     print_summary(result.metrics)
     spent = ", ".join(f"{name} {sec:.1f} s" for name, sec in result.predict_seconds.items())
     print(f"{result.steps} steps in {result.wall_seconds:.1f} s ({result.steps / result.wall_seconds:.0f} steps/s); "
-          f"prediction took {spent}")
+          f"prediction took {spent}, the bridge {result.bridge_seconds:.1f} s, scoring {result.scoring_seconds:.1f} s")
     print(f"wrote {args.out}/online_metrics.json, predictions.parquet and tracks/")
 
 

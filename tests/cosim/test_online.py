@@ -135,3 +135,7 @@ def test_a_long_run_holds_only_recent_frames_and_writes_every_recorded_row(tmp_p
     written = read_predictions(tmp_path / "predictions.parquet", "cv")
     assert len(written.frame) >= result.metrics["predictors"]["cv"]["n_instances"] > 1000
     assert (np.diff(written.frame) >= 0).all()          # flushed in time order
+    # one prediction time a second while a whole horizon still fits; the run's own timing
+    # splits into parts no larger than the whole
+    assert result.prediction_ticks == len(np.unique(written.frame))
+    assert 0 < result.bridge_seconds + result.scoring_seconds + result.predict_seconds["cv"] < result.wall_seconds
