@@ -20,19 +20,13 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from analysis.plots import save_figure, short_name  # noqa: E402
 from dipa.prediction_file import PredictionArrays  # noqa: E402
-from dipa.data.tracks import FRAME_DT_S
+from dipa.data.tracks import FRAME_DT_S  # noqa: E402
+from dipa.geometry import rectangle_corners  # noqa: E402
 
 HISTORY_COLOUR, FUTURE_COLOUR = "#e6b800", "black"
 NEIGHBOUR_COLOUR = "#bdbdbd"
 # one colour per drawn target: its box, its modes and its label share it
 TARGET_COLOURS = ("#1f77b4", "#d62728", "#9467bd", "#2ca02c", "#8c564b")
-
-
-def box_corners(x: float, y: float, yaw: float, length: float, width: float) -> np.ndarray:
-    """[4, 2] corners of an oriented box (m) centred at (x, y)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    local = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * [length / 2, width / 2]
-    return local @ np.array([[c, s], [-s, c]]) + [x, y]
 
 
 def ellipse_of(sx: float, sy: float, rho: float, centre: np.ndarray, **style) -> Ellipse:
@@ -79,8 +73,8 @@ def draw_moment(ax: Axes, tracks: pd.DataFrame, preds: PredictionArrays, frame: 
     for _, r in now.iterrows():
         length = r["length"] if np.isfinite(r["length"]) else 0.5
         width = r["width"] if np.isfinite(r["width"]) else 0.5
-        ax.add_patch(Polygon(box_corners(r["x"], r["y"], r["yaw"], length, width), closed=True,
-                             facecolor=colour_of.get(r["track_id"], NEIGHBOUR_COLOUR), edgecolor="black",
+        box = rectangle_corners(np.array([r["x"], r["y"]]), np.array(r["yaw"]), length, width)
+        ax.add_patch(Polygon(box, closed=True, facecolor=colour_of.get(r["track_id"], NEIGHBOUR_COLOUR), edgecolor="black",
                              linewidth=0.5, alpha=0.85, zorder=5))
     by_track = tracks.set_index("track_id")
     tf = preds.means.shape[2]

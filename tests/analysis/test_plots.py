@@ -7,14 +7,9 @@ from matplotlib.patches import Ellipse, Polygon
 from analysis import plots
 from analysis.kn_sweep import kn_sweep
 from analysis.runs import load_run, realised_paths
-from analysis.scene_plot import box_corners, ellipse_of, plot_scenes
+from analysis.scene_plot import ellipse_of, plot_scenes
 from dipa import metrics
 from dipa.prediction_file import read_predictions
-
-
-def test_box_corners_by_hand():
-    np.testing.assert_allclose(box_corners(0, 0, 0, 4, 2), [[2, 1], [2, -1], [-2, -1], [-2, 1]], atol=1e-12)
-    np.testing.assert_allclose(box_corners(1, 1, np.pi / 2, 4, 2)[0], [0, 3], atol=1e-12)
 
 
 @pytest.mark.parametrize("sx, sy, width, height, angle", [
