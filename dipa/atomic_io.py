@@ -6,7 +6,9 @@ import json
 import math
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 from dipa.errors import UserInputError
 
@@ -15,6 +17,56 @@ def refuse_overwrite(path: Path, overwrite: bool) -> None:
     """Stop with a clear message if `path` exists and the user did not pass --overwrite."""
     if path.exists() and not overwrite:
         raise UserInputError(f"{path} already exists; pass --overwrite to replace it or choose another --out")
+
+
+LOCK_NAME = ".dipa-sumo.lock"
+
+
+@contextmanager
+def exclusive_output(folder: Path) -> Iterator[None]:
+    """Hold `folder` for one run: a second run started on it meanwhile stops with one clear
+    line instead of passing the overwrite check too and later replacing this run's results.
+    The lock file names this process; one left by a process that no longer runs (killed) is
+    taken over."""
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = folder / LOCK_NAME
+    for _ in range(2):          # a second try only after clearing a dead run's lock
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            owner = _lock_owner(lock)
+            if owner is None or _running(owner):
+                who = "another run" if owner is None else f"another run (process {owner})"
+                raise UserInputError(f"{folder}: {who} is writing there; wait for it to end or choose another "
+                                     f"--out (if none is, remove {lock})") from None
+            lock.unlink(missing_ok=True)
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(f"{os.getpid()}\n")
+        break
+    else:
+        raise UserInputError(f"{folder}: another run took it while a dead run's lock was cleared; choose another --out")
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def _lock_owner(lock: Path) -> int | None:
+    try:
+        return int(lock.read_text().strip())
+    except (OSError, ValueError):     # being written this instant, or not ours
+        return None
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:           # alive, another user's
+        return True
+    return True
 
 
 def write_json_atomic(path: Path, payload: dict) -> None:

@@ -7,7 +7,7 @@ import os
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from dipa.atomic_io import refuse_overwrite, write_json_atomic, write_text_atomic
+from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic, write_text_atomic
 from dipa.data.specs import parse_spec
 from dipa.data.splits import FOLDS
 from dipa.errors import UserInputError
@@ -66,15 +66,17 @@ def run_toy_fork(args: argparse.Namespace) -> None:
 
     refuse_overwrite(args.out / "results.json", args.overwrite)
     threads = apply_threads(args)
-    outcomes = []
-    for i, variant in enumerate(VARIANTS):
-        print(f"[{i + 1}/{len(VARIANTS)}] training {variant} on the fork ({args.epochs} epochs)", flush=True)
-        outcomes.append(run_fork(variant, args.out / "runs" / variant, epochs=args.epochs, seed=args.seed))
-    table = toy_fork_table([asdict(o) for o in outcomes], LEFT_SHARE)
-    write_json_atomic(args.out / "results.json", {"outcomes": [asdict(o) for o in outcomes], "left_share": LEFT_SHARE,
-                                                  "epochs": args.epochs, "seed": args.seed, "threads": threads})
-    write_text_atomic(args.out / "table.md", table + "\n")
-    print(table)
+    with exclusive_output(args.out):   # one run at a time on a folder
+        outcomes = []
+        for i, variant in enumerate(VARIANTS):
+            print(f"[{i + 1}/{len(VARIANTS)}] training {variant} on the fork ({args.epochs} epochs)", flush=True)
+            outcomes.append(run_fork(variant, args.out / "runs" / variant, epochs=args.epochs, seed=args.seed))
+        table = toy_fork_table([asdict(o) for o in outcomes], LEFT_SHARE)
+        write_json_atomic(args.out / "results.json", {"outcomes": [asdict(o) for o in outcomes],
+                                                      "left_share": LEFT_SHARE, "epochs": args.epochs,
+                                                      "seed": args.seed, "threads": threads})
+        write_text_atomic(args.out / "table.md", table + "\n")
+        print(table)
 
 
 def run_augmentation_cmd(args: argparse.Namespace) -> None:
@@ -104,51 +106,54 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
         raise UserInputError(f"--budget {args.budget} / --epochs {args.epochs}: need at least one step per epoch")
     if args.pretrain_budget is not None and args.pretrain_budget < args.epochs:
         raise UserInputError(f"--pretrain-budget {args.pretrain_budget}: need at least one step per epoch")
-    plan = AugmentationPlan(budget_steps=args.budget, pretrain_steps=args.pretrain_budget, seeds=seeds,
-                            mix_share=args.mix_share, epochs=args.epochs,
-                            variants=variants)
-    specs = ExperimentSpecs(tuple(args.real), tuple(args.synthetic), args.val, args.test)
-    parsed = [parse_spec(t) for t in args.real + args.synthetic + [args.val] + ([args.test] if args.test else [])]
-    files = file_digests(sorted({f for s in parsed for f in s.source.files(s.path)}))
-    jobs = args.jobs
-    if jobs > 1 and args.threads is None and THREADS_ENV not in os.environ:
-        threads = apply_threads(argparse.Namespace(threads=max(1, usable_cores() // jobs)))
-    rows, tasks, evaluated = [], [], 0
-    for fold in folds:
-        real, synthetic, val, evaluation = specs.load(fold)
-        windows = {(i.history.shape[2], i.future.shape[2]) for i in real + [synthetic, val, evaluation]}
-        if len(windows) > 1:
-            raise UserInputError(f"real, synthetic and validation data window differently {sorted(windows)}")
-        (th, tf), = windows
-        print(("" if fold is None else f"fold {fold}: ") + f"real {sum(map(len, real))} instances, synthetic "
-              f"{len(synthetic)}, validation {len(val)}, evaluation {len(evaluation)} ({specs.in_fold(fold)[2]})",
-              flush=True)
-        data = {"real": args.real, "synthetic": args.synthetic, "val": args.val, "test": args.test, "files": files,
-                **({} if fold is None else {"fold": fold})}
-        model_cfg = DiPAConfig(history_frames=th, future_frames=tf)
-        evaluated += len(evaluation)
-        if jobs == 1:
-            rows += run_augmentation(real, synthetic, val, evaluation, args.out, plan, model_cfg, data=data, fold=fold)
-            continue
-        rows.append(cv_row(real, evaluation, fold))   # the seeds' rows follow once the workers are done
-        tasks += [SeedTask(specs, fold, seed, str(args.out), plan, replace(model_cfg, variant=v), data, threads)
-                  for v in plan.variants for seed in plan.seeds]
-    if tasks:
-        release_loaded_synthetic()   # each worker loads its own copy from the instance cache
-        print(f"{len(tasks)} seeds' runs in {jobs} worker processes (torch threads: {threads} each)", flush=True)
-        done = run_tasks(run_seed_task, tasks, backend="process", workers=jobs)
-        # in the one-process order: per fold its cv row, then variant by variant, seed by seed
-        rows = [r for cv in rows for r in [cv] + [x for t, xs in zip(tasks, done) if t.fold == cv["fold"] for x in xs]]
-    summary = summarise_arms(rows)
-    table = summary_table(summary, evaluated)
-    write_json_atomic(args.out / "results.json", {
-        "rows": rows, "summary": summary, "plan": asdict(plan), "folds": list(folds) if args.folds else None,
-        "real": args.real, "synthetic": args.synthetic,
-        "val": args.val, "test": args.test or args.val, "threads": threads, "table_md": table})
-    write_text_atomic(args.out / "table.md", table + "\n")
-    plot_augmentation(summary, args.out / "augmentation.png", rows)
-    print(table)
-    print(f"wrote {args.out}/results.json, table.md and augmentation.png")
+    with exclusive_output(args.out):   # one run at a time on a folder
+        plan = AugmentationPlan(budget_steps=args.budget, pretrain_steps=args.pretrain_budget, seeds=seeds,
+                                mix_share=args.mix_share, epochs=args.epochs,
+                                variants=variants)
+        specs = ExperimentSpecs(tuple(args.real), tuple(args.synthetic), args.val, args.test)
+        parsed = [parse_spec(t) for t in args.real + args.synthetic + [args.val] + ([args.test] if args.test else [])]
+        files = file_digests(sorted({f for s in parsed for f in s.source.files(s.path)}))
+        jobs = args.jobs
+        if jobs > 1 and args.threads is None and THREADS_ENV not in os.environ:
+            threads = apply_threads(argparse.Namespace(threads=max(1, usable_cores() // jobs)))
+        rows, tasks, evaluated = [], [], 0
+        for fold in folds:
+            real, synthetic, val, evaluation = specs.load(fold)
+            windows = {(i.history.shape[2], i.future.shape[2]) for i in real + [synthetic, val, evaluation]}
+            if len(windows) > 1:
+                raise UserInputError(f"real, synthetic and validation data window differently {sorted(windows)}")
+            (th, tf), = windows
+            print(("" if fold is None else f"fold {fold}: ") + f"real {sum(map(len, real))} instances, synthetic "
+                  f"{len(synthetic)}, validation {len(val)}, evaluation {len(evaluation)} ({specs.in_fold(fold)[2]})",
+                  flush=True)
+            data = {"real": args.real, "synthetic": args.synthetic, "val": args.val, "test": args.test, "files": files,
+                    **({} if fold is None else {"fold": fold})}
+            model_cfg = DiPAConfig(history_frames=th, future_frames=tf)
+            evaluated += len(evaluation)
+            if jobs == 1:
+                rows += run_augmentation(real, synthetic, val, evaluation, args.out, plan, model_cfg, data=data,
+                                         fold=fold)
+                continue
+            rows.append(cv_row(real, evaluation, fold))   # the seeds' rows follow once the workers are done
+            tasks += [SeedTask(specs, fold, seed, str(args.out), plan, replace(model_cfg, variant=v), data, threads)
+                      for v in plan.variants for seed in plan.seeds]
+        if tasks:
+            release_loaded_synthetic()   # each worker loads its own copy from the instance cache
+            print(f"{len(tasks)} seeds' runs in {jobs} worker processes (torch threads: {threads} each)", flush=True)
+            done = run_tasks(run_seed_task, tasks, backend="process", workers=jobs)
+            # in the one-process order: per fold its cv row, then variant by variant, seed by seed
+            rows = [r for cv in rows
+                    for r in [cv] + [x for t, xs in zip(tasks, done) if t.fold == cv["fold"] for x in xs]]
+        summary = summarise_arms(rows)
+        table = summary_table(summary, evaluated)
+        write_json_atomic(args.out / "results.json", {
+            "rows": rows, "summary": summary, "plan": asdict(plan), "folds": list(folds) if args.folds else None,
+            "real": args.real, "synthetic": args.synthetic,
+            "val": args.val, "test": args.test or args.val, "threads": threads, "table_md": table})
+        write_text_atomic(args.out / "table.md", table + "\n")
+        plot_augmentation(summary, args.out / "augmentation.png", rows)
+        print(table)
+        print(f"wrote {args.out}/results.json, table.md and augmentation.png")
 
 
 def _int_list(text: str, flag: str) -> tuple[int, ...]:

@@ -11,7 +11,7 @@ import torch
 
 from cosim.online_run import PredictorFailed, RunInterrupted, run_online
 from cosim.simulation import SumoSimulation
-from dipa.atomic_io import refuse_overwrite
+from dipa.atomic_io import exclusive_output, refuse_overwrite
 from dipa.data.instances import WindowConfig
 from dipa.errors import UserInputError
 from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictors, predictor_labels
@@ -57,7 +57,8 @@ def run(args: argparse.Namespace) -> None:
     seed_everything(args.seed)
     apply_threads(args)
     predictors, windows, sources = build_predictors(args.predictor, args.fit, apply_device(args))
-    with SumoSimulation(scenario, args.minutes, warmup_s=args.warmup, ssm=args.conflicts) as sim:
+    with exclusive_output(args.out), SumoSimulation(scenario, args.minutes, warmup_s=args.warmup,
+                                                    ssm=args.conflicts) as sim:
         try:
             result = run_online(sim, predictors, windows, args.seed, args.out, args.predict_every,
                                 predictor_sources=sources, conflicts=args.conflicts)

@@ -65,3 +65,18 @@ def test_augmentation_rejects_bad_options_in_one_line(tmp_path, capsys, flag, va
                  "--synthetic", "sumo:y", "--out", str(tmp_path), flag, value])
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_second_experiment_on_a_folder_in_use_stops_in_one_line(interaction_dir, synthetic, tmp_path, capsys):
+    # both would pass the overwrite check at their start; the later would replace the
+    # earlier's results.json when it ends
+    from dipa.atomic_io import exclusive_output
+
+    r = interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF"
+    with exclusive_output(tmp_path):          # a run in this process holds the folder
+        code = main(["experiment", "augmentation", "--real", f"interaction:{r}?split=train",
+                     "--val", f"interaction:{r}?split=val&hz=2", "--synthetic", f"sumo:{synthetic}",
+                     "--out", str(tmp_path), "--budget", "2", "--epochs", "1", "--seeds", "0", "--threads", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "is writing there; wait for it to end or choose another --out" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "results.json").exists()
