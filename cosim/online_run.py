@@ -44,9 +44,9 @@ class RunInterrupted(KeyboardInterrupt):
 @dataclass
 class OnlineResult:
     """What a run measured of itself besides its metrics: wall time over `steps` simulated
-    steps, and the seconds spent at its `prediction_ticks` prediction times in each
-    predictor, in the bridge (recent states to columns, the scene and its tensors) and in
-    scoring (realised futures, scores, streaming metrics)."""
+    steps, its number of prediction times, and the seconds spent in each predictor, in the
+    bridge (recent states to columns, the scene and its tensors) and in scoring (realised
+    futures, scores, streaming metrics)."""
 
     metrics: dict
     predict_seconds: dict[str, float]
