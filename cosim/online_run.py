@@ -110,9 +110,10 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                     continue
                 # one table of recent states per tick serves both the scoring and the new scene
                 t = time.perf_counter()
-                cols = _recent_columns(sim, scorer, cfg)
+                due = scorer.due(sim.frame)
+                cols = _recent_columns(sim, due, cfg)
                 t_cols = time.perf_counter()
-                _resolve_due(scorer, cols, cfg, sim.frame)
+                _resolve_due(scorer, due, cols, cfg, sim.frame)
                 if scorer.buffered_predictions >= SUMMARY_CHUNK:
                     sink.write_scored(scorer.drain())
                 t_scored = time.perf_counter()
@@ -143,7 +144,8 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                                      "the metrics score the predictions resolved until then")
         finally:
             bar.close()
-    _resolve_due(scorer, _recent_columns(sim, scorer, cfg), cfg, sim.frame)
+    due = scorer.due(sim.frame)
+    _resolve_due(scorer, due, _recent_columns(sim, due, cfg), cfg, sim.frame)
     sink.write_scored(scorer.drain())
     sink.write_unscored(sorted(scorer.pending, key=lambda b: b.frame))
     wall = time.perf_counter() - t_start
@@ -221,17 +223,17 @@ class _OutputSink:
         return self._writer
 
 
-def _recent_columns(sim: SumoSimulation, scorer: OnlineScorer, cfg: WindowConfig) -> TrackColumns | None:
-    """The recorded states since the oldest block due now or the current history window,
-    whichever starts first."""
-    since = min([b.frame for b in scorer.due(sim.frame)] + [sim.frame - cfg.history_frames + 1])
+def _recent_columns(sim: SumoSimulation, due: list, cfg: WindowConfig) -> TrackColumns | None:
+    """The recorded states since the oldest of the `due` blocks or the current history
+    window, whichever starts first."""
+    since = min([b.frame for b in due] + [sim.frame - cfg.history_frames + 1])
     return sim.recorder.columns(since_frame=since)
 
 
-def _resolve_due(scorer: OnlineScorer, cols: TrackColumns | None, cfg: WindowConfig, now: int) -> None:
-    """Score the blocks whose horizon has been realised by frame `now`, from `cols`
-    (_recent_columns)."""
-    for block in scorer.due(now):     # their targets were recorded at block.frame >= cols' first frame
+def _resolve_due(scorer: OnlineScorer, due: list, cols: TrackColumns | None, cfg: WindowConfig, now: int) -> None:
+    """Score the `due` blocks (scorer.due(now): their horizon is realised by frame `now`)
+    from `cols` (_recent_columns)."""
+    for block in due:     # their targets were recorded at block.frame >= cols' first frame
         future, mask, end = realised_futures(cols, block.keys, cfg)
         scorer.resolve(block, future, mask, end, now)
 

@@ -106,7 +106,7 @@ def component_log_density(mu: torch.Tensor, sigma: torch.Tensor, rho: torch.Tens
 
     mu, sigma [..., K, T, 2], rho [..., K, T], x [..., T, 2] -> [..., K, T] (ln m^-2).
     Written out rather than through torch.distributions: about 5x faster on CPU; one log
-    of the product sigma_x sigma_y sqrt(1 - rho^2) instead of three saves another 30 %.
+    of the product sigma_x sigma_y sqrt(1 - rho^2) instead of three logs saves more.
     """
     dx, dy = ((x.unsqueeze(-3) - mu) / sigma).unbind(-1)
     one_minus = 1.0 - rho * rho

@@ -21,8 +21,8 @@ HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy",
 ATTRIBUTE_FEATURES: tuple[str, ...] = ("length", "width") + tuple(f"is_{t}" for t in AGENT_TYPES)
 _TYPE_CODE = {t: i for i, t in enumerate(AGENT_TYPES)}
 # Targets x agents of one frame up to which neighbour_codes compares every pair instead of
-# searching a grid: at a busy junction's density (benchmarks/synthetic_scenes.py) that is
-# 2x faster for 50 agents, 1.25x for 100 and even at about 150
+# searching a grid: at a busy junction's density (benchmarks/synthetic_scenes.py) the
+# pairwise form is the faster one up to about this size, the grid beyond it
 DENSE_NEIGHBOUR_PAIRS = 16_000
 # Pedestrian files carry no size; these stand in so attributes stay finite.
 DEFAULT_SIZE_M: dict[str, tuple[float, float]] = {
@@ -158,7 +158,7 @@ class TrackColumns:
         if (frame[1:] >= frame[:-1]).all():
             # rows in frame order, as the recorder keeps them: a stable sort by track alone
             # keeps each track's rows in that order, and numpy sorts 16-bit keys by radix,
-            # about 8x faster than the two-key lexsort (this runs every prediction tick)
+            # much faster than the two-key lexsort (this runs every prediction tick)
             order = np.argsort(track_code.astype(np.uint16) if len(by_name) <= 2**16 else track_code, kind="stable")
         else:
             order = np.lexsort((frame, track_code))
@@ -405,7 +405,7 @@ def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0:
     frame_key = cols.scene_code.astype(np.int64) << 32 | cols.frame
     query_key = scene_of_track[target].astype(np.int64) << 32 | t0
     # every target has a row at its frame, so these are exactly the frames the rows hold;
-    # a scene's targets share one, which a comparison finds 15x faster than isin
+    # a scene's targets share one, which a comparison finds faster than isin
     frames = np.unique(query_key)
     rows = np.flatnonzero(frame_key == frames[0] if len(frames) == 1 else np.isin(frame_key, frames))
     if len(frames) == 1 and len(target) * len(rows) <= DENSE_NEIGHBOUR_PAIRS:
