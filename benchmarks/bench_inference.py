@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from dipa.devices import resolve_device, synchronise  # noqa: E402
 from dipa.model.config import DiPAConfig  # noqa: E402
-from dipa.model.losses import dipa_loss  # noqa: E402
+from dipa.model.losses import batch_loss  # noqa: E402
 from dipa.model.network import DiPA  # noqa: E402
 from dipa.model.predictor import DiPAPredictor  # noqa: E402
 from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
@@ -100,7 +100,7 @@ def main() -> None:
         train_batch = joint_batch(agents, instances=64, seed=1).to(device)
 
         def step(batch=train_batch) -> None:
-            terms = dipa_loss(model(batch), batch.future, batch.future_mask, model.cfg)
+            terms = batch_loss(model, batch, model.cfg)
             opt.zero_grad()
             terms.total.backward()
             opt.step()
@@ -118,7 +118,7 @@ def main() -> None:
 
         def real_step() -> None:
             batch = batches[next(steps) % len(batches)]
-            terms = dipa_loss(model(batch), batch.future, batch.future_mask, model.cfg)
+            terms = batch_loss(model, batch, model.cfg)
             opt.zero_grad()
             terms.total.backward()
             opt.step()

@@ -13,8 +13,10 @@ from dataclasses import dataclass
 
 import torch
 
+from dipa.data.batch import AgentBatch
 from dipa.metrics import component_log_density
 from dipa.model.config import DiPAConfig
+from dipa.model.network import futures_in_own_frames
 from dipa.prediction import GMMPrediction
 
 
@@ -52,6 +54,14 @@ def _mixture_nll(log_n: torch.Tensor, log_weights: torch.Tensor, mask: torch.Ten
     log_mix = torch.logsumexp(log_n + log_weights[..., None], dim=-2)
     m = mask.to(log_mix.dtype)
     return -(log_mix * m).sum(-1) / m.sum(-1).clamp_min(1.0)
+
+
+def batch_loss(net: torch.nn.Module, batch: AgentBatch, cfg: DiPAConfig) -> LossTerms:
+    """`dipa_loss` of the DiPA network `net` (or its distributed wrapper) on a batch, in
+    each agent's own frame. The loss is the same in every frame, since densities and
+    distances do not change under a rotation and shift, but the move of each mixture into
+    the batch frame is a sizeable share of a training step, and its clamps are not needed."""
+    return dipa_loss(net(batch, own_frames=True), futures_in_own_frames(batch), batch.future_mask, cfg)
 
 
 def dipa_loss(pred: GMMPrediction, gt: torch.Tensor, mask: torch.Tensor, cfg: DiPAConfig) -> LossTerms:

@@ -28,6 +28,13 @@ PAIR_FEATURES = 8
 _CONTEXT_CHUNK = 8      # instances per gather of their pair blocks (forward_scene)
 
 
+def _own_frames(batch: AgentBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Each agent's frame in the batch frame: the position [B, A, 2] (m) and heading cosine and
+    sine [B, A, 1] of its last observed state."""
+    last = batch.history[:, :, -1]
+    return last[..., [_X, _Y]], last[..., _COS][..., None], last[..., _SIN][..., None]
+
+
 def local_history(batch: AgentBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Each agent's history in its own frame.
 
@@ -35,16 +42,21 @@ def local_history(batch: AgentBatch) -> tuple[torch.Tensor, torch.Tensor, torch.
     heading [B, A, 2] (cos, sin) of each agent's last observed state in the batch frame.
     """
     h = batch.history
-    last = h[:, :, -1]
-    pos = last[..., [_X, _Y]]
-    c, s = last[..., _COS][..., None], last[..., _SIN][..., None]
+    pos, c, s = _own_frames(batch)
     local = torch.cat([
         to_frame(h[..., [_X, _Y]] - pos[:, :, None], c, s),
         to_frame(h[..., [_COS, _SIN]], c, s),
         to_frame(h[..., [_VX, _VY]], c, s),
         h[..., _SPEED:_SPEED + 1],
     ], -1) * batch.history_mask[..., None]
-    return local, pos, last[..., [_COS, _SIN]]
+    return local, pos, torch.cat([c, s], -1)
+
+
+def futures_in_own_frames(batch: AgentBatch) -> torch.Tensor:
+    """[B, A, Tf, 2] each agent's recorded future in its own frame (m), where
+    `forward(batch, own_frames=True)` leaves its mixture; masked steps hold no meaning."""
+    pos, c, s = _own_frames(batch)
+    return to_frame(batch.future - pos[:, :, None], c, s)
 
 
 def pair_features(d: torch.Tensor, dv: torch.Tensor, heading_i: torch.Tensor, heading_j: torch.Tensor
@@ -157,9 +169,11 @@ class DiPA(nn.Module):
         w_o = (1.0 - cfg.k_n) * w_s + cfg.k_n * w_n
         return GMMPrediction(means, scales, rho, w_o, w_s, w_n, log_w_n)
 
-    def forward(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
+    def forward(self, batch: AgentBatch, targets_only: bool = False, own_frames: bool = False) -> GMMPrediction:
         """Predict every agent, or only agent 0 of each instance (`targets_only`: the
-        interaction still sees every agent; decoding the rest is skipped)."""
+        interaction still sees every agent; decoding the rest is skipped), in the batch frame
+        or, with `own_frames`, each agent's mixture in its own frame (see
+        `futures_in_own_frames`)."""
         mask = batch.agent_mask
         local, pos, heading = local_history(batch)
         e = self.encode(local, batch.history_mask, batch.attributes)                   # [B, A, H]
@@ -171,6 +185,8 @@ class DiPA(nn.Module):
         summary, context = _reduce(edges, mask)
         if targets_only:
             e, summary, local, pos, heading = e[:, :1], summary[:, :1], local[:, :1], pos[:, :1], heading[:, :1]
+        if own_frames:
+            return self.decode(e, summary, context, local, None, None)
         return self.decode(e, summary, context, local, pos, heading)
 
     def forward_scene(self, scene: SceneBatch) -> GMMPrediction:

@@ -27,7 +27,7 @@ from dipa.evaluation import predict_targets
 from dipa.metrics_summary import summarise
 from dipa.model.checkpoint import read_checkpoint, save_checkpoint
 from dipa.model.config import DiPAConfig
-from dipa.model.losses import LossTerms, dipa_loss
+from dipa.model.losses import LossTerms, batch_loss
 from dipa.model.network import DiPA
 from dipa.model.predictor import DiPAPredictor
 from dipa.provenance import code_commit, file_sha256
@@ -147,7 +147,7 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
                 params["lr"] = train_cfg.learning_rate * factor
             part, weight = (part, 1.0) if group is None else group.share(part)
             batch = collate(part).to(device)
-            terms = dipa_loss(net(batch), batch.future, batch.future_mask, model_cfg)
+            terms = batch_loss(net, batch, model_cfg)
             if group is not None:      # the global batch's loss terms, the same on every process
                 terms, local = LossTerms(*group.mean(torch.stack(
                     [terms.total, terms.spatial, terms.mse, terms.dist]) * weight)), terms.total * weight

@@ -5,7 +5,7 @@ import torch
 
 from dipa.metrics import component_log_density
 from dipa.model.config import DiPAConfig
-from dipa.model.losses import closest_mode_weights, dipa_loss, posterior_mode_weights
+from dipa.model.losses import batch_loss, closest_mode_weights, dipa_loss, posterior_mode_weights
 from tests.dipa.model.helpers import random_batch, small_model
 
 HEADS = ("head_means", "head_scales", "head_rho", "head_w_s", "head_w_n")
@@ -14,7 +14,7 @@ HEADS = ("head_means", "head_scales", "head_rho", "head_w_s", "head_w_n")
 def head_grads(model, term: str) -> dict[str, bool]:
     batch = random_batch()
     model.zero_grad()
-    getattr(dipa_loss(model(batch), batch.future, batch.future_mask, model.cfg), term).backward()
+    getattr(batch_loss(model, batch, model.cfg), term).backward()
     return {h: getattr(model, h).weight.grad is not None and bool(getattr(model, h).weight.grad.abs().sum() > 0)
             for h in HEADS}
 
@@ -27,6 +27,18 @@ def head_grads(model, term: str) -> dict[str, bool]:
 def test_gradients_reach_only_what_each_loss_may_train(term, trained):
     grads = head_grads(small_model(), term)
     assert {h for h, g in grads.items() if g} == trained
+
+
+@pytest.mark.parametrize("variant", ["dipa", "standard-nll"])
+def test_the_training_loss_in_own_frames_is_the_loss_in_the_batch_frame(variant):
+    # agents heading every way (random_batch): a wrong rotation of the futures, or of the
+    # mixtures, changes every term
+    model = small_model(variant)
+    batch = random_batch(a=6)
+    own = batch_loss(model, batch, model.cfg)
+    in_batch_frame = dipa_loss(model(batch), batch.future, batch.future_mask, model.cfg)
+    for term in ("total", "spatial", "mse", "dist"):
+        torch.testing.assert_close(getattr(own, term), getattr(in_batch_frame, term), atol=1e-4, rtol=1e-5)
 
 
 def test_standard_nll_trains_weights_through_the_spatial_loss():

@@ -8,7 +8,8 @@ import torch
 from dipa.data.batch import collate
 from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
 from dipa.data.scenes import make_scene
-from dipa.model.network import DiPA, _reduce
+from dipa.model.network import DiPA, _reduce, futures_in_own_frames, local_history
+from dipa.prediction import agent_frame_to_batch
 from dipa.model.config import DiPAConfig
 from tests.conftest import straight_track
 from tests.dipa.model.helpers import random_batch, small_model
@@ -79,6 +80,25 @@ def test_predictions_do_not_depend_on_the_batch_frame():
     moved = replace(batch, history=h)
     expected = model(batch).means @ rot.T + torch.tensor([5.0, -2.0])
     torch.testing.assert_close(model(moved).means, expected, atol=1e-4, rtol=1e-4)
+
+
+def test_futures_in_own_frames_are_seen_from_each_agents_last_pose():
+    batch = random_batch(b=1, a=2, tf=2)
+    batch.history[0, 1, -1, :4] = torch.tensor([2.0, 1.0, 0.0, 1.0])      # at (2, 1), heading +y
+    batch.future[0, 1] = torch.tensor([[2.0, 3.0], [1.0, 1.0]])           # 2 m ahead; 1 m to its left
+    own = futures_in_own_frames(batch)
+    torch.testing.assert_close(own[0, 1], torch.tensor([[2.0, 0.0], [0.0, 1.0]]))
+
+
+def test_own_frame_mixtures_are_the_batch_frame_mixtures_moved():
+    model = small_model()
+    batch = random_batch(a=4)
+    own, moved = model(batch, own_frames=True), model(batch)
+    _, pos, heading = local_history(batch)
+    back = agent_frame_to_batch(own.means, own.scales, own.rho, pos, heading)
+    for got, want in zip(back, (moved.means, moved.scales, moved.rho)):
+        torch.testing.assert_close(got, want)
+    torch.testing.assert_close(own.weights, moved.weights)
 
 
 def test_config_rejects_unknown_variant():
