@@ -25,9 +25,15 @@ UNITS = {
     "brier_minFDE": "m", "predRMS": "m", "NLL": "ln m^-2 (density capped at sigma = 0.1 m)",
     "NLL_raw": "ln m^-2",
 }
-# Instances scored at a time: the metrics' float64 intermediates are [N, K, T, 2]; whole
-# they took GBs for an hour of a busy junction.
+# Instances added to a summary at a time (and the online scorer's buffer): their metric
+# values and float64 copies are [N, K, T, 2] at most; whole, they took GBs for an hour of
+# a busy junction.
 SUMMARY_CHUNK = 4096
+# Values per [n, K, T] intermediate in one pass of the metric arithmetic: at 1 MB of
+# float64 each they stay in the caches, where a whole chunk's (6 MB for 6 modes of 30
+# steps) go out to memory and back at every elementwise step; passes much smaller than
+# this pay per-operation overhead instead.
+METRIC_PASS_VALUES = 2**17
 
 
 @dataclass(frozen=True)
@@ -95,10 +101,13 @@ class InstanceMetrics(StackedRows):
 
 
 def instance_metrics(tp: TargetPredictions) -> InstanceMetrics:
-    """Every metric of every instance of `tp`, in chunks of SUMMARY_CHUNK instances."""
+    """Every metric of every instance of `tp`, in passes of about METRIC_PASS_VALUES values
+    per mode and step (each instance's values do not depend on the others)."""
     parts = []
-    for start in range(0, int(tp.mu.shape[0]), SUMMARY_CHUNK):
-        c = tp.subset(slice(start, start + SUMMARY_CHUNK))
+    n, k, steps = tp.mu.shape[:3]
+    per_pass = max(METRIC_PASS_VALUES // (k * steps), 1)
+    for start in range(0, int(n), per_pass):
+        c = tp.subset(slice(start, start + per_pass))
         mu, gt, w = c.mu.double(), c.gt.double(), c.weights.double()
         full = c.mask.bool().all(1)
 

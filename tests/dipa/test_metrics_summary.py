@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from dipa.evaluation import TargetPredictions
-from dipa.metrics_summary import MetricsAccumulator, MetricsSummary, summarise
+from dipa import metrics_summary
+from dipa.metrics_summary import MetricsAccumulator, MetricsSummary, instance_metrics, summarise
 
 
 def one_mode(ends: list[tuple[float, float]], end_yaw: list[float], end_speed: list[float],
@@ -52,6 +53,15 @@ def test_adding_in_parts_gives_the_whole_summary():
     for name in ("min_ade", "min_fde", "miss_rate", "miss_rate_interpret", "brier_min_fde"):
         assert getattr(parts, name) == pytest.approx(getattr(whole, name), rel=1e-12), name
     assert parts.nll == pytest.approx(whole.nll, rel=1e-12)
+
+
+def test_instance_values_do_not_depend_on_the_pass_size(monkeypatch):
+    tp = one_mode([(3.0, 4.0), (1.0, 0.0), (0.0, 2.5)], [0.0, 1.0, 2.0], [1.0, 5.0, 12.0])
+    whole = instance_metrics(tp)
+    monkeypatch.setattr(metrics_summary, "METRIC_PASS_VALUES", 20)     # 10 steps, 1 mode: passes of 2 and 1
+    passes = instance_metrics(tp)
+    for name in ("full", "min_ade", "min_fde", "brier_min_fde", "missed_interpret", "sq_error", "nll", "mask"):
+        torch.testing.assert_close(getattr(passes, name), getattr(whole, name), rtol=0, atol=0, equal_nan=True)
 
 
 def test_json_form_uses_the_fields_names_and_reads_back():
