@@ -9,6 +9,7 @@ target's centre at t0, rotated so that the target's yaw at t0 is 0.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -126,6 +127,12 @@ class TrackColumns:
     track_name: np.ndarray
     track_type: np.ndarray
 
+    @functools.cached_property
+    def index(self) -> "TrackIndex":
+        """The (track, frame) row lookup, built on first use: a prediction tick scores and
+        featurises from the same columns, whose arrays nothing modifies."""
+        return TrackIndex(self)
+
     @staticmethod
     def from_table(tracks: pd.DataFrame, in_split: np.ndarray | None = None) -> "TrackColumns":
         t = validate_tracks(tracks)  # keeps row order, so in_split still lines up
@@ -195,13 +202,15 @@ class TrackIndex:
         self.any_gappy = bool(self.gappy.any())
         self._frame0 = self.frames.min(initial=0)
         self._row_key = (self.codes.astype(np.int64) << 32) | (self.frames - self._frame0) if self.any_gappy else None
-        self._cols = cols
+        # the names, not the columns: the columns hold their index, and a cycle between
+        # them would outlive each tick until the cyclic collector ran
+        self._names = (cols.track_scene, cols.track_name)
         self._keys: dict[tuple[str, str], int] | None = None
 
     def code_of(self, scene: np.ndarray, track_id: np.ndarray) -> np.ndarray:
         """Track code of each (scene, track_id), -1 if absent."""
         if self._keys is None:
-            self._keys = {k: i for i, k in enumerate(zip(self._cols.track_scene, self._cols.track_name))}
+            self._keys = {k: i for i, k in enumerate(zip(*self._names))}
         return np.array([self._keys.get(k, -1) for k in zip(scene, track_id)], dtype=np.int64)
 
     def rows(self, track: np.ndarray, frame: np.ndarray) -> np.ndarray:
@@ -257,7 +266,7 @@ def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = Wind
         cols = tracks
     else:
         cols = TrackColumns.from_table(tracks, None if in_split is None else in_split.to_numpy(bool))
-    idx = TrackIndex(cols)
+    idx = cols.index
     if anchors is None:
         target, t0 = _grid_anchors(cols, idx, cfg, require_future)
     else:
@@ -325,7 +334,7 @@ def target_futures(cols: TrackColumns, anchors: Anchors, future_frames: int
     float32 (m), future_mask [N, Tf] and target_end [N, 2], exactly make_instances' future[:,
     0], future_mask[:, 0] and target_end, without the histories and neighbours it also
     builds (online scoring needs only these)."""
-    idx = TrackIndex(cols)
+    idx = cols.index
     target, t0 = _given_anchors(idx, anchors)
     rows = _future_rows(cols, idx, target, t0, future_frames)
     target_row = idx.rows(target, t0)
@@ -396,7 +405,9 @@ def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0:
 
     A uniform grid of neighbour_radius_m cells indexes the agents present at each target's
     frame: only the 3 x 3 cells around a target can hold agents within the radius, so the
-    work per target follows the local density, not the number of agents in the frame."""
+    work per target follows the local density, not the number of agents in the frame.
+    Distances are compared squared (dx * dx + dy * dy, m^2), by the grid and by the search
+    over every pair alike, so that ties and the radius fall the same way in both."""
     if cfg.max_neighbours == 0 or len(target) == 0:
         return target[:, None]
     radius = cfg.neighbour_radius_m
@@ -435,10 +446,11 @@ def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0:
     cand_pos = np.arange(seg_end[-1] if len(seg_end) else 0) + np.repeat(lo - (seg_end - count), count)
     cand_of = np.repeat(np.arange(len(target)), count.reshape(len(target), -1).sum(1))   # target of each
     sorted_x, sorted_y = cols.xy[sorted_rows, 0], cols.xy[sorted_rows, 1]
-    dist = np.hypot(sorted_x[cand_pos] - target_xy[cand_of, 0], sorted_y[cand_pos] - target_xy[cand_of, 1])
+    dx, dy = sorted_x[cand_pos] - target_xy[cand_of, 0], sorted_y[cand_pos] - target_xy[cand_of, 1]
+    dist = dx * dx + dy * dy                                               # squared, m^2
     cand_rows = sorted_rows[cand_pos]
     cand_track = idx.codes[cand_rows]
-    ok = (cand_track != target[cand_of]) & (dist <= radius)
+    ok = (cand_track != target[cand_of]) & (dist <= radius * radius)
     cand_of, cand_rows, cand_track, dist = cand_of[ok], cand_rows[ok], cand_track[ok], dist[ok]
     k = cfg.max_neighbours
     first = np.searchsorted(cand_of, np.arange(len(target)))
@@ -453,9 +465,9 @@ def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0:
         cand_of, cand_rows, cand_track, dist = cand_of[near], cand_rows[near], cand_track[near], dist[near]
         first = np.searchsorted(cand_of, np.arange(len(target)))
     # nearest first, ties by row: one float sort of (target, distance) in one key, since
-    # targets' keys lie further apart than any distance; only if rounding makes two keys
-    # of a target equal does the exact three-key sort decide
-    key = cand_of * (2.0 * radius + 1.0) + dist
+    # targets' keys lie further apart than any squared distance; only if rounding makes
+    # two keys of a target equal does the exact three-key sort decide
+    key = cand_of * (radius * radius + 1.0) + dist
     order = np.argsort(key)
     if (np.diff(key[order]) == 0).any():
         order = np.lexsort((cand_rows, dist, cand_of))
@@ -475,9 +487,9 @@ def _neighbours_in_one_frame(cols: TrackColumns, idx: TrackIndex, target: np.nda
     fewer numpy calls than the grid. The same choice: nearest first, ties by row."""
     target_xy = cols.xy[idx.rows(target, t0)]
     xy, track = cols.xy[rows], idx.codes[rows]
-    # hypot, as the grid search: the same rounding, so near-ties fall the same way
-    dist = np.hypot(xy[None, :, 0] - target_xy[:, None, 0], xy[None, :, 1] - target_xy[:, None, 1])   # [N, R]
-    dist[(track[None, :] == target[:, None]) | ~(dist <= cfg.neighbour_radius_m)] = np.inf
+    dx, dy = xy[None, :, 0] - target_xy[:, None, 0], xy[None, :, 1] - target_xy[:, None, 1]
+    dist = dx * dx + dy * dy                                  # [N, R] squared, as the grid search
+    dist[(track[None, :] == target[:, None]) | ~(dist <= cfg.neighbour_radius_m ** 2)] = np.inf
     order = np.argsort(dist, axis=1, kind="stable")[:, :cfg.max_neighbours]    # stable: ties by row
     found = np.isfinite(np.take_along_axis(dist, order, 1))
     used = int(found.sum(1).max(initial=0))

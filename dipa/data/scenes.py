@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from dipa.data.batch import AgentBatch, collate
-from dipa.data.instances import InstanceSet, TrackColumns, TrackIndex, WindowConfig, featurise, neighbour_codes
+from dipa.data.instances import InstanceSet, TrackColumns, WindowConfig, featurise, neighbour_codes
 
 
 @dataclass
@@ -78,7 +78,7 @@ def make_scene(cols: TrackColumns, cfg: WindowConfig, frame: int, is_target: np.
 
     Neighbours follow WindowConfig exactly as make_instances does (nearest first within
     neighbour_radius_m, at most max_neighbours, agents present at `frame`)."""
-    idx = TrackIndex(cols)
+    idx = cols.index
     rows = np.flatnonzero(cols.frame == frame)
     codes = cols.track_code[rows]
     t0 = np.full(len(codes), frame, np.int64)

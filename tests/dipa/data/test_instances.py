@@ -142,11 +142,12 @@ def test_target_end_is_the_recorded_heading_and_speed_at_the_last_future_frame()
 
 
 def brute_force_neighbours(table: pd.DataFrame, track: str, frame: int, cfg: WindowConfig) -> list[str]:
-    """Every other agent at `frame` within the radius, nearest first, ties by table order."""
+    """Every other agent at `frame` within the radius, nearest first, ties by table order
+    (squared distances, as the featuriser compares them)."""
     now = table[table["frame"] == frame]
     me = now[now["track_id"] == track].iloc[0]
-    others = now[now["track_id"] != track].assign(d=lambda t: np.hypot(t["x"] - me["x"], t["y"] - me["y"]))
-    others = others[others["d"] <= cfg.neighbour_radius_m]
+    others = now[now["track_id"] != track].assign(d=lambda t: (t["x"] - me["x"]) ** 2 + (t["y"] - me["y"]) ** 2)
+    others = others[others["d"] <= cfg.neighbour_radius_m ** 2]
     return list(others.sort_values("d", kind="stable")["track_id"][:cfg.max_neighbours])
 
 
