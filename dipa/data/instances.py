@@ -490,8 +490,15 @@ def _neighbours_in_one_frame(cols: TrackColumns, idx: TrackIndex, target: np.nda
     dx, dy = xy[None, :, 0] - target_xy[:, None, 0], xy[None, :, 1] - target_xy[:, None, 1]
     dist = dx * dx + dy * dy                                  # [N, R] squared, as the grid search
     dist[(track[None, :] == target[:, None]) | ~(dist <= cfg.neighbour_radius_m ** 2)] = np.inf
-    order = np.argsort(dist, axis=1, kind="stable")[:, :cfg.max_neighbours]    # stable: ties by row
-    found = np.isfinite(np.take_along_axis(dist, order, 1))
+    k = cfg.max_neighbours
+    # ties by row, as a stable sort orders them; the unstable sort is faster and gives the
+    # same first k unless two of its first k + 1 distances tie, which positions rarely do
+    order = np.argsort(dist, axis=1)[:, :k + 1]
+    first = np.take_along_axis(dist, order, 1)
+    if (first[:, 1:] == first[:, :-1])[np.isfinite(first[:, 1:])].any():
+        order = np.argsort(dist, axis=1, kind="stable")[:, :k + 1]
+        first = np.take_along_axis(dist, order, 1)
+    order, found = order[:, :k], np.isfinite(first[:, :k])
     used = int(found.sum(1).max(initial=0))
     return np.concatenate([target[:, None], np.where(found, track[order], -1)[:, :used]], 1)
 
