@@ -38,9 +38,16 @@ def _torch_in_out(fn: Callable) -> Callable:
     return wrapper
 
 
+def squared_norm(v: torch.Tensor) -> torch.Tensor:
+    """[...] x^2 + y^2 of vectors v [..., 2], written out: torch reduces over a last axis of
+    two several times slower than it multiplies and adds the two halves."""
+    x, y = v.unbind(-1)
+    return x * x + y * y
+
+
 def _displacement(mu: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     """[N, K, T] Euclidean distance of each mode to the ground truth (m)."""
-    return torch.linalg.vector_norm(mu - gt[:, None], dim=-1)
+    return squared_norm(mu - gt[:, None]).sqrt()
 
 
 @_torch_in_out
@@ -91,7 +98,7 @@ def _masked_mean_over_n(values: torch.Tensor, mask: torch.Tensor | None) -> torc
 def best_mode_sq_error(mu: Array, weights: Array, gt: Array) -> Array:
     """[N, T] squared error (m^2) of each instance's most probable mode (argmax weights)."""
     chosen = mu[torch.arange(mu.shape[0]), weights.argmax(-1)]              # [N, T, 2]
-    return ((chosen - gt) ** 2).sum(-1)
+    return squared_norm(chosen - gt)
 
 
 @_torch_in_out

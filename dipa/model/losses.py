@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import torch
 
 from dipa.data.batch import AgentBatch
-from dipa.metrics import component_log_density
+from dipa.metrics import component_log_density, squared_norm
 from dipa.model.config import DiPAConfig
 from dipa.model.network import futures_in_own_frames
 from dipa.prediction import GMMPrediction
@@ -36,7 +36,7 @@ class LossTerms:
 def closest_mode_weights(mu: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """W_c [B, A, K]: one-hot on the mode with the least mean displacement over known steps."""
     m = mask.to(mu.dtype)[..., None, :]
-    disp = torch.linalg.vector_norm(mu - gt[..., None, :, :], dim=-1)
+    disp = squared_norm(mu - gt[..., None, :, :]).sqrt()
     mean_disp = (disp * m).sum(-1) / m.sum(-1).clamp_min(1.0)
     return torch.nn.functional.one_hot(mean_disp.argmin(-1), mu.shape[-3]).to(mu.dtype)
 
@@ -76,7 +76,7 @@ def dipa_loss(pred: GMMPrediction, gt: torch.Tensor, mask: torch.Tensor, cfg: Di
     log_w_n = pred.log_weights_n if pred.log_weights_n is not None else torch.log(pred.weights_n)
 
     # L_MSE: W_s learns which mode is nearest; mu is held constant.
-    sq = ((mu.detach() - gt[..., None, :, :]) ** 2).sum(-1)
+    sq = squared_norm(mu.detach() - gt[..., None, :, :])
     mse_per_mode = (sq * m[..., None, :]).sum(-1) / m.sum(-1).clamp_min(1.0)[..., None]
     if cfg.normalise_mse:
         # In m^2 the term's gradient grows with the square of the error and, through the
