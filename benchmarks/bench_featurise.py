@@ -12,6 +12,7 @@ one that compares every pair).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import sys
@@ -31,8 +32,9 @@ def scene_ms(agents: int, repeats: int) -> float:
     cols = TrackColumns.from_table(synthetic_tracks(agents))
     times = []
     for _ in range(repeats):
+        fresh = dataclasses.replace(cols)      # as each prediction tick's: no row index built yet
         start = time.perf_counter()
-        make_scene(cols, WindowConfig(), frame=HISTORY_FRAMES - 1)
+        make_scene(fresh, WindowConfig(), frame=HISTORY_FRAMES - 1)
         times.append(1000 * (time.perf_counter() - start))
     return statistics.median(times)
 
