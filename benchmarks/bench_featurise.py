@@ -4,7 +4,10 @@ Prints featurise_ms_by_agents: milliseconds to cut the scene form (dipa.data.sce
 make_scene: every agent a target with its 20 nearest neighbours within 50 m) of one frame
 of synthetic traffic at a busy junction's density (one agent per 200 m^2), for 100 ... 10 000
 agents; and the ratio of 10 000 to 1 000 agents (10 for a cost linear in agents, 100 for
-one that compares every pair).
+one that compares every pair). neighbour_ms_by_pairs: the neighbour search of such a
+frame alone, every agent a target, through the grid and through the comparison of every
+pair, by targets x agents (the measure behind dipa.data.instances.DENSE_NEIGHBOUR_PAIRS,
+up to which the search compares every pair).
 
     python benchmarks/bench_featurise.py [--json] [--repeats N]
 """
@@ -19,13 +22,17 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from dipa.data import instances  # noqa: E402
 from dipa.data.instances import TrackColumns, WindowConfig  # noqa: E402
 from dipa.data.scenes import make_scene  # noqa: E402
 from synthetic_scenes import HISTORY_FRAMES, synthetic_tracks  # noqa: E402
 
 AGENT_COUNTS = (100, 1000, 3000, 10000)
+NEIGHBOUR_AGENT_COUNTS = (100, 150, 200, 250, 300)
 
 
 def scene_ms(agents: int, repeats: int) -> float:
@@ -39,19 +46,43 @@ def scene_ms(agents: int, repeats: int) -> float:
     return statistics.median(times)
 
 
+def neighbour_ms(agents: int, repeats: int) -> dict[str, float]:
+    """Median ms of one frame's neighbour search by the grid and by every pair."""
+    cols = TrackColumns.from_table(synthetic_tracks(agents))
+    rows = np.flatnonzero(cols.frame == HISTORY_FRAMES - 1)
+    targets, t0 = cols.track_code[rows], np.full(len(rows), HISTORY_FRAMES - 1)
+    times: dict[str, list[float]] = {"grid": [], "every_pair": []}
+    default = instances.DENSE_NEIGHBOUR_PAIRS
+    try:
+        for _ in range(repeats):     # the two searches alternate, so a slow spell hits both
+            for search, limit in (("grid", 0), ("every_pair", len(targets) * len(rows))):
+                instances.DENSE_NEIGHBOUR_PAIRS = limit
+                start = time.perf_counter()
+                instances.neighbour_codes(cols, cols.index, targets, t0, WindowConfig())
+                times[search].append(1000 * (time.perf_counter() - start))
+    finally:
+        instances.DENSE_NEIGHBOUR_PAIRS = default
+    return {search: statistics.median(t) for search, t in times.items()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     ms = {a: scene_ms(a, args.repeats) for a in AGENT_COUNTS}
-    out = {"featurise_ms_by_agents": ms, "featurise_ratio_10000_to_1000": ms[10000] / ms[1000]}
+    out = {"featurise_ms_by_agents": ms, "featurise_ratio_10000_to_1000": ms[10000] / ms[1000],
+           "dense_neighbour_pairs": instances.DENSE_NEIGHBOUR_PAIRS,
+           "neighbour_ms_by_pairs": {a * a: neighbour_ms(a, 10 * args.repeats) for a in NEIGHBOUR_AGENT_COUNTS}}
     if args.json:
         print(json.dumps(out, indent=2))
         return
     for a, v in ms.items():
         print(f"scene of {a:>5} agents: {v:8.1f} ms")
     print(f"10 000 / 1 000 agents: {out['featurise_ratio_10000_to_1000']:.1f}x (10x is linear)")
+    print(f"one frame's neighbour search (every pair compared up to {out['dense_neighbour_pairs']} pairs):")
+    for pairs, v in out["neighbour_ms_by_pairs"].items():
+        print(f"  {pairs:>6} target-agent pairs: grid {v['grid']:.3f} ms, every pair {v['every_pair']:.3f} ms")
 
 
 if __name__ == "__main__":

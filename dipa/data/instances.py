@@ -22,9 +22,9 @@ HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy",
 ATTRIBUTE_FEATURES: tuple[str, ...] = ("length", "width") + tuple(f"is_{t}" for t in AGENT_TYPES)
 _TYPE_CODE = {t: i for i, t in enumerate(AGENT_TYPES)}
 # Targets x agents of one frame up to which neighbour_codes compares every pair instead of
-# searching a grid: at a busy junction's density (benchmarks/synthetic_scenes.py) the
-# pairwise form is the faster one up to about this size, the grid beyond it
-DENSE_NEIGHBOUR_PAIRS = 16_000
+# searching a grid: at a busy junction's density the pairwise form is the faster one up to
+# at least this size (`benchmarks/bench_featurise.py` prints both, by pairs)
+DENSE_NEIGHBOUR_PAIRS = 40_000
 # Pedestrian files carry no size; these stand in so attributes stay finite.
 DEFAULT_SIZE_M: dict[str, tuple[float, float]] = {
     "car": (4.5, 1.8), "truck": (10.0, 2.5), "bus": (12.0, 2.5), "motorcycle": (2.2, 0.8),
