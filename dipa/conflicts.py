@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dipa.geometry import rectangle_corners
+from dipa.geometry import corner_rectangles_overlap, rectangle_corners
 
 DEFAULT_MARGIN_M = 0.5
 DEFAULT_SAMPLES = 256
@@ -44,18 +44,6 @@ def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
     return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
 
 
-def _separated(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Separating-axis test for rectangles a, b [..., 4, 2]: True where they do not overlap."""
-    out = np.zeros(a.shape[:-2], dtype=bool)
-    for poly in (a, b):
-        for k in range(2):        # a rectangle's two edge directions are its only axes
-            axis = poly[..., k + 1, :] - poly[..., k, :]
-            axis = np.stack([-axis[..., 1], axis[..., 0]], -1)
-            pa, pb = (a * axis[..., None, :]).sum(-1), (b * axis[..., None, :]).sum(-1)
-            out |= (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
-    return out
-
-
 def rectangle_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Exact distance (m) between rectangles a, b [..., 4, 2]; 0 where they overlap."""
     edges_a = (a, np.roll(a, -1, axis=-2))
@@ -63,7 +51,7 @@ def rectangle_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     d_ab = _point_segment_distance(a[..., :, None, :], edges_b[0][..., None, :, :], edges_b[1][..., None, :, :])
     d_ba = _point_segment_distance(b[..., :, None, :], edges_a[0][..., None, :, :], edges_a[1][..., None, :, :])
     d = np.minimum(d_ab.min((-1, -2)), d_ba.min((-1, -2)))
-    return np.where(_separated(a, b), d, 0.0)
+    return np.where(corner_rectangles_overlap(a, b), 0.0, d)
 
 
 def mode_headings(m: AgentMixture, start_xy: np.ndarray) -> np.ndarray:

@@ -7,7 +7,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dipa.geometry import from_frame, rectangle_corners, rectangles_overlap, to_frame
+from dipa.geometry import corner_rectangles_overlap, from_frame, rectangle_corners, rectangles_overlap, to_frame
 
 FINITE = st.floats(-1e4, 1e4)
 
@@ -44,9 +44,12 @@ def test_rectangle_corners_front_left_first(yaw, expected):
     pytest.param((4.0, 0.0), np.pi / 4, True, id="diagonal-corner-in"),
 ])
 def test_rectangles_overlap_hand_computed(b_xy, b_yaw, overlap):
-    # car a: 4 x 2 m at the origin heading +x
+    # car a: 4 x 2 m at the origin heading +x; the same from the corners
     assert bool(rectangles_overlap(np.zeros(2), np.float64(0.0), 4.0, 2.0,
                                    np.array(b_xy), np.float64(b_yaw), 4.0, 2.0)) == overlap
+    corners_a = rectangle_corners(np.zeros(2), np.array(0.0), 4.0, 2.0)
+    corners_b = rectangle_corners(np.array(b_xy, float), np.array(b_yaw), 4.0, 2.0)
+    assert bool(corner_rectangles_overlap(corners_a, corners_b)) == overlap
 
 
 def test_rectangles_overlap_agrees_with_shapely_on_random_pairs():
@@ -61,3 +64,6 @@ def test_rectangles_overlap_agrees_with_shapely_on_random_pairs():
     boxes_b = shapely.polygons(rectangle_corners(xy, yaw_b, lb, wb))
     want = shapely.intersects(boxes_a, boxes_b)
     assert 0.2 < want.mean() < 0.8 and (got == want).all()
+    from_corners = corner_rectangles_overlap(rectangle_corners(np.zeros((n, 2)), yaw_a, la, wa),
+                                             rectangle_corners(xy, yaw_b, lb, wb))
+    assert (from_corners == want).all()
