@@ -40,7 +40,7 @@ def _torch_in_out(fn: Callable) -> Callable:
 
 def squared_norm(v: torch.Tensor) -> torch.Tensor:
     """[...] x^2 + y^2 of vectors v [..., 2], written out: torch reduces over a last axis of
-    two several times slower than it multiplies and adds the two halves."""
+    two more slowly than it multiplies and adds the two halves."""
     x, y = v.unbind(-1)
     return x * x + y * y
 
