@@ -25,9 +25,9 @@ UNITS = {
     "brier_minFDE": "m", "predRMS": "m", "NLL": "ln m^-2 (density capped at sigma = 0.1 m)",
     "NLL_raw": "ln m^-2",
 }
-# Instances added to a summary at a time (and the online scorer's buffer): their metric
-# values and float64 copies are [N, K, T, 2] at most; whole, they took GBs for an hour of
-# a busy junction.
+# Instances added to a summary at a time (and the online scorer's buffer): a chunk's
+# predictions [N, K, T, 2] and per-step values [N, T] are held at once, where the whole of
+# an hour of a busy junction took GBs.
 SUMMARY_CHUNK = 4096
 # Values per [n, K, T] intermediate in one pass of the metric arithmetic: at 1 MB of
 # float64 each they stay in the caches, where a whole chunk's (6 MB for 6 modes of 30
