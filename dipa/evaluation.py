@@ -73,7 +73,7 @@ def predict_targets(predictor: Predictor, instances: InstanceSet, batch_size: in
     for start in bar:
         index = np.arange(start, min(start + batch_size, len(instances)))
         batch = collate(instances, index)
-        with torch.no_grad():
+        with torch.inference_mode():
             p = predictor.predict(batch, targets_only=True)
         if on_batch is not None:
             on_batch(index, batch, p)

@@ -59,22 +59,28 @@ def futures_in_own_frames(batch: AgentBatch) -> torch.Tensor:
     return to_frame(batch.future - pos[:, :, None], c, s)
 
 
-def pair_features(d: torch.Tensor, dv: torch.Tensor, heading_i: torch.Tensor, heading_j: torch.Tensor
-                  ) -> torch.Tensor:
-    """[..., PAIR_FEATURES]: agent j as seen from agent i's frame: relative position,
-    distance, relative velocity, relative heading (cos, sin), closing speed.
+def pair_state(position: torch.Tensor, velocity: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+    """[..., 6] what pair_features needs of an agent: position / _POS_SCALE, velocity /
+    _VEL_SCALE and heading (cos, sin), from position [..., 2] (m), velocity [..., 2] (m/s)
+    and heading [..., 2] in one common frame. Scaling each agent once, not each pair."""
+    return torch.cat([position / _POS_SCALE, velocity / _VEL_SCALE, heading], -1)
 
-    d = position_j - position_i and dv = velocity_j - velocity_i [..., 2] (m, m/s) and the
-    headings [..., 2] (cos, sin) are in any one common frame; the features do not depend on
-    which (broadcasting over the leading axes)."""
-    c, s = heading_i[..., 0], heading_i[..., 1]
-    dx, dy = to_frame(d, c, s).unbind(-1)
-    dvx, dvy = to_frame(dv, c, s).unbind(-1)
-    hc, hs = to_frame(heading_j, c, s).unbind(-1)
-    dist = torch.sqrt(dx**2 + dy**2 + 1e-6)
-    closing = -(dx * dvx + dy * dvy) / dist
-    return torch.stack([dx / _POS_SCALE, dy / _POS_SCALE, dist / _POS_SCALE, dvx / _VEL_SCALE,
-                        dvy / _VEL_SCALE, hc, hs, closing / _VEL_SCALE], -1)
+
+def pair_features(state_i: torch.Tensor, state_j: torch.Tensor) -> torch.Tensor:
+    """[..., PAIR_FEATURES]: agent j as seen from agent i's frame, from their pair_state
+    [..., 6] (broadcasting over the leading axes): relative position, distance, relative
+    velocity, relative heading (cos, sin), closing speed, each over its input scale. The
+    features do not depend on which common frame the states are in."""
+    rel = state_j[..., :4] - state_i[..., :4]
+    seen = torch.cat([rel, state_j[..., 4:].expand(*rel.shape[:-1], 2)], -1).unflatten(-1, (3, 2))
+    # the three vectors (position, velocity, heading of j) turned into i's frame at once
+    local = to_frame(seen, state_i[..., 4:5], state_i[..., 5:6]).flatten(-2)         # [..., 6]
+    dx, dy, dvx, dvy = local[..., 0], local[..., 1], local[..., 2], local[..., 3]
+    # both scaled already: dist / _POS_SCALE from scaled offsets, and closing / _VEL_SCALE
+    # = -(d . dv) / |d| whatever the two scales are
+    dist = torch.sqrt(dx * dx + dy * dy + 1e-6 / _POS_SCALE**2)
+    closing = (dx * dvx + dy * dvy).div_(dist).neg_()
+    return torch.cat([local[..., :2], dist[..., None], local[..., 2:], closing[..., None]], -1)
 
 
 class DiPA(nn.Module):
@@ -150,9 +156,7 @@ class DiPA(nn.Module):
              + nn.functional.linear(context, w[:, 2 * h:])[:, None])
         z = self.decoder[1:](z)
         k, tf = cfg.modes, cfg.future_frames
-        v_lon = local[:, :, -1, _VX][..., None, None]
-        v_lat = local[:, :, -1, _VY][..., None, None]
-        cv = torch.stack([v_lon * self.horizon_s, v_lat * self.horizon_s], -1)      # [B, A, 1, Tf, 2]
+        cv = local[:, :, -1, None, None, _VX:_VY + 1] * self.horizon_s[:, None]      # [B, A, 1, Tf, 2]
         # Means integrate a residual velocity on top of constant velocity, and standard
         # deviations integrate a non-negative growth rate: paths stay smooth, spreads never
         # shrink with horizon, and one step cannot wander off on its own.
@@ -177,9 +181,8 @@ class DiPA(nn.Module):
         mask = batch.agent_mask
         local, pos, heading = local_history(batch)
         e = self.encode(local, batch.history_mask, batch.attributes)                   # [B, A, H]
-        vel = batch.history[:, :, -1, [_VX, _VY]]
-        pairs = pair_features(pos[:, None] - pos[:, :, None], vel[:, None] - vel[:, :, None],
-                              heading[:, :, None], heading[:, None])                 # [B, A, A, P]
+        state = pair_state(pos, batch.history[:, :, -1, _VX:_VY + 1], heading)            # [B, A, 6]
+        pairs = pair_features(state[:, :, None], state[:, None])                         # [B, A, A, P]
         edges = self.edges(self.edge_i(e)[:, :, None], self.edge_j(e)[:, None], pairs)  # [B, A, A, H]
         edges = edges.masked_fill(~mask[:, None, :, None], float("-inf"))
         summary, context = _reduce(edges, mask)
@@ -199,14 +202,15 @@ class DiPA(nn.Module):
         local = agents.history[:, 0]                                                      # [S, Th, F]
         e = self.encode(local, agents.history_mask[:, 0], agents.attributes[:, 0])       # [S, H]
         n_agents = e.shape[0]
-        valid = members >= 0
-        in_pair = valid[:, :, None] & valid[:, None, :]
-        code = (members.clamp_min(0)[:, :, None] * n_agents + members.clamp_min(0)[:, None, :])   # [N, A, A]
-        # padding marks one slot past the pairs instead of being masked out: a scatter with
-        # no boolean indexing, which would first count and compact the [N, A, A] block
-        needed = torch.zeros(n_agents * n_agents + 1, dtype=torch.bool, device=e.device)
-        needed[torch.where(in_pair, code, n_agents * n_agents)] = True
-        pair = needed[:-1].nonzero()[:, 0]
+        # padding stands for the target: it adds only pairs the instance holds anyway (the
+        # target with a member, or with itself), which change neither maximum below, so
+        # nothing needs masking
+        t = members[:, 0]
+        filled = torch.where(members >= 0, members, t[:, None])                                 # [N, A]
+        code = filled[:, :, None] * n_agents + filled[:, None, :]                              # [N, A, A]
+        needed = torch.zeros(n_agents * n_agents, dtype=torch.bool, device=e.device)
+        needed[code] = True
+        pair = needed.nonzero()[:, 0]
         i, j = pair // n_agents, pair % n_agents
         # world pose and velocity of every agent, gathered once per side of the pairs;
         # positions relative to the scene's first agent, so that float32 keeps centimetres
@@ -214,17 +218,14 @@ class DiPA(nn.Module):
         yaw = agents.yaw.double()
         world_heading = torch.stack([torch.cos(yaw), torch.sin(yaw)], -1)
         vel = from_frame(agents.history[:, 0, -1, _VX:_VY + 1].double(), *world_heading.unbind(-1))  # world m/s
-        state = torch.cat([agents.origin - agents.origin[:1], vel, world_heading], -1).to(e.dtype)   # [S, 6]
-        si, sj = state.index_select(0, i), state.index_select(0, j)
-        pairs = pair_features(sj[:, :2] - si[:, :2], sj[:, 2:4] - si[:, 2:4], si[:, 4:], sj[:, 4:])
+        state = pair_state(agents.origin - agents.origin[:1], vel, world_heading).to(e.dtype)     # [S, 6]
+        pairs = pair_features(state.index_select(0, i), state.index_select(0, j))
         edge = self.edges(self.edge_i(e).index_select(0, i), self.edge_j(e).index_select(0, j), pairs)   # [U, H]
         # each instance's pairs gathered from the unique ones: the target's summary is the
-        # max over its row, the context the max over the block. Padding reads the target's
-        # pair with itself, which both maxima hold anyway, so no -inf row is appended
+        # max over its row, the context the max over the block
         slot = torch.empty(n_agents * n_agents, dtype=torch.long, device=e.device)
         slot[pair] = torch.arange(len(pair), device=e.device)
-        t = members[:, 0]
-        block = torch.where(in_pair, slot[code], slot[t * (n_agents + 1)][:, None, None])      # [N, A, A]
+        block = slot[code]                                                                      # [N, A, A]
         n, a = block.shape[:2]
         # in chunks of instances: a few small blocks stay in cache, one large one is written
         # to fresh memory and read back, which costs 2-3x more

@@ -16,7 +16,8 @@ class DiPAPredictor:
     """`predict(batch) -> GMMPrediction` for a trained network; W_o re-blended with `k_n`.
 
     The network runs on `device`; inputs and outputs stay on the CPU, where the data and
-    the metrics live."""
+    the metrics live. Predictions are made in inference mode, which skips autograd's
+    version and view bookkeeping on every call, so they cannot enter a graph that trains."""
 
     def __init__(self, model: DiPA, k_n: float | None = None, max_speed_mps: float | None = None,
                  device: torch.device | str = "cpu"):
@@ -27,22 +28,30 @@ class DiPAPredictor:
         self.k_n = model.cfg.k_n if k_n is None else k_n
         self.max_speed_mps = max_speed_mps
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
         """All agents [B, A, ...], or with `targets_only` agent 0 alone [B, 1, ...]."""
-        pred = self.model(batch.to(self.device), targets_only=targets_only).reblend(self.k_n).to("cpu")
+        pred = self.model(self._on_device(batch), targets_only=targets_only).reblend(self.k_n)
+        pred = self._on_cpu(pred)
         if self.max_speed_mps is not None:
             pred = cap_speed(pred, batch, self.max_speed_mps)
         return pred
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict_scene(self, scene: SceneBatch) -> GMMPrediction:
         """Each instance's target [N, 1, ...] in its own frame, as predict(targets_only)
         gives for the same instances."""
-        pred = self.model.forward_scene(scene.to(self.device)).reblend(self.k_n).to("cpu")
+        pred = self._on_cpu(self.model.forward_scene(self._on_device(scene)).reblend(self.k_n))
         if self.max_speed_mps is not None:
             pred = cap_speed(pred, scene.target_batch(), self.max_speed_mps)
         return pred
+
+    # no copies, and no per-tensor calls, where the network already runs on the CPU
+    def _on_device(self, inputs: AgentBatch | SceneBatch) -> AgentBatch | SceneBatch:
+        return inputs if self.device.type == "cpu" else inputs.to(self.device)
+
+    def _on_cpu(self, pred: GMMPrediction) -> GMMPrediction:
+        return pred if self.device.type == "cpu" else pred.to("cpu")
 
 
 def cap_speed(pred: GMMPrediction, batch: AgentBatch, max_speed_mps: float) -> GMMPrediction:

@@ -56,7 +56,7 @@ class ConstantVelocity:
         self.sigma_lat = ((e_lat**2 * m).sum((0, 1)) / n).sqrt().clamp_min(1e-3)
         return self
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
         """GMMPrediction with K = 1 for every agent (or agent 0 alone), batch frame."""
         local, pos, heading = self._local_means(batch)
@@ -69,7 +69,7 @@ class ConstantVelocity:
         w = torch.ones(b, a, 1)
         return GMMPrediction(means, scales, rho, w, w, w)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict_scene(self, scene: SceneBatch) -> GMMPrediction:
         """Each instance's target [N, 1, ...] in its own frame; neighbours play no part.
 
