@@ -10,6 +10,8 @@ function of the agents: permuting agents permutes the outputs.
 
 from __future__ import annotations
 
+from itertools import islice
+
 import torch
 from torch import nn
 
@@ -118,6 +120,8 @@ class DiPA(nn.Module):
         self.register_buffer("horizon_s", t, persistent=False)
         scale = torch.tensor([1 / _POS_SCALE] * 2 + [1.0, 1.0] + [1 / _VEL_SCALE] * 3)
         self.register_buffer("feature_scale", scale, persistent=False)
+        sizes = torch.tensor([1 / _SIZE_SCALE] * 2 + [1.0] * (cfg.attribute_features - 2))  # length, width, types
+        self.register_buffer("attribute_scale", sizes, persistent=False)
 
     def encode(self, local: torch.Tensor, history_mask: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
         """Agent encodings [..., H] from own-frame histories [..., Th, F], their masks
@@ -128,8 +132,7 @@ class DiPA(nn.Module):
         for layer in self.temporal:
             x = _conv_over_time(x, layer) if isinstance(layer, nn.Conv1d) else layer(x)
         enc = x.transpose(1, 2).reshape(*lead, -1)          # channel-major, as Conv1d's output flattens
-        attrs = torch.cat([attributes[..., :2] / _SIZE_SCALE, attributes[..., 2:]], -1)
-        return self.agent(torch.cat([enc, attrs], -1))
+        return self.agent(torch.cat([enc, attributes * self.attribute_scale], -1))
 
     def edges(self, from_i: torch.Tensor, from_j: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
         """Edge encodings [..., H] of pairs (i, j) from edge_i(e_i), edge_j(e_j) [..., H] and
@@ -154,14 +157,17 @@ class DiPA(nn.Module):
         first, w = self.decoder[0], self.decoder[0].weight
         z = (nn.functional.linear(e, w[:, :h], first.bias) + nn.functional.linear(summary, w[:, h:2 * h])
              + nn.functional.linear(context, w[:, 2 * h:])[:, None])
-        z = self.decoder[1:](z)
+        for layer in islice(self.decoder, 1, None):   # slicing a Sequential builds a module per call
+            z = layer(z)
         k, tf = cfg.modes, cfg.future_frames
         cv = local[:, :, -1, None, None, _VX:_VY + 1] * self.horizon_s[:, None]      # [B, A, 1, Tf, 2]
         # Means integrate a residual velocity on top of constant velocity, and standard
         # deviations integrate a non-negative growth rate: paths stay smooth, spreads never
         # shrink with horizon, and one step cannot wander off on its own.
-        residual_v = self.head_means(z).reshape(b, a, k, tf, 2) * _VEL_SCALE
-        means = cv + torch.cumsum(residual_v, -2) * FRAME_DT_S
+        # the residual velocity comes over _VEL_SCALE; its scale and the step's length apply
+        # once, to the sum
+        residual_v = self.head_means(z).reshape(b, a, k, tf, 2)
+        means = torch.add(cv, torch.cumsum(residual_v, -2), alpha=_VEL_SCALE * FRAME_DT_S)
         growth = nn.functional.softplus(self.head_scales(z).reshape(b, a, k, tf, 2))
         scales = cfg.sigma_min_m + torch.cumsum(growth, -2) * FRAME_DT_S
         rho = 0.95 * torch.tanh(self.head_rho(z).reshape(b, a, k, tf))
@@ -254,4 +260,3 @@ def _conv_over_time(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
     shifted = torch.cat([xp[:, :-2], xp[:, 1:-1], xp[:, 2:]], -1)                     # [M, T, 3C]
     weight = conv.weight.permute(0, 2, 1).reshape(conv.out_channels, -1)             # [H, 3C], shift-major
     return nn.functional.linear(shifted, weight, conv.bias)
-
