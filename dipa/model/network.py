@@ -134,12 +134,13 @@ class DiPA(nn.Module):
         enc = x.transpose(1, 2).reshape(*lead, -1)          # channel-major, as Conv1d's output flattens
         return self.agent(torch.cat([enc, attributes * self.attribute_scale], -1))
 
-    def edges(self, from_i: torch.Tensor, from_j: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
-        """Edge encodings [..., H] of pairs (i, j) from edge_i(e_i), edge_j(e_j) [..., H] and
-        the pair features [..., PAIR_FEATURES] (broadcasting). The agent terms come in
-        projected so that each agent is projected once, not once per pair."""
+    def edges(self, agent_terms: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
+        """Edge encodings [..., H] of pairs (i, j) from their agent terms edge_i(e_i) +
+        edge_j(e_j) [..., H], a fresh tensor that this call overwrites, and the pair features
+        [..., PAIR_FEATURES]. The agent terms come in projected so that each agent is
+        projected once, not once per pair."""
         # in place where autograd allows: at a busy junction these are megabytes per call
-        x = torch.add(from_i, from_j)
+        x = agent_terms
         x.view(-1, x.shape[-1]).addmm_(pairs.reshape(-1, pairs.shape[-1]), self.edge_pair.weight.t())
         x = torch.relu_(x)
         return torch.relu_(self.edge_out(x))
@@ -189,7 +190,7 @@ class DiPA(nn.Module):
         e = self.encode(local, batch.history_mask, batch.attributes)                   # [B, A, H]
         state = pair_state(pos, batch.history[:, :, -1, _VX:_VY + 1], heading)            # [B, A, 6]
         pairs = pair_features(state[:, :, None], state[:, None])                         # [B, A, A, P]
-        edges = self.edges(self.edge_i(e)[:, :, None], self.edge_j(e)[:, None], pairs)  # [B, A, A, H]
+        edges = self.edges(self.edge_i(e)[:, :, None] + self.edge_j(e)[:, None], pairs)   # [B, A, A, H]
         edges = edges.masked_fill(~mask[:, None, :, None], float("-inf"))
         summary, context = _reduce(edges, mask)
         if targets_only:
@@ -226,7 +227,11 @@ class DiPA(nn.Module):
         vel = from_frame(agents.history[:, 0, -1, _VX:_VY + 1].double(), *world_heading.unbind(-1))  # world m/s
         state = pair_state(agents.origin - agents.origin[:1], vel, world_heading).to(e.dtype)     # [S, 6]
         pairs = pair_features(state.index_select(0, i), state.index_select(0, j))
-        edge = self.edges(self.edge_i(e).index_select(0, i), self.edge_j(e).index_select(0, j), pairs)   # [U, H]
+        # both agent terms of every pair gathered and summed by one kernel (a sum over bags
+        # of two rows), without two [U, H] gathers in fresh memory
+        projected = torch.cat([self.edge_i(e), self.edge_j(e)])                                  # [2S, H]
+        terms = nn.functional.embedding_bag(torch.stack([i, j + n_agents], 1), projected, mode="sum")
+        edge = self.edges(terms, pairs)                                                        # [U, H]
         # each instance's pairs gathered from the unique ones: the target's summary is the
         # max over its row, the context the max over the block
         slot = torch.empty(n_agents * n_agents, dtype=torch.long, device=e.device)
