@@ -8,7 +8,7 @@ import torch
 from dipa.data.batch import collate
 from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
 from dipa.data.scenes import make_scene
-from dipa.model.network import DiPA, _reduce, futures_in_own_frames, local_history
+from dipa.model.network import DiPA, _reduce, futures_in_own_frames, local_history, pair_features, pair_state
 from dipa.prediction import agent_frame_to_batch
 from dipa.model.config import DiPAConfig
 from tests.conftest import straight_track
@@ -99,6 +99,21 @@ def test_own_frame_mixtures_are_the_batch_frame_mixtures_moved():
     for got, want in zip(back, (moved.means, moved.scales, moved.rho)):
         torch.testing.assert_close(got, want)
     torch.testing.assert_close(own.weights, moved.weights)
+
+
+@pytest.mark.parametrize("pose_i, expected", [
+    # i at the origin heading +x; j at (3, 4) m heading +y, moving at (0, -5) m/s
+    (((0.0, 0.0), (1.0, 0.0)), (0.3, 0.4, 0.5, 0.0, -0.5, 0.0, 1.0, 20 / 5 / 10)),
+    # i at (1, 1) heading +y: j is 3 m ahead and 2 m to its right, coming from its left
+    (((1.0, 1.0), (0.0, 1.0)), (0.3, -0.2, 13**0.5 / 10, -0.5, 0.0, 1.0, 0.0, 15 / 13**0.5 / 10)),
+], ids=["i-at-origin-heading-x", "i-turned-to-heading-y"])
+def test_pair_features_see_the_other_agent_from_i_by_hand(pose_i, expected):
+    """dx, dy, distance / 10 m; dvx, dvy / 10 m/s; relative heading (cos, sin); closing
+    speed -(d . dv) / |d| / 10 m/s, all in i's frame."""
+    (pos_i, heading_i) = pose_i
+    state_i = pair_state(torch.tensor(pos_i), torch.zeros(2), torch.tensor(heading_i))
+    state_j = pair_state(torch.tensor([3.0, 4.0]), torch.tensor([0.0, -5.0]), torch.tensor([0.0, 1.0]))
+    torch.testing.assert_close(pair_features(state_i, state_j), torch.tensor(expected), atol=1e-5, rtol=0)
 
 
 def test_config_rejects_unknown_variant():
