@@ -189,9 +189,14 @@ class DiPA(nn.Module):
         local, pos, heading = local_history(batch)
         e = self.encode(local, batch.history_mask, batch.attributes)                   # [B, A, H]
         state = pair_state(pos, batch.history[:, :, -1, _VX:_VY + 1], heading)            # [B, A, 6]
-        pairs = pair_features(state[:, :, None], state[:, None])                         # [B, A, A, P]
-        edges = self.edges(self.edge_i(e)[:, :, None] + self.edge_j(e)[:, None], pairs)   # [B, A, A, H]
-        edges = edges.masked_fill(~mask[:, None, :, None], float("-inf"))
+        # padding seen as the other agent of a pair stands for the target (agent 0), as in
+        # forward_scene: pair (i, pad) repeats pair (i, 0), which changes no maximum, so the
+        # [B, A, A, H] edges need no mask
+        real = mask[..., None]
+        e_j, state_j = self.edge_j(e), torch.where(real, state, state[:, :1])
+        pairs = pair_features(state[:, :, None], state_j[:, None])                       # [B, A, A, P]
+        terms = self.edge_i(e)[:, :, None] + torch.where(real, e_j, e_j[:, :1])[:, None]
+        edges = self.edges(terms, pairs)                                                 # [B, A, A, H]
         summary, context = _reduce(edges, mask)
         if targets_only:
             e, summary, local, pos, heading = e[:, :1], summary[:, :1], local[:, :1], pos[:, :1], heading[:, :1]
@@ -248,13 +253,16 @@ class DiPA(nn.Module):
 
 
 def _reduce(edges: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Max reductions of edges [B, A, A, H] (-inf where j is padding): each agent's summary
-    [B, A, H] (over j; 0 for padding agents) and the instance's context [B, H] (over agents)."""
+    """Max reductions of edges [B, A, A, H] (non-negative: they leave a ReLU; where j is
+    padding, a repeat of j = 0): each agent's summary [B, A, H] (over j; 0 for padding
+    agents) and the instance's context [B, H] (over agents)."""
     # amax, not max: no argmax indices to build (3x faster here); the gradients are the
-    # same, since a tie for the maximum is a ReLU's zero, whose gradient is zero either way
+    # same, since a tie for the maximum is a ReLU's zero, whose gradient is zero either way,
+    # or a padding repeat of j = 0, whose share of the gradient flows back to j = 0
     summary = edges.amax(2).masked_fill(~mask[..., None], 0.0)
-    context = summary.masked_fill(~mask[..., None], float("-inf")).amax(1)
-    return summary, torch.where(torch.isfinite(context), context, torch.zeros_like(context))
+    # summaries are >= 0, so padding's zeros change no maximum but an instance's where
+    # every summary is zero, whose context is zero either way
+    return summary, summary.amax(1)
 
 
 def _conv_over_time(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:

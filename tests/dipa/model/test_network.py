@@ -1,16 +1,17 @@
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
 
-from dipa.data.batch import collate
+from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
 from dipa.data.scenes import make_scene
 from dipa.model.network import DiPA, _reduce, futures_in_own_frames, local_history, pair_features, pair_state
 from dipa.prediction import agent_frame_to_batch
 from dipa.model.config import DiPAConfig
+from dipa.model.losses import batch_loss
 from tests.conftest import straight_track
 from tests.dipa.model.helpers import random_batch, small_model
 
@@ -153,25 +154,50 @@ def test_scene_prediction_equals_instance_prediction(seed):
         torch.testing.assert_close(getattr(sparse, field), getattr(dense, field), atol=1e-4, rtol=1e-4)
 
 
-def test_the_max_reductions_train_exactly_as_argmax_reductions_would():
-    # edges come out of a ReLU: many exact zeros tie for the maximum of a row
+def test_the_max_reductions_train_exactly_as_masked_argmax_reductions_would():
+    # edges come out of a ReLU: many exact zeros tie for the maximum of a row; forward
+    # fills padding as the other agent with a repeat of agent 0, which ties with it
     torch.manual_seed(0)
     pre = torch.randn(3, 5, 5, 4)
     pre[0, 1] = -1.0                                   # a whole row at zero after the ReLU
     mask = torch.ones(3, 5, dtype=torch.bool)
     mask[2, 3:] = False
 
-    def grads(reduce):
+    def grads(edges_of, reduce):
         x = pre.clone().requires_grad_(True)
-        edges = torch.relu(x).masked_fill(~mask[:, None, :, None], float("-inf"))
-        summary, context = reduce(edges)
+        summary, context = reduce(edges_of(x))
         (summary.sum() + 2 * context.sum()).backward()
         return summary.detach(), context.detach(), x.grad
+
+    def repeat_agent_zero(x):
+        return torch.relu(torch.where(mask[:, None, :, None], x, x[:, :, :1]))
+
+    def masked(x):
+        return torch.relu(x).masked_fill(~mask[:, None, :, None], float("-inf"))
 
     def by_argmax(edges):
         summary = edges.max(2).values.masked_fill(~mask[..., None], 0.0)
         context = summary.masked_fill(~mask[..., None], float("-inf")).max(1).values
         return summary, torch.where(torch.isfinite(context), context, torch.zeros_like(context))
 
-    for ours, reference in zip(grads(lambda e: _reduce(e, mask)), grads(by_argmax)):
-        torch.testing.assert_close(ours, reference, rtol=0, atol=0)
+    ours, reference = grads(repeat_agent_zero, lambda e: _reduce(e, mask)), grads(masked, by_argmax)
+    assert ours[2][2, :, 3:].abs().sum() == 0          # padding's own inputs get no gradient
+    for a, b in zip(ours, reference):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_training_gradients_of_a_padded_instance_are_those_of_the_instance_alone():
+    model = small_model()
+    padded = random_batch(a=5)                          # agent 4 is padding
+    padded = replace(padded, future_mask=padded.future_mask & padded.agent_mask[..., None])
+    alone = AgentBatch(**{f.name: getattr(padded, f.name)[:, :4] if getattr(padded, f.name).dim() > 1
+                          and getattr(padded, f.name).shape[1] == 5 else getattr(padded, f.name)
+                          for f in fields(AgentBatch)})
+
+    def gradients(batch):
+        model.zero_grad()
+        batch_loss(model, batch, model.cfg).total.backward()
+        return [p.grad.clone() for p in model.parameters()]
+
+    for a, b in zip(gradients(padded), gradients(alone)):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
