@@ -9,7 +9,9 @@ built by the real featuriser:
   each with its own 20 nearest neighbours within 50 m (the online workload: cost linear in
   agents), and joint_latency_ms_by_agents, all of them as one instance (quadratic);
 - agents_per_s_batched: agent predictions per second in batches of 64 x 20 joint agents,
-  and scene_agents_per_s for a 1000-agent scene;
+  and scene_agents_per_s for a 1000-agent scene; eval_targets_per_s: targets per second
+  in evaluation's batches (256 x 21 agents, targets only); each batch split as the
+  predictor splits it (pairs_per_call) and, as the baseline (_one_call), in one call;
 - train_instances_per_s (64 x 21 agents) and train_instances_per_s_10_agents (64 x 10);
   train_instances_per_s_real_counts with agent counts as in generated data (mean 6), in
   random batches padded to their widest and in batches bucketed by agent count (--bucket),
@@ -87,9 +89,19 @@ def main() -> None:
     out["latency_ratio_200_to_20"] = out["latency_ms_by_agents"][200] / out["latency_ms_by_agents"][20]
     out["joint_latency_ms_by_agents"] = {
         a: median_ms(lambda b=joint_batch(a).to(device): predictor.predict(b), few, device) for a in AGENT_COUNTS}
+    # batches as the predictor splits them (at most pairs_per_call agent pairs per network
+    # call) and as one call each: the baseline of the split
+    one_call = DiPAPredictor(model, device=device, pairs_per_call=10**12)
     batched = joint_batch(20, instances=64).to(device)
-    ms = median_ms(lambda: predictor.predict(batched), max(args.repeats // 5, 5), device)
-    out["agents_per_s_batched"] = 64 * 20 / (ms / 1e3)
+    for label, p in (("", predictor), ("_one_call", one_call)):
+        ms = median_ms(lambda p=p: p.predict(batched), max(args.repeats // 5, 5), device)
+        out["agents_per_s_batched" + label] = 64 * 20 / (ms / 1e3)
+    evaluation = joint_batch(21, instances=256).to(device)    # predict_targets' batches, full neighbour sets
+    for label, p in (("", predictor), ("_one_call", one_call)):
+        ms = median_ms(lambda p=p: p.predict(evaluation, targets_only=True), max(args.repeats // 10, 3), device)
+        out["eval_targets_per_s" + label] = 256 / (ms / 1e3)
+    out["batched_split_speedup"] = out["agents_per_s_batched"] / out["agents_per_s_batched_one_call"]
+    out["eval_split_speedup"] = out["eval_targets_per_s"] / out["eval_targets_per_s_one_call"]
     big = scene_batch(1000).to(device)
     ms = median_ms(lambda: predictor.predict_scene(big), max(args.repeats // 10, 3), device)
     out["scene_agents_per_s"] = 1000 / (ms / 1e3)
@@ -141,8 +153,11 @@ def main() -> None:
         print(f"latency, scene of {a:>3} agents (20 neighbours each): {out['latency_ms_by_agents'][a]:6.2f} ms;"
               f"  all {a:>3} in one instance: {out['joint_latency_ms_by_agents'][a]:6.2f} ms")
     print(f"scene latency 200 / 20 agents: {out['latency_ratio_200_to_20']:.1f}x")
-    print(f"batched (64 x 20 agents jointly): {out['agents_per_s_batched']:.0f} agent predictions/s; "
+    print(f"batched (64 x 20 agents jointly): {out['agents_per_s_batched']:.0f} agent predictions/s "
+          f"[{out['agents_per_s_batched_one_call']:.0f} in one call: {out['batched_split_speedup']:.2f}x]; "
           f"1000-agent scene: {out['scene_agents_per_s']:.0f} agent predictions/s")
+    print(f"evaluation batches (256 x 21 agents, targets only): {out['eval_targets_per_s']:.0f} targets/s "
+          f"[{out['eval_targets_per_s_one_call']:.0f} in one call: {out['eval_split_speedup']:.2f}x]")
     print(f"training (batch 64 x 21 agents): {out['train_instances_per_s']:.0f} instances/s "
           f"= {out['train_minutes_per_100k_instances']:.2f} min per 100k instances")
     print(f"training (batch 64 x 10 agents): {out['train_instances_per_s_10_agents']:.0f} instances/s "

@@ -73,6 +73,14 @@ class GMMPrediction:
         return GMMPrediction(**{f.name: None if getattr(self, f.name) is None else fn(getattr(self, f.name))
                                 for f in fields(self)})
 
+    @staticmethod
+    def concat(parts: list["GMMPrediction"]) -> "GMMPrediction":
+        """The predictions of consecutive parts of a batch as one (along instances)."""
+        if len(parts) == 1:
+            return parts[0]
+        return GMMPrediction(**{f.name: None if getattr(parts[0], f.name) is None
+                                else torch.cat([getattr(p, f.name) for p in parts]) for f in fields(GMMPrediction)})
+
     def detach(self) -> "GMMPrediction":
         return self._map(lambda t: t.detach())
 

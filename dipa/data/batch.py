@@ -38,6 +38,10 @@ class AgentBatch:
     def size(self) -> int:
         return int(self.history.shape[0])
 
+    def instances(self, start: int, stop: int) -> "AgentBatch":
+        """Instances start..stop-1 (views, no copies)."""
+        return AgentBatch(**{f.name: getattr(self, f.name)[start:stop] for f in fields(self)})
+
 
 def collate(instances: InstanceSet, index: np.ndarray | slice | None = None) -> AgentBatch:
     """Batch the instances at `index` (all by default), trimming padding agents no one uses."""

@@ -12,6 +12,13 @@ from dipa.model.network import DiPA
 from dipa.prediction import GMMPrediction, PredictionWindow
 
 
+# On the CPU, a network call takes instances up to this many agent pairs (A * A each).
+# Past it, a call's temporaries outgrow the caches, and glibc hands their memory back to
+# the system after every call, so that the next call pays page faults for all of it
+# again (bench_inference: agents_per_s_batched and eval_targets_per_s against one call).
+CPU_PAIRS_PER_CALL = 16384
+
+
 class DiPAPredictor:
     """`predict(batch) -> GMMPrediction` for a trained network; W_o re-blended with `k_n`.
 
@@ -20,8 +27,12 @@ class DiPAPredictor:
     version and view bookkeeping on every call, so they cannot enter a graph that trains."""
 
     def __init__(self, model: DiPA, k_n: float | None = None, max_speed_mps: float | None = None,
-                 device: torch.device | str = "cpu"):
+                 device: torch.device | str = "cpu", pairs_per_call: int | None = None):
+        """`pairs_per_call`: the most agent pairs per network call (a batch of B instances of
+        A agents holds B * A * A); None: CPU_PAIRS_PER_CALL on the CPU, a batch per call on
+        a GPU, where larger calls are faster."""
         self.device = torch.device(device)
+        self.pairs_per_call = pairs_per_call or (CPU_PAIRS_PER_CALL if self.device.type == "cpu" else None)
         self.model = model.eval().to(self.device)
         self.k = model.cfg.modes
         self.window = PredictionWindow(model.cfg.history_frames, model.cfg.future_frames)
@@ -31,7 +42,11 @@ class DiPAPredictor:
     @torch.inference_mode()
     def predict(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
         """All agents [B, A, ...], or with `targets_only` agent 0 alone [B, 1, ...]."""
-        pred = self.model(self._on_device(batch), targets_only=targets_only).reblend(self.k_n)
+        batch = self._on_device(batch)
+        a = batch.agent_mask.shape[1]
+        step = max(batch.size, 1) if self.pairs_per_call is None else max(1, self.pairs_per_call // (a * a))
+        pred = GMMPrediction.concat([self.model(batch.instances(start, start + step), targets_only=targets_only)
+                                     for start in range(0, max(batch.size, 1), step)]).reblend(self.k_n)
         pred = self._on_cpu(pred)
         if self.max_speed_mps is not None:
             pred = cap_speed(pred, batch, self.max_speed_mps)
