@@ -244,15 +244,9 @@ class DiPA(nn.Module):
         block = slot[code]                                                                      # [N, A, A]
         n, a = block.shape[:2]
         # in chunks of instances: a few small blocks stay in cache, one large one is written
-        # to fresh memory and read back, which costs 2-3x more. Without autograd every chunk
-        # is gathered into one buffer: a fresh buffer per chunk pays page faults each time,
-        # since glibc hands blocks of this size back to the system when they are freed
-        chunks = block.reshape(n, a * a).split(_CONTEXT_CHUNK)
-        buffer = None if torch.is_grad_enabled() else edge.new_empty(chunks[0].numel(), edge.shape[-1])
-        context = torch.cat([
-            (edge.index_select(0, b.reshape(-1)) if buffer is None else
-             torch.index_select(edge, 0, b.reshape(-1), out=buffer[:b.numel()])).view(len(b), a * a, -1).amax(1)
-            for b in chunks])                                                                  # [N, H]
+        # to fresh memory and read back, which costs 2-3x more
+        context = torch.cat([edge.index_select(0, b.reshape(-1)).view(len(b), a * a, -1).amax(1)
+                             for b in block.split(_CONTEXT_CHUNK)])                            # [N, H]
         summary = edge.index_select(0, block[:, 0].reshape(-1)).view(n, a, -1).amax(1)        # [N, H]
         return self.decode(e.index_select(0, t)[:, None], summary[:, None], context,
                            local.index_select(0, t)[:, None], None, None)

@@ -132,12 +132,10 @@ def test_target_only_decoding_equals_agent_zero_of_the_full_prediction():
         torch.testing.assert_close(getattr(target, field), getattr(full, field)[:, :1])
 
 
-@pytest.mark.parametrize("autograd", [False, True], ids=["no-grad", "autograd"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_scene_prediction_equals_instance_prediction(seed, autograd):
+def test_scene_prediction_equals_instance_prediction(seed):
     """forward_scene (each agent and pair encoded once per scene) gives each target what
-    forward(targets_only) gives on its own padded instance, up to float rounding; with
-    autograd (no shared gather buffer) as without. 12 targets: two chunks of contexts."""
+    forward(targets_only) gives on its own padded instance, up to float rounding."""
     rng = np.random.default_rng(seed)
     frames = range(0, 10)
     tracks = pd.concat([straight_track(f"a{i}", *rng.uniform(-30, 30, 2), *rng.uniform(-8, 8, 2), frames)
@@ -149,11 +147,11 @@ def test_scene_prediction_equals_instance_prediction(seed, autograd):
     inst = make_instances(tracks, cfg, anchors=Anchors(targets.scene, targets.track_ids[:, 0], targets.frame),
                           require_future=False)
     model = small_model(seed=seed).eval()
-    with torch.set_grad_enabled(autograd):
+    with torch.no_grad():
         dense = model(collate(inst), targets_only=True)
         sparse = model.forward_scene(scene.tensors())
     for field in ("means", "scales", "rho", "weights", "weights_s", "weights_n"):
-        torch.testing.assert_close(getattr(sparse, field).detach(), getattr(dense, field).detach(), atol=1e-4, rtol=1e-4)
+        torch.testing.assert_close(getattr(sparse, field), getattr(dense, field), atol=1e-4, rtol=1e-4)
 
 
 def test_the_max_reductions_train_exactly_as_masked_argmax_reductions_would():
