@@ -7,6 +7,7 @@ end joins that running cluster instead of starting one on this machine.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -41,8 +42,11 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
                     on_result(out[futures[fut]])
         except BaseException:
             # Ctrl-C or a failed task: queued tasks never start (the workers got the same
-            # Ctrl-C and drop what they were doing), instead of running them all first
-            pool.shutdown(wait=False, cancel_futures=True)
+            # Ctrl-C and drop what they were doing), instead of running them all first. The
+            # pool's own pipes may have broken with its processes: the error to raise is
+            # what stopped the run, not a BrokenPipeError from the shutdown
+            with contextlib.suppress(OSError):
+                pool.shutdown(wait=False, cancel_futures=True)
             raise
         pool.shutdown()
         return out

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import select
 import sys
 
 from dipa.errors import UserInputError
@@ -44,6 +45,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def reader_gone(fd: int) -> bool:
+    """Whether `fd` is a pipe whose reading end has closed (poll reports an error on it)."""
+    try:
+        poller = select.poll()
+    except AttributeError:   # no poll (Windows): assume the reader went away, as before
+        return True
+    poller.register(fd, select.POLLOUT)
+    return any(event & select.POLLERR for _, event in poller.poll(0))
+
+
+def _stdout_reader_gone() -> bool:
+    try:
+        fd = sys.stdout.fileno()
+    except (OSError, ValueError):     # stdout replaced by an object without a file (a test's capture)
+        return False
+    return reader_gone(fd)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -54,9 +73,14 @@ def main(argv: list[str] | None = None) -> int:
     except (UserInputError, ScenarioError) as exc:
         print(f"dipa-sumo {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except BrokenPipeError:  # the reader went away (`| head`): not an error of ours
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+    except BrokenPipeError:
+        if _stdout_reader_gone():  # `| head` stopped reading: not an error of ours
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return 0
+        # another pipe, e.g. to a worker process that Ctrl-C stopped: never a silent success
+        print(f"dipa-sumo {args.command}: error: a pipe to another process broke (was it interrupted?); "
+              "completed outputs are kept, rerun to finish", file=sys.stderr)
+        return 1
     except OSError as exc:  # an output folder that cannot be written, a disk that is full
         where = f" ({exc.filename})" if exc.filename else ""
         print(f"dipa-sumo {args.command}: error: {exc.strerror or exc}{where}; check the path and free space",
