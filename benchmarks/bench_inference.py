@@ -89,19 +89,9 @@ def main() -> None:
     out["latency_ratio_200_to_20"] = out["latency_ms_by_agents"][200] / out["latency_ms_by_agents"][20]
     out["joint_latency_ms_by_agents"] = {
         a: median_ms(lambda b=joint_batch(a).to(device): predictor.predict(b), few, device) for a in AGENT_COUNTS}
-    # batches as the predictor splits them (at most pairs_per_call agent pairs per network
-    # call) and as one call each: the baseline of the split
-    one_call = DiPAPredictor(model, device=device, pairs_per_call=10**12)
     batched = joint_batch(20, instances=64).to(device)
-    for label, p in (("", predictor), ("_one_call", one_call)):
-        ms = median_ms(lambda p=p: p.predict(batched), max(args.repeats // 5, 5), device)
-        out["agents_per_s_batched" + label] = 64 * 20 / (ms / 1e3)
-    evaluation = joint_batch(21, instances=256).to(device)    # predict_targets' batches, full neighbour sets
-    for label, p in (("", predictor), ("_one_call", one_call)):
-        ms = median_ms(lambda p=p: p.predict(evaluation, targets_only=True), max(args.repeats // 10, 3), device)
-        out["eval_targets_per_s" + label] = 256 / (ms / 1e3)
-    out["batched_split_speedup"] = out["agents_per_s_batched"] / out["agents_per_s_batched_one_call"]
-    out["eval_split_speedup"] = out["eval_targets_per_s"] / out["eval_targets_per_s_one_call"]
+    ms = median_ms(lambda: predictor.predict(batched), max(args.repeats // 5, 5), device)
+    out["agents_per_s_batched"] = 64 * 20 / (ms / 1e3)
     big = scene_batch(1000).to(device)
     ms = median_ms(lambda: predictor.predict_scene(big), max(args.repeats // 10, 3), device)
     out["scene_agents_per_s"] = 1000 / (ms / 1e3)
@@ -139,6 +129,20 @@ def main() -> None:
         per_pass = median_ms(lambda: [real_step() for _ in batches], 3, device, warmup=1)
         out["train_instances_per_s_real_counts" + ("_bucketed" if bucket else "")] = len(pool) / (per_pass / 1e3)
     out["bucketing_speedup"] = out["train_instances_per_s_real_counts_bucketed"] / out["train_instances_per_s_real_counts"]
+
+    # last, so that their large one-call allocations leave the figures above as they were:
+    # batches as the predictor splits them (at most pairs_per_call agent pairs per network
+    # call) and, the baseline, as one call each
+    model.eval()
+    one_call = DiPAPredictor(model, device=device, pairs_per_call=10**12)
+    ms = median_ms(lambda: one_call.predict(batched), max(args.repeats // 5, 5), device)
+    out["agents_per_s_batched_one_call"] = 64 * 20 / (ms / 1e3)
+    evaluation = joint_batch(21, instances=256).to(device)    # predict_targets' batches, full neighbour sets
+    for label, p in (("", predictor), ("_one_call", one_call)):
+        ms = median_ms(lambda p=p: p.predict(evaluation, targets_only=True), max(args.repeats // 10, 3), device)
+        out["eval_targets_per_s" + label] = 256 / (ms / 1e3)
+    out["batched_split_speedup"] = out["agents_per_s_batched"] / out["agents_per_s_batched_one_call"]
+    out["eval_split_speedup"] = out["eval_targets_per_s"] / out["eval_targets_per_s_one_call"]
     out["train_minutes_per_100k_instances"] = 100_000 / out["train_instances_per_s"] / 60
     out["train_minutes_per_100k_instances_10_agents"] = 100_000 / out["train_instances_per_s_10_agents"] / 60
 
