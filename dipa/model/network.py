@@ -260,8 +260,8 @@ def _reduce(edges: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torc
     # same, since a tie for the maximum is a ReLU's zero, whose gradient is zero either way,
     # or a padding repeat of j = 0, whose share of the gradient flows back to j = 0
     summary = edges.amax(2).masked_fill(~mask[..., None], 0.0)
-    # summaries are >= 0, so padding's zeros change no maximum but an instance's where
-    # every summary is zero, whose context is zero either way
+    # summaries are >= 0, so the zeros of padding agents change no instance's maximum (an
+    # instance whose summaries are all zero has context zero either way)
     return summary, summary.amax(1)
 
 

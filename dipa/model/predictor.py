@@ -42,11 +42,11 @@ class DiPAPredictor:
     @torch.inference_mode()
     def predict(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:
         """All agents [B, A, ...], or with `targets_only` agent 0 alone [B, 1, ...]."""
-        batch = self._on_device(batch)
-        a = batch.agent_mask.shape[1]
-        step = max(batch.size, 1) if self.pairs_per_call is None else max(1, self.pairs_per_call // (a * a))
-        pred = GMMPrediction.concat([self.model(batch.instances(start, start + step), targets_only=targets_only)
-                                     for start in range(0, max(batch.size, 1), step)]).reblend(self.k_n)
+        inputs = self._on_device(batch)
+        a = inputs.agent_mask.shape[1]
+        step = max(inputs.size, 1) if self.pairs_per_call is None else max(1, self.pairs_per_call // (a * a))
+        pred = GMMPrediction.concat([self.model(inputs.instances(start, start + step), targets_only=targets_only)
+                                     for start in range(0, max(inputs.size, 1), step)]).reblend(self.k_n)
         pred = self._on_cpu(pred)
         if self.max_speed_mps is not None:
             pred = cap_speed(pred, batch, self.max_speed_mps)
