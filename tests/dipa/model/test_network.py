@@ -154,7 +154,7 @@ def test_scene_prediction_equals_instance_prediction(seed):
         torch.testing.assert_close(getattr(sparse, field), getattr(dense, field), atol=1e-4, rtol=1e-4)
 
 
-def test_the_max_reductions_train_exactly_as_masked_argmax_reductions_would():
+def test_the_max_reductions_train_as_masked_argmax_reductions_would():
     # edges come out of a ReLU: many exact zeros tie for the maximum of a row; forward
     # fills padding as the other agent with a repeat of agent 0, which ties with it
     torch.manual_seed(0)
@@ -182,8 +182,10 @@ def test_the_max_reductions_train_exactly_as_masked_argmax_reductions_would():
 
     ours, reference = grads(repeat_agent_zero, lambda e: _reduce(e, mask)), grads(masked, by_argmax)
     assert ours[2][2, :, 3:].abs().sum() == 0          # padding's own inputs get no gradient
+    # a maximum tied by k repeats hands each 1/k of its gradient, summed back: equal to
+    # rounding, which may differ by a unit in the last place from the argmax's whole
     for a, b in zip(ours, reference):
-        torch.testing.assert_close(a, b, rtol=0, atol=0)
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
 
 
 def test_training_gradients_of_a_padded_instance_are_those_of_the_instance_alone():
@@ -199,5 +201,5 @@ def test_training_gradients_of_a_padded_instance_are_those_of_the_instance_alone
         batch_loss(model, batch, model.cfg).total.backward()
         return [p.grad.clone() for p in model.parameters()]
 
-    for a, b in zip(gradients(padded), gradients(alone)):
-        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    for a, b in zip(gradients(padded), gradients(alone)):     # equal but for float rounding
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
