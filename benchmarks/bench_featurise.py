@@ -32,7 +32,7 @@ from dipa.data.scenes import make_scene  # noqa: E402
 from synthetic_scenes import HISTORY_FRAMES, synthetic_tracks  # noqa: E402
 
 AGENT_COUNTS = (100, 1000, 3000, 10000)
-NEIGHBOUR_AGENT_COUNTS = (100, 150, 200, 250, 300)
+NEIGHBOUR_AGENT_COUNTS = (100, 150, 200, 250, 300, 350, 400)
 
 
 def scene_ms(agents: int, repeats: int) -> float:

@@ -24,7 +24,7 @@ _TYPE_CODE = {t: i for i, t in enumerate(AGENT_TYPES)}
 # Targets x agents of one frame up to which neighbour_codes compares every pair instead of
 # searching a grid: at a busy junction's density the pairwise form is the faster one up to
 # at least this size (`benchmarks/bench_featurise.py` prints both, by pairs)
-DENSE_NEIGHBOUR_PAIRS = 40_000
+DENSE_NEIGHBOUR_PAIRS = 90_000
 # Pedestrian files carry no size; these stand in so attributes stay finite.
 DEFAULT_SIZE_M: dict[str, tuple[float, float]] = {
     "car": (4.5, 1.8), "truck": (10.0, 2.5), "bus": (12.0, 2.5), "motorcycle": (2.2, 0.8),
@@ -464,43 +464,54 @@ def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0:
         near = dist <= kth[cand_of]
         cand_of, cand_rows, cand_track, dist = cand_of[near], cand_rows[near], cand_track[near], dist[near]
         first = np.searchsorted(cand_of, np.arange(len(target)))
-    # nearest first, ties by row: one float sort of (target, distance) in one key, since
-    # targets' keys lie further apart than any squared distance; only if rounding makes
-    # two keys of a target equal does the exact three-key sort decide
-    key = cand_of * (radius * radius + 1.0) + dist
-    order = np.argsort(key)
-    if (np.diff(key[order]) == 0).any():
-        order = np.lexsort((cand_rows, dist, cand_of))
-    cand_of, cand_track = cand_of[order], cand_track[order]
-    rank = np.arange(len(cand_of)) - first[cand_of]
-    keep = rank < k
-    used = int(rank[keep].max(initial=-1)) + 1
-    neighbours = np.full((len(target), used), -1, np.int64)
-    neighbours[cand_of[keep], rank[keep]] = cand_track[keep]
-    return np.concatenate([target[:, None], neighbours], 1)
+    return _nearest_first(target, cand_of, cand_rows, cand_track, dist, first, cfg)
 
 
 def _neighbours_in_one_frame(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0: np.ndarray,
                              rows: np.ndarray, cfg: WindowConfig) -> np.ndarray:
     """neighbour_codes for targets that share one frame, whose agents are `rows` (ascending):
     every target-agent distance at once, which for a junction's hundred-odd agents takes
-    fewer numpy calls than the grid. The same choice: nearest first, ties by row."""
+    fewer numpy calls than the grid; the candidates within the radius are ranked as the
+    grid's are."""
     target_xy = cols.xy[idx.rows(target, t0)]
     xy, track = cols.xy[rows], idx.codes[rows]
     dx, dy = xy[None, :, 0] - target_xy[:, None, 0], xy[None, :, 1] - target_xy[:, None, 1]
     dist = dx * dx + dy * dy                                  # [N, R] squared, as the grid search
-    dist[(track[None, :] == target[:, None]) | ~(dist <= cfg.neighbour_radius_m ** 2)] = np.inf
+    within = dist <= cfg.neighbour_radius_m ** 2
+    within[track[None, :] == target[:, None]] = False
+    flat = np.flatnonzero(within)                             # by target, then row: as the grid's candidates
+    cand_of, j = np.divmod(flat, len(rows))
+    first = np.searchsorted(cand_of, np.arange(len(target)))
+    return _nearest_first(target, cand_of, rows[j], track[j], dist.ravel()[flat], first, cfg)
+
+
+def _nearest_first(target: np.ndarray, cand_of: np.ndarray, cand_rows: np.ndarray, cand_track: np.ndarray,
+                   dist: np.ndarray, first: np.ndarray, cfg: WindowConfig) -> np.ndarray:
+    """[N, 1 + k] track codes: each target, then its nearest max_neighbours candidates, ties
+    by row. Candidates [C] come grouped by target (cand_of ascending; `first` [N]: where each
+    target's start), with their rows, track codes and squared distances (m^2)."""
+    radius = cfg.neighbour_radius_m
+    # one float sort of (target, distance) in one key, since targets' keys lie further
+    # apart than any squared distance within the radius, and a quicksort of floats is much
+    # faster than a stable or a multi-key sort. Equal keys (a tie in distance, which
+    # millimetre positions make a frame in a hundred or so have, or two distances that
+    # rounding merged) are put in (distance, row) order among themselves.
+    key = cand_of * (radius * radius + 1.0) + dist
+    order = np.argsort(key)
+    sorted_key = key[order]
+    tied = np.flatnonzero(sorted_key[1:] == sorted_key[:-1])
+    if len(tied):
+        runs = np.union1d(tied, tied + 1)     # positions in runs of equal keys, ascending
+        members = order[runs]
+        order[runs] = members[np.lexsort((cand_rows[members], dist[members], key[members]))]
+    cand_of, cand_track = cand_of[order], cand_track[order]
     k = cfg.max_neighbours
-    # ties by row, as a stable sort orders them; the unstable sort is faster and gives the
-    # same first k unless two of its first k + 1 distances tie, which positions rarely do
-    order = np.argsort(dist, axis=1)[:, :k + 1]
-    first = np.take_along_axis(dist, order, 1)
-    if (first[:, 1:] == first[:, :-1])[np.isfinite(first[:, 1:])].any():
-        order = np.argsort(dist, axis=1, kind="stable")[:, :k + 1]
-        first = np.take_along_axis(dist, order, 1)
-    order, found = order[:, :k], np.isfinite(first[:, :k])
-    used = int(found.sum(1).max(initial=0))
-    return np.concatenate([target[:, None], np.where(found, track[order], -1)[:, :used]], 1)
+    rank = np.arange(len(cand_of)) - first[cand_of]
+    keep = rank < k
+    used = int(rank[keep].max(initial=-1)) + 1
+    neighbours = np.full((len(target), used), -1, np.int64)
+    neighbours[cand_of[keep], rank[keep]] = cand_track[keep]
+    return np.concatenate([target[:, None], neighbours], 1)
 
 
 def _attributes(cols: TrackColumns, idx: TrackIndex, tracks: np.ndarray) -> np.ndarray:

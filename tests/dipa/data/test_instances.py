@@ -211,3 +211,15 @@ def test_keyed_rows_give_the_columns_of_the_same_table(shuffled):
     assert list(keyed.track_name) == ["a", "b", "c"]
     for f in ("frame", "xy", "track_code", "track_name"):
         np.testing.assert_array_equal(getattr(keyed, f), getattr(expected, f))
+
+
+def test_neighbours_whose_distances_rounding_merges_are_still_nearest_first_then_by_row():
+    # a target with a high code puts its sort keys where 1e-13 m^2 is below their rounding:
+    # the three keys are equal, and the nearest-first order must come from the distances
+    cfg = WindowConfig(max_neighbours=3, neighbour_radius_m=50.0)
+    target = np.arange(1001)
+    first = np.full(1001, 0)
+    got = instances._nearest_first(target, np.array([1000, 1000, 1000]), np.array([5, 3, 7]), np.array([50, 30, 70]),
+                                   np.array([1.0 + 1e-13, 1.0, 1.0]), first, cfg)
+    assert got[1000].tolist() == [1000, 30, 70, 50]
+    assert (got[:1000, 1:] == -1).all()
