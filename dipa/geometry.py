@@ -22,11 +22,16 @@ def _stack(a: Vectors, b: Vectors) -> Vectors:
     return torch.stack([a, b], -1) if torch is not None and isinstance(a, torch.Tensor) else np.stack([a, b], -1)
 
 
-def to_frame(v: Vectors, c: Vectors, s: Vectors) -> Vectors:
+def to_frame(v: Vectors, c: Vectors, s: Vectors, out: np.ndarray | None = None) -> Vectors:
     """Parent-frame vectors seen from a frame whose x axis has heading (c, s) in the parent:
-    (c x + s y, -s x + c y)."""
+    (c x + s y, -s x + c y). `out` (numpy only): an array [..., 2], or a view of one, to
+    write them into instead of a new array."""
     x, y = v[..., 0], v[..., 1]
-    return _stack(c * x + s * y, -s * x + c * y)
+    if out is None:
+        return _stack(c * x + s * y, -s * x + c * y)
+    np.add(c * x, s * y, out=out[..., 0])
+    np.add(-s * x, c * y, out=out[..., 1])
+    return out
 
 
 def from_frame(v: Vectors, c: Vectors, s: Vectors) -> Vectors:

@@ -193,7 +193,7 @@ class TrackIndex:
         self.codes = cols.track_code
         # np.concatenate, not np.r_: this runs every prediction tick, and np.r_ costs ~10 us
         self.start = np.flatnonzero(np.concatenate([[True], self.codes[1:] != self.codes[:-1]])[:len(self.codes)])
-        self.length = np.diff(self.start, append=len(self.codes))
+        self.length = np.concatenate([self.start[1:], [len(self.codes)]]) - self.start
         self.frames = cols.frame
         self.first = self.frames[self.start]
         self.last = self.frames[self.start + self.length - 1]
@@ -220,7 +220,7 @@ class TrackIndex:
         sorted rows for tracks with missing frames, so a gap masks only those frames."""
         offset = frame - self.first[track]
         inside = (offset >= 0) & (offset < self.length[track])
-        row = np.where(inside, self.start[track] + np.clip(offset, 0, None), 0)
+        row = np.where(inside, self.start[track] + np.maximum(offset, 0), 0)
         row = np.minimum(row, len(self.frames) - 1)
         out = np.where(inside & (self.frames[row] == frame), row, -1)
         if self.any_gappy:
@@ -294,23 +294,27 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
     yaw0 = cols.yaw[target_row]                                                # [N]
     c, s = np.cos(yaw0)[vi], np.sin(yaw0)[vi]                                  # per pair
 
-    def to_frame(xy: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        return _rotate(xy[np.maximum(rows, 0)] - origin[vi][:, None], c, s)
-
-    hist_vel = _rotate(cols.vel[np.maximum(hist_rows, 0)], c, s)
-    rel_yaw = cols.yaw[np.maximum(hist_rows, 0)] - yaw0[vi][:, None]
-    features = np.concatenate([to_frame(cols.xy, hist_rows), np.cos(rel_yaw)[..., None],
-                               np.sin(rel_yaw)[..., None], hist_vel,
-                               np.hypot(hist_vel[..., 0], hist_vel[..., 1])[..., None]], -1)
+    # HISTORY_FEATURES written straight into one buffer [M, Th, F]: a prediction tick then
+    # allocates and copies far less than when it concatenates seven arrays
+    hist = np.maximum(hist_rows, 0)
+    features = np.empty(hist_rows.shape + (len(HISTORY_FEATURES),))
+    to_frame(cols.xy[hist] - origin[vi][:, None], c[:, None], s[:, None], out=features[..., 0:2])
+    rel_yaw = cols.yaw[hist] - yaw0[vi][:, None]
+    np.cos(rel_yaw, out=features[..., 2])
+    np.sin(rel_yaw, out=features[..., 3])
+    hist_vel = to_frame(cols.vel[hist], c[:, None], s[:, None], out=features[..., 4:6])
+    np.hypot(hist_vel[..., 0], hist_vel[..., 1], out=features[..., 6])
+    features[hist_rows < 0] = 0.0
     history = np.zeros((n, a, th, len(HISTORY_FEATURES)), np.float32)
     history_mask = np.zeros((n, a, th), bool)
     history_mask[vi, va] = hist_rows >= 0
-    history[vi, va] = np.where(history_mask[vi, va][..., None], features, 0.0)
+    history[vi, va] = features
     future = np.zeros((n, a, tf, 2), np.float32)
     future_mask = np.zeros((n, a, tf), bool)
     future_mask[vi, va] = fut_rows >= 0
     if future_mask.any():
-        future[vi, va] = np.where(future_mask[vi, va][..., None], to_frame(cols.xy, fut_rows), 0.0)
+        xy = _rotate(cols.xy[np.maximum(fut_rows, 0)] - origin[vi][:, None], c, s)
+        future[vi, va] = np.where(future_mask[vi, va][..., None], xy, 0.0)
 
     target_end = _target_end(cols, fut_rows[va == 0, -1], yaw0)    # pairs are in (instance, agent) order
 
@@ -339,9 +343,12 @@ def target_futures(cols: TrackColumns, anchors: Anchors, future_frames: int
     rows = _future_rows(cols, idx, target, t0, future_frames)
     target_row = idx.rows(target, t0)
     yaw0 = cols.yaw[target_row]
-    xy = _rotate(cols.xy[np.maximum(rows, 0)] - cols.xy[target_row][:, None], np.cos(yaw0), np.sin(yaw0))
+    future = np.empty(rows.shape + (2,), np.float32)
+    to_frame(cols.xy[np.maximum(rows, 0)] - cols.xy[target_row][:, None], np.cos(yaw0)[:, None], np.sin(yaw0)[:, None],
+             out=future)
     mask = rows >= 0
-    return np.where(mask[..., None], xy, 0.0).astype(np.float32), mask, _target_end(cols, rows[:, -1], yaw0)
+    future[~mask] = 0.0
+    return future, mask, _target_end(cols, rows[:, -1], yaw0)
 
 
 def _future_rows(cols: TrackColumns, idx: TrackIndex, codes: np.ndarray, t0: np.ndarray, tf: int) -> np.ndarray:
