@@ -23,6 +23,17 @@ def test_to_frame_is_the_inverse_rotation_and_from_frame_undoes_it(x, y, yaw, ba
     assert np.hypot(*np.asarray(to_frame(v, c, s))) == pytest.approx(np.hypot(x, y), abs=1e-8)
 
 
+def test_to_frame_writes_into_a_view_of_a_wider_array_what_it_returns():
+    # the featuriser writes positions and velocities into columns of one feature buffer
+    v = np.array([[3.0, 4.0], [1.0, 0.0]])
+    c, s = np.array([[0.0], [1.0]])[:, 0], np.array([[1.0], [0.0]])[:, 0]      # headings north, east
+    buffer = np.full((2, 5), -7.0, np.float32)
+    out = to_frame(v, c, s, out=buffer[:, 1:3])
+    assert out.base is buffer
+    np.testing.assert_array_equal(buffer, [[-7, 4, -3, -7, -7], [-7, 1, 0, -7, -7]])
+    np.testing.assert_array_equal(buffer[:, 1:3], to_frame(v, c, s).astype(np.float32))
+
+
 @pytest.mark.parametrize("yaw, expected", [
     pytest.param(0.0, [[2, 1], [2, -1], [-2, -1], [-2, 1]], id="heading-east"),
     pytest.param(np.pi / 2, [[-1, 2], [1, 2], [1, -2], [-1, -2]], id="heading-north"),
