@@ -9,7 +9,6 @@ import select
 import sys
 
 from dipa.errors import UserInputError
-from dipa_sumo import commands
 from sumo_scenarios.errors import ScenarioError
 
 
@@ -33,6 +32,11 @@ def _show_defaults(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # the commands (torch, pandas, SUMO) are imported here, not with this module: a spawned
+    # worker process re-runs the `dipa-sumo` script, whose one import is this module, and
+    # would otherwise import every command before its first task (1.5 s instead of 0.4 s)
+    from dipa_sumo import commands
+
     parser = argparse.ArgumentParser(
         prog="dipa-sumo",
         description="DiPA trajectory prediction with SUMO co-simulation: evaluate, train, "
