@@ -12,6 +12,9 @@ for four shards: each worker starts once and is reused for the next shard, as in
 `generate` run of several seeds, so its start-up (imports, libsumo) is paid once per worker.
 worker_start_s = seconds from starting one spawned worker until it returns a first, empty
 result, having imported what a generation worker imports (median of the repeats).
+cli_generate_s_by_workers and cli_scaling_2_workers: the same four shards of the first
+scenario through the `dipa-sumo generate` command, as a user runs it (its own start-up,
+its progress process and the workers it spawns included), with one and two workers.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import argparse
 import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -69,6 +73,19 @@ def worker_start_seconds() -> float:
     return time.perf_counter() - t
 
 
+def cli_generate_seconds(name: str, minutes: float, workers: int) -> float:
+    """Wall seconds of `dipa-sumo generate` of the SCALING_SEEDS shards in a new process."""
+    script = Path(sys.executable).with_name("dipa-sumo")     # the installed command, as users start it
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "dipa_sumo.cli"]
+    seeds = ",".join(str(s) for s in SCALING_SEEDS)
+    with tempfile.TemporaryDirectory() as out:
+        t = time.perf_counter()
+        subprocess.run(command + ["generate", "--scenario", name, "--seeds", seeds, "--minutes", str(minutes),
+                                  "--warmup", str(WARMUP_S), "--out", out, "--workers", str(workers)],
+                       check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return time.perf_counter() - t
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
@@ -94,11 +111,14 @@ def main() -> None:
             "realtime_factor": sim_s / wall1, "rows_per_s": rows / wall1,
             "export_overhead_ratio": bare / (steps / wall1), "scaling_2_workers": seq / par,
         }
+    cli = {w: statistics.median(cli_generate_seconds(names[0], args.minutes, w) for _ in range(args.repeats))
+           for w in (1, 2)}
     summary = {k: statistics.median(v[k] for v in per.values())
                for k in ("realtime_factor", "export_overhead_ratio", "scaling_2_workers")}
     # SUMO runs on the CPU only; the cores are what the worker scaling can use
     out = {**summary, "device": "cpu", "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
            else os.cpu_count(), "minutes": args.minutes, "repeats": args.repeats, "worker_start_s": start_s,
+           "cli_scenario": names[0], "cli_generate_s_by_workers": cli, "cli_scaling_2_workers": cli[1] / cli[2],
            "per_scenario": per}
     if args.json:
         print(json.dumps(out, indent=2))
@@ -113,6 +133,8 @@ def main() -> None:
     print(f"median over scenarios: realtime factor {summary['realtime_factor']:.0f}, export overhead "
           f"{summary['export_overhead_ratio']:.2f}x, 2-worker scaling {summary['scaling_2_workers']:.2f}x; "
           f"a worker starts in {start_s:.2f} s")
+    print(f"`dipa-sumo generate` of {len(SCALING_SEEDS)} {names[0]} shards: {cli[1]:.1f} s with one worker, "
+          f"{cli[2]:.1f} s with two ({out['cli_scaling_2_workers']:.2f}x)")
 
 
 if __name__ == "__main__":
