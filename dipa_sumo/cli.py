@@ -31,10 +31,10 @@ def _show_defaults(parser: argparse.ArgumentParser) -> None:
                 _show_defaults(child)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    # the commands (torch, pandas, SUMO) are imported here, not with this module: a spawned
-    # worker process re-runs the `dipa-sumo` script, whose one import is this module, and
-    # would otherwise import every command before its first task (1.5 s instead of 0.4 s)
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser, or, for `command` (a command's name), one that knows that command
+    alone, so that only its module is imported: `dipa-sumo generate` then starts without
+    torch, and so do the worker processes it spawns, which re-run the dipa-sumo script."""
     from dipa_sumo import commands
 
     parser = argparse.ArgumentParser(
@@ -43,8 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "generate synthetic traffic, simulate with online scoring, report.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in commands.ALL:
-        module.register(sub)
+    for name in [command] if command in commands.MODULES else commands.MODULES:
+        commands.load(name).register(sub)
     _show_defaults(parser)
     return parser
 
@@ -68,7 +68,9 @@ def _stdout_reader_gone() -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    # the top level takes no option but --help: a first word that is not one names the command
+    parser = build_parser(argv[0] if argv and not argv[0].startswith("-") else None)
     args = parser.parse_args(argv)
     # the library reports progress through logging; the command shows it as plain lines
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout, force=True)

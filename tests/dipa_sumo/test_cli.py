@@ -2,7 +2,7 @@ import os
 import subprocess
 import sys
 
-from dipa_sumo import cli
+from dipa_sumo import cli, commands
 from dipa_sumo.commands import scenarios
 
 
@@ -39,4 +39,22 @@ def test_a_worker_spawned_by_the_command_imports_no_command_before_its_task(tmp_
         "    from cosim.pool import run_tasks\n"
         "    print(run_tasks(loaded, [None], backend='process', workers=1)[0])\n")
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "[]"
+
+
+def subcommands(parser) -> list[str]:
+    return [name for action in parser._subparsers._group_actions for name in action.choices]
+
+
+def test_each_command_module_registers_the_command_it_is_listed_under():
+    # the parser for one command imports that command's module alone, found by its name
+    assert subcommands(cli.build_parser()) == list(commands.MODULES)
+    for name in commands.MODULES:
+        assert subcommands(cli.build_parser(name)) == [name]
+
+
+def test_the_generate_command_starts_without_torch():
+    code = ("import sys; from dipa_sumo import cli; cli.build_parser('generate'); "
+            "print([m for m in ('torch', 'matplotlib') if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "[]"
