@@ -496,13 +496,13 @@ def _nearest_first(target: np.ndarray, cand_of: np.ndarray, cand_rows: np.ndarra
                    dist: np.ndarray, first: np.ndarray, cfg: WindowConfig) -> np.ndarray:
     """[N, 1 + k] track codes: each target, then its nearest max_neighbours candidates, ties
     by row. Candidates [C] come grouped by target (cand_of ascending; `first` [N]: where each
-    target's start), with their rows, track codes and squared distances (m^2)."""
+    target's candidates start), with their rows, track codes and squared distances (m^2)."""
     radius = cfg.neighbour_radius_m
     # one float sort of (target, distance) in one key, since targets' keys lie further
     # apart than any squared distance within the radius, and a quicksort of floats is much
     # faster than a stable or a multi-key sort. Equal keys (a tie in distance, which
-    # millimetre positions make a frame in a hundred or so have, or two distances that
-    # rounding merged) are put in (distance, row) order among themselves.
+    # millimetre positions make common, or two distances that rounding merged) are put
+    # in (distance, row) order among themselves, not the whole frame re-sorted.
     key = cand_of * (radius * radius + 1.0) + dist
     order = np.argsort(key)
     sorted_key = key[order]
