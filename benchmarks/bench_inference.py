@@ -16,6 +16,7 @@ built by the real featuriser:
   train_instances_per_s_real_counts with agent counts as in generated data (mean 6), in
   random batches padded to their widest and in batches bucketed by agent count (--bucket),
   and loader_ms_per_batch[_bucketed]: drawing, gathering and collating one such batch.
+  Training steps run with denormal numbers flushed to zero, as the trainer runs them.
 
     python benchmarks/bench_inference.py [--json] [--repeats N] [--threads N] [--device cpu|cuda|auto]
 """
@@ -40,6 +41,7 @@ from dipa.model.network import DiPA  # noqa: E402
 from dipa.model.predictor import DiPAPredictor  # noqa: E402
 from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
 from dipa.data.batch import collate  # noqa: E402
+from dipa.training.denormals import denormals_flushed  # noqa: E402
 from dipa.training.sampling import BUCKET_POOL, BatchSampler  # noqa: E402
 from synthetic_scenes import joint_batch, joint_instances, real_like_agent_counts, scene_batch  # noqa: E402
 
@@ -96,38 +98,39 @@ def main() -> None:
     ms = median_ms(lambda: predictor.predict_scene(big), max(args.repeats // 10, 3), device)
     out["scene_agents_per_s"] = 1000 / (ms / 1e3)
 
-    model.train()
-    opt = torch.optim.Adam(model.parameters(), 1e-3)
-    for agents in (21, 10):  # a full neighbour set, and a typical intersection instance
-        train_batch = joint_batch(agents, instances=64, seed=1).to(device)
+    with denormals_flushed():      # as dipa.training.trainer trains
+        model.train()
+        opt = torch.optim.Adam(model.parameters(), 1e-3)
+        for agents in (21, 10):  # a full neighbour set, and a typical intersection instance
+            train_batch = joint_batch(agents, instances=64, seed=1).to(device)
 
-        def step(batch=train_batch) -> None:
-            terms = batch_loss(model, batch, model.cfg)
-            opt.zero_grad()
-            terms.total.backward()
-            opt.step()
+            def step(batch=train_batch) -> None:
+                terms = batch_loss(model, batch, model.cfg)
+                opt.zero_grad()
+                terms.total.backward()
+                opt.step()
 
-        key = "train_instances_per_s" + ("" if agents == 21 else f"_{agents}_agents")
-        out[key] = 64 / (median_ms(step, max(args.repeats // 5, 5), device) / 1e3)
-    pool = joint_instances(real_like_agent_counts(64 * BUCKET_POOL), seed=2)
-    for bucket in (False, True):
-        sampler = BatchSampler([pool], 64, bucket=bucket)
-        # the loader's share of a step: drawing, gathering and collating one batch
-        per_epoch = median_ms(lambda: [collate(part) for part in sampler.epoch(0, 0)], 5, device, warmup=1)
-        out["loader_ms_per_batch" + ("_bucketed" if bucket else "")] = per_epoch / len(sampler)
-        batches = [collate(part).to(device) for part in sampler.epoch(0, 0)]
-        steps = iter(range(10**9))
+            key = "train_instances_per_s" + ("" if agents == 21 else f"_{agents}_agents")
+            out[key] = 64 / (median_ms(step, max(args.repeats // 5, 5), device) / 1e3)
+        pool = joint_instances(real_like_agent_counts(64 * BUCKET_POOL), seed=2)
+        for bucket in (False, True):
+            sampler = BatchSampler([pool], 64, bucket=bucket)
+            # the loader's share of a step: drawing, gathering and collating one batch
+            per_epoch = median_ms(lambda: [collate(part) for part in sampler.epoch(0, 0)], 5, device, warmup=1)
+            out["loader_ms_per_batch" + ("_bucketed" if bucket else "")] = per_epoch / len(sampler)
+            batches = [collate(part).to(device) for part in sampler.epoch(0, 0)]
+            steps = iter(range(10**9))
 
-        def real_step() -> None:
-            batch = batches[next(steps) % len(batches)]
-            terms = batch_loss(model, batch, model.cfg)
-            opt.zero_grad()
-            terms.total.backward()
-            opt.step()
+            def real_step() -> None:
+                batch = batches[next(steps) % len(batches)]
+                terms = batch_loss(model, batch, model.cfg)
+                opt.zero_grad()
+                terms.total.backward()
+                opt.step()
 
-        # one pass over the pool's batches per repeat, so both arms see the same instances
-        per_pass = median_ms(lambda: [real_step() for _ in batches], 3, device, warmup=1)
-        out["train_instances_per_s_real_counts" + ("_bucketed" if bucket else "")] = len(pool) / (per_pass / 1e3)
+            # one pass over the pool's batches per repeat, so both arms see the same instances
+            per_pass = median_ms(lambda: [real_step() for _ in batches], 3, device, warmup=1)
+            out["train_instances_per_s_real_counts" + ("_bucketed" if bucket else "")] = len(pool) / (per_pass / 1e3)
     out["bucketing_speedup"] = out["train_instances_per_s_real_counts_bucketed"] / out["train_instances_per_s_real_counts"]
 
     # last, so that their large one-call allocations leave the figures above as they were:

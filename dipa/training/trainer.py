@@ -32,6 +32,7 @@ from dipa.model.network import DiPA
 from dipa.model.predictor import DiPAPredictor
 from dipa.provenance import code_commit, file_sha256
 from dipa.seeding import seed_everything
+from dipa.training.denormals import denormals_flushed
 from dipa.training.distributed import process_group
 from dipa.training.sampling import BatchSampler
 from dipa.training.schedule import WeightAverage, learning_rate_factor
@@ -135,56 +136,58 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
                            bucket=train_cfg.bucket_batches)
     total_steps = len(sampler) * train_cfg.epochs
     best = min((h["val"]["minFDE"] for h in history), default=float("inf"))
-    for epoch in range(start_epoch, train_cfg.epochs):
-        model.train()
-        bar = tqdm(sampler.epoch(train_cfg.seed, epoch), total=len(sampler), disable=None if progress else True,
-                   desc=f"epoch {epoch + 1}/{train_cfg.epochs}", unit="batch", leave=False)
-        epoch_log = _EpochLog()
-        for i, part in enumerate(bar):
-            factor = learning_rate_factor(epoch * len(sampler) + i, total_steps, train_cfg.warmup_fraction,
-                                          train_cfg.final_lr_fraction)
-            for params in opt.param_groups:
-                params["lr"] = train_cfg.learning_rate * factor
-            part, weight = (part, 1.0) if group is None else group.share(part)
-            batch = collate(part).to(device)
-            terms = batch_loss(net, batch, model_cfg)
-            if group is not None:      # the global batch's loss terms, the same on every process
-                terms, local = LossTerms(*group.mean(torch.stack(
-                    [terms.total, terms.spatial, terms.mse, terms.dist]) * weight)), terms.total * weight
-            else:
-                local = terms.total
-            if not torch.isfinite(terms.total):
-                raise UserInputError(f"{run_dir}: training loss became {terms.total.item()} at epoch {epoch + 1}, "
-                                     f"batch {i + 1}; check the data for extreme values or lower --lr")
-            opt.zero_grad()
-            local.backward()
-            grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip_norm or math.inf)
-            opt.step()
-            average.update(model)
-            epoch_log.add(terms, float(grad_norm), train_cfg.grad_clip_norm)
-            bar.set_postfix(loss=f"{epoch_log.mean('total'):.3f}")
-        if not main:           # rank 0 validates and writes; the others wait for it
-            group.barrier()
-            continue
-        val_metrics = summarise(predict_targets(DiPAPredictor(average.model, device=device), val))
-        history.append({"epoch": epoch + 1, "train_loss": epoch_log.mean("total"), **epoch_log.summary(),
-                        "learning_rate": train_cfg.learning_rate * factor, "val": val_metrics.to_json()})
-        extra = {"run_config": config, "epoch": epoch, "history": json.dumps(history),
-                 "provenance": {**runtime, "seed": train_cfg.seed, "data": data or {}},
-                 "train_state": {"weights": model.state_dict(), "average": average.state_dict(),
-                                 "optimizer": opt.state_dict()}}
-        if val_metrics.min_fde < best:
-            best = val_metrics.min_fde
-            save_checkpoint(run_dir / "best.pt", average.model, **extra)
-        save_checkpoint(last, average.model, **extra)
-        write_json_atomic(run_dir / "history.json", {"epochs": history, "val_instances": len(val)})
-        if progress:
-            last_s = max(val_metrics.nll)
-            log.info(f"epoch {epoch + 1}/{train_cfg.epochs}: loss {epoch_log.mean('total'):.3f}  val minADE "
-                     f"{val_metrics.min_ade:.3f} m  minFDE {val_metrics.min_fde:.3f} m  "
-                     f"NLL@{last_s:.1f}s {val_metrics.nll[last_s]:.3f}")
-        if group is not None:
-            group.barrier()
+    # the heads' gradients turn denormal late in training, which slows every step (denormals.py)
+    with denormals_flushed():
+        for epoch in range(start_epoch, train_cfg.epochs):
+            model.train()
+            bar = tqdm(sampler.epoch(train_cfg.seed, epoch), total=len(sampler), disable=None if progress else True,
+                       desc=f"epoch {epoch + 1}/{train_cfg.epochs}", unit="batch", leave=False)
+            epoch_log = _EpochLog()
+            for i, part in enumerate(bar):
+                factor = learning_rate_factor(epoch * len(sampler) + i, total_steps, train_cfg.warmup_fraction,
+                                              train_cfg.final_lr_fraction)
+                for params in opt.param_groups:
+                    params["lr"] = train_cfg.learning_rate * factor
+                part, weight = (part, 1.0) if group is None else group.share(part)
+                batch = collate(part).to(device)
+                terms = batch_loss(net, batch, model_cfg)
+                if group is not None:      # the global batch's loss terms, the same on every process
+                    terms, local = LossTerms(*group.mean(torch.stack(
+                        [terms.total, terms.spatial, terms.mse, terms.dist]) * weight)), terms.total * weight
+                else:
+                    local = terms.total
+                if not torch.isfinite(terms.total):
+                    raise UserInputError(f"{run_dir}: training loss became {terms.total.item()} at epoch {epoch + 1}, "
+                                         f"batch {i + 1}; check the data for extreme values or lower --lr")
+                opt.zero_grad()
+                local.backward()
+                grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip_norm or math.inf)
+                opt.step()
+                average.update(model)
+                epoch_log.add(terms, float(grad_norm), train_cfg.grad_clip_norm)
+                bar.set_postfix(loss=f"{epoch_log.mean('total'):.3f}")
+            if not main:           # rank 0 validates and writes; the others wait for it
+                group.barrier()
+                continue
+            val_metrics = summarise(predict_targets(DiPAPredictor(average.model, device=device), val))
+            history.append({"epoch": epoch + 1, "train_loss": epoch_log.mean("total"), **epoch_log.summary(),
+                            "learning_rate": train_cfg.learning_rate * factor, "val": val_metrics.to_json()})
+            extra = {"run_config": config, "epoch": epoch, "history": json.dumps(history),
+                     "provenance": {**runtime, "seed": train_cfg.seed, "data": data or {}},
+                     "train_state": {"weights": model.state_dict(), "average": average.state_dict(),
+                                     "optimizer": opt.state_dict()}}
+            if val_metrics.min_fde < best:
+                best = val_metrics.min_fde
+                save_checkpoint(run_dir / "best.pt", average.model, **extra)
+            save_checkpoint(last, average.model, **extra)
+            write_json_atomic(run_dir / "history.json", {"epochs": history, "val_instances": len(val)})
+            if progress:
+                last_s = max(val_metrics.nll)
+                log.info(f"epoch {epoch + 1}/{train_cfg.epochs}: loss {epoch_log.mean('total'):.3f}  val minADE "
+                         f"{val_metrics.min_ade:.3f} m  minFDE {val_metrics.min_fde:.3f} m  "
+                         f"NLL@{last_s:.1f}s {val_metrics.nll[last_s]:.3f}")
+            if group is not None:
+                group.barrier()
     return history[-1]["val"] if main else {}
 
 
