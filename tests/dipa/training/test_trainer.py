@@ -139,3 +139,24 @@ def test_fine_tuning_from_another_network_size_is_refused(tmp_path, data):
     with pytest.raises(UserInputError, match="--init .*hidden 16 vs 8"):
         train(tmp_path / "tuned", DiPAConfig(hidden=8, modes=2), TrainConfig(epochs=1), [data[0]], data[1],
               progress=False, init=tmp_path / "pre" / "best.pt")
+
+
+def test_training_steps_run_with_denormals_flushed_and_the_mode_ends_with_the_run(tmp_path, data, monkeypatch):
+    if not torch.set_flush_denormal(False):
+        pytest.skip("this CPU cannot flush denormal numbers")
+
+    def denormal_product() -> float:          # 1e-40, below float32's smallest normal number
+        return float(torch.tensor([1e-20]) * torch.tensor([1e-20]))
+
+    from dipa.training import trainer
+    flushed = []
+    real_loss = trainer.batch_loss
+
+    def loss(*args, **kwargs):
+        flushed.append(denormal_product() == 0.0)
+        return real_loss(*args, **kwargs)
+
+    monkeypatch.setattr(trainer, "batch_loss", loss)
+    train(tmp_path, CFG, TrainConfig(epochs=1, batch_size=32), [data[0]], data[1], progress=False)
+    assert flushed and all(flushed)
+    assert denormal_product() > 0.0
