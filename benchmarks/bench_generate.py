@@ -10,6 +10,9 @@ export_overhead_ratio = bare steps/s / recorded-and-exported steps/s (1.0 = free
 scaling_2_workers = shards per second with two worker processes / with one worker process,
 for four shards: each worker starts once and is reused for the next shard, as in a
 `generate` run of several seeds, so its start-up (imports, libsumo) is paid once per worker.
+scaling_2_workers_by_shards: the same ratio for the first scenario with 4, 8 and 16
+shards, which shows how much of the 4-shard figure is what a pool pays once (its workers'
+start, their first shard's imports, their shut-down): more shards spread it thinner.
 worker_start_s = seconds from starting one spawned worker until it returns a first, empty
 result, having imported what a generation worker imports (median of the repeats).
 cli_generate_s_by_workers and cli_scaling_2_workers: the same four shards of the first
@@ -38,6 +41,7 @@ from sumo_scenarios.catalog import SCENARIOS  # noqa: E402
 
 WARMUP_S = 60.0
 SCALING_SEEDS = [0, 1, 2, 3]
+SHARD_COUNTS = (4, 8, 16)     # for scaling_2_workers_by_shards
 
 
 def bare_steps_per_s(name: str, minutes: float) -> float:
@@ -104,13 +108,19 @@ def main() -> None:
         rows = one[0][1]
         # end-to-end includes warm-up, network build check and csv writing: compare steps fairly
         steps = (sim_s + WARMUP_S) / FRAME_DT_S
-        seq = statistics.median(shard_seconds(name, args.minutes, SCALING_SEEDS, 1)[0] for _ in range(args.repeats))
-        par = statistics.median(shard_seconds(name, args.minutes, SCALING_SEEDS, 2)[0] for _ in range(args.repeats))
+        seq, par = (statistics.median(shard_seconds(name, args.minutes, SCALING_SEEDS, w)[0]
+                                      for _ in range(args.repeats)) for w in (1, 2))
         per[name] = {
             "bare_steps_per_s": bare, "shard_steps_per_s": steps / wall1,
             "realtime_factor": sim_s / wall1, "rows_per_s": rows / wall1,
             "export_overhead_ratio": bare / (steps / wall1), "scaling_2_workers": seq / par,
         }
+    by_shards = {len(SCALING_SEEDS): per[names[0]]["scaling_2_workers"]}
+    for n in SHARD_COUNTS:
+        if n not in by_shards:
+            seq, par = (statistics.median(shard_seconds(names[0], args.minutes, list(range(n)), w)[0]
+                                          for _ in range(args.repeats)) for w in (1, 2))
+            by_shards[n] = seq / par
     cli = {w: statistics.median(cli_generate_seconds(names[0], args.minutes, w) for _ in range(args.repeats))
            for w in (1, 2)}
     summary = {k: statistics.median(v[k] for v in per.values())
@@ -118,8 +128,8 @@ def main() -> None:
     # SUMO runs on the CPU only; the cores are what the worker scaling can use
     out = {**summary, "device": "cpu", "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
            else os.cpu_count(), "minutes": args.minutes, "repeats": args.repeats, "worker_start_s": start_s,
-           "cli_scenario": names[0], "cli_generate_s_by_workers": cli, "cli_scaling_2_workers": cli[1] / cli[2],
-           "per_scenario": per}
+           "scaling_2_workers_by_shards": by_shards, "cli_scenario": names[0], "cli_generate_s_by_workers": cli,
+           "cli_scaling_2_workers": cli[1] / cli[2], "per_scenario": per}
     if args.json:
         print(json.dumps(out, indent=2))
         return
@@ -133,6 +143,8 @@ def main() -> None:
     print(f"median over scenarios: realtime factor {summary['realtime_factor']:.0f}, export overhead "
           f"{summary['export_overhead_ratio']:.2f}x, 2-worker scaling {summary['scaling_2_workers']:.2f}x; "
           f"a worker starts in {start_s:.2f} s")
+    print(f"2-worker scaling of {names[0]} by shard count: "
+          + ", ".join(f"{n} shards {r:.2f}x" for n, r in by_shards.items()))
     print(f"`dipa-sumo generate` of {len(SCALING_SEEDS)} {names[0]} shards: {cli[1]:.1f} s with one worker, "
           f"{cli[2]:.1f} s with two ({out['cli_scaling_2_workers']:.2f}x)")
 
