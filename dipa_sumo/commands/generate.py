@@ -225,21 +225,28 @@ class _Direct:
 
 
 class _QueuePump:
-    """Moves simulated seconds reported by worker processes onto the progress bar."""
+    """Moves simulated seconds reported by worker processes onto the progress bar.
+
+    `stop` queues an end mark behind the reports, so that the bar gets every report sent
+    before it, and the pump ends as soon as it reads it rather than at its next poll."""
+
+    _END = None
 
     def __init__(self, queue, bar: tqdm):
         self.queue, self.bar = queue, bar
-        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
-        while not self._stop.is_set():
+        while True:
             try:
-                self.bar.update(self.queue.get(timeout=0.2))
-            except Exception:  # queue.Empty, or the manager shutting down
-                continue
+                seconds = self.queue.get()
+            except (EOFError, OSError):  # the manager has gone: nothing more will come
+                return
+            if seconds is self._END:
+                return
+            self.bar.update(seconds)
 
     def stop(self) -> None:
-        self._stop.set()
+        self.queue.put(self._END)
         self._thread.join()

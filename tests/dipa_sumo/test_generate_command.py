@@ -1,9 +1,12 @@
+import io
+import queue
 import subprocess
 import sys
 
 import pytest
+from tqdm import tqdm
 
-from dipa_sumo.commands.generate import parse_seeds
+from dipa_sumo.commands.generate import _QueuePump, parse_seeds
 from dipa.errors import UserInputError
 
 
@@ -111,3 +114,14 @@ def test_a_rerun_with_other_settings_is_refused_not_skipped(tmp_path, capsys):
     assert "was made with other settings (minutes 0.1 vs 0.2)" in err
     assert main(base + ["--minutes", "0.1", "--rate-scale", "2"]) == 2
     assert "rate_scale 1.0 vs 2.0" in capsys.readouterr().err
+
+
+def test_the_progress_pump_moves_every_report_onto_the_bar_before_it_stops():
+    reports: queue.Queue = queue.Queue()
+    bar = tqdm(total=100, file=io.StringIO())
+    pump = _QueuePump(reports, bar)
+    for seconds in (1.0, 2.0, 3.0, 4.0):   # as workers report, the last ones just before the pool ends
+        reports.put(seconds)
+    pump.stop()
+    assert bar.n == 10.0
+    assert reports.empty()
