@@ -1,12 +1,16 @@
 """Synthetic data generation speed (figures, not a timed test).
 
-Per scenario: steps per second of the bare libsumo loop (no state read), simulated seconds
-per wall second and exported rows per second of a full shard (record + csv export) with
-one worker, and the same work for four shards on one vs two worker processes.
+Per scenario: steps per second of the bare libsumo loop (no state read) and of the
+observed loop (every agent's state read, overlapping vehicles removed, nothing stored),
+simulated seconds per wall second and exported rows per second of a full shard (record +
+csv export) with one worker, and the same work for four shards on one vs two worker
+processes.
 
     python benchmarks/bench_generate.py [--json] [--minutes M] [--repeats R] [--scenario NAME ...]
 
-export_overhead_ratio = bare steps/s / recorded-and-exported steps/s (1.0 = free);
+export_overhead_ratio = bare steps/s / recorded-and-exported steps/s (1.0 = free), and
+observation_overhead_ratio = bare steps/s / observed steps/s, the part of it that reading
+the states costs;
 scaling_2_workers = shards per second with two worker processes / with one worker process,
 for four shards: each worker starts once and is reused for the next shard, as in a
 `generate` run of several seeds, so its start-up (imports, libsumo) is paid once per worker.
@@ -44,13 +48,19 @@ SCALING_SEEDS = [0, 1, 2, 3]
 SHARD_COUNTS = (4, 8, 16)     # for scaling_2_workers_by_shards
 
 
-def bare_steps_per_s(name: str, minutes: float) -> float:
+def loop_steps_per_s(name: str, minutes: float, observe: bool) -> float:
+    """Steps per second after the warm-up: SumoSimulation's steps (observe) or libsumo's own."""
     with SumoSimulation(name, minutes, warmup_s=WARMUP_S) as sim:
         sim.reset(0)
+        import libsumo  # the module reset started
+
         n = sim.end_frame - sim.frame
         t = time.perf_counter()
-        while not sim.done:
-            sim.step(record=False)
+        for _ in range(n):
+            if observe:
+                sim.step(record=False)
+            else:
+                libsumo.simulationStep()
         return n / (time.perf_counter() - t)
 
 
@@ -102,7 +112,8 @@ def main() -> None:
     sim_s = args.minutes * 60.0
     per: dict[str, dict] = {}
     for name in names:
-        bare = statistics.median(bare_steps_per_s(name, args.minutes) for _ in range(args.repeats))
+        bare, observed = (statistics.median(loop_steps_per_s(name, args.minutes, observe) for _ in range(args.repeats))
+                          for observe in (False, True))
         one = [shard_seconds(name, args.minutes, [0], 0) for _ in range(args.repeats)]
         wall1 = statistics.median(w for w, _ in one)
         rows = one[0][1]
@@ -111,9 +122,10 @@ def main() -> None:
         seq, par = (statistics.median(shard_seconds(name, args.minutes, SCALING_SEEDS, w)[0]
                                       for _ in range(args.repeats)) for w in (1, 2))
         per[name] = {
-            "bare_steps_per_s": bare, "shard_steps_per_s": steps / wall1,
+            "bare_steps_per_s": bare, "observed_steps_per_s": observed, "shard_steps_per_s": steps / wall1,
             "realtime_factor": sim_s / wall1, "rows_per_s": rows / wall1,
-            "export_overhead_ratio": bare / (steps / wall1), "scaling_2_workers": seq / par,
+            "export_overhead_ratio": bare / (steps / wall1), "observation_overhead_ratio": bare / observed,
+            "scaling_2_workers": seq / par,
         }
     by_shards = {len(SCALING_SEEDS): per[names[0]]["scaling_2_workers"]}
     for n in SHARD_COUNTS:
@@ -124,7 +136,7 @@ def main() -> None:
     cli = {w: statistics.median(cli_generate_seconds(names[0], args.minutes, w) for _ in range(args.repeats))
            for w in (1, 2)}
     summary = {k: statistics.median(v[k] for v in per.values())
-               for k in ("realtime_factor", "export_overhead_ratio", "scaling_2_workers")}
+               for k in ("realtime_factor", "export_overhead_ratio", "observation_overhead_ratio", "scaling_2_workers")}
     # SUMO runs on the CPU only; the cores are what the worker scaling can use
     out = {**summary, "device": "cpu", "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
            else os.cpu_count(), "minutes": args.minutes, "repeats": args.repeats, "worker_start_s": start_s,
@@ -134,15 +146,15 @@ def main() -> None:
         print(json.dumps(out, indent=2))
         return
     print(f"device: cpu (SUMO), {out['cores']} cores")
-    print(f"{'scenario':<20} {'bare steps/s':>12} {'shard steps/s':>13} {'sim s/wall s':>12} "
+    print(f"{'scenario':<20} {'bare steps/s':>12} {'observed':>9} {'shard steps/s':>13} {'sim s/wall s':>12} "
           f"{'rows/s':>9} {'overhead':>8} {'2-worker x':>10}")
     for name, v in per.items():
-        print(f"{name:<20} {v['bare_steps_per_s']:>12.0f} {v['shard_steps_per_s']:>13.0f} "
-              f"{v['realtime_factor']:>12.0f} {v['rows_per_s']:>9.0f} {v['export_overhead_ratio']:>8.2f} "
-              f"{v['scaling_2_workers']:>10.2f}")
+        print(f"{name:<20} {v['bare_steps_per_s']:>12.0f} {v['observed_steps_per_s']:>9.0f} "
+              f"{v['shard_steps_per_s']:>13.0f} {v['realtime_factor']:>12.0f} {v['rows_per_s']:>9.0f} "
+              f"{v['export_overhead_ratio']:>8.2f} {v['scaling_2_workers']:>10.2f}")
     print(f"median over scenarios: realtime factor {summary['realtime_factor']:.0f}, export overhead "
-          f"{summary['export_overhead_ratio']:.2f}x, 2-worker scaling {summary['scaling_2_workers']:.2f}x; "
-          f"a worker starts in {start_s:.2f} s")
+          f"{summary['export_overhead_ratio']:.2f}x (reading the states {summary['observation_overhead_ratio']:.2f}x), "
+          f"2-worker scaling {summary['scaling_2_workers']:.2f}x; a worker starts in {start_s:.2f} s")
     print(f"2-worker scaling of {names[0]} by shard count: "
           + ", ".join(f"{n} shards {r:.2f}x" for n, r in by_shards.items()))
     print(f"`dipa-sumo generate` of {len(SCALING_SEEDS)} {names[0]} shards: {cli[1]:.1f} s with one worker, "
