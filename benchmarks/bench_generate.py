@@ -52,7 +52,7 @@ def loop_steps_per_s(name: str, minutes: float, observe: bool) -> float:
     """Steps per second after the warm-up: SumoSimulation's steps (observe) or libsumo's own."""
     with SumoSimulation(name, minutes, warmup_s=WARMUP_S) as sim:
         sim.reset(0)
-        import libsumo  # the module reset started
+        import libsumo  # the simulation reset started, after it set SUMO_HOME
 
         n = sim.end_frame - sim.frame
         t = time.perf_counter()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import json
 import math
@@ -248,5 +249,7 @@ class _QueuePump:
             self.bar.update(seconds)
 
     def stop(self) -> None:
-        self.queue.put(self._END)
+        # a manager that has gone cannot take the mark, and the pump has then ended on its own
+        with contextlib.suppress(EOFError, OSError):
+            self.queue.put(self._END)
         self._thread.join()
