@@ -7,11 +7,13 @@ def test_objects_alive_at_the_start_are_frozen_until_the_outermost_block_ends():
     alive = [object() for _ in range(100)]
     assert gc.get_freeze_count() == 0
     with startup_objects_frozen():
-        frozen = gc.get_freeze_count()
-        assert frozen >= len(alive)
+        assert gc.get_freeze_count() >= len(alive)
         with startup_objects_frozen():
             pass
-        assert gc.get_freeze_count() == frozen      # the inner block does not thaw the outer's
+        # the inner block does not thaw the outer's, which would empty the frozen set; the
+        # count itself may shrink meanwhile, as frozen objects are freed (by another thread
+        # an earlier test left running, say), so it is not compared exactly
+        assert gc.get_freeze_count() >= len(alive)
     assert gc.get_freeze_count() == 0
 
 
