@@ -11,8 +11,8 @@ def test_objects_alive_at_the_start_are_frozen_until_the_outermost_block_ends():
         with startup_objects_frozen():
             pass
         # the inner block does not thaw the outer's, which would empty the frozen set; the
-        # count itself may shrink meanwhile, as frozen objects are freed (by another thread
-        # an earlier test left running, say), so it is not compared exactly
+        # count itself may shrink meanwhile, as frozen objects are freed (by tqdm's monitor
+        # thread, which an earlier test's progress bar started), so it is not compared exactly
         assert gc.get_freeze_count() >= len(alive)
     assert gc.get_freeze_count() == 0
 
