@@ -13,6 +13,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Callable, Iterable
 
+from cosim.garbage_collection import no_collection_at_exit
 from sumo_scenarios.errors import ScenarioError
 
 BACKENDS = ("sequential", "process", "ray")
@@ -33,7 +34,10 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
         return results
     if backend == "process":
         out: list[Any] = [None] * len(items)
-        pool = ProcessPoolExecutor(max_workers=max(1, workers), mp_context=mp.get_context("spawn"))
+        # a worker's exit is part of the pool's wall time: without the collector's passes it is
+        # a fraction of what it is with pandas and libsumo loaded (benchmarks/bench_exit.py)
+        pool = ProcessPoolExecutor(max_workers=max(1, workers), mp_context=mp.get_context("spawn"),
+                                   initializer=no_collection_at_exit)
         try:
             futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
             for fut in as_completed(futures):

@@ -8,6 +8,7 @@ import os
 import select
 import sys
 
+from cosim.garbage_collection import no_collection_at_exit
 from dipa.errors import UserInputError
 from sumo_scenarios.errors import ScenarioError
 
@@ -69,6 +70,7 @@ def _stdout_reader_gone() -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    no_collection_at_exit()   # with torch loaded, the collector's exit passes take most of a second
     # the top level takes no option but --help: a first word that is not one names the command
     parser = build_parser(argv[0] if argv and not argv[0].startswith("-") else None)
     args = parser.parse_args(argv)

@@ -4,6 +4,7 @@ import sys
 
 from dipa_sumo import cli, commands
 from dipa_sumo.commands import scenarios
+from tests.conftest import exit_output
 
 
 def test_a_pipe_counts_as_gone_only_once_its_reader_has_closed():
@@ -58,3 +59,9 @@ def test_the_generate_command_starts_without_torch():
             "print([m for m in ('torch', 'matplotlib') if m in sys.modules])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "[]"
+
+
+def test_the_command_exits_without_the_collectors_passes():
+    # with torch loaded they are most of a second of every command's exit
+    out = exit_output("from dipa_sumo import cli; cli.main(['scenarios'])")
+    assert "junction_priority" in out and not out.endswith("finalised")
