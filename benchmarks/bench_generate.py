@@ -14,11 +14,13 @@ the states costs;
 scaling_2_workers = shards per second with two worker processes / with one worker process,
 for four shards: each worker starts once and is reused for the next shard, as in a
 `generate` run of several seeds, so its start-up (imports, libsumo) is paid once per worker.
+The one- and two-worker runs alternate, so that drift on a shared machine hits both.
 scaling_2_workers_by_shards: the same ratio for the first scenario with 4, 8 and 16
 shards, which shows how much of the 4-shard figure is what a pool pays once (its workers'
 start, their first shard's imports, their shut-down): more shards spread it thinner.
 worker_start_s = seconds from starting one spawned worker until it returns a first, empty
-result, having imported what a generation worker imports (median of the repeats).
+result, having imported this script (the simulation and its recorder, with numpy and
+pandas; libsumo and the map export come with a worker's first shard); median of the repeats.
 cli_generate_s_by_workers and cli_scaling_2_workers: the same four shards of the first
 scenario through the `dipa-sumo generate` command, as a user runs it (its own start-up,
 its progress process and the workers it spawns included), with one and two workers.
@@ -35,6 +37,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cosim.generation import ShardTask, generate_shard  # noqa: E402
@@ -77,14 +80,28 @@ def shard_seconds(name: str, minutes: float, seeds: list[int], workers: int) -> 
 
 
 def _started(_: object) -> None:
-    """A task that does nothing: a worker that runs it has imported this module, and so
-    cosim.generation and everything generate_shard needs."""
+    """A task that does nothing: a worker that runs it has imported this module."""
 
 
 def worker_start_seconds() -> float:
     t = time.perf_counter()
     run_tasks(_started, [None], backend="process", workers=1)
     return time.perf_counter() - t
+
+
+def medians_by_workers(seconds: Callable[[int], float], repeats: int) -> dict[int, float]:
+    """Median of seconds(workers) for one and for two workers, timed alternately."""
+    runs: dict[int, list[float]] = {1: [], 2: []}
+    for _ in range(repeats):
+        for workers, walls in runs.items():
+            walls.append(seconds(workers))
+    return {workers: statistics.median(walls) for workers, walls in runs.items()}
+
+
+def scaling_2_workers(name: str, minutes: float, seeds: list[int], repeats: int) -> float:
+    """Wall time of the shards with one worker / with two (medians)."""
+    walls = medians_by_workers(lambda workers: shard_seconds(name, minutes, seeds, workers)[0], repeats)
+    return walls[1] / walls[2]
 
 
 def cli_generate_seconds(name: str, minutes: float, workers: int) -> float:
@@ -119,22 +136,17 @@ def main() -> None:
         rows = one[0][1]
         # end-to-end includes warm-up, network build check and csv writing: compare steps fairly
         steps = (sim_s + WARMUP_S) / FRAME_DT_S
-        seq, par = (statistics.median(shard_seconds(name, args.minutes, SCALING_SEEDS, w)[0]
-                                      for _ in range(args.repeats)) for w in (1, 2))
         per[name] = {
             "bare_steps_per_s": bare, "observed_steps_per_s": observed, "shard_steps_per_s": steps / wall1,
             "realtime_factor": sim_s / wall1, "rows_per_s": rows / wall1,
             "export_overhead_ratio": bare / (steps / wall1), "observation_overhead_ratio": bare / observed,
-            "scaling_2_workers": seq / par,
+            "scaling_2_workers": scaling_2_workers(name, args.minutes, SCALING_SEEDS, args.repeats),
         }
     by_shards = {len(SCALING_SEEDS): per[names[0]]["scaling_2_workers"]}
     for n in SHARD_COUNTS:
         if n not in by_shards:
-            seq, par = (statistics.median(shard_seconds(names[0], args.minutes, list(range(n)), w)[0]
-                                          for _ in range(args.repeats)) for w in (1, 2))
-            by_shards[n] = seq / par
-    cli = {w: statistics.median(cli_generate_seconds(names[0], args.minutes, w) for _ in range(args.repeats))
-           for w in (1, 2)}
+            by_shards[n] = scaling_2_workers(names[0], args.minutes, list(range(n)), args.repeats)
+    cli = medians_by_workers(lambda workers: cli_generate_seconds(names[0], args.minutes, workers), args.repeats)
     summary = {k: statistics.median(v[k] for v in per.values())
                for k in ("realtime_factor", "export_overhead_ratio", "observation_overhead_ratio", "scaling_2_workers")}
     # SUMO runs on the CPU only; the cores are what the worker scaling can use

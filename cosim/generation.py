@@ -8,10 +8,6 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from cosim.export import write_challenge_csvs, write_interaction_csvs
-from cosim.lanelet2_export import write_lanelet2_map
-from cosim.simulation import SumoSimulation
-from dipa.data.tracks import FRAME_DT_S
 from sumo_scenarios.demand import DriverBehaviour
 from sumo_scenarios.install import sumo_version
 
@@ -57,6 +53,13 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
     target = task.folder
     if shard_complete(task):
         return {"shard": str(target), "skipped": True}
+    # imported by the worker that simulates: the process that hands out the tasks (the
+    # generate command) then starts its workers without importing pandas and the rest first
+    from cosim.export import write_challenge_csvs, write_interaction_csvs
+    from cosim.lanelet2_export import write_lanelet2_map
+    from cosim.simulation import SumoSimulation
+    from dipa.data.tracks import FRAME_DT_S
+
     target.parent.mkdir(parents=True, exist_ok=True)
     for stale in target.parent.glob(f".{target.name}.partial-*"):
         shutil.rmtree(stale, ignore_errors=True)

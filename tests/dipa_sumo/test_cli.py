@@ -54,9 +54,10 @@ def test_each_command_module_registers_the_command_it_is_listed_under():
         assert subcommands(cli.build_parser(name)) == [name]
 
 
-def test_the_generate_command_starts_without_torch():
+def test_the_generate_command_starts_without_torch_or_pandas():
+    # its workers import what simulates and exports; the command itself, which starts them, need not
     code = ("import sys; from dipa_sumo import cli; cli.build_parser('generate'); "
-            "print([m for m in ('torch', 'matplotlib') if m in sys.modules])")
+            "print([m for m in ('torch', 'matplotlib', 'pandas') if m in sys.modules])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "[]"
 
