@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,19 +9,6 @@ import pandas as pd
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-# a child keeps a cycle alive until it exits, whose finaliser prints "finalised": only the
-# collector's exit passes would finalise it, so the line shows whether they ran
-_CYCLE_ALIVE_AT_EXIT = """
-import os, sys
-sys.path.insert(0, {root!r})
-
-class Finalised:
-    def __del__(self, write=os.write):
-        write(1, b"finalised")
-
-alive = Finalised()
-alive.cycle = alive
-"""
 SHARED_DATA = REPO.parent / "shared" / "data"
 INTERACTION_DIR = SHARED_DATA / "interaction"
 
@@ -84,11 +69,3 @@ def online_run(tmp_path_factory):
     with SumoSimulation("roundabout_1lane", minutes=1.0, warmup_s=40.0) as sim:
         result = run_online(sim, predictors, WindowConfig(), seed=2, out_dir=out, progress=False)
     return out, result, predictors
-
-
-def exit_output(code: str) -> str:
-    """What a new Python process prints (stdout) that holds a finalisable cycle until it
-    exits and runs `code` first: "finalised" at its end means the exit made collector passes."""
-    child = _CYCLE_ALIVE_AT_EXIT.format(root=str(REPO)) + code + "\n"
-    return subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, check=True,
-                          timeout=120).stdout

@@ -1,7 +1,7 @@
 import gc
 
 from cosim.garbage_collection import startup_objects_frozen
-from tests.conftest import exit_output
+from tests.finalised_at_exit import exit_output
 
 
 def test_objects_alive_at_the_start_are_frozen_until_the_outermost_block_ends():
@@ -38,7 +38,7 @@ def test_a_freeze_the_caller_made_is_left_in_place():
         gc.unfreeze()
 
 
-
 def test_after_no_collection_at_exit_the_exit_makes_no_collector_pass():
-    assert exit_output("") == "finalised"     # without it, the exit's pass finalises the cycle
-    assert exit_output("from cosim.garbage_collection import no_collection_at_exit; no_collection_at_exit()") == ""
+    assert exit_output("keep_a_cycle_until_exit()") == "finalised"     # without it, the exit's pass finalises it
+    assert exit_output("keep_a_cycle_until_exit()\n"
+                       "from cosim.garbage_collection import no_collection_at_exit; no_collection_at_exit()") == ""

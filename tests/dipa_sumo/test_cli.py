@@ -4,7 +4,7 @@ import sys
 
 from dipa_sumo import cli, commands
 from dipa_sumo.commands import scenarios
-from tests.conftest import exit_output
+from tests.finalised_at_exit import exit_output
 
 
 def test_a_pipe_counts_as_gone_only_once_its_reader_has_closed():
@@ -64,5 +64,5 @@ def test_the_generate_command_starts_without_torch_or_pandas():
 
 def test_the_command_exits_without_the_collectors_passes():
     # with torch loaded they are most of a second of every command's exit
-    out = exit_output("from dipa_sumo import cli; cli.main(['scenarios'])")
+    out = exit_output("keep_a_cycle_until_exit()\nfrom dipa_sumo import cli; cli.main(['scenarios'])")
     assert "junction_priority" in out and not out.endswith("finalised")
