@@ -41,12 +41,13 @@ def exit_seconds(setup: str, frozen: bool) -> float:
         code += FREEZE + "\n"
     code += "print(time.time(), flush=True)\n"
     child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-    printed = float(child.stdout.readline())
+    line = child.stdout.readline()
     child.wait()
     ended = time.time()
     if child.returncode != 0:
-        raise SystemExit(f"bench_exit: the child running {setup!r} failed (exit {child.returncode})")
-    return ended - printed
+        raise SystemExit(f"bench_exit: the child running {setup!r} failed (exit {child.returncode}); "
+                         "its error is above")
+    return ended - float(line)
 
 
 def main() -> None:
@@ -54,6 +55,8 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats {args.repeats}: must be at least 1")
     out: dict[str, dict] = {}
     for name, setup in SETUPS.items():
         runs: dict[str, list[float]] = {"plain": [], "frozen": []}

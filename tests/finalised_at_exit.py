@@ -30,6 +30,7 @@ def keep_a_cycle_until_exit(_: object = None) -> None:
 def exit_output(code: str) -> str:
     """What a new Python process that runs `code` prints on stdout, its own workers'
     output included (they share its stdout)."""
-    child = f"import sys\nsys.path.insert(0, {str(REPO)!r})\nfrom tests.finalised_at_exit import keep_a_cycle_until_exit\n{code}\n"
+    child = (f"import sys\nsys.path.insert(0, {str(REPO)!r})\n"
+             f"from tests.finalised_at_exit import keep_a_cycle_until_exit\n{code}\n")
     return subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, check=True,
                           timeout=120).stdout
