@@ -21,6 +21,12 @@ start, their first shard's imports, their shut-down): more shards spread it thin
 worker_start_s = seconds from starting one spawned worker until it returns a first, empty
 result, having imported this script (the simulation and its recorder, with numpy and
 pandas; libsumo and the map export come with a worker's first shard); median of the repeats.
+worker_ready_s = the same until the worker has also imported the rest of what a shard
+needs (libsumo, the csv and map exports), which is what each worker of a pool pays once
+before its first shard simulates. scaling_2_workers_bound = (R + 4 S) / (R + 2 S), with R
+= worker_ready_s and S a shard's wall time in this process (seed 0): about what four
+shards on two workers can reach when each worker's start is paid in full and the shards'
+own work shares out perfectly, so the gap to 2 that the workers' start alone leaves.
 cli_generate_s_by_workers and cli_scaling_2_workers: the same four shards of the first
 scenario through the `dipa-sumo generate` command, as a user runs it (its own start-up,
 its progress process and the workers it spawns included), with one and two workers.
@@ -29,6 +35,7 @@ its progress process and the workers it spawns included), with one and two worke
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import statistics
@@ -83,9 +90,17 @@ def _started(_: object) -> None:
     """A task that does nothing: a worker that runs it has imported this module."""
 
 
-def worker_start_seconds() -> float:
+def _ready(_: object) -> None:
+    """A task that imports what a shard needs besides this module, and does nothing else."""
+    from sumo_scenarios.install import sumo_home
+    sumo_home()     # libsumo needs SUMO_HOME
+    for name in ("cosim.export", "cosim.lanelet2_export", "libsumo"):
+        importlib.import_module(name)
+
+
+def worker_start_seconds(task: Callable[[object], None] = _started) -> float:
     t = time.perf_counter()
-    run_tasks(_started, [None], backend="process", workers=1)
+    run_tasks(task, [None], backend="process", workers=1)
     return time.perf_counter() - t
 
 
@@ -126,6 +141,7 @@ def main() -> None:
     args = parser.parse_args()
     names = args.scenario or list(SCENARIOS)
     start_s = statistics.median(worker_start_seconds() for _ in range(args.repeats))
+    ready_s = statistics.median(worker_start_seconds(_ready) for _ in range(args.repeats))
     sim_s = args.minutes * 60.0
     per: dict[str, dict] = {}
     for name in names:
@@ -141,6 +157,7 @@ def main() -> None:
             "realtime_factor": sim_s / wall1, "rows_per_s": rows / wall1,
             "export_overhead_ratio": bare / (steps / wall1), "observation_overhead_ratio": bare / observed,
             "scaling_2_workers": scaling_2_workers(name, args.minutes, SCALING_SEEDS, args.repeats),
+            "scaling_2_workers_bound": (ready_s + 4 * wall1) / (ready_s + 2 * wall1),
         }
     by_shards = {len(SCALING_SEEDS): per[names[0]]["scaling_2_workers"]}
     for n in SHARD_COUNTS:
@@ -148,10 +165,12 @@ def main() -> None:
             by_shards[n] = scaling_2_workers(names[0], args.minutes, list(range(n)), args.repeats)
     cli = medians_by_workers(lambda workers: cli_generate_seconds(names[0], args.minutes, workers), args.repeats)
     summary = {k: statistics.median(v[k] for v in per.values())
-               for k in ("realtime_factor", "export_overhead_ratio", "observation_overhead_ratio", "scaling_2_workers")}
+               for k in ("realtime_factor", "export_overhead_ratio", "observation_overhead_ratio", "scaling_2_workers",
+                         "scaling_2_workers_bound")}
     # SUMO runs on the CPU only; the cores are what the worker scaling can use
     out = {**summary, "device": "cpu", "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
            else os.cpu_count(), "minutes": args.minutes, "repeats": args.repeats, "worker_start_s": start_s,
+           "worker_ready_s": ready_s,
            "scaling_2_workers_by_shards": by_shards, "cli_scenario": names[0], "cli_generate_s_by_workers": cli,
            "cli_scaling_2_workers": cli[1] / cli[2], "per_scenario": per}
     if args.json:
@@ -167,6 +186,9 @@ def main() -> None:
     print(f"median over scenarios: realtime factor {summary['realtime_factor']:.0f}, export overhead "
           f"{summary['export_overhead_ratio']:.2f}x (reading the states {summary['observation_overhead_ratio']:.2f}x), "
           f"2-worker scaling {summary['scaling_2_workers']:.2f}x; a worker starts in {start_s:.2f} s")
+    print(f"a worker is ready to simulate after {ready_s:.2f} s, against {args.minutes:g}-minute shards of "
+          f"{statistics.median(args.minutes * 60 / v['realtime_factor'] for v in per.values()):.2f} s (median): "
+          f"that start caps four of them on two workers at about {summary['scaling_2_workers_bound']:.2f}x")
     print(f"2-worker scaling of {names[0]} by shard count: "
           + ", ".join(f"{n} shards {r:.2f}x" for n, r in by_shards.items()))
     print(f"`dipa-sumo generate` of {len(SCALING_SEEDS)} {names[0]} shards: {cli[1]:.1f} s with one worker, "
