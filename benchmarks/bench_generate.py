@@ -29,7 +29,7 @@ shards on two workers can reach when each worker's start is paid in full and the
 own work shares out perfectly, so the gap to 2 that the workers' start alone leaves.
 cli_generate_s_by_workers and cli_scaling_2_workers: the same four shards of the first
 scenario through the `dipa-sumo generate` command, as a user runs it (its own start-up,
-its progress process and the workers it spawns included), with one and two workers.
+its progress reports and the workers it spawns included), with one and two workers.
 """
 
 from __future__ import annotations

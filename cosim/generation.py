@@ -5,13 +5,18 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from sumo_scenarios.demand import DriverBehaviour
 from sumo_scenarios.install import sumo_version
 
 MANIFEST = "manifest.json"
+# a few reports a second of wall time keep a progress bar moving; one per simulated second
+# would be hundreds a second (benchmarks/bench_generate.py, realtime_factor)
+REPORT_INTERVAL_S = 0.2
 LAYOUTS = ("recording", "challenge")
 NETWORK_FILE = "network.net.xml"
 MAP_FILE = "map.osm"
@@ -44,8 +49,43 @@ def challenge_scene_name(task: ShardTask) -> str:
     return f"SUMO_{task.scenario}_s{task.seed:04d}"
 
 
+class BatchedReports:
+    """Frames simulated, as seconds (`frame_dt_s` each) for `queue.put`, put at most once per
+    REPORT_INTERVAL_S of wall time (`clock`, s); `flush` puts what is left."""
+
+    def __init__(self, queue, frame_dt_s: float, clock: Callable[[], float] = time.monotonic):
+        self.queue, self.frame_dt_s, self.clock = queue, frame_dt_s, clock
+        self._pending = 0.0
+        self._last = clock()
+
+    def __call__(self, frames: int) -> None:
+        self._pending += frames * self.frame_dt_s
+        now = self.clock()
+        if now - self._last >= REPORT_INTERVAL_S:
+            self.flush()
+            self._last = now
+
+    def flush(self) -> None:
+        if self._pending:
+            self.queue.put(self._pending)
+            self._pending = 0.0
+
+
+# where this worker process's shards report their simulated seconds (report_progress_to)
+_worker_progress_queue = None
+
+
+def report_progress_to(queue) -> None:
+    """A pool's worker initializer: the shards this process generates report to `queue`."""
+    global _worker_progress_queue
+    _worker_progress_queue = queue
+
+
 def generate_shard(task: ShardTask, progress_queue=None) -> dict:
     """Simulate one shard and write its csv files and manifest; skip a complete shard.
+
+    Simulated seconds go to `progress_queue.put` a few times a second (default: the
+    queue report_progress_to gave this process, if any).
 
     Written into a hidden staging folder beside the target and renamed into place, so an
     interrupted run leaves no partial shard; stale staging folders are removed first.
@@ -70,8 +110,11 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
                             workdir=staging / "sumo", behaviour=task.behaviour,
                             view_radius_m=task.view_radius_m) as sim:
             sim.reset(task.seed)
-            report = (lambda n: progress_queue.put(n * FRAME_DT_S)) if progress_queue is not None else None
+            queue = progress_queue if progress_queue is not None else _worker_progress_queue
+            report = BatchedReports(queue, FRAME_DT_S) if queue is not None else None
             sim.run_to_end(progress=report)
+            if report is not None:
+                report.flush()
             ids = sim.recorder.export_ids()
             if task.layout == "challenge":   # cases span tracks: this layout holds the whole table
                 counts = write_challenge_csvs(sim.tracks(), staging, challenge_scene_name(task), ids)

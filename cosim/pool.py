@@ -20,8 +20,13 @@ BACKENDS = ("sequential", "process", "ray")
 
 
 def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "process", workers: int = 1,
-              on_result: Callable[[Any], None] | None = None) -> list[Any]:
-    """Apply `fn` to every item; results in item order. `on_result` sees each as it finishes."""
+              on_result: Callable[[Any], None] | None = None, worker_initializer: Callable[..., None] | None = None,
+              worker_initargs: tuple = ()) -> list[Any]:
+    """Apply `fn` to every item; results in item order. `on_result` sees each as it finishes.
+
+    `worker_initializer(*worker_initargs)` runs first in each worker process of the process
+    back end (the other back ends have none): it is how a multiprocessing queue, which
+    cannot travel with a task, reaches the workers."""
     items = list(items)
     if backend not in BACKENDS:
         raise ScenarioError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
@@ -37,24 +42,47 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
         # a worker's exit is part of the pool's wall time: without the collector's passes it is
         # a fraction of what it is with pandas and libsumo loaded (benchmarks/bench_exit.py)
         pool = ProcessPoolExecutor(max_workers=max(1, workers), mp_context=mp.get_context("spawn"),
-                                   initializer=no_collection_at_exit)
+                                   initializer=_start_worker, initargs=(worker_initializer, worker_initargs))
         try:
-            futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
+            futures = {pool.submit(_run_in_worker, fn, item): i for i, item in enumerate(items)}
             for fut in as_completed(futures):
                 out[futures[fut]] = fut.result()
                 if on_result:
                     on_result(out[futures[fut]])
         except BaseException:
-            # Ctrl-C or a failed task: queued tasks never start (the workers got the same
-            # Ctrl-C and drop what they were doing), instead of running them all first. The
-            # pool's own pipes may have broken with its processes: the error to raise is
-            # what stopped the run, not a BrokenPipeError from the shutdown
+            # Ctrl-C or a failed task: queued tasks never start, instead of running them all
+            # first: those not yet handed to a worker are cancelled, and a worker that got the
+            # same Ctrl-C fails the ones it holds (_run_in_worker). The pool's own pipes may
+            # have broken with its processes: the error to raise is what stopped the run, not
+            # a BrokenPipeError from the shutdown
             with contextlib.suppress(OSError):
                 pool.shutdown(wait=False, cancel_futures=True)
             raise
         pool.shutdown()
         return out
     return _run_ray(fn, items, workers, on_result)
+
+
+# set in a worker process once one of its tasks was interrupted: Ctrl-C reaches the whole
+# process group, and the executor would otherwise hand this worker its queued tasks and run them
+_interrupted = False
+
+
+def _run_in_worker(fn: Callable[[Any], Any], item: Any) -> Any:
+    global _interrupted
+    if _interrupted:
+        raise KeyboardInterrupt
+    try:
+        return fn(item)
+    except KeyboardInterrupt:
+        _interrupted = True
+        raise
+
+
+def _start_worker(initializer: Callable[..., None] | None, initargs: tuple) -> None:
+    no_collection_at_exit()
+    if initializer is not None:
+        initializer(*initargs)
 
 
 def _run_ray(fn, items, workers, on_result):

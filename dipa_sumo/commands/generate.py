@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import functools
 import json
 import math
@@ -17,7 +16,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from cosim.generation import LAYOUTS, MANIFEST, ShardTask, generate_shard, shard_complete
+from cosim.generation import LAYOUTS, MANIFEST, ShardTask, generate_shard, report_progress_to, shard_complete
 from cosim.pool import BACKENDS, run_tasks
 from dipa.errors import UserInputError
 from sumo_scenarios.catalog import get_scenario
@@ -195,22 +194,22 @@ def _run_with_progress(todo: list[ShardTask], args: argparse.Namespace) -> None:
         if not interactive:
             print(f"[{len(done)}/{len(todo)}] {result['shard']}", flush=True)
 
-    pump, manager = None, None
-    if args.backend == "ray":  # progress per shard only: Ray workers cannot reach a local queue
-        fn = generate_shard
-    elif args.backend == "sequential":
+    pump, fn, worker_setup = None, generate_shard, {}
+    if args.backend == "sequential":
         fn = functools.partial(generate_shard, progress_queue=_Direct(sim_bar))
-    else:
-        manager = mp.get_context("spawn").Manager()
-        queue = manager.Queue()
-        fn = functools.partial(generate_shard, progress_queue=queue)
+    elif args.backend == "process":   # Ray workers cannot reach a local queue: progress per shard only
+        # handed to each worker as it starts, not through a manager process, whose start, stop
+        # and round trip per report would all be paid in series with the shards
+        queue = mp.get_context("spawn").Queue()
+        worker_setup = {"worker_initializer": report_progress_to, "worker_initargs": (queue,)}
         pump = _QueuePump(queue, sim_bar)
     try:
-        run_tasks(fn, todo, backend=args.backend, workers=args.workers, on_result=finished)
-    finally:
-        if pump:
+        run_tasks(fn, todo, backend=args.backend, workers=args.workers, on_result=finished, **worker_setup)
+        if pump:    # every worker has exited, so every report is in the queue
             pump.stop()
-            manager.shutdown()
+    finally:
+        # after a failure or Ctrl-C the pump is left to end with the process: a worker stopped
+        # while it wrote to the queue may hold the queue's lock, and the end mark would wait
         sim_bar.close()
         shard_bar.close()
 
@@ -239,17 +238,9 @@ class _QueuePump:
         self._thread.start()
 
     def _run(self) -> None:
-        while True:
-            try:
-                seconds = self.queue.get()
-            except (EOFError, OSError):  # the manager has gone: nothing more will come
-                return
-            if seconds is self._END:
-                return
+        while (seconds := self.queue.get()) is not self._END:
             self.bar.update(seconds)
 
     def stop(self) -> None:
-        # a manager that has gone cannot take the mark, and the pump has then ended on its own
-        with contextlib.suppress(EOFError, OSError):
-            self.queue.put(self._END)
+        self.queue.put(self._END)
         self._thread.join()

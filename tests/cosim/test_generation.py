@@ -1,6 +1,7 @@
 """Generation of synthetic shards: layout, loading, byte determinism, resume, back ends."""
 
 import json
+import multiprocessing as mp
 import os
 import signal
 import subprocess
@@ -8,11 +9,12 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
 from cosim.export import ExportIds
-from cosim.generation import ShardTask, generate_shard
+from cosim.generation import BatchedReports, ShardTask, generate_shard, report_progress_to
 from cosim.pool import run_tasks
 from cosim.simulation import SumoSimulation
 from dipa.data.specs import load_spec, parse_spec
@@ -41,6 +43,35 @@ def test_shard_files_manifest_and_loading(tmp_path):
         assert set(tracks["scene"]) == {"junction_signalised/seed_0002/000"}
         assert len(tracks) == manifest["counts"]["vehicle_rows"] + manifest["counts"]["pedestrian_rows"]
     assert generate_shard(task)["skipped"]
+
+
+def test_a_shard_reports_every_simulated_second_of_its_recording(tmp_path):
+    puts = []
+    generate_shard(ShardTask("t_junction", 0, 0.1, str(tmp_path), warmup_s=5.0), SimpleNamespace(put=puts.append))
+    assert sum(puts) == pytest.approx(6.0)      # 0.1 min recorded; the warm-up is not reported
+    assert len(puts) < 6                        # a few puts a second of wall time, not one per simulated second
+
+
+def test_pool_workers_report_to_the_queue_they_were_started_with(tmp_path):
+    queue = mp.get_context("spawn").Queue()      # what `generate` hands its workers for the progress bar
+    run_tasks(generate_shard, [ShardTask("t_junction", 0, 0.1, str(tmp_path), warmup_s=5.0)], workers=1,
+              worker_initializer=report_progress_to, worker_initargs=(queue,))
+    total = 0.0
+    while total < 6.0 - 1e-9:
+        total += queue.get(timeout=30)
+    assert total == pytest.approx(6.0) and queue.empty()
+
+
+def test_batched_reports_put_at_most_once_per_interval_and_flush_the_rest():
+    puts, now = [], [0.0]
+    report = BatchedReports(SimpleNamespace(put=puts.append), 0.1, clock=lambda: now[0])
+    for t in (0.05, 0.10, 0.25, 0.30, 0.44, 0.46, 0.50):    # 10 frames of 0.1 s each time
+        now[0] = t
+        report(10)
+    assert puts == [3.0, 3.0]       # at 0.25 s and at 0.46 s, 0.2 s of wall time apart or more
+    report.flush()
+    report.flush()
+    assert puts == [3.0, 3.0, 1.0]  # what came after the last put, once
 
 
 def test_exported_csv_reads_back_to_the_recorded_table(tmp_path):

@@ -1,4 +1,10 @@
+import os
+import signal
+import subprocess
+import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import pytest
 
@@ -8,6 +14,30 @@ from tests.finalised_at_exit import exit_output
 
 def _fail(item: int) -> int:
     raise ValueError(f"task {item} failed")
+
+
+def _interrupt_or_mark(item: tuple[str, str]) -> None:
+    kind, path = item
+    if kind == "interrupt":    # Ctrl-C, as it reaches every process of the group
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(30)
+    Path(path).touch()
+
+
+def test_a_worker_interrupted_by_ctrl_c_runs_none_of_its_queued_tasks(tmp_path):
+    # one worker holds both tasks at once: the executor queues one more than it has workers
+    script = ("from cosim.pool import run_tasks\n"
+              "from tests.cosim.test_pool import _interrupt_or_mark\n"
+              "try:\n"
+              f"    run_tasks(_interrupt_or_mark, [('interrupt', {str(tmp_path / 'first')!r}), "
+              f"('mark', {str(tmp_path / 'queued')!r})], backend='process', workers=1)\n"
+              "except KeyboardInterrupt:\n"
+              "    print('interrupted')\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[2])
+    assert done.stdout.strip() == "interrupted"
+    # the interpreter's exit waits for the pool's workers: a queued task would have run by now
+    assert not (tmp_path / "first").exists() and not (tmp_path / "queued").exists()
 
 
 def test_a_worker_exits_without_the_collectors_passes():
