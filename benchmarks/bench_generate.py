@@ -138,8 +138,18 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=5.0, help="recorded minutes per shard")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenario", action="append", help="default: every scenario")
+    parser.add_argument("--cli-only", action="store_true",
+                        help="time only the `dipa-sumo generate` runs (the cli_* figures) of the first scenario")
     args = parser.parse_args()
     names = args.scenario or list(SCENARIOS)
+    if args.cli_only:
+        cli = medians_by_workers(lambda workers: cli_generate_seconds(names[0], args.minutes, workers), args.repeats)
+        out = {"device": "cpu", "minutes": args.minutes, "repeats": args.repeats, "cli_scenario": names[0],
+               "cli_generate_s_by_workers": cli, "cli_scaling_2_workers": cli[1] / cli[2]}
+        print(json.dumps(out, indent=2) if args.json else
+              f"`dipa-sumo generate` of {len(SCALING_SEEDS)} {names[0]} shards: {cli[1]:.1f} s with one worker, "
+              f"{cli[2]:.1f} s with two ({out['cli_scaling_2_workers']:.2f}x)")
+        return
     start_s = statistics.median(worker_start_seconds() for _ in range(args.repeats))
     ready_s = statistics.median(worker_start_seconds(_ready) for _ in range(args.repeats))
     sim_s = args.minutes * 60.0

@@ -64,7 +64,7 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
 
 
 # set in a worker process once one of its tasks was interrupted: Ctrl-C reaches the whole
-# process group, and the executor would otherwise hand this worker its queued tasks and run them
+# process group, and the worker would otherwise go on with the tasks the executor queued ahead
 _interrupted = False
 
 
