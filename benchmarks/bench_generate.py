@@ -132,6 +132,18 @@ def cli_generate_seconds(name: str, minutes: float, workers: int) -> float:
         return time.perf_counter() - t
 
 
+def cli_figures(name: str, minutes: float, repeats: int) -> dict:
+    """The cli_* figures: `dipa-sumo generate` of the SCALING_SEEDS shards, one and two workers."""
+    cli = medians_by_workers(lambda workers: cli_generate_seconds(name, minutes, workers), repeats)
+    return {"cli_scenario": name, "cli_generate_s_by_workers": cli, "cli_scaling_2_workers": cli[1] / cli[2]}
+
+
+def cli_line(figures: dict) -> str:
+    cli = figures["cli_generate_s_by_workers"]
+    return (f"`dipa-sumo generate` of {len(SCALING_SEEDS)} {figures['cli_scenario']} shards: {cli[1]:.1f} s with "
+            f"one worker, {cli[2]:.1f} s with two ({figures['cli_scaling_2_workers']:.2f}x)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
@@ -141,14 +153,16 @@ def main() -> None:
     parser.add_argument("--cli-only", action="store_true",
                         help="time only the `dipa-sumo generate` runs (the cli_* figures) of the first scenario")
     args = parser.parse_args()
+    if args.repeats < 1 or not args.minutes > 0:
+        parser.error(f"--repeats {args.repeats} --minutes {args.minutes:g}: need at least 1 repeat and positive minutes")
     names = args.scenario or list(SCENARIOS)
+    unknown = [n for n in names if n not in SCENARIOS]
+    if unknown:
+        parser.error(f"--scenario {', '.join(unknown)}: unknown; known: {', '.join(SCENARIOS)}")
     if args.cli_only:
-        cli = medians_by_workers(lambda workers: cli_generate_seconds(names[0], args.minutes, workers), args.repeats)
-        out = {"device": "cpu", "minutes": args.minutes, "repeats": args.repeats, "cli_scenario": names[0],
-               "cli_generate_s_by_workers": cli, "cli_scaling_2_workers": cli[1] / cli[2]}
-        print(json.dumps(out, indent=2) if args.json else
-              f"`dipa-sumo generate` of {len(SCALING_SEEDS)} {names[0]} shards: {cli[1]:.1f} s with one worker, "
-              f"{cli[2]:.1f} s with two ({out['cli_scaling_2_workers']:.2f}x)")
+        out = {"device": "cpu", "minutes": args.minutes, "repeats": args.repeats,
+               **cli_figures(names[0], args.minutes, args.repeats)}
+        print(json.dumps(out, indent=2) if args.json else cli_line(out))
         return
     start_s = statistics.median(worker_start_seconds() for _ in range(args.repeats))
     ready_s = statistics.median(worker_start_seconds(_ready) for _ in range(args.repeats))
@@ -173,7 +187,7 @@ def main() -> None:
     for n in SHARD_COUNTS:
         if n not in by_shards:
             by_shards[n] = scaling_2_workers(names[0], args.minutes, list(range(n)), args.repeats)
-    cli = medians_by_workers(lambda workers: cli_generate_seconds(names[0], args.minutes, workers), args.repeats)
+    cli = cli_figures(names[0], args.minutes, args.repeats)
     summary = {k: statistics.median(v[k] for v in per.values())
                for k in ("realtime_factor", "export_overhead_ratio", "observation_overhead_ratio", "scaling_2_workers",
                          "scaling_2_workers_bound")}
@@ -181,8 +195,7 @@ def main() -> None:
     out = {**summary, "device": "cpu", "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
            else os.cpu_count(), "minutes": args.minutes, "repeats": args.repeats, "worker_start_s": start_s,
            "worker_ready_s": ready_s,
-           "scaling_2_workers_by_shards": by_shards, "cli_scenario": names[0], "cli_generate_s_by_workers": cli,
-           "cli_scaling_2_workers": cli[1] / cli[2], "per_scenario": per}
+           "scaling_2_workers_by_shards": by_shards, **cli, "per_scenario": per}
     if args.json:
         print(json.dumps(out, indent=2))
         return
@@ -201,8 +214,7 @@ def main() -> None:
           f"that start caps four of them on two workers at about {summary['scaling_2_workers_bound']:.2f}x")
     print(f"2-worker scaling of {names[0]} by shard count: "
           + ", ".join(f"{n} shards {r:.2f}x" for n, r in by_shards.items()))
-    print(f"`dipa-sumo generate` of {len(SCALING_SEEDS)} {names[0]} shards: {cli[1]:.1f} s with one worker, "
-          f"{cli[2]:.1f} s with two ({out['cli_scaling_2_workers']:.2f}x)")
+    print(cli_line(out))
 
 
 if __name__ == "__main__":
