@@ -51,7 +51,8 @@ from cosim.generation import ShardTask, generate_shard  # noqa: E402
 from cosim.pool import run_tasks  # noqa: E402
 from cosim.simulation import SumoSimulation  # noqa: E402
 from dipa.data.tracks import FRAME_DT_S  # noqa: E402
-from sumo_scenarios.catalog import SCENARIOS  # noqa: E402
+from sumo_scenarios.catalog import SCENARIOS, get_scenario  # noqa: E402
+from sumo_scenarios.errors import ScenarioError  # noqa: E402
 
 WARMUP_S = 60.0
 SCALING_SEEDS = [0, 1, 2, 3]
@@ -156,9 +157,11 @@ def main() -> None:
     if args.repeats < 1 or not args.minutes > 0:
         parser.error(f"--repeats {args.repeats} --minutes {args.minutes:g}: need at least 1 repeat and positive minutes")
     names = args.scenario or list(SCENARIOS)
-    unknown = [n for n in names if n not in SCENARIOS]
-    if unknown:
-        parser.error(f"--scenario {', '.join(unknown)}: unknown; known: {', '.join(SCENARIOS)}")
+    for name in names:     # built in or imported with `import-map`
+        try:
+            get_scenario(name)
+        except ScenarioError as exc:
+            parser.error(f"--scenario: {exc}")
     if args.cli_only:
         out = {"device": "cpu", "minutes": args.minutes, "repeats": args.repeats,
                **cli_figures(names[0], args.minutes, args.repeats)}
