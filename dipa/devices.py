@@ -7,8 +7,6 @@ import torch
 
 from dipa.errors import UserInputError
 
-DEVICE_CHOICES = ("cpu", "cuda", "auto")
-
 
 def resolve_device(text: str) -> torch.device:
     """cpu, cuda, cuda:N or auto (cuda when available, else cpu)."""

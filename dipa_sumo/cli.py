@@ -34,8 +34,8 @@ def _show_defaults(parser: argparse.ArgumentParser) -> None:
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The whole parser, or, for `command` (a command's name), one that knows that command
-    alone, so that only its module is imported: `dipa-sumo generate` then starts without
-    torch, and so do the worker processes it spawns, which re-run the dipa-sumo script."""
+    alone, so that only its module is imported: `dipa-sumo generate` then starts its
+    workers without importing pandas first, which the other commands' parsers bring."""
     from dipa_sumo import commands
 
     parser = argparse.ArgumentParser(

@@ -14,10 +14,9 @@ from dipa.data.instances import InstanceSet, WindowConfig
 from dipa.errors import UserInputError
 from dipa.evaluation import Predictor
 from dipa.prediction import PredictionWindow, common_window
+from dipa.predictors import PREDICTOR_SCHEMES
 from dipa.predictors.constant_velocity import ConstantVelocity
 from dipa.provenance import file_sha256
-
-PREDICTOR_SCHEMES = ("cv", "cv:PARAMS.json", "dipa (the shipped model)", "dipa:CHECKPOINT")
 
 
 def load_predictor(text: str, fit_on: InstanceSet | None = None, device: torch.device | str = "cpu",

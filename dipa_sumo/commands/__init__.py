@@ -1,5 +1,9 @@
-"""One module per subcommand, each with `register(subparsers)`, imported only when needed:
-some bring torch, others only SUMO and pandas."""
+"""One module per subcommand, each with `register(subparsers)`, imported only when needed.
+
+A command's module imports at its top only what its parser needs; torch, libsumo and the
+rest of the work come inside the functions that use them, so that `dipa-sumo --help`, a
+command's `--help` and a user's mistake answer without their start-up
+(benchmarks/bench_cli.py)."""
 
 from __future__ import annotations
 

@@ -3,19 +3,24 @@
 Threads: a second busy process on the same cores makes one torch thread per core slower,
 not faster, and a container often exposes fewer cores than the machine has; so the
 default is the number of cores this process may run on, and `--threads` or
-$DIPA_SUMO_THREADS set it. Device: cpu (default), cuda or auto; nothing needs a GPU."""
+$DIPA_SUMO_THREADS set it. Device: cpu (default), cuda or auto; nothing needs a GPU.
+
+torch is imported only once a command applies these, so that `--help` and a user's mistake
+answer without its start-up (benchmarks/bench_cli.py)."""
 
 from __future__ import annotations
 
 import argparse
 import os
+from typing import TYPE_CHECKING
 
-import torch
-
-from dipa.devices import DEVICE_CHOICES, resolve_device
 from dipa.errors import UserInputError
 
+if TYPE_CHECKING:
+    import torch
+
 ENV = "DIPA_SUMO_THREADS"
+DEVICE_CHOICES = ("cpu", "cuda", "auto")
 
 
 def add_compute_options(p: argparse.ArgumentParser, device: bool = True) -> None:
@@ -30,6 +35,8 @@ def add_compute_options(p: argparse.ArgumentParser, device: bool = True) -> None
 def apply_threads(args: argparse.Namespace) -> int:
     """Set torch's intra-op thread count from --threads, $DIPA_SUMO_THREADS or the usable
     cores; returns it."""
+    import torch
+
     value = args.threads if args.threads is not None else os.environ.get(ENV)
     if value is None:
         n = min(torch.get_num_threads(), usable_cores())
@@ -53,4 +60,6 @@ def usable_cores() -> int:
 
 
 def apply_device(args: argparse.Namespace) -> torch.device:
+    from dipa.devices import resolve_device
+
     return resolve_device(args.device)

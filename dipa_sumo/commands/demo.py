@@ -7,11 +7,7 @@ import argparse
 import json
 from pathlib import Path
 
-from cosim.online_run import run_online
-from cosim.simulation import SumoSimulation
 from dipa.atomic_io import refuse_overwrite
-from dipa.seeding import seed_everything
-from dipa_sumo.commands.simulate import build_predictors, print_summary
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
 from sumo_scenarios.catalog import get_scenario
 
@@ -34,6 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> None:
     from analysis.report import build_report
+    from cosim.online_run import run_online
+    from cosim.simulation import SumoSimulation
+    from dipa.seeding import seed_everything
+    from dipa_sumo.commands.simulate import build_predictors, print_summary
 
     check_run_length(args)
     run_dir, report_dir = args.out / "run", args.out / "report"

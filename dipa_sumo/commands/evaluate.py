@@ -6,10 +6,10 @@ import argparse
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow.parquet as pq
-import torch
 from tqdm import tqdm
 
 from cosim.pool import BACKENDS, run_tasks
@@ -22,13 +22,13 @@ from dipa.data.interaction import load_interaction_file, map_for, scene_name
 from dipa.data.specs import load_spec, parse_spec
 from dipa.data.tracks import FRAME_DT_S
 from dipa.errors import UserInputError
-from dipa.evaluation import Predictor, TargetPredictions, predict_targets
-from dipa.metrics_summary import format_table, summarise
 from dipa.prediction_file import PREDICTIONS_SUFFIX, predictions_table, world_block
-from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictor
-from dipa.seeding import seed_everything
+from dipa.predictors import PREDICTOR_SCHEMES
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads, usable_cores
 from dipa_sumo.shipped import with_shipped_model
+
+if TYPE_CHECKING:
+    from dipa.evaluation import Predictor, TargetPredictions
 
 
 # Parts per worker: several, so that one slow part does not leave the other workers idle.
@@ -62,9 +62,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    seed_everything(args.seed)
-    apply_threads(args)
-    device = apply_device(args)
     if args.k_n is not None and not 0.0 <= args.k_n <= 1.0:
         raise UserInputError(f"--k-n {args.k_n}: must be in [0, 1] (W_o = (1 - k_n) W_s + k_n W_n)")
     if args.workers < 1:
@@ -73,6 +70,14 @@ def run(args: argparse.Namespace) -> None:
         refuse_overwrite(args.out, args.overwrite)
         refuse_overwrite(predictions_path(args.out), args.overwrite)
     spec = parse_spec(args.data)
+    # after the checks: a mistake is refused before torch loads
+    from dipa.metrics_summary import format_table, summarise
+    from dipa.predictors.registry import load_predictor
+    from dipa.seeding import seed_everything
+
+    seed_everything(args.seed)
+    apply_threads(args)
+    device = apply_device(args)
     instances = load_instances(spec)
     fit_on = load_instances(parse_spec(args.fit)) if args.fit else instances
     results, blocks = {}, []
@@ -122,6 +127,8 @@ class _Part:
 def predict_and_keep(predictor: Predictor, label: str, instances: InstanceSet, keep_blocks: bool,
                      progress: bool = False) -> tuple[TargetPredictions, list[dict]]:
     """The instances' target predictions and, if kept, their world-frame blocks."""
+    from dipa.evaluation import predict_targets
+
     blocks: list[dict] = []
     keep = (lambda i, b, p: blocks.append(world_block(label, i, instances, b, p))) if keep_blocks else None
     return predict_targets(predictor, instances, progress=progress, on_batch=keep), blocks
@@ -129,6 +136,8 @@ def predict_and_keep(predictor: Predictor, label: str, instances: InstanceSet, k
 
 def _predict_part(part: _Part) -> tuple[TargetPredictions, list[dict]]:
     """One worker's share, with its share of the cores."""
+    import torch
+
     torch.set_num_threads(part.threads)
     return predict_and_keep(part.predictor, part.label, part.instances, part.keep_blocks)
 
@@ -138,6 +147,8 @@ def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet
     """predict_targets over `workers` processes (local or Ray), each on contiguous parts of
     the instances (which are ordered by recording); the parts' predictions are joined in
     instance order. Local workers share the cores: cores // workers torch threads each."""
+    from dipa.evaluation import TargetPredictions
+
     parts = [p for p in np.array_split(np.arange(len(instances)), min(len(instances), workers * PARTS_PER_WORKER))
              if len(p)]
     threads = max(1, usable_cores() // workers)

@@ -6,11 +6,6 @@ import argparse
 from pathlib import Path
 
 from dipa.atomic_io import refuse_overwrite, write_json_atomic
-from dipa.data.batch import collate
-from dipa.data.datasets import load_instances
-from dipa.data.specs import parse_spec
-from dipa.predictors.constant_velocity import ConstantVelocity
-from dipa.data.tracks import FRAME_DT_S
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,6 +19,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
+    from dipa.data.batch import collate
+    from dipa.data.datasets import load_instances
+    from dipa.data.specs import parse_spec
+    from dipa.data.tracks import FRAME_DT_S
+    from dipa.predictors.constant_velocity import ConstantVelocity
+
     refuse_overwrite(args.out, args.overwrite)
     instances = load_instances(parse_spec(args.data))
     cv = ConstantVelocity(instances.future.shape[2]).fit(collate(instances))

@@ -6,20 +6,20 @@ import argparse
 import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import torch
-
-from cosim.online_run import PredictorFailed, RunInterrupted, run_online
-from cosim.simulation import SumoSimulation
 from dipa.atomic_io import exclusive_output, refuse_overwrite
-from dipa.data.instances import WindowConfig
 from dipa.errors import UserInputError
-from dipa.predictors.registry import PREDICTOR_SCHEMES, load_predictors, predictor_labels
-from dipa.seeding import seed_everything
+from dipa.predictors import PREDICTOR_SCHEMES
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
 from dipa_sumo.shipped import SHIPPED_CV, with_shipped_model
 from sumo_scenarios.catalog import get_scenario
+
+if TYPE_CHECKING:
+    import torch
+
+    from dipa.data.instances import WindowConfig
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -54,6 +54,11 @@ def run(args: argparse.Namespace) -> None:
     check_run_length(args)
     if not (math.isfinite(args.predict_every) and args.predict_every > 0):
         raise UserInputError(f"--predict-every {args.predict_every:g}: must be a positive number of seconds")
+    # after the checks: a mistake is refused before torch and libsumo load
+    from cosim.online_run import PredictorFailed, RunInterrupted, run_online
+    from cosim.simulation import SumoSimulation
+    from dipa.seeding import seed_everything
+
     seed_everything(args.seed)
     apply_threads(args)
     predictors, windows, sources = build_predictors(args.predictor, args.fit, apply_device(args))
@@ -80,6 +85,8 @@ def build_predictors(specs: list[str], fit: str | None, device: torch.device | s
     """The command line's predictors under short labels, the window they share, and what
     the outputs record of each: a bare `dipa` is the shipped model, and a plain `cv`
     without --fit the shipped cv parameters."""
+    from dipa.predictors.registry import load_predictors, predictor_labels
+
     labels = predictor_labels(specs)
     loaded = load_predictors(dict(zip(labels, map(with_shipped_model, specs))), fit, device, plain_cv=str(SHIPPED_CV))
     return loaded.predictors, loaded.window.windowing(), loaded.sources

@@ -6,14 +6,8 @@ import argparse
 import os
 from pathlib import Path
 
-from dipa.data.datasets import load_instances
-from dipa.data.specs import parse_spec
 from dipa.errors import UserInputError
-from dipa.model.checkpoint import read_checkpoint
 from dipa.model.config import VARIANTS, DiPAConfig
-from dipa.provenance import file_digests
-from dipa.training.sampling import mix_shares
-from dipa.training.trainer import TrainConfig, train
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 
 
@@ -46,12 +40,21 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
+    from dipa.data.datasets import load_instances
+    from dipa.data.specs import parse_spec
+
+    specs = [parse_spec(t) for t in args.data]
+    val_spec = parse_spec(args.val)
+    # after the specs' check: a mistyped one is refused before torch loads
+    from dipa.model.checkpoint import read_checkpoint
+    from dipa.provenance import file_digests
+    from dipa.training.sampling import mix_shares
+    from dipa.training.trainer import TrainConfig, train
+
     apply_threads(args)
     device = apply_device(args)
     train_cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
                             seed=args.seed, steps_per_epoch=args.steps_per_epoch, bucket_batches=args.bucket)
-    specs = [parse_spec(t) for t in args.data]
-    val_spec = parse_spec(args.val)
     sources = [load_instances(s) for s in specs]
     val = load_instances(val_spec)
     shapes = {(s.history.shape[2], s.future.shape[2]) for s in sources + [val]}

@@ -62,6 +62,17 @@ def test_the_generate_command_starts_without_torch_or_pandas():
     assert out.stdout.strip() == "[]"
 
 
+def test_every_commands_help_and_a_users_mistake_answer_without_torch_or_libsumo():
+    # a command module imports at its top only what its parser needs (dipa_sumo.commands):
+    # the whole parser registers them all, and a mistake is refused before the work's imports
+    code = ("import sys; from dipa_sumo import cli; cli.build_parser(); "
+            "rc = cli.main(['simulate', '--scenario', 'no_such_scenario', '--predictor', 'cv']); "
+            "print(rc, [m for m in ('torch', 'matplotlib', 'libsumo') if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "2 []"
+    assert "no_such_scenario" in out.stderr
+
+
 def test_the_command_exits_without_the_collectors_passes():
     # with torch loaded they are most of a second of every command's exit
     out = exit_output("keep_a_cycle_until_exit()\nfrom dipa_sumo import cli; cli.main(['scenarios'])")
