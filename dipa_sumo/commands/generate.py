@@ -21,6 +21,7 @@ from cosim.pool import BACKENDS, run_tasks
 from dipa.errors import UserInputError
 from sumo_scenarios.catalog import get_scenario
 from sumo_scenarios.demand import DriverBehaviour
+from dipa_sumo.commands.compute import usable_cores
 from dipa_sumo.commands.run_length import check_run_length
 
 
@@ -47,7 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="recording: INTERACTION recording files, which `sumo:` data specs read; challenge: "
                         "40-frame cases with case_id (train/, val/), which trajdata reads")
     p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel simulations")
+    p.add_argument("--workers", type=int, default=usable_cores(),
+                   help="parallel simulations (default: the cores this process may run on)")
     p.add_argument("--backend", choices=BACKENDS, default="process", help="where shards run")
     p.add_argument("--force", action="store_true", help=f"start even when the request is larger than "
                                                         f"{LARGE_REQUEST_MIN / 60:.0f} simulated hours in all")

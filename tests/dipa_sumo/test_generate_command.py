@@ -1,4 +1,5 @@
 import io
+import os
 import queue
 import subprocess
 import sys
@@ -6,6 +7,7 @@ import sys
 import pytest
 from tqdm import tqdm
 
+from dipa_sumo.cli import build_parser
 from dipa_sumo.commands.generate import _QueuePump, parse_seeds
 from dipa.errors import UserInputError
 
@@ -125,3 +127,11 @@ def test_the_progress_pump_moves_every_report_onto_the_bar_before_it_stops():
     pump.stop()
     assert bar.n == 10.0
     assert reports.empty()
+
+
+def test_the_default_workers_are_the_cores_this_process_may_run_on(monkeypatch):
+    # a container pinned to 2 of a machine's 64 cores: 64 simulations would share those 2
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {4, 5}, raising=False)
+    args = build_parser("generate").parse_args(["generate", "--scenario", "t_junction", "--out", "out"])
+    assert args.workers == 2
