@@ -37,7 +37,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import os
 import statistics
 import subprocess
 import sys
@@ -51,6 +50,7 @@ from cosim.generation import ShardTask, generate_shard  # noqa: E402
 from cosim.pool import run_tasks  # noqa: E402
 from cosim.simulation import SumoSimulation  # noqa: E402
 from dipa.data.tracks import FRAME_DT_S  # noqa: E402
+from dipa_sumo.commands.compute import usable_cores  # noqa: E402
 from sumo_scenarios.catalog import SCENARIOS, get_scenario  # noqa: E402
 from sumo_scenarios.errors import ScenarioError  # noqa: E402
 
@@ -195,9 +195,8 @@ def main() -> None:
                for k in ("realtime_factor", "export_overhead_ratio", "observation_overhead_ratio", "scaling_2_workers",
                          "scaling_2_workers_bound")}
     # SUMO runs on the CPU only; the cores are what the worker scaling can use
-    out = {**summary, "device": "cpu", "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-           else os.cpu_count(), "minutes": args.minutes, "repeats": args.repeats, "worker_start_s": start_s,
-           "worker_ready_s": ready_s,
+    out = {**summary, "device": "cpu", "cores": usable_cores(), "minutes": args.minutes, "repeats": args.repeats,
+           "worker_start_s": start_s, "worker_ready_s": ready_s,
            "scaling_2_workers_by_shards": by_shards, **cli, "per_scenario": per}
     if args.json:
         print(json.dumps(out, indent=2))
