@@ -32,6 +32,35 @@ def _show_defaults(parser: argparse.ArgumentParser) -> None:
                 _show_defaults(child)
 
 
+class _Versions(argparse.Action):
+    """--version: this package's, SUMO's and torch's, read from the installed packages only
+    when asked (importlib.metadata would add to every command's start)."""
+
+    def __init__(self, option_strings: list[str], dest: str, **kwargs) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="print the versions of dipa-sumo, SUMO and torch, and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace, values, option_string=None) -> None:
+        print(versions_line())
+        parser.exit()
+
+
+def versions_line() -> str:
+    """'dipa-sumo 0.1.0 (SUMO 1.28.0, torch 2.13.0)', saying which is not installed."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from dipa import __version__
+    from sumo_scenarios.install import sumo_version
+
+    found = []
+    for label, read in (("SUMO", sumo_version), ("torch", lambda: version("torch"))):
+        try:
+            found.append(f"{label} {read()}")
+        except PackageNotFoundError:
+            found.append(f"{label} not installed")
+    return f"dipa-sumo {__version__} ({', '.join(found)})"
+
+
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The whole parser, or, for `command` (a command's name), one that knows that command
     alone, so that only its module is imported: `dipa-sumo generate` then starts its
@@ -43,6 +72,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         description="DiPA trajectory prediction with SUMO co-simulation: evaluate, train, "
                     "generate synthetic traffic, simulate with online scoring, report.",
     )
+    parser.add_argument("--version", action=_Versions)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in [command] if command in commands.MODULES else commands.MODULES:
         commands.load(name).register(sub)

@@ -1,6 +1,11 @@
 import os
 import subprocess
 import sys
+from importlib.metadata import version
+
+import pytest
+
+import dipa
 
 from dipa_sumo import cli, commands
 from dipa_sumo.commands import scenarios
@@ -77,3 +82,13 @@ def test_the_command_exits_without_the_collectors_passes():
     # with torch loaded they are most of a second of every command's exit
     out = exit_output("keep_a_cycle_until_exit()\nfrom dipa_sumo import cli; cli.main(['scenarios'])")
     assert "junction_priority" in out and not out.endswith("finalised")
+
+
+def test_version_names_this_package_and_the_pinned_sumo_and_torch(capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["--version"])
+    assert stop.value.code == 0
+    line = capsys.readouterr().out.strip()
+    # pyproject.toml pins eclipse-sumo 1.28.0 and torch 2.13.0 (the CPU wheel reads 2.13.0+cpu)
+    assert line.startswith(f"dipa-sumo {dipa.__version__} (SUMO 1.28.0, torch 2.13.0")
+    assert version("dipa-sumo") == dipa.__version__    # the installed metadata reads dipa/__init__.py
