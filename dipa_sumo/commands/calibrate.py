@@ -34,14 +34,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from cosim.calibration import CalibrationPlan, calibrate
-
     refuse_overwrite(args.out, args.overwrite)
     scenario = get_scenario(args.scenario).name
     if args.trials < 1:
         raise UserInputError(f"--trials {args.trials}: must be at least 1")
     if not (math.isfinite(args.minutes) and 0 < args.minutes <= 60):
         raise UserInputError(f"--minutes {args.minutes}: must be in (0, 60]")
+    from cosim.calibration import CalibrationPlan, calibrate   # after the checks: optuna, libsumo
+
     plan = CalibrationPlan(scenario, args.trials, args.minutes, args.seed,
                            args.view_radius if args.view_radius and args.view_radius > 0 else None)
     real = load_tracks(args.real)

@@ -29,13 +29,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from analysis.report import build_report
-    from cosim.online_run import run_online
-    from cosim.simulation import SumoSimulation
-    from dipa.seeding import seed_everything
-    from dipa_sumo.commands.simulate import build_predictors, print_summary
-
     check_run_length(args)
+    get_scenario(args.scenario)     # an unknown name is refused before the work's imports
+    from analysis.report import build_report
+
     run_dir, report_dir = args.out / "run", args.out / "report"
     if not args.overwrite and _same_demo_done(run_dir, args):
         # deterministic: the same settings would write the same files again
@@ -46,6 +43,11 @@ def run(args: argparse.Namespace) -> None:
         return
     refuse_overwrite(report_dir / "report.md", args.overwrite)
     refuse_overwrite(run_dir / "online_metrics.json", args.overwrite)
+    from cosim.online_run import run_online
+    from cosim.simulation import SumoSimulation
+    from dipa.seeding import seed_everything
+    from dipa_sumo.commands.simulate import build_predictors, print_summary
+
     seed_everything(args.seed)
     # bare names: the shipped DiPA checkpoint and the shipped fitted cv parameters
     predictors, window, sources = build_predictors(["dipa", "cv"], None)

@@ -80,16 +80,7 @@ def run_toy_fork(args: argparse.Namespace) -> None:
 
 
 def run_augmentation_cmd(args: argparse.Namespace) -> None:
-    from analysis.plots import plot_augmentation
-    from cosim.pool import run_tasks
-    from dipa.experiments.augmentation import (AugmentationPlan, ExperimentSpecs, SeedTask, cv_row,
-                                               release_loaded_synthetic, run_augmentation, run_seed_task,
-                                               summarise_arms, summary_table)
-    from dipa.model.config import DiPAConfig
-    from dipa.provenance import file_digests
-
     refuse_overwrite(args.out / "results.json", args.overwrite)
-    threads = apply_threads(args)
     seeds = _int_list(args.seeds, "--seeds")
     folds: tuple[int | None, ...] = (None,) if args.folds is None else _int_list(args.folds, "--folds")
     if any(f is not None and f >= FOLDS for f in folds):
@@ -106,6 +97,16 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
         raise UserInputError(f"--budget {args.budget} / --epochs {args.epochs}: need at least one step per epoch")
     if args.pretrain_budget is not None and args.pretrain_budget < args.epochs:
         raise UserInputError(f"--pretrain-budget {args.pretrain_budget}: need at least one step per epoch")
+    # after the checks: a mistake is refused before torch and matplotlib load
+    from analysis.plots import plot_augmentation
+    from cosim.pool import run_tasks
+    from dipa.experiments.augmentation import (AugmentationPlan, ExperimentSpecs, SeedTask, cv_row,
+                                               release_loaded_synthetic, run_augmentation, run_seed_task,
+                                               summarise_arms, summary_table)
+    from dipa.model.config import DiPAConfig
+    from dipa.provenance import file_digests
+
+    threads = apply_threads(args)
     with exclusive_output(args.out):   # one run at a time on a folder
         plan = AugmentationPlan(budget_steps=args.budget, pretrain_steps=args.pretrain_budget, seeds=seeds,
                                 mix_share=args.mix_share, epochs=args.epochs,

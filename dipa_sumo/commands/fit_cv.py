@@ -19,14 +19,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from dipa.data.batch import collate
     from dipa.data.datasets import load_instances
     from dipa.data.specs import parse_spec
+
+    refuse_overwrite(args.out, args.overwrite)
+    spec = parse_spec(args.data)
+    # after the checks: a mistake is refused before torch loads
+    from dipa.data.batch import collate
     from dipa.data.tracks import FRAME_DT_S
     from dipa.predictors.constant_velocity import ConstantVelocity
 
-    refuse_overwrite(args.out, args.overwrite)
-    instances = load_instances(parse_spec(args.data))
+    instances = load_instances(spec)
     cv = ConstantVelocity(instances.future.shape[2]).fit(collate(instances))
     write_json_atomic(args.out, cv.to_json())
     last = cv.to_json()

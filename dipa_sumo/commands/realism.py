@@ -38,12 +38,13 @@ def load_tracks(texts: list[str]) -> pd.DataFrame:
 
 
 def run(args: argparse.Namespace) -> None:
-    from analysis.plots import plot_realism
+    refuse_overwrite(args.out / "realism.json", args.overwrite)
+    real, synthetic = load_tracks(args.real), load_tracks(args.synthetic)
+    from analysis.plots import plot_realism     # after the data's checks: matplotlib
     from analysis.tables import realism_table
     from dipa.realism import compare
 
-    refuse_overwrite(args.out / "realism.json", args.overwrite)
-    result = compare(load_tracks(args.real), load_tracks(args.synthetic))
+    result = compare(real, synthetic)
     result.update(real=args.real, synthetic=args.synthetic)
     write_json_atomic(args.out / "realism.json", result)
     plot_realism(result, args.out / "realism_ecdf.png")

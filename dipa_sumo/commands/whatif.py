@@ -36,16 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    import numpy as np
-
-    from cosim.simulation import SumoSimulation
-    from cosim.whatif import (FAR_M, candidate_plans, find_decisions, predicted_risk, predicted_severity,
-                              realised_outcome, spearman)
     from dipa.atomic_io import refuse_overwrite, write_json_atomic
-    from dipa.conflicts import DEFAULT_MARGIN_M
-    from dipa.data.tracks import FRAME_DT_S
-    from dipa.seeding import seed_everything
-    from dipa_sumo.commands.simulate import build_predictors
     from sumo_scenarios.catalog import get_scenario
 
     check_run_length(args)
@@ -53,6 +44,17 @@ def run(args: argparse.Namespace) -> None:
         raise UserInputError(f"--decisions {args.decisions}: must be at least 1")
     scenario = get_scenario(args.scenario)
     refuse_overwrite(args.out / "whatif.json", args.overwrite)
+    # after the checks: a mistake is refused before torch and libsumo load
+    import numpy as np
+
+    from cosim.simulation import SumoSimulation
+    from cosim.whatif import (FAR_M, candidate_plans, find_decisions, predicted_risk, predicted_severity,
+                              realised_outcome, spearman)
+    from dipa.conflicts import DEFAULT_MARGIN_M
+    from dipa.data.tracks import FRAME_DT_S
+    from dipa.seeding import seed_everything
+    from dipa_sumo.commands.simulate import build_predictors
+
     seed_everything(args.seed)
     apply_threads(args)
     predictors, window, sources = build_predictors([args.predictor], None, apply_device(args))

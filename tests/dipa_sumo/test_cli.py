@@ -67,15 +67,36 @@ def test_the_generate_command_starts_without_torch_or_pandas():
     assert out.stdout.strip() == "[]"
 
 
-def test_every_commands_help_and_a_users_mistake_answer_without_torch_or_libsumo():
-    # a command module imports at its top only what its parser needs (dipa_sumo.commands):
-    # the whole parser registers them all, and a mistake is refused before the work's imports
+# one mistake per command that takes arguments, each refused with exit status 2
+MISTAKES = {
+    "demo": ["--minutes", "-1"],
+    "import-map": ["--lanelet2", "map.osm", "--name", "bad name"],
+    "generate": ["--scenario", "t_junction", "--seeds", "x", "--out", "{out}"],
+    "simulate": ["--scenario", "no_such_scenario", "--predictor", "cv"],
+    "train": ["--data", "nope:x", "--val", "nope:y", "--out", "{out}"],
+    "fit-cv": ["--data", "nope:x", "--out", "{out}/cv.json"],
+    "evaluate": ["--predictor", "cv", "--data", "nope:x"],
+    "experiment": ["augmentation", "--real", "nope:x", "--val", "nope:y", "--synthetic", "nope:z",
+                   "--out", "{out}", "--seeds", "x"],
+    "realism": ["--real", "nope:x", "--synthetic", "nope:y", "--out", "{out}"],
+    "calibrate": ["--scenario", "t_junction", "--real", "nope:x", "--trials", "0", "--out", "{out}/c.json"],
+    "whatif": ["--scenario", "t_junction", "--decisions", "0", "--out", "{out}"],
+}
+
+
+def test_every_commands_help_and_a_users_mistakes_answer_without_torch_or_libsumo(tmp_path):
+    # a command module imports at its top only what its parser needs (dipa_sumo.commands),
+    # and a command checks its arguments before the work's imports: the whole parser
+    # registers every command, and then each command is given its mistake
+    runs = [[name] + [a.format(out=tmp_path) for a in args] for name, args in MISTAKES.items()]
     code = ("import sys; from dipa_sumo import cli; cli.build_parser(); "
-            "rc = cli.main(['simulate', '--scenario', 'no_such_scenario', '--predictor', 'cv']); "
-            "print(rc, [m for m in ('torch', 'matplotlib', 'libsumo') if m in sys.modules])")
+            f"print([cli.main(argv) for argv in {runs!r}]); "
+            "print([m for m in ('torch', 'matplotlib', 'libsumo') if m in sys.modules])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
-    assert out.stdout.strip() == "2 []"
-    assert "no_such_scenario" in out.stderr
+    codes, loaded = out.stdout.strip().splitlines()
+    assert codes == str([2] * len(MISTAKES))
+    assert loaded == "[]"
+    assert len(out.stderr.strip().splitlines()) == len(MISTAKES)     # one line each
 
 
 def test_the_command_exits_without_the_collectors_passes():
