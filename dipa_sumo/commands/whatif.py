@@ -6,9 +6,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from dipa.atomic_io import refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
+from sumo_scenarios.catalog import get_scenario
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,9 +38,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from dipa.atomic_io import refuse_overwrite, write_json_atomic
-    from sumo_scenarios.catalog import get_scenario
-
     check_run_length(args)
     if args.decisions < 1:
         raise UserInputError(f"--decisions {args.decisions}: must be at least 1")
