@@ -24,14 +24,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from dipa_sumo.commands import MODULES  # noqa: E402
+from user_command import dipa_sumo_command  # noqa: E402
 
 MISTAKE = ["simulate", "--scenario", "no_such_scenario", "--predictor", "cv"]
-
-
-def dipa_sumo() -> list[str]:
-    """The installed command, as users start it (or the module, from a bare checkout)."""
-    script = Path(sys.executable).with_name("dipa-sumo")
-    return [str(script)] if script.exists() else [sys.executable, "-m", "dipa_sumo.cli"]
 
 
 def seconds(command: list[str], expect_rc: int) -> float:
@@ -51,7 +46,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.repeats < 1:
         parser.error(f"--repeats {args.repeats}: must be at least 1")
-    base = dipa_sumo()
+    base = dipa_sumo_command()
     runs: dict[str, tuple[list[str], int]] = {
         "python": ([sys.executable, "-c", "pass"], 0),
         "dipa-sumo": (base + ["--help"], 0),

@@ -53,6 +53,7 @@ from dipa.data.tracks import FRAME_DT_S  # noqa: E402
 from dipa_sumo.commands.compute import usable_cores  # noqa: E402
 from sumo_scenarios.catalog import SCENARIOS, get_scenario  # noqa: E402
 from sumo_scenarios.errors import ScenarioError  # noqa: E402
+from user_command import dipa_sumo_command  # noqa: E402
 
 WARMUP_S = 60.0
 SCALING_SEEDS = [0, 1, 2, 3]
@@ -122,8 +123,7 @@ def scaling_2_workers(name: str, minutes: float, seeds: list[int], repeats: int)
 
 def cli_generate_seconds(name: str, minutes: float, workers: int) -> float:
     """Wall seconds of `dipa-sumo generate` of the SCALING_SEEDS shards in a new process."""
-    script = Path(sys.executable).with_name("dipa-sumo")     # the installed command, as users start it
-    command = [str(script)] if script.exists() else [sys.executable, "-m", "dipa_sumo.cli"]
+    command = dipa_sumo_command()
     seeds = ",".join(str(s) for s in SCALING_SEEDS)
     with tempfile.TemporaryDirectory() as out:
         t = time.perf_counter()
