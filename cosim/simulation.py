@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cosim.bumper_paths import PATH_CENTRE_MIN_LENGTH_M, BumperPaths
 from cosim.garbage_collection import startup_objects_frozen
 from cosim.recorder import TrackRecorder, sumo_to_centre
 from cosim.ssm import ssm_options
@@ -23,10 +24,6 @@ from sumo_scenarios.demand import DemandConfig, DriverBehaviour, write_routes
 from sumo_scenarios.errors import ScenarioError
 from sumo_scenarios.install import sumo_home
 
-# Half a length behind the bumper along the heading is within 0.2 m of the path for a car
-# on the tightest ring here; for trucks and buses it is metres off, so only they pay for
-# the path-based centre (about 3 us a vehicle a step).
-PATH_CENTRE_MIN_LENGTH_M = 7.0
 VCLASS_TO_AGENT = {"passenger": "car", "truck": "truck", "trailer": "truck", "bus": "bus", "coach": "bus",
                    "motorcycle": "motorcycle", "moped": "motorcycle", "bicycle": "bicycle"}
 
@@ -73,7 +70,7 @@ class SumoSimulation:
         self.net_file: Path | None = None
         self._static: dict[str, tuple[float, float, str]] = {}
         self._segment: dict[str, int] = {}
-        self._front_path: dict[str, tuple[list[float], list[float], list[float]]] = {}
+        self._bumper_paths = BumperPaths()
         self._last_centre: dict[str, tuple[int, float, float]] = {}
         self._running = False
         self.teleports = 0
@@ -113,7 +110,7 @@ class SumoSimulation:
         self.recorder = TrackRecorder(self.scenario.name, spill_root=self.workdir)
         self._static.clear()
         self._segment.clear()
-        self._front_path.clear()
+        self._bumper_paths.clear()
         self._last_centre = {}
         self.frame = 0
         self.teleports = 0
@@ -130,7 +127,7 @@ class SumoSimulation:
         self.frame += 1
         for vid in self._sumo.simulation.getStartingTeleportIDList():
             self._segment[vid] = self._segment.get(vid, 0) + 1
-            self._front_path.pop(vid, None)
+            self._bumper_paths.forget(vid)
             self.teleports += 1
         self._record(store=record)
 
@@ -169,16 +166,15 @@ class SumoSimulation:
             types.append(t)
         cx, cy, yaw = sumo_to_centre(xs, ys, angle, length * front)
         for i in np.flatnonzero(length[:len(vids)] >= PATH_CENTRE_MIN_LENGTH_M):
-            cx[i], cy[i] = self._centre_on_path(vids[i], xs[i], ys[i], length[i], cx[i], cy[i])
+            cx[i], cy[i] = self._bumper_paths.centre(vids[i], xs[i], ys[i], length[i], cx[i], cy[i])
         removed = self._remove_overlapping(vids, types, cx, cy, yaw, length, width)
         if removed is not None:
             keep = np.ones(n, bool)
             keep[removed] = False
             ids, types = [i for i, k in zip(ids, keep) if k], [t for t, k in zip(types, keep) if k]
             cx, cy, yaw, speed, length, width = (a[keep] for a in (cx, cy, yaw, speed, length, width))
-        if len(self._front_path) > 2 * len(vids) + 16:   # forget vehicles that have left
-            present = set(vids)
-            self._front_path = {k: path for k, path in self._front_path.items() if k in present}
+        if len(self._bumper_paths) > 2 * len(vids) + 16:   # forget vehicles that have left
+            self._bumper_paths.keep_only(set(vids))
         vx, vy = self._velocities(ids, cx, cy, speed, yaw)
         if self.view_radius_m is not None:
             seen = np.hypot(cx - self.scenario.centre[0], cy - self.scenario.centre[1]) <= self.view_radius_m
@@ -205,28 +201,9 @@ class SumoSimulation:
         removed = np.unique(rows[np.concatenate([i, j])])
         for k in removed:
             self._sumo.vehicle.remove(vids[k])
-            self._front_path.pop(vids[k], None)
+            self._bumper_paths.forget(vids[k])
         self.overlap_removals += len(removed)
         return removed
-
-    def _centre_on_path(self, vid: str, fx: float, fy: float, length: float, cx: float, cy: float
-                        ) -> tuple[float, float]:
-        """A long vehicle's centre where its front bumper was half a length of driving ago:
-        on the path, not half a length behind the bumper along the current heading (on a
-        junction curve that is metres off the lane). Falls back to (cx, cy) until the
-        vehicle has driven half its length."""
-        odo, px, py = self._front_path.setdefault(vid, ([], [], []))
-        # arc length along the bumper's own polyline (SUMO's odometer also counts lateral
-        # moves differently, and its increments need not match the bumper's displacement)
-        odo.append(odo[-1] + float(np.hypot(fx - px[-1], fy - py[-1])) if odo else 0.0)
-        px.append(fx)
-        py.append(fy)
-        back = odo[-1] - 0.5 * length
-        while len(odo) > 2 and odo[1] <= back:   # keep only the stretch the body covers
-            del odo[0], px[0], py[0]
-        if back < odo[0]:
-            return cx, cy
-        return float(np.interp(back, odo, px)), float(np.interp(back, odo, py))
 
     def _velocities(self, ids: list[str], cx: np.ndarray, cy: np.ndarray, speed: np.ndarray,
                     yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

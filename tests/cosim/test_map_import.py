@@ -4,6 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from cosim.bumper_paths import PATH_CENTRE_MIN_LENGTH_M
 from cosim.map_import import (MapLane, estimate_demand, lanelet_chains, map_lanes, plain_network, scenario_from_map,
                               share_on_network)
 from dipa.data.interaction import load_interaction
@@ -114,12 +115,15 @@ def test_imported_scenario_simulates_on_the_real_map(imported):
 
     scenario, lanelet_map, tracks = imported
     assert 900 < scenario.total_rate_vph < 1300                      # ~99 vehicles in ~5.5 minutes
-    with SumoSimulation(scenario, 0.5, warmup_s=30.0) as sim:
+    with SumoSimulation(scenario, 2.0, warmup_s=30.0) as sim:
         sim.reset(0)
         synthetic = sim.run()
-    assert synthetic["track_id"].nunique() >= 5 and sim.teleports == 0
+    assert synthetic["track_id"].nunique() >= 20 and sim.teleports == 0
     assert lanelet_map.share_inside(synthetic[["x", "y"]].to_numpy()) >= 0.95
-    # one edge per lanelet made stubs joined backwards: 6.6 m/s jumps, a p99 of 1.1 m/s here
+    # one edge per lanelet made stubs joined backwards: 6.6 m/s jumps, a p99 of 1.1 m/s here;
+    # a bus entering on a lane shorter than itself jumped 2.2 m/s here when its centre moved
+    # from its heading onto its bumper's path (cosim.bumper_paths)
+    assert (synthetic["length"] >= PATH_CENTRE_MIN_LENGTH_M).any()
     checks = kinematic_checks(synthetic)
     assert checks["speed_error_p99_mps"] < 0.5 and checks["speed_error_max_mps"] < 1.0
 
