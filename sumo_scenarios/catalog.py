@@ -23,6 +23,12 @@ ARM_LENGTH_M = 200.0
 URBAN_SPEED_MPS = 13.89        # 50 km/h
 MINOR_SPEED_MPS = 11.11        # 40 km/h
 RING_SPEED_MPS = 8.33          # 30 km/h
+# A vehicle changing lanes drives off its lane's centre line, and SUMO places it along the
+# normal of the polyline segment it is on: at each vertex it jumps sideways by its offset
+# times the bend (SUMO issue 11643): 0.3 m for 1.6 m at the 11 degrees of an 8-point
+# quarter ring. Rings with more than one lane get a vertex about every metre (bends near
+# 2 degrees); single-lane rings, where vehicles keep to the centre line, keep 8 points.
+MULTI_LANE_RING_VERTEX_SPACING_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -114,7 +120,8 @@ def _roundabout(arms: tuple[Arm, ...], radius_m: float, ring_lanes: int) -> Call
             net.edge(f"{a.name}_out", f"r_{a.name}", a.name, a.lanes, a.speed_mps)
         ring = []
         for a, b in zip(order, order[1:] + order[:1]):
-            shape = arc(*CENTRE, radius_m, math.radians(a.angle_deg), math.radians(b.angle_deg))
+            shape = arc(*CENTRE, radius_m, math.radians(a.angle_deg), math.radians(b.angle_deg),
+                        max_spacing_m=MULTI_LANE_RING_VERTEX_SPACING_M if ring_lanes > 1 else None)
             net.edge(f"ring_{a.name}_{b.name}", f"r_{a.name}", f"r_{b.name}", ring_lanes, RING_SPEED_MPS,
                      shape=shape, priority="5")
             ring.append(f"ring_{a.name}_{b.name}")

@@ -51,9 +51,13 @@ def _write(path: Path, root: str, elements: list[tuple[str, dict]]) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-def arc(cx: float, cy: float, r: float, a0: float, a1: float, points: int = 8) -> list[tuple[float, float]]:
-    """Points on a circle of radius r (m) from angle a0 to a1 (rad, counter-clockwise)."""
+def arc(cx: float, cy: float, r: float, a0: float, a1: float, points: int = 8,
+        max_spacing_m: float | None = None) -> list[tuple[float, float]]:
+    """points + 1 points on a circle of radius r (m) from angle a0 to a1 (rad,
+    counter-clockwise); more where needed to keep them at most max_spacing_m apart."""
     if a1 <= a0:
         a1 += 2 * math.pi
+    if max_spacing_m is not None:
+        points = max(points, math.ceil(r * (a1 - a0) / max_spacing_m))
     return [(cx + r * math.cos(a0 + (a1 - a0) * i / points), cy + r * math.sin(a0 + (a1 - a0) * i / points))
             for i in range(points + 1)]

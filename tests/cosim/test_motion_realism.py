@@ -51,3 +51,12 @@ def test_long_vehicles_keep_their_centre_on_a_lane(shard):
     off = shapely.distance(shapely.points(long[["x", "y"]].to_numpy()), lanes)
     # half a 3.2 m lane: the centre of a truck or bus stays within its lane, curves included
     assert np.percentile(off, 99) < 1.6
+
+
+def test_lane_changes_on_the_two_lane_ring_keep_speeds_from_positions_close(tmp_path):
+    # SUMO moves a lane changer along each polyline segment's normal: on 8-point ring arcs
+    # the p99 speed error here was 0.72 m/s; the switch of reference lane halfway through a
+    # change still jumps (README, known limitations), so only the p99 is held
+    generate_shard(ShardTask("roundabout_2lane", 0, 2.0, str(tmp_path)))
+    tracks, _ = load_spec(parse_spec(f"sumo:{tmp_path}"))
+    assert kinematic_checks(tracks)["speed_error_p99_mps"] < 0.45

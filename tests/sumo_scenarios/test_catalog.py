@@ -59,3 +59,28 @@ def test_a_damaged_cached_network_is_built_again():
     rebuilt = build_network(get_scenario("t_junction")).read_bytes()
     # the same network; only netconvert's header comment (its timestamp) may differ
     assert rebuilt[rebuilt.index(b"<net "):] == good[good.index(b"<net "):]
+
+
+def _ring_lane_bends_deg(name: str) -> list[float]:
+    """The bend (degrees) at every inner vertex of the ring's lanes, as netconvert built them."""
+    import numpy as np
+    import sumolib
+
+    net = sumolib.net.readNet(str(build_network(get_scenario(name))))
+    bends = []
+    for edge in net.getEdges():
+        if edge.getID().startswith("ring_"):
+            for lane in edge.getLanes():
+                heading = np.arctan2(*np.diff(np.array(lane.getShape()), axis=0).T[::-1])
+                bends += list(np.degrees(np.abs(np.angle(np.exp(1j * np.diff(heading))))))
+    return bends
+
+
+def test_a_two_lane_ring_bends_gently_so_lane_changers_do_not_jump():
+    # a car 1.6 m off its lane's centre jumps 0.3 m at an 11 degree vertex (8-point quarter
+    # arcs); a vertex every metre of the 25 m ring keeps each bend near 2 degrees
+    assert max(_ring_lane_bends_deg("roundabout_2lane")) < 5.0
+
+
+def test_a_one_lane_ring_keeps_its_eight_point_arcs():
+    assert min(_ring_lane_bends_deg("roundabout_1lane")) > 5.0
