@@ -11,7 +11,8 @@ LENGTH = 10.0   # half a length: 5 m
 def drive(paths: BumperPaths, fronts: list[tuple[float, float]], heading_centres: list[tuple[float, float]]
           ) -> np.ndarray:
     """[steps, 2] centres (m) of one vehicle given its front and heading-based centre each step."""
-    return np.array([paths.centre("bus", fx, fy, LENGTH, cx, cy) for (fx, fy), (cx, cy) in zip(fronts, heading_centres)])
+    return np.array([paths.centre("bus", fx, fy, LENGTH, cx, cy)
+                     for (fx, fy), (cx, cy) in zip(fronts, heading_centres)])
 
 
 def test_a_straight_drive_keeps_the_centre_half_a_length_behind():

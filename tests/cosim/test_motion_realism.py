@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import shapely
 
-from cosim.generation import ShardTask, generate_shard
 from cosim.bumper_paths import PATH_CENTRE_MIN_LENGTH_M
+from cosim.generation import ShardTask, generate_shard
 from dipa.data.specs import load_spec, parse_spec
 from dipa.realism import kinematic_checks
 from sumo_scenarios.build import build_network
