@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from dipa_sumo.commands import MODULES  # noqa: E402
+from dipa_sumo.commands import COMMANDS  # noqa: E402
 from user_command import dipa_sumo_command  # noqa: E402
 
 MISTAKE = ["simulate", "--scenario", "no_such_scenario", "--predictor", "cv"]
@@ -50,7 +50,7 @@ def main() -> None:
     runs: dict[str, tuple[list[str], int]] = {
         "python": ([sys.executable, "-c", "pass"], 0),
         "dipa-sumo": (base + ["--help"], 0),
-        **{name: (base + [name, "--help"], 0) for name in MODULES},
+        **{name: (base + [name, "--help"], 0) for name in COMMANDS},
         "mistake": (base + MISTAKE, 2),
     }
     walls: dict[str, list[float]] = {k: [] for k in runs}

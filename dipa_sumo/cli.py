@@ -62,9 +62,11 @@ def versions_line() -> str:
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
-    """The whole parser, or, for `command` (a command's name), one that knows that command
-    alone, so that only its module is imported: `dipa-sumo generate` then starts its
-    workers without importing pandas first, which the other commands' parsers bring."""
+    """For `command` (a command's name), a parser that knows that command alone, so that
+    only its module is imported: `dipa-sumo generate` then starts its workers without
+    importing pandas first, which the other commands' parsers bring. Without one (or for a
+    name that is no command), the top level: every command with its one line, none of their
+    modules imported, which is all `dipa-sumo --help` and a misspelt command need."""
     from dipa_sumo import commands
 
     parser = argparse.ArgumentParser(
@@ -74,8 +76,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action=_Versions)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in [command] if command in commands.MODULES else commands.MODULES:
-        commands.load(name).register(sub)
+    if command in commands.COMMANDS:
+        commands.load(command).register(sub)
+    else:
+        for name, summary in commands.COMMANDS.items():
+            sub.add_parser(name, help=summary)
     _show_defaults(parser)
     return parser
 

@@ -10,13 +10,27 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-# command name -> its module, in the order `dipa-sumo --help` lists them
-MODULES = {"demo": "demo", "scenarios": "scenarios", "import-map": "import_map", "generate": "generate",
-           "simulate": "simulate", "train": "train", "fit-cv": "fit_cv", "evaluate": "evaluate",
-           "experiment": "experiment", "realism": "realism", "calibrate": "calibrate", "whatif": "whatif",
-           "report": "report"}
+# command name (its module's, with - for _) -> its line in `dipa-sumo --help`, in the
+# order listed there: here rather than in the command's module, so that the top-level help
+# lists every command without importing any of them
+COMMANDS = {
+    "demo": "the main job: shipped DiPA vs cv, scored online in SUMO, with a report",
+    "scenarios": "list the SUMO scenarios (and draw them with --plot)",
+    "import-map": "turn a lanelet2 map (INTERACTION's) into a SUMO scenario",
+    "generate": "simulate scenarios and export INTERACTION-layout tracks",
+    "simulate": "co-simulate with SUMO, predicting and scoring online",
+    "train": "train DiPA into a run directory (resumable)",
+    "fit-cv": "fit the cv baseline's covariance growth on data; save as JSON",
+    "evaluate": "score predictors on a dataset; print a table, write JSON",
+    "experiment": "run an experiment (toy-fork, augmentation)",
+    "realism": "compare motion distributions of real and synthetic tracks",
+    "calibrate": "fit a scenario's driver behaviour and demand to real tracks",
+    "whatif": "rank an ego vehicle's candidate plans by predicted conflict risk and check them against "
+              "counterfactual SUMO runs",
+    "report": "plots and report.md from simulate/evaluate/train/experiment outputs",
+}
 
 
 def load(name: str) -> ModuleType:
-    """The module of command `name` (a key of MODULES)."""
-    return importlib.import_module(f"{__name__}.{MODULES[name]}")
+    """The module of command `name` (a key of COMMANDS)."""
+    return importlib.import_module(f"{__name__}.{name.replace('-', '_')}")

@@ -10,12 +10,13 @@ from tqdm import tqdm
 
 from dipa.atomic_io import refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
+from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.realism import load_tracks
 from sumo_scenarios.catalog import get_scenario
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("calibrate", help="fit a scenario's driver behaviour and demand to real tracks",
+    p = sub.add_parser("calibrate", help=COMMANDS["calibrate"],
                        description="Seeded optuna (TPE) search over driver parameters (speed factor, accel, "
                                    "decel, tau, sigma, impatience, junction gap, car-following model) and the "
                                    "demand rate, minimising the realism score against real tracks. Trial 0 is "

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from dipa.atomic_io import refuse_overwrite
+from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
 from sumo_scenarios.catalog import get_scenario
 
@@ -15,7 +16,7 @@ DEFAULT_SCENARIO = "roundabout_1lane"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="the main job: shipped DiPA vs cv, scored online in SUMO, with a report",
+    p = sub.add_parser("demo", help=COMMANDS["demo"],
                        description="Simulate the default roundabout with the shipped DiPA checkpoint (trained "
                                    "on synthetic SUMO traffic only) and the constant-velocity baseline, score "
                                    "both online on the same instances, and write a report with plots.")

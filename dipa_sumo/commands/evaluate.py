@@ -24,6 +24,7 @@ from dipa.data.tracks import FRAME_DT_S
 from dipa.errors import UserInputError
 from dipa.prediction_file import PREDICTIONS_SUFFIX, predictions_table, world_block
 from dipa.predictors import PREDICTOR_SCHEMES
+from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads, usable_cores
 from dipa_sumo.shipped import with_shipped_model
 
@@ -36,7 +37,7 @@ PARTS_PER_WORKER = 4
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("evaluate", help="score predictors on a dataset; print a table, write JSON",
+    p = sub.add_parser("evaluate", help=COMMANDS["evaluate"],
                        description="Score predictors on instances of a data spec and print a paper-style table.")
     p.add_argument("--predictor", action="append", required=True,
                    help=f"predictor spec, repeatable: {' | '.join(PREDICTOR_SCHEMES)}")

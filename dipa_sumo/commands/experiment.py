@@ -12,11 +12,12 @@ from dipa.data.specs import parse_spec
 from dipa.data.splits import FOLDS
 from dipa.errors import UserInputError
 from dipa.model.config import VARIANTS
+from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import ENV as THREADS_ENV, add_compute_options, apply_threads, usable_cores
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("experiment", help="run an experiment (toy-fork, augmentation)")
+    p = sub.add_parser("experiment", help=COMMANDS["experiment"])
     exp = p.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
     fork = exp.add_parser("toy-fork", help="paper Fig. 3: modes and weights on a 70/30 fork, every variant",
                           description="Train every training variant on a toy fork where 70 % of agents "

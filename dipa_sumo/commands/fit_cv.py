@@ -6,10 +6,11 @@ import argparse
 from pathlib import Path
 
 from dipa.atomic_io import refuse_overwrite, write_json_atomic
+from dipa_sumo.commands import COMMANDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("fit-cv", help="fit the cv baseline's covariance growth on data; save as JSON",
+    p = sub.add_parser("fit-cv", help=COMMANDS["fit-cv"],
                        description="Fit the per-step spreads of the constant-velocity baseline by maximum "
                                    "likelihood; use the file as --predictor cv:FILE.")
     p.add_argument("--data", required=True, help="data spec to fit on")

@@ -21,12 +21,13 @@ from cosim.pool import BACKENDS, run_tasks
 from dipa.errors import UserInputError
 from sumo_scenarios.catalog import get_scenario
 from sumo_scenarios.demand import DriverBehaviour
+from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import usable_cores
 from dipa_sumo.commands.run_length import check_run_length
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("generate", help="simulate scenarios and export INTERACTION-layout tracks",
+    p = sub.add_parser("generate", help=COMMANDS["generate"],
                        description="Simulate each scenario for each seed and write OUT/SCENARIO/seed_NNNN/ "
                                    "with the tracks in INTERACTION's layout (vehicle_tracks_000.csv, "
                                    "pedestrian_tracks_000.csv if any; or, with --layout challenge, the "

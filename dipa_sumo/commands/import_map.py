@@ -7,10 +7,11 @@ import re
 from pathlib import Path
 
 from dipa.errors import UserInputError
+from dipa_sumo.commands import COMMANDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("import-map", help="turn a lanelet2 map (INTERACTION's) into a SUMO scenario",
+    p = sub.add_parser("import-map", help=COMMANDS["import-map"],
                        description="Build a SUMO scenario from a lanelet2 .osm map: one lane per road lanelet, "
                                    "joined as the map's lanelets succeed one another (one SUMO edge per run of "
                                    "lanelets between merges and splits), with flows between the "

@@ -10,10 +10,11 @@ import pandas as pd
 from dipa.atomic_io import refuse_overwrite, write_json_atomic
 from dipa.data.specs import load_spec, parse_spec
 from dipa.errors import UserInputError
+from dipa_sumo.commands import COMMANDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("realism", help="compare motion distributions of real and synthetic tracks",
+    p = sub.add_parser("realism", help=COMMANDS["realism"],
                        description="Compare speed, accelerations, jerk, yaw rate and headway to the leader "
                                    "between real and synthetic tracks (1-Wasserstein per quantity; score = sum "
                                    "of distance / real standard deviation, lower is better) and check the "

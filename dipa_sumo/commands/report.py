@@ -6,10 +6,11 @@ import argparse
 from pathlib import Path
 
 from dipa.atomic_io import refuse_overwrite
+from dipa_sumo.commands import COMMANDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("report", help="plots and report.md from simulate/evaluate/train/experiment outputs",
+    p = sub.add_parser("report", help=COMMANDS["report"],
                        description="Write PNG figures and a report.md embedding them, from one or more run "
                                    "folders (simulate, train, experiment) or evaluate --out JSON files.")
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR")

@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from dipa_sumo.commands import COMMANDS
 from sumo_scenarios.build import build_network
 from sumo_scenarios.catalog import SCENARIOS, get_scenario, user_scenarios
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("scenarios", help="list the SUMO scenarios (and draw them with --plot)",
+    p = sub.add_parser("scenarios", help=COMMANDS["scenarios"],
                        description="List the built-in SUMO scenarios, and those imported with "
                                    "`import-map`, with a one-line description.")
     p.add_argument("--plot", type=Path, metavar="DIR", help="write one PNG per network into DIR")

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 from dipa.atomic_io import exclusive_output, refuse_overwrite
 from dipa.errors import UserInputError
 from dipa.predictors import PREDICTOR_SCHEMES
+from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
 from dipa_sumo.shipped import SHIPPED_CV, with_shipped_model
@@ -23,7 +24,7 @@ if TYPE_CHECKING:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("simulate", help="co-simulate with SUMO, predicting and scoring online",
+    p = sub.add_parser("simulate", help=COMMANDS["simulate"],
                        description="Simulate a scenario; every --predict-every seconds each predictor "
                                    "predicts every vehicle with a full history, and each prediction is "
                                    "scored once SUMO has realised its horizon.")

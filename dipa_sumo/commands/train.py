@@ -8,11 +8,12 @@ from pathlib import Path
 
 from dipa.errors import UserInputError
 from dipa.model.config import VARIANTS, DiPAConfig
+from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("train", help="train DiPA into a run directory (resumable)",
+    p = sub.add_parser("train", help=COMMANDS["train"],
                        description="Train DiPA on data specs, validating every epoch. Rerunning with the "
                                    "same --out resumes after the last completed epoch.")
     p.add_argument("--data", action="append", required=True, help="training data spec, repeatable")

@@ -8,14 +8,14 @@ from pathlib import Path
 
 from dipa.atomic_io import refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
+from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
 from sumo_scenarios.catalog import get_scenario
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("whatif", help="rank an ego vehicle's candidate plans by predicted conflict risk and "
-                                      "check them against counterfactual SUMO runs",
+    p = sub.add_parser("whatif", help=COMMANDS["whatif"],
                        description="Simulate a scenario; at decision points (an ego approaching the junction) "
                                    "score each candidate plan (SUMO's own driving, stop, slow, keep speed, go "
                                    "at the limit) by its predicted conflict risk against the other agents' "

@@ -52,11 +52,28 @@ def subcommands(parser) -> list[str]:
     return [name for action in parser._subparsers._group_actions for name in action.choices]
 
 
-def test_each_command_module_registers_the_command_it_is_listed_under():
+def summaries(parser) -> list[str]:
+    return [action.help for action in parser._subparsers._group_actions[0]._choices_actions]
+
+
+def test_each_command_module_registers_the_command_it_is_listed_under_with_its_line():
     # the parser for one command imports that command's module alone, found by its name
-    assert subcommands(cli.build_parser()) == list(commands.MODULES)
-    for name in commands.MODULES:
+    assert subcommands(cli.build_parser()) == list(commands.COMMANDS)
+    assert summaries(cli.build_parser()) == list(commands.COMMANDS.values())
+    for name, summary in commands.COMMANDS.items():
         assert subcommands(cli.build_parser(name)) == [name]
+        assert summaries(cli.build_parser(name)) == [summary]
+
+
+def test_the_top_level_help_lists_every_command_without_importing_one():
+    code = ("import sys; from dipa_sumo import cli\n"
+            "try:\n    cli.main(['--help'])\nexcept SystemExit as stop:\n    print(stop.code)\n"
+            "print([m for m in sys.modules if m.startswith('dipa_sumo.commands.') or m in ('pandas', 'numpy')])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    *help_lines, code_line, loaded = out.stdout.strip().splitlines()
+    assert (code_line, loaded) == ("0", "[]")
+    listed = "\n".join(help_lines)
+    assert all(name in listed for name in commands.COMMANDS)
 
 
 def test_the_generate_command_starts_without_torch_or_pandas():
@@ -86,10 +103,10 @@ MISTAKES = {
 
 def test_every_commands_help_and_a_users_mistakes_answer_without_torch_or_libsumo(tmp_path):
     # a command module imports at its top only what its parser needs (dipa_sumo.commands),
-    # and a command checks its arguments before the work's imports: the whole parser
-    # registers every command, and then each command is given its mistake
+    # and a command checks its arguments before the work's imports: every command's module
+    # is imported, and then each command is given its mistake
     runs = [[name] + [a.format(out=tmp_path) for a in args] for name, args in MISTAKES.items()]
-    code = ("import sys; from dipa_sumo import cli; cli.build_parser(); "
+    code = ("import sys; from dipa_sumo import cli, commands; [commands.load(n) for n in commands.COMMANDS]; "
             f"print([cli.main(argv) for argv in {runs!r}]); "
             "print([m for m in ('torch', 'matplotlib', 'libsumo') if m in sys.modules])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
