@@ -28,7 +28,8 @@ import pandas as pd
 from cosim.bridge import current_scene
 from cosim.simulation import SumoSimulation
 from dipa.conflicts import DEFAULT_MARGIN_M, AgentMixture, conflict_probabilities, rectangle_distance
-from dipa.data.instances import HISTORY_FEATURES, WindowConfig
+from dipa.data.features import HISTORY_FEATURES
+from dipa.data.instances import WindowConfig
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import Predictor
 from dipa.geometry import rectangle_corners

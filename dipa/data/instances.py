@@ -15,11 +15,10 @@ from dataclasses import dataclass, fields
 import numpy as np
 import pandas as pd
 
-from dipa.data.tracks import AGENT_TYPES, validate_tracks
+from dipa.data.features import AGENT_TYPES, HISTORY_FEATURES
+from dipa.data.tracks import validate_tracks
 from dipa.geometry import to_frame
 
-HISTORY_FEATURES: tuple[str, ...] = ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy", "speed")
-ATTRIBUTE_FEATURES: tuple[str, ...] = ("length", "width") + tuple(f"is_{t}" for t in AGENT_TYPES)
 _TYPE_CODE = {t: i for i, t in enumerate(AGENT_TYPES)}
 # Targets x agents of one frame up to which neighbour_codes compares every pair instead of
 # searching a grid: at a busy junction's density the pairwise form is the faster one up to

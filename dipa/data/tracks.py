@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from dipa.data.features import AGENT_TYPES
 from dipa.errors import UserInputError
 
 FRAME_DT_S = 0.1
@@ -13,7 +14,6 @@ FRAMES_PER_MINUTE = round(60 / FRAME_DT_S)
 TRACK_COLUMNS: tuple[str, ...] = (
     "scene", "track_id", "frame", "x", "y", "vx", "vy", "yaw", "length", "width", "agent_type",
 )
-AGENT_TYPES: tuple[str, ...] = ("car", "truck", "bus", "motorcycle", "bicycle", "pedestrian")
 _NUMERIC = ("x", "y", "vx", "vy", "yaw", "length", "width")
 _MUST_BE_FINITE = ("x", "y", "vx", "vy", "yaw")
 # Faster than anything on a road (360 km/h): a track moving faster between two of its rows

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
-from dipa.data.instances import ATTRIBUTE_FEATURES, HISTORY_FEATURES
+from dipa.data.features import ATTRIBUTE_FEATURES, HISTORY_FEATURES
 from dipa.errors import UserInputError
 
 VARIANTS: tuple[str, ...] = ("dipa", "standard-nll", "closest-mode", "posterior")

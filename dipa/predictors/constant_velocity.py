@@ -6,7 +6,7 @@ import torch
 
 from dipa.data.batch import AgentBatch
 from dipa.data.scenes import SceneBatch
-from dipa.data.instances import HISTORY_FEATURES
+from dipa.data.features import HISTORY_FEATURES
 from dipa.data.tracks import FRAME_DT_S
 from dipa.geometry import from_frame, to_frame
 from dipa.prediction import GMMPrediction, PredictionWindow, agent_frame_to_batch

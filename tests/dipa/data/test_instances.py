@@ -4,8 +4,8 @@ import pytest
 
 from dipa.data import instances
 from dipa.data.batch import collate, frame_to_world
-from dipa.data.instances import (HISTORY_FEATURES, Anchors, TrackColumns, WindowConfig, make_instances,
-                                 target_futures)
+from dipa.data.features import HISTORY_FEATURES
+from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances, target_futures
 from tests.conftest import straight_track
 
 CFG = WindowConfig(history_frames=10, future_frames=30, stride=10)

@@ -7,7 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dipa.data.instances import WindowConfig, make_instances
-from dipa.data.tracks import AGENT_TYPES, validate_tracks
+from dipa.data.features import AGENT_TYPES
+from dipa.data.tracks import validate_tracks
 from dipa.errors import UserInputError
 
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True, width=64)
