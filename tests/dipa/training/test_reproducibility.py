@@ -2,7 +2,7 @@
 
 Float rounding differs between thread counts, and with the paper's raw m^2 L_MSE such
 differences decided the result (20-70 % apart in val minFDE). At full scale the shipped
-recipe keeps seeds within 7 % and 1 vs 2 threads within 6 % per epoch (assets README).
+recipe keeps seeds within 6 % and 1 vs 2 threads within 7.5 % per epoch (assets README).
 This small case (24 minutes of real SUMO traffic, 3 epochs) overfits after the first
 epoch at the default learning rate (runs up to 16 % apart), so it trains at 1e-4, where
 measured runs ended 0.2 % apart for 1 vs 2 threads and 10.8 % apart across seeds (seed 1
