@@ -45,6 +45,7 @@ class WindowConfig:
 @dataclass
 class InstanceSet:
     """Instances as padded numpy arrays; N instances, A agents (target first), Th/Tf steps.
+    The channel names are in dipa.data.features.
 
     history [N, A, Th, F] float32 (HISTORY_FEATURES, target frame, m and m/s),
     history_mask [N, A, Th] bool, attributes [N, A, C] float32 (ATTRIBUTE_FEATURES),
