@@ -12,7 +12,8 @@ import pandas as pd
 from tqdm import tqdm
 
 from dipa.data.interaction import find_track_files, load_interaction_file
-from dipa.data.splits import FOLDS, SPLITS, split_by_hash, split_by_id_order, split_by_time
+from dipa.data.splits import SPLITS, split_by_hash, split_by_id_order, split_by_time
+from dipa.data.time_blocks import FOLDS
 from dipa.data.tracks import validate_tracks
 from dipa.errors import UserInputError
 
@@ -57,7 +58,7 @@ class DataSpec:
     """A parsed data spec; `split` None means every track; `by` names the split rule
     (None: the scheme's default); `hz` overrides the scheme's instance sampling rate
     (instances per second along a track, at most 10); `fold` picks a cross-validation fold
-    of the time rule (dipa.data.splits.fold_blocks; None: its fixed TIME_BLOCKS)."""
+    of the time rule (dipa.data.time_blocks.fold_blocks; None: its fixed TIME_BLOCKS)."""
 
     scheme: str
     path: Path
@@ -144,3 +145,16 @@ def load_spec(spec: DataSpec) -> tuple[pd.DataFrame, pd.Series | None]:
         return tracks, None
     split = split_by_time(tracks, spec.fold) if spec.fold is not None else SPLIT_RULES[spec.split_rule](tracks)
     return tracks, split == spec.split
+
+
+def load_split_rows(texts: list[str]) -> pd.DataFrame:
+    """The rows of each data spec that lie in its split (every row if it names none),
+    stacked; one clear UserInputError if no row is left."""
+    parts = []
+    for text in texts:
+        tracks, in_split = load_spec(parse_spec(text))
+        parts.append(tracks if in_split is None else tracks[in_split.to_numpy(bool)])
+    tracks = pd.concat(parts, ignore_index=True)
+    if tracks.empty:
+        raise UserInputError(f"{', '.join(texts)}: no track rows (is the split empty?)")
+    return tracks

@@ -6,12 +6,9 @@ import argparse
 import math
 from pathlib import Path
 
-from tqdm import tqdm
-
 from dipa.atomic_io import refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
 from dipa_sumo.commands import COMMANDS
-from dipa_sumo.commands.realism import load_tracks
 from sumo_scenarios.catalog import get_scenario
 
 
@@ -41,11 +38,14 @@ def run(args: argparse.Namespace) -> None:
         raise UserInputError(f"--trials {args.trials}: must be at least 1")
     if not (math.isfinite(args.minutes) and 0 < args.minutes <= 60):
         raise UserInputError(f"--minutes {args.minutes}: must be in (0, 60]")
+    from tqdm import tqdm
+
     from cosim.calibration import CalibrationPlan, calibrate   # after the checks: optuna, libsumo
+    from dipa.data.specs import load_split_rows
 
     plan = CalibrationPlan(scenario, args.trials, args.minutes, args.seed,
                            args.view_radius if args.view_radius and args.view_radius > 0 else None)
-    real = load_tracks(args.real)
+    real = load_split_rows(args.real)
     log = args.out.with_name(args.out.name + ".trials.json")
     bar = tqdm(total=args.trials, desc=f"calibrating {scenario}", unit="trial", disable=None)   # no bar in logs
 

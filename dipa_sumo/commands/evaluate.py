@@ -8,27 +8,18 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-import pyarrow.parquet as pq
-from tqdm import tqdm
-
-from cosim.pool import BACKENDS, run_tasks
+from cosim.pool import BACKENDS
 from dipa import __version__
 from dipa.atomic_io import refuse_overwrite, write_json_atomic
-from dipa.conflict_scoring import CONFLICT_DEFINITION, conflict_line, score_conflicts, summarise_conflicts
-from dipa.data.datasets import load_instances
-from dipa.data.instances import InstanceSet
-from dipa.data.interaction import load_interaction_file, map_for, scene_name
-from dipa.data.specs import load_spec, parse_spec
-from dipa.data.tracks import FRAME_DT_S
 from dipa.errors import UserInputError
-from dipa.prediction_file import PREDICTIONS_SUFFIX, predictions_table, world_block
 from dipa.predictors import PREDICTOR_SCHEMES
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads, usable_cores
 from dipa_sumo.shipped import with_shipped_model
 
 if TYPE_CHECKING:
+    from dipa.data.instances import InstanceSet
+    from dipa.data.specs import DataSpec
     from dipa.evaluation import Predictor, TargetPredictions
 
 
@@ -70,8 +61,12 @@ def run(args: argparse.Namespace) -> None:
     if args.out:
         refuse_overwrite(args.out, args.overwrite)
         refuse_overwrite(predictions_path(args.out), args.overwrite)
+    from dipa.data.specs import load_spec, parse_spec
+
     spec = parse_spec(args.data)
     # after the checks: a mistake is refused before torch loads
+    from dipa.conflict_scoring import CONFLICT_DEFINITION, conflict_line, score_conflicts, summarise_conflicts
+    from dipa.data.datasets import load_instances
     from dipa.metrics_summary import format_table, summarise
     from dipa.predictors.registry import load_predictor
     from dipa.seeding import seed_everything
@@ -129,6 +124,7 @@ def predict_and_keep(predictor: Predictor, label: str, instances: InstanceSet, k
                      progress: bool = False) -> tuple[TargetPredictions, list[dict]]:
     """The instances' target predictions and, if kept, their world-frame blocks."""
     from dipa.evaluation import predict_targets
+    from dipa.prediction_file import world_block
 
     blocks: list[dict] = []
     keep = (lambda i, b, p: blocks.append(world_block(label, i, instances, b, p))) if keep_blocks else None
@@ -148,6 +144,10 @@ def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet
     """predict_targets over `workers` processes (local or Ray), each on contiguous parts of
     the instances (which are ordered by recording); the parts' predictions are joined in
     instance order. Local workers share the cores: cores // workers torch threads each."""
+    import numpy as np
+    from tqdm import tqdm
+
+    from cosim.pool import run_tasks
     from dipa.evaluation import TargetPredictions
 
     parts = [p for p in np.array_split(np.arange(len(instances)), min(len(instances), workers * PARTS_PER_WORKER))
@@ -164,12 +164,20 @@ def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet
 def predictions_path(metrics_file: Path) -> Path:
     """Where evaluate keeps the predictions behind a metrics file: metrics.json ->
     metrics.predictions.parquet."""
+    from dipa.prediction_file import PREDICTIONS_SUFFIX
+
     return metrics_file.with_name(metrics_file.stem + PREDICTIONS_SUFFIX)
 
 
-def write_predictions(path: Path, blocks: list[dict], spec, instances) -> None:
+def write_predictions(path: Path, blocks: list[dict], spec: DataSpec, instances: InstanceSet) -> None:
     """The predictions, with the data spec and each recording's lanelet2 map (when the
     recording has one) in the metadata, written through a temporary name."""
+    import pyarrow.parquet as pq
+
+    from dipa.data.interaction import load_interaction_file, map_for, scene_name
+    from dipa.data.tracks import FRAME_DT_S
+    from dipa.prediction_file import predictions_table
+
     maps = {}
     if spec.source.load_file is load_interaction_file:
         for f in spec.source.files(spec.path):

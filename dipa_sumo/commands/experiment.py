@@ -8,8 +8,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic, write_text_atomic
-from dipa.data.specs import parse_spec
-from dipa.data.splits import FOLDS
+from dipa.data.time_blocks import FOLDS
 from dipa.errors import UserInputError
 from dipa.model.config import VARIANTS
 from dipa_sumo.commands import COMMANDS
@@ -104,6 +103,7 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     from dipa.experiments.augmentation import (AugmentationPlan, ExperimentSpecs, SeedTask, cv_row,
                                                release_loaded_synthetic, run_augmentation, run_seed_task,
                                                summarise_arms, summary_table)
+    from dipa.data.specs import parse_spec
     from dipa.model.config import DiPAConfig
     from dipa.provenance import file_digests
 

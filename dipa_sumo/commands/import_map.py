@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> None:
     from cosim.map_import import scenario_from_map, share_on_network
     from dipa.data.interaction import WALKER_TYPES
     from dipa.data.lanelet2_maps import read_lanelet2_map
-    from dipa.data.specs import load_spec, parse_spec
+    from dipa.data.specs import load_split_rows
     from dipa.provenance import file_sha256
     from sumo_scenarios.build import build_network
     from sumo_scenarios.catalog import SCENARIOS, save_user_scenario, user_scenarios
@@ -46,8 +46,7 @@ def run(args: argparse.Namespace) -> None:
     lanelet_map = read_lanelet2_map(args.lanelet2)
     tracks = None
     if args.tracks:   # only the spec's split: e.g. ?split=train keeps test seconds out of the demand
-        tracks, in_split = load_spec(parse_spec(args.tracks))
-        tracks = tracks if in_split is None else tracks[in_split.to_numpy()]
+        tracks = load_split_rows([args.tracks])
     try:
         scenario = scenario_from_map(args.name, lanelet_map, tracks, f"imported from {args.lanelet2.name}")
     except ValueError as exc:

@@ -5,11 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import pandas as pd
-
 from dipa.atomic_io import refuse_overwrite, write_json_atomic
-from dipa.data.specs import load_spec, parse_spec
-from dipa.errors import UserInputError
 from dipa_sumo.commands import COMMANDS
 
 
@@ -26,21 +22,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def load_tracks(texts: list[str]) -> pd.DataFrame:
-    """The rows of each spec (only those in its split, if it names one), stacked."""
-    parts = []
-    for text in texts:
-        tracks, in_split = load_spec(parse_spec(text))
-        parts.append(tracks if in_split is None else tracks[in_split.to_numpy(bool)])
-    tracks = pd.concat(parts, ignore_index=True)
-    if tracks.empty:
-        raise UserInputError(f"{', '.join(texts)}: no track rows (is the split empty?)")
-    return tracks
-
-
 def run(args: argparse.Namespace) -> None:
     refuse_overwrite(args.out / "realism.json", args.overwrite)
-    real, synthetic = load_tracks(args.real), load_tracks(args.synthetic)
+    from dipa.data.specs import load_split_rows
+
+    real, synthetic = load_split_rows(args.real), load_split_rows(args.synthetic)
     from analysis.plots import plot_realism     # after the data's checks: matplotlib
     from analysis.tables import realism_table
     from dipa.realism import compare

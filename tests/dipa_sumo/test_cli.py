@@ -76,12 +76,10 @@ def test_the_top_level_help_lists_every_command_without_importing_one():
     assert all(name in listed for name in commands.COMMANDS)
 
 
-@pytest.mark.parametrize("name", [
-    # its workers import what simulates and exports; the command itself, which starts them, need not
-    pytest.param("generate", id="generate-starts-its-workers-bare"),
-    # its parser needs the model's sizes, which come from the feature names alone (dipa.data.features)
-    pytest.param("train", id="train-help-needs-only-the-feature-names"),
-])
+# e.g. generate's workers import what simulates and exports, but the command that starts
+# them need not; train's parser needs the model's sizes, which come from the feature names
+# alone (dipa.data.features); evaluate's and experiment's name only specs and folds
+@pytest.mark.parametrize("name", list(commands.COMMANDS))
 def test_a_commands_parser_loads_without_torch_or_pandas(name):
     code = (f"import sys; from dipa_sumo import cli; cli.build_parser({name!r}); "
             "print([m for m in ('torch', 'matplotlib', 'pandas') if m in sys.modules])")

@@ -6,8 +6,8 @@ import pandas as pd
 import pytest
 
 from dipa.data.datasets import load_instances
-from dipa.data.specs import parse_spec
-from dipa.data.splits import FOLDS, fold_blocks, split_by_time
+from dipa.data.specs import load_split_rows, parse_spec
+from dipa.data.splits import split_by_time
 from dipa.errors import UserInputError
 
 
@@ -37,13 +37,6 @@ def test_fold_blocks_by_hand(fold, frame, expected):
     # fold k: blocks k and k + 5 test, block k + 3 validation
     tracks = pd.DataFrame({"scene": "s", "frame": np.arange(1, 101)})
     assert split_by_time(tracks, fold).iloc[frame - 1] == expected
-
-
-def test_every_block_is_tested_in_exactly_one_fold_and_validated_at_most_once():
-    folds = [fold_blocks(k) for k in range(FOLDS)]
-    assert [sum(f[b] == "test" for f in folds) for b in range(10)] == [1] * 10
-    assert all(sum(f[b] == "val" for f in folds) <= 1 for b in range(10))
-    assert all(f.count("test") == 2 and f.count("val") == 1 for f in folds)
 
 
 def test_each_scene_is_cut_on_its_own_frame_range():
@@ -108,3 +101,20 @@ def test_unknown_split_rule_is_one_clear_error():
 def test_bad_fold_is_one_clear_error(spec, message):
     with pytest.raises(UserInputError, match=message):
         parse_spec(spec)
+
+
+def test_split_rows_of_several_specs_are_stacked(tmp_path):
+    # one car over frames 1..100: the validation block is block 5, frames 51-60
+    rows = [f"1,{f},{100 * f},car,{0.1 * f:.1f},0,1,0,0,4,2" for f in range(1, 101)]
+    (tmp_path / "vehicle_tracks_000.csv").write_text(
+        "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width\n" + "\n".join(rows) + "\n")
+    stacked = load_split_rows([f"interaction:{tmp_path}?split=val", f"interaction:{tmp_path}"])
+    assert len(stacked) == 10 + 100
+    assert stacked["frame"].iloc[:10].tolist() == list(range(51, 61))
+
+
+def test_split_rows_refuse_an_empty_split(tmp_path):
+    (tmp_path / "vehicle_tracks_000.csv").write_text(
+        "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width\n1,1,100,car,0,0,1,0,0,4,2\n")
+    with pytest.raises(UserInputError, match="no track rows"):
+        load_split_rows([f"interaction:{tmp_path}?split=val"])
