@@ -18,6 +18,7 @@ import torch.distributed as dist
 
 from dipa.data.instances import InstanceSet
 from dipa.errors import UserInputError
+from dipa.training.sampling import loss_agents
 
 
 @dataclass(frozen=True)
@@ -35,10 +36,10 @@ class ProcessGroup:
         the batch's predicted agents times the number of processes (DDP averages)."""
         slices = np.array_split(np.arange(len(part)), self.world)
         mine = slices[self.rank]
-        total = _agents(part)
+        total = int(loss_agents(part).sum())
         if len(mine) == 0:     # fewer instances than processes: a weightless stand-in keeps the collective step
             return part.subset(np.array([0])), 0.0
-        return part.subset(mine), self.world * _agents(part.subset(mine)) / max(total, 1)
+        return part.subset(mine), self.world * int(loss_agents(part.subset(mine)).sum()) / max(total, 1)
 
     def mean(self, values: torch.Tensor) -> torch.Tensor:
         """Mean over processes of per-process values (a copy, on the CPU)."""
@@ -48,11 +49,6 @@ class ProcessGroup:
 
     def barrier(self) -> None:
         dist.barrier()
-
-
-def _agents(part: InstanceSet) -> int:
-    """Agents the loss averages over: those with at least one known future step."""
-    return int(part.future_mask.any(-1).sum())
 
 
 def process_group(device: torch.device) -> ProcessGroup | None:

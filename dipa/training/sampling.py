@@ -28,7 +28,9 @@ class BatchSampler:
     batch holds instances of similar agent counts (then the pool's batches are shuffled):
     a batch is padded to its widest instance, and real instances hold 6 agents on average
     against 21 for the widest, so unbucketed batches spend most of their time on padding.
-    Which instances an epoch sees is unchanged; only how they are grouped.
+    Which instances an epoch sees is unchanged; only how they are grouped. A bucketed
+    batch's loss is then weighed by `loss_scale`, so that each agent counts as much as in a
+    random batch.
     """
 
     def __init__(self, sources: list[InstanceSet], batch_size: int, shares: list[float] | None = None,
@@ -42,6 +44,10 @@ class BatchSampler:
         self.joined = InstanceSet.concat(sources) if shares is None else None
         # agents per instance, per source (the joined set is source 0 of one pass)
         self._agents = [s.agent_mask.sum(1) for s in ([self.joined] if self.joined is not None else sources)]
+        # what a batch's instances hold on average of the agents the loss averages over
+        means = [float(loss_agents(s).mean()) if len(s) else 0.0 for s in sources]
+        self.loss_agents_per_instance = (sum(m * len(s) for m, s in zip(means, sources)) / max(self.total, 1)
+                                         if shares is None else sum(m * w for m, w in zip(means, shares)))
 
     def __len__(self) -> int:
         return self.steps_per_epoch or max(1, -(-self.total // self.batch_size))
@@ -61,6 +67,16 @@ class BatchSampler:
             groups = [order[i:i + self.batch_size] for i in range(0, len(order), self.batch_size)]
             for g in rng.permutation(len(groups)):
                 yield self._take(source[groups[g]], index[groups[g]])
+
+    def loss_scale(self, batch: InstanceSet) -> float:
+        """The factor on a batch's loss, a mean over its agents (loss_agents): 1 for random
+        batches; for bucketed ones, those agents over what that many random instances hold
+        on average, so that each agent weighs what it would in a random batch. Without it, a
+        bucket of lone agents gives each of them up to 21 times the weight of an agent in a
+        bucket of 21-agent instances."""
+        if not self.bucket:
+            return 1.0
+        return float(loss_agents(batch).sum()) / (len(batch) * max(self.loss_agents_per_instance, 1e-9))
 
     def _count(self, source: np.ndarray, index: np.ndarray) -> np.ndarray:
         """[M] agents of instance index[m] of source[m]."""
@@ -97,6 +113,12 @@ class BatchSampler:
             draws = [(k, rng.integers(0, len(src), n)) for k, (src, n) in enumerate(zip(self.sources, counts)) if n]
             yield (np.concatenate([np.full(len(i), k) for k, i in draws]),
                    np.concatenate([i for _, i in draws]))
+
+
+def loss_agents(instances: InstanceSet) -> np.ndarray:
+    """[N] agents of each instance that the loss averages over: those with at least one
+    known future step."""
+    return instances.future_mask.any(-1).sum(1)
 
 
 def mix_shares(mix: list[str], schemes: list[str]) -> list[float] | None:

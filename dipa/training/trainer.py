@@ -148,6 +148,7 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
                                               train_cfg.final_lr_fraction)
                 for params in opt.param_groups:
                     params["lr"] = train_cfg.learning_rate * factor
+                scale = sampler.loss_scale(part)       # of the global batch, before its share
                 part, weight = (part, 1.0) if group is None else group.share(part)
                 batch = collate(part).to(device)
                 terms = batch_loss(net, batch, model_cfg)
@@ -156,6 +157,8 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
                         [terms.total, terms.spatial, terms.mse, terms.dist]) * weight)), terms.total * weight
                 else:
                     local = terms.total
+                if scale != 1.0:           # the logged terms stay means over the batch's agents
+                    local = local * scale
                 if not torch.isfinite(terms.total):
                     raise UserInputError(f"{run_dir}: training loss became {terms.total.item()} at epoch {epoch + 1}, "
                                          f"batch {i + 1}; check the data for extreme values or lower --lr")

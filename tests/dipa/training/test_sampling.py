@@ -56,3 +56,31 @@ def test_bucketing_a_mix_of_sources_keeps_the_draws_and_sorts_each_batch_by_widt
     assert sorted(np.concatenate([b.frame for b in bucketed])) == sorted(np.concatenate([b.frame for b in plain]))
     for b in bucketed:      # a pool sorted by agent count, cut into batches
         assert (np.diff(b.agent_mask.sum(1)) >= 0).all()
+
+
+def _with_loss_agents(counts: list[int], width: int = 4):
+    """Instances whose first counts[n] agents have a known future (the agents a loss averages over)."""
+    data = fork_instances(len(counts), seed=0).pad_agents(width)
+    data.agent_mask[:] = True
+    data.future_mask[:] = (np.arange(width)[None] < np.asarray(counts)[:, None])[..., None]
+    return data
+
+
+@pytest.mark.parametrize("rows, scale", [
+    pytest.param([0, 1], 0.5, id="two-lone-agents-half"),            # 2 agents / (2 instances x 2 on average)
+    pytest.param([2, 3], 1.5, id="two-crowded-instances-one-and-a-half"),   # 6 / (2 x 2)
+    pytest.param([0, 3], 1.0, id="a-mixed-pair-as-random"),
+])
+def test_a_bucketed_batch_weighs_its_agents_as_a_random_batch_would(rows, scale):
+    data = _with_loss_agents([1, 1, 3, 3])      # 2 loss agents per instance on average
+    sampler = BatchSampler([data], 2, bucket=True)
+    assert sampler.loss_agents_per_instance == 2.0
+    assert sampler.loss_scale(data.subset(np.array(rows))) == pytest.approx(scale)
+    assert BatchSampler([data], 2).loss_scale(data.subset(np.array(rows))) == 1.0    # random batches: as before
+
+
+def test_a_mix_weighs_each_sources_agents_by_its_share():
+    lone, crowded = _with_loss_agents([1, 1]), _with_loss_agents([3, 3])
+    sampler = BatchSampler([lone, crowded], 4, shares=[0.75, 0.25], steps_per_epoch=2, bucket=True)
+    assert sampler.loss_agents_per_instance == pytest.approx(0.75 * 1 + 0.25 * 3)
+    assert sampler.loss_scale(lone) == pytest.approx(1 / 1.5)
