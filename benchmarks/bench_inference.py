@@ -13,9 +13,11 @@ built by the real featuriser:
   in evaluation's batches (256 x 21 agents, targets only); each batch split as the
   predictor splits it (pairs_per_call) and, as the baseline (_one_call), in one call;
 - train_instances_per_s (64 x 21 agents) and train_instances_per_s_10_agents (64 x 10);
-  train_instances_per_s_real_counts with agent counts as in generated data (mean 6), in
-  random batches padded to their widest and in batches bucketed by agent count (--bucket),
-  and loader_ms_per_batch[_bucketed]: drawing, gathering and collating one such batch.
+  train_instances_per_s_real_counts with agent counts as in generated data (mean 6), a step
+  as the trainer takes it (collating included) on random batches padded to their widest,
+  and _bucketed on the same batches each split into groups of similar agent counts
+  (--bucket, dipa.training.sampling.width_groups), and loader_ms_per_batch[_bucketed]:
+  drawing, gathering and collating one such batch (its groups).
   Training steps run with denormal numbers flushed to zero, as the trainer runs them.
 
     python benchmarks/bench_inference.py [--json] [--repeats N] [--threads N] [--device cpu|cuda|auto]
@@ -42,11 +44,13 @@ from dipa.model.predictor import DiPAPredictor  # noqa: E402
 from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
 from dipa.data.batch import collate  # noqa: E402
 from dipa.training.denormals import denormals_flushed  # noqa: E402
-from dipa.training.sampling import BUCKET_POOL, BatchSampler  # noqa: E402
+from dipa.training.sampling import BatchSampler, width_groups  # noqa: E402
+from dipa.training.trainer import backpropagate_batch  # noqa: E402
 from synthetic_scenes import joint_batch, joint_instances, real_like_agent_counts, scene_batch  # noqa: E402
 
 PAPER_MS_20_AGENTS_GPU = 16.0
 AGENT_COUNTS = (20, 50, 100, 200)
+REAL_COUNT_BATCHES = 32      # batches of 64 in the pool of real-like agent counts
 
 
 def median_ms(fn, repeats: int, device: torch.device, warmup: int = 5) -> float:
@@ -112,25 +116,27 @@ def main() -> None:
 
             key = "train_instances_per_s" + ("" if agents == 21 else f"_{agents}_agents")
             out[key] = 64 / (median_ms(step, max(args.repeats // 5, 5), device) / 1e3)
-        pool = joint_instances(real_like_agent_counts(64 * BUCKET_POOL), seed=2)
-        for bucket in (False, True):
-            sampler = BatchSampler([pool], 64, bucket=bucket)
-            # the loader's share of a step: drawing, gathering and collating one batch
-            per_epoch = median_ms(lambda: [collate(part) for part in sampler.epoch(0, 0)], 5, device, warmup=1)
-            out["loader_ms_per_batch" + ("_bucketed" if bucket else "")] = per_epoch / len(sampler)
-            batches = [collate(part).to(device) for part in sampler.epoch(0, 0)]
+        pool = joint_instances(real_like_agent_counts(64 * REAL_COUNT_BATCHES), seed=2)
+        sampler = BatchSampler([pool], 64)
+        parts = list(sampler.epoch(0, 0))
+        for by_width in (False, True):
+            def load() -> None:    # the loader's share of a step: drawing, gathering and collating one batch
+                for part in sampler.epoch(0, 0):
+                    for index in width_groups(part) if by_width else [None]:
+                        collate(part, index)
+
+            out["loader_ms_per_batch" + ("_bucketed" if by_width else "")] = (
+                median_ms(load, 5, device, warmup=1) / len(sampler))
             steps = iter(range(10**9))
 
-            def real_step() -> None:
-                batch = batches[next(steps) % len(batches)]
-                terms = batch_loss(model, batch, model.cfg)
+            def real_step(by_width=by_width) -> None:
                 opt.zero_grad()
-                terms.total.backward()
+                backpropagate_batch(model, parts[next(steps) % len(parts)], model.cfg, device, 1.0, by_width, False)
                 opt.step()
 
             # one pass over the pool's batches per repeat, so both arms see the same instances
-            per_pass = median_ms(lambda: [real_step() for _ in batches], 3, device, warmup=1)
-            out["train_instances_per_s_real_counts" + ("_bucketed" if bucket else "")] = len(pool) / (per_pass / 1e3)
+            per_pass = median_ms(lambda: [real_step() for _ in parts], 3, device, warmup=1)
+            out["train_instances_per_s_real_counts" + ("_bucketed" if by_width else "")] = len(pool) / (per_pass / 1e3)
     out["bucketing_speedup"] = out["train_instances_per_s_real_counts_bucketed"] / out["train_instances_per_s_real_counts"]
 
     # last, so that their large one-call allocations leave the figures above as they were:

@@ -1,18 +1,16 @@
-"""Which instances each training batch holds: one shuffled pass, or a mix of sources by share;
-optionally bucketed by agent count."""
+"""Which instances each training batch holds (one shuffled pass, or a mix of sources by
+share), and how a batch splits into groups of similar agent counts."""
 
 from __future__ import annotations
-
-import itertools
 
 import numpy as np
 
 from dipa.data.instances import InstanceSet
 from dipa.errors import UserInputError
 
-# Batches regrouped together when bucketing: enough to find similar widths, few enough that
-# the order of an epoch stays random at the scale of a few percent of it.
-BUCKET_POOL = 32
+# Groups a batch splits into by agent count: each more saves padding, and costs one more
+# pass through the network (3 read fastest on the shipped model's data, 2.1x one batch)
+WIDTH_GROUPS = 3
 
 
 class BatchSampler:
@@ -23,68 +21,24 @@ class BatchSampler:
     source, sampled with replacement, so a small source is not drowned by a large one;
     an epoch then has as many batches as one pass over all instances would, unless
     `steps_per_epoch` fixes the number of batches (a training budget).
-
-    With `bucket`, each run of BUCKET_POOL consecutive batches is regrouped so that each
-    batch holds instances of similar agent counts (then the pool's batches are shuffled):
-    a batch is padded to its widest instance, and real instances hold 6 agents on average
-    against 21 for the widest, so unbucketed batches spend most of their time on padding.
-    Which instances an epoch sees is unchanged; only how they are grouped. A bucketed
-    batch's loss is then weighed by `loss_scale`, so that each agent counts as much as in a
-    random batch.
     """
 
     def __init__(self, sources: list[InstanceSet], batch_size: int, shares: list[float] | None = None,
-                 steps_per_epoch: int | None = None, bucket: bool = False):
+                 steps_per_epoch: int | None = None):
         self.sources = sources
         self.batch_size = batch_size
         self.shares = shares
         self.steps_per_epoch = steps_per_epoch
-        self.bucket = bucket
         self.total = sum(len(s) for s in sources)
         self.joined = InstanceSet.concat(sources) if shares is None else None
-        # agents per instance, per source (the joined set is source 0 of one pass)
-        self._agents = [s.agent_mask.sum(1) for s in ([self.joined] if self.joined is not None else sources)]
-        # what a batch's instances hold on average of the agents the loss averages over
-        means = [float(loss_agents(s).mean()) if len(s) else 0.0 for s in sources]
-        self.loss_agents_per_instance = (sum(m * len(s) for m, s in zip(means, sources)) / max(self.total, 1)
-                                         if shares is None else sum(m * w for m, w in zip(means, shares)))
 
     def __len__(self) -> int:
         return self.steps_per_epoch or max(1, -(-self.total // self.batch_size))
 
     def epoch(self, seed: int, epoch: int):
         rng = np.random.default_rng([seed, epoch])
-        batches = self._batch_indices(rng)
-        if not self.bucket:
-            for source, index in batches:
-                yield self._take(source, index)
-            return
-        # regrouped as indices, so that a pool's instances are gathered (and padded) once
-        while pool := list(itertools.islice(batches, BUCKET_POOL)):
-            source = np.concatenate([s for s, _ in pool])
-            index = np.concatenate([i for _, i in pool])
-            order = np.argsort(self._count(source, index), kind="stable")
-            groups = [order[i:i + self.batch_size] for i in range(0, len(order), self.batch_size)]
-            for g in rng.permutation(len(groups)):
-                yield self._take(source[groups[g]], index[groups[g]])
-
-    def loss_scale(self, batch: InstanceSet) -> float:
-        """The factor on a batch's loss, a mean over its agents (loss_agents): 1 for random
-        batches; for bucketed ones, those agents over what that many random instances hold
-        on average, so that each agent weighs what it would in a random batch. Without it, a
-        bucket of lone agents gives each of them up to 21 times the weight of an agent in a
-        bucket of 21-agent instances."""
-        if not self.bucket:
-            return 1.0
-        return float(loss_agents(batch).sum()) / (len(batch) * max(self.loss_agents_per_instance, 1e-9))
-
-    def _count(self, source: np.ndarray, index: np.ndarray) -> np.ndarray:
-        """[M] agents of instance index[m] of source[m]."""
-        counts = np.empty(len(index), np.int64)
-        for k in np.unique(source):
-            at = source == k
-            counts[at] = self._agents[k][index[at]]
-        return counts
+        for source, index in self._batch_indices(rng):
+            yield self._take(source, index)
 
     def _take(self, source: np.ndarray, index: np.ndarray) -> InstanceSet:
         """The instances (source[m], index[m]), in that order."""
@@ -113,6 +67,36 @@ class BatchSampler:
             draws = [(k, rng.integers(0, len(src), n)) for k, (src, n) in enumerate(zip(self.sources, counts)) if n]
             yield (np.concatenate([np.full(len(i), k) for k, i in draws]),
                    np.concatenate([i for _, i in draws]))
+
+
+def width_groups(batch: InstanceSet, max_groups: int = WIDTH_GROUPS) -> list[np.ndarray]:
+    """The batch's instance indices in up to `max_groups` groups of similar agent counts,
+    cut where the pairs of agents computed (each group padded to its widest instance: n_g
+    instances of width w_g cost n_g w_g^2) sum least; narrowest group first.
+
+    The groups' losses, each weighted by its share of the batch's loss agents, sum to the
+    whole batch's loss: the same gradient, with padding that follows the real counts (a
+    random batch of 64 pads to about 21 agents where its instances hold about 6)."""
+    widths = batch.agent_mask.sum(1)
+    order = np.argsort(widths, kind="stable")
+    values, counts = np.unique(widths, return_counts=True)
+    ends = np.cumsum(counts)
+    starts = np.concatenate([[0], ends[:-1]])
+    # cost[c][j]: least pairs for the first j distinct widths in c groups; cut[c][j]: where its last group starts
+    m = len(values)
+    cost = np.full((max_groups + 1, m + 1), np.inf)
+    cost[0, 0] = 0.0
+    cut = np.zeros((max_groups + 1, m + 1), np.int64)
+    for c in range(1, max_groups + 1):
+        for j in range(1, m + 1):
+            candidates = cost[c - 1, :j] + (ends[j - 1] - starts[:j]) * float(values[j - 1]) ** 2
+            cut[c, j] = int(np.argmin(candidates))
+            cost[c, j] = candidates[cut[c, j]]
+    c, j, bounds = int(np.argmin(cost[1:, m])) + 1, m, []
+    while c > 0:
+        bounds.append((starts[cut[c, j]], ends[j - 1]))
+        j, c = cut[c, j], c - 1
+    return [order[a:b] for a, b in reversed(bounds)]
 
 
 def loss_agents(instances: InstanceSet) -> np.ndarray:

@@ -8,6 +8,7 @@ checkpoints hold for prediction.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -34,7 +35,7 @@ from dipa.provenance import code_commit, file_sha256
 from dipa.seeding import seed_everything
 from dipa.training.denormals import denormals_flushed
 from dipa.training.distributed import process_group
-from dipa.training.sampling import BatchSampler
+from dipa.training.sampling import BatchSampler, loss_agents, width_groups
 from dipa.training.schedule import WeightAverage, learning_rate_factor
 
 log = logging.getLogger(__name__)
@@ -57,7 +58,7 @@ class TrainConfig:
     final_lr_fraction: float = 0.05      # the cosine decay ends at this share of learning_rate
     grad_clip_norm: float = 10.0         # max global gradient norm; 0 turns clipping off
     ema_decay: float = 0.999             # 0: no averaging, checkpoints hold the raw weights
-    bucket_batches: bool = False         # group instances of similar agent counts (BatchSampler)
+    bucket_batches: bool = False         # each batch in groups of similar agent counts (width_groups)
 
     def __post_init__(self) -> None:
         checks = [
@@ -132,8 +133,7 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
     if progress and len(val) < SMALL_VALIDATION:
         log.warning("note: %d validation instances rank epochs noisily; %d+ are advised "
                     "(e.g. a denser validation spec, ?hz=10)", len(val), SMALL_VALIDATION)
-    sampler = BatchSampler(sources, train_cfg.batch_size, shares, train_cfg.steps_per_epoch,
-                           bucket=train_cfg.bucket_batches)
+    sampler = BatchSampler(sources, train_cfg.batch_size, shares, train_cfg.steps_per_epoch)
     total_steps = len(sampler) * train_cfg.epochs
     best = min((h["val"]["minFDE"] for h in history), default=float("inf"))
     # the heads' gradients turn denormal late in training, which slows every step (denormals.py)
@@ -148,22 +148,16 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
                                               train_cfg.final_lr_fraction)
                 for params in opt.param_groups:
                     params["lr"] = train_cfg.learning_rate * factor
-                scale = sampler.loss_scale(part)       # of the global batch, before its share
                 part, weight = (part, 1.0) if group is None else group.share(part)
-                batch = collate(part).to(device)
-                terms = batch_loss(net, batch, model_cfg)
+                opt.zero_grad()
+                terms = backpropagate_batch(net, part, model_cfg, device, weight, train_cfg.bucket_batches,
+                                            group is not None)
                 if group is not None:      # the global batch's loss terms, the same on every process
-                    terms, local = LossTerms(*group.mean(torch.stack(
-                        [terms.total, terms.spatial, terms.mse, terms.dist]) * weight)), terms.total * weight
-                else:
-                    local = terms.total
-                if scale != 1.0:           # the logged terms stay means over the batch's agents
-                    local = local * scale
+                    terms = LossTerms(*group.mean(torch.stack(
+                        [terms.total, terms.spatial, terms.mse, terms.dist]) * weight))
                 if not torch.isfinite(terms.total):
                     raise UserInputError(f"{run_dir}: training loss became {terms.total.item()} at epoch {epoch + 1}, "
                                          f"batch {i + 1}; check the data for extreme values or lower --lr")
-                opt.zero_grad()
-                local.backward()
                 grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip_norm or math.inf)
                 opt.step()
                 average.update(model)
@@ -192,6 +186,29 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
             if group is not None:
                 group.barrier()
     return history[-1]["val"] if main else {}
+
+
+def backpropagate_batch(net: torch.nn.Module, part: InstanceSet, cfg: DiPAConfig, device: torch.device,
+                        weight: float, by_width: bool, distributed: bool) -> LossTerms:
+    """Backpropagate the batch's loss (times `weight`, this process's share under DDP) into
+    the gradients, and return its loss terms. `by_width`: in groups of similar agent counts
+    (width_groups), each group's loss weighted by its share of the batch's loss agents, so
+    that the gradients are the whole batch's, each group padded only to its own widest
+    instance. Under DDP the gradients are all-reduced once, with the last group."""
+    groups = width_groups(part) if by_width else [None]
+    agents = loss_agents(part)
+    total = max(int(agents.sum()), 1)
+    parts: list[tuple[float, LossTerms]] = []
+    for n, index in enumerate(groups):
+        share = 1.0 if index is None else int(agents[index].sum()) / total
+        quiet = distributed and n < len(groups) - 1
+        with net.no_sync() if quiet else contextlib.nullcontext():
+            terms = batch_loss(net, collate(part, index).to(device), cfg)
+            loss = terms.total if share == 1.0 and weight == 1.0 else terms.total * (share * weight)
+            loss.backward()
+        parts.append((share, terms))
+    return LossTerms(*(sum(share * getattr(terms, name).detach() for share, terms in parts)
+                       for name in ("total", "spatial", "mse", "dist")))
 
 
 class _EpochLog:

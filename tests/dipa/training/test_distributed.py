@@ -4,6 +4,7 @@ import os
 import socket
 import subprocess
 import sys
+from dataclasses import replace
 
 import pytest
 import torch
@@ -13,10 +14,20 @@ from dipa.experiments.toy_fork import fork_instances
 from dipa.model.checkpoint import read_checkpoint
 from dipa.model.config import DiPAConfig
 from dipa.training.trainer import TrainConfig, train
+from tests.dipa.training.convoys import convoy_instances
 
 CFG = DiPAConfig(hidden=16, modes=2)
 # 2 epochs of 3 batches; batch 35 does not split evenly over two processes
 RUN = TrainConfig(epochs=2, batch_size=35, seed=4)
+# --bucket: each process's share of a batch in groups of 1 to 7 agents
+CONVOYS = [1, 1, 2, 3, 7, 1, 2, 1, 4, 1, 5, 2, 1, 3, 1, 6, 1, 2, 1, 3, 2, 1, 4, 1, 2, 1, 3, 1, 8, 1, 2, 1, 1, 3, 2, 1]
+
+
+def _data(bucket: bool):
+    """(training, validation) instances: single cars on a fork, or convoys of several widths."""
+    if bucket:
+        return convoy_instances(CONVOYS), convoy_instances([1, 2, 3])
+    return fork_instances(96, seed=0), fork_instances(32, seed=1)
 
 
 def _free_port() -> int:
@@ -25,24 +36,26 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _worker(rank: int, world: int, port: int, out: str) -> None:
+def _worker(rank: int, world: int, port: int, out: str, bucket: bool) -> None:
     os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1",
                       MASTER_PORT=str(port))
     torch.set_num_threads(1)
-    train(__import__("pathlib").Path(out), CFG, RUN, [fork_instances(96, seed=0)], fork_instances(32, seed=1),
-          progress=False)
+    training, val = _data(bucket)
+    train(__import__("pathlib").Path(out), CFG, replace(RUN, bucket_batches=bucket), [training], val, progress=False)
     torch.distributed.destroy_process_group()
 
 
-def test_two_processes_train_the_model_one_process_trains(tmp_path):
+@pytest.mark.parametrize("bucket", [pytest.param(False, id="whole-batches"), pytest.param(True, id="split-by-width")])
+def test_two_processes_train_the_model_one_process_trains(tmp_path, bucket):
     one, two = tmp_path / "one", tmp_path / "two"
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
+    training, val = _data(bucket)
     try:
-        train(one, CFG, RUN, [fork_instances(96, seed=0)], fork_instances(32, seed=1), progress=False)
+        train(one, CFG, replace(RUN, bucket_batches=bucket), [training], val, progress=False)
     finally:
         torch.set_num_threads(threads)
-    mp.start_processes(_worker, args=(2, _free_port(), str(two)), nprocs=2, start_method="spawn")
+    mp.start_processes(_worker, args=(2, _free_port(), str(two), bucket), nprocs=2, start_method="spawn")
     a, b = read_checkpoint(one / "last.pt"), read_checkpoint(two / "last.pt")
     assert b["provenance"]["processes"] == 2 and a["provenance"]["processes"] == 1
     for name, weight in a["state_dict"].items():

@@ -1,9 +1,11 @@
+import itertools
+
 import numpy as np
 import pytest
 
 from dipa.errors import UserInputError
 from dipa.experiments.toy_fork import fork_instances
-from dipa.training.sampling import BatchSampler, mix_shares
+from dipa.training.sampling import mix_shares, width_groups
 
 
 @pytest.mark.parametrize("mix, schemes, expected", [
@@ -28,59 +30,37 @@ def test_mix_shares_rejects(mix, message):
         mix_shares(mix, ["interaction", "sumo"])
 
 
-def test_bucketing_groups_similar_widths_and_keeps_the_epochs_instances():
-    data = fork_instances(256, seed=0).pad_agents(8)     # 1 to 8 agents per instance
-    widths = np.random.default_rng(0).integers(1, data.agent_mask.shape[1] + 1, len(data))
-    data.agent_mask[:] = np.arange(data.agent_mask.shape[1])[None] < widths[:, None]
-    data.frame[:] = np.arange(len(data))            # an id per instance
-    plain = list(BatchSampler([data], 16).epoch(0, 0))
-    bucketed = list(BatchSampler([data], 16, bucket=True).epoch(0, 0))
-    assert sorted(np.concatenate([b.frame for b in bucketed])) == sorted(np.concatenate([b.frame for b in plain]))
-
-    def padding(batches):   # agents a batch pads beyond its instances' own, summed
-        return sum(int((b.agent_mask.sum(1).max() - b.agent_mask.sum(1)).sum()) for b in batches)
-
-    assert padding(bucketed) < padding(plain) / 3
-
-
-def test_bucketing_a_mix_of_sources_keeps_the_draws_and_sorts_each_batch_by_width():
-    sources = []
-    for k, n in enumerate((120, 40)):
-        data = fork_instances(n, seed=k).pad_agents(6)
-        widths = np.random.default_rng(k).integers(1, 7, n)
-        data.agent_mask[:] = np.arange(6)[None] < widths[:, None]
-        data.frame[:] = 1000 * k + np.arange(n)          # source and index in one id
-        sources.append(data)
-    plain = list(BatchSampler(sources, 16, shares=[0.75, 0.25], steps_per_epoch=12).epoch(3, 0))
-    bucketed = list(BatchSampler(sources, 16, shares=[0.75, 0.25], steps_per_epoch=12, bucket=True).epoch(3, 0))
-    assert sorted(np.concatenate([b.frame for b in bucketed])) == sorted(np.concatenate([b.frame for b in plain]))
-    for b in bucketed:      # a pool sorted by agent count, cut into batches
-        assert (np.diff(b.agent_mask.sum(1)) >= 0).all()
-
-
-def _with_loss_agents(counts: list[int], width: int = 4):
-    """Instances whose first counts[n] agents have a known future (the agents a loss averages over)."""
-    data = fork_instances(len(counts), seed=0).pad_agents(width)
-    data.agent_mask[:] = True
-    data.future_mask[:] = (np.arange(width)[None] < np.asarray(counts)[:, None])[..., None]
+def _with_widths(widths: list[int]):
+    """Instances whose first widths[n] agents are real (and have a known future)."""
+    width = max(widths)
+    data = fork_instances(len(widths), seed=0).pad_agents(width)
+    data.agent_mask[:] = np.arange(width)[None] < np.asarray(widths)[:, None]
+    data.future_mask[:] = data.agent_mask[..., None]
     return data
 
 
-@pytest.mark.parametrize("rows, scale", [
-    pytest.param([0, 1], 0.5, id="two-lone-agents-half"),            # 2 agents / (2 instances x 2 on average)
-    pytest.param([2, 3], 1.5, id="two-crowded-instances-one-and-a-half"),   # 6 / (2 x 2)
-    pytest.param([0, 3], 1.0, id="a-mixed-pair-as-random"),
+@pytest.mark.parametrize("widths, max_groups, expected", [
+    # three groups: 4 x 1^2 + 2 x 2^2 + 2 x 9^2 = 174 pairs, against 8 x 81 = 648 in one batch
+    pytest.param([9, 1, 2, 1, 9, 1, 2, 1], 3, [[1, 3, 5, 7], [2, 6], [0, 4]], id="three-widths-three-groups"),
+    # two: the 1s and 2s together (6 x 4 + 2 x 81 = 186) beat the 2s with the 9s (4 + 4 x 81 = 328)
+    pytest.param([9, 1, 2, 1, 9, 1, 2, 1], 2, [[1, 3, 5, 7, 2, 6], [0, 4]], id="two-groups-keep-the-wide-apart"),
+    pytest.param([3, 3, 3], 3, [[0, 1, 2]], id="one-width-one-group"),
+    pytest.param([5, 1], 1, [[1, 0]], id="one-group-asked"),
 ])
-def test_a_bucketed_batch_weighs_its_agents_as_a_random_batch_would(rows, scale):
-    data = _with_loss_agents([1, 1, 3, 3])      # 2 loss agents per instance on average
-    sampler = BatchSampler([data], 2, bucket=True)
-    assert sampler.loss_agents_per_instance == 2.0
-    assert sampler.loss_scale(data.subset(np.array(rows))) == pytest.approx(scale)
-    assert BatchSampler([data], 2).loss_scale(data.subset(np.array(rows))) == 1.0    # random batches: as before
+def test_width_groups_by_hand(widths, max_groups, expected):
+    groups = width_groups(_with_widths(widths), max_groups)
+    assert [g.tolist() for g in groups] == expected
 
 
-def test_a_mix_weighs_each_sources_agents_by_its_share():
-    lone, crowded = _with_loss_agents([1, 1]), _with_loss_agents([3, 3])
-    sampler = BatchSampler([lone, crowded], 4, shares=[0.75, 0.25], steps_per_epoch=2, bucket=True)
-    assert sampler.loss_agents_per_instance == pytest.approx(0.75 * 1 + 0.25 * 3)
-    assert sampler.loss_scale(lone) == pytest.approx(1 / 1.5)
+def test_width_groups_cover_a_batch_once_at_the_least_padding_of_any_three_cuts():
+    widths = np.random.default_rng(0).integers(1, 22, 24)
+    groups = width_groups(_with_widths(widths.tolist()))
+    assert sorted(np.concatenate(groups).tolist()) == list(range(24))
+    ordered = np.sort(widths)
+
+    def pairs(cuts):       # groups of the sorted widths between cuts, each padded to its widest
+        bounds = [0, *cuts, len(ordered)]
+        return sum((b - a) * int(ordered[b - 1]) ** 2 for a, b in zip(bounds, bounds[1:]) if b > a)
+
+    least = min(pairs(c) for c in itertools.combinations_with_replacement(range(1, len(ordered)), 2))
+    assert sum(len(g) * int(widths[g].max()) ** 2 for g in groups) == least

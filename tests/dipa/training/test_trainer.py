@@ -8,7 +8,9 @@ from dipa.experiments.toy_fork import fork_instances
 from dipa.model.checkpoint import read_checkpoint
 from dipa.model.config import DiPAConfig
 from dipa.training.sampling import BatchSampler
-from dipa.training.trainer import TrainConfig, train
+from dipa.model.network import DiPA
+from dipa.training.trainer import TrainConfig, backpropagate_batch, train
+from tests.dipa.training.convoys import convoy_instances
 
 CFG = DiPAConfig(hidden=16, modes=2)
 
@@ -34,11 +36,11 @@ def test_an_interrupted_run_resumes_to_the_same_weights_as_one_run(tmp_path, dat
     calls = {"n": 0}
     real_collate = trainer.collate
 
-    def interrupted_collate(part):  # Ctrl-C in the middle of the third epoch (3 batches an epoch)
+    def interrupted_collate(part, index=None):  # Ctrl-C in the middle of the third epoch (3 batches an epoch)
         calls["n"] += 1
         if calls["n"] == 8:
             raise KeyboardInterrupt
-        return real_collate(part)
+        return real_collate(part, index)
 
     monkeypatch.setattr(trainer, "collate", interrupted_collate)
     with pytest.raises(KeyboardInterrupt):
@@ -160,3 +162,19 @@ def test_training_steps_run_with_denormals_flushed_and_the_mode_ends_with_the_ru
     train(tmp_path, CFG, TrainConfig(epochs=1, batch_size=32), [data[0]], data[1], progress=False)
     assert flushed and all(flushed)
     assert denormal_product() > 0.0
+
+
+def test_a_batch_split_by_width_backpropagates_the_whole_batchs_gradients():
+    part = convoy_instances([1, 1, 2, 3, 7])
+    assert sorted(set(part.agent_mask.sum(1).tolist())) == [1, 2, 3, 7]
+    torch.manual_seed(0)
+    net = DiPA(CFG)
+    grads, terms = [], []
+    for by_width in (False, True):
+        net.zero_grad()
+        terms.append(backpropagate_batch(net, part, CFG, torch.device("cpu"), 1.0, by_width, False))
+        grads.append([p.grad.clone() for p in net.parameters()])
+    for whole, split in zip(*grads):
+        torch.testing.assert_close(split, whole, rtol=1e-4, atol=1e-6)
+    for name in ("total", "spatial", "mse", "dist"):
+        torch.testing.assert_close(getattr(terms[1], name), getattr(terms[0], name), rtol=1e-5, atol=1e-6)
