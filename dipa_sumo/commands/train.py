@@ -32,9 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--init", type=Path, default=None, metavar="CKPT",
                    help="start from this checkpoint's weights (e.g. pre-trained on synthetic data) and fine-tune")
     p.add_argument("--bucket", action="store_true",
-                   help="group instances of similar agent counts into batches instead of padding random "
-                        "batches to their widest instance (faster: time follows the real neighbour count); "
-                        "off by default: the published recipes were trained without it")
+                   help="compute each random batch in groups of similar agent counts, each padded to its own "
+                        "widest instance, instead of padding the whole batch to its widest (about 2x faster: "
+                        "time follows the real neighbour count); the same gradients up to float rounding, so "
+                        "off by default only because the shipped model was trained without it")
     p.add_argument("--seed", type=int, default=0, help="seeds Python, numpy, torch and batch sampling")
     add_compute_options(p)
     p.set_defaults(run=run)
