@@ -71,7 +71,7 @@ def validate_tracks(tracks: pd.DataFrame, source: str = "track table") -> pd.Dat
             f"(frame {r.frame} after a later one); sort by scene, track_id, frame")
     same = pair[in_order][1:] == pair[in_order][:-1]
     xy = out[["x", "y"]].to_numpy()[in_order]
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):   # an infinite speed is refused below
         speed = np.hypot(*np.diff(xy, axis=0).T) / (np.diff(frame[in_order]) * FRAME_DT_S)
     fast = same & (speed > MAX_SPEED_MPS)
     if fast.any():
