@@ -100,10 +100,10 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     # after the checks: a mistake is refused before torch and matplotlib load
     from analysis.plots import plot_augmentation
     from cosim.pool import run_tasks
+    from dipa.data.specs import parse_spec
     from dipa.experiments.augmentation import (AugmentationPlan, ExperimentSpecs, SeedTask, cv_row,
                                                release_loaded_synthetic, run_augmentation, run_seed_task,
                                                summarise_arms, summary_table)
-    from dipa.data.specs import parse_spec
     from dipa.model.config import DiPAConfig
     from dipa.provenance import file_digests
 

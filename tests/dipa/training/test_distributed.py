@@ -19,7 +19,7 @@ from tests.dipa.training.convoys import convoy_instances
 CFG = DiPAConfig(hidden=16, modes=2)
 # 2 epochs of 3 batches; batch 35 does not split evenly over two processes
 RUN = TrainConfig(epochs=2, batch_size=35, seed=4)
-# --bucket: each process's share of a batch in groups of 1 to 7 agents
+# --bucket: each process's share of a batch in groups of 1 to 8 agents
 CONVOYS = [1, 1, 2, 3, 7, 1, 2, 1, 4, 1, 5, 2, 1, 3, 1, 6, 1, 2, 1, 3, 2, 1, 4, 1, 2, 1, 3, 1, 8, 1, 2, 1, 1, 3, 2, 1]
 
 

@@ -7,8 +7,8 @@ from dipa.errors import UserInputError
 from dipa.experiments.toy_fork import fork_instances
 from dipa.model.checkpoint import read_checkpoint
 from dipa.model.config import DiPAConfig
-from dipa.training.sampling import BatchSampler
 from dipa.model.network import DiPA
+from dipa.training.sampling import BatchSampler
 from dipa.training.trainer import TrainConfig, backpropagate_batch, train
 from tests.dipa.training.convoys import convoy_instances
 
