@@ -9,7 +9,7 @@ from dipa.data.instances import InstanceSet
 from dipa.errors import UserInputError
 
 # Groups a batch splits into by agent count: each more saves padding, and costs one more
-# pass through the network (3 read fastest on the shipped model's data, 2.1x one batch)
+# pass through the network, whose fixed cost on a CPU is a few milliseconds
 WIDTH_GROUPS = 3
 
 
