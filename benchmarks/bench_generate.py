@@ -18,9 +18,12 @@ The one- and two-worker runs alternate, so that drift on a shared machine hits b
 scaling_2_workers_by_shards: the same ratio for the first scenario with 4, 8 and 16
 shards, which shows how much of the 4-shard figure is what a pool pays once (its workers'
 start, their first shard's imports, their shut-down): more shards spread it thinner.
-worker_start_s = seconds from starting one spawned worker until it returns a first, empty
-result, having imported this script (the simulation and its recorder, with numpy and
-pandas; libsumo and the map export come with a worker's first shard); median of the repeats.
+start_method: how those pools start their workers, "fork" or "spawn" (cosim.pool.start_method
+picks, --start-method overrides): a forked worker begins with this process's imports, a
+spawned one re-imports this script and the rest.
+worker_start_s = seconds from starting one worker until it returns a first, empty result,
+having imported this script (the simulation and its recorder, with numpy and pandas);
+median of the repeats, timed after this process's own shards, as the pools' workers start.
 worker_ready_s = the same until the worker has also imported the rest of what a shard
 needs (libsumo, the csv and map exports), which is what each worker of a pool pays once
 before its first shard simulates. scaling_2_workers_bound = (R + 4 S) / (R + 2 S), with R
@@ -29,7 +32,8 @@ shards on two workers can reach when each worker's start is paid in full and the
 own work shares out perfectly, so the gap to 2 that the workers' start alone leaves.
 cli_generate_s_by_workers and cli_scaling_2_workers: the same four shards of the first
 scenario through the `dipa-sumo generate` command, as a user runs it (its own start-up,
-its progress reports and the workers it spawns included), with one and two workers.
+its progress reports and the workers it starts included), with one and two workers: its
+workers import libsumo and the exports themselves, since the command does not.
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ from typing import Callable
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cosim.generation import ShardTask, generate_shard  # noqa: E402
-from cosim.pool import run_tasks  # noqa: E402
+from cosim.pool import START_METHODS, run_tasks, start_method  # noqa: E402
 from cosim.simulation import SumoSimulation  # noqa: E402
 from dipa.data.tracks import FRAME_DT_S  # noqa: E402
 from dipa_sumo.commands.compute import usable_cores  # noqa: E402
@@ -76,13 +80,15 @@ def loop_steps_per_s(name: str, minutes: float, observe: bool) -> float:
         return n / (time.perf_counter() - t)
 
 
-def shard_seconds(name: str, minutes: float, seeds: list[int], workers: int) -> tuple[float, int]:
-    """Wall time and rows of generating shards: in this process (workers 0) or in a pool."""
+def shard_seconds(name: str, minutes: float, seeds: list[int], workers: int,
+                  method: str | None = None) -> tuple[float, int]:
+    """Wall time and rows of generating shards: in this process (workers 0) or in a pool
+    whose workers start by `method` (default: cosim.pool.start_method's choice)."""
     with tempfile.TemporaryDirectory() as out:
         tasks = [ShardTask(name, s, minutes, out, warmup_s=WARMUP_S) for s in seeds]
         t = time.perf_counter()
         results = run_tasks(generate_shard, tasks, backend="sequential" if workers == 0 else "process",
-                            workers=workers)
+                            workers=workers, method=method)
         wall = time.perf_counter() - t
     rows = sum(r.get("vehicle_rows", 0) + r.get("pedestrian_rows", 0) for r in results)
     return wall, rows
@@ -100,9 +106,9 @@ def _ready(_: object) -> None:
         importlib.import_module(name)
 
 
-def worker_start_seconds(task: Callable[[object], None] = _started) -> float:
+def worker_start_seconds(task: Callable[[object], None] = _started, method: str | None = None) -> float:
     t = time.perf_counter()
-    run_tasks(task, [None], backend="process", workers=1)
+    run_tasks(task, [None], backend="process", workers=1, method=method)
     return time.perf_counter() - t
 
 
@@ -115,9 +121,9 @@ def medians_by_workers(seconds: Callable[[int], float], repeats: int) -> dict[in
     return {workers: statistics.median(walls) for workers, walls in runs.items()}
 
 
-def scaling_2_workers(name: str, minutes: float, seeds: list[int], repeats: int) -> float:
+def scaling_2_workers(name: str, minutes: float, seeds: list[int], repeats: int, method: str | None = None) -> float:
     """Wall time of the shards with one worker / with two (medians)."""
-    walls = medians_by_workers(lambda workers: shard_seconds(name, minutes, seeds, workers)[0], repeats)
+    walls = medians_by_workers(lambda workers: shard_seconds(name, minutes, seeds, workers, method)[0], repeats)
     return walls[1] / walls[2]
 
 
@@ -153,6 +159,9 @@ def main() -> None:
     parser.add_argument("--scenario", action="append", help="default: every scenario")
     parser.add_argument("--cli-only", action="store_true",
                         help="time only the `dipa-sumo generate` runs (the cli_* figures) of the first scenario")
+    parser.add_argument("--start-method", choices=START_METHODS, default=None,
+                        help="how the library-level pools start their workers (default: what "
+                             "cosim.pool.start_method picks here); the command always picks its own")
     args = parser.parse_args()
     if args.repeats < 1 or not args.minutes > 0:
         parser.error(f"--repeats {args.repeats} --minutes {args.minutes:g}: need at least 1 repeat and positive minutes")
@@ -167,8 +176,6 @@ def main() -> None:
                **cli_figures(names[0], args.minutes, args.repeats)}
         print(json.dumps(out, indent=2) if args.json else cli_line(out))
         return
-    start_s = statistics.median(worker_start_seconds() for _ in range(args.repeats))
-    ready_s = statistics.median(worker_start_seconds(_ready) for _ in range(args.repeats))
     sim_s = args.minutes * 60.0
     per: dict[str, dict] = {}
     for name in names:
@@ -183,25 +190,32 @@ def main() -> None:
             "bare_steps_per_s": bare, "observed_steps_per_s": observed, "shard_steps_per_s": steps / wall1,
             "realtime_factor": sim_s / wall1, "rows_per_s": rows / wall1,
             "export_overhead_ratio": bare / (steps / wall1), "observation_overhead_ratio": bare / observed,
-            "scaling_2_workers": scaling_2_workers(name, args.minutes, SCALING_SEEDS, args.repeats),
-            "scaling_2_workers_bound": (ready_s + 4 * wall1) / (ready_s + 2 * wall1),
+            "shard_s": wall1,
         }
+    # timed once this process has simulated and exported, as it has when the pools below
+    # start: a forked worker inherits those imports, a spawned one pays them again
+    method = args.start_method or start_method()
+    start_s = statistics.median(worker_start_seconds(method=method) for _ in range(args.repeats))
+    ready_s = statistics.median(worker_start_seconds(_ready, method) for _ in range(args.repeats))
+    for name, v in per.items():
+        v["scaling_2_workers"] = scaling_2_workers(name, args.minutes, SCALING_SEEDS, args.repeats, method)
+        v["scaling_2_workers_bound"] = (ready_s + 4 * v["shard_s"]) / (ready_s + 2 * v["shard_s"])
     by_shards = {len(SCALING_SEEDS): per[names[0]]["scaling_2_workers"]}
     for n in SHARD_COUNTS:
         if n not in by_shards:
-            by_shards[n] = scaling_2_workers(names[0], args.minutes, list(range(n)), args.repeats)
+            by_shards[n] = scaling_2_workers(names[0], args.minutes, list(range(n)), args.repeats, method)
     cli = cli_figures(names[0], args.minutes, args.repeats)
     summary = {k: statistics.median(v[k] for v in per.values())
                for k in ("realtime_factor", "export_overhead_ratio", "observation_overhead_ratio", "scaling_2_workers",
                          "scaling_2_workers_bound")}
     # SUMO runs on the CPU only; the cores are what the worker scaling can use
     out = {**summary, "device": "cpu", "cores": usable_cores(), "minutes": args.minutes, "repeats": args.repeats,
-           "worker_start_s": start_s, "worker_ready_s": ready_s,
+           "start_method": method, "worker_start_s": start_s, "worker_ready_s": ready_s,
            "scaling_2_workers_by_shards": by_shards, **cli, "per_scenario": per}
     if args.json:
         print(json.dumps(out, indent=2))
         return
-    print(f"device: cpu (SUMO), {out['cores']} cores")
+    print(f"device: cpu (SUMO), {out['cores']} cores; the pools' workers are {method}ed")
     print(f"{'scenario':<20} {'bare steps/s':>12} {'observed':>9} {'shard steps/s':>13} {'sim s/wall s':>12} "
           f"{'rows/s':>9} {'overhead':>8} {'2-worker x':>10}")
     for name, v in per.items():
@@ -212,7 +226,7 @@ def main() -> None:
           f"{summary['export_overhead_ratio']:.2f}x (reading the states {summary['observation_overhead_ratio']:.2f}x), "
           f"2-worker scaling {summary['scaling_2_workers']:.2f}x; a worker starts in {start_s:.2f} s")
     print(f"a worker is ready to simulate after {ready_s:.2f} s, against {args.minutes:g}-minute shards of "
-          f"{statistics.median(args.minutes * 60 / v['realtime_factor'] for v in per.values()):.2f} s (median): "
+          f"{statistics.median(v['shard_s'] for v in per.values()):.2f} s (median): "
           f"that start caps four of them on two workers at about {summary['scaling_2_workers_bound']:.2f}x")
     print(f"2-worker scaling of {names[0]} by shard count: "
           + ", ".join(f"{n} shards {r:.2f}x" for n, r in by_shards.items()))

@@ -1,8 +1,10 @@
 """One `map(task, items)` with sequential, local-process and Ray back ends.
 
-libsumo keeps one simulation per process, so parallel work means processes (spawned,
-never forked, so that no libsumo state is inherited). With $RAY_ADDRESS set, the Ray back
-end joins that running cluster instead of starting one on this machine.
+libsumo keeps one simulation per process, so parallel work means processes. They are
+forked where that is safe (`start_method`), so that a worker begins with its parent's
+imports instead of paying half a second to import numpy, pandas and libsumo again, and
+spawned otherwise. With $RAY_ADDRESS set, the Ray back end joins that running cluster
+instead of starting one on this machine.
 """
 
 from __future__ import annotations
@@ -10,26 +12,50 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import sys
+import threading
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Iterable
 
 from cosim.garbage_collection import no_collection_at_exit
 from sumo_scenarios.errors import ScenarioError
 
 BACKENDS = ("sequential", "process", "ray")
+START_METHODS = ("fork", "spawn")
+WAIT_POLL_S = 0.1   # how often the process back end calls on_wait while its tasks run
+
+
+def start_method() -> str:
+    """How the process back end starts its workers here: "fork" where that is safe, else "spawn".
+
+    Forking is safe on Linux in a process that runs no other thread (a lock another thread
+    holds at the fork stays held in the child forever), has no libsumo simulation loaded
+    (the child would inherit it) and has not imported torch (whose native thread pools are
+    not threads Python knows of, and do not survive a fork). macOS and Windows spawn."""
+    libsumo = sys.modules.get("libsumo")
+    if (sys.platform != "linux" or threading.active_count() > 1 or "torch" in sys.modules
+            or (libsumo is not None and libsumo.simulation.isLoaded())):
+        return "spawn"
+    return "fork"
 
 
 def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "process", workers: int = 1,
               on_result: Callable[[Any], None] | None = None, worker_initializer: Callable[..., None] | None = None,
-              worker_initargs: tuple = ()) -> list[Any]:
+              worker_initargs: tuple = (), on_wait: Callable[[], None] | None = None,
+              method: str | None = None) -> list[Any]:
     """Apply `fn` to every item; results in item order. `on_result` sees each as it finishes.
 
     `worker_initializer(*worker_initargs)` runs first in each worker process of the process
     back end (the other back ends have none): it is how a multiprocessing queue, which
-    cannot travel with a task, reaches the workers."""
+    cannot travel with a task, reaches the workers. `on_wait` is called in this thread
+    every WAIT_POLL_S while the process back end waits for its tasks: how a caller reads
+    such a queue without a thread of its own, which would rule out forking the workers.
+    `method` ("fork" or "spawn") overrides start_method()'s choice."""
     items = list(items)
     if backend not in BACKENDS:
         raise ScenarioError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
+    if method is not None and method not in START_METHODS:
+        raise ScenarioError(f"unknown start method {method!r}; expected one of {', '.join(START_METHODS)}")
     if backend == "sequential":
         results = []
         for item in items:
@@ -41,14 +67,21 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
         out: list[Any] = [None] * len(items)
         # a worker's exit is part of the pool's wall time: without the collector's passes it is
         # a fraction of what it is with pandas and libsumo loaded (benchmarks/bench_exit.py)
-        pool = ProcessPoolExecutor(max_workers=max(1, workers), mp_context=mp.get_context("spawn"),
+        context = mp.get_context(method or start_method())
+        pool = ProcessPoolExecutor(max_workers=max(1, workers), mp_context=context,
                                    initializer=_start_worker, initargs=(worker_initializer, worker_initargs))
         try:
             futures = {pool.submit(_run_in_worker, fn, item): i for i, item in enumerate(items)}
-            for fut in as_completed(futures):
-                out[futures[fut]] = fut.result()
-                if on_result:
-                    on_result(out[futures[fut]])
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=WAIT_POLL_S if on_wait else None,
+                                     return_when=FIRST_COMPLETED)
+                for fut in done:
+                    out[futures[fut]] = fut.result()
+                    if on_result:
+                        on_result(out[futures[fut]])
+                if on_wait:
+                    on_wait()
         except BaseException:
             # Ctrl-C or a failed task: queued tasks never start, instead of running them all
             # first: those not yet handed to a worker are cancelled, and a worker that got the

@@ -9,8 +9,8 @@ import math
 import multiprocessing as mp
 import os
 import sys
+import queue
 import tempfile
-import threading
 from dataclasses import asdict
 from pathlib import Path
 
@@ -182,13 +182,21 @@ def read_calibration(path: Path) -> tuple[DriverBehaviour, float, float | None]:
         raise UserInputError(f"--calibration {path}: not a file written by `dipa-sumo calibrate` ({exc})") from None
 
 
+class _Bar(tqdm):
+    """A progress bar without tqdm's monitor thread (which redraws a bar whose updates have
+    stalled): a second thread would keep the pool's workers from being forked
+    (cosim.pool.start_method)."""
+
+    monitor_interval = 0
+
+
 def _run_with_progress(todo: list[ShardTask], args: argparse.Namespace) -> None:
     """Two bars on a terminal; in a log (no terminal), where bars would leave escape
     codes, one plain line per finished shard instead."""
     seconds = sum(t.minutes * 60.0 for t in todo)
     interactive = sys.stderr.isatty()
-    sim_bar = tqdm(total=round(seconds), desc="simulated s", unit="s", position=1, disable=not interactive)
-    shard_bar = tqdm(total=len(todo), desc="shards", unit="shard", position=0, disable=not interactive)
+    sim_bar = _Bar(total=round(seconds), desc="simulated s", unit="s", position=1, disable=not interactive)
+    shard_bar = _Bar(total=len(todo), desc="shards", unit="shard", position=0, disable=not interactive)
     done = []
 
     def finished(result: dict) -> None:
@@ -197,22 +205,22 @@ def _run_with_progress(todo: list[ShardTask], args: argparse.Namespace) -> None:
         if not interactive:
             print(f"[{len(done)}/{len(todo)}] {result['shard']}", flush=True)
 
-    pump, fn, worker_setup = None, generate_shard, {}
+    fn, worker_setup, drain = generate_shard, {}, None
     if args.backend == "sequential":
         fn = functools.partial(generate_shard, progress_queue=_Direct(sim_bar))
     elif args.backend == "process":   # Ray workers cannot reach a local queue: progress per shard only
         # handed to each worker as it starts, not through a manager process, whose start, stop
-        # and round trip per report would all be paid in series with the shards
-        queue = mp.get_context("spawn").Queue()
-        worker_setup = {"worker_initializer": report_progress_to, "worker_initargs": (queue,)}
-        pump = _QueuePump(queue, sim_bar)
+        # and round trip per report would all be paid in series with the shards; read by
+        # this thread while it waits, since a thread of its own would keep the workers from
+        # being forked (cosim.pool.start_method)
+        reports = mp.get_context("spawn").Queue()
+        drain = functools.partial(move_reports, reports, sim_bar)
+        worker_setup = {"worker_initializer": report_progress_to, "worker_initargs": (reports,), "on_wait": drain}
     try:
         run_tasks(fn, todo, backend=args.backend, workers=args.workers, on_result=finished, **worker_setup)
-        if pump:    # every worker has exited, so every report is in the queue
-            pump.stop()
+        if drain:    # every worker has exited, so every report is in the queue
+            drain()
     finally:
-        # after a failure or Ctrl-C the pump is left to end with the process: a worker stopped
-        # while it wrote to the queue may hold the queue's lock, and the end mark would wait
         sim_bar.close()
         shard_bar.close()
 
@@ -227,23 +235,10 @@ class _Direct:
         self.bar.update(seconds)
 
 
-class _QueuePump:
-    """Moves simulated seconds reported by worker processes onto the progress bar.
-
-    `stop` queues an end mark behind the reports, so that the bar gets every report sent
-    before it, and the pump ends as soon as it reads it rather than at its next poll."""
-
-    _END = None
-
-    def __init__(self, queue, bar: tqdm):
-        self.queue, self.bar = queue, bar
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while (seconds := self.queue.get()) is not self._END:
-            self.bar.update(seconds)
-
-    def stop(self) -> None:
-        self.queue.put(self._END)
-        self._thread.join()
+def move_reports(reports, bar: tqdm) -> None:
+    """Move the simulated seconds that worker processes have reported so far onto `bar`."""
+    while True:
+        try:
+            bar.update(reports.get_nowait())
+        except queue.Empty:
+            return

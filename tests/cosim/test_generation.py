@@ -15,7 +15,7 @@ import pytest
 
 from cosim.export import ExportIds
 from cosim.generation import BatchedReports, ShardTask, generate_shard, report_progress_to
-from cosim.pool import run_tasks
+from cosim.pool import START_METHODS, run_tasks
 from cosim.simulation import SumoSimulation
 from dipa.data.specs import load_spec, parse_spec
 from sumo_scenarios.catalog import Route, get_scenario
@@ -52,10 +52,11 @@ def test_a_shard_reports_every_simulated_second_of_its_recording(tmp_path):
     assert len(puts) < 6                        # a few puts a second of wall time, not one per simulated second
 
 
-def test_pool_workers_report_to_the_queue_they_were_started_with(tmp_path):
+@pytest.mark.parametrize("method", START_METHODS)
+def test_pool_workers_report_to_the_queue_they_were_started_with(tmp_path, method):
     queue = mp.get_context("spawn").Queue()      # what `generate` hands its workers for the progress bar
     run_tasks(generate_shard, [ShardTask("t_junction", 0, 0.1, str(tmp_path), warmup_s=5.0)], workers=1,
-              worker_initializer=report_progress_to, worker_initargs=(queue,))
+              worker_initializer=report_progress_to, worker_initargs=(queue,), method=method)
     total = 0.0
     while total < 6.0 - 1e-9:
         total += queue.get(timeout=30)
@@ -123,6 +124,18 @@ def test_killed_run_resumes_to_the_same_bytes(tmp_path):
     for seed in ("seed_0000", "seed_0001"):
         assert shard_bytes(tmp_path / "run/roundabout_2lane" / seed) == shard_bytes(
             tmp_path / "fresh/roundabout_2lane" / seed)
+
+
+def test_forked_and_spawned_workers_write_the_same_bytes(tmp_path):
+    # a forked worker starts with its parent's state (random generators included), a
+    # spawned one afresh: a shard must depend on its task alone. This process has
+    # simulated already, as a benchmark's has when it forks
+    generate_shard(ShardTask("t_junction", 5, 0.1, str(tmp_path / "here"), warmup_s=5.0))
+    tasks = lambda root: [ShardTask("t_junction", s, 0.2, str(root), warmup_s=10.0) for s in (0, 1)]  # noqa: E731
+    for method in START_METHODS:
+        run_tasks(generate_shard, tasks(tmp_path / method), workers=2, method=method)
+    for seed in ("seed_0000", "seed_0001"):
+        assert shard_bytes(tmp_path / "fork/t_junction" / seed) == shard_bytes(tmp_path / "spawn/t_junction" / seed)
 
 
 def test_process_pool_and_ray_give_the_same_shards(tmp_path):

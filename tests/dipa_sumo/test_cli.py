@@ -33,7 +33,7 @@ def test_a_broken_pipe_that_is_not_stdout_exits_non_zero_in_one_line(monkeypatch
 
 
 def test_a_worker_spawned_by_the_command_imports_no_command_before_its_task(tmp_path):
-    # a spawned worker re-runs the script that started its parent; for `dipa-sumo` that
+    # a spawned worker (macOS and Windows spawn) re-runs the script that started its parent; for `dipa-sumo` that
     # script's one import is dipa_sumo.cli, which must not bring torch or pandas with it
     script = tmp_path / "entry.py"
     script.write_text(
@@ -43,7 +43,7 @@ def test_a_worker_spawned_by_the_command_imports_no_command_before_its_task(tmp_
         "    return [m for m in ('torch', 'pandas', 'libsumo') if m in sys.modules]\n\n\n"
         "if __name__ == '__main__':\n"
         "    from cosim.pool import run_tasks\n"
-        "    print(run_tasks(loaded, [None], backend='process', workers=1)[0])\n")
+        "    print(run_tasks(loaded, [None], backend='process', workers=1, method='spawn')[0])\n")
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "[]"
 

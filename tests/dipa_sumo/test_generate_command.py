@@ -8,7 +8,7 @@ import pytest
 from tqdm import tqdm
 
 from dipa_sumo.cli import build_parser
-from dipa_sumo.commands.generate import _QueuePump, parse_seeds
+from dipa_sumo.commands.generate import move_reports, parse_seeds
 from dipa.errors import UserInputError
 
 
@@ -118,15 +118,33 @@ def test_a_rerun_with_other_settings_is_refused_not_skipped(tmp_path, capsys):
     assert "rate_scale 1.0 vs 2.0" in capsys.readouterr().err
 
 
-def test_the_progress_pump_moves_every_report_onto_the_bar_before_it_stops():
+def test_reports_move_onto_the_bar_until_the_queue_is_empty():
     reports: queue.Queue = queue.Queue()
     bar = tqdm(total=100, file=io.StringIO())
-    pump = _QueuePump(reports, bar)
-    for seconds in (1.0, 2.0, 3.0, 4.0):   # as workers report, the last ones just before the pool ends
+    for seconds in (1.0, 2.0, 3.0, 4.0):   # as workers report between two of the command's polls
         reports.put(seconds)
-    pump.stop()
+    move_reports(reports, bar)
     assert bar.n == 10.0
     assert reports.empty()
+
+
+def test_the_command_forks_its_workers_on_linux(tmp_path):
+    # what would make it spawn is a thread of its own (a progress pump, tqdm's monitor) or
+    # torch: so a process pool is started from a process that has neither
+    script = ("import sys\n"
+              "import cosim.pool, dipa_sumo.commands.generate as generate\n"
+              "from dipa_sumo.cli import main\n"
+              "seen = []\n"
+              "def watched(*args, **kwargs):\n"
+              "    seen.append(cosim.pool.start_method())\n"
+              "    return cosim.pool.run_tasks(*args, **kwargs)\n"
+              "generate.run_tasks = watched\n"
+              f"code = main(['generate', '--scenario', 't_junction', '--seeds', '0-1', '--minutes', '0.1', "
+              f"'--warmup', '5', '--workers', '2', '--out', {str(tmp_path)!r}])\n"
+              "print(code, seen)\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, check=True)
+    assert done.stdout.splitlines()[-1] == ("0 ['fork']" if sys.platform == "linux" else "0 ['spawn']")
+    assert len(list(tmp_path.glob("t_junction/seed_*/manifest.json"))) == 2
 
 
 def test_the_default_workers_are_the_cores_this_process_may_run_on(monkeypatch):
