@@ -8,8 +8,8 @@ import json
 import math
 import multiprocessing as mp
 import os
-import sys
 import queue
+import sys
 import tempfile
 from dataclasses import asdict
 from pathlib import Path
