@@ -2,8 +2,9 @@
 
 For a busy signalised junction (about 150 agents) and the single-lane roundabout: steps
 per second of the recorded simulation with no predictor, with constant velocity, and with
-DiPA (K = 6, 30 steps) predicting every vehicle every 1 s, all in one run. Ratios are
-steps/s with the predictor over steps/s without (1.0 = free; the aim is >= 0.5 for DiPA).
+DiPA (K = 6, 30 steps) predicting every vehicle every 1 s, all in one run, with simulate's
+torch threads unless --threads says otherwise. Ratios are steps/s with the predictor over
+steps/s without (1.0 = free; the aim is >= 0.5 for DiPA).
 tick_ms_<arm> splits a prediction tick (10 simulated steps) into the bridge (recent states,
 scene, tensors), scoring (realised futures, scores, streaming metrics) and the predictor,
 in milliseconds; sim_ms_per_tick is the simulation's own time for those 10 steps.
@@ -30,6 +31,7 @@ from dipa.model.config import DiPAConfig  # noqa: E402
 from dipa.model.network import DiPA  # noqa: E402
 from dipa.model.predictor import DiPAPredictor  # noqa: E402
 from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
+from dipa_sumo.commands.compute import ONLINE_THREADS  # noqa: E402
 
 CASES = {"busy_junction": ("junction_signalised", 3.5), "roundabout": ("roundabout_1lane", 1.0)}
 WARMUP_S = 120.0
@@ -54,11 +56,11 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--minutes", type=float, default=1.0)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's own)")
+    parser.add_argument("--threads", type=int, default=ONLINE_THREADS,
+                        help="torch threads (default: %(default)s, what simulate uses without --threads)")
     parser.add_argument("--device", default="cpu", help="where DiPA runs: cpu, cuda or auto (default: cpu)")
     args = parser.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     device = resolve_device(args.device)
     dipa = DiPAPredictor(DiPA(DiPAConfig()), device=device)

@@ -3,7 +3,8 @@
 Threads: a second busy process on the same cores makes one torch thread per core slower,
 not faster, and a container often exposes fewer cores than the machine has; so the
 default is the number of cores this process may run on, and `--threads` or
-$DIPA_SUMO_THREADS set it. Device: cpu (default), cuda or auto; nothing needs a GPU.
+$DIPA_SUMO_THREADS set it. The online loop (simulate, demo) defaults to ONLINE_THREADS
+instead. Device: cpu (default), cuda or auto; nothing needs a GPU.
 
 torch is imported only once a command applies these, so that `--help` and a user's mistake
 answer without its start-up (benchmarks/bench_cli.py)."""
@@ -21,25 +22,36 @@ if TYPE_CHECKING:
 
 ENV = "DIPA_SUMO_THREADS"
 DEVICE_CHOICES = ("cpu", "cuda", "auto")
+# The online loop predicts one scene at a time, between simulation steps: tensors of a few
+# hundred agents, too small for a second thread to pay for itself, while every parallel
+# region waits for its slowest thread, and on a machine whose other core is taken (a
+# second process, a busy neighbour) that thread is often off the core. bench_online's DiPA
+# predictions per tick on a 2-core machine: 4.3-4.6 ms with 1 thread and 4.0-4.4 with 2
+# while it was quiet, 5.6-7.8 against 10.0-25.3 ms while it was loaded (benchmarks/README.md).
+ONLINE_THREADS = 1
 
 
-def add_compute_options(p: argparse.ArgumentParser, device: bool = True) -> None:
+def add_compute_options(p: argparse.ArgumentParser, device: bool = True,
+                        threads_default: str = "the cores this process may use") -> None:
+    """--threads (its help naming `threads_default`, what applies without the flag or
+    $DIPA_SUMO_THREADS) and, with `device`, --device."""
     p.add_argument("--threads", type=int, default=None, metavar="N",
-                   help=f"torch CPU threads (default: ${ENV}, else the cores this process may use); "
+                   help=f"torch CPU threads (default: ${ENV}, else {threads_default}); "
                         "a training run records it in its config")
     if device:
         p.add_argument("--device", default="cpu", metavar="|".join(DEVICE_CHOICES),
                        help="where the network runs: cpu, cuda (or cuda:N), or auto (a GPU when torch sees one)")
 
 
-def apply_threads(args: argparse.Namespace) -> int:
-    """Set torch's intra-op thread count from --threads, $DIPA_SUMO_THREADS or the usable
-    cores; returns it."""
+def apply_threads(args: argparse.Namespace, default: int | None = None) -> int:
+    """Set torch's intra-op thread count from --threads, $DIPA_SUMO_THREADS, else `default`,
+    else the usable cores; returns it. A command without --threads reads the other two."""
     import torch
 
-    value = args.threads if args.threads is not None else os.environ.get(ENV)
+    value = getattr(args, "threads", None)
+    value = value if value is not None else os.environ.get(ENV)
     if value is None:
-        n = min(torch.get_num_threads(), usable_cores())
+        n = default if default is not None else min(torch.get_num_threads(), usable_cores())
     else:
         try:
             n = int(value)

@@ -47,9 +47,11 @@ def run(args: argparse.Namespace) -> None:
     from cosim.online_run import run_online
     from cosim.simulation import SumoSimulation
     from dipa.seeding import seed_everything
+    from dipa_sumo.commands.compute import ONLINE_THREADS, apply_threads
     from dipa_sumo.commands.simulate import build_predictors, print_summary
 
     seed_everything(args.seed)
+    apply_threads(args, default=ONLINE_THREADS)    # $DIPA_SUMO_THREADS, else the online loop's
     # bare names: the shipped DiPA checkpoint and the shipped fitted cv parameters
     predictors, window, sources = build_predictors(["dipa", "cv"], None)
     print(f"simulating {args.scenario} for {args.minutes:g} min (seed {args.seed}) with the shipped DiPA and cv")

@@ -12,7 +12,7 @@ from dipa.atomic_io import exclusive_output, refuse_overwrite
 from dipa.errors import UserInputError
 from dipa.predictors import PREDICTOR_SCHEMES
 from dipa_sumo.commands import COMMANDS
-from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
+from dipa_sumo.commands.compute import ONLINE_THREADS, add_compute_options, apply_device, apply_threads
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
 from dipa_sumo.shipped import SHIPPED_CV, with_shipped_model
 from sumo_scenarios.catalog import get_scenario
@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                  "shipped fit on synthetic SUMO traffic, for a 3 s horizon)")
     p.add_argument("--out", type=Path, help="run directory (default: runs/SCENARIO_seedS)")
     p.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
-    add_compute_options(p)
+    add_compute_options(p, threads_default=f"{ONLINE_THREADS}, as the online loop's scenes are too small to share")
     add_force_option(p)
     p.add_argument("--conflicts", action="store_true",
                    help="also score each predictor's conflict risk for pairs of agents against the conflicts "
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> None:
     from dipa.seeding import seed_everything
 
     seed_everything(args.seed)
-    apply_threads(args)
+    apply_threads(args, default=ONLINE_THREADS)
     predictors, windows, sources = build_predictors(args.predictor, args.fit, apply_device(args))
     with exclusive_output(args.out), SumoSimulation(scenario, args.minutes, warmup_s=args.warmup,
                                                     ssm=args.conflicts) as sim:

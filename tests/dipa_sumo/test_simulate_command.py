@@ -104,14 +104,21 @@ def test_simulate_scores_conflict_risk_against_what_sumo_realises(tmp_path, caps
     assert (tmp_path / "report" / "conflicts_run.png").is_file() and (tmp_path / "report" / "risky_pair_run.png").is_file()
 
 
-def test_threads_flag_sets_torchs_threads_and_refuses_zero(tmp_path, capsys):
+def test_threads_default_to_the_online_loops_and_the_flag_sets_them_and_refuses_zero(tmp_path, capsys, monkeypatch):
     import torch
 
+    from dipa_sumo.commands.compute import ENV, ONLINE_THREADS
+
+    monkeypatch.delenv(ENV, raising=False)
     before = torch.get_num_threads()
     try:
+        torch.set_num_threads(ONLINE_THREADS + 1)
         assert main(["simulate", "--scenario", "t_junction", "--predictor", "cv", "--minutes", "0.2", "--warmup", "10",
-                     "--out", str(tmp_path / "r"), "--threads", "1"]) == 0
-        assert torch.get_num_threads() == 1
+                     "--out", str(tmp_path / "q")]) == 0
+        assert torch.get_num_threads() == ONLINE_THREADS
+        assert main(["simulate", "--scenario", "t_junction", "--predictor", "cv", "--minutes", "0.2", "--warmup", "10",
+                     "--out", str(tmp_path / "r"), "--threads", "2"]) == 0
+        assert torch.get_num_threads() == 2
         assert main(["simulate", "--scenario", "t_junction", "--predictor", "cv", "--out", str(tmp_path / "s"),
                      "--threads", "0"]) == 2
         assert "--threads" in capsys.readouterr().err
