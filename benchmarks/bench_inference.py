@@ -8,6 +8,8 @@ built by the real featuriser:
 - latency_ms_by_agents: one call predicting every agent of a scene of 20 ... 200 agents,
   each with its own 20 nearest neighbours within 50 m (the online workload: cost linear in
   agents), and joint_latency_ms_by_agents, all of them as one instance (quadratic);
+  latency_ms_by_agents_online_threads: the scenes again with the torch threads simulate
+  runs its online loop with (online_threads);
 - agents_per_s_batched: agent predictions per second in batches of 64 x 20 joint agents,
   and scene_agents_per_s for a 1000-agent scene; eval_targets_per_s: targets per second
   in evaluation's batches (256 x 21 agents, targets only); each batch split as the
@@ -46,6 +48,7 @@ from dipa.data.batch import collate  # noqa: E402
 from dipa.training.denormals import denormals_flushed  # noqa: E402
 from dipa.training.sampling import BatchSampler, width_groups  # noqa: E402
 from dipa.training.trainer import backpropagate_batch  # noqa: E402
+from dipa_sumo.commands.compute import ONLINE_THREADS  # noqa: E402
 from synthetic_scenes import joint_batch, joint_instances, real_like_agent_counts, scene_batch  # noqa: E402
 
 PAPER_MS_20_AGENTS_GPU = 16.0
@@ -93,6 +96,12 @@ def main() -> None:
     out["latency_ms_by_agents"] = {a: median_ms(lambda s=s: predictor.predict_scene(s), few, device)
                                    for a, s in scenes.items()}
     out["latency_ratio_200_to_20"] = out["latency_ms_by_agents"][200] / out["latency_ms_by_agents"][20]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(ONLINE_THREADS)
+    out["online_threads"] = ONLINE_THREADS
+    out["latency_ms_by_agents_online_threads"] = {a: median_ms(lambda s=s: predictor.predict_scene(s), few, device)
+                                                  for a, s in scenes.items()}
+    torch.set_num_threads(threads)
     out["joint_latency_ms_by_agents"] = {
         a: median_ms(lambda b=joint_batch(a).to(device): predictor.predict(b), few, device) for a in AGENT_COUNTS}
     batched = joint_batch(20, instances=64).to(device)
@@ -166,6 +175,8 @@ def main() -> None:
         print(f"latency, scene of {a:>3} agents (20 neighbours each): {out['latency_ms_by_agents'][a]:6.2f} ms;"
               f"  all {a:>3} in one instance: {out['joint_latency_ms_by_agents'][a]:6.2f} ms")
     print(f"scene latency 200 / 20 agents: {out['latency_ratio_200_to_20']:.1f}x")
+    print(f"scene latency with simulate's {out['online_threads']} thread(s): " + ", ".join(
+        f"{a} agents {ms:.2f} ms" for a, ms in out["latency_ms_by_agents_online_threads"].items()))
     print(f"batched (64 x 20 agents jointly): {out['agents_per_s_batched']:.0f} agent predictions/s "
           f"[{out['agents_per_s_batched_one_call']:.0f} in one call: {out['batched_split_speedup']:.2f}x]; "
           f"1000-agent scene: {out['scene_agents_per_s']:.0f} agent predictions/s")
