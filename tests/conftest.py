@@ -7,6 +7,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import settings
+
+# The property tests draw the same examples on every machine and run, seeded by each test's
+# own code, so that CI's result is the one a developer reruns; `pytest --hypothesis-profile
+# explore` draws fresh ones (and keeps failures in .hypothesis/ to replay them)
+settings.register_profile("reproducible", derandomize=True, database=None)
+settings.register_profile("explore")
+settings.load_profile("reproducible")
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
