@@ -7,7 +7,9 @@ torch threads unless --threads says otherwise. Ratios are steps/s with the predi
 steps/s without (1.0 = free; the aim is >= 0.5 for DiPA).
 tick_ms_<arm> splits a prediction tick (10 simulated steps) into the bridge (recent states,
 scene, tensors), scoring (realised futures, scores, streaming metrics) and the predictor,
-in milliseconds; sim_ms_per_tick is the simulation's own time for those 10 steps.
+in milliseconds, and `rest`: the rest of the arm's extra time over the same repeat's run
+without a predictor (the minute's flushes and spills, and the simulation's own steps run
+slower after a tick's work); sim_ms_per_tick is the simulation's own time for 10 steps.
 
     python benchmarks/bench_online.py [--json] [--minutes M] [--repeats R] [--threads N] [--device cpu|cuda|auto]
 """
@@ -39,16 +41,25 @@ PREDICT_EVERY_STEPS = 10      # run_online's default: every 1 s of 0.1 s steps
 
 
 def one_run(scenario: str, scale: float, minutes: float, predictor) -> dict:
-    """Steps per second and mean agents per frame over the recorded part of one run, and
-    the milliseconds of a prediction tick in the bridge, scoring and the predictor."""
+    """Steps per second and mean agents per frame over the recorded part of one run, its
+    steps, wall time (s) and prediction ticks, and the milliseconds of a prediction tick in
+    the bridge, scoring and the predictor."""
     with SumoSimulation(scenario, minutes, warmup_s=WARMUP_S, rate_scale=scale) as sim:
         predictors = {} if predictor is None else {"p": predictor}
         result = run_online(sim, predictors, WindowConfig(), seed=0, out_dir=None, progress=False)
         agents = sim.tracks().groupby("frame").size().mean()
     ticks = max(result.prediction_ticks, 1)
-    return {"steps_per_s": result.steps / result.wall_seconds, "agents": float(agents),
+    return {"steps_per_s": result.steps / result.wall_seconds, "agents": float(agents), "steps": result.steps,
+            "wall_s": result.wall_seconds, "ticks": ticks,
             "tick_ms": {"bridge": 1e3 * result.bridge_seconds / ticks, "scoring": 1e3 * result.scoring_seconds / ticks,
                         "predict": 1e3 * sum(result.predict_seconds.values()) / ticks}}
+
+
+def rest_ms_per_tick(arm: dict, sim_only: dict) -> float:
+    """The arm's wall time per prediction tick (ms) beyond the run without a predictor at
+    the same steps per second and beyond its bridge, scoring and predictor."""
+    extra_s = arm["wall_s"] - arm["steps"] / sim_only["steps_per_s"]
+    return 1e3 * extra_s / arm["ticks"] - sum(arm["tick_ms"].values())
 
 
 def main() -> None:
@@ -79,6 +90,7 @@ def main() -> None:
             row[f"ratio_{label}"] = statistics.median(r[label]["steps_per_s"] / r["sim_only"]["steps_per_s"] for r in runs)
             row[f"tick_ms_{label}"] = {part: statistics.median(r[label]["tick_ms"][part] for r in runs)
                                        for part in ("bridge", "scoring", "predict")}
+            row[f"tick_ms_{label}"]["rest"] = statistics.median(rest_ms_per_tick(r[label], r["sim_only"]) for r in runs)
         out["cases"][case] = {"scenario": scenario, "rate_scale": scale, **row}
     busy = out["cases"]["busy_junction"]
     out.update(steps_per_s_sim_only=busy["steps_per_s_sim_only"], ratio_cv=busy["ratio_cv"],
@@ -94,7 +106,8 @@ def main() -> None:
         for label in ("cv", "dipa"):
             t = r[f"tick_ms_{label}"]
             print(f"  {label} per tick: bridge {t['bridge']:.2f} ms, scoring {t['scoring']:.2f} ms, "
-                  f"predict {t['predict']:.2f} ms, against {r['sim_ms_per_tick']:.2f} ms of simulation")
+                  f"predict {t['predict']:.2f} ms, rest {t['rest']:.2f} ms, against {r['sim_ms_per_tick']:.2f} ms "
+                  "of simulation")
 
 
 if __name__ == "__main__":
