@@ -26,8 +26,9 @@ DEVICE_CHOICES = ("cpu", "cuda", "auto")
 # hundred agents, too small for a second thread to pay for itself, while every parallel
 # region waits for its slowest thread, and on a machine whose other core is taken (a
 # second process, a busy neighbour) that thread is often off the core. bench_online's DiPA
-# predictions per tick on a 2-core machine: 4.3-4.6 ms with 1 thread and 4.0-4.4 with 2
-# while it was quiet, 5.6-7.8 against 10.0-25.3 ms while it was loaded (benchmarks/README.md).
+# predictions per tick on a 2-core machine on 2026-12-21: 4.3-4.6 ms with 1 thread and
+# 4.0-4.4 with 2 while it was quiet, 6.3-7.2 against 15.1-28.9 ms while it was loaded (the
+# release notes in README.md, later in benchmarks/README.md).
 ONLINE_THREADS = 1
 
 
