@@ -111,14 +111,21 @@ def test_threads_default_to_the_online_loops_and_the_flag_sets_them_and_refuses_
 
     monkeypatch.delenv(ENV, raising=False)
     before = torch.get_num_threads()
+    run = ["simulate", "--scenario", "t_junction", "--predictor", "cv", "--predictor", "dipa", "--minutes", "0.2",
+           "--warmup", "10"]
     try:
         torch.set_num_threads(ONLINE_THREADS + 1)
-        assert main(["simulate", "--scenario", "t_junction", "--predictor", "cv", "--minutes", "0.2", "--warmup", "10",
-                     "--out", str(tmp_path / "q")]) == 0
+        assert main(run + ["--out", str(tmp_path / "q")]) == 0
         assert torch.get_num_threads() == ONLINE_THREADS
-        assert main(["simulate", "--scenario", "t_junction", "--predictor", "cv", "--minutes", "0.2", "--warmup", "10",
-                     "--out", str(tmp_path / "r"), "--threads", "2"]) == 0
+        assert main(run + ["--out", str(tmp_path / "r"), "--threads", "2"]) == 0
         assert torch.get_num_threads() == 2
+        # the thread count changes the speed, and the scores only by float rounding (a sum
+        # split over two threads adds in another order)
+        one, two = (json.loads((tmp_path / d / "online_metrics.json").read_text())["predictors"] for d in "qr")
+        for name in ("cv", "dipa"):
+            assert one[name]["n_instances"] == two[name]["n_instances"] > 0
+            for key in ("minADE", "minFDE", "MR", "brier_minFDE"):
+                assert one[name][key] == pytest.approx(two[name][key], rel=1e-5), (name, key)
         assert main(["simulate", "--scenario", "t_junction", "--predictor", "cv", "--out", str(tmp_path / "s"),
                      "--threads", "0"]) == 2
         assert "--threads" in capsys.readouterr().err
