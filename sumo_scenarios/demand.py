@@ -10,11 +10,13 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from sumo_scenarios.catalog import Scenario
+from sumo_scenarios.plain_xml import xml_attributes
+
+if TYPE_CHECKING:
+    import numpy as np
 
 TYPES_PER_CLASS = {"car": 8, "truck": 2, "bus": 1, "motorcycle": 2, "bicycle": 2}
 VCLASS = {"car": "passenger", "truck": "truck", "bus": "bus", "motorcycle": "motorcycle", "bicycle": "bicycle"}
@@ -77,13 +79,17 @@ def _vtype(rng: np.random.Generator, cls: str, index: int, probability: float, b
 
 def write_routes(scenario: Scenario, cfg: DemandConfig, seed: int, path: Path) -> dict:
     """Write the SUMO route file; returns a plain summary of the demand for the manifest."""
+    # here, not at the top: the commands that only name DriverBehaviour (`generate --help`)
+    # then answer without numpy (benchmarks/bench_cli.py)
+    import numpy as np
+
     rng = np.random.default_rng(seed)
     types = []
     for cls, share in scenario.vehicle_mix.items():
         n = TYPES_PER_CLASS[cls]
         types += [_vtype(rng, cls, i, share / n, cfg.behaviour) for i in range(n)]
     lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<routes>", '    <vTypeDistribution id="traffic">']
-    lines += ["        <vType " + _attrs(t) + "/>" for t in types]
+    lines += ["        <vType " + xml_attributes(t) + "/>" for t in types]
     lines.append("    </vTypeDistribution>")
     rate = scenario.total_rate_vph * cfg.rate_scale
     flows = []
@@ -105,5 +111,3 @@ def write_routes(scenario: Scenario, cfg: DemandConfig, seed: int, path: Path) -
             "vehicle_mix": scenario.vehicle_mix, "vtypes": types}
 
 
-def _attrs(d: dict) -> str:
-    return " ".join(f"{k}={quoteattr(v)}" for k, v in d.items())

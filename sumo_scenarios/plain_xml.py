@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 
 @dataclass
@@ -43,10 +42,19 @@ class PlainNetwork:
         return files
 
 
+def xml_attributes(attrs: dict) -> str:
+    """`k="v" ...`, each value quoted and escaped for an XML attribute."""
+    # imported here, not at the top: with it come urllib, http and ssl, which every
+    # command's --help would load through the scenario catalogue (benchmarks/bench_cli.py)
+    from xml.sax.saxutils import quoteattr
+
+    return " ".join(f"{k}={quoteattr(v)}" for k, v in attrs.items())
+
+
 def _write(path: Path, root: str, elements: list[tuple[str, dict]]) -> None:
     lines = ['<?xml version="1.0" encoding="UTF-8"?>', f"<{root}>"]
     for tag, attrs in elements:
-        lines.append(f"    <{tag} " + " ".join(f"{k}={quoteattr(v)}" for k, v in attrs.items()) + "/>")
+        lines.append(f"    <{tag} {xml_attributes(attrs)}/>")
     lines.append(f"</{root}>")
     path.write_text("\n".join(lines) + "\n")
 

@@ -3,21 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import math
-import multiprocessing as mp
 import os
-import queue
-import sys
 import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
-from tqdm import tqdm
-
-from cosim.generation import LAYOUTS, MANIFEST, ShardTask, generate_shard, report_progress_to, shard_complete
-from cosim.pool import BACKENDS, run_tasks
+from cosim.generation import LAYOUTS, MANIFEST, ShardTask, shard_complete
+from cosim.pool import BACKENDS
 from dipa.errors import UserInputError
 from sumo_scenarios.catalog import get_scenario
 from sumo_scenarios.demand import DriverBehaviour
@@ -129,7 +123,10 @@ def run(args: argparse.Namespace) -> None:
     if len(todo) < len(tasks):
         print(f"{len(tasks) - len(todo)} of {len(tasks)} shards already complete; skipping them")
     if todo:
-        _run_with_progress(todo, args)
+        # here, not at the top: `generate --help` then answers without tqdm (bench_cli.py)
+        from dipa_sumo.commands.generate_progress import run_with_progress
+
+        run_with_progress(todo, args.backend, args.workers)
     print(f"{len(tasks)} shards in {args.out}")
     lock.close()
 
@@ -180,65 +177,3 @@ def read_calibration(path: Path) -> tuple[DriverBehaviour, float, float | None]:
         raise UserInputError(f"--calibration {path}: file not found") from None
     except (ValueError, KeyError, TypeError) as exc:
         raise UserInputError(f"--calibration {path}: not a file written by `dipa-sumo calibrate` ({exc})") from None
-
-
-class _Bar(tqdm):
-    """A progress bar without tqdm's monitor thread (which redraws a bar whose updates have
-    stalled): a second thread would keep the pool's workers from being forked
-    (cosim.pool.start_method)."""
-
-    monitor_interval = 0
-
-
-def _run_with_progress(todo: list[ShardTask], args: argparse.Namespace) -> None:
-    """Two bars on a terminal; in a log (no terminal), where bars would leave escape
-    codes, one plain line per finished shard instead."""
-    seconds = sum(t.minutes * 60.0 for t in todo)
-    interactive = sys.stderr.isatty()
-    sim_bar = _Bar(total=round(seconds), desc="simulated s", unit="s", position=1, disable=not interactive)
-    shard_bar = _Bar(total=len(todo), desc="shards", unit="shard", position=0, disable=not interactive)
-    done = []
-
-    def finished(result: dict) -> None:
-        shard_bar.update()
-        done.append(result)
-        if not interactive:
-            print(f"[{len(done)}/{len(todo)}] {result['shard']}", flush=True)
-
-    fn, worker_setup, drain = generate_shard, {}, None
-    if args.backend == "sequential":
-        fn = functools.partial(generate_shard, progress_queue=_Direct(sim_bar))
-    elif args.backend == "process":   # Ray workers cannot reach a local queue: progress per shard only
-        # handed to each worker as it starts, not through a manager process, whose start, stop
-        # and round trip per report would all be paid in series with the shards; read by
-        # this thread while it waits, since a thread of its own would keep the workers from
-        # being forked (cosim.pool.start_method)
-        reports = mp.get_context("spawn").Queue()
-        drain = functools.partial(move_reports, reports, sim_bar)
-        worker_setup = {"worker_initializer": report_progress_to, "worker_initargs": (reports,), "on_wait": drain}
-    try:
-        run_tasks(fn, todo, backend=args.backend, workers=args.workers, on_result=finished, **worker_setup)
-        if drain:    # every worker has exited, so every report is in the queue
-            drain()
-    finally:
-        sim_bar.close()
-        shard_bar.close()
-
-
-class _Direct:
-    """A queue stand-in that updates the bar in-process (sequential runs)."""
-
-    def __init__(self, bar: tqdm):
-        self.bar = bar
-
-    def put(self, seconds: float) -> None:
-        self.bar.update(seconds)
-
-
-def move_reports(reports, bar: tqdm) -> None:
-    """Move the simulated seconds that worker processes have reported so far onto `bar`."""
-    while True:
-        try:
-            bar.update(reports.get_nowait())
-        except queue.Empty:
-            return

@@ -77,12 +77,13 @@ def test_the_top_level_help_lists_every_command_without_importing_one():
 
 
 # e.g. generate's workers import what simulates and exports, but the command that starts
-# them need not; train's parser needs the model's sizes, which come from the feature names
-# alone (dipa.data.features); evaluate's and experiment's name only specs and folds
+# them need not, nor its progress bars; train's parser needs the model's sizes, which come
+# from the feature names alone (dipa.data.features); evaluate's and experiment's name only
+# specs and folds; the scenario catalogue writes its XML without urllib and ssl at import
 @pytest.mark.parametrize("name", list(commands.COMMANDS))
-def test_a_commands_parser_loads_without_torch_or_pandas(name):
+def test_a_commands_parser_loads_without_torch_pandas_or_numpy(name):
     code = (f"import sys; from dipa_sumo import cli; cli.build_parser({name!r}); "
-            "print([m for m in ('torch', 'matplotlib', 'pandas') if m in sys.modules])")
+            "print([m for m in ('torch', 'matplotlib', 'pandas', 'numpy', 'tqdm', 'ssl') if m in sys.modules])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "[]"
 

@@ -8,7 +8,8 @@ import pytest
 from tqdm import tqdm
 
 from dipa_sumo.cli import build_parser
-from dipa_sumo.commands.generate import move_reports, parse_seeds
+from dipa_sumo.commands.generate import parse_seeds
+from dipa_sumo.commands.generate_progress import move_reports
 from dipa.errors import UserInputError
 
 
@@ -132,13 +133,13 @@ def test_the_command_forks_its_workers_on_linux(tmp_path):
     # what would make it spawn is a thread of its own (a progress pump, tqdm's monitor) or
     # torch: so a process pool is started from a process that has neither
     script = ("import sys\n"
-              "import cosim.pool, dipa_sumo.commands.generate as generate\n"
+              "import cosim.pool, dipa_sumo.commands.generate_progress as progress\n"
               "from dipa_sumo.cli import main\n"
               "seen = []\n"
               "def watched(*args, **kwargs):\n"
               "    seen.append(cosim.pool.start_method())\n"
               "    return cosim.pool.run_tasks(*args, **kwargs)\n"
-              "generate.run_tasks = watched\n"
+              "progress.run_tasks = watched\n"
               f"code = main(['generate', '--scenario', 't_junction', '--seeds', '0-1', '--minutes', '0.1', "
               f"'--warmup', '5', '--workers', '2', '--out', {str(tmp_path)!r}])\n"
               "print(code, seen)\n")
