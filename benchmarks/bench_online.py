@@ -6,10 +6,10 @@ DiPA (K = 6, 30 steps) predicting every vehicle every 1 s, all in one run, with 
 torch threads unless --threads says otherwise. Ratios are steps/s with the predictor over
 steps/s without (1.0 = free; the aim is >= 0.5 for DiPA).
 tick_ms_<arm> splits a prediction tick (10 simulated steps) into the bridge (recent states,
-scene, tensors), scoring (realised futures, scores, streaming metrics) and the predictor,
-in milliseconds, and `rest`: the rest of the arm's extra time over the same repeat's run
-without a predictor (the minute's flushes and spills, and the simulation's own steps run
-slower after a tick's work); sim_ms_per_tick is the simulation's own time for 10 steps.
+scene, tensors), scoring (realised futures, scores, streaming metrics, flushes) and the
+predictor, in milliseconds, and `rest`: the rest of the arm's extra time over the same
+repeat's run without a predictor (chiefly the simulation's own steps, run slower after a
+tick's work); sim_ms_per_tick is the simulation's own time for 10 steps.
 
     python benchmarks/bench_online.py [--json] [--minutes M] [--repeats R] [--threads N] [--device cpu|cuda|auto]
 """

@@ -46,7 +46,7 @@ class OnlineResult:
     """What a run measured of itself besides its metrics: wall time over `steps` simulated
     steps, its number of prediction times, and the seconds spent in each predictor, in the
     bridge (recent states to columns, the scene and its tensors) and in scoring (realised
-    futures, scores, streaming metrics)."""
+    futures, scores, streaming metrics, and the flushes of scored predictions to disk)."""
 
     metrics: dict
     predict_seconds: dict[str, float]
@@ -103,7 +103,9 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                 sim.step()
                 bar.update()
                 if sim.frame % FRAMES_PER_MINUTE == 0:   # memory stays flat: scored blocks and old frames to disk
+                    t = time.perf_counter()
                     sink.write_scored(scorer.drain())
+                    scoring_s += time.perf_counter() - t
                     oldest = scorer.oldest_frame()
                     sim.recorder.spill(min(sim.frame - cfg.history_frames + 1, sim.frame if oldest is None else oldest))
                 if sim.frame % every or not predictors:
@@ -144,11 +146,13 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                                      "the metrics score the predictions resolved until then")
         finally:
             bar.close()
+    t = time.perf_counter()
     due = scorer.due(sim.frame)
     _resolve_due(scorer, due, _recent_columns(sim, due, cfg), cfg, sim.frame)
     sink.write_scored(scorer.drain())
     sink.write_unscored(sorted(scorer.pending, key=lambda b: b.frame))
-    wall = time.perf_counter() - t_start
+    t_end = time.perf_counter()
+    wall, scoring_s = t_end - t_start, scoring_s + t_end - t
     metrics = {"run": {"scenario": sim.scenario.name, "seed": seed, "minutes": (sim.end_frame - start_frame) / FRAMES_PER_MINUTE,
                        "predict_every_s": every * FRAME_DT_S, "history_frames": cfg.history_frames,
                        "future_frames": cfg.future_frames, "teleports": sim.teleports,
