@@ -109,5 +109,3 @@ def write_routes(scenario: Scenario, cfg: DemandConfig, seed: int, path: Path) -
     return {"total_veh_per_h": rate, "behaviour": asdict(cfg.behaviour),
             "flows": flows, "pedestrians_per_h": scenario.pedestrian_rate_ph * cfg.rate_scale,
             "vehicle_mix": scenario.vehicle_mix, "vtypes": types}
-
-
