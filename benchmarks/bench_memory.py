@@ -6,7 +6,10 @@ simulated minute; prints MB per simulated minute (least-squares slope from the t
 recorded minute on, after the first predictions have been scored, written and spilled)
 and the peak RSS while the outputs are written.
 
-    python benchmarks/bench_memory.py [--json] [--minutes M] [--predictor cv|dipa ...]
+    python benchmarks/bench_memory.py [--json] [--minutes M] [--predictor cv|dipa ...] [--give-memory-back]
+
+Freed memory is kept for reuse as simulate keeps it (cosim.memory_reuse) unless
+--give-memory-back.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cosim import online_run  # noqa: E402
+from cosim.memory_reuse import keep_freed_memory  # noqa: E402
 from cosim.simulation import SumoSimulation  # noqa: E402
 from dipa.data.instances import WindowConfig  # noqa: E402
 from dipa.model.config import DiPAConfig  # noqa: E402
@@ -68,10 +72,13 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--predictor", action="append", choices=["cv", "dipa"], help="default: both, one run each")
+    parser.add_argument("--give-memory-back", action="store_true",
+                        help="leave malloc as it is, which simulate changes (cosim.memory_reuse): the baseline")
     args = parser.parse_args()
+    kept = keep_freed_memory() if not args.give_memory_back else False     # as simulate runs
     torch.manual_seed(0)
     make = {"cv": lambda: ConstantVelocity(30), "dipa": lambda: DiPAPredictor(DiPA(DiPAConfig()))}
-    out = {"scenario": SCENARIO, "rate_scale": RATE_SCALE, "minutes": args.minutes,
+    out = {"scenario": SCENARIO, "rate_scale": RATE_SCALE, "minutes": args.minutes, "keeps_freed_memory": kept,
            "runs": {name: measure(make[name](), args.minutes) for name in (args.predictor or ["cv", "dipa"])}}
     if args.json:
         print(json.dumps(out, indent=2))

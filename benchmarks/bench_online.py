@@ -3,8 +3,9 @@
 For a busy signalised junction (about 150 agents) and the single-lane roundabout: steps
 per second of the recorded simulation with no predictor, with constant velocity, and with
 DiPA (K = 6, 30 steps) predicting every vehicle every 1 s, all in one run, with simulate's
-torch threads unless --threads says otherwise. Ratios are steps/s with the predictor over
-steps/s without (1.0 = free; the aim is >= 0.5 for DiPA).
+torch threads unless --threads says otherwise, and freed memory kept for reuse as simulate
+keeps it unless --give-memory-back. Ratios are steps/s with the predictor over steps/s
+without (1.0 = free; the aim is >= 0.5 for DiPA).
 tick_ms_<arm> splits a prediction tick (10 simulated steps) into the bridge (recent states,
 scene, tensors), scoring (realised futures, scores, streaming metrics, flushes) and the
 predictor, in milliseconds, and `rest`: the rest of the arm's extra time over the same
@@ -12,6 +13,7 @@ repeat's run without a predictor (chiefly the simulation's own steps, run slower
 tick's work); sim_ms_per_tick is the simulation's own time for 10 steps.
 
     python benchmarks/bench_online.py [--json] [--minutes M] [--repeats R] [--threads N] [--device cpu|cuda|auto]
+                                      [--give-memory-back]
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from cosim.memory_reuse import keep_freed_memory  # noqa: E402
 from cosim.online_run import run_online  # noqa: E402
 from cosim.simulation import SumoSimulation  # noqa: E402
 from dipa.data.instances import WindowConfig  # noqa: E402
@@ -70,13 +73,16 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=ONLINE_THREADS,
                         help="torch threads (default: %(default)s, what simulate uses without --threads)")
     parser.add_argument("--device", default="cpu", help="where DiPA runs: cpu, cuda or auto (default: cpu)")
+    parser.add_argument("--give-memory-back", action="store_true",
+                        help="leave malloc as it is, which simulate changes (cosim.memory_reuse): the baseline")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    kept = keep_freed_memory() if not args.give_memory_back else False     # as simulate runs
     torch.manual_seed(0)
     device = resolve_device(args.device)
     dipa = DiPAPredictor(DiPA(DiPAConfig()), device=device)
-    out: dict = {"device": str(device), "threads": torch.get_num_threads(), "minutes": args.minutes,
-                 "repeats": args.repeats, "cases": {}}
+    out: dict = {"device": str(device), "threads": torch.get_num_threads(), "keeps_freed_memory": kept,
+                 "minutes": args.minutes, "repeats": args.repeats, "cases": {}}
     arms = (("sim_only", None), ("cv", ConstantVelocity(30)), ("dipa", dipa))
     for case, (scenario, scale) in CASES.items():
         # arms interleaved within each repeat, ratios taken within a repeat: a slow spell
@@ -98,7 +104,7 @@ def main() -> None:
     if args.json:
         print(json.dumps(out, indent=2))
         return
-    print(f"device: {out['device']}, torch threads: {out['threads']}")
+    print(f"device: {out['device']}, torch threads: {out['threads']}, freed memory kept: {out['keeps_freed_memory']}")
     for case, r in out["cases"].items():
         print(f"{case} ({r['scenario']} x{r['rate_scale']}, {r['agents_per_frame']:.0f} agents/frame): "
               f"sim only {r['steps_per_s_sim_only']:.0f} steps/s, cv {r['steps_per_s_cv']:.0f} "

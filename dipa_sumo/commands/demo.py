@@ -44,6 +44,7 @@ def run(args: argparse.Namespace) -> None:
         return
     refuse_overwrite(report_dir / "report.md", args.overwrite)
     refuse_overwrite(run_dir / "online_metrics.json", args.overwrite)
+    from cosim.memory_reuse import keep_freed_memory
     from cosim.online_run import run_online
     from cosim.simulation import SumoSimulation
     from dipa.seeding import seed_everything
@@ -52,6 +53,7 @@ def run(args: argparse.Namespace) -> None:
 
     seed_everything(args.seed)
     apply_threads(args, default=ONLINE_THREADS)    # $DIPA_SUMO_THREADS, else the online loop's
+    keep_freed_memory()
     # bare names: the shipped DiPA checkpoint and the shipped fitted cv parameters
     predictors, window, sources = build_predictors(["dipa", "cv"], None)
     print(f"simulating {args.scenario} for {args.minutes:g} min (seed {args.seed}) with the shipped DiPA and cv")

@@ -56,12 +56,14 @@ def run(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.predict_every) and args.predict_every > 0):
         raise UserInputError(f"--predict-every {args.predict_every:g}: must be a positive number of seconds")
     # after the checks: a mistake is refused before torch and libsumo load
+    from cosim.memory_reuse import keep_freed_memory
     from cosim.online_run import PredictorFailed, RunInterrupted, run_online
     from cosim.simulation import SumoSimulation
     from dipa.seeding import seed_everything
 
     seed_everything(args.seed)
     apply_threads(args, default=ONLINE_THREADS)
+    keep_freed_memory()
     predictors, windows, sources = build_predictors(args.predictor, args.fit, apply_device(args))
     with exclusive_output(args.out), SumoSimulation(scenario, args.minutes, warmup_s=args.warmup,
                                                     ssm=args.conflicts) as sim:
