@@ -4,9 +4,12 @@ Each prediction tick and each flush of scores allocates and frees temporaries of
 hundred kB to a few MB: a busy junction's pair encodings, the metrics' float64 passes.
 glibc serves blocks that large with fresh pages from the kernel (above its mmap threshold)
 or returns the top of its heap once enough is free (its trim threshold), so each reuse
-starts with page faults. The metrics of 2048 six-mode predictions took 27-32 ms that way
-and 13 ms with the memory kept (benchmarks/README.md). What keeping it costs is resident
-memory up to the loop's peak, which a run reaches within its first simulated minute.
+starts with page faults, and the simulation's own steps after a tick meet a colder
+machine. On a quiet 2-core machine, bench_online's constant-velocity tick at the busy
+junction lost 0.5-0.7 ms this way, and ratio_cv rose from 0.72-0.74 to 0.78 with the
+memory kept (`--give-memory-back` is the baseline; README.md, later benchmarks/README.md).
+Keeping it costs no memory over a long run: bench_memory's 20 simulated minutes grew by
+the same MB per minute and peaked at the same RSS either way.
 """
 
 from __future__ import annotations
