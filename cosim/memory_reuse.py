@@ -6,8 +6,8 @@ glibc serves blocks that large with fresh pages from the kernel (above its mmap 
 or returns the top of its heap once enough is free (its trim threshold), so each reuse
 starts with page faults, and the simulation's own steps after a tick meet a colder
 machine. On a quiet 2-core machine, bench_online's constant-velocity tick at the busy
-junction lost 0.5-0.7 ms this way, and ratio_cv rose from 0.72-0.74 to 0.78 with the
-memory kept (`--give-memory-back` is the baseline; README.md, later benchmarks/README.md).
+junction took 0.6-1.0 ms longer this way (its scoring, its bridge and the steps after it),
+and ratio_cv rose from 0.72-0.74 to 0.78 with the memory kept (`--give-memory-back` is the baseline; README.md, later benchmarks/README.md).
 Keeping it costs no memory over a long run: bench_memory's 20 simulated minutes grew by
 the same MB per minute and peaked at the same RSS either way.
 """
