@@ -36,9 +36,10 @@ def test_freed_blocks_are_reused_without_page_faults():
     if kept != "True":
         pytest.skip("this C library has no mallopt (not glibc)")
     _, faults_default = faults_of_a_second_pass("default")
-    # 2 x 46 MB a pass: about 23 k pages faulted in again by default, none once kept
-    assert faults_default > 5_000
-    assert faults_kept < 200
+    # a pass maps 50 blocks: by default each faults its pages in again (about 15 k faults
+    # with 4 kB pages, at least one a block where huge pages back them), once kept none do
+    assert faults_default >= 50
+    assert faults_kept * 10 < faults_default
 
 
 def test_elsewhere_nothing_changes(monkeypatch):

@@ -123,9 +123,12 @@ def test_threads_default_to_the_online_loops_and_the_flag_sets_them_and_refuses_
         # split over two threads adds in another order)
         one, two = (json.loads((tmp_path / d / "online_metrics.json").read_text())["predictors"] for d in "qr")
         for name in ("cv", "dipa"):
-            assert one[name]["n_instances"] == two[name]["n_instances"] > 0
-            for key in ("minADE", "minFDE", "MR", "brier_minFDE"):
+            n = one[name]["n_instances"]
+            assert n == two[name]["n_instances"] > 0
+            for key in ("minADE", "minFDE", "brier_minFDE"):
                 assert one[name][key] == pytest.approx(two[name][key], rel=1e-5), (name, key)
+            # a miss is a threshold: rounding may carry one endpoint across 2 m, not more
+            assert one[name]["MR"] == pytest.approx(two[name]["MR"], abs=1.01 / n), name
         assert main(["simulate", "--scenario", "t_junction", "--predictor", "cv", "--out", str(tmp_path / "s"),
                      "--threads", "0"]) == 2
         assert "--threads" in capsys.readouterr().err
