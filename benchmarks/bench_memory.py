@@ -9,13 +9,18 @@ and the peak RSS while the outputs are written.
     python benchmarks/bench_memory.py [--json] [--minutes M] [--predictor cv|dipa ...] [--give-memory-back]
 
 Freed memory is kept for reuse as simulate keeps it (cosim.memory_reuse) unless
---give-memory-back.
+--give-memory-back. Prediction runs as simulate runs it, in a worker process beside the
+simulation where it can (cosim.prediction_worker), unless --in-process. With a worker, each
+sample is the RSS of both processes (the pages they still share counted twice: a constant,
+which leaves the slope as it is) and worker_peak_rss_mb is the worker's peak (the largest of
+the runs' workers so far).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing as mp
 import resource
 import sys
 import tempfile
@@ -38,38 +43,49 @@ from dipa.data.tracks import FRAMES_PER_MINUTE  # noqa: E402
 SCENARIO, RATE_SCALE, WARMUP_S = "junction_signalised", 3.5, 120.0
 
 
-def rss_mb() -> float:
-    with open("/proc/self/statm") as f:
+def rss_mb(pid: int | str = "self") -> float:
+    with open(f"/proc/{pid}/statm") as f:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
-def measure(predictor, minutes: float) -> dict:
+def rss_with_worker_mb() -> float:
+    """This process's RSS and its prediction worker's, if one runs."""
+    return rss_mb() + sum(rss_mb(child.pid) for child in mp.active_children())
+
+
+def measure(predictor, minutes: float, worker: bool | None) -> dict:
     samples: list[tuple[float, float]] = []
     step = SumoSimulation.step
 
     def sampled_step(self, record: bool = True) -> None:
         step(self, record)
         if record and self.frame % FRAMES_PER_MINUTE == 0:
-            samples.append((self.frame / FRAMES_PER_MINUTE, rss_mb()))
+            samples.append((self.frame / FRAMES_PER_MINUTE, rss_with_worker_mb()))
 
     SumoSimulation.step = sampled_step
     try:
         with tempfile.TemporaryDirectory() as out, SumoSimulation(SCENARIO, minutes, warmup_s=WARMUP_S,
                                                                   rate_scale=RATE_SCALE) as sim:
-            online_run.run_online(sim, {"p": predictor}, WindowConfig(), seed=0, out_dir=Path(out), progress=False)
+            result = online_run.run_online(sim, {"p": predictor}, WindowConfig(), seed=0, out_dir=Path(out),
+                                           progress=False, worker=worker)
     finally:
         SumoSimulation.step = step
     t, mb = np.array(samples).T
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    worker_peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024 if result.worker else None
     steady = slice(2, None) if len(t) > 3 else slice(None)
     return {"mb_per_simulated_minute": float(np.polyfit(t[steady], mb[steady], 1)[0]),
             "rss_mb_at_end_of_run": float(mb[-1]),
-            "peak_rss_mb": float(peak), "samples": [[float(a), round(float(b), 1)] for a, b in samples]}
+            "peak_rss_mb": float(peak), "worker": result.worker,
+            "worker_peak_rss_mb": worker_peak,
+            "samples": [[float(a), round(float(b), 1)] for a, b in samples]}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--in-process", action="store_true",
+                        help="predict in the simulation's process, not in simulate's worker beside it: the baseline")
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--predictor", action="append", choices=["cv", "dipa"], help="default: both, one run each")
     parser.add_argument("--give-memory-back", action="store_true",
@@ -79,13 +95,15 @@ def main() -> None:
     torch.manual_seed(0)
     make = {"cv": lambda: ConstantVelocity(30), "dipa": lambda: DiPAPredictor(DiPA(DiPAConfig()))}
     out = {"scenario": SCENARIO, "rate_scale": RATE_SCALE, "minutes": args.minutes, "keeps_freed_memory": kept,
-           "runs": {name: measure(make[name](), args.minutes) for name in (args.predictor or ["cv", "dipa"])}}
+           "runs": {name: measure(make[name](), args.minutes, False if args.in_process else None)
+                    for name in (args.predictor or ["cv", "dipa"])}}
     if args.json:
         print(json.dumps(out, indent=2))
         return
     for name, r in out["runs"].items():
         print(f"{name}: {r['mb_per_simulated_minute']:.1f} MB per simulated minute, {r['rss_mb_at_end_of_run']:.0f} MB "
-              f"at the end of {args.minutes:g} min, peak {r['peak_rss_mb']:.0f} MB while writing")
+              f"at the end of {args.minutes:g} min, peak {r['peak_rss_mb']:.0f} MB while writing"
+              + (f", the worker's peak {r['worker_peak_rss_mb']:.0f} MB" if r["worker"] else ""))
 
 
 if __name__ == "__main__":

@@ -16,9 +16,14 @@ def current_scene(sim: SumoSimulation, cfg: WindowConfig, cols: TrackColumns | N
 
     Neighbours are every agent present now, pedestrians included, as offline. `cols`: the
     recorded states of at least the history window, when the caller has them already."""
-    now = sim.frame
     if cols is None:
-        cols = sim.recorder.columns(since_frame=now - cfg.history_frames + 1)
+        cols = sim.recorder.columns(since_frame=sim.frame - cfg.history_frames + 1)
+    return scene_at(cols, sim.frame, cfg)
+
+
+def scene_at(cols: TrackColumns | None, now: int, cfg: WindowConfig) -> SceneSet | None:
+    """current_scene at frame `now` from recorded states `cols` that end at `now` and
+    cover at least its history window."""
     if cols is None:
         return None
     in_window = cols.frame >= now - cfg.history_frames + 1

@@ -42,6 +42,27 @@ def sumo_to_centre(x: np.ndarray, y: np.ndarray, angle_deg: np.ndarray, length: 
 
 
 @dataclass(frozen=True)
+class RecordedFrames:
+    """Recorded frames as a recorder holds them: per frame its number, its tracks' keys [n]
+    and their _FLOATS [7, n]; and (first frame, SUMO id, agent type) of each track first
+    recorded in them, in key order."""
+
+    frames: list[int]
+    keys: list[np.ndarray]
+    values: list[np.ndarray]
+    new_tracks: list[tuple[int, str, str]]
+
+    def one_by_one(self) -> Iterator["RecordedFrames"]:
+        """Each frame on its own, with the tracks it names first."""
+        named = 0
+        for i, frame in enumerate(self.frames):
+            start = named
+            while named < len(self.new_tracks) and self.new_tracks[named][0] == frame:
+                named += 1
+            yield RecordedFrames([frame], [self.keys[i]], [self.values[i]], self.new_tracks[start:named])
+
+
+@dataclass(frozen=True)
 class _Part:
     path: Path
     first_frame: int
@@ -117,6 +138,38 @@ class TrackRecorder:
         self._span[start:stop, 0] = frame
         self._names[start:stop] = [t for t, _ in new]
         self._types[start:stop] = [k for _, k in new]
+
+    def recorded_since(self, frame: int | None) -> "RecordedFrames":
+        """The frames in memory after `frame` (None: all), with the tracks they name first:
+        what a mirror (`extend`) needs to hold the same recording."""
+        start = 0 if frame is None else int(np.searchsorted(self._frames, frame, "right"))
+        frames = self._frames[start:]
+        if not frames:
+            return RecordedFrames([], [], [], [])
+        keys = self._keys[start:]
+        first = frames[0]
+        new = np.flatnonzero(self._span[:len(self._key_of), 0] >= first)
+        return RecordedFrames(frames, keys, self._values[start:],
+                              [(int(self._span[k, 0]), self._names[k], self._types[k]) for k in new])
+
+    def extend(self, recorded: "RecordedFrames") -> None:
+        """Append frames another recorder recorded after this one's last frame
+        (`recorded_since(self.last_frame)`), naming their tracks as it named them."""
+        new = iter(recorded.new_tracks)
+        pending = next(new, None)
+        for frame, keys, values in zip(recorded.frames, recorded.keys, recorded.values):
+            named = []
+            while pending is not None and pending[0] == frame:
+                named.append(pending[1:])
+                pending = next(new, None)
+            if named:        # in key order, which is the name order _name_new_tracks keys them in
+                self._name_new_tracks(frame, named)
+            if self._first_frame is None:
+                self._first_frame = frame
+            self._span[keys, 1] = frame
+            self._frames.append(frame)
+            self._keys.append(keys)
+            self._values.append(values)
 
     def export_ids(self) -> ExportIds:
         """The exported ids of every track recorded so far (the same as ExportIds.of(table()))."""

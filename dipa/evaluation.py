@@ -8,13 +8,13 @@ from typing import Callable, Protocol
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import InstanceSet
 from dipa.data.scenes import SceneBatch
 from dipa.data.tracks import FRAME_DT_S
 from dipa.prediction import GMMPrediction, PredictionWindow
+from dipa.progress import ProgressBar
 
 
 class Predictor(Protocol):
@@ -69,7 +69,7 @@ def predict_targets(predictor: Predictor, instances: InstanceSet, batch_size: in
     parts: list[TargetPredictions] = []
     starts = range(0, len(instances), batch_size)
     # transient bars only on a terminal (None): in a log they leave escape codes
-    bar = tqdm(starts, desc="predicting", unit="batch", disable=None if progress else True, leave=False)
+    bar = ProgressBar(starts, desc="predicting", unit="batch", disable=None if progress else True, leave=False)
     for start in bar:
         index = np.arange(start, min(start + batch_size, len(instances)))
         batch = collate(instances, index)

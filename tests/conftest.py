@@ -57,6 +57,17 @@ def straight_track(track_id: str, x0: float, y0: float, vx: float, vy: float, fr
     })
 
 
+@pytest.fixture
+def one_torch_thread():
+    """torch on one thread for the test, as simulate runs it (a prediction worker needs it)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="session")
 def online_run(tmp_path_factory):
     """One short real co-simulation run with cv and an untrained DiPA, shared by the online

@@ -9,13 +9,12 @@ from typing import Callable
 
 import pandas as pd
 
-from tqdm import tqdm
-
 from dipa.data.interaction import find_track_files, load_interaction_file
 from dipa.data.splits import SPLITS, split_by_hash, split_by_id_order, split_by_time
 from dipa.data.time_blocks import FOLDS
 from dipa.data.tracks import validate_tracks
 from dipa.errors import UserInputError
+from dipa.progress import ProgressBar
 
 
 @dataclass(frozen=True)
@@ -138,7 +137,7 @@ def load_spec(spec: DataSpec) -> tuple[pd.DataFrame, pd.Series | None]:
     windows, and their positions are never trained on or scored as futures.
     """
     files = spec.source.files(spec.path)
-    parts = [spec.source.load_file(f) for f in tqdm(files, desc=f"reading {spec.scheme}", unit="file",
+    parts = [spec.source.load_file(f) for f in ProgressBar(files, desc=f"reading {spec.scheme}", unit="file",
                                                     disable=True if len(files) < 4 else None, leave=False)]
     tracks = validate_tracks(pd.concat(parts, ignore_index=True), source=str(spec.path))
     if spec.split is None:

@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch.nn.parallel import DistributedDataParallel
-from tqdm import tqdm
 
 from dipa.atomic_io import write_json_atomic
 from dipa.data.batch import collate
@@ -31,6 +30,7 @@ from dipa.model.config import DiPAConfig
 from dipa.model.losses import LossTerms, batch_loss
 from dipa.model.network import DiPA
 from dipa.model.predictor import DiPAPredictor
+from dipa.progress import ProgressBar
 from dipa.provenance import code_commit, file_sha256
 from dipa.seeding import seed_everything
 from dipa.training.denormals import denormals_flushed
@@ -140,7 +140,7 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
     with denormals_flushed():
         for epoch in range(start_epoch, train_cfg.epochs):
             model.train()
-            bar = tqdm(sampler.epoch(train_cfg.seed, epoch), total=len(sampler), disable=None if progress else True,
+            bar = ProgressBar(sampler.epoch(train_cfg.seed, epoch), total=len(sampler), disable=None if progress else True,
                        desc=f"epoch {epoch + 1}/{train_cfg.epochs}", unit="batch", leave=False)
             epoch_log = _EpochLog()
             for i, part in enumerate(bar):

@@ -145,7 +145,7 @@ def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet
     the instances (which are ordered by recording); the parts' predictions are joined in
     instance order. Local workers share the cores: cores // workers torch threads each."""
     import numpy as np
-    from tqdm import tqdm
+    from dipa.progress import ProgressBar
 
     from cosim.pool import run_tasks
     from dipa.evaluation import TargetPredictions
@@ -154,7 +154,7 @@ def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet
              if len(p)]
     threads = max(1, usable_cores() // workers)
     tasks = [_Part(predictor, label, instances.subset(p), keep_blocks, threads) for p in parts]
-    bar = tqdm(total=len(tasks), desc=f"predicting {label}", unit="part", disable=None, leave=False)
+    bar = ProgressBar(total=len(tasks), desc=f"predicting {label}", unit="part", disable=None, leave=False)
     done = run_tasks(_predict_part, tasks, backend=backend, workers=workers, on_result=lambda _: bar.update())
     bar.close()
     joined = TargetPredictions.concat([tp for tp, _ in done])

@@ -12,14 +12,7 @@ from tqdm import tqdm
 
 from cosim.generation import ShardTask, generate_shard, report_progress_to
 from cosim.pool import run_tasks
-
-
-class _Bar(tqdm):
-    """A progress bar without tqdm's monitor thread (which redraws a bar whose updates have
-    stalled): a second thread would keep the pool's workers from being forked
-    (cosim.pool.start_method)."""
-
-    monitor_interval = 0
+from dipa.progress import ProgressBar
 
 
 def run_with_progress(todo: list[ShardTask], backend: str, workers: int) -> None:
@@ -28,8 +21,8 @@ def run_with_progress(todo: list[ShardTask], backend: str, workers: int) -> None
     plain line per finished shard instead."""
     seconds = sum(t.minutes * 60.0 for t in todo)
     interactive = sys.stderr.isatty()
-    sim_bar = _Bar(total=round(seconds), desc="simulated s", unit="s", position=1, disable=not interactive)
-    shard_bar = _Bar(total=len(todo), desc="shards", unit="shard", position=0, disable=not interactive)
+    sim_bar = ProgressBar(total=round(seconds), desc="simulated s", unit="s", position=1, disable=not interactive)
+    shard_bar = ProgressBar(total=len(todo), desc="shards", unit="shard", position=0, disable=not interactive)
     done = []
 
     def finished(result: dict) -> None:

@@ -41,6 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace the results of an earlier run in --out")
     add_compute_options(p, threads_default=f"{ONLINE_THREADS}, as the online loop's scenes are too small to share")
     add_force_option(p)
+    p.add_argument("--in-process", action="store_true",
+                   help="predict and score in the simulation's process (default: in a second process beside "
+                        "it, where there are two cores or more, so that SUMO steps while the predictors work)")
     p.add_argument("--conflicts", action="store_true",
                    help="also score each predictor's conflict risk for pairs of agents against the conflicts "
                         "SUMO realises: footprints within 0.5 m, and SUMO's surrogate-safety device (TTC < 1.5 s, "
@@ -58,6 +61,7 @@ def run(args: argparse.Namespace) -> None:
     # after the checks: a mistake is refused before torch and libsumo load
     from cosim.memory_reuse import keep_freed_memory
     from cosim.online_run import PredictorFailed, RunInterrupted, run_online
+    from cosim.prediction_worker import WorkerDied
     from cosim.simulation import SumoSimulation
     from dipa.seeding import seed_everything
 
@@ -69,9 +73,14 @@ def run(args: argparse.Namespace) -> None:
                                                     ssm=args.conflicts) as sim:
         try:
             result = run_online(sim, predictors, windows, args.seed, args.out, args.predict_every,
-                                predictor_sources=sources, conflicts=args.conflicts)
+                                predictor_sources=sources, conflicts=args.conflicts,
+                                worker=False if args.in_process else None)
         except PredictorFailed as exc:
             raise UserInputError(f"{exc}; what was scored so far is in {args.out}") from None
+        except WorkerDied as exc:
+            if exc.worker_traceback is not None:    # a fault of the code, not of the machine: its traceback
+                raise
+            raise UserInputError(str(exc)) from None
         except RunInterrupted as exc:
             print(f"dipa-sumo simulate: {exc}; written to {args.out} (online_metrics.json run.stopped_early)",
                   file=sys.stderr)
@@ -79,7 +88,8 @@ def run(args: argparse.Namespace) -> None:
     print_summary(result.metrics)
     spent = ", ".join(f"{name} {sec:.1f} s" for name, sec in result.predict_seconds.items())
     print(f"{result.steps} steps in {result.wall_seconds:.1f} s ({result.steps / result.wall_seconds:.0f} steps/s); "
-          f"prediction took {spent}, the bridge {result.bridge_seconds:.1f} s, scoring {result.scoring_seconds:.1f} s")
+          f"prediction took {spent}, the bridge {result.bridge_seconds:.1f} s, scoring {result.scoring_seconds:.1f} s"
+          + (" (in a second process, while SUMO stepped)" if result.worker else ""))
     print(f"wrote {args.out}/online_metrics.json, predictions.parquet and tracks/")
 
 

@@ -2,6 +2,7 @@
 tracks at the same instance times reproduces the online scores."""
 
 import json
+import sys
 
 import numpy as np
 import pandas as pd
@@ -91,7 +92,16 @@ def test_world_frame_predictions_match_offline_predictions(online_run):
     np.testing.assert_allclose(world.means[:, 0].numpy(), online_means, atol=1e-3)
 
 
-def test_a_failing_predictor_names_step_and_vehicle_and_keeps_outputs(tmp_path):
+# one torch thread, as simulate runs it and as a worker needs it
+IN_PROCESS_AND_WORKER = pytest.mark.parametrize("worker", [
+    pytest.param(False, id="in-process"),
+    pytest.param(True, id="in-a-worker", marks=pytest.mark.skipif(sys.platform != "linux",
+                                                                  reason="prediction workers are forked on Linux only"))])
+
+
+@IN_PROCESS_AND_WORKER
+@pytest.mark.usefixtures("one_torch_thread")
+def test_a_failing_predictor_names_step_and_vehicle_and_keeps_outputs(tmp_path, worker):
     class Exploding(ConstantVelocity):
         def predict_scene(self, scene):
             if (scene.target_batch().history[:, 0, -1, 6] > 8.0).any():   # a fast vehicle
@@ -100,12 +110,14 @@ def test_a_failing_predictor_names_step_and_vehicle_and_keeps_outputs(tmp_path):
 
     with SumoSimulation("roundabout_1lane", minutes=0.5, warmup_s=40.0) as sim:
         with pytest.raises(PredictorFailed, match=r"predictor 'x' failed at step \d+ .* vehicle '.+': ValueError"):
-            run_online(sim, {"x": Exploding(30)}, CFG, seed=0, out_dir=tmp_path, progress=False)
+            run_online(sim, {"x": Exploding(30)}, CFG, seed=0, out_dir=tmp_path, progress=False, worker=worker)
     metrics = json.loads((tmp_path / "online_metrics.json").read_text())
     assert metrics["run"]["stopped_early"].startswith("predictor 'x' failed")
 
 
-def test_ctrl_c_writes_what_was_scored_marked_as_stopped_early(tmp_path):
+@IN_PROCESS_AND_WORKER
+@pytest.mark.usefixtures("one_torch_thread")
+def test_ctrl_c_writes_what_was_scored_marked_as_stopped_early(tmp_path, worker):
     class InterruptedAtTick11(ConstantVelocity):   # Ctrl-C arrives during the eleventh prediction
         def predict_scene(self, scene):
             if self.calls == 10:
@@ -117,7 +129,7 @@ def test_ctrl_c_writes_what_was_scored_marked_as_stopped_early(tmp_path):
     cv.calls = 0
     with SumoSimulation("roundabout_1lane", minutes=0.5, warmup_s=40.0) as sim:
         with pytest.raises(RunInterrupted, match=r"interrupted \(Ctrl-C\) at step \d+"):
-            run_online(sim, {"cv": cv}, CFG, seed=0, out_dir=tmp_path, progress=False)
+            run_online(sim, {"cv": cv}, CFG, seed=0, out_dir=tmp_path, progress=False, worker=worker)
     metrics = json.loads((tmp_path / "online_metrics.json").read_text())
     assert metrics["run"]["stopped_early"].startswith("interrupted (Ctrl-C)")
     scored = metrics["predictors"]["cv"]["n_instances"]

@@ -35,7 +35,7 @@ def test_table_since_frame_and_rounding():
 SPANS = {"veh_b": (1, 30), "veh_a": (1, 12), "ped_1": (5, 40), "veh_c": (20, 60), "veh_d": (35, 41)}
 
 
-def recorded(spill_every: int | None) -> TrackRecorder:
+def recorded(spill_every: int | None, after_frame=None) -> TrackRecorder:
     rec = TrackRecorder("s")
     rng = np.random.default_rng(0)
     for f in range(1, 61):
@@ -45,6 +45,8 @@ def recorded(spill_every: int | None) -> TrackRecorder:
                 ["pedestrian" if t.startswith("ped") else "car" for t in ids])
         if spill_every and f % spill_every == 0:
             rec.spill(f - 3)
+        if after_frame is not None:
+            after_frame(rec, f)
     return rec
 
 
@@ -85,3 +87,34 @@ def test_chunks_hold_whole_tracks_in_id_order_and_write_the_same_csv(tmp_path):
     assert write_interaction_csvs(rec.track_chunks(max_rows=40), streamed, rec.export_ids()) == counts
     for name in ("vehicle_tracks_000.csv", "pedestrian_tracks_000.csv"):
         assert (streamed / name).read_bytes() == (one / name).read_bytes()
+
+
+@pytest.mark.parametrize("send_every", [
+    pytest.param(1, id="every-frame"),
+    pytest.param(7, id="every-7-frames-across-track-starts"),
+    pytest.param(60, id="all-at-once"),
+])
+def test_a_mirror_fed_the_recorded_frames_holds_the_same_recording(send_every):
+    mirror, sent = TrackRecorder("s"), []
+
+    def send(rec: TrackRecorder, frame: int) -> None:
+        if frame % send_every == 0 or frame == 60:     # as the prediction worker is fed; then the sender spills
+            batch = rec.recorded_since(sent[-1] if sent else None)
+            mirror.extend(batch)
+            sent.extend(batch.frames)
+            rec.spill(frame + 1)
+
+    source = recorded(None, after_frame=send)
+    assert sent == list(range(1, 61)) and source.frames_in_memory == 0
+    assert mirror.export_ids() == source.export_ids()
+    pd.testing.assert_frame_equal(mirror.table(), source.table())
+    a, b = mirror.columns(since_frame=8), source.columns(since_frame=8)
+    for f in fields(TrackColumns):
+        np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name), err_msg=f.name)
+
+
+def test_recorded_frames_one_by_one_carry_the_tracks_each_names():
+    one = list(recorded(None).recorded_since(30).one_by_one())
+    assert [r.frames for r in one[:2]] == [[31], [32]]
+    assert {r.frames[0]: [t[1] for t in r.new_tracks] for r in one if r.new_tracks} == {35: ["veh_d"]}
+    assert recorded(None).recorded_since(60).frames == []

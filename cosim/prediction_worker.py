@@ -1,0 +1,229 @@
+"""Online prediction in a second process, beside the simulation.
+
+libsumo holds the GIL while SUMO steps, so a thread cannot predict while SUMO steps; a
+process can. The run's own process steps SUMO and records. Every prediction tick and every
+simulated minute, it sends the frames recorded since its last send through a pipe to a
+forked worker. The worker mirrors the recording (TrackRecorder.extend) and does the same
+frame-by-frame work as a run in one process (cosim.online_predicting), so both give the
+same outputs.
+
+The pipe holds about a megabyte, a few ticks of a busy junction. Where prediction is
+slower than the simulation, the simulation waits for it rather than queueing frames
+without bound.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import multiprocessing as mp
+import os
+import signal
+import sys
+import threading
+import traceback
+from multiprocessing.connection import Connection
+from typing import Iterator
+
+import numpy as np
+import torch
+
+from cosim.online_predicting import OnlinePredicting, PredictingOutcome, PredictorFailed, interrupted_at
+from cosim.recorder import RecordedFrames, TrackRecorder
+
+PIPE_BYTES = 1 << 20     # Linux's default ceiling for an unprivileged pipe (/proc/sys/fs/pipe-max-size)
+
+
+class WorkerDied(RuntimeError):
+    """The prediction worker ended without handing back its outcome: killed or exited
+    (`worker_traceback` None), or failed with an exception (its traceback)."""
+
+    def __init__(self, message: str, worker_traceback: str | None = None):
+        super().__init__(message if worker_traceback is None else f"{message}; the worker's traceback:\n"
+                                                                  f"{worker_traceback}")
+        self.worker_traceback = worker_traceback
+
+
+def worker_is_possible() -> str | None:
+    """Why this process cannot predict in a forked worker (None: it can).
+
+    Forking keeps this process's imports, predictors and torch settings without a pickle,
+    and is safe only on Linux, with no other Python thread running (a lock it holds at the
+    fork stays held in the child), CUDA not yet started (a forked child cannot use it), and
+    torch on one thread, as simulate runs it: a child that runs OpenMP on more threads
+    than one after its parent has waits forever for the parent's threads, which a fork
+    does not copy."""
+    if sys.platform != "linux":
+        return f"forking is not safe on {sys.platform}"
+    if threading.active_count() > 1:
+        return "another thread is running"
+    if torch.cuda.is_initialized():
+        return "CUDA is in use"
+    if torch.get_num_threads() > 1:
+        return f"torch runs on {torch.get_num_threads()} threads, and a forked worker can run on one only"
+    return None
+
+
+def usable_cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+class PredictionWorker:
+    """A forked process running `predicting` on a mirror of `recorder` (call `send` after
+    the frames that need work: each prediction tick and minute), until `finish`."""
+
+    def __init__(self, predicting: OnlinePredicting, recorder: TrackRecorder, conflicts: bool):
+        context = mp.get_context("fork")
+        frames_out, self._frames = context.Pipe(duplex=False)
+        self._back, back_in = context.Pipe(duplex=False)
+        _widen(self._frames)
+        self._process = context.Process(target=_serve, name="dipa-prediction-worker", daemon=True,
+                                        args=(predicting, frames_out, back_in, (self._frames, self._back), conflicts))
+        self._process.start()
+        frames_out.close()       # the child's ends: its exit must show as the pipes' end here
+        back_in.close()
+        self._recorder = recorder
+        self._sent: int | None = None
+        self.rolling: dict[str, str] = {}
+        self.stopped = False     # a predictor failed or was interrupted: the worker takes no more frames
+
+    def send(self) -> None:
+        """Send the frames recorded since the last send (nothing once the worker stopped)."""
+        self._read_news()
+        if self.stopped:
+            return
+        recorded = self._recorder.recorded_since(self._sent)
+        if not recorded.frames:
+            return
+        # one buffer of keys and one of values, not a pickle of each frame's arrays: a
+        # quarter of the time in the simulation's process
+        if not self._put(("frames", recorded.frames, [len(k) for k in recorded.keys], recorded.new_tracks),
+                         np.concatenate(recorded.keys), np.concatenate(recorded.values, axis=1)):
+            self.stopped = True  # it died: finish() says how
+            return
+        self._sent = recorded.frames[-1]
+
+    def finish(self, interrupted: str | None = None) -> tuple[PredictingOutcome, str | None, bool]:
+        """Send what is left, end the worker and hand back its outcome, with the message of
+        a failure or interruption (None: it ran to the end) and whether it was interrupted.
+        `interrupted`: this process's Ctrl-C, as interrupted_at says it."""
+        self.send()
+        self._put(("end", interrupted))
+        self._frames.close()
+        while True:
+            message = self._receive()
+            if message[0] == "done":
+                break
+        self._back.close()
+        _, outcome, stopped, was_interrupted = message
+        return outcome, stopped, was_interrupted
+
+    def join(self) -> None:
+        """Wait for the worker's exit after `finish`."""
+        self._process.join()
+
+    def kill(self) -> None:
+        """Stop the worker at once (this process is stopping)."""
+        if self._process.is_alive():
+            self._process.kill()
+        self._process.join()
+
+    def _put(self, message: tuple, *arrays: np.ndarray) -> bool:
+        """Send `message` and then `arrays` whole (False: the worker is gone). Ctrl-C waits
+        until they are sent: a message cut short would leave the worker nothing it can read."""
+        try:
+            with _ctrl_c_waits():
+                self._frames.send(message)
+                for array in arrays:
+                    self._frames.send_bytes(array)
+            return True
+        except (BrokenPipeError, ConnectionResetError):
+            return False
+
+    def _read_news(self) -> None:
+        while not self.stopped and self._back.poll():
+            message = self._receive()
+            if message[0] == "rolling":
+                self.rolling = message[1]
+            elif message[0] == "stopped":
+                self.stopped = True
+
+    def _receive(self) -> tuple:
+        try:
+            message = self._back.recv()
+        except EOFError:
+            self._process.join()
+            raise WorkerDied(f"the prediction worker ended (exit code {self._process.exitcode}) without its "
+                             "results; rerun with --in-process to predict in the simulation's process") from None
+        if message[0] == "error":
+            self._process.join()
+            raise WorkerDied(f"the prediction worker failed: {message[1].strip().splitlines()[-1]}", message[1])
+        return message
+
+
+def _widen(connection: Connection) -> None:
+    try:
+        fcntl.fcntl(connection.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+    except (AttributeError, OSError):   # an older kernel or a lower ceiling: the default pipe still works
+        pass
+
+
+def _received_frames(message: tuple, frames: Connection) -> RecordedFrames:
+    """The frames PredictionWorker.send sent: `message` and the two buffers after it."""
+    _, numbers, sizes, new_tracks = message
+    keys = np.frombuffer(frames.recv_bytes(), np.int64)
+    values = np.frombuffer(frames.recv_bytes(), np.float64).reshape(-1, len(keys))   # [7, rows]
+    cuts = np.cumsum(sizes)[:-1]
+    return RecordedFrames(numbers, np.split(keys, cuts), np.split(values, cuts, axis=1), new_tracks)
+
+
+def _serve(predicting: OnlinePredicting, frames: Connection, back: Connection, parents_ends: tuple[Connection, ...],
+           conflicts: bool) -> None:
+    """The worker: mirror the frames, do their work, and after "end" hand back the outcome.
+
+    A terminal's Ctrl-C reaches this process too: as in a run in one process, it stops the
+    predictions (a predictor stuck in a loop included), and what was scored is handed back."""
+    for end in parents_ends:    # else the parent's end of the frames stays open here, and its exit unseen
+        end.close()
+    stopped: str | None = None
+    interrupted = False
+    try:
+        while True:
+            try:
+                with _ctrl_c_waits():      # a message read halfway would leave the rest unreadable
+                    message = frames.recv()
+                    recorded = _received_frames(message, frames) if message[0] == "frames" else None
+                if message[0] == "end":
+                    if message[1] is not None and stopped is None:
+                        stopped, interrupted = message[1], True
+                    break
+                if stopped is not None:
+                    continue         # drain until "end", so that a send never blocks on a full pipe
+                for one in recorded.one_by_one():   # the mirror holds what the recording held at each frame
+                    predicting.recorder.extend(one)
+                    predicting.after_step(one.frames[0])
+                rolling = predicting.rolling()
+                if rolling:
+                    back.send(("rolling", rolling))
+            except PredictorFailed as exc:
+                stopped = str(exc)
+                back.send(("stopped",))
+            except KeyboardInterrupt:
+                if stopped is None:
+                    stopped, interrupted = interrupted_at(predicting.frame), True
+                    back.send(("stopped",))
+        back.send(("done", predicting.finish(conflicts), stopped, interrupted))
+    except BaseException:
+        back.send(("error", traceback.format_exc()))
+    finally:
+        predicting.recorder.close()
+
+
+@contextlib.contextmanager
+def _ctrl_c_waits() -> Iterator[None]:
+    """Within the block, Ctrl-C waits: its KeyboardInterrupt is raised once the block ends."""
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
