@@ -185,6 +185,7 @@ def _serve(predicting: OnlinePredicting, frames: Connection, back: Connection, p
     predictions (a predictor stuck in a loop included), and what was scored is handed back."""
     for end in parents_ends:    # else the parent's end of the frames stays open here, and its exit unseen
         end.close()
+    torch.set_num_threads(1)    # as worker_is_possible asked of the parent: OpenMP's pool stays unused
     stopped: str | None = None
     interrupted = False
     try:

@@ -22,6 +22,20 @@ def test_simulate_roundabout_with_cv_writes_the_three_outputs(tmp_path, capsys):
     assert "--overwrite" in capsys.readouterr().err
 
 
+@pytest.mark.skipif(sys.platform != "linux", reason="prediction workers are forked on Linux only")
+def test_in_process_scores_as_the_default_worker_does(tmp_path, capsys):
+    from cosim.prediction_worker import usable_cores
+
+    run = ["simulate", "--scenario", "roundabout_1lane", "--predictor", "cv", "--minutes", "0.5", "--warmup", "30"]
+    assert main(run + ["--out", str(tmp_path / "default")]) == 0
+    beside = "(in a second process, while SUMO stepped)" in capsys.readouterr().out
+    assert beside == (usable_cores() >= 2)
+    assert main(run + ["--out", str(tmp_path / "one"), "--in-process"]) == 0
+    assert "in a second process" not in capsys.readouterr().out
+    for name in ("online_metrics.json", "predictions.parquet"):
+        assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "default" / name).read_bytes(), name
+
+
 @pytest.mark.parametrize("args, message", [
     pytest.param(["--scenario", "roundabout_1lane", "--predictor", "lstm"], "predictor 'lstm': unknown",
                  id="unknown-predictor"),
