@@ -20,7 +20,6 @@ from cosim.generation import MAP_FILE, NETWORK_FILE
 from cosim.lanelet2_export import write_lanelet2_map
 from cosim.online_predicting import (OnlinePredicting, OutputSink, PredictingOutcome, PredictorFailed,
                                      interrupted_at)
-from dipa.progress import ProgressBar
 from cosim.prediction_worker import PredictionWorker, usable_cores, worker_is_possible
 from cosim.recorder import TrackRecorder
 from cosim.simulation import SumoSimulation
@@ -31,6 +30,7 @@ from dipa.conflict_scoring import CONFLICT_DEFINITION, summarise_conflicts
 from dipa.data.instances import WindowConfig
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
 from dipa.evaluation import Predictor
+from dipa.progress import ProgressBar
 
 __all__ = ["OnlineResult", "PredictorFailed", "RunInterrupted", "run_online", "write_outputs"]
 

@@ -38,16 +38,15 @@ def run(args: argparse.Namespace) -> None:
         raise UserInputError(f"--trials {args.trials}: must be at least 1")
     if not (math.isfinite(args.minutes) and 0 < args.minutes <= 60):
         raise UserInputError(f"--minutes {args.minutes}: must be in (0, 60]")
-    from tqdm import tqdm
-
     from cosim.calibration import CalibrationPlan, calibrate   # after the checks: optuna, libsumo
     from dipa.data.specs import load_split_rows
+    from dipa.progress import ProgressBar
 
     plan = CalibrationPlan(scenario, args.trials, args.minutes, args.seed,
                            args.view_radius if args.view_radius and args.view_radius > 0 else None)
     real = load_split_rows(args.real)
     log = args.out.with_name(args.out.name + ".trials.json")
-    bar = tqdm(total=args.trials, desc=f"calibrating {scenario}", unit="trial", disable=None)   # no bar in logs
+    bar = ProgressBar(total=args.trials, desc=f"calibrating {scenario}", unit="trial", disable=None)   # no bar in logs
 
     def on_trial(n: int, value: float, best: float) -> None:
         bar.n = n

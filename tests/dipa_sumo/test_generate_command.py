@@ -5,12 +5,12 @@ import subprocess
 import sys
 
 import pytest
-from tqdm import tqdm
 
 from dipa_sumo.cli import build_parser
 from dipa_sumo.commands.generate import parse_seeds
 from dipa_sumo.commands.generate_progress import move_reports
 from dipa.errors import UserInputError
+from dipa.progress import ProgressBar
 
 
 @pytest.mark.parametrize("text, seeds", [
@@ -121,7 +121,7 @@ def test_a_rerun_with_other_settings_is_refused_not_skipped(tmp_path, capsys):
 
 def test_reports_move_onto_the_bar_until_the_queue_is_empty():
     reports: queue.Queue = queue.Queue()
-    bar = tqdm(total=100, file=io.StringIO())
+    bar = ProgressBar(total=100, file=io.StringIO())
     for seconds in (1.0, 2.0, 3.0, 4.0):   # as workers report between two of the command's polls
         reports.put(seconds)
     move_reports(reports, bar)

@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+import threading
 
 import pytest
 
@@ -29,7 +30,7 @@ def test_in_process_scores_as_the_default_worker_does(tmp_path, capsys):
     run = ["simulate", "--scenario", "roundabout_1lane", "--predictor", "cv", "--minutes", "0.5", "--warmup", "30"]
     assert main(run + ["--out", str(tmp_path / "default")]) == 0
     beside = "(in a second process, while SUMO stepped)" in capsys.readouterr().out
-    assert beside == (usable_cores() >= 2)
+    assert beside == (usable_cores() >= 2 and threading.active_count() == 1)
     assert main(run + ["--out", str(tmp_path / "one"), "--in-process"]) == 0
     assert "in a second process" not in capsys.readouterr().out
     for name in ("online_metrics.json", "predictions.parquet"):
