@@ -43,7 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_force_option(p)
     p.add_argument("--in-process", action="store_true",
                    help="predict and score in the simulation's process (default: in a second process beside "
-                        "it, where there are two cores or more, so that SUMO steps while the predictors work)")
+                        "it, so that SUMO steps while the predictors work, where that can be forked: on Linux, "
+                        "with two cores or more, on the CPU and with one torch thread)")
     p.add_argument("--conflicts", action="store_true",
                    help="also score each predictor's conflict risk for pairs of agents against the conflicts "
                         "SUMO realises: footprints within 0.5 m, and SUMO's surrogate-safety device (TTC < 1.5 s, "
