@@ -6,14 +6,16 @@ simulated minute; prints MB per simulated minute (least-squares slope from the t
 recorded minute on, after the first predictions have been scored, written and spilled)
 and the peak RSS while the outputs are written.
 
-    python benchmarks/bench_memory.py [--json] [--minutes M] [--predictor cv|dipa ...] [--give-memory-back]
+    python benchmarks/bench_memory.py [--json] [--minutes M] [--predictor cv|dipa ...] [--threads N]
+                                      [--give-memory-back] [--in-process]
 
-Freed memory is kept for reuse as simulate keeps it (cosim.memory_reuse) unless
---give-memory-back. Prediction runs as simulate runs it, in a worker process beside the
-simulation where it can (cosim.prediction_worker), unless --in-process. With a worker, each
-sample is the RSS of both processes (the pages they still share counted twice: a constant,
-which leaves the slope as it is) and worker_peak_rss_mb is the worker's peak (the largest of
-the runs' workers so far).
+The runs go as simulate's do: torch on its threads unless --threads says otherwise, freed
+memory kept for reuse (cosim.memory_reuse) unless --give-memory-back, and prediction in a
+worker process beside the simulation where it can be forked (cosim.prediction_worker)
+unless --in-process. With a worker, each sample is the RSS of both processes (the pages
+they still share counted twice: a constant, which leaves the slope as it is), and
+worker_mb_per_simulated_minute is the worker's own slope and worker_peak_rss_mb the largest
+peak of the runs' workers so far.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ from dipa.model.network import DiPA  # noqa: E402
 from dipa.model.predictor import DiPAPredictor  # noqa: E402
 from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
 from dipa.data.tracks import FRAMES_PER_MINUTE  # noqa: E402
+from dipa_sumo.commands.compute import ONLINE_THREADS  # noqa: E402
 
 SCENARIO, RATE_SCALE, WARMUP_S = "junction_signalised", 3.5, 120.0
 
@@ -48,19 +51,20 @@ def rss_mb(pid: int | str = "self") -> float:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
-def rss_with_worker_mb() -> float:
-    """This process's RSS and its prediction worker's, if one runs."""
-    return rss_mb() + sum(rss_mb(child.pid) for child in mp.active_children())
+def worker_rss_mb() -> float:
+    """The RSS of this process's prediction worker (0 without one)."""
+    return sum(rss_mb(child.pid) for child in mp.active_children())
 
 
 def measure(predictor, minutes: float, worker: bool | None) -> dict:
-    samples: list[tuple[float, float]] = []
+    samples: list[tuple[float, float, float]] = []    # minute, MB in all, MB in the worker
     step = SumoSimulation.step
 
     def sampled_step(self, record: bool = True) -> None:
         step(self, record)
         if record and self.frame % FRAMES_PER_MINUTE == 0:
-            samples.append((self.frame / FRAMES_PER_MINUTE, rss_with_worker_mb()))
+            worker_mb = worker_rss_mb()
+            samples.append((self.frame / FRAMES_PER_MINUTE, rss_mb() + worker_mb, worker_mb))
 
     SumoSimulation.step = sampled_step
     try:
@@ -70,7 +74,7 @@ def measure(predictor, minutes: float, worker: bool | None) -> dict:
                                            progress=False, worker=worker)
     finally:
         SumoSimulation.step = step
-    t, mb = np.array(samples).T
+    t, mb, worker_mb = np.array(samples).T
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     worker_peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024 if result.worker else None
     steady = slice(2, None) if len(t) > 3 else slice(None)
@@ -78,12 +82,15 @@ def measure(predictor, minutes: float, worker: bool | None) -> dict:
             "rss_mb_at_end_of_run": float(mb[-1]),
             "peak_rss_mb": float(peak), "worker": result.worker,
             "worker_peak_rss_mb": worker_peak,
-            "samples": [[float(a), round(float(b), 1)] for a, b in samples]}
+            "worker_mb_per_simulated_minute": float(np.polyfit(t[steady], worker_mb[steady], 1)[0]) if result.worker
+            else None, "samples": [[float(a), round(float(b), 1)] for a, b, _ in samples]}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--threads", type=int, default=ONLINE_THREADS,
+                        help="torch threads (default: %(default)s, what simulate uses without --threads)")
     parser.add_argument("--in-process", action="store_true",
                         help="predict in the simulation's process, not in simulate's worker beside it: the baseline")
     parser.add_argument("--minutes", type=float, default=10.0)
@@ -91,10 +98,12 @@ def main() -> None:
     parser.add_argument("--give-memory-back", action="store_true",
                         help="leave malloc as it is, which simulate changes (cosim.memory_reuse): the baseline")
     args = parser.parse_args()
+    torch.set_num_threads(args.threads)
     kept = keep_freed_memory() if not args.give_memory_back else False     # as simulate runs
     torch.manual_seed(0)
     make = {"cv": lambda: ConstantVelocity(30), "dipa": lambda: DiPAPredictor(DiPA(DiPAConfig()))}
     out = {"scenario": SCENARIO, "rate_scale": RATE_SCALE, "minutes": args.minutes, "keeps_freed_memory": kept,
+           "threads": torch.get_num_threads(),
            "runs": {name: measure(make[name](), args.minutes, False if args.in_process else None)
                     for name in (args.predictor or ["cv", "dipa"])}}
     if args.json:
@@ -103,7 +112,8 @@ def main() -> None:
     for name, r in out["runs"].items():
         print(f"{name}: {r['mb_per_simulated_minute']:.1f} MB per simulated minute, {r['rss_mb_at_end_of_run']:.0f} MB "
               f"at the end of {args.minutes:g} min, peak {r['peak_rss_mb']:.0f} MB while writing"
-              + (f", the worker's peak {r['worker_peak_rss_mb']:.0f} MB" if r["worker"] else ""))
+              + (f" (of which the worker {r['worker_mb_per_simulated_minute']:.1f} MB per minute; its peak "
+                 f"{r['worker_peak_rss_mb']:.0f} MB)" if r["worker"] else ""))
 
 
 if __name__ == "__main__":
