@@ -95,8 +95,8 @@ class PredictionWorker:
         recorded = self._recorder.recorded_since(self._sent)
         if not recorded.frames:
             return
-        # one buffer of keys and one of values, not a pickle of each frame's arrays: a
-        # quarter of the time in the simulation's process
+        # one buffer of keys and one of values, written as they are: a pickle of each
+        # frame's arrays would copy every array once more in the simulation's process
         if not self._put(("frames", recorded.frames, [len(k) for k in recorded.keys], recorded.new_tracks),
                          np.concatenate(recorded.keys), np.concatenate(recorded.values, axis=1)):
             self.stopped = True  # it died: finish() says how
