@@ -20,12 +20,13 @@ from cosim.generation import MAP_FILE, NETWORK_FILE
 from cosim.lanelet2_export import write_lanelet2_map
 from cosim.online_predicting import (OnlinePredicting, OutputSink, PredictingOutcome, PredictorFailed,
                                      interrupted_at)
-from cosim.prediction_worker import PredictionWorker, usable_cores, worker_is_possible
+from cosim.prediction_worker import PredictionWorker, worker_is_possible
 from cosim.recorder import TrackRecorder
 from cosim.simulation import SumoSimulation
 from cosim.ssm import SSM_THRESHOLDS, read_ssm, ssm_flags
 from dipa import __version__
 from dipa.atomic_io import write_json_atomic
+from dipa.cpu import usable_cores
 from dipa.conflict_scoring import CONFLICT_DEFINITION, summarise_conflicts
 from dipa.data.instances import WindowConfig
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE

@@ -17,7 +17,6 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import multiprocessing as mp
-import os
 import signal
 import sys
 import threading
@@ -62,10 +61,6 @@ def worker_is_possible() -> str | None:
     if torch.get_num_threads() > 1:
         return f"torch runs on {torch.get_num_threads()} threads, and a forked worker can run on one only"
     return None
-
-
-def usable_cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 class PredictionWorker:

@@ -15,6 +15,7 @@ import argparse
 import os
 from typing import TYPE_CHECKING
 
+from dipa.cpu import usable_cores
 from dipa.errors import UserInputError
 
 if TYPE_CHECKING:
@@ -62,14 +63,6 @@ def apply_threads(args: argparse.Namespace, default: int | None = None) -> int:
             raise UserInputError(f"--threads / ${ENV} {value!r}: expected a whole number of at least 1")
     torch.set_num_threads(n)
     return n
-
-
-def usable_cores() -> int:
-    """Cores this process may run on (its CPU affinity where the platform tells it)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # macOS and Windows have no affinity call
-        return max(1, os.cpu_count() or 1)
 
 
 def apply_device(args: argparse.Namespace) -> torch.device:

@@ -25,7 +25,7 @@ def test_simulate_roundabout_with_cv_writes_the_three_outputs(tmp_path, capsys):
 
 @pytest.mark.skipif(sys.platform != "linux", reason="prediction workers are forked on Linux only")
 def test_in_process_scores_as_the_default_worker_does(tmp_path, capsys):
-    from cosim.prediction_worker import usable_cores
+    from dipa.cpu import usable_cores
 
     run = ["simulate", "--scenario", "roundabout_1lane", "--predictor", "cv", "--minutes", "0.5", "--warmup", "30"]
     assert main(run + ["--out", str(tmp_path / "default")]) == 0
