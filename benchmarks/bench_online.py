@@ -99,7 +99,7 @@ def main() -> None:
     predicting = [label for label, predictor, _ in arms if predictor is not None]
     for case, (scenario, scale) in CASES.items():
         # arms interleaved within each repeat, ratios taken within a repeat: a slow spell
-        # of a shared machine then hits all three alike instead of one arm
+        # of a shared machine then hits every arm alike instead of one
         runs = [{label: one_run(scenario, scale, args.minutes, predictor, worker) for label, predictor, worker in arms}
                 for _ in range(args.repeats)]
         row = {f"steps_per_s_{label}": statistics.median(r[label]["steps_per_s"] for r in runs) for label, *_ in arms}

@@ -19,6 +19,7 @@ import pandas as pd
 
 from cosim.bridge import realised_futures, scene_at
 from cosim.export import ExportIds
+from cosim.interrupts import interruptible
 from cosim.recorder import TrackRecorder
 from cosim.scoring import OnlineScorer, ScoredBlock
 from dipa.conflict_scoring import PAIR_COLUMNS, score_conflicts
@@ -109,7 +110,8 @@ class OnlinePredicting:
         preds = {}
         for name, predictor in self._predictors.items():
             t = time.perf_counter()
-            preds[name] = _predict_or_name_the_vehicle(name, predictor, scene, tensors, frame)
+            with interruptible():    # Ctrl-C stops a predictor stuck in a loop (cosim.interrupts)
+                preds[name] = _predict_or_name_the_vehicle(name, predictor, scene, tensors, frame)
             self._spent[name] += time.perf_counter() - t
         t = time.perf_counter()
         scorer.add(scene.target_instances(), preds)

@@ -17,6 +17,7 @@ from tqdm import tqdm
 from cosim.export import write_interaction_csvs
 from cosim.garbage_collection import startup_objects_frozen
 from cosim.generation import MAP_FILE, NETWORK_FILE
+from cosim.interrupts import ctrl_c_deferred, raise_pending
 from cosim.lanelet2_export import write_lanelet2_map
 from cosim.online_predicting import (OnlinePredicting, OutputSink, PredictingOutcome, PredictorFailed,
                                      interrupted_at)
@@ -153,38 +154,42 @@ def _steps_in_process(sim: SumoSimulation, predicting: OnlinePredicting, conflic
     """Step to the end, predicting after each step in this process: the outcome, and the
     message of a failure or interruption (None: it ran to the end), and whether it was one."""
     stopped, interrupted = None, False
-    try:
-        while not sim.done:
-            sim.step()
-            bar.update()
-            predicting.after_step(sim.frame)
-            if not bar.disable and sim.frame % predicting.every == 0:
-                bar.set_postfix(predicting.rolling(), refresh=False)
-    except PredictorFailed as exc:
-        stopped = str(exc)
-    except KeyboardInterrupt:
-        stopped, interrupted = interrupted_at(sim.frame), True
-    return predicting.finish(conflicts), stopped, interrupted
+    with ctrl_c_deferred():      # Ctrl-C between steps or inside a predictor, never halfway through scoring
+        try:
+            while not sim.done:
+                sim.step()
+                bar.update()
+                predicting.after_step(sim.frame)
+                if not bar.disable and sim.frame % predicting.every == 0:
+                    bar.set_postfix(predicting.rolling(), refresh=False)
+                raise_pending()
+        except PredictorFailed as exc:
+            stopped = str(exc)
+        except KeyboardInterrupt:
+            stopped, interrupted = interrupted_at(sim.frame), True
+        return predicting.finish(conflicts), stopped, interrupted
 
 
 def _steps_beside(sim: SumoSimulation, worker: PredictionWorker, every: int, bar: tqdm
                   ) -> tuple[PredictingOutcome, str | None, bool]:
     """Step to the end, sending the frames to the prediction worker each tick and minute."""
     interrupted = None
-    try:
-        while not sim.done and not worker.stopped:
-            sim.step()
-            bar.update()
-            minute = sim.frame % FRAMES_PER_MINUTE == 0
-            if sim.frame % every == 0 or minute:
-                worker.send()
-                if worker.rolling and not bar.disable:
-                    bar.set_postfix(worker.rolling, refresh=False)
-            if minute:       # sent: nothing here reads them again before the tracks csv
-                sim.recorder.spill(sim.frame + 1)
-    except KeyboardInterrupt:
-        interrupted = interrupted_at(sim.frame)
-    return worker.finish(interrupted)
+    with ctrl_c_deferred():      # Ctrl-C between steps, never halfway through a message to the worker
+        try:
+            while not sim.done and not worker.stopped:
+                sim.step()
+                bar.update()
+                minute = sim.frame % FRAMES_PER_MINUTE == 0
+                if sim.frame % every == 0 or minute:
+                    worker.send()
+                    if worker.rolling and not bar.disable:
+                        bar.set_postfix(worker.rolling, refresh=False)
+                if minute:       # sent: nothing here reads them again before the tracks csv
+                    sim.recorder.spill(sim.frame + 1)
+                raise_pending()
+        except KeyboardInterrupt:
+            interrupted = interrupted_at(sim.frame)
+        return worker.finish(interrupted)
 
 
 def write_outputs(out_dir: Path, metrics: dict, sim: SumoSimulation, seed: int,

@@ -14,19 +14,17 @@ without bound.
 
 from __future__ import annotations
 
-import contextlib
 import fcntl
 import multiprocessing as mp
-import signal
 import sys
 import threading
 import traceback
 from multiprocessing.connection import Connection
-from typing import Iterator
 
 import numpy as np
 import torch
 
+from cosim.interrupts import ctrl_c_deferred, ctrl_c_pending, raise_pending
 from cosim.online_predicting import OnlinePredicting, PredictingOutcome, PredictorFailed, interrupted_at
 from cosim.recorder import RecordedFrames, TrackRecorder
 
@@ -101,14 +99,16 @@ class PredictionWorker:
     def finish(self, interrupted: str | None = None) -> tuple[PredictingOutcome, str | None, bool]:
         """Send what is left, end the worker and hand back its outcome, with the message of
         a failure or interruption (None: it ran to the end) and whether it was interrupted.
-        `interrupted`: this process's Ctrl-C, as interrupted_at says it."""
-        self.send()
-        self._put(("end", interrupted))
-        self._frames.close()
-        while True:
-            message = self._receive()
-            if message[0] == "done":
-                break
+        `interrupted`: this process's Ctrl-C, as interrupted_at says it. A Ctrl-C while
+        the worker finishes waits for it; a second stops at once."""
+        with ctrl_c_deferred():
+            self.send()
+            self._put(("end", interrupted))
+            self._frames.close()
+            while True:
+                message = self._receive()
+                if message[0] == "done":
+                    break
         self._back.close()
         _, outcome, stopped, was_interrupted = message
         return outcome, stopped, was_interrupted
@@ -124,13 +124,12 @@ class PredictionWorker:
         self._process.join()
 
     def _put(self, message: tuple, *arrays: np.ndarray) -> bool:
-        """Send `message` and then `arrays` whole (False: the worker is gone). Ctrl-C waits
-        until they are sent: a message cut short would leave the worker nothing it can read."""
+        """Send `message` and then `arrays` (False: the worker is gone). Callers defer
+        Ctrl-C (cosim.interrupts): a message cut short would leave the rest unreadable."""
         try:
-            with _ctrl_c_waits():
-                self._frames.send(message)
-                for array in arrays:
-                    self._frames.send_bytes(array)
+            self._frames.send(message)
+            for array in arrays:
+                self._frames.send_bytes(array)
             return True
         except (BrokenPipeError, ConnectionResetError):
             return False
@@ -176,50 +175,44 @@ def _serve(predicting: OnlinePredicting, frames: Connection, back: Connection, p
            conflicts: bool) -> None:
     """The worker: mirror the frames, do their work, and after "end" hand back the outcome.
 
-    A terminal's Ctrl-C reaches this process too: as in a run in one process, it stops the
-    predictions (a predictor stuck in a loop included), and what was scored is handed back."""
+    A terminal's Ctrl-C reaches this process too. As in a run in one process, it stops the
+    predictions at the next safe point or inside a predictor (one stuck in a loop
+    included), and what was scored is handed back."""
     for end in parents_ends:    # else the parent's end of the frames stays open here, and its exit unseen
         end.close()
     torch.set_num_threads(1)    # as worker_is_possible asked of the parent: OpenMP's pool stays unused
     stopped: str | None = None
     interrupted = False
     try:
-        while True:
-            try:
-                with _ctrl_c_waits():      # a message read halfway would leave the rest unreadable
+        with ctrl_c_deferred():
+            while True:
+                try:
                     message = frames.recv()
-                    recorded = _received_frames(message, frames) if message[0] == "frames" else None
-                if message[0] == "end":
-                    if message[1] is not None and stopped is None:
-                        stopped, interrupted = message[1], True
-                    break
-                if stopped is not None:
-                    continue         # drain until "end", so that a send never blocks on a full pipe
-                for one in recorded.one_by_one():   # the mirror holds what the recording held at each frame
-                    predicting.recorder.extend(one)
-                    predicting.after_step(one.frames[0])
-                rolling = predicting.rolling()
-                if rolling:
-                    back.send(("rolling", rolling))
-            except PredictorFailed as exc:
-                stopped = str(exc)
-                back.send(("stopped",))
-            except KeyboardInterrupt:
-                if stopped is None:
-                    stopped, interrupted = interrupted_at(predicting.frame), True
+                    if message[0] == "end":
+                        if message[1] is not None and stopped is None:
+                            stopped, interrupted = message[1], True
+                        break
+                    recorded = _received_frames(message, frames)
+                    if stopped is not None:
+                        continue         # drain until "end", so that a send never blocks on a full pipe
+                    for one in recorded.one_by_one():   # the mirror holds what the recording held at each frame
+                        predicting.recorder.extend(one)
+                        predicting.after_step(one.frames[0])
+                        raise_pending()
+                    rolling = predicting.rolling()
+                    if rolling:
+                        back.send(("rolling", rolling))
+                except PredictorFailed as exc:
+                    stopped = str(exc)
                     back.send(("stopped",))
-        back.send(("done", predicting.finish(conflicts), stopped, interrupted))
+                except KeyboardInterrupt:
+                    if stopped is None:
+                        stopped, interrupted = interrupted_at(predicting.frame), True
+                        back.send(("stopped",))
+            if ctrl_c_pending() and stopped is None:
+                stopped, interrupted = interrupted_at(predicting.frame), True
+            back.send(("done", predicting.finish(conflicts), stopped, interrupted))
     except BaseException:
         back.send(("error", traceback.format_exc()))
     finally:
         predicting.recorder.close()
-
-
-@contextlib.contextmanager
-def _ctrl_c_waits() -> Iterator[None]:
-    """Within the block, Ctrl-C waits: its KeyboardInterrupt is raised once the block ends."""
-    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)

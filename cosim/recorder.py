@@ -155,21 +155,16 @@ class TrackRecorder:
     def extend(self, recorded: "RecordedFrames") -> None:
         """Append frames another recorder recorded after this one's last frame
         (`recorded_since(self.last_frame)`), naming their tracks as it named them."""
-        new = iter(recorded.new_tracks)
-        pending = next(new, None)
-        for frame, keys, values in zip(recorded.frames, recorded.keys, recorded.values):
-            named = []
-            while pending is not None and pending[0] == frame:
-                named.append(pending[1:])
-                pending = next(new, None)
-            if named:        # in key order, which is the name order _name_new_tracks keys them in
-                self._name_new_tracks(frame, named)
+        for one in recorded.one_by_one():
+            frame, keys = one.frames[0], one.keys[0]
+            if one.new_tracks:   # in key order, so _name_new_tracks gives them the same keys
+                self._name_new_tracks(frame, [(name, agent_type) for _, name, agent_type in one.new_tracks])
             if self._first_frame is None:
                 self._first_frame = frame
             self._span[keys, 1] = frame
             self._frames.append(frame)
             self._keys.append(keys)
-            self._values.append(values)
+            self._values.append(one.values[0])
 
     def export_ids(self) -> ExportIds:
         """The exported ids of every track recorded so far (the same as ExportIds.of(table()))."""

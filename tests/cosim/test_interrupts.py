@@ -1,0 +1,72 @@
+"""Ctrl-C waits for a safe point inside ctrl_c_deferred, except inside interruptible()."""
+
+import os
+import signal
+import threading
+
+import pytest
+
+from cosim.interrupts import ctrl_c_deferred, ctrl_c_pending, interruptible, raise_pending
+
+
+def ctrl_c() -> None:
+    """A Ctrl-C to this process: delivered before os.kill returns, handled right after."""
+    os.kill(os.getpid(), signal.SIGINT)
+
+
+def test_a_ctrl_c_waits_for_the_next_safe_point():
+    with ctrl_c_deferred():
+        ctrl_c()                      # halfway through some update: nothing raised here
+        assert ctrl_c_pending()
+        with pytest.raises(KeyboardInterrupt):
+            raise_pending()
+        assert not ctrl_c_pending()
+        raise_pending()               # nothing waits any more
+
+
+def test_inside_interruptible_a_ctrl_c_raises_at_once():
+    with ctrl_c_deferred():
+        with pytest.raises(KeyboardInterrupt):
+            with interruptible():
+                ctrl_c()
+                pytest.fail("not interrupted")
+
+
+def test_a_waiting_ctrl_c_raises_as_an_interruptible_block_starts():
+    entered = []
+    with ctrl_c_deferred():
+        ctrl_c()
+        with pytest.raises(KeyboardInterrupt):
+            with interruptible():
+                entered.append(True)
+    assert entered == []
+
+
+def test_a_second_ctrl_c_raises_wherever_it_lands():
+    with ctrl_c_deferred():
+        ctrl_c()
+        with pytest.raises(KeyboardInterrupt):
+            ctrl_c()
+
+
+def test_python_s_own_handler_is_back_after_the_block():
+    with ctrl_c_deferred():
+        pass
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with pytest.raises(KeyboardInterrupt):
+        ctrl_c()
+
+
+def test_outside_the_main_thread_nothing_changes():
+    seen = []
+
+    def run() -> None:
+        with ctrl_c_deferred():
+            with interruptible():
+                raise_pending()
+                seen.append(ctrl_c_pending())
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    thread.join()
+    assert seen == [False]
