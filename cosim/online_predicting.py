@@ -122,7 +122,7 @@ class OnlinePredicting:
         return {f"minFDE[{n}]": f"{self._scorer.rolling(n):.2f}m" for n in self._predictors
                 if self._scorer.rolling(n) is not None}
 
-    def finish(self, conflicts: bool) -> PredictingOutcome:
+    def finish(self) -> PredictingOutcome:
         """Score what the recording has realised by the last frame, write every prediction
         (scored or not) and put predictions.parquet in place."""
         t = time.perf_counter()
@@ -133,7 +133,7 @@ class OnlinePredicting:
         self._sink.close(self.recorder.export_ids())
         self._scoring_s += time.perf_counter() - t
         return PredictingOutcome(self._scorer.summary(), self._spent, self._bridge_s, self._scoring_s, self._ticks,
-                                 self._sink.conflict_pairs() if conflicts else None)
+                                 self._sink.conflict_pairs() if self._sink.conflicts else None)
 
     def _recent_columns(self, due: list) -> TrackColumns | None:
         """The recorded states since the oldest of the `due` blocks or the current history
@@ -156,7 +156,7 @@ class OutputSink:
 
     def __init__(self, recorder: TrackRecorder, out_dir: Path | None, conflicts: bool, rng: np.random.Generator,
                  metadata: dict):
-        self._recorder, self._out_dir, self._conflicts, self._rng = recorder, out_dir, conflicts, rng
+        self._recorder, self._out_dir, self.conflicts, self._rng = recorder, out_dir, conflicts, rng
         self._metadata = metadata
         self._writer: PredictionWriter | None = None
         self._pairs: list[pd.DataFrame] = []
@@ -165,7 +165,7 @@ class OutputSink:
 
     def write_scored(self, blocks: list[ScoredBlock]) -> None:
         world = self._world(blocks)
-        if self._conflicts and world:
+        if self.conflicts and world:
             recent = self._recorder.table(since_frame=min(b.frame for b in blocks))
             pairs = score_conflicts(world, recent, seed=self._rng)
             if len(pairs):
@@ -185,7 +185,7 @@ class OutputSink:
         self._open(ids).close()
 
     def _world(self, blocks: list) -> list[dict]:
-        return OnlineScorer.world_blocks(blocks) if blocks and (self._out_dir is not None or self._conflicts) else []
+        return OnlineScorer.world_blocks(blocks) if blocks and (self._out_dir is not None or self.conflicts) else []
 
     def _write(self, world: list[dict]) -> None:
         if self._out_dir is not None and world:

@@ -108,12 +108,12 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     predicting = OnlinePredicting(recorder, start_frame, sim.end_frame, predictors, cfg, every, sink, show_bar)
     with startup_objects_frozen():   # no full collection over the imported modules mid-run
         t_start = time.perf_counter()
-        beside = PredictionWorker(predicting, sim.recorder, conflicts) if worker else None
+        beside = PredictionWorker(predicting, sim.recorder) if worker else None
         bar = ProgressBar(total=sim.end_frame - sim.frame, unit="step", desc=f"{sim.scenario.name} seed {seed}",
                           disable=not show_bar)
         try:
             outcome, stopped, interrupted = (_steps_beside(sim, beside, every, bar) if beside is not None
-                                             else _steps_in_process(sim, predicting, conflicts, bar))
+                                             else _steps_in_process(sim, predicting, bar))
         except BaseException:
             if beside is not None:
                 beside.kill()
@@ -149,7 +149,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
             beside.join()
 
 
-def _steps_in_process(sim: SumoSimulation, predicting: OnlinePredicting, conflicts: bool, bar: tqdm
+def _steps_in_process(sim: SumoSimulation, predicting: OnlinePredicting, bar: tqdm
                       ) -> tuple[PredictingOutcome, str | None, bool]:
     """Step to the end, predicting after each step in this process: the outcome, and the
     message of a failure or interruption (None: it ran to the end), and whether it was one."""
@@ -167,7 +167,7 @@ def _steps_in_process(sim: SumoSimulation, predicting: OnlinePredicting, conflic
             stopped = str(exc)
         except KeyboardInterrupt:
             stopped, interrupted = interrupted_at(sim.frame), True
-        return predicting.finish(conflicts), stopped, interrupted
+        return predicting.finish(), stopped, interrupted
 
 
 def _steps_beside(sim: SumoSimulation, worker: PredictionWorker, every: int, bar: tqdm

@@ -65,13 +65,13 @@ class PredictionWorker:
     """A forked process running `predicting` on a mirror of `recorder` (call `send` after
     the frames that need work: each prediction tick and minute), until `finish`."""
 
-    def __init__(self, predicting: OnlinePredicting, recorder: TrackRecorder, conflicts: bool):
+    def __init__(self, predicting: OnlinePredicting, recorder: TrackRecorder):
         context = mp.get_context("fork")
         frames_out, self._frames = context.Pipe(duplex=False)
         self._back, back_in = context.Pipe(duplex=False)
         _widen(self._frames)
         self._process = context.Process(target=_serve, name="dipa-prediction-worker", daemon=True,
-                                        args=(predicting, frames_out, back_in, (self._frames, self._back), conflicts))
+                                        args=(predicting, frames_out, back_in, (self._frames, self._back)))
         self._process.start()
         frames_out.close()       # the child's ends: its exit must show as the pipes' end here
         back_in.close()
@@ -171,8 +171,8 @@ def _received_frames(message: tuple, frames: Connection) -> RecordedFrames:
     return RecordedFrames(numbers, np.split(keys, cuts), np.split(values, cuts, axis=1), new_tracks)
 
 
-def _serve(predicting: OnlinePredicting, frames: Connection, back: Connection, parents_ends: tuple[Connection, ...],
-           conflicts: bool) -> None:
+def _serve(predicting: OnlinePredicting, frames: Connection, back: Connection, parents_ends: tuple[Connection, ...]
+           ) -> None:
     """The worker: mirror the frames, do their work, and after "end" hand back the outcome.
 
     A terminal's Ctrl-C reaches this process too. As in a run in one process, it stops the
@@ -211,7 +211,7 @@ def _serve(predicting: OnlinePredicting, frames: Connection, back: Connection, p
                         back.send(("stopped",))
             if ctrl_c_pending() and stopped is None:
                 stopped, interrupted = interrupted_at(predicting.frame), True
-            back.send(("done", predicting.finish(conflicts), stopped, interrupted))
+            back.send(("done", predicting.finish(), stopped, interrupted))
     except BaseException:
         back.send(("error", traceback.format_exc()))
     finally:

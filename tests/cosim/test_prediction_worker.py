@@ -16,6 +16,7 @@ import torch
 from cosim.online_run import run_online
 from cosim.prediction_worker import WorkerDied, worker_is_possible
 from cosim.simulation import SumoSimulation
+from dipa.cpu import usable_cores
 from dipa.data.instances import WindowConfig
 from dipa.model.config import DiPAConfig
 from dipa.model.network import DiPA
@@ -82,6 +83,7 @@ def test_no_worker_is_forked_beside_another_thread(tmp_path):
         other.join()
 
 
+@pytest.mark.skipif(usable_cores() < 2, reason="simulate forks its worker where there are two cores or more")
 def test_ctrl_c_at_the_terminal_stops_simulate_and_its_worker_and_keeps_what_was_scored(tmp_path):
     out = tmp_path / "run"
     # a terminal's Ctrl-C goes to the whole foreground process group: simulate and its worker
