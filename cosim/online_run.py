@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from tqdm import tqdm
 
 from cosim.export import write_interaction_csvs
 from cosim.garbage_collection import startup_objects_frozen
@@ -149,7 +148,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
             beside.join()
 
 
-def _steps_in_process(sim: SumoSimulation, predicting: OnlinePredicting, bar: tqdm
+def _steps_in_process(sim: SumoSimulation, predicting: OnlinePredicting, bar: ProgressBar
                       ) -> tuple[PredictingOutcome, str | None, bool]:
     """Step to the end, predicting after each step in this process: the outcome, and the
     message of a failure or interruption (None: it ran to the end), and whether it was one."""
@@ -170,7 +169,7 @@ def _steps_in_process(sim: SumoSimulation, predicting: OnlinePredicting, bar: tq
         return predicting.finish(), stopped, interrupted
 
 
-def _steps_beside(sim: SumoSimulation, worker: PredictionWorker, every: int, bar: tqdm
+def _steps_beside(sim: SumoSimulation, worker: PredictionWorker, every: int, bar: ProgressBar
                   ) -> tuple[PredictingOutcome, str | None, bool]:
     """Step to the end, sending the frames to the prediction worker each tick and minute."""
     interrupted = None
