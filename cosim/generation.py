@@ -104,8 +104,9 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
     for stale in target.parent.glob(f".{target.name}.partial-*"):
         shutil.rmtree(stale, ignore_errors=True)
     staging = target.parent / f".{target.name}.partial-{os.getpid()}"
-    staging.mkdir()
     try:
+        # inside the try: a Ctrl-C noticed as mkdir returns must not leave the folder behind
+        staging.mkdir()
         with SumoSimulation(task.scenario, task.minutes, warmup_s=task.warmup_s, rate_scale=task.rate_scale,
                             workdir=staging / "sumo", behaviour=task.behaviour,
                             view_radius_m=task.view_radius_m) as sim:
