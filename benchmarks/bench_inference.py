@@ -20,7 +20,8 @@ built by the real featuriser:
   and _bucketed on the same batches each split into groups of similar agent counts
   (--bucket, dipa.training.sampling.width_groups), and loader_ms_per_batch[_bucketed]:
   drawing, gathering and collating one such batch (its groups).
-  Training steps run with denormal numbers flushed to zero, as the trainer runs them.
+  Training steps run with the trainer's optimiser (make_optimizer) and denormal numbers
+  flushed to zero, as the trainer runs them.
 
     python benchmarks/bench_inference.py [--json] [--repeats N] [--threads N] [--device cpu|cuda|auto]
 """
@@ -47,7 +48,7 @@ from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
 from dipa.data.batch import collate  # noqa: E402
 from dipa.training.denormals import denormals_flushed  # noqa: E402
 from dipa.training.sampling import BatchSampler, width_groups  # noqa: E402
-from dipa.training.trainer import backpropagate_batch  # noqa: E402
+from dipa.training.trainer import TrainConfig, backpropagate_batch, make_optimizer  # noqa: E402
 from dipa_sumo.commands.compute import ONLINE_THREADS  # noqa: E402
 from synthetic_scenes import joint_batch, joint_instances, real_like_agent_counts, scene_batch  # noqa: E402
 
@@ -113,7 +114,7 @@ def main() -> None:
 
     with denormals_flushed():      # as dipa.training.trainer trains
         model.train()
-        opt = torch.optim.Adam(model.parameters(), 1e-3)
+        opt = make_optimizer(model, TrainConfig())     # the trainer's optimiser
         for agents in (21, 10):  # a full neighbour set, and a typical intersection instance
             train_batch = joint_batch(agents, instances=64, seed=1).to(device)
 
