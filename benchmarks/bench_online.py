@@ -13,10 +13,12 @@ predictor, in milliseconds, and `rest`: the rest of the arm's extra time over th
 repeat's run without a predictor (chiefly the simulation's own steps, run slower after a
 tick's work). With a worker, bridge, scoring and predictor are the worker's time, spent
 while SUMO steps, and `rest` is negative by as much as they overlap the simulation.
-sim_ms_per_tick is the simulation's own time for 10 steps.
+sim_ms_per_tick is the simulation's own time for 10 steps. --with-conflicts adds arms
+that also score each predictor's conflict risk, as simulate --conflicts does
+(ratio_cv_conflicts, ratio_dipa_conflicts; their scoring holds the conflict scores).
 
     python benchmarks/bench_online.py [--json] [--minutes M] [--repeats R] [--threads N] [--device cpu|cuda|auto]
-                                      [--give-memory-back] [--in-process] [--with-in-process]
+                                      [--give-memory-back] [--in-process] [--with-in-process] [--with-conflicts]
 """
 
 from __future__ import annotations
@@ -46,13 +48,14 @@ WARMUP_S = 120.0
 PREDICT_EVERY_STEPS = 10      # run_online's default: every 1 s of 0.1 s steps
 
 
-def one_run(scenario: str, scale: float, minutes: float, predictor, worker: bool | None) -> dict:
+def one_run(scenario: str, scale: float, minutes: float, predictor, worker: bool | None, conflicts: bool) -> dict:
     """Steps per second and mean agents per frame over the recorded part of one run, its
     steps, wall time (s) and prediction ticks, and the milliseconds of a prediction tick in
     the bridge, scoring and the predictor."""
     with SumoSimulation(scenario, minutes, warmup_s=WARMUP_S, rate_scale=scale) as sim:
         predictors = {} if predictor is None else {"p": predictor}
-        result = run_online(sim, predictors, WindowConfig(), seed=0, out_dir=None, progress=False, worker=worker)
+        result = run_online(sim, predictors, WindowConfig(), seed=0, out_dir=None, progress=False, worker=worker,
+                            conflicts=conflicts)
         agents = sim.tracks().groupby("frame").size().mean()
     ticks = max(result.prediction_ticks, 1)
     return {"steps_per_s": result.steps / result.wall_seconds, "agents": float(agents), "steps": result.steps,
@@ -82,6 +85,9 @@ def main() -> None:
     parser.add_argument("--with-in-process", action="store_true",
                         help="also run each predictor in the simulation's process in every repeat, the baseline of "
                              "the worker's figures in the same run (ratio_cv_in_process, ratio_dipa_in_process)")
+    parser.add_argument("--with-conflicts", action="store_true",
+                        help="also run each predictor scoring conflict risk in every repeat, as simulate --conflicts "
+                             "(ratio_cv_conflicts, ratio_dipa_conflicts)")
     parser.add_argument("--give-memory-back", action="store_true",
                         help="leave malloc as it is, which simulate changes (cosim.memory_reuse): the baseline")
     args = parser.parse_args()
@@ -93,14 +99,17 @@ def main() -> None:
     out: dict = {"device": str(device), "threads": torch.get_num_threads(), "keeps_freed_memory": kept, "worker": None,
                  "minutes": args.minutes, "repeats": args.repeats, "cases": {}}
     as_simulate = False if args.in_process else None      # None: a worker where run_online can fork one
-    arms = [("sim_only", None, None), ("cv", ConstantVelocity(30), as_simulate), ("dipa", dipa, as_simulate)]
+    arms = [("sim_only", None, None, False), ("cv", ConstantVelocity(30), as_simulate, False),
+            ("dipa", dipa, as_simulate, False)]
     if args.with_in_process:
-        arms += [("cv_in_process", ConstantVelocity(30), False), ("dipa_in_process", dipa, False)]
-    predicting = [label for label, predictor, _ in arms if predictor is not None]
+        arms += [("cv_in_process", ConstantVelocity(30), False, False), ("dipa_in_process", dipa, False, False)]
+    if args.with_conflicts:
+        arms += [("cv_conflicts", ConstantVelocity(30), as_simulate, True), ("dipa_conflicts", dipa, as_simulate, True)]
+    predicting = [label for label, predictor, *_ in arms if predictor is not None]
     for case, (scenario, scale) in CASES.items():
         # arms interleaved within each repeat, ratios taken within a repeat: a slow spell
         # of a shared machine then hits every arm alike instead of one
-        runs = [{label: one_run(scenario, scale, args.minutes, predictor, worker) for label, predictor, worker in arms}
+        runs = [{label: one_run(scenario, scale, args.minutes, *arm) for label, *arm in arms}
                 for _ in range(args.repeats)]
         row = {f"steps_per_s_{label}": statistics.median(r[label]["steps_per_s"] for r in runs) for label, *_ in arms}
         row["agents_per_frame"] = runs[0]["sim_only"]["agents"]

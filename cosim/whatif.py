@@ -27,12 +27,12 @@ import pandas as pd
 
 from cosim.bridge import current_scene
 from cosim.simulation import SumoSimulation
-from dipa.conflicts import DEFAULT_MARGIN_M, AgentMixture, conflict_probabilities, rectangle_distance
+from dipa.conflicts import DEFAULT_MARGIN_M, AgentMixture, conflict_probabilities
 from dipa.data.features import HISTORY_FEATURES
 from dipa.data.instances import WindowConfig
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import Predictor
-from dipa.geometry import rectangle_corners
+from dipa.geometry import rectangles_distance
 
 APPROACH_M = (15.0, 40.0)       # the ego's distance to the junction centre at a decision
 NEIGHBOUR_RADIUS_M = 40.0
@@ -197,15 +197,13 @@ def realised_outcome(scenario, minutes: float, warmup_s: float, seed: int, decis
     others = after[after["track_id"] != decision["ego"]]
     best = np.inf
     if not own.empty:
-        ego_corners = rectangle_corners(own[["x", "y"]].to_numpy(), own["yaw"].to_numpy(),
-                                        own["length"].to_numpy(), own["width"].to_numpy())
-        frame_index = {f: k for k, f in enumerate(own.index)}
         rows = others[others["frame"].isin(own.index)]
         if not rows.empty:
-            k = rows["frame"].map(frame_index).to_numpy()
-            corners = rectangle_corners(rows[["x", "y"]].to_numpy(), rows["yaw"].to_numpy(),
-                                        rows["length"].fillna(0.5).to_numpy(), rows["width"].fillna(0.5).to_numpy())
-            best = float(rectangle_distance(ego_corners[k], corners).min())
+            mine = own.loc[rows["frame"].to_numpy()]           # the ego at each row's frame
+            best = float(rectangles_distance(
+                mine[["x", "y"]].to_numpy(), mine["yaw"].to_numpy(), mine["length"].to_numpy(), mine["width"].to_numpy(),
+                rows[["x", "y"]].to_numpy(), rows["yaw"].to_numpy(), rows["length"].fillna(0.5).to_numpy(),
+                rows["width"].fillna(0.5).to_numpy()).min())
     # the ego removed by a collision before the horizon ended counts as a conflict at 0 m
     collided = len(own) < horizon
     distance = 0.0 if collided else best

@@ -14,11 +14,11 @@ import numpy as np
 import pandas as pd
 
 from dipa.conflicts import (DEFAULT_MARGIN_M, AgentMixture, brier, conflict_probabilities, conflict_type,
-                            expected_calibration_error, rectangle_distance, reliability, roc_auc)
+                            expected_calibration_error, reliability, roc_auc)
 from dipa.data.instances import DEFAULT_SIZE_M
 from dipa.data.kinematics import CONFLICT_MIN_ANGLE_RAD, CONFLICT_RADIUS_M
 from dipa.data.tracks import FRAME_DT_S
-from dipa.geometry import rectangle_corners
+from dipa.geometry import rectangles_distance
 
 PAIR_RADIUS_M = 30.0
 CONFLICT_SAMPLES = 128
@@ -52,11 +52,12 @@ def score_conflicts(blocks: list[dict], tracks: pd.DataFrame, margin_m: float = 
     """
     rng = np.random.default_rng(seed)
     by_key = tracks.set_index(["scene", "track_id", "frame"]).sort_index()
-    rows = []
-    for block in blocks:
-        for (scene, frame), index in _ticks(block):
-            rows += _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples, rng)
-    return pd.DataFrame(rows, columns=list(PAIR_COLUMNS))
+    ticks = [scored for block in blocks for (scene, frame), index in _ticks(block)
+             if (scored := _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples, rng))
+             is not None]
+    if not ticks:
+        return pd.DataFrame([], columns=list(PAIR_COLUMNS))
+    return pd.concat(ticks, ignore_index=True)
 
 
 def _ticks(block: dict):
@@ -64,82 +65,86 @@ def _ticks(block: dict):
     return keys.groupby(["scene", "frame"]).indices.items()
 
 
-def _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples, rng) -> list[dict]:
+def _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples, rng) -> pd.DataFrame | None:
+    """The scored pairs of one prediction time, or None where it has none; each agent's
+    realised future and constant-velocity path are looked up or built once, for all its pairs."""
     ids = np.asarray(block["track_id"])[index]
+    frame = int(frame)
     try:
-        now = by_key.loc[[(scene, t, int(frame)) for t in ids]]
+        now = by_key.loc[[(scene, t, frame) for t in ids]]
     except KeyError:
-        return []
+        return None
     xy = now[["x", "y"]].to_numpy(float)
     a, b = np.triu_indices(len(ids), 1)
     near = np.linalg.norm(xy[a] - xy[b], axis=1) <= radius_m
     a, b = a[near], b[near]
     if len(a) == 0:
-        return []
+        return None
     horizon = block["means"].shape[2]
-    future = [_future(by_key, scene, t, int(frame), horizon) for t in ids]
-    complete = np.array([f is not None for f in future])
+    future = _futures(by_key, scene, ids, frame, horizon)                     # [N, T, 3]
+    complete = ~np.isnan(future).any((1, 2))
     keep = complete[a] & complete[b]
     a, b = a[keep], b[keep]
     if len(a) == 0:
-        return []
+        return None
     length, width = _sizes(now.reset_index())
-    yaw = now["yaw"].to_numpy(float)
+    yaw, velocity = now["yaw"].to_numpy(float), now[["vx", "vy"]].to_numpy(float)
     agents = [AgentMixture(block["weights"][i], block["means"][i], block["scales"][i], block["rho"][i],
                            float(yaw[k]), float(length[k]), float(width[k])) for k, i in enumerate(index)]
-    p, se, _ = conflict_probabilities(agents, xy, np.stack([a, b], 1), margin_m, samples, rng)
-    out = []
-    for (i, j, pij, sij) in zip(a, b, p, se):
-        fi, fj = future[i], future[j]
-        ci = rectangle_corners(fi[:, :2], fi[:, 2], length[i], width[i])
-        cj = rectangle_corners(fj[:, :2], fj[:, 2], length[j], width[j])
-        dist = float(rectangle_distance(ci, cj).min())
-        vel = now[["vx", "vy"]].to_numpy(float)
-        out.append({"predictor": block["predictor"], "scene": scene, "frame": int(frame), "track_a": ids[i],
-                    "track_b": ids[j], "type": conflict_type(yaw[i], yaw[j]), "probability": float(pij),
-                    "probability_se": float(sij), "realised_min_distance_m": dist, "realised": dist <= margin_m,
-                    "ttc_s": time_to_collision(xy[[i, j]], vel[[i, j]], yaw[[i, j]], length[[i, j]], width[[i, j]],
-                                               len(fi)),
-                    "pet_s": post_encroachment_time(np.vstack([xy[i], fi[:, :2]]), np.vstack([xy[j], fj[:, :2]]))})
+    pairs = np.stack([a, b], 1)
+    p, se, _ = conflict_probabilities(agents, xy, pairs, margin_m, samples, rng)
+    dist = rectangles_distance(future[a, :, :2], future[a, :, 2], length[a, None], width[a, None],
+                               future[b, :, :2], future[b, :, 2], length[b, None], width[b, None]).min(-1)
+    return pd.DataFrame({
+        "predictor": block["predictor"], "scene": scene, "frame": frame, "track_a": ids[a], "track_b": ids[b],
+        "type": [conflict_type(yaw[i], yaw[j]) for i, j in pairs], "probability": p, "probability_se": se,
+        "realised_min_distance_m": dist, "realised": dist <= margin_m,
+        "ttc_s": times_to_collision(xy, velocity, yaw, length, width, horizon, pairs),
+        "pet_s": post_encroachment_times(np.concatenate([xy[:, None], future[..., :2]], 1), pairs)},
+        columns=list(PAIR_COLUMNS))
+
+
+def times_to_collision(xy: np.ndarray, velocity: np.ndarray, yaw: np.ndarray, length: np.ndarray,
+                       width: np.ndarray, steps: int, pairs: np.ndarray) -> np.ndarray:
+    """[P] seconds until the footprints of each pair [P, 2] of agents touch if all kept their
+    velocity now (xy, velocity [N, 2], yaw, sizes [N]); NaN for a pair that does not within
+    `steps` frames or touches already."""
+    t = np.arange(1, steps + 1) * FRAME_DT_S
+    paths = xy[:, None, :] + velocity[:, None, :] * t[None, :, None]            # [N, T, 2]
+    a, b = pairs[:, 0], pairs[:, 1]
+    hit = rectangles_distance(paths[a], yaw[a, None], length[a, None], width[a, None],
+                              paths[b], yaw[b, None], length[b, None], width[b, None]) == 0.0    # [P, T]
+    touching = rectangles_distance(xy[a], yaw[a], length[a], width[a], xy[b], yaw[b], length[b], width[b]) == 0.0
+    return np.where(hit.any(1) & ~touching, t[hit.argmax(1)], np.nan)
+
+
+def post_encroachment_times(paths: np.ndarray, pairs: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """[P] seconds between one agent leaving a point and the other reaching it, for each pair
+    [P, 2] of realised paths [N, T, 2] that cross (centres within CONFLICT_RADIUS_M, headings
+    at least CONFLICT_MIN_ANGLE_RAD apart, as the realism's conflict points); NaN where they
+    do not. In chunks of pairs: each holds a [chunk, T, T] grid of distances."""
+    heading = np.arctan2(*np.moveaxis(np.gradient(paths, axis=1)[..., ::-1], -1, 0))    # [N, T]
+    steps = paths.shape[1]
+    lag = np.abs(np.arange(steps)[:, None] - np.arange(steps)[None, :])
+    out = np.empty(len(pairs))
+    for start in range(0, len(pairs), chunk):
+        a, b = pairs[start:start + chunk, 0], pairs[start:start + chunk, 1]
+        d = np.linalg.norm(paths[a][:, :, None] - paths[b][:, None, :], axis=-1)            # [chunk, T, T]
+        angle = np.abs((heading[a][:, :, None] - heading[b][:, None, :] + np.pi) % (2 * np.pi) - np.pi)
+        crossing = (d <= CONFLICT_RADIUS_M) & (angle >= CONFLICT_MIN_ANGLE_RAD)
+        least = np.where(crossing, lag, steps).min((1, 2))
+        out[start:start + chunk] = np.where(least < steps, least * FRAME_DT_S, np.nan)
     return out
 
 
-def time_to_collision(xy: np.ndarray, velocity: np.ndarray, yaw: np.ndarray, length: np.ndarray,
-                      width: np.ndarray, steps: int) -> float:
-    """Seconds until the two footprints touch if both kept their velocity now (xy, velocity
-    [2, 2], yaw, sizes [2]); NaN if they do not within `steps` frames or touch already."""
-    t = np.arange(1, steps + 1) * FRAME_DT_S
-    paths = xy[:, None, :] + velocity[:, None, :] * t[None, :, None]            # [2, T, 2]
-    corners = [rectangle_corners(paths[k], np.full(steps, yaw[k]), length[k], width[k]) for k in (0, 1)]
-    now = [rectangle_corners(xy[k], np.array(yaw[k]), length[k], width[k]) for k in (0, 1)]
-    if float(rectangle_distance(now[0], now[1])) == 0.0:
-        return float("nan")
-    hit = np.flatnonzero(rectangle_distance(corners[0], corners[1]) == 0.0)
-    return float(t[hit[0]]) if len(hit) else float("nan")
-
-
-def post_encroachment_time(path_a: np.ndarray, path_b: np.ndarray) -> float:
-    """Seconds between one agent leaving a point and the other reaching it, over two realised
-    paths [T, 2] that cross (centres within CONFLICT_RADIUS_M, headings at least
-    CONFLICT_MIN_ANGLE_RAD apart, as the realism's conflict points); NaN where they do not."""
-    d = np.linalg.norm(path_a[:, None, :] - path_b[None, :, :], axis=-1)
-    ha = np.arctan2(*np.gradient(path_a, axis=0)[:, ::-1].T)
-    hb = np.arctan2(*np.gradient(path_b, axis=0)[:, ::-1].T)
-    angle = np.abs((ha[:, None] - hb[None, :] + np.pi) % (2 * np.pi) - np.pi)
-    i, j = np.nonzero((d <= CONFLICT_RADIUS_M) & (angle >= CONFLICT_MIN_ANGLE_RAD))
-    return float(np.abs(i - j).min() * FRAME_DT_S) if len(i) else float("nan")
-
-
-def _future(by_key: pd.DataFrame, scene: str, track_id: str, frame: int, horizon: int) -> np.ndarray | None:
-    """[T, 3] realised x, y, yaw after `frame`, or None if any step is missing."""
-    try:
-        rows = by_key.loc[(scene, track_id)]
-    except KeyError:
-        return None
-    rows = rows.loc[frame + 1:frame + horizon]
-    if len(rows) != horizon:
-        return None
-    return rows[["x", "y", "yaw"]].to_numpy(float)
+def _futures(by_key: pd.DataFrame, scene: str, track_ids: np.ndarray, frame: int, horizon: int) -> np.ndarray:
+    """[N, T, 3] each track's realised x, y, yaw after `frame`, NaN for a track whose future
+    misses a step."""
+    index = pd.MultiIndex.from_arrays([np.full(len(track_ids) * horizon, scene, dtype=object),
+                                       np.repeat(track_ids, horizon),
+                                       np.tile(np.arange(frame + 1, frame + horizon + 1), len(track_ids))])
+    rows = by_key[["x", "y", "yaw"]].reindex(index).to_numpy(float)
+    return rows.reshape(len(track_ids), horizon, 3)
 
 
 def summarise_conflicts(pairs: pd.DataFrame, margin_m: float = DEFAULT_MARGIN_M) -> dict:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dipa.geometry import corner_rectangles_overlap, rectangle_corners
+from dipa.geometry import rectangles_distance
 
 DEFAULT_MARGIN_M = 0.5
 DEFAULT_SAMPLES = 256
@@ -37,35 +37,16 @@ class AgentMixture:
     width_m: float
 
 
-
-def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ab = b - a
-    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
-    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
-
-
-def rectangle_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Exact distance (m) between rectangles a, b [..., 4, 2]; 0 where they overlap."""
-    edges_a = (a, np.roll(a, -1, axis=-2))
-    edges_b = (b, np.roll(b, -1, axis=-2))
-    d_ab = _point_segment_distance(a[..., :, None, :], edges_b[0][..., None, :, :], edges_b[1][..., None, :, :])
-    d_ba = _point_segment_distance(b[..., :, None, :], edges_a[0][..., None, :, :], edges_a[1][..., None, :, :])
-    d = np.minimum(d_ab.min((-1, -2)), d_ba.min((-1, -2)))
-    return np.where(corner_rectangles_overlap(a, b), 0.0, d)
-
-
 def mode_headings(m: AgentMixture, start_xy: np.ndarray) -> np.ndarray:
     """[K, T] headings along each mode's mean path from the agent's position now [2]."""
     paths = np.concatenate([np.broadcast_to(start_xy, (m.means.shape[0], 1, 2)), m.means], 1)
     steps = np.diff(paths, axis=1)
     yaw = np.arctan2(steps[..., 1], steps[..., 0])
     moving = np.linalg.norm(steps, axis=-1) >= _STILL_M
-    out = np.empty(yaw.shape)
-    last = np.full(yaw.shape[0], float(m.yaw0))
-    for t in range(yaw.shape[1]):
-        last = np.where(moving[:, t], yaw[:, t], last)
-        out[:, t] = last
-    return out
+    # each step takes the heading of the latest moving step up to it, else the heading now
+    latest = np.maximum.accumulate(np.where(moving, np.arange(yaw.shape[1]), -1), axis=1)
+    held = np.take_along_axis(yaw, np.maximum(latest, 0), axis=1)
+    return np.where(latest >= 0, held, float(m.yaw0))
 
 
 def sample_paths(m: AgentMixture, start_xy: np.ndarray, n: int, rng: np.random.Generator
@@ -103,22 +84,22 @@ def conflict_probabilities(agents: list[AgentMixture], now_xy: np.ndarray, pairs
     discs; farther apart the distance between the footprints' enclosing discs stands in
     (a lower bound, far beyond any margin), which saves most of the exact tests."""
     rng = rng if rng is not None else np.random.default_rng(0)
-    paths, corners = [], []
-    for m, xy in zip(agents, now_xy):
-        path, yaw = sample_paths(m, xy, samples, rng)
-        paths.append(path)
-        corners.append(rectangle_corners(path, yaw, m.length_m, m.width_m))
     if not agents:
         return np.empty(0), np.empty(0), np.empty(0)
-    paths, corners = np.stack(paths), np.stack(corners)               # [N, n, T, 2], [N, n, T, 4, 2]
-    radius = np.array([0.5 * np.hypot(m.length_m, m.width_m) for m in agents])
+    paths, yaws = zip(*(sample_paths(m, xy, samples, rng) for m, xy in zip(agents, now_xy)))
+    paths, yaws = np.stack(paths), np.stack(yaws)                     # [N, n, T, 2], [N, n, T]
+    length, width = np.array([m.length_m for m in agents]), np.array([m.width_m for m in agents])
+    radius = 0.5 * np.hypot(length, width)
     p, least = np.empty(len(pairs)), np.empty(len(pairs))
     for start in range(0, len(pairs), chunk):
         a, b = pairs[start:start + chunk, 0], pairs[start:start + chunk, 1]
         d = np.linalg.norm(paths[a] - paths[b], axis=-1) - (radius[a] + radius[b])[:, None, None]
         near = d <= margin_m + NEAR_M
         d = np.maximum(d, 0.0)
-        d[near] = rectangle_distance(corners[a][near], corners[b][near])
+        k, i, t = np.nonzero(near)                                    # pair in the chunk, sample, step
+        ka, kb = a[k], b[k]
+        d[near] = rectangles_distance(paths[ka, i, t], yaws[ka, i, t], length[ka], width[ka],
+                                      paths[kb, i, t], yaws[kb, i, t], length[kb], width[kb])
         d = d.min(-1)                                                  # [chunk, n]
         p[start:start + chunk] = (d <= margin_m).mean(-1)
         least[start:start + chunk] = d.mean(-1)
@@ -128,9 +109,7 @@ def conflict_probabilities(agents: list[AgentMixture], now_xy: np.ndarray, pairs
 def realised_min_distance(path_a: np.ndarray, yaw_a: np.ndarray, size_a: tuple[float, float],
                           path_b: np.ndarray, yaw_b: np.ndarray, size_b: tuple[float, float]) -> float:
     """Least footprint distance (m) over the steps of two realised paths [T, 2], yaw [T]."""
-    ca = rectangle_corners(path_a, yaw_a, size_a[0], size_a[1])
-    cb = rectangle_corners(path_b, yaw_b, size_b[0], size_b[1])
-    return float(rectangle_distance(ca, cb).min())
+    return float(rectangles_distance(path_a, yaw_a, *size_a, path_b, yaw_b, *size_b).min())
 
 
 def conflict_type(yaw_a: float, yaw_b: float) -> str:

@@ -58,6 +58,21 @@ def rectangles_overlap(xy_a: np.ndarray, yaw_a: np.ndarray, length_a: np.ndarray
                               np.cos(yaw_b), np.sin(yaw_b), length_b / 2, width_b / 2)
 
 
+def rectangles_distance(xy_a: np.ndarray, yaw_a: np.ndarray, length_a: np.ndarray, width_a: np.ndarray,
+                        xy_b: np.ndarray, yaw_b: np.ndarray, length_b: np.ndarray, width_b: np.ndarray) -> np.ndarray:
+    """[...] exact distance (m) between oriented rectangles a and b (centres [..., 2] (m), yaw
+    [...] (rad), sizes [...] (m)); 0 where they overlap (rectangles_overlap)."""
+    return _half_size_distance(xy_b - xy_a, np.cos(yaw_a), np.sin(yaw_a), length_a / 2, width_a / 2,
+                               np.cos(yaw_b), np.sin(yaw_b), length_b / 2, width_b / 2)
+
+
+def corner_rectangles_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """[...] rectangles_distance for rectangles given by their corners a, b [..., 4, 2] (m),
+    in rectangle_corners' order."""
+    (ca, ua, la, wa), (cb, ub, lb, wb) = _half_sizes(a), _half_sizes(b)
+    return _half_size_distance(cb - ca, ua[..., 0], ua[..., 1], la, wa, ub[..., 0], ub[..., 1], lb, wb)
+
+
 def corner_rectangles_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """[...] rectangles_overlap for rectangles given by their corners a, b [..., 4, 2] (m),
     in rectangle_corners' order: front-left, front-right, rear-right, rear-left."""
@@ -88,3 +103,35 @@ def _half_size_overlap(d: np.ndarray, ca: np.ndarray, sa: np.ndarray, la: np.nda
             & (np.abs(-sa * dx + ca * dy) <= wa + lb * sin_ab + wb * cos_ab)
             & (np.abs(cb * dx + sb * dy) <= lb + la * cos_ab + wa * sin_ab)
             & (np.abs(-sb * dx + cb * dy) <= wb + la * sin_ab + wa * cos_ab))
+
+
+def _half_size_distance(d: np.ndarray, ca: np.ndarray, sa: np.ndarray, la: np.ndarray, wa: np.ndarray,
+                        cb: np.ndarray, sb: np.ndarray, lb: np.ndarray, wb: np.ndarray) -> np.ndarray:
+    """The distance between rectangles a and b (as _half_size_overlap takes them), 0 where
+    they overlap. Two disjoint convex polygons are closest at a corner of one of them, so it
+    is the least distance of a corner of either to the other rectangle, each taken in that
+    rectangle's frame, where it is a box about the origin: 8 corner-box distances instead
+    of 32 corner-edge ones."""
+    cos_ab, sin_ab = ca * cb + sa * sb, ca * sb - sa * cb       # b's heading in a's frame
+    dx, dy = d[..., 0], d[..., 1]
+    gap2 = np.minimum(
+        _corners_box_gap2(ca * dx + sa * dy, -sa * dx + ca * dy, cos_ab, sin_ab, lb, wb, la, wa),
+        _corners_box_gap2(-(cb * dx + sb * dy), sb * dx - cb * dy, cos_ab, -sin_ab, la, wa, lb, wb))
+    return np.where(_half_size_overlap(d, ca, sa, la, wa, cb, sb, lb, wb), 0.0, np.sqrt(gap2))
+
+
+def _corners_box_gap2(x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray, half_length: np.ndarray,
+                      half_width: np.ndarray, box_length: np.ndarray, box_width: np.ndarray) -> np.ndarray:
+    """The least squared distance (m^2) from the corners of a rectangle (centre (x, y),
+    heading (c, s), half-sizes) to the box [-box_length, box_length] x [-box_width,
+    box_width]; 0 for a corner inside it."""
+    # the corners are the centre plus or minus the two diagonals (u + v) and (u - v)
+    ux, uy, vx, vy = c * half_length, s * half_length, -s * half_width, c * half_width
+    least = None
+    for ex, ey in ((ux + vx, uy + vy), (ux - vx, uy - vy)):
+        for sign in (1.0, -1.0):
+            gx = np.maximum(np.abs(x + sign * ex) - box_length, 0.0)
+            gy = np.maximum(np.abs(y + sign * ey) - box_width, 0.0)
+            gap2 = gx * gx + gy * gy
+            least = gap2 if least is None else np.minimum(least, gap2)
+    return least

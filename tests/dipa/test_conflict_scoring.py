@@ -50,17 +50,29 @@ def test_summary_scores_and_nulls():
     assert s["by_type"]["following"]["auc"] is None                    # one outcome only
 
 
-def test_time_to_collision_and_post_encroachment_time_by_hand():
-    from dipa.conflict_scoring import post_encroachment_time, time_to_collision
+def test_times_to_collision_of_several_pairs_by_hand():
+    from dipa.conflict_scoring import times_to_collision
 
-    # head-on at 10 m/s each, 24 m apart, cars 4 m long: the bumpers meet after 20 m, in 1.0 s
-    ttc = time_to_collision(np.array([[0.0, 0.0], [24.0, 0.0]]), np.array([[10.0, 0.0], [-10.0, 0.0]]),
-                            np.array([0.0, np.pi]), np.array([4.0, 4.0]), np.array([2.0, 2.0]), 30)
-    assert ttc == pytest.approx(1.0)
+    # cars 4 x 2 m: a eastwards and b westwards at 10 m/s, 24 m apart, so their bumpers meet
+    # after 20 m, in 1.0 s; c beside a, 10 m north; d 3 m ahead of a (overlapping it now),
+    # 17 m from b's rear: touching once 18 m closer, after 0.9 s
+    xy = np.array([[0.0, 0.0], [24.0, 0.0], [0.0, 10.0], [3.0, 0.0]])
+    velocity = np.array([[10.0, 0.0], [-10.0, 0.0], [10.0, 0.0], [10.0, 0.0]])
+    yaw = np.array([0.0, np.pi, 0.0, 0.0])
+    pairs = np.array([[0, 1], [0, 2], [0, 3], [1, 3], [1, 0]])
+    ttc = times_to_collision(xy, velocity, yaw, np.full(4, 4.0), np.full(4, 2.0), 30, pairs)
+    np.testing.assert_allclose(ttc, [1.0, np.nan, np.nan, 0.9, 1.0])
+
+
+def test_post_encroachment_times_of_several_pairs_by_hand():
+    from dipa.conflict_scoring import post_encroachment_times
+
     # a crosses the origin at step 10, b (northwards) at step 25; the closest moments in time
-    # at which their centres are within 1 m: a at (1, 0) at step 11, b at (0, 0) at step 25
+    # at which their centres are within 1 m: a at (1, 0) at step 11, b at (0, 0) at step 25.
+    # c runs parallel to a, 5 m north: it never crosses a, and is within 1 m of b at best
+    # 19 steps apart (c at (0, 5) at step 10, b at (0, 4) at step 29)
     t = np.arange(31)
     a = np.stack([-10.0 + t, np.zeros(31)], -1)
     b = np.stack([np.zeros(31), -25.0 + t], -1)
-    assert post_encroachment_time(a, b) == pytest.approx(1.4)
-    assert np.isnan(post_encroachment_time(a, a + [0.0, 5.0]))          # parallel paths never cross
+    pet = post_encroachment_times(np.stack([a, b, a + [0.0, 5.0]]), np.array([[0, 1], [0, 2], [2, 1], [1, 0]]))
+    np.testing.assert_allclose(pet, [1.4, np.nan, 1.9, 1.4])

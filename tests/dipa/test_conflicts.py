@@ -2,11 +2,9 @@
 
 import numpy as np
 import pytest
-import shapely
 
 from dipa.conflicts import (AgentMixture, brier, conflict_probability, conflict_type, expected_calibration_error,
-                            rectangle_distance, realised_min_distance, roc_auc)
-from dipa.geometry import rectangle_corners
+                            mode_headings, realised_min_distance, roc_auc)
 
 T = 30
 
@@ -19,29 +17,13 @@ def straight(x0: float, y0: float, vx: float, vy: float, sigma: float = 0.05, k:
                         np.zeros((k, T)), float(np.arctan2(vy, vx)), 4.5, 1.8)
 
 
-@pytest.mark.parametrize("a, b, expected", [
-    pytest.param(((0, 0), 0.0, 4, 2), ((10, 0), 0.0, 4, 2), 6.0, id="in-line-6m-gap"),
-    pytest.param(((0, 0), 0.0, 4, 2), ((0, 5), 0.0, 4, 2), 3.0, id="side-by-side-3m"),
-    pytest.param(((0, 0), 0.0, 4, 2), ((1, 0.5), 0.3, 4, 2), 0.0, id="overlapping"),
-    pytest.param(((0, 0), 0.0, 2, 2), ((3, 3), 0.0, 2, 2), np.sqrt(2), id="corner-to-corner"),
-    # turned 45 degrees, the second square's near edge is the line x + y = 6 - sqrt(2)
-    pytest.param(((0, 0), 0.0, 2, 2), ((3, 3), np.pi / 4, 2, 2), (4 - np.sqrt(2)) / np.sqrt(2), id="corner-to-edge"),
-])
-def test_rectangle_distance_by_hand(a, b, expected):
-    ca = rectangle_corners(np.array(a[0], float), np.array(a[1]), a[2], a[3])
-    cb = rectangle_corners(np.array(b[0], float), np.array(b[1]), b[2], b[3])
-    assert float(rectangle_distance(ca, cb)) == pytest.approx(expected, abs=1e-9)
-
-
-def test_rectangle_distance_matches_shapely_on_random_pairs():
-    rng = np.random.default_rng(0)
-    xy = rng.uniform(-8, 8, (500, 2, 2))
-    yaw = rng.uniform(-np.pi, np.pi, (500, 2))
-    size = rng.uniform(1, 6, (500, 2, 2))
-    corners = rectangle_corners(xy, yaw, size[..., 0], size[..., 1])
-    ours = rectangle_distance(corners[:, 0], corners[:, 1])
-    ref = shapely.distance(shapely.polygons(corners[:, 0]), shapely.polygons(corners[:, 1]))
-    np.testing.assert_allclose(ours, ref, atol=1e-9)
+def test_mode_headings_hold_through_still_steps():
+    # mode 0 drives east 1 m, stands (a 7 mm step north-west), then north; mode 1 stands from
+    # the start, so it keeps the heading now (0.3 rad) until it drives west
+    means = np.array([[[1.0, 0.0], [0.995, 0.005], [0.995, 1.005]],
+                      [[0.0, 0.01], [0.0, 0.0], [-1.0, 0.0]]])
+    mixture = AgentMixture(np.array([0.5, 0.5]), means, np.ones((2, 3, 2)), np.zeros((2, 3)), 0.3, 4.5, 1.8)
+    np.testing.assert_allclose(mode_headings(mixture, np.zeros(2)), [[0.0, 0.0, np.pi / 2], [0.3, 0.3, np.pi]])
 
 
 def test_collision_course_is_near_certain_parallel_lanes_and_far_apart_near_zero():

@@ -7,7 +7,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dipa.geometry import corner_rectangles_overlap, from_frame, rectangle_corners, rectangles_overlap, to_frame
+from dipa.geometry import (corner_rectangles_distance, corner_rectangles_overlap, from_frame, rectangle_corners,
+                           rectangles_distance, rectangles_overlap, to_frame)
 
 FINITE = st.floats(-1e4, 1e4)
 
@@ -78,3 +79,40 @@ def test_rectangles_overlap_agrees_with_shapely_on_random_pairs():
     from_corners = corner_rectangles_overlap(rectangle_corners(np.zeros((n, 2)), yaw_a, la, wa),
                                              rectangle_corners(xy, yaw_b, lb, wb))
     assert (from_corners == want).all()
+
+
+@pytest.mark.parametrize("a, b, expected", [
+    pytest.param(((0, 0), 0.0, 4, 2), ((10, 0), 0.0, 4, 2), 6.0, id="in-line-6m-gap"),
+    pytest.param(((0, 0), 0.0, 4, 2), ((0, 5), 0.0, 4, 2), 3.0, id="side-by-side-3m"),
+    pytest.param(((0, 0), 0.0, 4, 2), ((1, 0.5), 0.3, 4, 2), 0.0, id="overlapping"),
+    # a cross: no corner of either lies inside the other, yet they overlap
+    pytest.param(((0, 0), 0.0, 6, 1), ((0, 0), np.pi / 2, 6, 1), 0.0, id="crossed-no-corner-inside"),
+    pytest.param(((0, 0), 0.0, 2, 2), ((3, 3), 0.0, 2, 2), np.sqrt(2), id="corner-to-corner"),
+    # turned 45 degrees, the second square's near edge is the line x + y = 6 - sqrt(2)
+    pytest.param(((0, 0), 0.0, 2, 2), ((3, 3), np.pi / 4, 2, 2), (4 - np.sqrt(2)) / np.sqrt(2), id="corner-to-edge"),
+    # the first square's corner (1, 1) is nearest the second's edge: a corner of a to an edge of b
+    pytest.param(((3, 3), np.pi / 4, 2, 2), ((0, 0), 0.0, 2, 2), (4 - np.sqrt(2)) / np.sqrt(2), id="edge-to-corner"),
+])
+def test_rectangles_distance_by_hand(a, b, expected):
+    (xy_a, yaw_a, la, wa), (xy_b, yaw_b, lb, wb) = a, b
+    got = rectangles_distance(np.array(xy_a, float), np.float64(yaw_a), la, wa,
+                              np.array(xy_b, float), np.float64(yaw_b), lb, wb)
+    assert float(got) == pytest.approx(expected, abs=1e-9)
+    corners = corner_rectangles_distance(rectangle_corners(np.array(xy_a, float), np.array(yaw_a), la, wa),
+                                         rectangle_corners(np.array(xy_b, float), np.array(yaw_b), lb, wb))
+    assert float(corners) == pytest.approx(expected, abs=1e-9)
+
+
+def test_rectangles_distance_matches_shapely_on_random_pairs():
+    rng = np.random.default_rng(0)
+    n = 2000
+    xy = rng.uniform(-8, 8, (n, 2, 2))
+    yaw = rng.uniform(-np.pi, np.pi, (n, 2))
+    size = rng.uniform(1, 6, (n, 2, 2))
+    corners = rectangle_corners(xy, yaw, size[..., 0], size[..., 1])
+    want = shapely.distance(shapely.polygons(corners[:, 0]), shapely.polygons(corners[:, 1]))
+    assert 0.1 < (want == 0).mean() < 0.5        # both overlapping and separate pairs
+    np.testing.assert_allclose(corner_rectangles_distance(corners[:, 0], corners[:, 1]), want, atol=1e-9)
+    got = rectangles_distance(xy[:, 0], yaw[:, 0], size[:, 0, 0], size[:, 0, 1],
+                              xy[:, 1], yaw[:, 1], size[:, 1, 0], size[:, 1, 1])
+    np.testing.assert_allclose(got, want, atol=1e-9)
