@@ -21,7 +21,9 @@ built by the real featuriser:
   (--bucket, dipa.training.sampling.width_groups), and loader_ms_per_batch[_bucketed]:
   drawing, gathering and collating one such batch (its groups).
   Training steps run with the trainer's optimiser (make_optimizer) and denormal numbers
-  flushed to zero, as the trainer runs them.
+  flushed to zero, as the trainer runs them; fused_optimizer_speedup_10_agents is the
+  10-agent step with AdamW's loop over the parameter tensors (its baseline, steps
+  interleaved) over the step with the fused one.
 
     python benchmarks/bench_inference.py [--json] [--repeats N] [--threads N] [--device cpu|cuda|auto]
 """
@@ -68,6 +70,14 @@ def median_ms(fn, repeats: int, device: torch.device, warmup: int = 5) -> float:
         synchronise(device)
         times.append((time.perf_counter() - t) * 1e3)
     return statistics.median(times)
+
+
+def backpropagate_step(model: DiPA, batch, opt: torch.optim.Optimizer) -> None:
+    """One training step on a collated batch, without the trainer's loader."""
+    terms = batch_loss(model, batch, model.cfg)
+    opt.zero_grad()
+    terms.total.backward()
+    opt.step()
 
 
 def main() -> None:
@@ -119,13 +129,26 @@ def main() -> None:
             train_batch = joint_batch(agents, instances=64, seed=1).to(device)
 
             def step(batch=train_batch) -> None:
-                terms = batch_loss(model, batch, model.cfg)
-                opt.zero_grad()
-                terms.total.backward()
-                opt.step()
+                backpropagate_step(model, batch, opt)
 
             key = "train_instances_per_s" + ("" if agents == 21 else f"_{agents}_agents")
             out[key] = 64 / (median_ms(step, max(args.repeats // 5, 5), device) / 1e3)
+        # the fused optimiser's baseline in the same run: AdamW's loop over the parameter
+        # tensors, its steps interleaved with the fused one's on the 10-agent batch
+        recipe = TrainConfig()
+        loop_opt = torch.optim.AdamW(model.parameters(), lr=recipe.learning_rate, weight_decay=recipe.weight_decay,
+                                     foreach=False, fused=False)
+        ten_agents = joint_batch(10, instances=64, seed=1).to(device)
+        times: dict = {"fused": [], "loop": []}
+        for repeat in range(-5, max(args.repeats // 5, 5)):       # five of each to warm up
+            for label, optimiser in (("fused", opt), ("loop", loop_opt)):
+                synchronise(device)
+                t = time.perf_counter()
+                backpropagate_step(model, ten_agents, optimiser)
+                synchronise(device)
+                if repeat >= 0:
+                    times[label].append(time.perf_counter() - t)
+        out["fused_optimizer_speedup_10_agents"] = statistics.median(times["loop"]) / statistics.median(times["fused"])
         pool = joint_instances(real_like_agent_counts(64 * REAL_COUNT_BATCHES), seed=2)
         sampler = BatchSampler([pool], 64)
         parts = list(sampler.epoch(0, 0))
@@ -186,7 +209,8 @@ def main() -> None:
     print(f"training (batch 64 x 21 agents): {out['train_instances_per_s']:.0f} instances/s "
           f"= {out['train_minutes_per_100k_instances']:.2f} min per 100k instances")
     print(f"training (batch 64 x 10 agents): {out['train_instances_per_s_10_agents']:.0f} instances/s "
-          f"= {out['train_minutes_per_100k_instances_10_agents']:.2f} min per 100k instances")
+          f"= {out['train_minutes_per_100k_instances_10_agents']:.2f} min per 100k instances; the fused optimiser "
+          f"{out['fused_optimizer_speedup_10_agents']:.2f}x as fast a step as AdamW's loop over tensors")
     print(f"training, real agent counts (mean 6): {out['train_instances_per_s_real_counts']:.0f} instances/s in "
           f"random batches, {out['train_instances_per_s_real_counts_bucketed']:.0f} bucketed "
           f"({out['bucketing_speedup']:.1f}x)")
