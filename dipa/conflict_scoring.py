@@ -52,9 +52,12 @@ def score_conflicts(blocks: list[dict], tracks: pd.DataFrame, margin_m: float = 
     """
     rng = np.random.default_rng(seed)
     by_key = tracks.set_index(["scene", "track_id", "frame"]).sort_index()
-    ticks = [scored for block in blocks for (scene, frame), index in _ticks(block)
-             if (scored := _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples, rng))
-             is not None]
+    ticks = []
+    for block in blocks:
+        for (scene, frame), index in _ticks(block):
+            scored = _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples, rng)
+            if scored is not None:
+                ticks.append(scored)
     if not ticks:
         return pd.DataFrame([], columns=list(PAIR_COLUMNS))
     return pd.concat(ticks, ignore_index=True)
@@ -123,7 +126,8 @@ def post_encroachment_times(paths: np.ndarray, pairs: np.ndarray, chunk: int = 2
     [P, 2] of realised paths [N, T, 2] that cross (centres within CONFLICT_RADIUS_M, headings
     at least CONFLICT_MIN_ANGLE_RAD apart, as the realism's conflict points); NaN where they
     do not. In chunks of pairs: each holds a [chunk, T, T] grid of distances."""
-    heading = np.arctan2(*np.moveaxis(np.gradient(paths, axis=1)[..., ::-1], -1, 0))    # [N, T]
+    along = np.gradient(paths, axis=1)
+    heading = np.arctan2(along[..., 1], along[..., 0])                                  # [N, T]
     steps = paths.shape[1]
     lag = np.abs(np.arange(steps)[:, None] - np.arange(steps)[None, :])
     out = np.empty(len(pairs))

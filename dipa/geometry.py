@@ -121,17 +121,18 @@ def _half_size_distance(d: np.ndarray, ca: np.ndarray, sa: np.ndarray, la: np.nd
 
 
 def _corners_box_gap2(x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray, half_length: np.ndarray,
-                      half_width: np.ndarray, box_length: np.ndarray, box_width: np.ndarray) -> np.ndarray:
+                      half_width: np.ndarray, box_half_length: np.ndarray, box_half_width: np.ndarray
+                      ) -> np.ndarray:
     """The least squared distance (m^2) from the corners of a rectangle (centre (x, y),
-    heading (c, s), half-sizes) to the box [-box_length, box_length] x [-box_width,
-    box_width]; 0 for a corner inside it."""
+    heading (c, s), half-sizes) to the box of the given half-sizes about the origin, along
+    the axes; 0 for a corner inside it."""
     # the corners are the centre plus or minus the two diagonals (u + v) and (u - v)
     ux, uy, vx, vy = c * half_length, s * half_length, -s * half_width, c * half_width
     least = None
     for ex, ey in ((ux + vx, uy + vy), (ux - vx, uy - vy)):
         for sign in (1.0, -1.0):
-            gx = np.maximum(np.abs(x + sign * ex) - box_length, 0.0)
-            gy = np.maximum(np.abs(y + sign * ey) - box_width, 0.0)
+            gx = np.maximum(np.abs(x + sign * ex) - box_half_length, 0.0)
+            gy = np.maximum(np.abs(y + sign * ey) - box_half_width, 0.0)
             gap2 = gx * gx + gy * gy
             least = gap2 if least is None else np.minimum(least, gap2)
     return least
