@@ -66,31 +66,6 @@ def rectangles_distance(xy_a: np.ndarray, yaw_a: np.ndarray, length_a: np.ndarra
                                np.cos(yaw_b), np.sin(yaw_b), length_b / 2, width_b / 2)
 
 
-def corner_rectangles_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """[...] rectangles_distance for rectangles given by their corners a, b [..., 4, 2] (m),
-    in rectangle_corners' order."""
-    (ca, ua, la, wa), (cb, ub, lb, wb) = _half_sizes(a), _half_sizes(b)
-    return _half_size_distance(cb - ca, ua[..., 0], ua[..., 1], la, wa, ub[..., 0], ub[..., 1], lb, wb)
-
-
-def corner_rectangles_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """[...] rectangles_overlap for rectangles given by their corners a, b [..., 4, 2] (m),
-    in rectangle_corners' order: front-left, front-right, rear-right, rear-left."""
-    (ca, ua, la, wa), (cb, ub, lb, wb) = _half_sizes(a), _half_sizes(b)
-    return _half_size_overlap(cb - ca, ua[..., 0], ua[..., 1], la, wa, ub[..., 0], ub[..., 1], lb, wb)
-
-
-def _half_sizes(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Centre [..., 2], heading (cos, sin) [..., 2], half-length and half-width [...] of
-    rectangles given by their corners [..., 4, 2]."""
-    along = corners[..., 0, :] - corners[..., 3, :]          # rear-left to front-left
-    across = corners[..., 0, :] - corners[..., 1, :]         # front-right to front-left
-    length = np.hypot(along[..., 0], along[..., 1])
-    heading = along / np.maximum(length, 1e-12)[..., None]
-    centre = 0.5 * (corners[..., 0, :] + corners[..., 2, :])
-    return centre, heading, length / 2, np.hypot(across[..., 0], across[..., 1]) / 2
-
-
 def _half_size_overlap(d: np.ndarray, ca: np.ndarray, sa: np.ndarray, la: np.ndarray, wa: np.ndarray,
                        cb: np.ndarray, sb: np.ndarray, lb: np.ndarray, wb: np.ndarray) -> np.ndarray:
     """The separating-axis test of rectangles a and b, b's centre at d [..., 2] from a's, by

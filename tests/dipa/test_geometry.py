@@ -7,8 +7,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dipa.geometry import (corner_rectangles_distance, corner_rectangles_overlap, from_frame, rectangle_corners,
-                           rectangles_distance, rectangles_overlap, to_frame)
+from dipa.geometry import from_frame, rectangle_corners, rectangles_distance, rectangles_overlap, to_frame
 
 FINITE = st.floats(-1e4, 1e4)
 
@@ -56,12 +55,9 @@ def test_rectangle_corners_front_left_first(yaw, expected):
     pytest.param((4.0, 0.0), np.pi / 4, True, id="diagonal-corner-in"),
 ])
 def test_rectangles_overlap_hand_computed(b_xy, b_yaw, overlap):
-    # car a: 4 x 2 m at the origin heading +x; the same from the corners
+    # car a: 4 x 2 m at the origin heading +x
     assert bool(rectangles_overlap(np.zeros(2), np.float64(0.0), 4.0, 2.0,
                                    np.array(b_xy), np.float64(b_yaw), 4.0, 2.0)) == overlap
-    corners_a = rectangle_corners(np.zeros(2), np.array(0.0), 4.0, 2.0)
-    corners_b = rectangle_corners(np.array(b_xy, float), np.array(b_yaw), 4.0, 2.0)
-    assert bool(corner_rectangles_overlap(corners_a, corners_b)) == overlap
 
 
 def test_rectangles_overlap_agrees_with_shapely_on_random_pairs():
@@ -76,9 +72,6 @@ def test_rectangles_overlap_agrees_with_shapely_on_random_pairs():
     boxes_b = shapely.polygons(rectangle_corners(xy, yaw_b, lb, wb))
     want = shapely.intersects(boxes_a, boxes_b)
     assert 0.2 < want.mean() < 0.8 and (got == want).all()
-    from_corners = corner_rectangles_overlap(rectangle_corners(np.zeros((n, 2)), yaw_a, la, wa),
-                                             rectangle_corners(xy, yaw_b, lb, wb))
-    assert (from_corners == want).all()
 
 
 @pytest.mark.parametrize("a, b, expected", [
@@ -98,9 +91,6 @@ def test_rectangles_distance_by_hand(a, b, expected):
     got = rectangles_distance(np.array(xy_a, float), np.float64(yaw_a), la, wa,
                               np.array(xy_b, float), np.float64(yaw_b), lb, wb)
     assert float(got) == pytest.approx(expected, abs=1e-9)
-    corners = corner_rectangles_distance(rectangle_corners(np.array(xy_a, float), np.array(yaw_a), la, wa),
-                                         rectangle_corners(np.array(xy_b, float), np.array(yaw_b), lb, wb))
-    assert float(corners) == pytest.approx(expected, abs=1e-9)
 
 
 def test_rectangles_distance_matches_shapely_on_random_pairs():
@@ -112,7 +102,6 @@ def test_rectangles_distance_matches_shapely_on_random_pairs():
     corners = rectangle_corners(xy, yaw, size[..., 0], size[..., 1])
     want = shapely.distance(shapely.polygons(corners[:, 0]), shapely.polygons(corners[:, 1]))
     assert 0.1 < (want == 0).mean() < 0.5        # both overlapping and separate pairs
-    np.testing.assert_allclose(corner_rectangles_distance(corners[:, 0], corners[:, 1]), want, atol=1e-9)
     got = rectangles_distance(xy[:, 0], yaw[:, 0], size[:, 0, 0], size[:, 0, 1],
                               xy[:, 1], yaw[:, 1], size[:, 1, 0], size[:, 1, 1])
     np.testing.assert_allclose(got, want, atol=1e-9)
