@@ -95,7 +95,7 @@ def _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples,
     agents = [AgentMixture(block["weights"][i], block["means"][i], block["scales"][i], block["rho"][i],
                            float(yaw[k]), float(length[k]), float(width[k])) for k, i in enumerate(index)]
     pairs = np.stack([a, b], 1)
-    p, se, _ = conflict_probabilities(agents, xy, pairs, margin_m, samples, rng)
+    p, se, _ = conflict_probabilities(agents, xy, pairs, margin_m, samples, rng, least=False)
     dist = rectangles_distance(future[a, :, :2], future[a, :, 2], length[a, None], width[a, None],
                                future[b, :, :2], future[b, :, 2], length[b, None], width[b, None]).min(-1)
     return pd.DataFrame({

@@ -73,7 +73,7 @@ def conflict_probability(a: AgentMixture, a_xy: np.ndarray, b: AgentMixture, b_x
 
 def conflict_probabilities(agents: list[AgentMixture], now_xy: np.ndarray, pairs: np.ndarray,
                            margin_m: float = DEFAULT_MARGIN_M, samples: int = DEFAULT_SAMPLES,
-                           rng: np.random.Generator | None = None, chunk: int = 32
+                           rng: np.random.Generator | None = None, chunk: int = 32, least: bool = True
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Conflict probability, its standard error and the expected least footprint distance
     (m), each [P], for each pair [P, 2] of `agents` (their positions now [N, 2]). Each
@@ -82,28 +82,78 @@ def conflict_probabilities(agents: list[AgentMixture], now_xy: np.ndarray, pairs
 
     Footprint distances are exact where the two centres are within NEAR_M of touching
     discs; farther apart the distance between the footprints' enclosing discs stands in
-    (a lower bound, far beyond any margin), which saves most of the exact tests."""
+    (a lower bound, far beyond any margin), which saves most of the exact tests. With
+    least=False the expected least distance is not wanted (NaN), and only whether each
+    sample comes within the margin is: exactly, but tested on the footprints only where
+    neither the enclosing discs (too far) nor the discs inside them (near enough) decide
+    it, and a pair whose samples' bounding boxes stay farther apart than the margin and
+    both enclosing discs at every step is not sampled at all (its probability is 0)."""
     rng = rng if rng is not None else np.random.default_rng(0)
     if not agents:
         return np.empty(0), np.empty(0), np.empty(0)
     paths, yaws = zip(*(sample_paths(m, xy, samples, rng) for m, xy in zip(agents, now_xy)))
-    paths, yaws = np.stack(paths), np.stack(yaws)                     # [N, n, T, 2], [N, n, T]
-    length, width = np.array([m.length_m for m in agents]), np.array([m.width_m for m in agents])
-    radius = 0.5 * np.hypot(length, width)
-    p, least = np.empty(len(pairs)), np.empty(len(pairs))
-    for start in range(0, len(pairs), chunk):
-        a, b = pairs[start:start + chunk, 0], pairs[start:start + chunk, 1]
-        d = np.linalg.norm(paths[a] - paths[b], axis=-1) - (radius[a] + radius[b])[:, None, None]
-        near = d <= margin_m + NEAR_M
-        d = np.maximum(d, 0.0)
-        k, i, t = np.nonzero(near)                                    # pair in the chunk, sample, step
+    footprints = _Footprints(np.stack(paths), np.stack(yaws), np.array([m.length_m for m in agents]),
+                             np.array([m.width_m for m in agents]))
+    p, expected_least = np.zeros(len(pairs)), np.full(len(pairs), np.nan)
+    todo = np.arange(len(pairs)) if least else np.flatnonzero(_may_come_within(footprints, pairs, margin_m))
+    for start in range(0, len(todo), chunk):
+        rows = todo[start:start + chunk]
+        a, b = pairs[rows, 0], pairs[rows, 1]
+        centres = np.linalg.norm(footprints.paths[a] - footprints.paths[b], axis=-1)     # [chunk, n, T]
+        outer = centres - (footprints.radius[a] + footprints.radius[b])[:, None, None]
+        if least:
+            d = np.maximum(outer, 0.0)
+            near = outer <= margin_m + NEAR_M
+            d[near] = footprints.distances(a, b, near)
+            d = d.min(-1)                                              # [chunk, n]
+            p[rows] = (d <= margin_m).mean(-1)
+            expected_least[rows] = d.mean(-1)
+        else:
+            # a footprint holds the disc of its half-width: within the margin those surely are
+            hit = centres - (footprints.inner[a] + footprints.inner[b])[:, None, None] <= margin_m
+            unsure = (outer <= margin_m) & ~hit
+            hit[unsure] = footprints.distances(a, b, unsure) <= margin_m
+            p[rows] = hit.any(-1).mean(-1)
+    return p, np.sqrt(np.maximum(p * (1.0 - p), 1e-12) / samples), expected_least
+
+
+@dataclass(frozen=True)
+class _Footprints:
+    """Sampled footprints: centres paths [N, n, T, 2] (m) and headings yaws [N, n, T] (rad)
+    of N agents' n samples, their sizes [N] (m)."""
+
+    paths: np.ndarray
+    yaws: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+
+    @property
+    def radius(self) -> np.ndarray:
+        """[N] the radius of the disc about each footprint (m)."""
+        return 0.5 * np.hypot(self.length, self.width)
+
+    @property
+    def inner(self) -> np.ndarray:
+        """[N] the radius of the disc inside each footprint (m)."""
+        return 0.5 * np.minimum(self.length, self.width)
+
+    def distances(self, a: np.ndarray, b: np.ndarray, where: np.ndarray) -> np.ndarray:
+        """Exact footprint distances (m) of agents a[k] and b[k] [chunk] at the entries
+        (k, sample, step) of `where` [chunk, n, T], in its order."""
+        k, i, t = np.nonzero(where)
         ka, kb = a[k], b[k]
-        d[near] = rectangles_distance(paths[ka, i, t], yaws[ka, i, t], length[ka], width[ka],
-                                      paths[kb, i, t], yaws[kb, i, t], length[kb], width[kb])
-        d = d.min(-1)                                                  # [chunk, n]
-        p[start:start + chunk] = (d <= margin_m).mean(-1)
-        least[start:start + chunk] = d.mean(-1)
-    return p, np.sqrt(np.maximum(p * (1.0 - p), 1e-12) / samples), least
+        return rectangles_distance(self.paths[ka, i, t], self.yaws[ka, i, t], self.length[ka], self.width[ka],
+                                   self.paths[kb, i, t], self.yaws[kb, i, t], self.length[kb], self.width[kb])
+
+
+def _may_come_within(footprints: _Footprints, pairs: np.ndarray, margin_m: float) -> np.ndarray:
+    """[P] whether a pair's sampled footprints could come within margin_m at some step: the
+    gap between the boxes that hold each agent's sampled centres at a step, less both
+    enclosing discs' radii, is a lower bound on every sample's distance."""
+    low, high = footprints.paths.min(1), footprints.paths.max(1)      # [N, T, 2]
+    a, b = pairs[:, 0], pairs[:, 1]
+    gap = np.maximum(np.maximum(low[b] - high[a], low[a] - high[b]), 0.0)
+    return (np.hypot(gap[..., 0], gap[..., 1]).min(-1) - footprints.radius[a] - footprints.radius[b]) <= margin_m
 
 
 def realised_min_distance(path_a: np.ndarray, yaw_a: np.ndarray, size_a: tuple[float, float],

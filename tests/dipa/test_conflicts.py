@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from dipa.conflicts import (AgentMixture, brier, conflict_probability, conflict_type, expected_calibration_error,
-                            mode_headings, realised_min_distance, roc_auc)
+from dipa.conflicts import (AgentMixture, brier, conflict_probabilities, conflict_probability, conflict_type,
+                            expected_calibration_error, mode_headings, realised_min_distance, roc_auc)
 
 T = 30
 
@@ -68,6 +68,28 @@ def test_seeded_estimates_repeat():
     args = (straight(-20, 0, 10, 0, 1.0), np.array([-20.0, 0]), straight(2, -20, 0, 10, 1.0), np.array([2.0, -20]))
     assert conflict_probability(*args, rng=np.random.default_rng(5)) == conflict_probability(
         *args, rng=np.random.default_rng(5))
+
+
+def test_probabilities_without_the_least_distance_are_the_same_estimates():
+    """least=False decides most samples by discs and skips pairs that cannot meet: the same
+    probabilities and errors, to the last bit, for pairs decided every way."""
+    rng = np.random.default_rng(11)
+    agents = [straight(-20, 0, 10, 0), straight(-20, 1.0, 10, 0),               # overlapping all along
+              straight(0, -20, 0, 10, 1.0), straight(-20, 3.5, 10, 0, 0.3),     # crossing; the next lane
+              straight(150, 150, 10, 0, 1.0),                                    # far from all
+              # corner to corner 0.42 m apart, centres 0.40 m beyond their discs: close to skipped
+              straight(-20, 40, 10, 0, 0.01), straight(-15.2, 42.1, 10, 0, 0.01)]
+    agents += [straight(*rng.uniform(-30, 30, 2), *rng.uniform(-10, 10, 2), sigma=1.5, k=2) for _ in range(8)]
+    now = np.array([m.means[0, 0] - np.array([np.cos(m.yaw0), np.sin(m.yaw0)]) for m in agents])
+    pairs = np.stack(np.triu_indices(len(agents), 1), 1)
+    p, se, least = conflict_probabilities(agents, now, pairs, rng=np.random.default_rng(2))
+    p_only, se_only, no_least = conflict_probabilities(agents, now, pairs, rng=np.random.default_rng(2), least=False)
+    np.testing.assert_array_equal(p_only, p)
+    np.testing.assert_array_equal(se_only, se)
+    assert np.isnan(no_least).all() and not np.isnan(least).any()
+    pair = {tuple(ab): k for k, ab in enumerate(pairs)}
+    assert p[pair[0, 1]] == 1.0 and p[pair[5, 6]] == 1.0 and p[pairs[:, 1] == 4].max() == 0.0
+    assert ((p > 0) & (p < 1)).sum() >= 5
 
 
 def test_realised_distance_of_two_paths():
