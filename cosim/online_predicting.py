@@ -28,7 +28,7 @@ from dipa.data.scenes import SceneBatch, SceneSet
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
 from dipa.evaluation import Predictor
 from dipa.metrics_summary import SUMMARY_CHUNK
-from dipa.prediction import GMMPrediction
+from dipa.prediction import GMMPrediction, NonFinitePrediction, require_finite
 from dipa.prediction_file import PredictionWriter
 
 
@@ -201,7 +201,7 @@ class OutputSink:
 def _predict_or_name_the_vehicle(name: str, predictor: Predictor, scene: SceneSet, tensors: SceneBatch,
                                  frame: int) -> GMMPrediction:
     try:
-        return predictor.predict_scene(tensors)
+        prediction = predictor.predict_scene(tensors)
     except Exception as exc:
         culprit = "one of the vehicles"
         for i in range(len(scene)):  # find the first instance that fails on its own
@@ -212,6 +212,11 @@ def _predict_or_name_the_vehicle(name: str, predictor: Predictor, scene: SceneSe
                 break
         raise PredictorFailed(f"predictor {name!r} failed at step {frame} (t = {frame * FRAME_DT_S:.1f} s) "
                               f"predicting {culprit}: {type(exc).__name__}: {exc}") from None
+    try:
+        require_finite(prediction, name, lambda i: f"vehicle {scene.agents.track_ids[scene.targets[i], 0]!r}")
+    except NonFinitePrediction as exc:
+        raise PredictorFailed(f"at step {frame} (t = {frame * FRAME_DT_S:.1f} s): {exc}") from None
+    return prediction
 
 
 def _exported(rows: list[dict], ids: ExportIds) -> list[dict]:

@@ -33,6 +33,7 @@ from dipa.data.instances import WindowConfig
 from dipa.data.tracks import FRAME_DT_S
 from dipa.evaluation import Predictor
 from dipa.geometry import rectangles_distance
+from dipa.prediction import require_finite
 
 APPROACH_M = (15.0, 40.0)       # the ego's distance to the junction centre at a decision
 NEIGHBOUR_RADIUS_M = 40.0
@@ -131,7 +132,9 @@ def find_decisions(sim: SumoSimulation, predictor: Predictor, cfg: WindowConfig,
             continue
         tensors = scene.tensors()
         batch = tensors.target_batch()
-        world = predictor.predict_scene(tensors).to_world(batch.origin, batch.yaw)
+        predicted = predictor.predict_scene(tensors)
+        require_finite(predicted, "the what-if predictor", lambda k: f"vehicle {ids[k]!r} at step {sim.frame}")
+        world = predicted.to_world(batch.origin, batch.yaw)
         now = sim.tracks(since_frame=sim.frame).set_index("track_id")
         i = chosen[0]
         taken.add(ids[i])

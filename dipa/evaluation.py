@@ -13,7 +13,7 @@ from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import InstanceSet
 from dipa.data.scenes import SceneBatch
 from dipa.data.tracks import FRAME_DT_S
-from dipa.prediction import GMMPrediction, PredictionWindow
+from dipa.prediction import GMMPrediction, PredictionWindow, require_finite
 from dipa.progress import ProgressBar
 
 
@@ -62,10 +62,11 @@ class TargetPredictions(StackedRows):
 
 def predict_targets(predictor: Predictor, instances: InstanceSet, batch_size: int = 256,
                     progress: bool = False,
-                    on_batch: Callable[[np.ndarray, AgentBatch, GMMPrediction], None] | None = None
-                    ) -> TargetPredictions:
+                    on_batch: Callable[[np.ndarray, AgentBatch, GMMPrediction], None] | None = None,
+                    who: str = "predictor") -> TargetPredictions:
     """Predict every instance's target agent in batches; `on_batch(index, batch, prediction)`
-    sees each batch (e.g. to keep world-frame predictions)."""
+    sees each batch (e.g. to keep world-frame predictions). A non-finite prediction raises
+    NonFinitePrediction naming `who` and the instance."""
     parts: list[TargetPredictions] = []
     starts = range(0, len(instances), batch_size)
     # transient bars only on a terminal (None): in a log they leave escape codes
@@ -75,6 +76,8 @@ def predict_targets(predictor: Predictor, instances: InstanceSet, batch_size: in
         batch = collate(instances, index)
         with torch.inference_mode():
             p = predictor.predict(batch, targets_only=True)
+        require_finite(p, who, lambda i: f"scene {instances.scene[index[i]]}, track "
+                                         f"{instances.track_ids[index[i], 0]}, frame {instances.frame[index[i]]}")
         if on_batch is not None:
             on_batch(index, batch, p)
         parts.append(TargetPredictions(p.means[:, 0].double(), p.scales[:, 0].double(), p.rho[:, 0].double(),

@@ -64,8 +64,9 @@ def min_fde(mu: Array, gt: Array) -> Array:
 
 @_torch_in_out
 def miss_rate(mu: Array, gt: Array, threshold: float = 2.0) -> float:
-    """Fraction of instances whose minFDE exceeds `threshold` metres (paper: 2 m)."""
-    return float((min_fde(mu, gt) > threshold).double().mean())
+    """Fraction of instances whose minFDE exceeds `threshold` metres (paper: 2 m); a NaN
+    minFDE counts as a miss, never as a hit."""
+    return float((~(min_fde(mu, gt) <= threshold)).double().mean())
 
 
 @_torch_in_out
@@ -77,7 +78,7 @@ def missed_interpret(mu: Array, gt: Array, gt_yaw: Array, gt_speed: Array) -> Ar
     err = mu[..., -1, :] - gt[:, None, -1, :]                               # [N, K, 2]
     lon, lat = to_frame(err, torch.cos(gt_yaw)[:, None], torch.sin(gt_yaw)[:, None]).abs().unbind(-1)
     lon_bound = 1.0 + torch.clamp((gt_speed - 1.4) / (11.0 - 1.4), 0.0, 1.0)
-    hit = (lat <= 1.0) & (lon <= lon_bound[:, None])
+    hit = (lat <= 1.0) & (lon <= lon_bound[:, None])          # NaN errors compare False: a miss
     return ~hit.any(-1)
 
 

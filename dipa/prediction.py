@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from typing import Callable
 
 import torch
 
@@ -95,6 +96,12 @@ class GMMPrediction:
         """Only agent 0 of each instance (the evaluated target), keeping the agent axis."""
         return self._map(lambda t: t[:, :1])
 
+    def non_finite(self) -> torch.Tensor:
+        """[B, A] bool: where an agent's mixture holds a NaN or infinite mean, scale,
+        correlation or weight (a diverged model, or inputs far outside its training)."""
+        return (~torch.isfinite(self.means).flatten(2).all(-1) | ~torch.isfinite(self.scales).flatten(2).all(-1)
+                | ~torch.isfinite(self.rho).flatten(2).all(-1) | ~torch.isfinite(self.weights).all(-1))
+
     def to_world(self, origin: torch.Tensor, yaw: torch.Tensor) -> "GMMPrediction":
         """Rotate and shift means and covariances from the target frame (origin [B, 2] m,
         yaw [B] rad in the world) to the world (float64)."""
@@ -104,6 +111,22 @@ class GMMPrediction:
         means, scales, rho = agent_frame_to_batch(self.means.double(), self.scales.double(), self.rho.double(),
                                                   origin.double()[:, None].expand(b, a, 2), heading)
         return replace(self, means=means, scales=scales, rho=rho)
+
+
+class NonFinitePrediction(UserInputError):
+    """A predictor returned NaN or infinite values: never scored (NaN would count as a hit)."""
+
+
+def require_finite(prediction: GMMPrediction, who: str, where: Callable[[int], str]) -> None:
+    """Raise NonFinitePrediction naming `who` (the predictor) and, through `where(i)`, the
+    first instance i whose target's mixture is not finite."""
+    bad = prediction.non_finite()[:, 0]
+    if bad.any():
+        i = int(torch.nonzero(bad)[0, 0])
+        raise NonFinitePrediction(
+            f"predictor {who!r} returned NaN or infinite values for {int(bad.sum())} of {bad.numel()} targets "
+            f"(first: {where(i)}); its weights or these inputs hold extreme values: check the checkpoint "
+            "(retrain or use an earlier one) and the data")
 
 
 def agent_frame_to_batch(means: torch.Tensor, scales: torch.Tensor, rho: torch.Tensor,

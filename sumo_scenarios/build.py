@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -17,6 +19,30 @@ from sumo_scenarios.install import sumo_binary, sumo_version
 def cache_root() -> Path:
     """$DIPA_SUMO_CACHE, else ~/.cache/dipa-sumo."""
     return Path(os.environ.get("DIPA_SUMO_CACHE", Path.home() / ".cache" / "dipa-sumo"))
+
+
+_fallback: Path | None = None
+
+
+def _networks_folder() -> Path:
+    """The cache's networks folder, or, where the cache cannot be written (a read-only home,
+    a full disk), a temporary one for this process: the run goes on, building its network
+    each time, and says so once."""
+    global _fallback
+    folder = cache_root() / "networks"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+        return folder
+    except OSError as exc:
+        if _fallback is None:
+            _fallback = Path(tempfile.mkdtemp(prefix="dipa-sumo-networks-"))
+            atexit.register(shutil.rmtree, _fallback, True)
+            print(f"note: network cache {folder} is not writable ({exc.strerror}); building networks in "
+                  f"{_fallback} for this run only (set DIPA_SUMO_CACHE to a writable folder to keep them)",
+                  file=sys.stderr)
+        return _fallback
 
 
 def _complete(net: Path) -> bool:
@@ -39,14 +65,14 @@ def build_network(scenario: Scenario) -> Path:
         for opt, path in sorted(files.items()):
             digest.update(opt.encode() + path.read_bytes())
         digest.update(" ".join(scenario.netconvert_options).encode() + sumo_version().encode())
-        target = cache_root() / "networks" / f"{scenario.name}-{digest.hexdigest()[:12]}"
+        target = _networks_folder() / f"{scenario.name}-{digest.hexdigest()[:12]}"
         net = target / f"{scenario.name}.net.xml"
-        if net.exists():
-            if _complete(net):
-                return net
-            # a cache entry damaged after it was built (a full disk, a stray edit): build it again
+        if net.is_file() and _complete(net):
+            return net
+        if target.exists():
+            # a cache entry damaged or emptied after it was built (a full disk, a deleted or
+            # edited file): build it again rather than fail on it in every later run
             shutil.rmtree(target, ignore_errors=True)
-        target.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}."))
         try:
             for path in files.values():

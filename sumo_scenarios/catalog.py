@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -190,6 +191,16 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
 
 
 USER_SCENARIOS_ENV = "DIPA_SUMO_SCENARIOS"
+# A scenario's name becomes part of cache and output paths: letters, digits, _ and - only,
+# so that a name read from a file can never reach outside the folder it is joined to.
+SCENARIO_NAME = re.compile(r"[A-Za-z0-9_-]{1,100}")
+
+
+def check_scenario_name(name: object, where: str) -> str:
+    """`name` if it is a safe scenario name, else one ScenarioError saying where it came from."""
+    if not isinstance(name, str) or not SCENARIO_NAME.fullmatch(name):
+        raise ScenarioError(f"{where}: scenario name {name!r} is not allowed; use 1-100 letters, digits, _ and -")
+    return name
 
 
 def user_scenario_dir() -> Path:
@@ -217,11 +228,15 @@ def save_user_scenario(scenario: Scenario, source: dict) -> Path:
 def _load_user_scenario(path: Path) -> Scenario:
     try:
         d = json.loads(path.read_text())
+        check_scenario_name(d["name"], str(path))
+        if d["name"] != path.stem:
+            raise ScenarioError(f"{path}: holds scenario {d['name']!r} under another file name; rename the file "
+                                f"to {d['name']}.json or import the map again")
         net = PlainNetwork(d["nodes"], d["edges"], d["connections"], d.get("roundabouts", []))
         return Scenario(d["name"], d["description"], lambda: net, tuple(Route(**r) for r in d["routes"]),
                         float(d["total_rate_vph"]), tuple(d["netconvert_options"]),
                         vehicle_mix=d["vehicle_mix"], centre=tuple(d["centre"]))
-    except (ValueError, KeyError, TypeError) as exc:
+    except (ValueError, KeyError, TypeError, AttributeError, OSError) as exc:
         raise ScenarioError(f"{path}: not a scenario written by `dipa-sumo import-map` ({exc}); "
                             "import the map again") from None
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,23 @@ from dipa.errors import UserInputError
 
 
 GZIP_MAGIC = b"\x1f\x8b"
+
+
+def files_under(folder: Path) -> list[Path]:
+    """Every file under `folder`, sorted, following symlinked folders (a data folder often
+    links its recordings in) but visiting each real folder once, so a link loop ends.
+    Hidden folders are skipped: they are staging areas of unfinished runs, never data."""
+    found: list[Path] = []
+    seen: set[str] = set()
+    for root, dirs, names in os.walk(folder, followlinks=True):
+        real = os.path.realpath(root)
+        if real in seen:
+            dirs[:] = []
+            continue
+        seen.add(real)
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        found += [Path(root) / n for n in names if not n.startswith(".") and (Path(root) / n).is_file()]
+    return sorted(found)
 
 
 def first_line(path: Path, expected: str) -> str:
@@ -34,8 +52,9 @@ def first_line(path: Path, expected: str) -> str:
 
 
 def read_csv_checked(path: Path, required: tuple[str, ...], numeric: tuple[str, ...],
-                     first_data_line: int = 2, **read_kwargs) -> pd.DataFrame:
-    """Read a csv, requiring columns and finite numeric values; errors name file, line, column.
+                     first_data_line: int = 2, whole: tuple[str, ...] = (), **read_kwargs) -> pd.DataFrame:
+    """Read a csv, requiring columns, finite numeric values and whole numbers in the
+    `whole` columns (ids, frames); errors name file, line, column.
 
     Line numbers are as an editor shows them: data starts on `first_data_line` (2 after a
     header line, 1 without).
@@ -66,5 +85,11 @@ def read_csv_checked(path: Path, required: tuple[str, ...], numeric: tuple[str, 
             what = ("is empty or NaN (truncated line?)" if pd.isna(raw) or str(raw).lower() == "nan"
                     else f"is {raw!r}, not a number")
             raise UserInputError(f"{path}: line {i + first_data_line}, column '{col}' {what}")
+        if col in whole:
+            fractional = values.to_numpy(dtype=float) % 1 != 0
+            if fractional.any():
+                i = int(np.argmax(fractional))
+                raise UserInputError(f"{path}: line {i + first_data_line}, column '{col}' is {values.iloc[i]:g}; "
+                                     "it must be a whole number")
         df[col] = values
     return df

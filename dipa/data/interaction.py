@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from dipa.data.csv_reading import first_line, read_csv_checked
-from dipa.data.tracks import validate_tracks
+from dipa.data.csv_reading import files_under, first_line, read_csv_checked
+from dipa.data.tracks import FRAME_DT_S, validate_tracks
 from dipa.errors import UserInputError
 
-_NUMERIC = ("frame_id", "x", "y", "vx", "vy", "psi_rad", "length", "width")
+_NUMERIC = ("frame_id", "timestamp_ms", "x", "y", "vx", "vy", "psi_rad", "length", "width")
 _TYPE_MAP = {
     "car": "car", "truck": "truck", "truck_bus": "truck", "bus": "bus",
     "motorcycle": "motorcycle", "bicycle": "bicycle", "pedestrian": "pedestrian",
@@ -28,6 +28,7 @@ _FILE_RE = re.compile(r"^(vehicle|pedestrian)_tracks_(\w+)\.csv$")
 # INTERACTION labels both as "pedestrian/bicycle"; walking is under ~2.5 m/s, cycling above.
 _CYCLIST_MEDIAN_SPEED_MPS = 2.5
 _HEADING_MIN_SPEED_MPS = 0.2
+FRAME_PERIOD_MS = 1000.0 * FRAME_DT_S
 
 
 def find_track_files(path: Path) -> list[Path]:
@@ -36,9 +37,7 @@ def find_track_files(path: Path) -> list[Path]:
         return [path]
     if not path.exists():
         raise UserInputError(f"{path}: no such file or directory")
-    # hidden folders are staging areas of unfinished runs (cosim.generation): never data
-    files = sorted(p for p in path.rglob("*.csv") if _FILE_RE.match(p.name)
-                   and not any(part.startswith(".") for part in p.relative_to(path).parts))
+    files = [p for p in files_under(path) if _FILE_RE.match(p.name)]
     if not files:
         raise UserInputError(
             f"{path}: no vehicle_tracks_*.csv or pedestrian_tracks_*.csv found under this directory"
@@ -82,7 +81,8 @@ def load_interaction_file(file: Path) -> pd.DataFrame:
     pedestrian = file.name.startswith("pedestrian_tracks") or not header & {"psi_rad", "length", "width"}
     required = ("track_id", "frame_id", "x", "y", "vx", "vy") + (() if pedestrian else ("psi_rad", "length", "width"))
     numeric = tuple(c for c in _NUMERIC if c in required or c in header)
-    df = read_csv_checked(file, required, numeric)
+    df = read_csv_checked(file, required, numeric, whole=("frame_id", "timestamp_ms"))
+    _check_frame_period(df, file)
     scene = scene_name(file)
     out = pd.DataFrame({
         "scene": scene if "case_id" not in df.columns else scene + "/case" + df["case_id"].astype(str),
@@ -97,6 +97,29 @@ def load_interaction_file(file: Path) -> pd.DataFrame:
     out["agent_type"] = _agent_type(df, out, file)
     out = out.sort_values(["scene", "track_id", "frame"], kind="stable")
     return validate_tracks(out, source=str(file))
+
+
+def _check_frame_period(df: pd.DataFrame, file: Path) -> None:
+    """INTERACTION recordings are 10 Hz: timestamp_ms advances 100 ms per frame_id. A file at
+    another rate would be read as 10 Hz and every speed and horizon would be wrong."""
+    if "timestamp_ms" not in df.columns or len(df) < 2:
+        return
+    order = df.sort_values(["track_id", "frame_id"], kind="stable").index.to_numpy()
+    track, frame = df["track_id"].to_numpy()[order], df["frame_id"].to_numpy(float)[order]
+    stamp = df["timestamp_ms"].to_numpy(float)[order]
+    same = (track[1:] == track[:-1]) & (np.diff(frame) > 0)
+    if "case_id" in df.columns:
+        same &= df["case_id"].to_numpy()[order][1:] == df["case_id"].to_numpy()[order][:-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        period = np.diff(stamp) / np.diff(frame)
+    off = same & (np.abs(period - FRAME_PERIOD_MS) > 1.0)
+    if off.any():
+        i = int(np.argmax(off))
+        line = int(order[i + 1]) + 2
+        raise UserInputError(
+            f"{file}: line {line}: timestamp_ms advances {period[i]:.4g} ms per frame_id "
+            f"({1000.0 / period[i]:.3g} Hz) where INTERACTION's 10 Hz needs {FRAME_PERIOD_MS:g}; "
+            "resample the recording to 10 Hz (every frame_id 100 ms after the last)")
 
 
 def _agent_type(df: pd.DataFrame, out: pd.DataFrame, file: Path) -> pd.Series:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from dipa.data.csv_reading import first_line, read_csv_checked
+from dipa.data.csv_reading import files_under, first_line, read_csv_checked
 from dipa.data.tracks import validate_tracks
 from dipa.errors import UserInputError
 
@@ -31,7 +31,7 @@ def find_ngsim_files(path: Path) -> list[Path]:
         return [path]
     if not path.exists():
         raise UserInputError(f"{path}: no such file or directory")
-    files = sorted(p for p in path.rglob("*") if p.is_file() and p.suffix in (".txt", ".csv"))
+    files = [p for p in files_under(path) if p.suffix in (".txt", ".csv")]
     if not files:
         raise UserInputError(f"{path}: no NGSIM .txt or .csv trajectory files under this directory")
     return files
@@ -46,7 +46,8 @@ def _read(file: Path) -> pd.DataFrame:
         raise UserInputError(f"{file}: line 1 has {fields} columns; NGSIM trajectory files have "
                              f"{len(NGSIM_COLUMNS)} ({', '.join(NGSIM_COLUMNS[:3])}, ..., {NGSIM_COLUMNS[-1]})")
     kwargs = {"sep": sep} if has_header else {"sep": sep, "header": None, "names": list(NGSIM_COLUMNS)}
-    df = read_csv_checked(file, NGSIM_COLUMNS, _NUMERIC, first_data_line=2 if has_header else 1, **kwargs)
+    df = read_csv_checked(file, NGSIM_COLUMNS, _NUMERIC, first_data_line=2 if has_header else 1,
+                          whole=("Vehicle_ID", "Frame_ID", "v_Class"), **kwargs)
     bad = ~df["v_Class"].isin(list(V_CLASS))
     if bad.any():
         i = int(np.argmax(bad.to_numpy()))

@@ -19,13 +19,22 @@ _MUST_BE_FINITE = ("x", "y", "vx", "vy", "yaw")
 # Faster than anything on a road (360 km/h): a track moving faster between two of its rows
 # holds a corrupt position, which would otherwise score as metres of error or train as noise.
 MAX_SPEED_MPS = 100.0
+# Road users' sizes lie well inside these (an articulated bus is 25 m by 2.6 m; SUMO's
+# pedestrians are 0.2 m by 0.5 m): a size outside them is a unit or column mistake, and one
+# such track would move every conflict and footprint metric.
+MAX_LENGTH_M = 30.0
+MAX_WIDTH_M = 5.0
+# Ten g: above any vehicle's braking or a pedestrian's step change in recorded velocity
+# (real INTERACTION recordings stay under 13 m/s^2 even for pedestrians).
+MAX_ACCELERATION_MPS2 = 100.0
 
 
 def validate_tracks(tracks: pd.DataFrame, source: str = "track table") -> pd.DataFrame:
     """Check a track table against the contract and return it with canonical dtypes.
 
-    Rejects missing columns, non-finite positions/velocities/yaw, unknown agent types,
-    duplicate (scene, track_id, frame) rows and frames not sorted within a track.
+    Rejects missing columns, non-finite positions/velocities/yaw, sizes, speeds and
+    accelerations no road user has, unknown agent types, duplicate (scene, track_id, frame)
+    rows and frames not sorted within a track.
     """
     missing = [c for c in TRACK_COLUMNS if c not in tracks.columns]
     if missing:
@@ -48,6 +57,7 @@ def validate_tracks(tracks: pd.DataFrame, source: str = "track table") -> pd.Dat
                 f"{source}: column '{col}' has NaN or infinite values (first at row {row}); "
                 "drop or repair those rows"
             )
+    _check_bounds(out, source)
     unknown = set(out["agent_type"].unique()) - set(AGENT_TYPES)
     if unknown:
         raise UserInputError(
@@ -81,4 +91,32 @@ def validate_tracks(tracks: pd.DataFrame, source: str = "track table") -> pd.Dat
             f"{source}: track {b.track_id!r} in scene {b.scene!r} moves {np.hypot(b.x - a.x, b.y - a.y):.4g} m "
             f"from frame {a.frame} to {b.frame} ({speed[i]:.4g} m/s, above {MAX_SPEED_MPS:g} m/s; row "
             f"{out.index[in_order[i + 1]]}); repair or drop that row")
+    v = out[["vx", "vy"]].to_numpy()[in_order]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):   # across tracks: not compared
+        accel = np.hypot(*np.diff(v, axis=0).T) / (np.diff(frame[in_order]) * FRAME_DT_S)
+    jolt = same & (accel > MAX_ACCELERATION_MPS2)
+    if jolt.any():
+        i = int(np.argmax(jolt))
+        b = out.iloc[in_order[i + 1]]
+        raise UserInputError(
+            f"{source}: track {b.track_id!r} in scene {b.scene!r} changes velocity at {accel[i]:.4g} m/s^2 by frame "
+            f"{b.frame} (above {MAX_ACCELERATION_MPS2:g} m/s^2; row {out.index[in_order[i + 1]]}); repair or drop that row")
     return out.reset_index(drop=True)
+
+
+def _check_bounds(out: pd.DataFrame, source: str) -> None:
+    """Sizes and recorded speeds within what road users have (NaN sizes are allowed:
+    pedestrians in INTERACTION have none)."""
+    speed = np.hypot(out["vx"].to_numpy(), out["vy"].to_numpy())
+    checks = (("length", out["length"].to_numpy(), 0.0, MAX_LENGTH_M, "m"),
+              ("width", out["width"].to_numpy(), 0.0, MAX_WIDTH_M, "m"),
+              ("speed (vx, vy)", speed, -1.0, MAX_SPEED_MPS, "m/s"))
+    for name, values, low, high, unit in checks:
+        with np.errstate(invalid="ignore"):
+            bad = (values <= low) | (values > high) if low >= 0 else values > high
+        if bad.any():
+            row = out.index[int(np.argmax(bad))]
+            r = out.loc[row]
+            want = f"in (0, {high:g}] {unit}" if low >= 0 else f"at most {high:g} {unit}"
+            raise UserInputError(f"{source}: row {row} (scene {r.scene!r}, track {r.track_id!r}, frame {r.frame}): "
+                                 f"{name} {values[int(np.argmax(bad))]:.4g} is not {want}; repair or drop that row")

@@ -128,7 +128,7 @@ def predict_and_keep(predictor: Predictor, label: str, instances: InstanceSet, k
 
     blocks: list[dict] = []
     keep = (lambda i, b, p: blocks.append(world_block(label, i, instances, b, p))) if keep_blocks else None
-    return predict_targets(predictor, instances, progress=progress, on_batch=keep), blocks
+    return predict_targets(predictor, instances, progress=progress, on_batch=keep, who=label), blocks
 
 
 def _predict_part(part: _Part) -> tuple[TargetPredictions, list[dict]]:

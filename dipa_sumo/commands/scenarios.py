@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from dipa_sumo.commands import COMMANDS
 from sumo_scenarios.build import build_network
 from sumo_scenarios.catalog import SCENARIOS, get_scenario, user_scenarios
+from sumo_scenarios.errors import ScenarioError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,7 +21,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    scenarios = [*SCENARIOS.values(), *(get_scenario(name) for name in user_scenarios())]
+    scenarios = list(SCENARIOS.values())
+    for name in user_scenarios():
+        try:
+            scenarios.append(get_scenario(name))
+        except ScenarioError as exc:       # one broken import must not hide the others
+            print(f"dipa-sumo scenarios: skipped {exc}", file=sys.stderr)
     width = max(len(s.name) for s in scenarios)
     for s in scenarios:
         print(f"{s.name:<{width}}  {s.description}")

@@ -1,6 +1,7 @@
 """Online co-simulation: the bridge is the featuriser, so offline evaluation of the exported
 tracks at the same instance times reproduces the online scores."""
 
+import dataclasses
 import json
 import sys
 
@@ -113,6 +114,21 @@ def test_a_failing_predictor_names_step_and_vehicle_and_keeps_outputs(tmp_path, 
             run_online(sim, {"x": Exploding(30)}, CFG, seed=0, out_dir=tmp_path, progress=False, worker=worker)
     metrics = json.loads((tmp_path / "online_metrics.json").read_text())
     assert metrics["run"]["stopped_early"].startswith("predictor 'x' failed")
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_a_predictor_returning_nan_stops_the_run_naming_it_and_the_vehicle(tmp_path):
+    class Diverged(ConstantVelocity):
+        def predict_scene(self, scene):
+            pred = super().predict_scene(scene)
+            means = pred.means.clone()
+            means[-1] = float("nan")                  # the last target of every tick
+            return dataclasses.replace(pred, means=means)
+
+    with SumoSimulation("roundabout_1lane", minutes=0.5, warmup_s=40.0) as sim:
+        with pytest.raises(PredictorFailed, match=r"at step \d+ .*predictor 'x' returned NaN or infinite values "
+                                                  r"for 1 of \d+ targets \(first: vehicle '.+'\)"):
+            run_online(sim, {"x": Diverged(30)}, CFG, seed=0, out_dir=tmp_path, progress=False, worker=False)
 
 
 @IN_PROCESS_AND_WORKER

@@ -114,3 +114,15 @@ def test_interpret_miss_rule(err, speed, missed):
     gt = np.zeros((1, 1, 2))
     mu = np.array(err, dtype=float).reshape(1, 1, 1, 2)
     assert metrics.miss_rate_interpret(mu, gt, np.zeros(1), np.array([speed])) == missed
+
+
+def test_a_nan_prediction_is_a_miss_never_a_hit():
+    import torch
+
+    from dipa.metrics import miss_rate, missed_interpret
+
+    gt = torch.zeros(2, 3, 2)
+    mu = torch.zeros(2, 1, 3, 2)
+    mu[1] = float("nan")                        # instance 1 predicted NaN, instance 0 exactly right
+    assert miss_rate(mu, gt) == 0.5
+    assert missed_interpret(mu, gt, torch.zeros(2), torch.zeros(2)).tolist() == [False, True]

@@ -112,3 +112,34 @@ def test_parallel_evaluation_scores_what_one_process_scores(interaction_dir, tmp
     assert b["NLL"] == pytest.approx(a["NLL"], rel=1e-5)
     from dipa.prediction_file import read_predictions
     assert len(read_predictions(tmp_path / "many.predictions.parquet", "dipa").frame) == a["n_instances"]
+
+
+def small_recording(folder) -> str:
+    """An INTERACTION file of three cars driving side by side for 6 s; its data spec."""
+    rows = "".join(f"{t},{f},{f * 100},car,{f * 0.8:.1f},{3.5 * t},8,0,0,4.5,1.8\n"
+                   for t in (1, 2, 3) for f in range(1, 61))
+    (folder / "vehicle_tracks_000.csv").write_text(
+        "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width\n" + rows)
+    return f"interaction:{folder}"
+
+
+def inflated_checkpoint(path, factor: float = 1e30):
+    """The shipped model with every weight multiplied by `factor`: finite weights whose
+    predictions overflow."""
+    import torch
+
+    from dipa_sumo.shipped import SHIPPED_MODEL
+
+    payload = torch.load(str(SHIPPED_MODEL), map_location="cpu", weights_only=True)
+    payload["state_dict"] = {k: v * factor for k, v in payload["state_dict"].items()}
+    torch.save(payload, path)
+    return path
+
+
+def test_a_predictor_returning_nan_is_an_error_naming_it_never_a_hit(tmp_path):
+    data = small_recording(tmp_path)
+    ckpt = inflated_checkpoint(tmp_path / "inflated.pt")
+    r = run_cli("evaluate", "--predictor", f"dipa:{ckpt}", "--data", data, "--out", str(tmp_path / "m.json"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert f"predictor 'dipa:{ckpt}' returned NaN or infinite values" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "m.json").exists()

@@ -1,3 +1,5 @@
+import dataclasses
+
 import pytest
 
 from sumo_scenarios.build import build_network
@@ -84,3 +86,53 @@ def test_a_two_lane_ring_bends_gently_so_lane_changers_do_not_jump():
 
 def test_a_one_lane_ring_keeps_its_eight_point_arcs():
     assert min(_ring_lane_bends_deg("roundabout_1lane")) > 5.0
+
+
+def test_a_deleted_cached_network_is_built_again():
+    net = build_network(get_scenario("t_junction"))
+    net.unlink()                                    # the folder stays, its network is gone
+    assert build_network(get_scenario("t_junction")) == net and net.is_file()
+
+
+def test_an_unwritable_cache_builds_in_a_temporary_folder_and_says_so(tmp_path, monkeypatch, capsys):
+    blocked = tmp_path / "file"
+    blocked.write_text("")                          # a cache root under a file cannot be created
+    monkeypatch.setenv("DIPA_SUMO_CACHE", str(blocked / "cache"))
+    net = build_network(get_scenario("t_junction"))
+    assert net.is_file() and not str(net).startswith(str(blocked))
+    assert "network cache" in capsys.readouterr().err
+
+
+def _imported(folder, stem: str, name: str):
+    import json
+
+    from sumo_scenarios.catalog import save_user_scenario
+
+    payload = json.loads(save_user_scenario(
+        dataclasses.replace(get_scenario("t_junction"), name="probe"), {}).read_text())
+    (folder / "probe.json").unlink()
+    (folder / f"{stem}.json").write_text(json.dumps({**payload, "name": name}))
+
+
+@pytest.mark.parametrize("stem, name, match", [
+    ("escape", "../../../../tmp/escape", "not allowed"),
+    ("slash", "a/b", "not allowed"),
+    ("other", "t_other", "under another file name"),
+], ids=["parent-folders", "slash", "name-differs-from-file"])
+def test_an_imported_scenario_name_that_would_leave_its_folder_is_refused(stem, name, match, tmp_path, monkeypatch):
+    monkeypatch.setenv("DIPA_SUMO_SCENARIOS", str(tmp_path))
+    _imported(tmp_path, stem, name)
+    with pytest.raises(ScenarioError, match=match):
+        get_scenario(stem)
+
+
+def test_scenarios_lists_the_others_when_one_import_is_broken(tmp_path, monkeypatch, capsys):
+    from dipa_sumo.cli import main
+
+    monkeypatch.setenv("DIPA_SUMO_SCENARIOS", str(tmp_path))
+    _imported(tmp_path, "good_one", "good_one")
+    (tmp_path / "broken.json").write_text("{not json")
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr()
+    assert "good_one" in out.out and "junction_priority" in out.out
+    assert "skipped" in out.err and "broken.json" in out.err

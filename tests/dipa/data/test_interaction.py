@@ -1,4 +1,5 @@
 import gzip
+import re
 from pathlib import Path
 
 import numpy as np
@@ -113,3 +114,47 @@ def test_a_header_only_recording_is_one_clear_error(tmp_path):
     write(tmp_path, "vehicle_tracks_000.csv", V11.splitlines()[0] + "\n")
     with pytest.raises(UserInputError, match="the files hold no track rows"):
         load_instances(parse_spec(f"interaction:{tmp_path}"))
+
+
+def _at_30_hz(rows: int) -> str:
+    return V11.splitlines()[0] + "\n" + "".join(
+        f"1,{f},{33 * f},car,{f * 0.033:.3f},2.0,1.0,0.0,0.0,4.5,1.8\n" for f in range(1, rows + 1))
+
+
+def test_a_recording_at_another_frame_rate_is_refused_naming_the_line(tmp_path):
+    with pytest.raises(UserInputError, match=r"line 3: timestamp_ms advances 33 ms per frame_id \(30.3 Hz\)"):
+        load_interaction(write(tmp_path, "vehicle_tracks_000.csv", _at_30_hz(5)))
+
+
+def test_a_recording_with_a_gap_in_frames_keeps_its_10_hz(tmp_path):
+    text = V11 + "1,5,500,car,1.4,2.0,1.0,0.0,0.0,4.5,1.8\n"        # frames 2 -> 5, 300 ms later
+    assert list(load_interaction(write(tmp_path, "vehicle_tracks_000.csv", text))["frame"]) == [1, 2, 5]
+
+
+def test_fractional_frame_ids_are_refused(tmp_path):
+    text = V11.replace("1,2,200,car", "1,2.5,250,car")
+    with pytest.raises(UserInputError, match=r"line 3, column 'frame_id' is 2.5; it must be a whole number"):
+        load_interaction(write(tmp_path, "vehicle_tracks_000.csv", text))
+
+
+@pytest.mark.parametrize("row, message", [
+    ("1,2,200,car,1.1,2.0,1.0,0.0,0.0,0.0,1.8", "length 0 is not in (0, 30] m"),
+    ("1,2,200,car,1.1,2.0,1.0,0.0,0.0,4.5,1000000", "width 1e+06 is not in (0, 5] m"),
+    ("1,2,200,car,1.1,2.0,1.0,0.0,0.0,-4.5,1.8", "length -4.5 is not in (0, 30] m"),
+    ("1,2,200,car,1.1,2.0,1e300,0.0,0.0,4.5,1.8", "speed (vx, vy) 1e+300 is not at most 100 m/s"),
+    ("1,2,200,car,1.1,2.0,40.0,0.0,0.0,4.5,1.8", "changes velocity at 390 m/s^2 by frame 2"),
+], ids=["zero-length", "huge-width", "negative-length", "huge-speed", "velocity-jump"])
+def test_a_physically_impossible_row_is_refused_naming_it(tmp_path, row, message):
+    text = V11.splitlines()[0] + "\n" + V11.splitlines()[1] + "\n" + row + "\n"
+    with pytest.raises(UserInputError, match=re.escape(message)):
+        load_interaction(write(tmp_path, "vehicle_tracks_000.csv", text))
+
+
+def test_a_symlinked_recording_folder_is_read_once_even_in_a_link_loop(tmp_path):
+    real = write(tmp_path, "vehicle_tracks_000.csv", V11, folder="elsewhere/rec").parent
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "rec").symlink_to(real, target_is_directory=True)
+    (real / "loop").symlink_to(data, target_is_directory=True)          # data/rec/loop -> data
+    t = load_interaction(data)
+    assert len(t) == 2 and set(t["scene"]) == {"elsewhere/rec/000"}
