@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import shutil
 from functools import partial
 from pathlib import Path
 
@@ -12,7 +14,7 @@ import pandas as pd
 from analysis import plots
 from analysis.kn_sweep import kn_sweep
 from analysis.road_map import draw_lanelet2_map, draw_sumo_network
-from analysis.runs import RunOutputs, load_run
+from analysis.runs import RunOutputs, load_run, unique_labels
 from analysis.scene_plot import plot_risky_pair, plot_scenes
 from analysis.tables import agent_type_table, methods_table, realism_table, toy_fork_table, training_runs_table
 from dipa.atomic_io import write_text_atomic
@@ -24,9 +26,39 @@ from dipa.data.tracks import FRAME_DT_S
 
 
 def build_report(run_paths: list[Path], out: Path) -> Path:
-    """Write the figures and report.md into `out`; returns the report's path."""
+    """Write the figures and report.md into `out`; returns the report's path. Everything is
+    made in a staging folder first, so a run that cannot be read, or a full disk, leaves
+    `out` as it was."""
     runs = [load_run(p) for p in run_paths]
+    for r, label in zip(runs, unique_labels(run_paths)):
+        r.label = label
     out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(".report-*.partial"):     # a report stopped by Ctrl-C or a kill
+        if not _running(int(stale.name.split("-")[1].split(".")[0])):
+            shutil.rmtree(stale, ignore_errors=True)
+    staging = out / f".report-{os.getpid()}.partial"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    try:
+        _write_report(runs, staging)
+        for made in sorted(staging.iterdir(), key=lambda p: p.name == "report.md"):   # report.md last
+            os.replace(made, out / made.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return out / "report.md"
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _write_report(runs: list[RunOutputs], out: Path) -> None:
     md = ["# dipa-sumo report", "", "Runs: " + ", ".join(f"`{r.path}`" for r in runs), ""]
     methods = {}
     for r in runs:
@@ -42,24 +74,24 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
         if r.offline_predictions is not None:
             md += _offline_scenes_section(r, out)
         if r.history:
-            plots.plot_training(r.history, out / f"training_{r.label}.png", f"training run {r.label}")
+            plots.plot_training(r.history, out / f"training_{r.slug}.png", f"training run {r.label}")
             best = min(r.history, key=lambda h: h["val"]["minFDE"])
-            md += [f"## Training: {r.label}", "", f"![training curves](training_{r.label}.png)", "",
+            md += [f"## Training: {r.label}", "", f"![training curves](training_{r.slug}.png)", "",
                    f"Best epoch {best['epoch']} of {len(r.history)} (kept as best.pt): validation minFDE "
                    f"{best['val']['minFDE']:.3f} m, minADE {best['val']['minADE']:.3f} m on "
                    f"{best['val'].get('n_instances', '?')} validation instances.", ""]
         if r.experiment and "outcomes" in r.experiment:   # experiment toy-fork
-            plots.plot_toy_fork(r.experiment["outcomes"], out / f"toy_fork_{r.label}.png")
+            plots.plot_toy_fork(r.experiment["outcomes"], out / f"toy_fork_{r.slug}.png")
             md += [f"## Toy fork: {r.label}", "", f"{r.experiment.get('epochs', '?')} epochs, seed "
                    f"{r.experiment.get('seed', '?')}.", "",
                    toy_fork_table(r.experiment["outcomes"], r.experiment.get("left_share", LEFT_SHARE)), "",
-                   f"![toy fork](toy_fork_{r.label}.png)", ""]
+                   f"![toy fork](toy_fork_{r.slug}.png)", ""]
         if r.experiment and "table_md" in r.experiment:
             md += [f"## Experiment: {r.label}", "", r.experiment["table_md"], ""]
             if "summary" in r.experiment:
-                plots.plot_augmentation(r.experiment["summary"], out / f"augmentation_{r.label}.png",
+                plots.plot_augmentation(r.experiment["summary"], out / f"augmentation_{r.slug}.png",
                                         r.experiment.get("rows"))
-                md += [f"![augmentation](augmentation_{r.label}.png)", ""]
+                md += [f"![augmentation](augmentation_{r.slug}.png)", ""]
     for r in runs:
         if r.calibration is not None:
             md += _calibration_section(r, out)
@@ -70,17 +102,15 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
         if r.cv_parameters is not None:
             md += _cv_section(r)
         if r.realism is not None:
-            plots.plot_realism(r.realism, out / f"realism_{r.label}.png")
+            plots.plot_realism(r.realism, out / f"realism_{r.slug}.png")
             md += [f"## Realism: {r.label}", "", f"Real {', '.join(r.realism.get('real', []))} against synthetic "
-                   f"{', '.join(r.realism.get('synthetic', []))}.", "", f"![realism ECDFs](realism_{r.label}.png)",
+                   f"{', '.join(r.realism.get('synthetic', []))}.", "", f"![realism ECDFs](realism_{r.slug}.png)",
                    "", realism_table(r.realism), ""]
     trained = {r.label: r.history for r in runs if r.history}
     if len(trained) > 1:
         md += ["## Training runs compared", "", "Validation minFDE per epoch (the averaged weights that "
                "checkpoints hold).", "", training_runs_table(trained), ""]
-    report = out / "report.md"
-    write_text_atomic(report, "\n".join(md) + "\n")
-    return report
+    write_text_atomic(out / "report.md", "\n".join(md) + "\n")
 
 
 def _whatif_section(r: RunOutputs) -> list[str]:
@@ -124,9 +154,9 @@ def _shards_section(r: RunOutputs, out: Path) -> list[str]:
     md = [f"## Synthetic data: {r.label}", "", f"{len(r.shards)} shards.", "", *rows, ""]
     first = r.shards[0]
     if (first / "map.osm").is_file() and list(first.glob("vehicle_tracks_*.csv")):
-        plots.plot_tracks_on_map(load_interaction(first), first / "map.osm", out / f"shard_{r.label}.png",
+        plots.plot_tracks_on_map(load_interaction(first), first / "map.osm", out / f"shard_{r.slug}.png",
                                  f"{first.relative_to(r.path) if first != r.path else first.name}: tracks on its map")
-        md += [f"![tracks on the shard's map](shard_{r.label}.png)", ""]
+        md += [f"![tracks on the shard's map](shard_{r.slug}.png)", ""]
     return md
 
 
@@ -138,8 +168,8 @@ def _calibration_section(r: RunOutputs, out: Path) -> list[str]:
           + (f"; held-out seed {c['held_out_seed']}: {c['held_out_uncalibrated_score']:.2f} -> "
              f"{c['held_out_score']:.2f}" if "held_out_score" in c else "") + ".", ""]
     if c["trials"]:
-        plots.plot_calibration(c["trials"], c["uncalibrated_score"], out / f"calibration_{r.label}.png")
-        md += [f"![calibration trials](calibration_{r.label}.png)", ""]
+        plots.plot_calibration(c["trials"], c["uncalibrated_score"], out / f"calibration_{r.slug}.png")
+        md += [f"![calibration trials](calibration_{r.slug}.png)", ""]
     default = c["trials"][0]["params"] if c["trials"] else {}
     chosen = c["behaviour"] | {"rate_scale": c["rate_scale"]}
     md += ["| parameter | default | calibrated |", "|---|---|---|"]
@@ -165,11 +195,11 @@ def _offline_scenes_section(r: RunOutputs, out: Path) -> list[str]:
     tracks, _ = load_spec(parse_spec(meta["data"]))
     tracks = tracks[tracks["scene"] == scene]
     road = partial(draw_lanelet2_map, osm_file=Path(maps[scene])) if scene in maps else None
-    plot_scenes(tracks, preds.subset(preds.scene == scene), name, out / f"scenes_{r.label}.png",
+    plot_scenes(tracks, preds.subset(preds.scene == scene), name, out / f"scenes_{r.slug}.png",
                 meta["history_frames"], road=road)
     where = f"on its map `{Path(maps[scene]).name}`" if scene in maps else "(no map found for it)"
     return [f"## Chosen moments: {r.label}", "", f"Recording `{scene}` {where}.", "",
-            f"![scenes](scenes_{r.label}.png)", ""]
+            f"![scenes](scenes_{r.slug}.png)", ""]
 
 
 def _online_section(r: RunOutputs, out: Path) -> list[str]:
@@ -178,8 +208,8 @@ def _online_section(r: RunOutputs, out: Path) -> list[str]:
           f"{run['minutes']:.1f} simulated minutes, predictions every {run['predict_every_s']:.1f} s, "
           f"{run['history_frames'] * FRAME_DT_S:.1f} s observed and {run['future_frames'] * FRAME_DT_S:.1f} s predicted. "
           "Predictors are scored on the same instances.", ""]
-    plots.plot_timeline(r.online, out / f"timeline_{r.label}.png")
-    md += [f"![online timeline](timeline_{r.label}.png)", "", "Per target agent type:", "", agent_type_table(r.online), "",
+    plots.plot_timeline(r.online, out / f"timeline_{r.slug}.png")
+    md += [f"![online timeline](timeline_{r.slug}.png)", "", "Per target agent type:", "", agent_type_table(r.online), "",
            "*Censored*: predictions whose target left the network (or was teleported) before its horizon "
            "ended. Their realised steps count in predRMS and NLL; they are left out of minADE, minFDE, MR "
            "and brier-minFDE, which need the whole future.", ""]
@@ -189,14 +219,14 @@ def _online_section(r: RunOutputs, out: Path) -> list[str]:
     multi = [n for n, m in r.online["predictors"].items() if m["K"] > 1] or list(r.online["predictors"])
     for name in multi[:1]:
         preds = read_predictions(preds_file, name)
-        plot_scenes(tracks, preds, name, out / f"scenes_{r.label}.png", run["history_frames"], road=road)
-        md += ["### Chosen moments", "", f"![scenes](scenes_{r.label}.png)", ""]
+        plot_scenes(tracks, preds, name, out / f"scenes_{r.slug}.png", run["history_frames"], road=road)
+        md += ["### Chosen moments", "", f"![scenes](scenes_{r.slug}.png)", ""]
         if not np.allclose(preds.weights_s, preds.weights_n):
             k, rms, nll = kn_sweep(preds, tracks, run["future_frames"])
             model_k_n = read_prediction_metadata(preds_file).get("predictors", {}).get(name, {}).get("k_n")
-            plots.plot_kn_tradeoff(k, rms, nll, run["future_frames"] * FRAME_DT_S, out / f"kn_tradeoff_{r.label}.png", name,
+            plots.plot_kn_tradeoff(k, rms, nll, run["future_frames"] * FRAME_DT_S, out / f"kn_tradeoff_{r.slug}.png", name,
                                    model_k_n)
-            md += ["### The k_n trade-off", "", f"![k_n trade-off](kn_tradeoff_{r.label}.png)", "",
+            md += ["### The k_n trade-off", "", f"![k_n trade-off](kn_tradeoff_{r.slug}.png)", "",
                    "| k_n | " + " | ".join(f"{v:.1f}" for v in k) + " |", "|---|" + "---|" * len(k),
                    "| predRMS@last (m) | " + " | ".join(f"{v:.2f}" for v in rms) + " |",
                    "| NLL@last (ln m^-2) | " + " | ".join(f"{v:.2f}" for v in nll) + " |", ""]
@@ -209,7 +239,7 @@ def _conflicts_section(r: RunOutputs, out: Path) -> list[str]:
     """Reliability diagram, ROC curve and a table of the conflict scores per type."""
     block = r.online["conflicts"]
     pairs = pd.read_parquet(r.path / "conflicts.parquet")
-    plots.plot_conflict_scores(block, pairs, out / f"conflicts_{r.label}.png")
+    plots.plot_conflict_scores(block, pairs, out / f"conflicts_{r.slug}.png")
 
     def fmt(v) -> str:
         return f"{v:.3f}" if v is not None else "n/a"
@@ -229,13 +259,13 @@ def _conflicts_section(r: RunOutputs, out: Path) -> list[str]:
         top = risky.iloc[0]
         road = partial(draw_sumo_network, net_file=r.network) if r.network else None
         plot_risky_pair(r.tracks(), read_predictions(r.path / "predictions.parquet", multi[0]), multi[0],
-                        out / f"risky_pair_{r.label}.png", r.online["run"]["history_frames"], int(top["frame"]),
+                        out / f"risky_pair_{r.slug}.png", r.online["run"]["history_frames"], int(top["frame"]),
                         (str(top["track_a"]), str(top["track_b"])), float(top["probability"]),
                         float(top["realised_min_distance_m"]), road=road)
-        scene = [f"![the riskiest predicted pair](risky_pair_{r.label}.png)", ""]
+        scene = [f"![the riskiest predicted pair](risky_pair_{r.slug}.png)", ""]
     ssm = next((c["ssm"]["thresholds"] for c in block.values() if isinstance(c, dict) and "ssm" in c), None)
     against = (f" The SUMO SSM device rows score the same probabilities against the device's conflicts "
                f"(TTC < {ssm['TTC']} s, DRAC > {ssm['DRAC']} m/s², PET < {ssm['PET']} s within the horizon)."
                if ssm else "")
     return ["### Conflict risk", "", f"Conflict: {block.get('definition', '')}.{against}", "",
-            f"![conflict reliability and ROC](conflicts_{r.label}.png)", "", *rows, "", *scene]
+            f"![conflict reliability and ROC](conflicts_{r.slug}.png)", "", *rows, "", *scene]

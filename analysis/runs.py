@@ -30,9 +30,15 @@ class RunOutputs:
     whatif: dict | None = None                               # whatif's whatif.json
     cv_parameters: dict | None = None                        # fit-cv's parameters JSON
 
+    label: str = ""                                          # set by load_run; unique among a report's runs
+
+    def __post_init__(self) -> None:
+        self.label = self.label or (self.path.stem if self.path.is_file() else self.path.name)
+
     @property
-    def label(self) -> str:
-        return self.path.stem if self.path.is_file() else self.path.name
+    def slug(self) -> str:
+        """The label as part of a file name (figures of this run)."""
+        return self.label.replace("/", "--")
 
     def tracks(self) -> pd.DataFrame:
         """The realised tracks a simulate run exported."""
@@ -86,6 +92,22 @@ def load_run(path: Path) -> RunOutputs:
                              "evaluate --out, train, experiment, realism, whatif or generate, or a calibrate or "
                              "fit-cv JSON")
     return out
+
+
+def unique_labels(paths: list[Path]) -> list[str]:
+    """Labels for runs shown together: each folder's (or metrics file's) name, with as many
+    parent folders as it takes to tell apart runs whose names clash (`A/run`, `B/run`); one
+    clear error for the same run given twice."""
+    resolved = [p.resolve() for p in paths]
+    if len(set(resolved)) < len(resolved):
+        twice = next(p for p, r in zip(paths, resolved) if resolved.count(r) > 1)
+        raise UserInputError(f"{twice}: given more than once; name each run once")
+    for parents in range(0, 64):
+        labels = ["/".join([*r.parent.parts[max(1, len(r.parent.parts) - parents):], r.stem if r.is_file() else r.name])
+                  for r in resolved]
+        if len(set(labels)) == len(labels):
+            return labels
+    return [str(r) for r in resolved]
 
 
 def _read_json(path: Path) -> dict:

@@ -65,6 +65,31 @@ def interruptible() -> Iterator[None]:
         deferral.open = False
 
 
+_terminated = False
+
+
+def terminate_as_interrupt() -> None:
+    """Take SIGTERM (a `kill`, a job scheduler's stop) as this process's Ctrl-C: it stops at
+    the same safe points, removes its staging and keeps what it finished, instead of dying
+    where it stands. `terminated()` then tells the two apart."""
+    def handle(signum: int, frame: object) -> None:
+        global _terminated
+        _terminated = True
+        on_int = signal.getsignal(signal.SIGINT)
+        if callable(on_int):
+            on_int(signal.SIGINT, frame)
+        else:
+            raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handle)
+
+
+def terminated() -> bool:
+    """Whether a SIGTERM, not a Ctrl-C, interrupted this process."""
+    return _terminated
+
+
 def ctrl_c_pending() -> bool:
     """Whether a Ctrl-C waits for the next safe point."""
     return _active is not None and _active.pending

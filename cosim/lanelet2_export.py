@@ -9,12 +9,12 @@ and bounds inside a junction virtual, as in INTERACTION's maps.
 
 from __future__ import annotations
 
-import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
+from dipa.atomic_io import atomic_output
 from dipa.data.lanelet2_maps import metres_to_latlon
 
 # Lanes a road user of these classes may use are mapped; sidewalks and crossings are not.
@@ -102,6 +102,5 @@ def _write_osm(out: Path, nodes: list[tuple[float, float]], ways: list[tuple[lis
         for k, v in LANELET_TAGS.items():
             ET.SubElement(rel, "tag", k=k, v=v)
     ET.indent(root, space="  ")
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
-    os.replace(tmp, out)
+    with atomic_output(out) as tmp:
+        ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)

@@ -135,6 +135,10 @@ class OnlinePredicting:
         return PredictingOutcome(self._scorer.summary(), self._spent, self._bridge_s, self._scoring_s, self._ticks,
                                  self._sink.conflict_pairs() if self._sink.conflicts else None)
 
+    def abort(self) -> None:
+        """Drop the unfinished predictions file: the run failed before finish()."""
+        self._sink.abort()
+
     def _recent_columns(self, due: list) -> TrackColumns | None:
         """The recorded states since the oldest of the `due` blocks or the current history
         window, whichever starts first."""
@@ -183,6 +187,10 @@ class OutputSink:
         if self._out_dir is None:
             return
         self._open(ids).close()
+
+    def abort(self) -> None:
+        if self._writer is not None:
+            self._writer.abort()
 
     def _world(self, blocks: list) -> list[dict]:
         return OnlineScorer.world_blocks(blocks) if blocks and (self._out_dir is not None or self.conflicts) else []

@@ -25,7 +25,7 @@ from cosim.recorder import TrackRecorder
 from cosim.simulation import SumoSimulation
 from cosim.ssm import SSM_THRESHOLDS, read_ssm, ssm_flags
 from dipa import __version__
-from dipa.atomic_io import write_json_atomic
+from dipa.atomic_io import atomic_output, write_json_atomic
 from dipa.cpu import usable_cores
 from dipa.conflict_scoring import CONFLICT_DEFINITION, summarise_conflicts
 from dipa.data.instances import WindowConfig
@@ -116,6 +116,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
         except BaseException:
             if beside is not None:
                 beside.kill()
+            predicting.abort()     # the worker's file is its own; this drops the in-process one
             raise
         finally:
             bar.close()
@@ -200,8 +201,8 @@ def write_outputs(out_dir: Path, metrics: dict, sim: SumoSimulation, seed: int,
     out_dir.mkdir(parents=True, exist_ok=True)
     net_file = sim.net_file
     if net_file is not None:
-        shutil.copyfile(net_file, out_dir / f".network.{os.getpid()}.tmp")
-        os.replace(out_dir / f".network.{os.getpid()}.tmp", out_dir / NETWORK_FILE)
+        with atomic_output(out_dir / NETWORK_FILE) as tmp:
+            shutil.copyfile(net_file, tmp)
         write_lanelet2_map(net_file, out_dir / MAP_FILE)
     ids = sim.recorder.export_ids()
     if conflict_pairs is not None:
@@ -210,9 +211,8 @@ def write_outputs(out_dir: Path, metrics: dict, sim: SumoSimulation, seed: int,
             sumo_a=conflict_pairs["track_a"], sumo_b=conflict_pairs["track_b"],
             track_a=ids.track_id(conflict_pairs["track_a"].to_numpy()),
             track_b=ids.track_id(conflict_pairs["track_b"].to_numpy()))
-        tmp = out_dir / f".conflicts.parquet.{os.getpid()}.tmp"
-        table.to_parquet(tmp, index=False)
-        os.replace(tmp, out_dir / "conflicts.parquet")
+        with atomic_output(out_dir / "conflicts.parquet") as tmp:
+            table.to_parquet(tmp, index=False)
     scenario = sim.scenario.name
     shard = out_dir / "tracks" / scenario / f"seed_{seed:04d}"
     staging = shard.parent / f".{shard.name}.partial-{os.getpid()}"

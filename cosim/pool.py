@@ -12,12 +12,16 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import os
+import signal
 import sys
 import threading
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable, Iterable
 
 from cosim.garbage_collection import no_collection_at_exit
+from cosim.interrupts import terminate_as_interrupt
 from sumo_scenarios.errors import ScenarioError
 
 BACKENDS = ("sequential", "process", "ray")
@@ -69,7 +73,8 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
         # a fraction of what it is with pandas and libsumo loaded (benchmarks/bench_exit.py)
         context = mp.get_context(method or start_method())
         pool = ProcessPoolExecutor(max_workers=max(1, workers), mp_context=context,
-                                   initializer=_start_worker, initargs=(worker_initializer, worker_initargs))
+                                   initializer=_start_worker,
+                                   initargs=(os.getpid(), worker_initializer, worker_initargs))
         try:
             futures = {pool.submit(_run_in_worker, fn, item): i for i, item in enumerate(items)}
             pending = set(futures)
@@ -77,7 +82,12 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
                 done, pending = wait(pending, timeout=WAIT_POLL_S if on_wait else None,
                                      return_when=FIRST_COMPLETED)
                 for fut in done:
-                    out[futures[fut]] = fut.result()
+                    try:
+                        out[futures[fut]] = fut.result()
+                    except BrokenProcessPool:
+                        raise ScenarioError("a worker process died without its result (killed, or out of "
+                                            "memory?); finished outputs are kept: rerun to complete them, with "
+                                            "fewer --workers if memory ran out") from None
                     if on_result:
                         on_result(out[futures[fut]])
                 if on_wait:
@@ -88,8 +98,10 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
             # same Ctrl-C fails the ones it holds (_run_in_worker). The pool's own pipes may
             # have broken with its processes: the error to raise is what stopped the run, not
             # a BrokenPipeError from the shutdown
+            processes = list((getattr(pool, "_processes", None) or {}).values())
             with contextlib.suppress(OSError):
                 pool.shutdown(wait=False, cancel_futures=True)
+            stop_workers(processes)
             raise
         pool.shutdown()
         return out
@@ -112,7 +124,44 @@ def _run_in_worker(fn: Callable[[Any], Any], item: Any) -> Any:
         raise
 
 
-def _start_worker(initializer: Callable[..., None] | None, initargs: tuple) -> None:
+def die_with_parent(parent_pid: int) -> None:
+    """Have the kernel kill this process when its parent dies (Linux), so that a parent
+    killed by SIGKILL or SIGTERM leaves no worker behind holding memory and the output's
+    lock; elsewhere, and where the parent is already gone, nothing is held up: a worker
+    whose parent died before this call exits at once."""
+    if sys.platform == "linux":
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+
+PR_SET_PDEATHSIG = 1     # <linux/prctl.h>
+STOP_GRACE_S = 5.0       # how long stopped workers get to end their task at a safe point
+
+
+def stop_workers(processes: list) -> None:
+    """Stop the pool's worker processes now: SIGINT first, which each takes at a safe point
+    of its task (its staging is removed), then SIGKILL for any still running after
+    STOP_GRACE_S. Without this, a parent interrupted alone would wait at its exit for the
+    workers to finish every task already handed to them."""
+    for p in processes:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            os.kill(p.pid, signal.SIGINT)
+    deadline = time.monotonic() + STOP_GRACE_S
+    for p in processes:
+        with contextlib.suppress(OSError, ValueError, AttributeError, AssertionError):
+            p.join(max(0.0, deadline - time.monotonic()))
+            if p.is_alive():
+                p.kill()
+                p.join()
+
+
+def _start_worker(parent_pid: int, initializer: Callable[..., None] | None, initargs: tuple) -> None:
+    die_with_parent(parent_pid)
+    terminate_as_interrupt()
     no_collection_at_exit()
     if initializer is not None:
         initializer(*initargs)

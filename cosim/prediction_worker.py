@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import fcntl
 import multiprocessing as mp
+import os
 import sys
 import threading
 import traceback
@@ -26,6 +27,7 @@ import torch
 
 from cosim.interrupts import ctrl_c_deferred, ctrl_c_pending, raise_pending
 from cosim.online_predicting import OnlinePredicting, PredictingOutcome, PredictorFailed, interrupted_at
+from cosim.pool import die_with_parent
 from cosim.recorder import RecordedFrames, TrackRecorder
 
 PIPE_BYTES = 1 << 20     # Linux's default ceiling for an unprivileged pipe (/proc/sys/fs/pipe-max-size)
@@ -71,7 +73,8 @@ class PredictionWorker:
         self._back, back_in = context.Pipe(duplex=False)
         _widen(self._frames)
         self._process = context.Process(target=_serve, name="dipa-prediction-worker", daemon=True,
-                                        args=(predicting, frames_out, back_in, (self._frames, self._back)))
+                                        args=(predicting, frames_out, back_in, (self._frames, self._back),
+                                              os.getpid()))
         self._process.start()
         frames_out.close()       # the child's ends: its exit must show as the pipes' end here
         back_in.close()
@@ -149,6 +152,9 @@ class PredictionWorker:
             self._process.join()
             raise WorkerDied(f"the prediction worker ended (exit code {self._process.exitcode}) without its "
                              "results; rerun with --in-process to predict in the simulation's process") from None
+        if message[0] == "oserror":
+            self._process.join()
+            raise OSError(*message[1:])
         if message[0] == "error":
             self._process.join()
             raise WorkerDied(f"the prediction worker failed: {message[1].strip().splitlines()[-1]}", message[1])
@@ -171,13 +177,14 @@ def _received_frames(message: tuple, frames: Connection) -> RecordedFrames:
     return RecordedFrames(numbers, np.split(keys, cuts), np.split(values, cuts, axis=1), new_tracks)
 
 
-def _serve(predicting: OnlinePredicting, frames: Connection, back: Connection, parents_ends: tuple[Connection, ...]
-           ) -> None:
+def _serve(predicting: OnlinePredicting, frames: Connection, back: Connection, parents_ends: tuple[Connection, ...],
+           parent_pid: int) -> None:
     """The worker: mirror the frames, do their work, and after "end" hand back the outcome.
 
     A terminal's Ctrl-C reaches this process too. As in a run in one process, it stops the
     predictions at the next safe point or inside a predictor (one stuck in a loop
     included), and what was scored is handed back."""
+    die_with_parent(parent_pid)
     for end in parents_ends:    # else the parent's end of the frames stays open here, and its exit unseen
         end.close()
     torch.set_num_threads(1)    # as worker_is_possible asked of the parent: OpenMP's pool stays unused
@@ -212,7 +219,11 @@ def _serve(predicting: OnlinePredicting, frames: Connection, back: Connection, p
             if ctrl_c_pending() and stopped is None:
                 stopped, interrupted = interrupted_at(predicting.frame), True
             back.send(("done", predicting.finish(), stopped, interrupted))
+    except OSError as exc:       # the machine's fault (a full disk, a file-size limit), not the code's
+        predicting.abort()
+        back.send(("oserror", exc.errno, exc.strerror or str(exc), exc.filename))
     except BaseException:
+        predicting.abort()
         back.send(("error", traceback.format_exc()))
     finally:
         predicting.recorder.close()

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
-import tempfile
+import re
+import shutil
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -20,24 +22,68 @@ def refuse_overwrite(path: Path, overwrite: bool) -> None:
 
 
 LOCK_NAME = ".dipa-sumo.lock"
+# Temporary files are `.NAME.PID.tmp` beside what they become: a killed run's are known by
+# their dead PID and removed by the next run that takes the folder (remove_dead_temporaries).
+_TEMPORARY = re.compile(r"^\..+\.(\d+)\.tmp$")
+
+
+def temporary_path(path: Path) -> Path:
+    """Where this process writes `path` before renaming it into place."""
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
 
 
 @contextmanager
-def exclusive_output(folder: Path) -> Iterator[None]:
-    """Hold `folder` for one run: a second run started on it meanwhile stops with one clear
-    line instead of passing the overwrite check too and later replacing this run's results.
-    The lock file names this process; one left by a process that no longer runs (killed) is
-    taken over."""
+def atomic_output(path: Path) -> Iterator[Path]:
+    """A temporary path to write `path` through: renamed over `path` when the block ends,
+    removed if it raises (a full disk, a file-size limit, Ctrl-C)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_path(path)
+    try:
+        yield tmp
+        publish(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def remove_dead_temporaries(folder: Path) -> None:
+    """Remove the `.NAME.PID.tmp` files (and `.NAME.partial-PID` staging folders) in `folder`
+    whose process no longer runs: what a killed run left behind."""
+    if not folder.is_dir():
+        return
+    for entry in folder.iterdir():
+        m = _TEMPORARY.match(entry.name) or re.match(r"^\..+\.partial-(\d+)$", entry.name)
+        if m and not process_running(int(m.group(1))):
+            if entry.is_dir():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+
+
+def lock_path(output: Path, file: bool = False) -> Path:
+    """The lock of an output: inside it for a folder, beside it for a `file` (`.NAME.lock`)."""
+    return output.with_name(f".{output.name}.lock") if file else output / LOCK_NAME
+
+
+@contextmanager
+def exclusive_output(output: Path, file: bool = False) -> Iterator[None]:
+    """Hold `output` (a folder, or with `file` a file) for one run: a second run
+    started on it meanwhile stops with one clear line instead of passing the overwrite
+    check too and later replacing this run's results. The lock file names this process;
+    one left by a process that no longer runs (killed) is taken over, together with the
+    temporary files it left. A folder this run created and left empty is removed again."""
+    folder = output.parent if file else output
+    created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
-    lock = folder / LOCK_NAME
+    lock = lock_path(output, file)
     for _ in range(2):          # a second try only after clearing a dead run's lock
         try:
             fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
         except FileExistsError:
             owner = _lock_owner(lock)
-            if owner is None or _running(owner):
+            if owner is None or process_running(owner):
                 who = "another run" if owner is None else f"another run (process {owner})"
-                raise UserInputError(f"{folder}: {who} is writing there; wait for it to end or choose another "
+                raise UserInputError(f"{output}: {who} is writing there; wait for it to end or choose another "
                                      f"--out (if none is, remove {lock})") from None
             lock.unlink(missing_ok=True)
             continue
@@ -45,11 +91,15 @@ def exclusive_output(folder: Path) -> Iterator[None]:
             fh.write(f"{os.getpid()}\n")
         break
     else:
-        raise UserInputError(f"{folder}: another run took it while a dead run's lock was cleared; choose another --out")
+        raise UserInputError(f"{output}: another run took it while a dead run's lock was cleared; choose another --out")
+    remove_dead_temporaries(folder)
     try:
         yield
     finally:
         lock.unlink(missing_ok=True)
+        if created:
+            with contextlib.suppress(OSError):
+                folder.rmdir()               # only if empty: a run refused before it wrote anything
 
 
 def _lock_owner(lock: Path) -> int | None:
@@ -59,12 +109,13 @@ def _lock_owner(lock: Path) -> int | None:
         return None
 
 
-def _running(pid: int) -> bool:
+def process_running(pid: int) -> bool:
+    """Whether a process with this id runs (on this machine)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except PermissionError:           # alive, another user's
+    except (PermissionError, OverflowError):   # alive, another user's; or not a pid at all
         return True
     return True
 
@@ -87,20 +138,13 @@ def _finite_or_null(value):
 
 
 def write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        publish(Path(tmp), path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_output(path) as tmp:
+        tmp.write_text(text)
 
 
 def publish(tmp: Path, path: Path) -> None:
-    """Give a finished temporary file the usual permissions (mkstemp makes 0600) and rename
-    it over `path` in one step."""
+    """Give a finished temporary file the usual permissions (a writer may have made it
+    0600) and rename it over `path` in one step."""
     os.chmod(tmp, 0o666 & ~_umask())
     os.replace(tmp, path)
 

@@ -14,7 +14,9 @@ Columns (one row per predictor per target per prediction time):
 | sumo_id | str | SUMO's vehicle or person id |
 | agent_type | str | car, truck, bus, motorcycle, bicycle or pedestrian |
 | weights, weights_s, weights_n | list<float32> [K] | W_o (the blend), W_s, W_n |
-| means, scales | list<[Tf][2] float32> [K] | per mode and future step: mean (m, world), std (m) |
+| means | list<[Tf][2] float64> [K] | per mode and future step: mean (m, world; float64, as map
+  coordinates in UTM metres need) |
+| scales | list<[Tf][2] float32> [K] | per mode and future step: std (m) |
 | rho | list<[Tf] float32> [K] | per mode and step: x-y correlation |
 
 The schema's key-value metadata holds one JSON document under METADATA_KEY: units, frame
@@ -24,6 +26,7 @@ each predictor's spec and file sha256.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from dataclasses import dataclass, fields
@@ -34,6 +37,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from dipa.atomic_io import temporary_path
 from dipa.data.tracks import FRAME_DT_S
 from dipa.errors import UserInputError
 
@@ -67,9 +71,9 @@ class PredictionArrays:
         return PredictionArrays(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
 
 
-def _modes(a: np.ndarray) -> pa.Array:
+def _modes(a: np.ndarray, dtype: type = np.float32) -> pa.Array:
     """[N, K, ...] -> list<fixed_size_list...> with K entries per row."""
-    inner = pa.array(a.reshape(-1).astype(np.float32))
+    inner = pa.array(a.reshape(-1).astype(dtype))
     for size in reversed(a.shape[2:]):
         inner = pa.FixedSizeListArray.from_arrays(inner, size)
     offsets = pa.array(np.arange(a.shape[0] + 1, dtype=np.int32) * a.shape[1])
@@ -91,8 +95,9 @@ def prediction_block(predictor: str, scene: np.ndarray, frame: np.ndarray, track
     GMMPrediction [N, 1, ...]."""
     return {"predictor": predictor, "scene": scene, "frame": frame, "time_s": frame * FRAME_DT_S,
             "track_id": track_id, "sumo_id": np.full(len(frame), ""), "agent_type": agent_type,
+            "means": world.means[:, 0].double().numpy(),
             **{k: getattr(world, k)[:, 0].float().numpy() for k in
-               ("weights", "weights_s", "weights_n", "means", "scales", "rho")}}
+               ("weights", "weights_s", "weights_n", "scales", "rho")}}
 
 
 def predictions_table(blocks: list[dict], metadata: dict) -> pa.Table:
@@ -107,7 +112,8 @@ def predictions_table(blocks: list[dict], metadata: dict) -> pa.Table:
         "frame": np.asarray(b["frame"], np.int64),
         "time_s": np.asarray(b["time_s"], np.float64), "track_id": np.asarray(b["track_id"]).astype(str),
         "sumo_id": np.asarray(b["sumo_id"]).astype(str), "agent_type": np.asarray(b["agent_type"]).astype(str),
-        **{k: _modes(b[k]) for k in ("weights", "weights_s", "weights_n", "means", "scales", "rho")},
+        "means": _modes(b["means"], np.float64),
+        **{k: _modes(b[k]) for k in ("weights", "weights_s", "weights_n", "scales", "rho")},
     }) for b in blocks]
     return pa.concat_tables(tables).replace_schema_metadata(meta)
 
@@ -118,7 +124,7 @@ class PredictionWriter:
 
     def __init__(self, path: Path, metadata: dict):
         self.path = path
-        self._tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        self._tmp = temporary_path(path)
         self._metadata = metadata
         self._writer: pq.ParquetWriter | None = None
 
@@ -137,24 +143,56 @@ class PredictionWriter:
             self._writer.close()
         os.replace(self._tmp, self.path)
 
+    def abort(self) -> None:
+        """Drop the unfinished file (a run that failed: a full disk, a file-size limit)."""
+        if self._writer is not None:
+            with contextlib.suppress(OSError, pa.ArrowException):
+                self._writer.close()
+        self._tmp.unlink(missing_ok=True)
+
 
 def read_prediction_metadata(path: Path) -> dict:
     """The metadata document of a predictions.parquet ({} for files written before it existed)."""
     try:
         raw = (pq.read_schema(path).metadata or {}).get(METADATA_KEY)
-    except (OSError, pa.ArrowInvalid) as exc:
-        raise UserInputError(f"{path}: not a readable parquet file ({exc})") from None
-    return json.loads(raw) if raw else {}
+    except (OSError, pa.ArrowException) as exc:
+        raise UserInputError(f"{path}: not a readable parquet file ({str(exc).splitlines()[0]})") from None
+    try:
+        meta = json.loads(raw) if raw else {}
+    except ValueError:
+        meta = None
+    if not isinstance(meta, dict):
+        raise UserInputError(f"{path}: its dipa_sumo metadata is not a JSON object; rerun the command that wrote it")
+    return meta
+
+
+REQUIRED_COLUMNS = ("predictor", "scene", "frame", "track_id", "agent_type", "weights", "weights_s", "weights_n",
+                    "means", "scales", "rho")
+
+
+def _read_table(path: Path, columns: list[str] | None = None) -> pa.Table:
+    """The file's table (or `columns` of it), or one UserInputError for a file that is
+    missing, truncated, empty, not parquet, or lacks the columns of a predictions file."""
+    try:
+        schema = pq.read_schema(path)
+        missing = [c for c in (columns or REQUIRED_COLUMNS) if c not in schema.names and c != "scene"]
+        if missing and schema.names != ["predictor"]:      # an empty run's file holds the predictor column alone
+            raise UserInputError(f"{path}: lacks column(s) {', '.join(missing)}; not a predictions file "
+                                 "written by dipa-sumo")
+        return pq.read_table(path, columns=[c for c in (columns or schema.names) if c in schema.names])
+    except (OSError, pa.ArrowException) as exc:
+        raise UserInputError(f"{path}: not a readable predictions parquet file ({str(exc).splitlines()[0]}); "
+                             "it may be truncated: rerun the command that wrote it") from None
 
 
 def predictor_names(path: Path) -> list[str]:
-    table = pq.read_table(path, columns=["predictor"])
+    table = _read_table(path, ["predictor"])
     return sorted(set(table.column("predictor").to_pylist()))
 
 
 def read_predictions(path: Path, predictor: str) -> PredictionArrays:
     """One predictor's rows of a predictions.parquet as dense arrays."""
-    table = pq.read_table(path)
+    table = _read_table(path)
     table = table.filter(pc.equal(table.column("predictor"), predictor))
 
     def dense(name: str) -> np.ndarray:
@@ -167,11 +205,15 @@ def read_predictions(path: Path, predictor: str) -> PredictionArrays:
             arr = arr.flatten()
         return arr.to_numpy(zero_copy_only=False).astype(np.float64).reshape(shape)
 
-    return PredictionArrays(
-        # files written before the scene column existed hold one run's scene
-        scene=np.asarray(table.column("scene").to_pylist() if "scene" in table.column_names
-                         else [""] * table.num_rows, object),
-        frame=table.column("frame").to_numpy(), track_id=np.asarray(table.column("track_id").to_pylist(), object),
-        agent_type=np.asarray(table.column("agent_type").to_pylist(), object),
-        weights=dense("weights"), weights_s=dense("weights_s"), weights_n=dense("weights_n"),
-        means=dense("means"), scales=dense("scales"), rho=dense("rho"))
+    try:
+        return PredictionArrays(
+            # files written before the scene column existed hold one run's scene
+            scene=np.asarray(table.column("scene").to_pylist() if "scene" in table.column_names
+                             else [""] * table.num_rows, object),
+            frame=table.column("frame").to_numpy(), track_id=np.asarray(table.column("track_id").to_pylist(), object),
+            agent_type=np.asarray(table.column("agent_type").to_pylist(), object),
+            weights=dense("weights"), weights_s=dense("weights_s"), weights_n=dense("weights_n"),
+            means=dense("means"), scales=dense("scales"), rho=dense("rho"))
+    except (ValueError, TypeError, pa.ArrowException) as exc:
+        raise UserInputError(f"{path}: its columns do not hold predictions as dipa-sumo writes them "
+                             f"({str(exc).splitlines()[0]})") from None

@@ -9,6 +9,7 @@ import select
 import sys
 
 from cosim.garbage_collection import no_collection_at_exit
+from cosim.interrupts import terminate_as_interrupt, terminated
 from dipa.errors import UserInputError
 from sumo_scenarios.errors import ScenarioError
 
@@ -111,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     # the library reports progress through logging; the command shows it as plain lines
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout, force=True)
+    terminate_as_interrupt()
     try:
         args.run(args)
     except (UserInputError, ScenarioError) as exc:
@@ -130,8 +132,9 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"dipa-sumo {args.command}: interrupted; completed outputs are kept", file=sys.stderr)
-        return 130
+        how, status = ("terminated (SIGTERM)", 143) if terminated() else ("interrupted", 130)
+        print(f"dipa-sumo {args.command}: {how}; completed outputs are kept", file=sys.stderr)
+        return status
     return 0
 
 

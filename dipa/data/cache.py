@@ -9,18 +9,19 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
+import sys
 import zipfile
 from dataclasses import asdict, fields
 from pathlib import Path
 
 import numpy as np
 
+from dipa.atomic_io import atomic_output
 from dipa.data.instances import InstanceSet, WindowConfig
 from dipa.provenance import file_sha256
 
 # Bump when the featuriser's output changes, so old entries are not reused.
-FEATURISER_VERSION = 3
+FEATURISER_VERSION = 4
 _TEXT_FIELDS = ("scene", "track_ids", "agent_types")
 
 
@@ -43,14 +44,19 @@ def cache_key(files: list[Path], scheme: str, split: str | None, cfg: WindowConf
 
 
 def load_cached(key: str) -> InstanceSet | None:
-    """The cached instances, or None when absent or unreadable (then removed)."""
+    """The cached instances, or None when absent, unreadable, or not the entry for `key`
+    (edited, truncated, or copied from another key): such an entry is removed, never used."""
     path = cache_dir() / f"{key}.npz"
     if not path.is_file():
         return None
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {f.name: data[f.name] for f in fields(InstanceSet)}
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError):
+            stored_key, stored_digest = str(data["_key"]), str(data["_digest"])
+        intact = stored_key == key and stored_digest == _digest(arrays)
+    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile, EOFError):
+        intact = False
+    if not intact:
         path.unlink(missing_ok=True)
         return None
     for name in _TEXT_FIELDS:
@@ -58,17 +64,33 @@ def load_cached(key: str) -> InstanceSet | None:
     return InstanceSet(**arrays)
 
 
+def _digest(arrays: dict[str, np.ndarray]) -> str:
+    """sha256 over every array's name, dtype, shape and bytes, in field order."""
+    h = hashlib.sha256()
+    for f in fields(InstanceSet):
+        a = np.ascontiguousarray(arrays[f.name])
+        h.update(f"{f.name}:{a.dtype.str}:{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def store(key: str, instances: InstanceSet) -> None:
+    """Keep the instances under `key`; where the cache cannot be written (read-only, full),
+    say so once and go on without it."""
+    global _unwritable_said
     folder = cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
     arrays = {f.name: getattr(instances, f.name) for f in fields(InstanceSet)}
     for name in _TEXT_FIELDS:
         arrays[name] = arrays[name].astype(str)      # fixed-width text: no pickle needed to read back
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{key}.", suffix=".npz")
     try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-        os.replace(tmp, folder / f"{key}.npz")
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        folder.mkdir(parents=True, exist_ok=True)
+        with atomic_output(folder / f"{key}.npz") as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **arrays, _key=np.array(key), _digest=np.array(_digest(arrays)))
+    except OSError as exc:
+        if not _unwritable_said:
+            _unwritable_said = True
+            print(f"note: instance cache {folder} is not writable ({exc.strerror}); going on without it "
+                  "(set DIPA_SUMO_CACHE to a writable folder to keep instances between runs)", file=sys.stderr)
+
+
+_unwritable_said = False

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import torch
 
-from dipa.atomic_io import publish
+from dipa.atomic_io import atomic_output
 from dipa.errors import UserInputError
 from dipa.model.config import DiPAConfig
 from dipa.model.network import DiPA
@@ -20,15 +18,8 @@ FORMAT = "dipa-checkpoint-v1"
 def save_checkpoint(path: Path, model: DiPA, **extra) -> None:
     """Write {format, config, state_dict, **extra} through a temp file and a rename."""
     payload = {"format": FORMAT, "config": model.cfg.to_dict(), "state_dict": model.state_dict(), **extra}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_output(path) as tmp:
         torch.save(payload, tmp)
-        publish(Path(tmp), path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def read_checkpoint(path: Path) -> dict:

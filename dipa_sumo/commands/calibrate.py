@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from dipa.atomic_io import refuse_overwrite, write_json_atomic
+from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
 from dipa_sumo.commands import COMMANDS
 from sumo_scenarios.catalog import get_scenario
@@ -31,7 +31,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+
 def run(args: argparse.Namespace) -> None:
+    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    with exclusive_output(args.out, file=True):
+        _run(args)
+
+
+def _run(args: argparse.Namespace) -> None:
     refuse_overwrite(args.out, args.overwrite)
     scenario = get_scenario(args.scenario).name
     if args.trials < 1:

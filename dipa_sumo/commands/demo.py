@@ -7,7 +7,7 @@ import argparse
 import json
 from pathlib import Path
 
-from dipa.atomic_io import refuse_overwrite
+from dipa.atomic_io import exclusive_output, refuse_overwrite
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
 from sumo_scenarios.catalog import get_scenario
@@ -29,7 +29,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+
 def run(args: argparse.Namespace) -> None:
+    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    with exclusive_output(args.out):
+        _run(args)
+
+
+def _run(args: argparse.Namespace) -> None:
     check_run_length(args)
     get_scenario(args.scenario)     # an unknown name is refused before the work's imports
     from analysis.report import build_report

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -10,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from cosim.pool import BACKENDS
 from dipa import __version__
-from dipa.atomic_io import refuse_overwrite, write_json_atomic
+from dipa.atomic_io import atomic_output, exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
 from dipa.predictors import PREDICTOR_SCHEMES
 from dipa_sumo.commands import COMMANDS
@@ -53,7 +54,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+
 def run(args: argparse.Namespace) -> None:
+    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    with exclusive_output(args.out, file=True) if args.out is not None else contextlib.nullcontext():
+        _run(args)
+
+
+def _run(args: argparse.Namespace) -> None:
     if args.k_n is not None and not 0.0 <= args.k_n <= 1.0:
         raise UserInputError(f"--k-n {args.k_n}: must be in [0, 1] (W_o = (1 - k_n) W_s + k_n W_n)")
     if args.workers < 1:
@@ -103,9 +111,8 @@ def run(args: argparse.Namespace) -> None:
                    else {k: v.to_json() for k, v in results.items()})
         if conflicts is not None:
             payload = payload | {"conflicts": summarise_conflicts(conflicts) | {"definition": CONFLICT_DEFINITION}}
-            tmp = args.out.with_name(f".{args.out.stem}.conflicts.{os.getpid()}.tmp")
-            conflicts.to_parquet(tmp, index=False)
-            os.replace(tmp, args.out.with_name(args.out.stem + ".conflicts.parquet"))
+            with atomic_output(args.out.with_name(args.out.stem + ".conflicts.parquet")) as tmp:
+                conflicts.to_parquet(tmp, index=False)
         write_json_atomic(args.out, payload)
         write_predictions(predictions_path(args.out), blocks, spec, instances)
         print(f"wrote {args.out} and {predictions_path(args.out)}")
@@ -187,6 +194,5 @@ def write_predictions(path: Path, blocks: list[dict], spec: DataSpec, instances:
     meta = {"data": str(replace(spec, path=spec.path.resolve())), "frame_dt_s": FRAME_DT_S, "history_frames": int(instances.history.shape[2]),
             "future_frames": int(instances.future.shape[2]), "maps": maps, "package_version": __version__,
             "coordinates": "world: the recording's metres"}
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(predictions_table(blocks, meta), tmp)
-    os.replace(tmp, path)
+    with atomic_output(path) as tmp:
+        pq.write_table(predictions_table(blocks, meta), tmp)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dipa.atomic_io import refuse_overwrite, write_json_atomic
+from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic
 from dipa_sumo.commands import COMMANDS
 
 
@@ -19,7 +19,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+
 def run(args: argparse.Namespace) -> None:
+    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    with exclusive_output(args.out, file=True):
+        _run(args)
+
+
+def _run(args: argparse.Namespace) -> None:
     from dipa.data.datasets import load_instances
     from dipa.data.specs import parse_spec
 

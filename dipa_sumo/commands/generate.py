@@ -6,7 +6,6 @@ import argparse
 import json
 import math
 import os
-import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
@@ -15,6 +14,7 @@ from cosim.pool import BACKENDS
 from dipa.errors import UserInputError
 from sumo_scenarios.catalog import get_scenario
 from sumo_scenarios.demand import DriverBehaviour
+from dipa.atomic_io import exclusive_output
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import usable_cores
 from dipa_sumo.commands.run_length import check_run_length
@@ -83,15 +83,22 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def check_writable(folder: Path) -> None:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=folder):
-            pass
-    except OSError as exc:
-        raise UserInputError(f"--out {folder}: not writable ({exc.strerror}); choose another folder") from None
+    """One clear line for an --out that cannot be made or written, before any work (the
+    nearest folder that exists must be writable)."""
+    existing = next(p for p in (folder, *folder.parents) if p.exists())
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        why = f"{existing} is a file" if not existing.is_dir() else f"{existing} is read-only"
+        raise UserInputError(f"--out {folder}: not writable ({why}); choose another folder")
 
 
 def run(args: argparse.Namespace) -> None:
+    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    check_writable(args.out)
+    with exclusive_output(args.out):
+        _run(args)
+
+
+def _run(args: argparse.Namespace) -> None:
     scenarios = [get_scenario(name).name for name in args.scenario]
     seeds = parse_seeds(args.seeds)
     check_run_length(args, refuse_long=False)    # the request's estimate below covers every shard
@@ -99,8 +106,6 @@ def run(args: argparse.Namespace) -> None:
         raise UserInputError(f"--rate-scale {args.rate_scale}: must be a positive number")
     if args.workers < 1:
         raise UserInputError(f"--workers {args.workers}: must be at least 1")
-    check_writable(args.out)
-    lock = hold_folder_lock(args.out)     # released when this process ends
     behaviour, rate_scale, view = DriverBehaviour(), args.rate_scale, args.view_radius
     if args.calibration:
         behaviour, calib_rate, calib_view = read_calibration(args.calibration)
@@ -128,31 +133,6 @@ def run(args: argparse.Namespace) -> None:
 
         run_with_progress(todo, args.backend, args.workers)
     print(f"{len(tasks)} shards in {args.out}")
-    lock.close()
-
-
-LOCK_FILE = ".generate.lock"
-
-
-def hold_folder_lock(folder: Path):
-    """An exclusive lock on `folder` for this generate run; one clear error if another run
-    holds it (two runs writing one folder would race for the same shards)."""
-    import fcntl
-
-    fh = open(folder / LOCK_FILE, "a+")
-    try:
-        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        fh.seek(0)
-        holder = fh.read().strip() or "another process"
-        fh.close()
-        raise UserInputError(f"--out {folder}: another generate run ({holder}) is writing into it; wait for it "
-                             "to finish or choose another --out") from None
-    fh.seek(0)
-    fh.truncate()
-    fh.write(f"pid {os.getpid()}")
-    fh.flush()
-    return fh
 
 
 def check_same_settings(task: ShardTask) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dipa.atomic_io import refuse_overwrite, write_json_atomic
+from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic
 from dipa_sumo.commands import COMMANDS
 
 
@@ -22,7 +22,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+
 def run(args: argparse.Namespace) -> None:
+    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    with exclusive_output(args.out):
+        _run(args)
+
+
+def _run(args: argparse.Namespace) -> None:
     refuse_overwrite(args.out / "realism.json", args.overwrite)
     from dipa.data.specs import load_split_rows
 

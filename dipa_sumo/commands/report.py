@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dipa.atomic_io import refuse_overwrite
+from dipa.atomic_io import exclusive_output, refuse_overwrite
 from dipa_sumo.commands import COMMANDS
 
 
@@ -19,7 +19,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+
 def run(args: argparse.Namespace) -> None:
+    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    with exclusive_output(args.out):
+        _run(args)
+
+
+def _run(args: argparse.Namespace) -> None:
     from analysis.report import build_report
 
     refuse_overwrite(args.out / "report.md", args.overwrite)

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 from pathlib import Path
 
 from dipa.errors import UserInputError
 from dipa.model.config import VARIANTS, DiPAConfig
+from dipa.atomic_io import exclusive_output
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 
@@ -41,7 +43,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+
 def run(args: argparse.Namespace) -> None:
+    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    with exclusive_output(args.out) if os.environ.get("RANK", "0") == "0" else contextlib.nullcontext():
+        _run(args)
+
+
+def _run(args: argparse.Namespace) -> None:
     from dipa.data.datasets import load_instances
     from dipa.data.specs import parse_spec
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dipa.atomic_io import refuse_overwrite, write_json_atomic
+from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
@@ -37,7 +37,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+
 def run(args: argparse.Namespace) -> None:
+    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    with exclusive_output(args.out):
+        _run(args)
+
+
+def _run(args: argparse.Namespace) -> None:
     check_run_length(args)
     if args.decisions < 1:
         raise UserInputError(f"--decisions {args.decisions}: must be at least 1")

@@ -112,10 +112,10 @@ def test_ctrl_c_at_the_terminal_stops_simulate_and_its_worker_and_keeps_what_was
 def test_an_error_in_the_worker_comes_back_with_its_traceback(tmp_path):
     class NotAPrediction(ConstantVelocity):
         def predict_scene(self, scene):
-            return "not a prediction"      # returned fine, then fails in scoring
+            return "not a prediction"      # returned fine, then fails where it is checked
 
     with SumoSimulation("roundabout_1lane", minutes=0.5, warmup_s=40.0) as sim:
         with pytest.raises(WorkerDied, match=r"the prediction worker failed: AttributeError.*traceback:\n") as info:
             run_online(sim, {"cv": NotAPrediction(30)}, WindowConfig(), seed=0, out_dir=tmp_path, progress=False,
                        worker=True)
-    assert "scoring.py" in info.value.worker_traceback
+    assert "online_predicting.py" in info.value.worker_traceback

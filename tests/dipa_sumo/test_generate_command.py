@@ -87,14 +87,17 @@ def test_huge_seed_ranges_are_refused_before_any_work():
 
 
 def test_a_second_generate_into_the_same_folder_is_refused(tmp_path):
-    from dipa_sumo.commands.generate import hold_folder_lock
+    from dipa.atomic_io import exclusive_output
 
-    held = hold_folder_lock(tmp_path)
-    try:
+    with exclusive_output(tmp_path):          # a run in this process holds the folder
         r = run_cli("generate", "--scenario", "t_junction", "--minutes", "0.1", "--out", str(tmp_path))
-        assert r.returncode == 2 and "another generate run (pid" in r.stderr
-    finally:
-        held.close()
+    assert r.returncode == 2 and f"another run (process {os.getpid()}) is writing there" in r.stderr
+
+
+def test_a_refused_generate_leaves_no_folder_and_no_lock(tmp_path):
+    out = tmp_path / "new"
+    r = run_cli("generate", "--scenario", "t_junction", "--minutes", "1e9", "--out", str(out))
+    assert r.returncode == 2 and "--force" in r.stderr and not out.exists()
 
 
 def test_a_huge_request_is_estimated_and_refused_without_force(tmp_path, capsys):

@@ -76,3 +76,37 @@ def test_another_split_rule_or_fold_is_another_entry(spec, monkeypatch, tmp_path
         frames[query] = set(datasets.load_instances(parse_spec(f"{spec}?{query}")).frame)
     assert len(calls) == 4
     assert len({frozenset(f) for f in frames.values()}) == 4
+
+
+def test_a_well_formed_entry_copied_from_another_key_is_rebuilt_not_used(spec, monkeypatch, tmp_path):
+    calls = count_builds(monkeypatch)
+    full = datasets.load_instances(spec)
+    (entry,) = cache.cache_dir().glob("*.npz")
+    small = full.subset(np.arange(3))
+    cache.store("another_key", small)                    # a whole, valid entry, for other data
+    (cache.cache_dir() / "another_key.npz").replace(entry)
+    again = datasets.load_instances(spec)
+    assert len(calls) == 2 and len(again) == len(full)
+
+
+def test_an_edited_entry_with_consistent_arrays_is_rebuilt(spec, monkeypatch):
+    calls = count_builds(monkeypatch)
+    full = datasets.load_instances(spec)
+    (entry,) = cache.cache_dir().glob("*.npz")
+    with np.load(entry) as data:
+        arrays = dict(data)
+    arrays["future"] = arrays["future"] + 1.0           # the same shapes, other numbers
+    with open(entry, "wb") as fh:
+        np.savez(fh, **arrays)
+    again = datasets.load_instances(spec)
+    assert len(calls) == 2
+    np.testing.assert_array_equal(again.future, full.future)
+
+
+def test_an_unwritable_cache_is_skipped_with_a_note(spec, monkeypatch, tmp_path, capsys):
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    monkeypatch.setattr(cache, "_unwritable_said", False)
+    monkeypatch.setenv("DIPA_SUMO_CACHE", str(blocked / "cache"))
+    assert len(datasets.load_instances(spec)) > 0
+    assert "instance cache" in capsys.readouterr().err
