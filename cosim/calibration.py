@@ -18,7 +18,7 @@ from typing import Callable
 import optuna
 import pandas as pd
 
-from cosim.simulation import SumoSimulation
+from cosim.simulation import SumoSimulation, scratch_prefix
 from dipa.atomic_io import write_json_atomic
 from dipa.realism import TrafficProfile, compare, profile
 from sumo_scenarios.demand import CAR_FOLLOW_MODELS, DriverBehaviour
@@ -41,7 +41,7 @@ class CalibrationPlan:
 
 
 def simulate_tracks(plan: CalibrationPlan, behaviour: DriverBehaviour, rate_scale: float, seed: int) -> pd.DataFrame:
-    with tempfile.TemporaryDirectory(prefix="dipa-sumo-calib-") as work:
+    with tempfile.TemporaryDirectory(prefix=scratch_prefix("calib")) as work:
         with SumoSimulation(plan.scenario, plan.minutes, warmup_s=plan.warmup_s, rate_scale=rate_scale,
                             workdir=Path(work), behaviour=behaviour, view_radius_m=plan.view_radius_m) as sim:
             sim.reset(seed)
@@ -86,7 +86,8 @@ def calibrate(plan: CalibrationPlan, real_tracks: pd.DataFrame, log_path: Path,
         study.enqueue_trial(default)
     for t in log["trials"]:
         study.add_trial(optuna.trial.create_trial(params=t["params"], distributions=distributions, value=t["score"]))
-    while len(study.trials) < plan.trials:
+    # completed trials only: the enqueued default waits in study.trials until it is asked for
+    while len(log["trials"]) < plan.trials:
         trial = study.ask(distributions)
         behaviour, rate = _params_to_settings(trial.params)
         value = score(plan, real, behaviour, rate, plan.seed)["score"]

@@ -6,6 +6,9 @@ processes (see cosim.pool).
 
 from __future__ import annotations
 
+import os
+import re
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -16,6 +19,7 @@ from cosim.bumper_paths import PATH_CENTRE_MIN_LENGTH_M, BumperPaths
 from cosim.garbage_collection import startup_objects_frozen
 from cosim.recorder import TrackRecorder, sumo_to_centre
 from cosim.ssm import ssm_options
+from dipa.atomic_io import process_running
 from dipa.data.kinematics import VEHICLE_TYPES, overlapping_footprint_pairs
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
 from sumo_scenarios.build import build_network
@@ -26,6 +30,24 @@ from sumo_scenarios.install import sumo_home
 
 VCLASS_TO_AGENT = {"passenger": "car", "truck": "truck", "trailer": "truck", "bus": "bus", "coach": "bus",
                    "motorcycle": "motorcycle", "moped": "motorcycle", "bicycle": "bicycle"}
+
+
+_SCRATCH = re.compile(r"^dipa-sumo-(?:\w+-)?(\d+)-")
+
+
+def scratch_prefix(kind: str = "") -> str:
+    """The prefix of a scratch folder in the system's temporary folder: it names this
+    process, so that one a killed run left is known (remove_dead_scratch) and removed."""
+    return f"dipa-sumo-{kind + '-' if kind else ''}{os.getpid()}-"
+
+
+def remove_dead_scratch() -> None:
+    """Remove the scratch folders of runs that no longer run (killed, or out of memory)."""
+    root = Path(tempfile.gettempdir())
+    for entry in root.glob("dipa-sumo-*"):
+        m = _SCRATCH.match(entry.name)
+        if m and entry.is_dir() and not process_running(int(m.group(1))):
+            shutil.rmtree(entry, ignore_errors=True)
 
 
 def sumo_options(net: Path, routes: Path, seed: int, error_log: Path) -> list[str]:
@@ -59,7 +81,9 @@ class SumoSimulation:
         # like a drone's field of view: only agents within this distance of the junction
         # centre are recorded (None: the whole network)
         self.view_radius_m = view_radius_m
-        self._tmp = None if workdir else tempfile.TemporaryDirectory(prefix="dipa-sumo-")
+        if workdir is None:
+            remove_dead_scratch()
+        self._tmp = None if workdir else tempfile.TemporaryDirectory(prefix=scratch_prefix())
         self.workdir = Path(workdir) if workdir else Path(self._tmp.name)
         # with `ssm`, SUMO's surrogate-safety device logs here (complete once the run is closed)
         self.ssm_log = self.workdir / "ssm.xml" if ssm else None

@@ -37,7 +37,7 @@ def _networks_folder() -> Path:
         return folder
     except OSError as exc:
         if _fallback is None:
-            _fallback = Path(tempfile.mkdtemp(prefix="dipa-sumo-networks-"))
+            _fallback = Path(tempfile.mkdtemp(prefix=f"dipa-sumo-networks-{os.getpid()}-"))
             atexit.register(shutil.rmtree, _fallback, True)
             print(f"note: network cache {folder} is not writable ({exc.strerror}); building networks in "
                   f"{_fallback} for this run only (set DIPA_SUMO_CACHE to a writable folder to keep them)",

@@ -57,6 +57,17 @@ def straight_track(track_id: str, x0: float, y0: float, vx: float, vy: float, fr
     })
 
 
+def small_recording(folder: Path) -> str:
+    """An INTERACTION file of three cars driving side by side for 6 s in `folder`; its data
+    spec (every track, no split)."""
+    rows = "".join(f"{t},{f},{f * 100},car,{f * 0.8:.1f},{3.5 * t},8,0,0,4.5,1.8\n"
+                   for t in (1, 2, 3) for f in range(1, 61))
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "vehicle_tracks_000.csv").write_text(
+        "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width\n" + rows)
+    return f"interaction:{folder}"
+
+
 @pytest.fixture
 def one_torch_thread():
     """torch on one thread for the test, as simulate runs it (a prediction worker needs it)."""

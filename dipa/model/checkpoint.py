@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+import warnings
 from pathlib import Path
 
 import torch
@@ -19,7 +21,11 @@ def save_checkpoint(path: Path, model: DiPA, **extra) -> None:
     """Write {format, config, state_dict, **extra} through a temp file and a rename."""
     payload = {"format": FORMAT, "config": model.cfg.to_dict(), "state_dict": model.state_dict(), **extra}
     with atomic_output(path) as tmp:
-        torch.save(payload, tmp)
+        try:
+            torch.save(payload, tmp)
+        except RuntimeError as exc:     # torch's writer reports a failed write (full disk, file-size limit) so
+            raise OSError(errno.EIO, "could not write the checkpoint (a full disk or a file-size limit?)",
+                          str(path)) from exc
 
 
 def read_checkpoint(path: Path) -> dict:
@@ -27,7 +33,9 @@ def read_checkpoint(path: Path) -> dict:
     if not path.is_file():
         raise UserInputError(f"{path}: checkpoint not found")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():     # torch warns of a foreign pickle before refusing it: one line suffices
+            warnings.simplefilter("ignore", UserWarning)
+            payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for a damaged file
         raise UserInputError(f"{path}: not a readable checkpoint ({type(exc).__name__}); "
                              "it may be truncated: retrain or copy it again") from None
@@ -36,21 +44,44 @@ def read_checkpoint(path: Path) -> dict:
     return payload
 
 
-def load_model(path: Path) -> DiPA:
-    """The network stored in a checkpoint, with its own config."""
+def checkpoint_parts(path: Path) -> tuple[DiPAConfig, dict[str, torch.Tensor]]:
+    """The checkpoint's validated config and finite weights, or one clear UserInputError
+    (a missing, corrupt or foreign file, a config out of range, weights not tensors)."""
     payload = read_checkpoint(path)
     if "config" not in payload or "state_dict" not in payload:
         raise UserInputError(f"{path}: checkpoint lacks its config or weights; it was not written by `dipa-sumo train`")
-    bad = [k for k, v in payload["state_dict"].items() if not torch.isfinite(v).all()]
+    try:
+        config = DiPAConfig.from_dict(payload["config"])
+    except UserInputError as exc:
+        raise UserInputError(f"{path}: {exc}") from None
+    except TypeError as exc:
+        raise UserInputError(f"{path}: model config does not hold DiPA's settings ({exc})") from None
+    weights = payload["state_dict"]
+    if not isinstance(weights, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                                  for k, v in weights.items()):
+        raise UserInputError(f"{path}: weights are a {type(weights).__name__}, not named tensors; "
+                             "it was not written by `dipa-sumo train`")
+    bad = [k for k, v in weights.items() if v.is_floating_point() and not torch.isfinite(v).all()]
     if bad:
         raise UserInputError(f"{path}: weights {bad[0]!r} hold NaN or infinite values (a diverged run); "
                              "use an earlier checkpoint or retrain")
-    model = DiPA(DiPAConfig.from_dict(payload["config"]))
+    return config, weights
+
+
+def load_weights(model: DiPA, weights: dict[str, torch.Tensor], path: Path) -> None:
+    """Load `weights` into `model`, or one UserInputError saying how they differ."""
     try:
-        model.load_state_dict(payload["state_dict"])
+        model.load_state_dict(weights)
     except RuntimeError as exc:
         first = str(exc).strip().splitlines()[1 if "\n" in str(exc) else 0].strip()
         raise UserInputError(f"{path}: weights do not match its config ({first})") from None
+
+
+def load_model(path: Path) -> DiPA:
+    """The network stored in a checkpoint, with its own config."""
+    config, weights = checkpoint_parts(path)
+    model = DiPA(config)
+    load_weights(model, weights, path)
     return model
 
 

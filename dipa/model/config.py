@@ -8,6 +8,10 @@ from dipa.data.features import ATTRIBUTE_FEATURES, HISTORY_FEATURES
 from dipa.errors import UserInputError
 
 VARIANTS: tuple[str, ...] = ("dipa", "standard-nll", "closest-mode", "posterior")
+# Far above any useful network on this data (the paper's is 64 wide, 6 modes, 1 s + 3 s):
+# beyond them a typo or a corrupt checkpoint would ask for hundreds of GB.
+SIZE_LIMITS = {"modes": 64, "hidden": 2048, "history_frames": 600, "future_frames": 600,
+               "history_features": 64, "attribute_features": 64}
 
 
 @dataclass(frozen=True)
@@ -31,9 +35,18 @@ class DiPAConfig:
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise UserInputError(f"variant {self.variant!r}: expected one of {', '.join(VARIANTS)}")
-        for name in ("modes", "hidden", "history_frames", "future_frames"):
-            if getattr(self, name) < 1:
-                raise UserInputError(f"model {name} {getattr(self, name)}: must be at least 1")
+        for name, limit in SIZE_LIMITS.items():
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= limit:
+                raise UserInputError(f"model {name} {value!r}: must be a whole number from 1 to {limit}")
+        for name in ("k_r", "k_n"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+                raise UserInputError(f"model {name} {value!r}: must be a number in [0, 1]")
+        if not isinstance(self.sigma_min_m, (int, float)) or not 0.0 < self.sigma_min_m < 10.0:
+            raise UserInputError(f"model sigma_min_m {self.sigma_min_m!r}: must be a number in (0, 10) m")
+        if not isinstance(self.normalise_mse, bool):
+            raise UserInputError(f"model normalise_mse {self.normalise_mse!r}: must be true or false")
 
     @property
     def training_k_r(self) -> float:
@@ -45,6 +58,8 @@ class DiPAConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "DiPAConfig":
+        if not isinstance(d, dict):
+            raise UserInputError(f"model config is a {type(d).__name__}, not a mapping of settings")
         known = {f.name for f in fields(cls)}
         unknown = set(d) - known
         if unknown:

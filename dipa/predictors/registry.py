@@ -14,7 +14,7 @@ from dipa.data.instances import InstanceSet, WindowConfig
 from dipa.errors import UserInputError
 from dipa.evaluation import Predictor
 from dipa.prediction import PredictionWindow, common_window
-from dipa.predictors import PREDICTOR_SCHEMES
+from dipa.predictors import PREDICTOR_SCHEMES, refuse_repeated
 from dipa.predictors.constant_velocity import ConstantVelocity
 from dipa.provenance import file_sha256
 
@@ -91,7 +91,10 @@ def load_predictors(specs: dict[str, str], fit_spec: str | None = None, device: 
 
 def predictor_labels(specs: list[str]) -> list[str]:
     """Short names for outputs: `dipa` and `cv` for the shipped ones, else scheme:file-stem
-    (scheme:folder/stem where two stems clash)."""
+    (scheme:folder/stem where two stems clash). A spec given twice is refused: its
+    predictions would be written twice under one name."""
+    refuse_repeated(specs)
+
     def label(text: str, parents: int) -> str:
         scheme, _, rest = text.partition(":")
         if not rest:

@@ -25,16 +25,17 @@ from dipa.data.instances import InstanceSet
 from dipa.errors import UserInputError
 from dipa.evaluation import predict_targets
 from dipa.metrics_summary import summarise
-from dipa.model.checkpoint import read_checkpoint, save_checkpoint
+from dipa.model.checkpoint import checkpoint_parts, load_weights, read_checkpoint, save_checkpoint
 from dipa.model.config import DiPAConfig
 from dipa.model.losses import LossTerms, batch_loss
 from dipa.model.network import DiPA
 from dipa.model.predictor import DiPAPredictor
 from dipa.progress import ProgressBar
 from dipa.provenance import code_commit, file_sha256
-from dipa.seeding import seed_everything
+from dipa.seeding import SEED_MAX, seed_everything
 from dipa.training.denormals import denormals_flushed
 from dipa.training.distributed import process_group
+from dipa.training.memory import check_batch_fits
 from dipa.training.sampling import BatchSampler, loss_agents, width_groups
 from dipa.training.schedule import WeightAverage, learning_rate_factor
 
@@ -74,6 +75,7 @@ class TrainConfig:
             ("gradient clip norm", self.grad_clip_norm, math.isfinite(self.grad_clip_norm) and self.grad_clip_norm >= 0,
              "0 or more"),
             ("EMA decay", self.ema_decay, 0 <= self.ema_decay < 1, "in [0, 1)"),
+            ("--seed", self.seed, 0 <= self.seed <= SEED_MAX, f"a whole number from 0 to {SEED_MAX}"),
         ]
         for name, value, ok, want in checks:
             if not ok:
@@ -94,6 +96,7 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
     """
     config = {"model": model_cfg.to_dict(), "train": asdict(train_cfg), "data": data or {}, "mix": shares,
               "init": None if init is None else {"path": str(init), "sha256": file_sha256(init)}}
+    check_batch_fits(model_cfg, train_cfg.batch_size, max(s.agent_mask.shape[1] for s in sources))
     device = torch.device(device)
     group = process_group(device)          # several processes under torchrun, else None
     if group is not None:
@@ -245,14 +248,14 @@ class _EpochLog:
 
 
 def _load_initial_weights(model: DiPA, path: Path) -> None:
-    state = read_checkpoint(path)
+    config, weights = checkpoint_parts(path)
     sizes = ("history_frames", "future_frames", "history_features", "attribute_features", "modes", "hidden")
-    theirs, ours = state["config"], model.cfg.to_dict()
-    differ = [f"{k} {theirs.get(k)} vs {ours[k]}" for k in sizes if theirs.get(k) != ours[k]]
+    theirs, ours = config.to_dict(), model.cfg.to_dict()
+    differ = [f"{k} {theirs[k]} vs {ours[k]}" for k in sizes if theirs[k] != ours[k]]
     if differ:
         raise UserInputError(f"--init {path}: its network differs from this run's ({', '.join(differ)}); "
                              "fine-tune with the same --modes, --hidden and windowing")
-    model.load_state_dict(state["state_dict"])
+    load_weights(model, weights, path)
 
 
 # What runs written before a training option existed did, so that they still resume.

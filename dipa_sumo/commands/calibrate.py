@@ -8,6 +8,7 @@ from pathlib import Path
 
 from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
+from dipa.seeding import check_seed
 from dipa_sumo.commands import COMMANDS
 from sumo_scenarios.catalog import get_scenario
 
@@ -43,6 +44,11 @@ def _run(args: argparse.Namespace) -> None:
     scenario = get_scenario(args.scenario).name
     if args.trials < 1:
         raise UserInputError(f"--trials {args.trials}: must be at least 1")
+    check_seed(args.seed)
+    check_seed(args.seed + 1, f"--seed {args.seed}: its held-out seed")
+    if not (math.isfinite(args.view_radius) and args.view_radius >= 0):
+        raise UserInputError(f"--view-radius {args.view_radius}: must be a number of metres, 0 or more "
+                             "(0: the whole network)")
     if not (math.isfinite(args.minutes) and 0 < args.minutes <= 60):
         raise UserInputError(f"--minutes {args.minutes}: must be in (0, 60]")
     from cosim.calibration import CalibrationPlan, calibrate   # after the checks: optuna, libsumo

@@ -45,6 +45,22 @@ def add_compute_options(p: argparse.ArgumentParser, device: bool = True,
                        help="where the network runs: cpu, cuda (or cuda:N), or auto (a GPU when torch sees one)")
 
 
+def max_threads() -> int:
+    """The most torch threads a command accepts: a few per usable core (oversubscription
+    only slows torch down; libgomp crashes with tens of thousands)."""
+    return max(8, 4 * usable_cores())
+
+
+def check_workers(workers: int, backend: str = "process") -> None:
+    """--workers: at least 1, and for local processes at most max_threads() (each is a
+    process of its own, with its memory)."""
+    if workers < 1:
+        raise UserInputError(f"--workers {workers}: must be at least 1")
+    if backend != "ray" and workers > max_threads():
+        raise UserInputError(f"--workers {workers}: this process may run on {usable_cores()} cores; more than "
+                             f"{max_threads()} local worker processes only share them and multiply the memory")
+
+
 def apply_threads(args: argparse.Namespace, default: int | None = None) -> int:
     """Set torch's intra-op thread count from --threads, $DIPA_SUMO_THREADS, else `default`,
     else the usable cores; returns it. A command without --threads reads the other two."""
@@ -61,6 +77,10 @@ def apply_threads(args: argparse.Namespace, default: int | None = None) -> int:
             n = 0
         if n < 1:
             raise UserInputError(f"--threads / ${ENV} {value!r}: expected a whole number of at least 1")
+        if n > max_threads():
+            raise UserInputError(f"--threads / ${ENV} {value}: this process may run on {usable_cores()} cores, and "
+                                 f"more than {max_threads()} threads only slow torch down (OpenMP fails "
+                                 "outright with very many); choose at most that")
     torch.set_num_threads(n)
     return n
 

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from dipa.atomic_io import exclusive_output, refuse_overwrite
+from dipa.seeding import check_seed
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
 from sumo_scenarios.catalog import get_scenario
@@ -38,6 +39,7 @@ def run(args: argparse.Namespace) -> None:
 
 def _run(args: argparse.Namespace) -> None:
     check_run_length(args)
+    check_seed(args.seed)
     get_scenario(args.scenario)     # an unknown name is refused before the work's imports
     from analysis.report import build_report
 

@@ -13,9 +13,10 @@ from cosim.pool import BACKENDS
 from dipa import __version__
 from dipa.atomic_io import atomic_output, exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
-from dipa.predictors import PREDICTOR_SCHEMES
+from dipa.predictors import PREDICTOR_SCHEMES, refuse_repeated
 from dipa_sumo.commands import COMMANDS
-from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads, usable_cores
+from dipa_sumo.commands.compute import (add_compute_options, apply_device, apply_threads, check_workers,
+                                         usable_cores)
 from dipa_sumo.shipped import with_shipped_model
 
 if TYPE_CHECKING:
@@ -64,13 +65,15 @@ def run(args: argparse.Namespace) -> None:
 def _run(args: argparse.Namespace) -> None:
     if args.k_n is not None and not 0.0 <= args.k_n <= 1.0:
         raise UserInputError(f"--k-n {args.k_n}: must be in [0, 1] (W_o = (1 - k_n) W_s + k_n W_n)")
-    if args.workers < 1:
-        raise UserInputError(f"--workers {args.workers}: must be at least 1")
+    check_workers(args.workers, args.backend)
     if args.out:
         refuse_overwrite(args.out, args.overwrite)
         refuse_overwrite(predictions_path(args.out), args.overwrite)
     from dipa.data.specs import load_spec, parse_spec
+    from dipa.seeding import check_seed
 
+    refuse_repeated(args.predictor)
+    check_seed(args.seed)
     spec = parse_spec(args.data)
     # after the checks: a mistake is refused before torch loads
     from dipa.conflict_scoring import CONFLICT_DEFINITION, conflict_line, score_conflicts, summarise_conflicts

@@ -12,11 +12,12 @@ from pathlib import Path
 from cosim.generation import LAYOUTS, MANIFEST, ShardTask, shard_complete
 from cosim.pool import BACKENDS
 from dipa.errors import UserInputError
+from dipa.seeding import SEED_MAX
 from sumo_scenarios.catalog import get_scenario
 from sumo_scenarios.demand import DriverBehaviour
 from dipa.atomic_io import exclusive_output
 from dipa_sumo.commands import COMMANDS
-from dipa_sumo.commands.compute import usable_cores
+from dipa_sumo.commands.compute import check_workers, usable_cores
 from dipa_sumo.commands.run_length import check_run_length
 
 
@@ -74,6 +75,8 @@ def parse_seeds(text: str) -> list[int]:
             a, b = int(lo), int(hi) if sep else int(lo)
             if b < a or a < 0:
                 raise ValueError
+            if b > SEED_MAX:
+                raise UserInputError(f"--seeds {text!r}: seeds go up to {SEED_MAX} (SUMO's seed range)")
             if b - a + 1 + len(seeds) > MAX_SEEDS:
                 raise UserInputError(f"--seeds {text!r}: more than {MAX_SEEDS} seeds; generate in smaller ranges")
             seeds.update(range(a, b + 1))
@@ -104,8 +107,10 @@ def _run(args: argparse.Namespace) -> None:
     check_run_length(args, refuse_long=False)    # the request's estimate below covers every shard
     if not (math.isfinite(args.rate_scale) and args.rate_scale > 0):
         raise UserInputError(f"--rate-scale {args.rate_scale}: must be a positive number")
-    if args.workers < 1:
-        raise UserInputError(f"--workers {args.workers}: must be at least 1")
+    check_workers(args.workers, args.backend)
+    if args.view_radius is not None and not (math.isfinite(args.view_radius) and args.view_radius > 0):
+        raise UserInputError(f"--view-radius {args.view_radius:g}: must be a positive number of metres "
+                             "(leave it out to record the whole network)")
     behaviour, rate_scale, view = DriverBehaviour(), args.rate_scale, args.view_radius
     if args.calibration:
         behaviour, calib_rate, calib_view = read_calibration(args.calibration)

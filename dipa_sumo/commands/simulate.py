@@ -10,7 +10,8 @@ from typing import TYPE_CHECKING
 
 from dipa.atomic_io import exclusive_output, refuse_overwrite
 from dipa.errors import UserInputError
-from dipa.predictors import PREDICTOR_SCHEMES
+from dipa.predictors import PREDICTOR_SCHEMES, refuse_repeated
+from dipa.seeding import check_seed
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import ONLINE_THREADS, add_compute_options, apply_device, apply_threads
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
@@ -57,6 +58,8 @@ def run(args: argparse.Namespace) -> None:
     args.out = args.out or Path("runs") / f"{scenario.name}_seed{args.seed}"
     refuse_overwrite(args.out / "online_metrics.json", args.overwrite)
     check_run_length(args)
+    check_seed(args.seed)
+    refuse_repeated(args.predictor)
     if not (math.isfinite(args.predict_every) and args.predict_every > 0):
         raise UserInputError(f"--predict-every {args.predict_every:g}: must be a positive number of seconds")
     # after the checks: a mistake is refused before torch and libsumo load

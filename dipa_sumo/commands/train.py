@@ -57,7 +57,7 @@ def _run(args: argparse.Namespace) -> None:
     specs = [parse_spec(t) for t in args.data]
     val_spec = parse_spec(args.val)
     # after the specs' check: a mistyped one is refused before torch loads
-    from dipa.model.checkpoint import read_checkpoint
+    from dipa.model.checkpoint import checkpoint_parts
     from dipa.provenance import file_digests
     from dipa.training.sampling import mix_shares
     from dipa.training.trainer import TrainConfig, train
@@ -74,9 +74,9 @@ def _run(args: argparse.Namespace) -> None:
                              "train on sources of one kind (INTERACTION and SUMO share 1 s / 3 s)")
     (th, tf), = shapes
     shares = mix_shares(args.mix, [s.scheme for s in specs])
-    sizes = read_checkpoint(args.init)["config"] if args.init else {"modes": 6, "hidden": 64}
-    model_cfg = DiPAConfig(history_frames=th, future_frames=tf, modes=_or(args.modes, sizes["modes"]),
-                           hidden=_or(args.hidden, sizes["hidden"]), variant=args.variant)
+    sizes = checkpoint_parts(args.init)[0] if args.init else DiPAConfig()
+    model_cfg = DiPAConfig(history_frames=th, future_frames=tf, modes=_or(args.modes, sizes.modes),
+                           hidden=_or(args.hidden, sizes.hidden), variant=args.variant)
     main = os.environ.get("RANK", "0") == "0"     # under torchrun only the first process reports
     if main:
         print(f"training {args.variant} on {sum(map(len, sources))} instances, validating on {len(val)}")

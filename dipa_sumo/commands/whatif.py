@@ -8,6 +8,7 @@ from pathlib import Path
 
 from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
+from dipa.seeding import check_seed
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
@@ -48,6 +49,7 @@ def _run(args: argparse.Namespace) -> None:
     check_run_length(args)
     if args.decisions < 1:
         raise UserInputError(f"--decisions {args.decisions}: must be at least 1")
+    check_seed(args.seed)
     scenario = get_scenario(args.scenario)
     refuse_overwrite(args.out / "whatif.json", args.overwrite)
     # after the checks: a mistake is refused before torch and libsumo load

@@ -62,3 +62,21 @@ def test_bad_calibration_file_is_one_clear_error(tmp_path, capsys):
     assert main(["generate", "--scenario", "roundabout_1lane", "--calibration", str(bad),
                  "--out", str(tmp_path / "o")]) == 2
     assert "not a file written by `dipa-sumo calibrate`" in capsys.readouterr().err
+
+
+def test_a_single_trial_is_the_uncalibrated_default_scored(real, tmp_path):
+    result = calibrate(CalibrationPlan("roundabout_1lane", trials=1, minutes=0.5, seed=3), real,
+                       tmp_path / "one.trials.json")
+    assert result["trials"] == 1 and result["score"] == result["uncalibrated_score"]
+    assert result["behaviour"]["speed_factor"] == 1.0
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    pytest.param("--view-radius", "nan", "--view-radius nan: must be a number of metres", id="nan-view-radius"),
+    pytest.param("--seed", "2147483647", "its held-out seed 2147483648: must be a whole number", id="seed-at-the-top"),
+])
+def test_calibrate_refuses_settings_it_cannot_use_in_one_line(tmp_path, capsys, flag, value, message):
+    code = main(["calibrate", "--scenario", "roundabout_1lane", "--real", "interaction:nowhere", "--trials", "1",
+                 "--out", str(tmp_path / "c.json"), flag, value])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1

@@ -5,6 +5,7 @@ import sys
 import pytest
 
 from dipa_sumo.cli import main
+from tests.conftest import small_recording
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
@@ -114,15 +115,6 @@ def test_parallel_evaluation_scores_what_one_process_scores(interaction_dir, tmp
     assert len(read_predictions(tmp_path / "many.predictions.parquet", "dipa").frame) == a["n_instances"]
 
 
-def small_recording(folder) -> str:
-    """An INTERACTION file of three cars driving side by side for 6 s; its data spec."""
-    rows = "".join(f"{t},{f},{f * 100},car,{f * 0.8:.1f},{3.5 * t},8,0,0,4.5,1.8\n"
-                   for t in (1, 2, 3) for f in range(1, 61))
-    (folder / "vehicle_tracks_000.csv").write_text(
-        "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width\n" + rows)
-    return f"interaction:{folder}"
-
-
 def inflated_checkpoint(path, factor: float = 1e30):
     """The shipped model with every weight multiplied by `factor`: finite weights whose
     predictions overflow."""
@@ -143,3 +135,28 @@ def test_a_predictor_returning_nan_is_an_error_naming_it_never_a_hit(tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert f"predictor 'dipa:{ckpt}' returned NaN or infinite values" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "m.json").exists()
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    pytest.param("--threads", "100000", "only slow torch down", id="absurd-threads"),
+    pytest.param("--workers", "100000", "local worker processes only share them", id="absurd-workers"),
+    pytest.param("--seed", "-1", "--seed -1: must be a whole number from 0 to 2147483647", id="negative-seed"),
+    pytest.param("--seed", "4294967296", "--seed 4294967296: must be a whole number", id="seed-past-32-bits"),
+])
+def test_evaluate_refuses_what_would_crash_in_one_line(tmp_path, flag, value, message):
+    r = run_cli("evaluate", "--predictor", "cv", "--data", small_recording(tmp_path), flag, value)
+    assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_the_same_predictor_twice_is_refused_not_written_twice(tmp_path):
+    r = run_cli("evaluate", "--predictor", "cv", "--predictor", "cv", "--data", small_recording(tmp_path))
+    assert r.returncode == 2 and "predictor 'cv' is given twice" in r.stderr
+
+
+def test_two_evaluations_into_one_file_do_not_both_run(tmp_path):
+    from dipa.atomic_io import exclusive_output
+
+    out = tmp_path / "same.json"
+    with exclusive_output(out, file=True):
+        r = run_cli("evaluate", "--predictor", "cv", "--data", small_recording(tmp_path), "--out", str(out))
+    assert r.returncode == 2 and "another run (process" in r.stderr and not out.exists()

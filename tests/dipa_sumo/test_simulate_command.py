@@ -149,3 +149,15 @@ def test_threads_default_to_the_online_loops_and_the_flag_sets_them_and_refuses_
         assert "--threads" in capsys.readouterr().err
     finally:
         torch.set_num_threads(before)
+
+
+@pytest.mark.parametrize("args, message", [
+    pytest.param(["--seed", "-1"], "--seed -1: must be a whole number from 0 to 2147483647", id="negative-seed"),
+    pytest.param(["--seed", "4294967296"], "--seed 4294967296: must be a whole number", id="seed-past-32-bits"),
+    pytest.param(["--predictor", "cv"], "predictor 'cv' is given twice", id="same-predictor-twice"),
+])
+def test_simulate_refuses_seeds_sumo_cannot_take_and_repeated_predictors(tmp_path, args, message):
+    r = subprocess.run([sys.executable, "-m", "dipa_sumo.cli", "simulate", "--scenario", "t_junction", "--predictor",
+                        "cv", "--minutes", "0.5", "--out", str(tmp_path / "run"), *args], capture_output=True, text=True)
+    assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "run").exists()

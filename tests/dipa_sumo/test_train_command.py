@@ -3,6 +3,7 @@ import json
 import pytest
 
 from dipa_sumo.cli import main
+from tests.conftest import small_recording
 
 
 def test_trained_dipa_beats_cv_on_held_out_real_tracks(interaction_dir, tmp_path, capsys):
@@ -65,7 +66,7 @@ def test_threads_are_applied_and_recorded_with_data_file_hashes(interaction_dir,
     pytest.param("--epochs", "0", "--epochs 0: must be at least 1", id="no-epochs"),
     pytest.param("--batch-size", "0", "--batch-size 0: must be at least 1", id="empty-batches"),
     pytest.param("--lr", "nan", "--lr nan: must be positive", id="nan-lr"),
-    pytest.param("--modes", "0", "modes 0: must be at least 1", id="no-modes"),
+    pytest.param("--modes", "0", "modes 0: must be a whole number from 1 to 64", id="no-modes"),
     pytest.param("--threads", "0", "expected a whole number of at least 1", id="no-threads"),
 ])
 def test_bad_settings_end_in_one_line_and_write_nothing(interaction_dir, tmp_path, capsys, flag, value, message):
@@ -73,4 +74,42 @@ def test_bad_settings_end_in_one_line_and_write_nothing(interaction_dir, tmp_pat
                  "--out", str(tmp_path / "run"), flag, value])
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    pytest.param("--hidden", "100000", "model hidden 100000: must be a whole number from 1 to 2048", id="huge-hidden"),
+    pytest.param("--seed", "-1", "--seed -1: must be a whole number from 0 to 2147483647", id="negative-seed"),
+    pytest.param("--seed", "4294967296", "--seed 4294967296: must be a whole number from 0", id="seed-past-32-bits"),
+    pytest.param("--threads", "100000", "more than", id="absurd-threads"),
+    pytest.param("--batch-size", "10000000", "--batch-size 10000000: one step on instances of 3 agents would take",
+                 id="batch-beyond-memory"),
+])
+def test_settings_that_would_crash_or_exhaust_the_machine_end_in_one_line(tmp_path, capsys, flag, value, message):
+    data = small_recording(tmp_path / "data")
+    code = main(["train", "--data", data, "--val", data, "--out", str(tmp_path / "run"), "--steps-per-epoch", "1",
+                 flag, value])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "run").exists()
+
+
+def test_init_from_a_checkpoint_without_its_config_is_one_line(tmp_path, capsys):
+    import torch
+
+    data = small_recording(tmp_path / "data")
+    torch.save({"format": "dipa-checkpoint-v1", "state_dict": {}}, tmp_path / "bare.pt")
+    code = main(["train", "--data", data, "--val", data, "--out", str(tmp_path / "run"), "--init",
+                 str(tmp_path / "bare.pt")])
+    err = capsys.readouterr().err
+    assert code == 2 and "lacks its config or weights" in err and len(err.strip().splitlines()) == 1
+
+
+def test_two_trainings_into_one_folder_do_not_both_run(tmp_path, capsys):
+    from dipa.atomic_io import exclusive_output
+
+    data = small_recording(tmp_path / "data")
+    with exclusive_output(tmp_path / "run"):          # a first run holds the folder
+        code = main(["train", "--data", data, "--val", data, "--out", str(tmp_path / "run"), "--lr", "3e-4"])
+    assert code == 2 and "another run (process" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()

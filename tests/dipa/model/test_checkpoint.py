@@ -77,3 +77,47 @@ def test_checkpoints_with_non_finite_weights_or_no_config_are_refused(tmp_path):
     torch.save({"format": "dipa-checkpoint-v1", "state_dict": {}}, tmp_path / "bare.pt")
     with pytest.raises(UserInputError, match="lacks its config"):
         load_model(tmp_path / "bare.pt")
+
+
+def _written(tmp_path, change) -> "Path":
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, small_model())
+    raw = torch.load(path, weights_only=True)
+    change(raw)
+    torch.save(raw, path)
+    return path
+
+
+@pytest.mark.parametrize("change, message", [
+    pytest.param(lambda r: r.update(state_dict=[1, 2]), "weights are a list, not named tensors", id="weights-list"),
+    pytest.param(lambda r: r.update(state_dict=3.5), "weights are a float, not named tensors", id="weights-float"),
+    pytest.param(lambda r: r.update(config="hidden=16"), "model config is a str", id="config-string"),
+    pytest.param(lambda r: r["config"].update(hidden=100000), "model hidden 100000: must be a whole number from 1 "
+                 "to 2048", id="config-huge"),
+    pytest.param(lambda r: r["config"].update(modes="6"), "model modes '6'", id="config-text-number"),
+    pytest.param(lambda r: r["config"].update(k_n=7.0), r"model k_n 7.0: must be a number in \[0, 1\]",
+                 id="config-k_n-out-of-range"),
+])
+def test_a_checkpoint_of_the_wrong_shape_is_one_clear_error(tmp_path, change, message):
+    with pytest.raises(UserInputError, match=message):
+        load_model(_written(tmp_path, change))
+
+
+def test_a_failed_checkpoint_write_is_an_oserror_leaving_no_temporary(tmp_path, monkeypatch):
+    def full_disk(payload, f):
+        raise RuntimeError("[enforce fail at inline_container.cc:664] . unexpected pos 64 vs 0")
+
+    monkeypatch.setattr(torch, "save", full_disk)
+    with pytest.raises(OSError, match="could not write the checkpoint"):
+        save_checkpoint(tmp_path / "m.pt", small_model())
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_plain_pickle_is_refused_in_one_line_without_torchs_warning(tmp_path, recwarn):
+    import pickle
+
+    path = tmp_path / "plain.pt"
+    path.write_bytes(pickle.dumps({"format": "dipa-checkpoint-v1"}, protocol=4))
+    with pytest.raises(UserInputError, match="not a readable checkpoint"):
+        load_model(path)
+    assert not [w for w in recwarn if "pickle protocol" in str(w.message)]
