@@ -26,6 +26,7 @@ from cosim.export import DECIMALS, ExportIds
 from dipa.data.instances import TrackColumns
 from dipa.data.interaction import WALKER_TYPES
 from dipa.data.tracks import TRACK_COLUMNS
+from sumo_scenarios.errors import ScenarioError
 
 _FLOATS = ("x", "y", "vx", "vy", "yaw", "length", "width")
 # rows per chunk of whole tracks that track_chunks yields: about 50 MB of Python objects
@@ -67,6 +68,24 @@ class _Part:
     path: Path
     first_frame: int
     last_frame: int
+    rows: int
+
+    def read(self) -> pa.Table:
+        """The part as written, or one ScenarioError if the file was damaged or replaced
+        while the run went on (a full disk, another process in the run's scratch folder):
+        its rows and frames must be the ones spilled, or the tracks would be wrong."""
+        try:
+            t = feather.read_table(self.path)
+            frames = t["frame"]
+            whole = (t.num_rows == self.rows and pc.min(frames).as_py() == self.first_frame
+                     and pc.max(frames).as_py() == self.last_frame)
+        except (OSError, KeyError, pa.ArrowException):
+            whole = False
+        if not whole:
+            raise ScenarioError(f"{self.path}: the run's recorded frames {self.first_frame}-{self.last_frame} were "
+                                "damaged or replaced on disk while it ran; rerun it (with free space in the "
+                                "temporary folder)")
+        return t
 
 
 class TrackRecorder:
@@ -188,8 +207,9 @@ class TrackRecorder:
         if self._spill_dir is None:
             self._spill_dir = tempfile.TemporaryDirectory(prefix="dipa-tracks-", dir=self._spill_root)
         path = Path(self._spill_dir.name) / f"part-{len(self._parts):05d}.arrow"
-        feather.write_feather(pa.table(self._join(0, n)), path, compression="lz4")
-        self._parts.append(_Part(path, self._frames[0], self._frames[n - 1]))
+        table = pa.table(self._join(0, n))
+        feather.write_feather(table, path, compression="lz4")
+        self._parts.append(_Part(path, self._frames[0], self._frames[n - 1], table.num_rows))
         del self._frames[:n], self._keys[:n], self._values[:n]
 
     def close(self) -> None:
@@ -215,7 +235,7 @@ class TrackRecorder:
         for part in self._parts:
             if (lo is not None and part.last_frame < lo) or (hi is not None and part.first_frame > hi):
                 continue
-            t = feather.read_table(part.path)
+            t = part.read()
             keep = [pc.greater_equal(t["frame"], lo)] if lo is not None else []
             keep += [pc.less_equal(t["frame"], hi)] if hi is not None else []
             keep += [pc.is_in(t["key"], pa.array(keys))] if keys is not None else []

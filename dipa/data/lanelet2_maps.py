@@ -9,6 +9,7 @@ install is needed to read or write a map.
 from __future__ import annotations
 
 import functools
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,11 +59,12 @@ class Lanelet2Map:
         may run against the lanelet (lanelet2 allows that), so each is turned to match."""
         polys = []
         for _, left, right, _ in self.lanelets:
-            if left in self.ways and right in self.ways:
-                lb, rb = self.ways[left], self.ways[right]
-                if np.linalg.norm(lb[0] - rb[0]) > np.linalg.norm(lb[0] - rb[-1]):
-                    rb = rb[::-1]
-                ring = np.vstack([lb, rb[::-1]])
+            lb, rb = self.ways[left], self.ways[right]
+            if np.linalg.norm(lb[0] - rb[0]) > np.linalg.norm(lb[0] - rb[-1]):
+                rb = rb[::-1]
+            ring = np.vstack([lb, rb[::-1]])
+            with warnings.catch_warnings():   # a degenerate lanelet (bounds on one line) has no area: no warning
+                warnings.simplefilter("ignore", RuntimeWarning)
                 polys.append(shapely.make_valid(shapely.Polygon(ring)))
         return polys
 
@@ -80,24 +82,40 @@ def read_lanelet2_map(path: Path) -> Lanelet2Map:
         root = ET.parse(path).getroot()
     except FileNotFoundError:
         raise UserInputError(f"{path}: map file not found") from None
-    except ET.ParseError as exc:
+    except (ET.ParseError, UnicodeDecodeError) as exc:
         raise UserInputError(f"{path}: not a lanelet2 .osm map ({exc})") from None
+    except OSError as exc:
+        raise UserInputError(f"{path}: cannot be read ({exc.strerror})") from None
+    if root.tag != "osm":
+        raise UserInputError(f"{path}: not a lanelet2 .osm map (its root element is <{root.tag}>, not <osm>)")
     ids, lats, lons, local = [], [], [], {}
     for n in root.iter("node"):
         tags = {t.get("k"): t.get("v") for t in n.iter("tag")}
-        if "local_x" in tags and "local_y" in tags:
-            local[n.get("id")] = (float(tags["local_x"]), float(tags["local_y"]))
-        else:
-            ids.append(n.get("id"))
-            lats.append(float(n.get("lat")))
-            lons.append(float(n.get("lon")))
+        try:
+            if "local_x" in tags and "local_y" in tags:
+                xy = (float(tags["local_x"]), float(tags["local_y"]))
+                local[n.get("id")] = xy
+            else:
+                xy = (float(n.get("lat")), float(n.get("lon")))
+                ids.append(n.get("id"))
+                lats.append(xy[0])
+                lons.append(xy[1])
+        except (TypeError, ValueError):
+            xy = (float("nan"),)
+        if not np.isfinite(xy).all() or (n.get("id") in ids and not (abs(xy[0]) <= 90 and abs(xy[1]) <= 180)):
+            raise UserInputError(f"{path}: node {n.get('id')!r} has no usable position (lat/lon, or local_x/local_y "
+                                 "tags in metres); repair the map")
     x, y = latlon_to_metres(np.array(lats), np.array(lons))
     nodes = dict(zip(ids, zip(x.tolist(), y.tolist()))) | local
     ways, way_tags = {}, {}
     for w in root.iter("way"):
-        pts = [nodes[nd.get("ref")] for nd in w.iter("nd") if nd.get("ref") in nodes]
-        if len(pts) >= 2:
-            ways[w.get("id")] = np.asarray(pts, dtype=float)
+        refs = [nd.get("ref") for nd in w.iter("nd")]
+        missing = [r for r in refs if r not in nodes]
+        if missing:
+            raise UserInputError(f"{path}: way {w.get('id')!r} refers to node {missing[0]!r}, which the map does not "
+                                 "hold; repair the map")
+        if len(refs) >= 2:
+            ways[w.get("id")] = np.asarray([nodes[r] for r in refs], dtype=float)
             way_tags[w.get("id")] = {t.get("k"): t.get("v") for t in w.iter("tag")}
     lanelets = []
     for r in root.iter("relation"):
@@ -105,6 +123,10 @@ def read_lanelet2_map(path: Path) -> Lanelet2Map:
         if tags.get("type") != "lanelet":
             continue
         roles = {m.get("role"): m.get("ref") for m in r.iter("member") if m.get("type") == "way"}
-        if "left" in roles and "right" in roles:
-            lanelets.append((r.get("id"), roles["left"], roles["right"], tags))
+        for side in ("left", "right"):
+            if roles.get(side) not in ways:
+                what = "has no" if side not in roles else f"has way {roles[side]!r} (not a polyline of the map) as its"
+                raise UserInputError(f"{path}: lanelet {r.get('id')!r} {what} {side} bound; every lanelet needs a "
+                                     "left and a right way of two or more nodes")
+        lanelets.append((r.get("id"), roles["left"], roles["right"], tags))
     return Lanelet2Map(ways, way_tags, lanelets)

@@ -92,6 +92,16 @@ class ConstantVelocity:
 
     @staticmethod
     def from_json(d: dict) -> "ConstantVelocity":
-        return ConstantVelocity(int(d["future_frames"]), torch.tensor(d["sigma_lon_m"], dtype=torch.float32),
-                                torch.tensor(d["sigma_lat_m"], dtype=torch.float32))
+        """From `to_json`'s dict; ValueError for anything else (a horizon outside 1-600
+        frames, spreads that are not one positive finite number per step)."""
+        frames = d["future_frames"]
+        if isinstance(frames, bool) or not isinstance(frames, int) or not 1 <= frames <= 600:
+            raise ValueError(f"future_frames {frames!r} is not a whole number from 1 to 600")
+        spreads = []
+        for key in ("sigma_lon_m", "sigma_lat_m"):
+            sigma = torch.tensor(d[key], dtype=torch.float64)
+            if sigma.shape != (frames,) or not (torch.isfinite(sigma) & (sigma > 0)).all():
+                raise ValueError(f"{key} must hold {frames} positive finite numbers")
+            spreads.append(sigma.float())
+        return ConstantVelocity(frames, *spreads)
 

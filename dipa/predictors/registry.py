@@ -45,8 +45,11 @@ def load_cv_params(path: Path) -> ConstantVelocity:
         return ConstantVelocity.from_json(json.loads(path.read_text()))
     except FileNotFoundError:
         raise UserInputError(f"{path}: cv parameter file not found") from None
-    except (ValueError, KeyError, TypeError):
-        raise UserInputError(f"{path}: not a cv parameter file written by `dipa-sumo fit-cv`") from None
+    except (ValueError, KeyError, TypeError, RuntimeError, AttributeError) as exc:
+        why = f" ({exc})" if isinstance(exc, ValueError) and not isinstance(exc, json.JSONDecodeError) else ""
+        raise UserInputError(f"{path}: not a cv parameter file written by `dipa-sumo fit-cv`{why}") from None
+    except OSError as exc:
+        raise UserInputError(f"{path}: cannot be read ({exc.strerror})") from None
 
 
 @dataclass

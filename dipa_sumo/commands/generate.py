@@ -75,10 +75,10 @@ def parse_seeds(text: str) -> list[int]:
             a, b = int(lo), int(hi) if sep else int(lo)
             if b < a or a < 0:
                 raise ValueError
-            if b > SEED_MAX:
-                raise UserInputError(f"--seeds {text!r}: seeds go up to {SEED_MAX} (SUMO's seed range)")
             if b - a + 1 + len(seeds) > MAX_SEEDS:
                 raise UserInputError(f"--seeds {text!r}: more than {MAX_SEEDS} seeds; generate in smaller ranges")
+            if b > SEED_MAX:
+                raise UserInputError(f"--seeds {text!r}: seeds go up to {SEED_MAX} (SUMO's seed range)")
             seeds.update(range(a, b + 1))
     except ValueError:
         raise UserInputError(f"--seeds {text!r}: expected non-negative seeds like 0-7, 3 or 0-3,8") from None
@@ -118,9 +118,10 @@ def _run(args: argparse.Namespace) -> None:
         view = view if view is not None else calib_view
     tasks = [ShardTask(s, seed, args.minutes, str(args.out), args.warmup, rate_scale, behaviour, view, args.layout)
              for s in scenarios for seed in seeds]
-    for t in tasks:
-        if shard_complete(t):
-            check_same_settings(t)
+    # every shard already in the folder, requested or not: one folder is one data set, and new
+    # seeds made with other settings would mix into it unseen
+    for manifest in sorted(args.out.glob(f"*/seed_*/{MANIFEST}")):
+        check_same_settings(tasks[0], manifest.parent)
     todo = [t for t in tasks if not shard_complete(t)]
     total, mb, hours = request_estimate(len(todo), args.minutes, args.workers)
     if total > LARGE_REQUEST_MIN and not args.force:
@@ -140,16 +141,22 @@ def _run(args: argparse.Namespace) -> None:
     print(f"{len(tasks)} shards in {args.out}")
 
 
-def check_same_settings(task: ShardTask) -> None:
-    """A complete shard is reused only if it was made with the same settings."""
-    made = json.loads((task.folder / MANIFEST).read_text())
+def check_same_settings(task: ShardTask, shard: Path) -> None:
+    """New shards join a folder, and complete ones are reused, only if the folder's `shard`
+    was made with `task`'s settings (scenario and seed aside)."""
+    try:
+        made = json.loads((shard / MANIFEST).read_text())
+    except (OSError, ValueError):
+        made = None
+    if not isinstance(made, dict) or not isinstance(made.get("demand", {}), dict):
+        raise UserInputError(f"{shard / MANIFEST}: unreadable; delete that shard to make it again")
     want = {"minutes": task.minutes, "warmup_s": task.warmup_s, "rate_scale": task.rate_scale,
             "view_radius_m": task.view_radius_m, "behaviour": asdict(task.behaviour), "layout": task.layout}
     have = {"behaviour": made.get("demand", {}).get("behaviour", asdict(DriverBehaviour())),
             **{k: made.get(k) for k in want if k != "behaviour"}, "layout": made.get("layout", "recording")}
     differ = [f"{k} {have[k]} vs {want[k]}" for k in want if have[k] != want[k]]
     if differ:
-        raise UserInputError(f"{task.folder} was made with other settings ({'; '.join(differ)}); "
+        raise UserInputError(f"{shard} was made with other settings ({'; '.join(differ)}); "
                              "choose another --out or delete that shard")
 
 

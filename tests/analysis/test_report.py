@@ -36,7 +36,7 @@ def test_report_reads_evaluate_json(tmp_path):
 
 
 def _training_run(folder, fde):
-    folder.mkdir()
+    folder.mkdir(parents=True)
     epochs = [{"epoch": i + 1, "train_loss": 3.0 - i, "val": {"minADE": v / 2, "minFDE": v, "n_instances": 40,
                                                               "NLL": {"3.0": 1.0}}} for i, v in enumerate(fde)]
     (folder / "history.json").write_text(json.dumps({"epochs": epochs, "val_instances": 40}))
@@ -55,7 +55,7 @@ def test_report_compares_training_runs_with_mean_and_spread_of_best_epochs(tmp_p
 
 def test_report_draws_a_toy_fork_experiment(tmp_path):
     folder = tmp_path / "toy"
-    folder.mkdir()
+    folder.mkdir(parents=True)
     outcome = {"left_ade_m": 0.2, "right_ade_m": 0.3, "left_mass": 0.71, "data_left_share": 0.7}
     (folder / "results.json").write_text(json.dumps({
         "outcomes": [{"variant": v, **outcome} for v in ("dipa", "standard-nll")], "epochs": 5, "seed": 0}))
@@ -90,7 +90,7 @@ def test_report_reads_whatif_and_cv_parameters(tmp_path):
     from dipa_sumo.shipped import SHIPPED_CV
 
     folder = tmp_path / "whatif"
-    folder.mkdir()
+    folder.mkdir(parents=True)
     candidate = {"plan": "stop", "target_mps": 0.0, "predicted_risk": 0.25, "predicted_least_distance_m": 3.0,
                  "realised": {"min_distance_m": 1.5, "conflict": False, "ego_collided": False}}
     (folder / "whatif.json").write_text(json.dumps({
@@ -100,3 +100,36 @@ def test_report_reads_whatif_and_cv_parameters(tmp_path):
     text = build_report([folder, SHIPPED_CV], tmp_path / "out").read_text()
     assert "| a | 61.0 | 7.0 | 0.25 / 1.5 m | 0.50 |" in text
     assert "## Constant-velocity parameters: cv_synthetic" in text and "| spread along the heading (m) |" in text
+
+
+def test_runs_whose_folders_share_a_name_get_their_own_figures(tmp_path):
+    a = _training_run(tmp_path / "A" / "run", [1.0, 0.8])
+    b = _training_run(tmp_path / "B" / "run", [2.0, 1.5])
+    text = build_report([a, b], tmp_path / "out").read_text()
+    assert "## Training: A/run" in text and "## Training: B/run" in text
+    assert (tmp_path / "out" / "training_A--run.png").is_file() and (tmp_path / "out" / "training_B--run.png").is_file()
+    assert "| A/run |" in text and "| B/run |" in text
+
+
+def test_the_same_run_twice_is_refused(tmp_path):
+    a = _training_run(tmp_path / "run", [1.0])
+    with pytest.raises(UserInputError, match="given more than once"):
+        build_report([a, tmp_path / "." / "run"], tmp_path / "out")
+
+
+@pytest.mark.parametrize("damage", [
+    pytest.param(lambda p: p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2]), id="truncated"),
+    pytest.param(lambda p: p.write_bytes(b""), id="empty"),
+    pytest.param(lambda p: p.write_bytes(b"PAR1 not parquet at all"), id="garbage"),
+])
+def test_a_damaged_predictions_file_is_one_line_and_leaves_no_half_report(online_run, tmp_path, damage, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(online_run[0], run)
+    damage(run / "predictions.parquet")
+    out = tmp_path / "report"
+    assert main(["report", str(run), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "predictions.parquet: not a readable" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists() or not any(out.iterdir())

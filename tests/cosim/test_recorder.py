@@ -118,3 +118,18 @@ def test_recorded_frames_one_by_one_carry_the_tracks_each_names():
     assert [r.frames for r in one[:2]] == [[31], [32]]
     assert {r.frames[0]: [t[1] for t in r.new_tracks] for r in one if r.new_tracks} == {35: ["veh_d"]}
     assert recorded(None).recorded_since(60).frames == []
+
+
+@pytest.mark.parametrize("damage", [
+    pytest.param(lambda a, b: a.write_bytes(a.read_bytes()[:100]), id="truncated"),
+    pytest.param(lambda a, b: (a.write_bytes(b.read_bytes())), id="replaced-by-another-part"),
+])
+def test_a_spilled_part_damaged_on_disk_is_one_error_never_wrong_tracks(damage):
+    from sumo_scenarios.errors import ScenarioError
+
+    rec = recorded(spill_every=10)
+    first, second = (part.path for part in rec._parts[:2])
+    damage(first, second)
+    with pytest.raises(ScenarioError, match=r"recorded frames 1-\d+ were damaged or replaced"):
+        rec.table()
+    rec.close()

@@ -84,6 +84,8 @@ def test_a_log_gets_plain_lines_not_bar_escape_codes(tmp_path):
 def test_huge_seed_ranges_are_refused_before_any_work():
     with pytest.raises(UserInputError, match="more than 10000 seeds"):
         parse_seeds("0-99999999999")
+    with pytest.raises(UserInputError, match="seeds go up to 2147483647"):
+        parse_seeds("2147483647-2147483648")
 
 
 def test_a_second_generate_into_the_same_folder_is_refused(tmp_path):
@@ -120,6 +122,11 @@ def test_a_rerun_with_other_settings_is_refused_not_skipped(tmp_path, capsys):
     assert "was made with other settings (minutes 0.1 vs 0.2)" in err
     assert main(base + ["--minutes", "0.1", "--rate-scale", "2"]) == 2
     assert "rate_scale 1.0 vs 2.0" in capsys.readouterr().err
+    other_seed = ["generate", "--scenario", "t_junction", "--seeds", "1", "--warmup", "5", "--out", str(tmp_path)]
+    assert main(other_seed + ["--minutes", "0.2"]) == 2                # a new seed, made otherwise
+    assert "seed_0000 was made with other settings (minutes 0.1 vs 0.2)" in capsys.readouterr().err
+    assert not (tmp_path / "t_junction" / "seed_0001").exists()
+    assert not list(tmp_path.glob(".dipa-sumo.lock"))                  # no lock left after any of the runs
 
 
 def test_reports_move_onto_the_bar_until_the_queue_is_empty():

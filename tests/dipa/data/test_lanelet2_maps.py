@@ -32,3 +32,28 @@ def test_a_broken_map_is_one_clear_error(tmp_path):
     bad.write_text("<osm><node id='1'")
     with pytest.raises(UserInputError, match="not a lanelet2 .osm map"):
         read_lanelet2_map(bad)
+
+
+NODES = "<node id='1' lat='0.0' lon='0.0'/><node id='2' lat='0.0' lon='0.0001'/>"
+WAYS = "<way id='10'><nd ref='1'/><nd ref='2'/></way>"
+
+
+@pytest.mark.parametrize("body, message", [
+    pytest.param(NODES + WAYS + "<relation id='30'><member type='way' ref='10' role='left'/>"
+                 "<tag k='type' v='lanelet'/></relation>", "lanelet '30' has no right bound", id="missing-bound"),
+    pytest.param(NODES + WAYS + "<relation id='30'><member type='way' ref='10' role='left'/><member type='way' "
+                 "ref='99' role='right'/><tag k='type' v='lanelet'/></relation>",
+                 "lanelet '30' has way '99' (not a polyline of the map) as its right bound", id="bound-not-a-way"),
+    pytest.param(NODES + "<way id='10'><nd ref='1'/><nd ref='7'/></way>", "way '10' refers to node '7'",
+                 id="way-to-missing-node"),
+    pytest.param("<node id='1' lat='north' lon='0'/>", "node '1' has no usable position", id="text-latitude"),
+    pytest.param("<node id='1' lat='400' lon='0'/>", "node '1' has no usable position", id="latitude-past-90"),
+    pytest.param("<node id='1' lon='0'/>", "node '1' has no usable position", id="no-latitude"),
+])
+def test_a_map_with_broken_parts_is_refused_naming_them(tmp_path, body, message):
+    from dipa.errors import UserInputError
+
+    path = tmp_path / "m.osm"
+    path.write_text(f"<osm>{body}</osm>")
+    with pytest.raises(UserInputError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        read_lanelet2_map(path)

@@ -1,5 +1,6 @@
 import numpy as np
 import pandas as pd
+import pytest
 import torch
 
 from dipa.data.batch import collate
@@ -62,3 +63,25 @@ def test_scene_prediction_equals_target_prediction_on_instances():
     dense, sparse = cv.predict(collate(inst), targets_only=True), cv.predict_scene(scene.tensors())
     for field in ("means", "scales", "rho", "weights"):
         torch.testing.assert_close(getattr(sparse, field), getattr(dense, field), atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("change, message", [
+    pytest.param(lambda d: d.update(sigma_lon_m=[float("nan")] * 30), "sigma_lon_m must hold 30 positive finite",
+                 id="nan-sigmas"),
+    pytest.param(lambda d: d.update(sigma_lat_m=[0.0] * 30), "sigma_lat_m must hold 30 positive", id="zero-sigmas"),
+    pytest.param(lambda d: d.update(sigma_lat_m=[1.0] * 3), "sigma_lat_m must hold 30", id="too-few-steps"),
+    pytest.param(lambda d: d.update(future_frames=1e9), "future_frames 1000000000.0 is not a whole number",
+                 id="absurd-horizon"),
+    pytest.param(lambda d: d.update(future_frames="30"), "future_frames '30'", id="text-horizon"),
+])
+def test_cv_parameters_that_are_not_spreads_are_one_clear_error(tmp_path, change, message):
+    import json
+
+    from dipa.errors import UserInputError
+    from dipa.predictors.registry import load_cv_params
+
+    params = ConstantVelocity(30).to_json()
+    change(params)
+    (tmp_path / "cv.json").write_text(json.dumps(params))
+    with pytest.raises(UserInputError, match=message):
+        load_cv_params(tmp_path / "cv.json")
