@@ -9,17 +9,24 @@ from analysis.runs import realised_paths
 from dipa import metrics
 from dipa.prediction_file import PredictionArrays
 
+# predictions per pass: the metrics' float64 temporaries stay bounded however long the run
+CHUNK_ROWS = 20_000
+
 
 def kn_sweep(preds: PredictionArrays, tracks, future_frames: int,
-             k_values: np.ndarray = np.linspace(0.0, 1.0, 11)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             k_values: np.ndarray = np.linspace(0.0, 1.0, 11),
+             chunk_rows: int = CHUNK_ROWS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(k_n [S], predRMS at the last step [S] in m, NLL at the last step [S] in ln m^-2),
-    over the predictions whose whole horizon was realised."""
+    over the predictions whose whole horizon was realised, `chunk_rows` at a time."""
     gt, mask = realised_paths(tracks, preds.track_id, preds.frame, future_frames)
-    full = mask.all(1)
-    mu, sigma, rho, gt = preds.means[full], preds.scales[full], preds.rho[full], gt[full]
-    rms, nll = [], []
-    for k in k_values:
-        w = (1.0 - k) * preds.weights_s[full] + k * preds.weights_n[full]
-        rms.append(metrics.pred_rms(mu, w, gt)[-1])
-        nll.append(metrics.nll(mu, sigma, rho, w, gt)[-1])
-    return np.asarray(k_values), np.asarray(rms), np.asarray(nll)
+    full = np.flatnonzero(mask.all(1))
+    squared, nll = np.zeros(len(k_values)), np.zeros(len(k_values))
+    for start in range(0, len(full), chunk_rows):
+        rows = full[start:start + chunk_rows]
+        mu, sigma, rho, truth = preds.means[rows], preds.scales[rows], preds.rho[rows], gt[rows]
+        for i, k in enumerate(k_values):
+            w = (1.0 - k) * preds.weights_s[rows] + k * preds.weights_n[rows]
+            squared[i] += float(metrics.best_mode_sq_error(mu, w, truth)[:, -1].sum())
+            nll[i] += float(metrics.nll_per_instance(mu, sigma, rho, w, truth)[:, -1].sum())
+    n = len(full) if len(full) else np.nan
+    return np.asarray(k_values), np.sqrt(squared / n), nll / n

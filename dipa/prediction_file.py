@@ -170,16 +170,19 @@ REQUIRED_COLUMNS = ("predictor", "scene", "frame", "track_id", "agent_type", "we
                     "means", "scales", "rho")
 
 
-def _read_table(path: Path, columns: list[str] | None = None) -> pa.Table:
-    """The file's table (or `columns` of it), or one UserInputError for a file that is
-    missing, truncated, empty, not parquet, or lacks the columns of a predictions file."""
+def _read_table(path: Path, columns: list[str] | None = None, predictor: str | None = None) -> pa.Table:
+    """The file's table (or `columns` of it; only `predictor`'s rows where given), or one
+    UserInputError for a file that is missing, truncated, empty, not parquet, or lacks the
+    columns of a predictions file."""
     try:
         schema = pq.read_schema(path)
         missing = [c for c in (columns or REQUIRED_COLUMNS) if c not in schema.names and c != "scene"]
         if missing and schema.names != ["predictor"]:      # an empty run's file holds the predictor column alone
             raise UserInputError(f"{path}: lacks column(s) {', '.join(missing)}; not a predictions file "
                                  "written by dipa-sumo")
-        return pq.read_table(path, columns=[c for c in (columns or schema.names) if c in schema.names])
+        table = pq.read_table(path, columns=[c for c in (columns or schema.names) if c in schema.names],
+                              filters=None if predictor is None else [("predictor", "=", predictor)])
+        return table
     except (OSError, pa.ArrowException) as exc:
         raise UserInputError(f"{path}: not a readable predictions parquet file ({str(exc).splitlines()[0]}); "
                              "it may be truncated: rerun the command that wrote it") from None
@@ -191,9 +194,9 @@ def predictor_names(path: Path) -> list[str]:
 
 
 def read_predictions(path: Path, predictor: str) -> PredictionArrays:
-    """One predictor's rows of a predictions.parquet as dense arrays."""
-    table = _read_table(path)
-    table = table.filter(pc.equal(table.column("predictor"), predictor))
+    """One predictor's rows of a predictions.parquet as dense arrays, each in the dtype it
+    is stored in (means float64, the rest float32): only that predictor's rows are read."""
+    table = _read_table(path, predictor=predictor)
 
     def dense(name: str) -> np.ndarray:
         arr = table.column(name).combine_chunks()
@@ -203,7 +206,8 @@ def read_predictions(path: Path, predictor: str) -> PredictionArrays:
                 len(arr.flatten()) // max(len(arr), 1))
             shape.append(width)
             arr = arr.flatten()
-        return arr.to_numpy(zero_copy_only=False).astype(np.float64).reshape(shape)
+        values = arr.to_numpy(zero_copy_only=False)
+        return values.astype(np.float64 if values.dtype == np.float64 else np.float32, copy=False).reshape(shape)
 
     try:
         return PredictionArrays(

@@ -49,6 +49,19 @@ def test_kn_sweep_end_points_are_w_s_and_w_n(online_run):
     expected_nll = metrics.nll(preds.means[full], preds.scales[full], preds.rho[full], preds.weights_n[full],
                                gt[full])[-1]
     assert nll[1] == pytest.approx(expected_nll)
+    # in passes of a few predictions (a long run's bounded memory): the same figures
+    k_chunked, rms_chunked, nll_chunked = kn_sweep(preds, tracks, 30, np.array([0.0, 1.0]), chunk_rows=7)
+    np.testing.assert_allclose(rms_chunked, rms, rtol=1e-9)
+    np.testing.assert_allclose(nll_chunked, nll, rtol=1e-9)
+
+
+def test_one_predictors_rows_are_read_in_their_stored_precision(online_run):
+    preds = read_predictions(online_run[0] / "predictions.parquet", "cv")
+    assert preds.means.dtype == np.float64 and preds.scales.dtype == np.float32
+    import pyarrow.parquet as pq
+
+    column = pq.read_table(online_run[0] / "predictions.parquet", columns=["predictor"]).column("predictor")
+    assert len(preds.frame) == column.to_pylist().count("cv") < len(column)
 
 
 def test_scene_plot_draws_boxes_history_and_ellipses(online_run, tmp_path):
