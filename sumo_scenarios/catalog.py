@@ -225,20 +225,73 @@ def save_user_scenario(scenario: Scenario, source: dict) -> Path:
     return path
 
 
+# The netconvert options an imported scenario may carry (those the catalog and import-map
+# use), each with a plain value: a file's options must not name paths for netconvert to write.
+NETCONVERT_OPTIONS = frozenset({"--no-turnarounds", "--junctions.corner-detail", "--junctions.limit-turn-speed",
+                                "--sidewalks.guess", "--crossings.guess", "--tls.default-type"})
+_PLAIN_VALUE = re.compile(r"-?[A-Za-z0-9._]{1,40}")
+_VEHICLE_CLASSES = frozenset({"car", "truck", "bus", "motorcycle", "bicycle"})
+
+
 def _load_user_scenario(path: Path) -> Scenario:
     try:
         d = json.loads(path.read_text())
-        check_scenario_name(d["name"], str(path))
-        if d["name"] != path.stem:
-            raise ScenarioError(f"{path}: holds scenario {d['name']!r} under another file name; rename the file "
-                                f"to {d['name']}.json or import the map again")
+        _check_imported(d, path)
         net = PlainNetwork(d["nodes"], d["edges"], d["connections"], d.get("roundabouts", []))
         return Scenario(d["name"], d["description"], lambda: net, tuple(Route(**r) for r in d["routes"]),
                         float(d["total_rate_vph"]), tuple(d["netconvert_options"]),
-                        vehicle_mix=d["vehicle_mix"], centre=tuple(d["centre"]))
-    except (ValueError, KeyError, TypeError, AttributeError, OSError) as exc:
+                        vehicle_mix={k: float(v) for k, v in d["vehicle_mix"].items()},
+                        centre=tuple(float(c) for c in d["centre"]))
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise ScenarioError(f"{path}: not a scenario written by `dipa-sumo import-map` ({exc}); "
                             "import the map again") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot be read ({exc.strerror})") from None
+
+
+def _check_imported(d: object, path: Path) -> None:
+    """Every field of an imported scenario's JSON of the type and range the build needs;
+    ValueError or ScenarioError naming the first that is not."""
+    def number(value: object, low: float, high: float) -> bool:
+        return not isinstance(value, bool) and isinstance(value, (int, float)) and low <= value <= high
+
+    if not isinstance(d, dict):
+        raise ValueError("the file holds no JSON object")
+    check_scenario_name(d["name"], str(path))
+    if d["name"] != path.stem:
+        raise ScenarioError(f"{path}: holds scenario {d['name']!r} under another file name; rename the file "
+                            f"to {d['name']}.json or import the map again")
+    if not isinstance(d["description"], str):
+        raise ValueError("description is not text")
+    for part in ("nodes", "edges", "connections", "roundabouts"):
+        elements = d.get(part, [])
+        if not isinstance(elements, list) or not all(
+                isinstance(e, dict) and all(isinstance(k, str) and isinstance(v, str) for k, v in e.items())
+                for e in elements):
+            raise ValueError(f"{part} must be a list of elements whose attributes are text")
+    if not d["nodes"] or not d["edges"]:
+        raise ValueError("the network has no nodes or no edges")
+    routes = d["routes"]
+    if not isinstance(routes, list) or not routes or not all(
+            isinstance(r, dict) and set(r) == {"from_edge", "to_edge", "movement", "share"}
+            and all(isinstance(r[k], str) for k in ("from_edge", "to_edge", "movement"))
+            and number(r["share"], 0.0, 1.0) for r in routes):
+        raise ValueError("routes must be from_edge, to_edge, movement and a share in [0, 1]")
+    if not number(d["total_rate_vph"], 1e-6, 1e5):
+        raise ValueError(f"total_rate_vph {d['total_rate_vph']!r} is not a rate in (0, 100000] veh/h")
+    options = d["netconvert_options"]
+    if (not isinstance(options, list) or len(options) % 2 or not all(isinstance(o, str) for o in options)
+            or any(o not in NETCONVERT_OPTIONS for o in options[::2])
+            or not all(_PLAIN_VALUE.fullmatch(v) for v in options[1::2])):
+        raise ValueError(f"netconvert_options {options!r} are not among the options imports use "
+                         f"({', '.join(sorted(NETCONVERT_OPTIONS))}), each with a plain value")
+    mix = d["vehicle_mix"]
+    if (not isinstance(mix, dict) or not mix or not set(mix) <= _VEHICLE_CLASSES
+            or not all(number(v, 0.0, 1.0) for v in mix.values()) or not sum(mix.values()) > 0):
+        raise ValueError(f"vehicle_mix must give shares of {', '.join(sorted(_VEHICLE_CLASSES))}")
+    centre = d["centre"]
+    if not isinstance(centre, list) or len(centre) != 2 or not all(number(c, -1e7, 1e7) for c in centre):
+        raise ValueError("centre must be two coordinates in metres")
 
 
 def user_scenarios() -> dict[str, Path]:

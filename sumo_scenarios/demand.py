@@ -23,6 +23,11 @@ VCLASS = {"car": "passenger", "truck": "truck", "bus": "bus", "motorcycle": "mot
 
 
 CAR_FOLLOW_MODELS: tuple[str, ...] = ("Krauss", "EIDM")
+# What SUMO takes and drivers do, well around calibrate's search space: a value outside
+# is a corrupt or hand-edited calibration, which SUMO would run as nonsense or refuse.
+BEHAVIOUR_RANGES = {"speed_factor": (0.05, 3.0), "car_accel_mps2": (0.1, 15.0), "car_decel_mps2": (0.1, 15.0),
+                    "tau_s": (0.05, 10.0), "sigma": (0.0, 1.0), "impatience": (0.0, 1.0),
+                    "timegap_minor_s": (0.0, 10.0)}
 
 
 @dataclass(frozen=True)
@@ -43,6 +48,10 @@ class DriverBehaviour:
     def __post_init__(self) -> None:
         if self.car_follow_model not in CAR_FOLLOW_MODELS:
             raise ValueError(f"car_follow_model {self.car_follow_model!r}: expected one of {CAR_FOLLOW_MODELS}")
+        for name, (low, high) in BEHAVIOUR_RANGES.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+                raise ValueError(f"{name} {value!r}: must be a number from {low:g} to {high:g}")
 
 
 @dataclass(frozen=True)

@@ -83,7 +83,7 @@ def read_csv_checked(path: Path, required: tuple[str, ...], numeric: tuple[str, 
             i = int(np.argmax(bad))
             raw = df[col].iloc[i]
             what = ("is empty or NaN (truncated line?)" if pd.isna(raw) or str(raw).lower() == "nan"
-                    else f"is {raw!r}, not a number")
+                    else f"is {raw!r}, not a number" if isinstance(raw, str) else f"is {raw}, not a finite number")
             raise UserInputError(f"{path}: line {i + first_data_line}, column '{col}' {what}")
         if col in whole:
             fractional = values.to_numpy(dtype=float) % 1 != 0

@@ -164,8 +164,14 @@ def read_calibration(path: Path) -> tuple[DriverBehaviour, float, float | None]:
     """(behaviour, rate scale, view radius) from a `dipa-sumo calibrate` output file."""
     try:
         calib = json.loads(path.read_text())
-        return DriverBehaviour(**calib["behaviour"]), float(calib["rate_scale"]), calib.get("view_radius_m")
+        behaviour, rate, view = DriverBehaviour(**calib["behaviour"]), calib["rate_scale"], calib.get("view_radius_m")
+        for name, value in (("rate_scale", rate), ("view_radius_m", 1.0 if view is None else view)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < 1e6:
+                raise ValueError(f"{name} {value!r} is not a positive number")
+        return behaviour, float(rate), None if view is None else float(view)
     except FileNotFoundError:
         raise UserInputError(f"--calibration {path}: file not found") from None
-    except (ValueError, KeyError, TypeError) as exc:
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise UserInputError(f"--calibration {path}: not a file written by `dipa-sumo calibrate` ({exc})") from None
+    except OSError as exc:
+        raise UserInputError(f"--calibration {path}: cannot be read ({exc.strerror})") from None

@@ -158,3 +158,9 @@ def test_a_symlinked_recording_folder_is_read_once_even_in_a_link_loop(tmp_path)
     (real / "loop").symlink_to(data, target_is_directory=True)          # data/rec/loop -> data
     t = load_interaction(data)
     assert len(t) == 2 and set(t["scene"]) == {"elsewhere/rec/000"}
+
+
+def test_an_infinite_value_is_named_plainly(tmp_path):
+    text = V11.replace("1,2,200,car,1.1,", "1,2,200,car,inf,")
+    with pytest.raises(UserInputError, match=r"line 3, column 'x' is inf, not a finite number$"):
+        load_interaction(write(tmp_path, "vehicle_tracks_000.csv", text))
