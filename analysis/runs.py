@@ -64,13 +64,16 @@ def load_run(path: Path) -> RunOutputs:
             trials = path.with_name(path.name + ".trials.json")
             out.calibration = payload | {"trials": _read_json(trials)["trials"] if trials.is_file() else []}
             return out
-        out.methods = _methods_of(payload, path.stem)
+        out.methods = _methods_of(payload, path.stem, path)
         beside = path.with_name(path.stem + PREDICTIONS_SUFFIX)
         out.offline_predictions = beside if beside.is_file() else None
         return out
     if (path / "online_metrics.json").is_file():
         out.online = _read_json(path / "online_metrics.json")
-        out.methods = {name: m for name, m in out.online["predictors"].items()}
+        if not isinstance(out.online.get("predictors"), dict) or not isinstance(out.online.get("run"), dict):
+            raise UserInputError(f"{path / 'online_metrics.json'}: lacks its run or predictors; was it written by "
+                                 "`dipa-sumo simulate`?")
+        out.methods = _methods_of(out.online["predictors"], "", path / "online_metrics.json")
     if (path / "history.json").is_file():
         out.history = _read_json(path / "history.json")["epochs"]
     if (path / "results.json").is_file():
@@ -79,7 +82,7 @@ def load_run(path: Path) -> RunOutputs:
         out.realism = _read_json(path / "realism.json")
     for metrics_file in sorted(path.glob("*metrics.json")):
         if metrics_file.name != "online_metrics.json":
-            out.methods.update(_methods_of(_read_json(metrics_file), metrics_file.stem))
+            out.methods.update(_methods_of(_read_json(metrics_file), metrics_file.stem, metrics_file))
     if (path / "whatif.json").is_file():
         out.whatif = _read_json(path / "whatif.json")
         if not out.whatif.get("decisions"):
@@ -112,16 +115,47 @@ def unique_labels(paths: list[Path]) -> list[str]:
 
 def _read_json(path: Path) -> dict:
     try:
-        return json.loads(path.read_text())
+        payload = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise UserInputError(f"{path}: not valid JSON (line {exc.lineno}); was it written completely?") from None
+    except (UnicodeDecodeError, OSError) as exc:
+        raise UserInputError(f"{path}: cannot be read as JSON text ({exc})") from None
+    if not isinstance(payload, dict):
+        raise UserInputError(f"{path}: holds a JSON {type(payload).__name__}, not the object dipa-sumo writes")
+    return payload
 
 
-def _methods_of(payload: dict, default_name: str) -> dict[str, dict]:
-    """An evaluate JSON holds one method's metrics, or a map of predictor -> metrics."""
-    if "minFDE" in payload:
-        return {default_name: payload}
-    return {k: v for k, v in payload.items() if isinstance(v, dict) and "minFDE" in v}
+def _methods_of(payload: dict, default_name: str, path: Path) -> dict[str, dict]:
+    """An evaluate JSON holds one method's metrics, or a map of predictor -> metrics; each
+    must hold what the figures and tables read."""
+    found = {default_name: payload} if "minFDE" in payload else {
+        k: v for k, v in payload.items() if isinstance(v, dict) and "minFDE" in v}
+    for name, m in found.items():
+        _check_metrics(m, f"{path} ({name})")
+    return found
+
+
+_SCALARS = ("minADE", "minFDE", "MR")
+_BY_HORIZON = ("predRMS", "NLL", "NLL_raw")
+
+
+def _check_metrics(m: dict, where: str) -> None:
+    def number(v: object) -> bool:
+        return v is None or (not isinstance(v, bool) and isinstance(v, (int, float)))
+
+    missing = [k for k in ("n_instances", "K", *_SCALARS, *_BY_HORIZON) if k not in m]
+    if missing:
+        raise UserInputError(f"{where}: metrics lack {', '.join(missing)}; pass metrics written by "
+                             "`dipa-sumo evaluate` or `simulate`")
+    horizons = m["predRMS"].keys() if isinstance(m["predRMS"], dict) else None
+    if (not all(number(m[k]) for k in _SCALARS) or not isinstance(m["K"], int) or horizons is None
+            or not all(isinstance(m[k], dict) and m[k].keys() == horizons and all(map(number, m[k].values()))
+                       for k in _BY_HORIZON)):
+        raise UserInputError(f"{where}: metrics are not numbers per horizon as `dipa-sumo evaluate` writes them")
+    try:
+        [float(s) for s in horizons]
+    except ValueError:
+        raise UserInputError(f"{where}: horizons {sorted(horizons)} are not seconds") from None
 
 
 def realised_paths(tracks: pd.DataFrame, track_ids: np.ndarray, frames: np.ndarray,

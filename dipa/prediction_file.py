@@ -170,6 +170,12 @@ REQUIRED_COLUMNS = ("predictor", "scene", "frame", "track_id", "agent_type", "we
                     "means", "scales", "rho")
 
 
+_TEXT = lambda t: pa.types.is_string(t) or pa.types.is_large_string(t)          # noqa: E731
+_COLUMN_KINDS = {"predictor": _TEXT, "scene": _TEXT, "track_id": _TEXT, "sumo_id": _TEXT, "agent_type": _TEXT,
+                 "frame": pa.types.is_integer, "time_s": pa.types.is_floating,
+                 **{k: pa.types.is_list for k in ("weights", "weights_s", "weights_n", "means", "scales", "rho")}}
+
+
 def _read_table(path: Path, columns: list[str] | None = None, predictor: str | None = None) -> pa.Table:
     """The file's table (or `columns` of it; only `predictor`'s rows where given), or one
     UserInputError for a file that is missing, truncated, empty, not parquet, or lacks the
@@ -180,6 +186,11 @@ def _read_table(path: Path, columns: list[str] | None = None, predictor: str | N
         if missing and schema.names != ["predictor"]:      # an empty run's file holds the predictor column alone
             raise UserInputError(f"{path}: lacks column(s) {', '.join(missing)}; not a predictions file "
                                  "written by dipa-sumo")
+        for name in schema.names:
+            kind = _COLUMN_KINDS.get(name)
+            if kind is not None and not kind(schema.field(name).type):
+                raise UserInputError(f"{path}: column {name!r} holds {schema.field(name).type}, not what "
+                                     "dipa-sumo writes there; not a predictions file written by dipa-sumo")
         table = pq.read_table(path, columns=[c for c in (columns or schema.names) if c in schema.names],
                               filters=None if predictor is None else [("predictor", "=", predictor)])
         return table
@@ -210,7 +221,7 @@ def read_predictions(path: Path, predictor: str) -> PredictionArrays:
         return values.astype(np.float64 if values.dtype == np.float64 else np.float32, copy=False).reshape(shape)
 
     try:
-        return PredictionArrays(
+        arrays = PredictionArrays(
             # files written before the scene column existed hold one run's scene
             scene=np.asarray(table.column("scene").to_pylist() if "scene" in table.column_names
                              else [""] * table.num_rows, object),
@@ -218,6 +229,14 @@ def read_predictions(path: Path, predictor: str) -> PredictionArrays:
             agent_type=np.asarray(table.column("agent_type").to_pylist(), object),
             weights=dense("weights"), weights_s=dense("weights_s"), weights_n=dense("weights_n"),
             means=dense("means"), scales=dense("scales"), rho=dense("rho"))
+        n, k = arrays.weights.shape[:2] if arrays.weights.ndim == 2 else (len(arrays.frame), -1)
+        shapes_agree = (arrays.weights.ndim == 2 and arrays.means.ndim == 4 and arrays.means.shape[-1] == 2
+                        and arrays.means.shape[:2] == (n, k) and arrays.scales.shape == arrays.means.shape
+                        and arrays.rho.shape == arrays.means.shape[:3]
+                        and arrays.weights_s.shape == arrays.weights_n.shape == (n, k))
+        if not shapes_agree and n:
+            raise ValueError("the mixtures' columns disagree in modes or steps")
+        return arrays
     except (ValueError, TypeError, pa.ArrowException) as exc:
         raise UserInputError(f"{path}: its columns do not hold predictions as dipa-sumo writes them "
                              f"({str(exc).splitlines()[0]})") from None

@@ -45,11 +45,17 @@ def _networks_folder() -> Path:
         return _fallback
 
 
-def _complete(net: Path) -> bool:
-    """A network file netconvert finished: it ends with the closing </net> tag."""
-    with open(net, "rb") as fh:
-        fh.seek(max(0, net.stat().st_size - 64))
-        return b"</net>" in fh.read()
+DIGEST_FILE = "network.sha256"
+
+
+def _intact(net: Path) -> bool:
+    """The network file as netconvert wrote it: its sha256 is the one recorded beside it
+    when it was built (a truncated, edited or replaced file is not)."""
+    try:
+        recorded = (net.parent / DIGEST_FILE).read_text().strip()
+        return hashlib.sha256(net.read_bytes()).hexdigest() == recorded
+    except OSError:
+        return False
 
 
 def build_network(scenario: Scenario) -> Path:
@@ -67,7 +73,7 @@ def build_network(scenario: Scenario) -> Path:
         digest.update(" ".join(scenario.netconvert_options).encode() + sumo_version().encode())
         target = _networks_folder() / f"{scenario.name}-{digest.hexdigest()[:12]}"
         net = target / f"{scenario.name}.net.xml"
-        if net.is_file() and _complete(net):
+        if net.is_file() and _intact(net):
             return net
         if target.exists():
             # a cache entry damaged or emptied after it was built (a full disk, a deleted or
@@ -86,6 +92,7 @@ def build_network(scenario: Scenario) -> Path:
             if result.returncode != 0:
                 msg = " ".join(line for line in result.stderr.splitlines() if line.startswith("Error"))
                 raise ScenarioError(f"netconvert failed for {scenario.name}: {msg or result.stderr.strip()}")
+            (staging / DIGEST_FILE).write_text(hashlib.sha256((staging / net.name).read_bytes()).hexdigest() + "\n")
             try:
                 staging.rename(target)
             except OSError:          # another worker finished the same build first

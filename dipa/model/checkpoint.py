@@ -11,7 +11,7 @@ import torch
 from dipa.atomic_io import atomic_output
 from dipa.errors import UserInputError
 from dipa.model.config import DiPAConfig
-from dipa.model.network import DiPA
+from dipa.model.network import DiPA, check_size
 from dipa.model.predictor import DiPAPredictor
 
 FORMAT = "dipa-checkpoint-v1"
@@ -80,6 +80,7 @@ def load_weights(model: DiPA, weights: dict[str, torch.Tensor], path: Path) -> N
 def load_model(path: Path) -> DiPA:
     """The network stored in a checkpoint, with its own config."""
     config, weights = checkpoint_parts(path)
+    check_size(config)
     model = DiPA(config)
     load_weights(model, weights, path)
     return model

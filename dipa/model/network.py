@@ -85,6 +85,35 @@ def pair_features(state_i: torch.Tensor, state_j: torch.Tensor) -> torch.Tensor:
     return torch.cat([local[..., :2], dist[..., None], local[..., 2:], closing[..., None]], -1)
 
 
+# Parameters of the largest network built: the paper's has about 0.2 M; beyond this a
+# checkpoint or a typo would allocate gigabytes before anything else could go wrong.
+MAX_PARAMETERS = 20_000_000
+
+
+def parameter_count(cfg: DiPAConfig) -> int:
+    """The number of parameters DiPA(cfg) has, from its layer sizes, without building it
+    (tests hold it to the built network's count)."""
+    h, f, k, tf = cfg.hidden, cfg.history_features + 1, cfg.modes, cfg.future_frames
+    linear = lambda n_in, n_out, bias=True: n_in * n_out + (n_out if bias else 0)   # noqa: E731
+    return (3 * f * h + h + 3 * h * h + h                                     # temporal convolutions
+            + linear(h * cfg.history_frames + cfg.attribute_features, h) + linear(h, h)
+            + linear(h, h) + linear(h, h, False) + linear(PAIR_FEATURES, h, False) + linear(h, h)
+            + linear(3 * h, 2 * h) + linear(2 * h, 2 * h)
+            + 2 * linear(2 * h, k * tf * 2) + linear(2 * h, k * tf) + 2 * linear(2 * h, k))
+
+
+def check_size(cfg: DiPAConfig) -> None:
+    """One UserInputError for a config whose network would exceed MAX_PARAMETERS, before
+    any memory is allocated for it."""
+    from dipa.errors import UserInputError
+
+    count = parameter_count(cfg)
+    if count > MAX_PARAMETERS:
+        raise UserInputError(f"a network of hidden {cfg.hidden}, {cfg.modes} modes and {cfg.history_frames} + "
+                             f"{cfg.future_frames} frames has {count / 1e6:.0f} M parameters, above "
+                             f"{MAX_PARAMETERS / 1e6:.0f} M; choose a smaller --hidden or window")
+
+
 class DiPA(nn.Module):
     """forward(batch) -> GMMPrediction in the batch frame, for every agent of the batch;
     forward_scene(scene) -> the same for each instance's target, from a SceneBatch.

@@ -28,7 +28,7 @@ from dipa.metrics_summary import summarise
 from dipa.model.checkpoint import checkpoint_parts, load_weights, read_checkpoint, save_checkpoint
 from dipa.model.config import DiPAConfig
 from dipa.model.losses import LossTerms, batch_loss
-from dipa.model.network import DiPA
+from dipa.model.network import DiPA, check_size
 from dipa.model.predictor import DiPAPredictor
 from dipa.progress import ProgressBar
 from dipa.provenance import code_commit, file_sha256
@@ -105,6 +105,7 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
     runtime = {"threads": torch.get_num_threads(), "torch": str(torch.__version__), "commit": code_commit(),
                "device": str(device), "processes": 1 if group is None else group.world}
     seed_everything(train_cfg.seed)
+    check_size(model_cfg)
     model = DiPA(model_cfg)
     if init is not None:
         _load_initial_weights(model, init)

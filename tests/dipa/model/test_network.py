@@ -203,3 +203,20 @@ def test_training_gradients_of_a_padded_instance_are_those_of_the_instance_alone
 
     for a, b in zip(gradients(padded), gradients(alone)):     # equal but for float rounding
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("cfg", [DiPAConfig(), DiPAConfig(hidden=16, modes=3), DiPAConfig(history_frames=30,
+                                                                                           future_frames=50)],
+                         ids=["default", "small", "ngsim-window"])
+def test_the_parameter_count_from_layer_sizes_is_the_networks(cfg):
+    from dipa.model.network import parameter_count
+
+    assert parameter_count(cfg) == sum(p.numel() for p in DiPA(cfg).parameters())
+
+
+def test_a_network_too_large_to_build_is_refused_before_it_is_built():
+    from dipa.errors import UserInputError
+    from dipa.model.network import check_size
+
+    with pytest.raises(UserInputError, match="hidden 2048, 6 modes and 10 \\+ 30 frames has 117 M parameters"):
+        check_size(DiPAConfig(hidden=2048))
