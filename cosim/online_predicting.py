@@ -19,7 +19,7 @@ import pandas as pd
 
 from cosim.bridge import realised_futures, scene_at
 from cosim.export import ExportIds
-from cosim.interrupts import interruptible
+from cosim.interrupts import interruptible, terminated
 from cosim.recorder import TrackRecorder
 from cosim.scoring import OnlineScorer, ScoredBlock
 from dipa.conflict_scoring import PAIR_COLUMNS, score_conflicts
@@ -37,8 +37,10 @@ class PredictorFailed(Exception):
 
 
 def interrupted_at(frame: int) -> str:
-    """How a run stopped by Ctrl-C at `frame` says so (online_metrics.json run.stopped_early)."""
-    return (f"interrupted (Ctrl-C) at step {frame} (t = {frame * FRAME_DT_S:.1f} s); "
+    """How a run stopped by Ctrl-C (or SIGTERM) at `frame` says so (online_metrics.json
+    run.stopped_early)."""
+    how = "terminated (SIGTERM)" if terminated() else "interrupted (Ctrl-C)"
+    return (f"{how} at step {frame} (t = {frame * FRAME_DT_S:.1f} s); "
             "the metrics score the predictions resolved until then")
 
 

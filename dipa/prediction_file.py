@@ -205,8 +205,8 @@ def predictor_names(path: Path) -> list[str]:
 
 
 def read_predictions(path: Path, predictor: str) -> PredictionArrays:
-    """One predictor's rows of a predictions.parquet as dense arrays, each in the dtype it
-    is stored in (means float64, the rest float32): only that predictor's rows are read."""
+    """One predictor's rows of a predictions.parquet as dense float64 arrays: only that
+    predictor's rows are read."""
     table = _read_table(path, predictor=predictor)
 
     def dense(name: str) -> np.ndarray:
@@ -217,8 +217,7 @@ def read_predictions(path: Path, predictor: str) -> PredictionArrays:
                 len(arr.flatten()) // max(len(arr), 1))
             shape.append(width)
             arr = arr.flatten()
-        values = arr.to_numpy(zero_copy_only=False)
-        return values.astype(np.float64 if values.dtype == np.float64 else np.float32, copy=False).reshape(shape)
+        return arr.to_numpy(zero_copy_only=False).astype(np.float64).reshape(shape)
 
     try:
         arrays = PredictionArrays(

@@ -24,9 +24,12 @@ MAX_SPEED_MPS = 100.0
 # such track would move every conflict and footprint metric.
 MAX_LENGTH_M = 30.0
 MAX_WIDTH_M = 5.0
-# Ten g: above any vehicle's braking or a pedestrian's step change in recorded velocity
-# (real INTERACTION recordings stay under 13 m/s^2 even for pedestrians).
-MAX_ACCELERATION_MPS2 = 100.0
+# A change of recorded speed between two frames that no recording holds: real INTERACTION
+# recordings stay under 13 m/s^2 even for pedestrians, but SUMO's exports jump about a metre
+# sideways in one step at some lane changes (over 100 m/s^2 from the positions), so the bound
+# sits well above both. Speed, not velocity: a simulated heading may turn by tens of degrees
+# in one step at a lane's vertex.
+MAX_ACCELERATION_MPS2 = 300.0
 
 
 def validate_tracks(tracks: pd.DataFrame, source: str = "track table") -> pd.DataFrame:
@@ -91,15 +94,15 @@ def validate_tracks(tracks: pd.DataFrame, source: str = "track table") -> pd.Dat
             f"{source}: track {b.track_id!r} in scene {b.scene!r} moves {np.hypot(b.x - a.x, b.y - a.y):.4g} m "
             f"from frame {a.frame} to {b.frame} ({speed[i]:.4g} m/s, above {MAX_SPEED_MPS:g} m/s; row "
             f"{out.index[in_order[i + 1]]}); repair or drop that row")
-    v = out[["vx", "vy"]].to_numpy()[in_order]
+    recorded_speed = np.hypot(out["vx"].to_numpy(), out["vy"].to_numpy())[in_order]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):   # across tracks: not compared
-        accel = np.hypot(*np.diff(v, axis=0).T) / (np.diff(frame[in_order]) * FRAME_DT_S)
+        accel = np.abs(np.diff(recorded_speed)) / (np.diff(frame[in_order]) * FRAME_DT_S)
     jolt = same & (accel > MAX_ACCELERATION_MPS2)
     if jolt.any():
         i = int(np.argmax(jolt))
         b = out.iloc[in_order[i + 1]]
         raise UserInputError(
-            f"{source}: track {b.track_id!r} in scene {b.scene!r} changes velocity at {accel[i]:.4g} m/s^2 by frame "
+            f"{source}: track {b.track_id!r} in scene {b.scene!r} changes speed at {accel[i]:.4g} m/s^2 by frame "
             f"{b.frame} (above {MAX_ACCELERATION_MPS2:g} m/s^2; row {out.index[in_order[i + 1]]}); repair or drop that row")
     return out.reset_index(drop=True)
 

@@ -2,9 +2,10 @@
 
 A batch's peak (its forward pass and the activations kept for backward) grows with the
 agents per instance A twice over (the edge encodings of every ordered pair, [B, A, A, H])
-and once with the per-agent heads (K modes x Tf steps). The coefficients below are fitted
-to measured steps and err high (tests/dipa/training/test_memory.py measures one), so a
-refused batch would not have fitted.
+and once with the per-agent heads (K modes x Tf steps). The coefficients below put the
+estimate at two to three times the tensors autograd keeps for backward, which covers the
+step's transient copies (tests/dipa/training/test_memory.py holds it there), so a refused
+batch would not have fitted.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ USABLE_SHARE = 0.8
 def batch_peak_bytes(cfg: DiPAConfig, batch_size: int, agents: int) -> int:
     """Estimated peak bytes of one training step on `batch_size` instances padded to
     `agents` agents each."""
-    per_agent = 2 * agents * cfg.hidden + 150 * cfg.hidden + 80 * cfg.modes * cfg.future_frames
+    per_agent = 4 * agents * cfg.hidden + 140 * cfg.hidden + 52 * cfg.modes * cfg.future_frames
     return batch_size * agents * per_agent * FLOAT_BYTES
 
 

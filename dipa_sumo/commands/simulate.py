@@ -63,6 +63,7 @@ def run(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.predict_every) and args.predict_every > 0):
         raise UserInputError(f"--predict-every {args.predict_every:g}: must be a positive number of seconds")
     # after the checks: a mistake is refused before torch and libsumo load
+    from cosim.interrupts import terminated
     from cosim.memory_reuse import keep_freed_memory
     from cosim.online_run import PredictorFailed, RunInterrupted, run_online
     from cosim.prediction_worker import WorkerDied
@@ -88,7 +89,7 @@ def run(args: argparse.Namespace) -> None:
         except RunInterrupted as exc:
             print(f"dipa-sumo simulate: {exc}; written to {args.out} (online_metrics.json run.stopped_early)",
                   file=sys.stderr)
-            raise SystemExit(130) from None
+            raise SystemExit(143 if terminated() else 130) from None
     print_summary(result.metrics)
     spent = ", ".join(f"{name} {sec:.1f} s" for name, sec in result.predict_seconds.items())
     print(f"{result.steps} steps in {result.wall_seconds:.1f} s ({result.steps / result.wall_seconds:.0f} steps/s); "

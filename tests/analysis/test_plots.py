@@ -1,6 +1,7 @@
 import re
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from matplotlib.patches import Ellipse, Polygon
 
@@ -55,11 +56,12 @@ def test_kn_sweep_end_points_are_w_s_and_w_n(online_run):
     np.testing.assert_allclose(nll_chunked, nll, rtol=1e-9)
 
 
-def test_one_predictors_rows_are_read_in_their_stored_precision(online_run):
-    preds = read_predictions(online_run[0] / "predictions.parquet", "cv")
-    assert preds.means.dtype == np.float64 and preds.scales.dtype == np.float32
-    import pyarrow.parquet as pq
+def test_one_predictors_rows_are_read_and_means_are_stored_in_double_precision(online_run):
+    import pyarrow as pa
 
+    preds = read_predictions(online_run[0] / "predictions.parquet", "cv")
+    means_type = pq.read_schema(online_run[0] / "predictions.parquet").field("means").type
+    assert means_type.value_type.value_type.value_type == pa.float64()   # UTM metres keep their millimetres
     column = pq.read_table(online_run[0] / "predictions.parquet", columns=["predictor"]).column("predictor")
     assert len(preds.frame) == column.to_pylist().count("cv") < len(column)
 

@@ -107,3 +107,21 @@ def test_vehicles_whose_bodies_overlap_are_removed_and_their_tracks_end():
     last = tracks.sort_values("frame").groupby("track_id")[["frame", "x"]].last()
     ended_mid_road = ((last["frame"] < tracks["frame"].max()) & (last["x"] < 290)).sum()
     assert 4 <= ended_mid_road <= removed
+
+
+def test_a_dead_runs_scratch_folder_is_removed_when_a_simulation_starts():
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from cosim.simulation import SumoSimulation
+
+    dead = int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                              text=True).stdout)
+    left = Path(tempfile.mkdtemp(prefix=f"dipa-sumo-{dead}-"))
+    calib = Path(tempfile.mkdtemp(prefix=f"dipa-sumo-calib-{dead}-"))
+    with SumoSimulation("t_junction", minutes=0.1, warmup_s=1.0) as sim:
+        own = sim.workdir
+        assert own.is_dir() and not left.exists() and not calib.exists()
+    assert not own.exists()

@@ -41,3 +41,39 @@ def test_a_second_run_on_a_folder_in_use_stops_and_a_dead_runs_lock_is_taken_ove
     (tmp_path / LOCK_NAME).write_text(dead.stdout)           # a run that was killed left its lock
     with exclusive_output(tmp_path):
         assert (tmp_path / LOCK_NAME).read_text().strip() == str(os.getpid())
+
+
+def _dead_pid() -> int:
+    return int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                              text=True).stdout)
+
+
+def test_taking_a_folder_removes_what_dead_runs_left_and_keeps_the_living_ones(tmp_path):
+    dead, alive = _dead_pid(), os.getpid()
+    (tmp_path / f".predictions.parquet.{dead}.tmp").write_bytes(b"x" * 100)
+    (tmp_path / f".seed_0001.partial-{dead}").mkdir()
+    (tmp_path / f".metrics.json.{alive}.tmp").write_text("{}")          # another run of this process, still going
+    (tmp_path / "results.json").write_text("{}")
+    with exclusive_output(tmp_path):
+        pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f".metrics.json.{alive}.tmp", "results.json"]
+
+
+def test_a_file_output_is_locked_beside_it_and_a_folder_made_for_nothing_is_removed(tmp_path):
+    out = tmp_path / "new" / "metrics.json"
+    with exclusive_output(out, file=True):
+        assert (tmp_path / "new" / ".metrics.json.lock").is_file()
+        with pytest.raises(UserInputError, match="another run"):
+            with exclusive_output(out, file=True):
+                pass
+    assert not (tmp_path / "new").exists()                  # nothing was written: the folder goes again
+
+
+def test_an_atomic_output_that_fails_leaves_neither_file_nor_temporary(tmp_path):
+    from dipa.atomic_io import atomic_output
+
+    with pytest.raises(OSError):
+        with atomic_output(tmp_path / "out.bin") as tmp:
+            tmp.write_bytes(b"half")
+            raise OSError(27, "File too large")
+    assert list(tmp_path.iterdir()) == []

@@ -60,6 +60,8 @@ def test_scenarios_lists_and_plots(tmp_path):
     pytest.param("--minutes", "inf", "--minutes inf: must be a positive number", id="inf-minutes"),
     pytest.param("--workers", "0", "--workers 0: must be at least 1", id="no-workers"),
     pytest.param("--rate-scale", "-1", "--rate-scale -1.0: must be a positive number", id="negative-rate"),
+    pytest.param("--view-radius", "-5", "--view-radius -5: must be a positive number of metres", id="negative-view"),
+    pytest.param("--view-radius", "nan", "--view-radius nan: must be a positive number", id="nan-view"),
 ])
 def test_bad_numbers_end_in_one_line(tmp_path, capsys, flag, value, message):
     from dipa_sumo.cli import main

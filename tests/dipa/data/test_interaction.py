@@ -142,8 +142,8 @@ def test_fractional_frame_ids_are_refused(tmp_path):
     ("1,2,200,car,1.1,2.0,1.0,0.0,0.0,4.5,1000000", "width 1e+06 is not in (0, 5] m"),
     ("1,2,200,car,1.1,2.0,1.0,0.0,0.0,-4.5,1.8", "length -4.5 is not in (0, 30] m"),
     ("1,2,200,car,1.1,2.0,1e300,0.0,0.0,4.5,1.8", "speed (vx, vy) 1e+300 is not at most 100 m/s"),
-    ("1,2,200,car,1.1,2.0,40.0,0.0,0.0,4.5,1.8", "changes velocity at 390 m/s^2 by frame 2"),
-], ids=["zero-length", "huge-width", "negative-length", "huge-speed", "velocity-jump"])
+    ("1,2,200,car,1.1,2.0,90.0,0.0,0.0,4.5,1.8", "changes speed at 890 m/s^2 by frame 2"),
+], ids=["zero-length", "huge-width", "negative-length", "huge-speed", "speed-jump"])
 def test_a_physically_impossible_row_is_refused_naming_it(tmp_path, row, message):
     text = V11.splitlines()[0] + "\n" + V11.splitlines()[1] + "\n" + row + "\n"
     with pytest.raises(UserInputError, match=re.escape(message)):

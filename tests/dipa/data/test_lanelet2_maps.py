@@ -57,3 +57,13 @@ def test_a_map_with_broken_parts_is_refused_naming_them(tmp_path, body, message)
     path.write_text(f"<osm>{body}</osm>")
     with pytest.raises(UserInputError, match=message.replace("(", r"\(").replace(")", r"\)")):
         read_lanelet2_map(path)
+
+
+def test_a_lanelet_without_area_is_read_without_a_warning(tmp_path, recwarn):
+    path = tmp_path / "m.osm"
+    path.write_text("<osm>" + NODES + WAYS + "<way id='11'><nd ref='2'/><nd ref='1'/></way><relation id='30'>"
+                    "<member type='way' ref='10' role='left'/><member type='way' ref='11' role='right'/>"
+                    "<tag k='type' v='lanelet'/></relation></osm>")
+    lanelet_map = read_lanelet2_map(path)
+    assert lanelet_map.share_inside(np.zeros((2, 2))) in (0.0, 1.0)
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]

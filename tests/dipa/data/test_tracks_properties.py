@@ -36,12 +36,12 @@ def test_validation_accepts_a_usable_table_or_raises_one_user_error(rows):
 
 @settings(max_examples=60, deadline=None)
 @given(start=st.tuples(st.floats(-1e4, 1e4), st.floats(-1e4, 1e4)),
-       steps=st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-3.5, 3.5),
-                                st.floats(-3.5, 3.5), st.floats(-10, 10)), min_size=12, max_size=12),
+       steps=st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-10, 10),
+                                st.floats(-10, 10), st.floats(-10, 10)), min_size=12, max_size=12),
        gap=st.integers(0, 11))
 def test_instances_of_any_valid_track_are_finite_and_zero_where_masked(start, steps, gap):
     # anywhere in a city-sized map, moving up to 5 m a frame (the validator's speed bound), its
-    # recorded velocity changing by at most 7 sqrt(2) m/s a frame (within its acceleration bound)
+    # recorded speed changing by at most 20 sqrt(2) m/s a frame (within its acceleration bound)
     frames = [f for f in range(12) if f != gap or gap == 0]
     x, y = start[0] + np.cumsum([s[0] for s in steps]), start[1] + np.cumsum([s[1] for s in steps])
     table = pd.DataFrame([{"scene": "s", "track_id": "t", "frame": f, "x": px, "y": py, "vx": vx, "vy": vy,

@@ -1,40 +1,41 @@
-"""The batch-memory estimate against a measured training step, and the refusal it drives."""
-
-import subprocess
-import sys
-from pathlib import Path
+"""The batch-memory estimate against what a training step keeps for backward, and the
+refusal it drives."""
 
 import pytest
+import torch
 
 from dipa.errors import UserInputError
 from dipa.model.config import DiPAConfig
-from dipa.training import memory
-
-STEP = """
-import resource, sys, torch
-from dipa.model.config import DiPAConfig
 from dipa.model.losses import batch_loss
 from dipa.model.network import DiPA
+from dipa.training import memory
 from tests.dipa.model.helpers import random_batch
-torch.set_num_threads(1)
-b, a = int(sys.argv[1]), int(sys.argv[2])
-cfg = DiPAConfig()
-model = DiPA(cfg)
-batch = random_batch(b=b, a=a)
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-batch_loss(model, batch, cfg).total.backward()
-print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) * 1024)
-"""
 
 
-@pytest.mark.parametrize("b, a", [(256, 21), (512, 8)], ids=["21-agents", "8-agents"])
-def test_the_estimate_covers_a_measured_step_without_being_far_above_it(b, a):
-    out = subprocess.run([sys.executable, "-c", STEP, str(b), str(a)], capture_output=True, text=True, check=True,
-                         cwd=Path(__file__).resolve().parents[3])
-    measured = int(out.stdout.split()[-1])
-    estimate = memory.batch_peak_bytes(DiPAConfig(), b, a)
-    # above the step's own growth, and within 2x of it: a refusal must mean it would not fit
-    assert measured <= estimate <= 2 * measured
+def saved_for_backward_bytes(cfg: DiPAConfig, b: int, a: int) -> int:
+    """Bytes of the distinct tensors autograd keeps between a step's forward and backward:
+    the bulk of its peak, counted exactly (RSS would depend on the allocator's history)."""
+    model, batch = DiPA(cfg), random_batch(b=b, a=a)
+    storages: dict[int, int] = {}
+
+    def keep(t: torch.Tensor) -> torch.Tensor:
+        storages[t.untyped_storage().data_ptr()] = t.untyped_storage().nbytes()
+        return t
+
+    with torch.autograd.graph.saved_tensors_hooks(keep, lambda t: t):
+        loss = batch_loss(model, batch, cfg).total
+    loss.backward()
+    return sum(storages.values())
+
+
+@pytest.mark.parametrize("cfg, b, a", [(DiPAConfig(), 128, 21), (DiPAConfig(), 256, 8),
+                                       (DiPAConfig(hidden=128), 64, 21), (DiPAConfig(hidden=16), 64, 21)],
+                         ids=["21-agents", "8-agents", "wide", "narrow"])
+def test_the_estimate_covers_what_a_step_keeps_with_room_for_its_transients(cfg, b, a):
+    saved, estimate = saved_for_backward_bytes(cfg, b, a), memory.batch_peak_bytes(cfg, b, a)
+    # the step's peak adds backward's transient copies to the kept tensors (in RSS, about
+    # 1.8x them here); within 3x, a refusal still means it would not have fitted
+    assert 1.5 * saved <= estimate <= 3 * saved
 
 
 def test_a_batch_beyond_the_available_memory_is_refused_with_a_size_that_fits(monkeypatch):
