@@ -17,7 +17,7 @@ from analysis.road_map import draw_lanelet2_map, draw_sumo_network
 from analysis.runs import RunOutputs, load_run, unique_labels
 from analysis.scene_plot import plot_risky_pair, plot_scenes
 from analysis.tables import agent_type_table, methods_table, realism_table, toy_fork_table, training_runs_table
-from dipa.atomic_io import write_text_atomic
+from dipa.atomic_io import signals_held, write_text_atomic
 from dipa.experiments.toy_fork import LEFT_SHARE
 from dipa.data.interaction import load_interaction
 from dipa.data.specs import load_spec, parse_spec
@@ -44,7 +44,8 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
         for made in sorted(staging.iterdir(), key=lambda p: p.name == "report.md"):   # report.md last
             os.replace(made, out / made.name)
     finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        with signals_held():
+            shutil.rmtree(staging, ignore_errors=True)
     return out / "report.md"
 
 

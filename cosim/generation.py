@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from dipa.atomic_io import signals_held
 from sumo_scenarios.demand import DriverBehaviour
 from sumo_scenarios.install import sumo_version
 
@@ -136,6 +137,7 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
         (staging / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
         staging.rename(target)
     except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
+        with signals_held():
+            shutil.rmtree(staging, ignore_errors=True)
         raise
     return {"shard": str(target), "skipped": False, **counts}

@@ -21,7 +21,6 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable, Iterable
 
 from cosim.garbage_collection import no_collection_at_exit
-from cosim.interrupts import terminate_as_interrupt
 from sumo_scenarios.errors import ScenarioError
 
 BACKENDS = ("sequential", "process", "ray")
@@ -68,6 +67,7 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
                 on_result(results[-1])
         return results
     if backend == "process":
+        quiet_resource_tracker()
         out: list[Any] = [None] * len(items)
         # a worker's exit is part of the pool's wall time: without the collector's passes it is
         # a fraction of what it is with pandas and libsumo loaded (benchmarks/bench_exit.py)
@@ -108,20 +108,52 @@ def run_tasks(fn: Callable[[Any], Any], items: Iterable[Any], backend: str = "pr
     return _run_ray(fn, items, workers, on_result)
 
 
-# set in a worker process once one of its tasks was interrupted: Ctrl-C reaches the whole
-# process group, and the worker would otherwise go on with the tasks the executor queued ahead
+# set in a worker process once it was told to stop: Ctrl-C reaches the whole process group,
+# and the worker would otherwise go on with the tasks the executor queued ahead
 _interrupted = False
+_in_task = False
+
+
+def _stop(signum: int, frame: object) -> None:
+    """A worker's SIGINT or SIGTERM, taken once: the task it runs stops with a
+    KeyboardInterrupt and cleans up undisturbed (later signals, such as the pool's own stop
+    after a terminal's Ctrl-C, are ignored); a worker between tasks has nothing to clean and
+    exits at once, without a traceback."""
+    global _interrupted
+    for s in (signal.SIGINT, signal.SIGTERM):     # a no-op, not SIG_IGN: one already on its way would
+        signal.signal(s, _ignore)                 # then raise "ignored due to race condition"
+    _interrupted = True
+    if _in_task:
+        raise KeyboardInterrupt
+    os._exit(128 + signum)
+
+
+def _ignore(signum: int, frame: object) -> None:
+    pass
 
 
 def _run_in_worker(fn: Callable[[Any], Any], item: Any) -> Any:
-    global _interrupted
+    global _in_task
     if _interrupted:
         raise KeyboardInterrupt
+    _in_task = True
     try:
         return fn(item)
-    except KeyboardInterrupt:
-        _interrupted = True
-        raise
+    finally:
+        _in_task = False
+
+
+# the warning multiprocessing's resource tracker (a process of its own) prints when a parent
+# was killed outright: it then removes the parent's semaphores itself, and its lines on the
+# terminal would tell the user nothing to do
+_TRACKER_WARNING = "ignore::UserWarning:multiprocessing.resource_tracker"
+
+
+def quiet_resource_tracker() -> None:
+    """Have the tracker start without that warning: it takes this interpreter's -W options
+    when it starts, which is at the first semaphore a process makes (a queue, a pool)."""
+    if _TRACKER_WARNING not in sys.warnoptions:
+        sys.warnoptions.append(_TRACKER_WARNING)
 
 
 def die_with_parent(parent_pid: int) -> None:
@@ -161,7 +193,8 @@ def stop_workers(processes: list) -> None:
 
 def _start_worker(parent_pid: int, initializer: Callable[..., None] | None, initargs: tuple) -> None:
     die_with_parent(parent_pid)
-    terminate_as_interrupt()
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, _stop)
     no_collection_at_exit()
     if initializer is not None:
         initializer(*initargs)

@@ -8,6 +8,7 @@ import math
 import os
 import re
 import shutil
+import signal
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -27,6 +28,22 @@ LOCK_NAME = ".dipa-sumo.lock"
 _TEMPORARY = re.compile(r"^\..+\.(\d+)\.tmp$")
 
 
+@contextmanager
+def signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back within the block (cleaning up after one of them): a
+    second one, such as a pool's stop that follows a terminal's Ctrl-C, would otherwise stop
+    the cleanup half-way and leave what it was removing. They are delivered as it ends."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    held = {signal.SIGINT, signal.SIGTERM}
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+
 def temporary_path(path: Path) -> Path:
     """Where this process writes `path` before renaming it into place."""
     return path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -42,7 +59,8 @@ def atomic_output(path: Path) -> Iterator[Path]:
         yield tmp
         publish(tmp, path)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        with signals_held():
+            tmp.unlink(missing_ok=True)
         raise
 
 
@@ -96,7 +114,8 @@ def exclusive_output(output: Path, file: bool = False) -> Iterator[None]:
     try:
         yield
     finally:
-        lock.unlink(missing_ok=True)
+        with signals_held():
+            lock.unlink(missing_ok=True)
         if created:
             with contextlib.suppress(OSError):
                 folder.rmdir()               # only if empty: a run refused before it wrote anything

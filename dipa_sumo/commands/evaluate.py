@@ -67,8 +67,8 @@ def _run(args: argparse.Namespace) -> None:
         raise UserInputError(f"--k-n {args.k_n}: must be in [0, 1] (W_o = (1 - k_n) W_s + k_n W_n)")
     check_workers(args.workers, args.backend)
     if args.out:
+        # the metrics file is written last: without it, the files beside it are an unfinished run's
         refuse_overwrite(args.out, args.overwrite)
-        refuse_overwrite(predictions_path(args.out), args.overwrite)
     from dipa.data.specs import load_spec, parse_spec
     from dipa.seeding import check_seed
 
@@ -116,8 +116,8 @@ def _run(args: argparse.Namespace) -> None:
             payload = payload | {"conflicts": summarise_conflicts(conflicts) | {"definition": CONFLICT_DEFINITION}}
             with atomic_output(args.out.with_name(args.out.stem + ".conflicts.parquet")) as tmp:
                 conflicts.to_parquet(tmp, index=False)
-        write_json_atomic(args.out, payload)
         write_predictions(predictions_path(args.out), blocks, spec, instances)
+        write_json_atomic(args.out, payload)
         print(f"wrote {args.out} and {predictions_path(args.out)}")
 
 

@@ -11,7 +11,7 @@ import sys
 from tqdm import tqdm
 
 from cosim.generation import ShardTask, generate_shard, report_progress_to
-from cosim.pool import run_tasks
+from cosim.pool import quiet_resource_tracker, run_tasks
 from dipa.progress import ProgressBar
 
 
@@ -39,6 +39,7 @@ def run_with_progress(todo: list[ShardTask], backend: str, workers: int) -> None
         # and round trip per report would all be paid in series with the shards; read by
         # this thread while it waits, since a thread of its own would keep the workers from
         # being forked (cosim.pool.start_method)
+        quiet_resource_tracker()
         reports = mp.get_context("spawn").Queue()
         drain = functools.partial(move_reports, reports, sim_bar)
         worker_setup = {"worker_initializer": report_progress_to, "worker_initargs": (reports,), "on_wait": drain}

@@ -40,12 +40,15 @@ def workspace(tmp_path_factory) -> dict:
 @dataclass(frozen=True)
 class Phase:
     """A command's faulted form and its rerun, in output folder `out` (what `ready(out)`
-    watches to know the command is in its writing phase), and the check of a finished output."""
+    watches to know the command is in its writing phase), the check that a faulted run
+    stopped where it was (`stopped`: it did not go on to finish its work first) and the check
+    of a finished output."""
 
     faulted: Callable[[dict, Path], list[str]]
     ready: Callable[[Path], Callable[[], bool]]
     rerun: Callable[[dict, Path], list[str]]
     finished: Callable[[Path], None]
+    stopped: Callable[[Path], bool]
 
 
 def _generate(w: dict, out: Path) -> list[str]:
@@ -59,6 +62,10 @@ def _generate_finished(out: Path) -> None:
     assert sorted(p.name for p in (out / "t_junction").iterdir()) == [f"seed_{s:04d}" for s in range(6)]
     tracks, _ = load_spec(parse_spec(f"sumo:{out}"))
     assert tracks["scene"].nunique() == 6
+
+
+def _complete_shards(out: Path) -> int:
+    return len(list(out.glob("t_junction/seed_*/manifest.json")))
 
 
 def _simulate(w: dict, out: Path) -> list[str]:
@@ -80,8 +87,8 @@ def _simulate_finished(out: Path) -> None:
 
 
 def _train(w: dict, out: Path) -> list[str]:
-    return command("train", "--data", w["data"], "--val", w["data"], "--epochs", "4", "--steps-per-epoch", "150",
-                   "--hidden", "8", "--threads", "1", "--out", str(out))
+    return command("train", "--data", w["data"] + "?split=train", "--val", w["data"] + "?split=val", "--epochs", "4",
+                   "--steps-per-epoch", "40", "--hidden", "8", "--threads", "1", "--out", str(out))
 
 
 def _train_finished(out: Path) -> None:
@@ -129,15 +136,20 @@ def _simulate_ready(out: Path) -> Callable[[], bool]:
 PHASES = {
     # the first shard being written by a worker (two workers, six shards)
     "generate": Phase(_generate, lambda out: appears("t_junction/.seed_*.partial-*", out), _generate,
-                      _generate_finished),
+                      _generate_finished, lambda out: _complete_shards(out) <= 3),
     # stepping SUMO with its prediction worker forked beside it
-    "simulate": Phase(_simulate, lambda out: _simulate_ready(out), _simulate_rerun, _simulate_finished),
+    "simulate": Phase(_simulate, lambda out: _simulate_ready(out), _simulate_rerun, _simulate_finished,
+                      lambda out: not (out / "online_metrics.json").exists() or json.loads(
+                          (out / "online_metrics.json").read_text())["run"]["stopped_early"] is not None),
     # after the first epoch's checkpoints, during the second
-    "train": Phase(_train, lambda out: appears("history.json", out), _train, _train_finished),
+    "train": Phase(_train, lambda out: appears("history.json", out), _train, _train_finished,
+                   lambda out: len(json.loads((out / "history.json").read_text())["epochs"]) < 4),
     # predicting and scoring conflicts, with the output's lock held
-    "evaluate": Phase(_evaluate, lambda out: appears(".metrics.json.lock", out), _evaluate, _evaluate_finished),
+    "evaluate": Phase(_evaluate, lambda out: appears(".metrics.json.lock", out), _evaluate, _evaluate_finished,
+                      lambda out: not (out / "metrics.json").exists()),
     # drawing the figures into the report's staging folder
-    "report": Phase(_report, lambda out: appears(".report-*.partial/*.png", out), _report, _report_finished),
+    "report": Phase(_report, lambda out: appears(".report-*.partial/*.png", out), _report, _report_finished,
+                    lambda out: not (out / "report.md").exists()),
 }
 SIGNALS = [signal.SIGINT, signal.SIGTERM, signal.SIGKILL]
 
@@ -153,6 +165,7 @@ def test_a_signal_in_the_writing_phase_leaves_nothing_a_rerun_trusts(workspace, 
     assert faulted.returncode == EXIT_STATUS[sig], faulted.stderr
     assert one_line_or_none(faulted.stderr), faulted.stderr
     assert not survivors(faulted), f"processes outlived {name} after {sig.name}"
+    assert phase.stopped(out), f"{name} went on with its work after {sig.name}"
     if sig != signal.SIGKILL:         # a graceful stop cleans up itself; a kill leaves it to the rerun
         assert not leftovers(out), leftovers(out)
     done = run(phase.rerun(workspace, out), workspace["env"])
