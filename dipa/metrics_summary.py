@@ -118,7 +118,8 @@ def instance_metrics(tp: TargetPredictions) -> InstanceMetrics:
         raw = metrics.nll_per_instance(mu, c.sigma.double(), c.rho.double(), w, gt, thresholded=False)
         parts.append(InstanceMetrics(
             full, where_full(metrics.min_ade(mu, gt)), where_full(fde), where_full(metrics.brier_min_fde(mu, w, gt)),
-            where_full(~(fde <= 2.0)), where_full(metrics.missed_interpret(mu, gt, c.end_yaw.double(), c.end_speed.double())),
+            where_full(~(fde <= 2.0)),
+            where_full(metrics.missed_interpret(mu, gt, c.end_yaw.double(), c.end_speed.double())),
             metrics.best_mode_sq_error(mu, w, gt), raw.clamp_min(metrics.NLL_MIN), raw, c.mask.bool()))
     return InstanceMetrics.concat(parts)
 

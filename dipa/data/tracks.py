@@ -103,7 +103,8 @@ def validate_tracks(tracks: pd.DataFrame, source: str = "track table") -> pd.Dat
         b = out.iloc[in_order[i + 1]]
         raise UserInputError(
             f"{source}: track {b.track_id!r} in scene {b.scene!r} changes speed at {accel[i]:.4g} m/s^2 by frame "
-            f"{b.frame} (above {MAX_ACCELERATION_MPS2:g} m/s^2; row {out.index[in_order[i + 1]]}); repair or drop that row")
+            f"{b.frame} (above {MAX_ACCELERATION_MPS2:g} m/s^2; row {out.index[in_order[i + 1]]}); "
+            "repair or drop that row")
     return out.reset_index(drop=True)
 
 

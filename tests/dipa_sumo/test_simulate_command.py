@@ -158,6 +158,7 @@ def test_threads_default_to_the_online_loops_and_the_flag_sets_them_and_refuses_
 ])
 def test_simulate_refuses_seeds_sumo_cannot_take_and_repeated_predictors(tmp_path, args, message):
     r = subprocess.run([sys.executable, "-m", "dipa_sumo.cli", "simulate", "--scenario", "t_junction", "--predictor",
-                        "cv", "--minutes", "0.5", "--out", str(tmp_path / "run"), *args], capture_output=True, text=True)
+                        "cv", "--minutes", "0.5", "--out", str(tmp_path / "run"), *args],
+                       capture_output=True, text=True)
     assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "run").exists()

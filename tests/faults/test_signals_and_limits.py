@@ -87,14 +87,14 @@ def _simulate_finished(out: Path) -> None:
 
 
 def _train(w: dict, out: Path) -> list[str]:
-    return command("train", "--data", w["data"] + "?split=train", "--val", w["data"] + "?split=val", "--epochs", "4",
-                   "--steps-per-epoch", "40", "--hidden", "8", "--threads", "1", "--out", str(out))
+    return command("train", "--data", w["data"] + "?split=train", "--val", w["data"] + "?split=val", "--epochs", "3",
+                   "--steps-per-epoch", "25", "--hidden", "8", "--threads", "1", "--out", str(out))
 
 
 def _train_finished(out: Path) -> None:
     from dipa.model.checkpoint import load_model
 
-    assert len(json.loads((out / "history.json").read_text())["epochs"]) == 4
+    assert len(json.loads((out / "history.json").read_text())["epochs"]) == 3
     load_model(out / "best.pt")
     load_model(out / "last.pt")
 
@@ -143,7 +143,7 @@ PHASES = {
                           (out / "online_metrics.json").read_text())["run"]["stopped_early"] is not None),
     # after the first epoch's checkpoints, during the second
     "train": Phase(_train, lambda out: appears("history.json", out), _train, _train_finished,
-                   lambda out: len(json.loads((out / "history.json").read_text())["epochs"]) < 4),
+                   lambda out: len(json.loads((out / "history.json").read_text())["epochs"]) < 3),
     # predicting and scoring conflicts, with the output's lock held
     "evaluate": Phase(_evaluate, lambda out: appears(".metrics.json.lock", out), _evaluate, _evaluate_finished,
                       lambda out: not (out / "metrics.json").exists()),

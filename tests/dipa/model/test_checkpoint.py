@@ -79,7 +79,7 @@ def test_checkpoints_with_non_finite_weights_or_no_config_are_refused(tmp_path):
         load_model(tmp_path / "bare.pt")
 
 
-def _written(tmp_path, change) -> "Path":
+def _written(tmp_path, change):
     path = tmp_path / "m.pt"
     save_checkpoint(path, small_model())
     raw = torch.load(path, weights_only=True)
