@@ -2,7 +2,7 @@
 
 Every lane that vehicles may use becomes a lanelet, junction-internal lanes included (the
 roundabout ring and the turns are internal lanes, and tracks drive on them). Its left and
-right bounds are the lane's centre line offset by half its width (lane_bounds). Bounds
+right bounds are the lane's centre line offset by half its width (dipa.data.lanes.lane_bounds). Bounds
 between two lanes of one road are dashed lines, the outer bounds of a road curbstones,
 and bounds inside a junction virtual, as in INTERACTION's maps.
 """
@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.network_lanes import is_vehicle_lane, vehicle_lanes
 from dipa.atomic_io import atomic_output
+from dipa.data.lanes import lane_bounds
 from dipa.data.lanelet2_maps import metres_to_latlon
 
-# Lanes a road user of these classes may use are mapped; sidewalks and crossings are not.
-_VEHICLE_CLASSES = ("passenger", "bus", "truck", "motorcycle", "bicycle")
 LANELET_TAGS = {"type": "lanelet", "subtype": "road", "location": "urban", "one_way": "yes"}
 
 
@@ -30,19 +30,6 @@ def _bound_tags(internal: bool, outer: bool) -> dict[str, str]:
     return {"type": "line_thin", "subtype": "dashed"}
 
 
-def lane_bounds(shape: np.ndarray, width_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Centre line [P, 2] (m) -> left and right bounds [P, 2] (m), both in driving direction.
-
-    Each vertex moves half the width along its normal (the mean of the adjoining segments'
-    directions). shapely's offset curve is not used: on the tight curves of wide junction
-    lanes it splits a bound into pieces, and lanelet2 wants one way per bound.
-    """
-    tangent = np.gradient(shape, axis=0)
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
-    normal = np.stack([-tangent[:, 1], tangent[:, 0]], 1)
-    return shape + 0.5 * width_m * normal, shape - 0.5 * width_m * normal
-
-
 def write_lanelet2_map(net_file: Path, out: Path) -> int:
     """Write the lanelet2 map of `net_file` to `out` (atomically); returns the lanelet count."""
     import sumolib
@@ -51,34 +38,22 @@ def write_lanelet2_map(net_file: Path, out: Path) -> int:
     nodes: list[tuple[float, float]] = []
     ways: list[tuple[list[int], dict[str, str]]] = []
     lanelets: list[tuple[int, int]] = []
-    for edge in net.getEdges():
-        if edge.getFunction() not in ("", "internal"):
-            continue
+    for edge, lane, shape in vehicle_lanes(net):
         internal = edge.getFunction() == "internal"
-        lanes = [lane for lane in edge.getLanes() if any(lane.allows(c) for c in _VEHICLE_CLASSES)]
-        for lane in lanes:
-            shape = np.asarray(lane.getShape(), dtype=float)
-            if len(shape) < 2 or np.hypot(*np.diff(shape, axis=0).T).sum() < 0.1:
-                continue
-            index = lane.getIndex()
-            bounds = lane_bounds(shape, lane.getWidth())
-            # SUMO numbers lanes from the right: index 0 is outermost on the right
-            outer = (index == len(edge.getLanes()) - 1 or not _vehicle_lane(edge, index + 1), index == 0
-                     or not _vehicle_lane(edge, index - 1))
-            way_ids = []
-            for pts, is_outer in zip(bounds, outer):
-                ids = list(range(len(nodes), len(nodes) + len(pts)))
-                nodes += [tuple(p) for p in pts]
-                way_ids.append(len(ways))
-                ways.append((ids, _bound_tags(internal, is_outer)))
-            lanelets.append((way_ids[0], way_ids[1]))
+        index = lane.getIndex()
+        bounds = lane_bounds(shape, lane.getWidth())
+        # SUMO numbers lanes from the right: index 0 is outermost on the right
+        outer = (index == len(edge.getLanes()) - 1 or not is_vehicle_lane(edge.getLanes()[index + 1]),
+                 index == 0 or not is_vehicle_lane(edge.getLanes()[index - 1]))
+        way_ids = []
+        for pts, is_outer in zip(bounds, outer):
+            ids = list(range(len(nodes), len(nodes) + len(pts)))
+            nodes += [tuple(p) for p in pts]
+            way_ids.append(len(ways))
+            ways.append((ids, _bound_tags(internal, is_outer)))
+        lanelets.append((way_ids[0], way_ids[1]))
     _write_osm(out, nodes, ways, lanelets)
     return len(lanelets)
-
-
-def _vehicle_lane(edge, index: int) -> bool:
-    lane = edge.getLanes()[index]
-    return any(lane.allows(c) for c in _VEHICLE_CLASSES)
 
 
 def _write_osm(out: Path, nodes: list[tuple[float, float]], ways: list[tuple[list[int], dict[str, str]]],

@@ -24,12 +24,12 @@ import shapely
 
 from dipa.data.interaction import WALKER_TYPES
 from dipa.data.lanelet2_maps import Lanelet2Map
+from dipa.data.lanes import road_lanelets
 from dipa.data.tracks import FRAME_DT_S
 from sumo_scenarios.catalog import Route, Scenario
 from sumo_scenarios.plain_xml import PlainNetwork
 
 JOIN_TOLERANCE_M = 0.3      # bound end points closer than this are the same point
-STEP_M = 1.0                # centre-line resampling
 SPEED_MPS = 13.89           # 50 km/h: INTERACTION maps carry no speed limits SUMO could read
 IMPORT_OPTIONS = ("--no-turnarounds", "true", "--junctions.corner-detail", "6", "--junctions.limit-turn-speed", "-1")
 
@@ -45,38 +45,15 @@ class MapLane:
     predecessors: list[str] = field(default_factory=list)
 
 
-def _resample(line: np.ndarray, n: int) -> np.ndarray:
-    seg = np.hypot(*np.diff(line, axis=0).T)
-    s = np.r_[0.0, np.cumsum(seg)]
-    t = np.linspace(0.0, s[-1], n)
-    return np.stack([np.interp(t, s, line[:, 0]), np.interp(t, s, line[:, 1])], 1)
-
-
 def map_lanes(lanelet_map: Lanelet2Map) -> list[MapLane]:
-    """The map's road lanelets with centre lines in driving direction and their succession.
-
-    A lanelet's bounds may be stored against its direction; the right bound is turned to
-    run with the left one, and both are turned if the left bound then lies on the right
-    (summed along the lanelet, so curves and short wide lanelets are judged right).
-    """
-    lanes, ends = [], []
-    for lanelet_id, left_id, right_id, tags in lanelet_map.lanelets:
-        if tags.get("subtype", "road") not in ("road", "highway") or left_id not in lanelet_map.ways:
-            continue
-        left, right = lanelet_map.ways[left_id], lanelet_map.ways[right_id]
-        if np.dot(left[-1] - left[0], right[-1] - right[0]) < 0:
-            right = right[::-1]
-        n = max(2, int(np.ceil(max(shapely.LineString(left).length, shapely.LineString(right).length) / STEP_M)) + 1)
-        lp, rp = _resample(left, n), _resample(right, n)
-        centre = 0.5 * (lp + rp)
-        tangent, across = np.gradient(centre, axis=0), lp - rp
-        if (tangent[:, 0] * across[:, 1] - tangent[:, 1] * across[:, 0]).sum() < 0:   # "left" is on the right
-            lp, rp, centre = lp[::-1], rp[::-1], centre[::-1]
-        lanes.append(MapLane(f"ll{lanelet_id}", centre, float(np.hypot(*(lp - rp).T).mean())))
-        ends.append((lp[0], rp[0], lp[-1], rp[-1]))
-    for a, (_, _, al, ar) in zip(lanes, ends):
-        for b, (bl, br, _, _) in zip(lanes, ends):
-            if a is not b and np.linalg.norm(al - bl) < JOIN_TOLERANCE_M and np.linalg.norm(ar - br) < JOIN_TOLERANCE_M:
+    """The map's road lanelets with centre lines in driving direction and their succession
+    (dipa.data.lanes.road_lanelets: the same lanes the predictor reads)."""
+    lanelets = road_lanelets(lanelet_map)
+    lanes = [MapLane(f"ll{g.id}", g.centre, g.width_m) for g in lanelets]
+    for a, ga in zip(lanes, lanelets):
+        for b, gb in zip(lanes, lanelets):
+            if (a is not b and np.linalg.norm(ga.left[-1] - gb.left[0]) < JOIN_TOLERANCE_M
+                    and np.linalg.norm(ga.right[-1] - gb.right[0]) < JOIN_TOLERANCE_M):
                 a.successors.append(b.id)
                 b.predecessors.append(a.id)
     return lanes

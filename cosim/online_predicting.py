@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -67,12 +68,13 @@ class OnlinePredicting:
     prediction is only made when its whole horizon fits before `end_frame`."""
 
     def __init__(self, recorder: TrackRecorder, start_frame: int, end_frame: int, predictors: dict[str, Predictor],
-                 cfg: WindowConfig, every: int, sink: "OutputSink", track_rolling: bool):
+                 cfg: WindowConfig, every: int, sink: "OutputSink", track_rolling: bool,
+                 on_road: Callable[[np.ndarray], np.ndarray] | None = None):
         self.recorder = recorder
         self.frame = start_frame
         self.every = every     # steps between prediction ticks
         self._end_frame, self._predictors, self._cfg, self._sink = end_frame, predictors, cfg, sink
-        self._scorer = OnlineScorer(cfg.future_frames, track_rolling=track_rolling)
+        self._scorer = OnlineScorer(cfg.future_frames, track_rolling=track_rolling, on_road=on_road)
         self._spent = {name: 0.0 for name in predictors}
         self._bridge_s = self._scoring_s = 0.0
         self._ticks = 0

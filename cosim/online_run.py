@@ -18,6 +18,7 @@ from cosim.garbage_collection import startup_objects_frozen
 from cosim.generation import MAP_FILE, NETWORK_FILE
 from cosim.interrupts import ctrl_c_deferred, raise_pending
 from cosim.lanelet2_export import write_lanelet2_map
+from cosim.network_lanes import network_lanes
 from cosim.online_predicting import (OnlinePredicting, OutputSink, PredictingOutcome, PredictorFailed,
                                      interrupted_at)
 from cosim.prediction_worker import PredictionWorker, worker_is_possible
@@ -29,6 +30,7 @@ from dipa.atomic_io import atomic_output, write_json_atomic
 from dipa.cpu import usable_cores
 from dipa.conflict_scoring import CONFLICT_DEFINITION, summarise_conflicts
 from dipa.data.instances import WindowConfig
+from dipa.data.lanes import DrivableArea
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
 from dipa.evaluation import Predictor
 from dipa.progress import ProgressBar
@@ -104,7 +106,10 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
         "package_version": __version__, "predictors": predictor_sources or {name: {} for name in predictors}})
     # no bar in a log, where it leaves escape codes (tqdm's own rule for disable=None)
     show_bar = progress and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
-    predicting = OnlinePredicting(recorder, start_frame, sim.end_frame, predictors, cfg, every, sink, show_bar)
+    # the off-road rates read the network's lanes, as offline evaluation reads the exported map.osm
+    on_road = DrivableArea.of_lanes(network_lanes(sim.net_file)).contains if sim.net_file is not None else None
+    predicting = OnlinePredicting(recorder, start_frame, sim.end_frame, predictors, cfg, every, sink, show_bar,
+                                  on_road)
     with startup_objects_frozen():   # no full collection over the imported modules mid-run
         t_start = time.perf_counter()
         beside = PredictionWorker(predicting, sim.recorder) if worker else None

@@ -14,13 +14,14 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import torch
 
 from dipa.data.instances import Anchors, InstanceSet
 from dipa.data.tracks import FRAME_DT_S
-from dipa.evaluation import TargetPredictions
+from dipa.evaluation import TargetPredictions, offroad_scores
 from dipa.metrics_summary import MetricsAccumulator, instance_metrics
 from dipa.prediction import GMMPrediction
 from dipa.prediction_file import prediction_block
@@ -74,6 +75,9 @@ class OnlineScorer:
     # keep the last window_s of minFDE for rolling(), a progress bar's figure: one minFDE
     # per block and predictor at every resolve, which a run without a bar need not pay
     track_rolling: bool = True
+    # says for world points [..., 2] whether they are on the road (the network's
+    # DrivableArea): with it, the summary carries the off-road rates
+    on_road: Callable[[np.ndarray], np.ndarray] | None = None
     pending: list[_Pending] = field(default_factory=list)
     buffered: list[ScoredBlock] = field(default_factory=list)
     _scores: dict[str, _Scores] = field(default_factory=dict)
@@ -116,6 +120,7 @@ class OnlineScorer:
         if not blocks:
             return blocks
         types = np.concatenate([b.agent_type for b in blocks])
+        origin, yaw = np.concatenate([b.origin for b in blocks]), np.concatenate([b.yaw for b in blocks])
         self._resolved_frames.append(np.repeat([b.resolved_frame for b in blocks], [len(b.agent_type) for b in blocks]))
         for name in blocks[0].preds:
             tp = _target_predictions(blocks, name)
@@ -127,6 +132,9 @@ class OnlineScorer:
                 sel = torch.from_numpy(types == t)
                 scores.by_type.setdefault(t, MetricsAccumulator()).add_values(values.subset(sel), k)
                 scores.censored[t] = scores.censored.get(t, 0) + int((~values.full[sel]).sum())
+            if self.on_road is not None:
+                scores.overall.add_offroad(*offroad_scores(tp.mu.numpy(), tp.weights.numpy(), tp.gt.numpy(),
+                                                           tp.mask.numpy(), origin, yaw, self.on_road))
             scores.fde.append(values.min_fde.numpy())
             scores.nll.append(values.mean_nll().numpy())
         return blocks

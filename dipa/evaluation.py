@@ -9,6 +9,7 @@ from typing import Callable, Protocol
 import numpy as np
 import torch
 
+from dipa import metrics
 from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import InstanceSet
 from dipa.data.scenes import SceneBatch
@@ -84,6 +85,44 @@ def predict_targets(predictor: Predictor, instances: InstanceSet, batch_size: in
                                        p.weights[:, 0].double(), batch.future[:, 0].double(), batch.future_mask[:, 0],
                                        batch.target_end[:, 0].double(), batch.target_end[:, 1].double()))
     return TargetPredictions.concat(parts)
+
+
+def offroad_scores(mu: np.ndarray, weights: np.ndarray, future: np.ndarray, mask: np.ndarray, origin: np.ndarray,
+                   yaw: np.ndarray, on_road: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per instance, the share of mode weight whose mean path leaves the road [N], and
+    whether the realised future does at an observed step [N] bool.
+
+    mu [N, K, T, 2] and future [N, T, 2] in each target's frame (m), weights [N, K], mask
+    [N, T], origin [N, 2] (world m) and yaw [N] (rad) of the frames; `on_road(xy [..., 2])`
+    says for world points whether they are on the road (dipa.data.lanes.DrivableArea)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+
+    def world(p: np.ndarray) -> np.ndarray:
+        shape = (-1,) + (1,) * (p.ndim - 2)
+        cc, ss = c.reshape(shape), s.reshape(shape)
+        return np.stack([cc * p[..., 0] - ss * p[..., 1], ss * p[..., 0] + cc * p[..., 1]], -1) \
+            + origin.reshape(shape + (2,))
+
+    mass = metrics.offroad_mass(on_road(world(np.asarray(mu, float))), np.asarray(weights, float))
+    left = ~on_road(world(np.asarray(future, float))) & np.asarray(mask, bool)
+    return np.asarray(mass), left.any(-1)
+
+
+def instance_offroad(tp: TargetPredictions, origin: np.ndarray, yaw: np.ndarray, scene: np.ndarray,
+                     areas: dict[str, Callable[[np.ndarray], np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """offroad_scores of the instances whose scene has an area in `areas` (a challenge
+    case 'rec/000/case7' takes its recording's 'rec/000'), the others left out; origin [N, 2],
+    yaw [N] and scene [N] of the instances in `tp`'s order."""
+    masses, realised = [np.zeros(0)], [np.zeros(0, bool)]
+    for name, on_road in areas.items():
+        rows = np.flatnonzero([s == name or s.startswith(name + "/case") for s in scene])
+        if len(rows):
+            part = tp.subset(torch.from_numpy(rows))
+            m, r = offroad_scores(part.mu.numpy(), part.weights.numpy(), part.gt.numpy(), part.mask.numpy(),
+                                  origin[rows], yaw[rows], on_road)
+            masses.append(m)
+            realised.append(r)
+    return np.concatenate(masses), np.concatenate(realised)
 
 
 def horizon_steps(future_frames: int) -> dict[str, int]:

@@ -146,6 +146,14 @@ def nll(mu: Array, sigma: Array, rho: Array, weights: Array, gt: Array,
 
 
 @_torch_in_out
+def offroad_mass(inside: Array, weights: Array) -> Array:
+    """[N] the share of mode weight whose mean path leaves the drivable area at any step:
+    inside [N, K, T] bool (each mode's mean at each step on the road), weights [N, K] (W_o)."""
+    leaves = ~inside.bool().all(-1)
+    return (weights * leaves.to(weights.dtype)).sum(-1)
+
+
+@_torch_in_out
 def brier_min_fde(mu: Array, weights: Array, gt: Array) -> Array:
     """[N] Argoverse 2 brier-minFDE: minFDE + (1 - p)^2, p the weight of the endpoint-best mode."""
     fde = _displacement(mu[..., -1:, :], gt[..., -1:, :])[..., 0]           # [N, K]

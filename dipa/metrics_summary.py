@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
+import numpy as np
 import torch
 
 from dipa import metrics
@@ -18,12 +19,15 @@ from dipa.evaluation import StackedRows, TargetPredictions, horizon_steps
 # Python field -> the name in the JSON outputs and tables (the field's usual spelling)
 JSON_NAMES = {"n_instances": "n_instances", "k": "K", "min_ade": "minADE", "min_fde": "minFDE",
               "miss_rate": "MR", "miss_rate_interpret": "MR_interpret", "brier_min_fde": "brier_minFDE",
-              "pred_rms": "predRMS", "nll": "NLL", "nll_raw": "NLL_raw"}
+              "pred_rms": "predRMS", "nll": "NLL", "nll_raw": "NLL_raw", "offroad_rate": "offroad_rate",
+              "offroad_rate_realised": "offroad_rate_realised"}
 UNITS = {
     "minADE": "m", "minFDE": "m", "MR": "fraction of instances with minFDE > 2 m",
     "MR_interpret": "fraction of instances missed under the INTERPRET rule",
     "brier_minFDE": "m", "predRMS": "m", "NLL": "ln m^-2 (density capped at sigma = 0.1 m)",
     "NLL_raw": "ln m^-2",
+    "offroad_rate": "share of mode weight whose mean path leaves the drivable area (lanes + 0.5 m) within the horizon",
+    "offroad_rate_realised": "share of the same instances whose realised future leaves it",
 }
 # Instances added to a summary at a time (and the online scorer's buffer): a chunk's
 # predictions [N, K, T, 2] and per-step values [N, T] are held at once, where the whole of
@@ -43,7 +47,8 @@ class MetricsSummary:
     min_ade, min_fde, brier_min_fde (m), miss_rate and miss_rate_interpret (fractions) are
     means over the fully observed instances, None when there are none. pred_rms (m), nll
     and nll_raw (ln m^-2) map each whole second of horizon (1.0, 2.0, ...) to the value at
-    that step, over the instances observed there.
+    that step, over the instances observed there. offroad_rate and offroad_rate_realised
+    (fractions) are over the instances whose recording has a map, None without one.
     """
 
     n_instances: int
@@ -56,6 +61,8 @@ class MetricsSummary:
     pred_rms: dict[float, float]
     nll: dict[float, float]
     nll_raw: dict[float, float]
+    offroad_rate: float | None = None
+    offroad_rate_realised: float | None = None
 
     def to_json(self) -> dict:
         """The evaluate JSON: metric names as the field writes them, horizons as '3.0'."""
@@ -135,6 +142,7 @@ class MetricsAccumulator:
         self._sums = dict.fromkeys(("min_ade", "min_fde", "miss_rate", "miss_rate_interpret", "brier_min_fde"), 0.0)
         self._per_step: dict[str, torch.Tensor] = {}
         self._known: torch.Tensor | None = None
+        self._offroad = {"n": 0, "mass": 0.0, "realised": 0}
 
     def add(self, tp: TargetPredictions) -> None:
         for start in range(0, int(tp.mu.shape[0]), SUMMARY_CHUNK):
@@ -159,6 +167,13 @@ class MetricsAccumulator:
                          ("miss_rate_interpret", values.missed_interpret), ("brier_min_fde", values.brier_min_fde)):
             self._sums[key] += float(per[full].sum())
 
+    def add_offroad(self, mass: np.ndarray, realised: np.ndarray) -> None:
+        """Add instances' off-road mode mass [N] and whether their realised future left the
+        road [N] (dipa.evaluation.offroad_scores); only instances with a map."""
+        self._offroad["n"] += len(mass)
+        self._offroad["mass"] += float(np.sum(mass))
+        self._offroad["realised"] += int(np.sum(realised))
+
     def result(self) -> MetricsSummary:
         steps = horizon_steps(len(self._known)) if self._known is not None else {}
 
@@ -166,14 +181,20 @@ class MetricsAccumulator:
             return {float(s): float(fn(self._per_step[key][i] / self._known[i])) for s, i in steps.items()}
 
         means = {k: (v / self._n_full if self._n_full else None) for k, v in self._sums.items()}
+        n_map = self._offroad["n"]
         return MetricsSummary(self.n_instances, self.k, **means, pred_rms=at_seconds("sq", torch.sqrt),
-                              nll=at_seconds("nll"), nll_raw=at_seconds("nll_raw"))
+                              nll=at_seconds("nll"), nll_raw=at_seconds("nll_raw"),
+                              offroad_rate=self._offroad["mass"] / n_map if n_map else None,
+                              offroad_rate_realised=self._offroad["realised"] / n_map if n_map else None)
 
 
-def summarise(tp: TargetPredictions) -> MetricsSummary:
-    """Every metric of `tp`, computed in chunks of SUMMARY_CHUNK instances."""
+def summarise(tp: TargetPredictions, offroad: tuple[np.ndarray, np.ndarray] | None = None) -> MetricsSummary:
+    """Every metric of `tp`, computed in chunks of SUMMARY_CHUNK instances; with `offroad`
+    (mode mass [M] and realised [M] of the instances with a map), the off-road rates too."""
     acc = MetricsAccumulator()
     acc.add(tp)
+    if offroad is not None:
+        acc.add_offroad(*offroad)
     return acc.result()
 
 
@@ -181,13 +202,15 @@ def format_table(results: dict[str, MetricsSummary]) -> str:
     """A paper-style markdown table, one row per method: predRMS and NLL per second, then
     minADE, minFDE, MR, with units in the header."""
     secs = list(next(iter(results.values())).pred_rms)
+    offroad = any(r.offroad_rate is not None for r in results.values())
     head = (["method", "N", "K"] + [f"predRMS@{s:.1f}s (m)" for s in secs] + [f"NLL@{s:.1f}s (ln m^-2)" for s in secs]
-            + ["minADE (m)", "minFDE (m)", "MR (>2 m)"])
+            + ["minADE (m)", "minFDE (m)", "MR (>2 m)"] + (["off-road", "off-road (realised)"] if offroad else []))
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, r in results.items():
         cells = [name, str(r.n_instances), str(r.k)]
         cells += [_fmt(r.pred_rms.get(s)) for s in secs] + [_fmt(r.nll.get(s)) for s in secs]
         cells += [_fmt(r.min_ade), _fmt(r.min_fde), _fmt(r.miss_rate)]
+        cells += [_fmt(r.offroad_rate), _fmt(r.offroad_rate_realised)] if offroad else []
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

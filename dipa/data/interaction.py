@@ -68,6 +68,17 @@ def map_for(track_file: Path) -> Path | None:
     return None
 
 
+def scene_maps(files: list[Path]) -> dict[str, Path]:
+    """The lanelet2 map (map_for) of each recording among `files`, by scene name; recordings
+    without one are left out."""
+    found = {}
+    for f in files:
+        osm = map_for(f)
+        if osm is not None:
+            found[scene_name(f)] = osm
+    return found
+
+
 def load_interaction(path: Path | str) -> pd.DataFrame:
     """Load INTERACTION csv files into one validated track table (see dipa.data.tracks)."""
     frames = [load_interaction_file(f) for f in find_track_files(Path(path))]

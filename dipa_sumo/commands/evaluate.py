@@ -77,6 +77,7 @@ def _run(args: argparse.Namespace) -> None:
     # after the checks: a mistake is refused before torch loads
     from dipa.conflict_scoring import CONFLICT_DEFINITION, conflict_line, score_conflicts, summarise_conflicts
     from dipa.data.datasets import load_instances
+    from dipa.evaluation import instance_offroad
     from dipa.metrics_summary import format_table, summarise
     from dipa.predictors.registry import load_predictor
     from dipa.seeding import seed_everything
@@ -88,6 +89,7 @@ def _run(args: argparse.Namespace) -> None:
     fit_on = load_instances(parse_spec(args.fit)) if args.fit else instances
     results, blocks = {}, []
     keep_blocks = bool(args.out) or args.conflicts
+    areas = drivable_areas(spec)
     for text in args.predictor:
         predictor = load_predictor(with_shipped_model(text), fit_on=fit_on, device=device)
         predictor.window.require(instances.history.shape[2], instances.future.shape[2], f"predictor {text!r}")
@@ -99,8 +101,10 @@ def _run(args: argparse.Namespace) -> None:
             predictions, kept = predict_in_parallel(predictor, text, instances, keep_blocks, args.workers,
                                                     args.backend)
         blocks += kept
-        results[text] = summarise(predictions)
-    print(f"{len(instances)} instances from {spec}")
+        results[text] = summarise(predictions, instance_offroad(predictions, instances.origin, instances.yaw,
+                                                                instances.scene, areas) if areas else None)
+    print(f"{len(instances)} instances from {spec}" + ("" if areas else "; no lanelet2 map found for it, so no "
+                                                       "off-road rates (maps/<scene>.osm or a shard's map.osm)"))
     print(format_table(results))
     conflicts = None
     if args.conflicts:
@@ -170,6 +174,24 @@ def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet
     return joined, [b for _, blocks in done for b in blocks]
 
 
+def drivable_areas(spec: DataSpec) -> dict:
+    """Each recording's drivable area (its lanelet2 map's lanelets, dipa.data.lanes), by
+    scene, for the recordings of `spec` that have a map; {} for a source without maps."""
+    from dipa.data.interaction import load_interaction_file, scene_maps
+    from dipa.data.lanelet2_maps import read_lanelet2_map
+    from dipa.data.lanes import DrivableArea
+
+    if spec.source.load_file is not load_interaction_file:
+        return {}
+    read: dict = {}
+    areas = {}
+    for scene, osm in scene_maps(spec.source.files(spec.path)).items():
+        if osm not in read:
+            read[osm] = DrivableArea.of_lanelet2(read_lanelet2_map(osm)).contains
+        areas[scene] = read[osm]
+    return areas
+
+
 def predictions_path(metrics_file: Path) -> Path:
     """Where evaluate keeps the predictions behind a metrics file: metrics.json ->
     metrics.predictions.parquet."""
@@ -183,16 +205,13 @@ def write_predictions(path: Path, blocks: list[dict], spec: DataSpec, instances:
     recording has one) in the metadata, written through a temporary name."""
     import pyarrow.parquet as pq
 
-    from dipa.data.interaction import load_interaction_file, map_for, scene_name
+    from dipa.data.interaction import load_interaction_file, scene_maps
     from dipa.data.tracks import FRAME_DT_S
     from dipa.prediction_file import predictions_table
 
     maps = {}
     if spec.source.load_file is load_interaction_file:
-        for f in spec.source.files(spec.path):
-            found = map_for(f)
-            if found is not None:
-                maps[scene_name(f)] = str(found)
+        maps = {scene: str(osm) for scene, osm in scene_maps(spec.source.files(spec.path)).items()}
     meta = {"data": str(replace(spec, path=spec.path.resolve())), "frame_dt_s": FRAME_DT_S, "history_frames": int(instances.history.shape[2]),
             "future_frames": int(instances.future.shape[2]), "maps": maps, "package_version": __version__,
             "coordinates": "world: the recording's metres"}

@@ -80,6 +80,30 @@ def test_offline_evaluation_of_exported_tracks_matches_online_scores(online_run)
                 assert offline[key][s] == pytest.approx(online[key][s], rel=1e-6, abs=1e-9), (name, key, s)
 
 
+def test_off_road_rates_online_match_those_offline_on_the_exported_map(online_run):
+    """Online the road is the network's lanes, offline the `map.osm` the run exported: the
+    same instances leave it at the same rates (to the odd point on a lane's edge)."""
+    from dipa.data.lanelet2_maps import read_lanelet2_map
+    from dipa.data.lanes import DrivableArea
+    from dipa.evaluation import instance_offroad
+
+    out, result, predictors = online_run
+    tracks, _ = load_spec(parse_spec(f"sumo:{out / 'tracks'}"))
+    table = pq.read_table(out / "predictions.parquet").to_pandas()
+    area = DrivableArea.of_lanelet2(read_lanelet2_map(out / "tracks/roundabout_1lane/seed_0002/map.osm"))
+    for name, predictor in predictors.items():
+        times = table[table["predictor"] == name]
+        anchors = pd.DataFrame({"scene": tracks["scene"].iloc[0], "track_id": times["track_id"],
+                                "frame": times["frame"]})
+        instances = make_instances(tracks, CFG, anchors=anchors)
+        mass, realised = instance_offroad(predict_targets(predictor, instances), instances.origin, instances.yaw,
+                                          instances.scene, {tracks["scene"].iloc[0]: area.contains})
+        online = result.metrics["predictors"][name]
+        assert len(mass) == online["n_instances"]
+        assert mass.mean() == pytest.approx(online["offroad_rate"], abs=0.005), name
+        assert realised.mean() == pytest.approx(online["offroad_rate_realised"], abs=0.005), name
+
+
 def test_world_frame_predictions_match_offline_predictions(online_run):
     out, _, predictors = online_run
     tracks, _ = load_spec(parse_spec(f"sumo:{out / 'tracks'}"))

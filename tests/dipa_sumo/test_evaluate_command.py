@@ -160,3 +160,22 @@ def test_two_evaluations_into_one_file_do_not_both_run(tmp_path):
     with exclusive_output(out, file=True):
         r = run_cli("evaluate", "--predictor", "cv", "--data", small_recording(tmp_path), "--out", str(out))
     assert r.returncode == 2 and "another run (process" in r.stderr and not out.exists()
+
+
+def test_evaluate_gives_off_road_rates_where_the_recording_has_a_map(interaction_dir, tmp_path, capsys):
+    out = tmp_path / "m.json"
+    assert main(["evaluate", "--predictor", "cv", "--data", f"interaction:{interaction_dir}?split=test",
+                 "--out", str(out)]) == 0
+    m = json.loads(out.read_text())
+    # the realised futures leave the lanelets (plus 0.5 m) far less often than a straight line does
+    assert 0.0 < m["offroad_rate_realised"] < m["offroad_rate"] < 1.0
+    assert "| off-road | off-road (realised) |" in capsys.readouterr().out
+
+
+def test_a_recording_without_a_map_has_no_off_road_rates_and_says_so(tmp_path, capsys):
+    out = tmp_path / "m.json"
+    assert main(["evaluate", "--predictor", "cv", "--data", small_recording(tmp_path / "data"),
+                 "--out", str(out)]) == 0
+    m = json.loads(out.read_text())
+    assert m["offroad_rate"] is None and m["offroad_rate_realised"] is None
+    assert "no lanelet2 map found for it" in capsys.readouterr().out
