@@ -65,29 +65,44 @@ def interruptible() -> Iterator[None]:
         deferral.open = False
 
 
-_terminated = False
+_received: str | None = None      # "SIGINT" or "SIGTERM", once one arrived
 
 
-def terminate_as_interrupt() -> None:
+def stop_signals_as_interrupts() -> None:
     """Take SIGTERM (a `kill`, a job scheduler's stop) as this process's Ctrl-C: it stops at
     the same safe points, removes its staging and keeps what it finished, instead of dying
-    where it stands. `terminated()` then tells the two apart."""
-    def handle(signum: int, frame: object) -> None:
-        global _terminated
-        _terminated = True
-        on_int = signal.getsignal(signal.SIGINT)
-        if callable(on_int):
-            on_int(signal.SIGINT, frame)
+    where it stands. Both are remembered: `terminated()` tells them apart, and
+    `signalled()` says that an error raised after one (an import cut short by it) is the
+    interrupt's doing, not a fault of its own."""
+    def on_int(signum: int, frame: object) -> None:
+        global _received
+        _received = _received or "SIGINT"
+        raise KeyboardInterrupt
+
+    def on_term(signum: int, frame: object) -> None:
+        global _received
+        _received = "SIGTERM"
+        handler = signal.getsignal(signal.SIGINT)    # Ctrl-C's, deferred to a safe point where it is
+        if callable(handler):
+            handler(signal.SIGINT, frame)
         else:
             raise KeyboardInterrupt
 
+    global _received
+    _received = None        # a command run again in the same process (a test) starts afresh
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, handle)
+        signal.signal(signal.SIGINT, on_int)
+        signal.signal(signal.SIGTERM, on_term)
 
 
 def terminated() -> bool:
     """Whether a SIGTERM, not a Ctrl-C, interrupted this process."""
-    return _terminated
+    return _received == "SIGTERM"
+
+
+def signalled() -> bool:
+    """Whether a Ctrl-C or SIGTERM reached this process (stop_signals_as_interrupts)."""
+    return _received is not None
 
 
 def ctrl_c_pending() -> bool:

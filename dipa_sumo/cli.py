@@ -9,7 +9,7 @@ import select
 import sys
 
 from cosim.garbage_collection import no_collection_at_exit
-from cosim.interrupts import terminate_as_interrupt, terminated
+from cosim.interrupts import signalled, stop_signals_as_interrupts, terminated
 from dipa.errors import UserInputError
 from sumo_scenarios.errors import ScenarioError
 
@@ -112,30 +112,45 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     # the library reports progress through logging; the command shows it as plain lines
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout, force=True)
-    terminate_as_interrupt()
+    stop_signals_as_interrupts()
     try:
         args.run(args)
+    except Exception:
+        if signalled():    # an error the interrupt caused (an import it cut short): the interrupt is the news
+            return _stopped(args.command)
+        return _failed(args.command)
+    except KeyboardInterrupt:
+        return _stopped(args.command)
+    return 0
+
+
+def _stopped(command: str) -> int:
+    how, status = ("terminated (SIGTERM)", 143) if terminated() else ("interrupted", 130)
+    print(f"dipa-sumo {command}: {how}; completed outputs are kept", file=sys.stderr)
+    return status
+
+
+def _failed(command: str) -> int:
+    """The exit status of the exception being handled, said in one line, for the errors a
+    user can act on; any other is raised on (a fault of the code: its traceback)."""
+    try:
+        raise
     except (UserInputError, ScenarioError) as exc:
-        print(f"dipa-sumo {args.command}: error: {exc}", file=sys.stderr)
+        print(f"dipa-sumo {command}: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:
         if _stdout_reader_gone():  # `| head` stopped reading: not an error of ours
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             return 0
         # another pipe, e.g. to a worker process that Ctrl-C stopped: never a silent success
-        print(f"dipa-sumo {args.command}: error: a pipe to another process broke (was it interrupted?); "
+        print(f"dipa-sumo {command}: error: a pipe to another process broke (was it interrupted?); "
               "completed outputs are kept, rerun to finish", file=sys.stderr)
         return 1
     except OSError as exc:  # an output folder that cannot be written, a disk that is full
         where = f" ({exc.filename})" if exc.filename else ""
-        print(f"dipa-sumo {args.command}: error: {exc.strerror or exc}{where}; check the path and free space",
+        print(f"dipa-sumo {command}: error: {exc.strerror or exc}{where}; check the path and free space",
               file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        how, status = ("terminated (SIGTERM)", 143) if terminated() else ("interrupted", 130)
-        print(f"dipa-sumo {args.command}: {how}; completed outputs are kept", file=sys.stderr)
-        return status
-    return 0
 
 
 if __name__ == "__main__":

@@ -70,3 +70,27 @@ def test_outside_the_main_thread_nothing_changes():
     thread.start()
     thread.join()
     assert seen == [False]
+
+
+def test_an_error_an_interrupt_caused_is_reported_as_the_interrupt(capsys, monkeypatch):
+    """A Ctrl-C or SIGTERM that lands inside an import (numpy's, say) surfaces as an
+    ImportError: the command says it was interrupted, in one line, not the ImportError."""
+    import signal
+
+    from dipa_sumo import cli
+    from dipa_sumo.commands import scenarios
+
+    def run(args):
+        try:
+            signal.raise_signal(signal.SIGTERM)
+        except KeyboardInterrupt:
+            raise ImportError('PyCapsule_Import could not import module "datetime"') from None
+
+    monkeypatch.setattr(scenarios, "run", run)
+    try:
+        assert cli.main(["scenarios"]) == 143
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    err = capsys.readouterr().err
+    assert err.strip() == "dipa-sumo scenarios: terminated (SIGTERM); completed outputs are kept"
