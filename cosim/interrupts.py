@@ -68,8 +68,9 @@ def interruptible() -> Iterator[None]:
 _received: str | None = None      # "SIGINT" or "SIGTERM", once one arrived
 
 
-def stop_signals_as_interrupts() -> None:
-    """Take SIGTERM (a `kill`, a job scheduler's stop) as this process's Ctrl-C: it stops at
+@contextlib.contextmanager
+def stop_signals_as_interrupts() -> Iterator[None]:
+    """Within the block, take SIGTERM (a `kill`, a job scheduler's stop) as this process's Ctrl-C: it stops at
     the same safe points, removes its staging and keeps what it finished, instead of dying
     where it stands. Both are remembered: `terminated()` tells them apart, and
     `signalled()` says that an error raised after one (an import cut short by it) is the
@@ -90,9 +91,15 @@ def stop_signals_as_interrupts() -> None:
 
     global _received
     _received = None        # a command run again in the same process (a test) starts afresh
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, on_int)
-        signal.signal(signal.SIGTERM, on_term)
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, on_int), signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous[0])
+        signal.signal(signal.SIGTERM, previous[1])
 
 
 def terminated() -> bool:

@@ -112,15 +112,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     # the library reports progress through logging; the command shows it as plain lines
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout, force=True)
-    stop_signals_as_interrupts()
-    try:
-        args.run(args)
-    except Exception:
-        if signalled():    # an error the interrupt caused (an import it cut short): the interrupt is the news
+    with stop_signals_as_interrupts():
+        try:
+            args.run(args)
+        except Exception:
+            if signalled():    # an error the interrupt caused (an import it cut short): the interrupt is the news
+                return _stopped(args.command)
+            return _failed(args.command)
+        except KeyboardInterrupt:
             return _stopped(args.command)
-        return _failed(args.command)
-    except KeyboardInterrupt:
-        return _stopped(args.command)
     return 0
 
 

@@ -87,10 +87,7 @@ def test_an_error_an_interrupt_caused_is_reported_as_the_interrupt(capsys, monke
             raise ImportError('PyCapsule_Import could not import module "datetime"') from None
 
     monkeypatch.setattr(scenarios, "run", run)
-    try:
-        assert cli.main(["scenarios"]) == 143
-    finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    assert cli.main(["scenarios"]) == 143
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler      # the caller's handlers are back
     err = capsys.readouterr().err
     assert err.strip() == "dipa-sumo scenarios: terminated (SIGTERM); completed outputs are kept"

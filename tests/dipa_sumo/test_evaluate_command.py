@@ -33,19 +33,27 @@ def test_evaluate_refuses_to_overwrite(interaction_dir, tmp_path):
     assert r.returncode == 2 and "--overwrite" in r.stderr and out.read_text() == "{}"
 
 
-@pytest.mark.parametrize("data, predictor, message", [
-    pytest.param("nope:x", "cv", "unknown scheme 'nope'", id="unknown-scheme"),
-    pytest.param("interaction:/does/not/exist", "cv", "no such file or directory", id="missing-path"),
-    pytest.param("interaction:x?split=holdout", "cv", "query keys are split=train|val|test", id="bad-split"),
-    pytest.param("interaction:x", "lstm", "predictor 'lstm': unknown", id="unknown-predictor"),
+@pytest.mark.parametrize("data, predictor, extra, message", [
+    pytest.param("nope:x", "cv", (), "unknown scheme 'nope'", id="unknown-scheme"),
+    pytest.param("interaction:/does/not/exist", "cv", (), "no such file or directory", id="missing-path"),
+    pytest.param("interaction:x?split=holdout", "cv", (), "query keys are split=train|val|test", id="bad-split"),
+    pytest.param("interaction:x", "lstm", (), "predictor 'lstm': unknown", id="unknown-predictor"),
+    # settings that would crash the process or the machine
+    pytest.param("interaction:x", "cv", ("--threads", "100000"), "only slow torch down", id="absurd-threads"),
+    pytest.param("interaction:x", "cv", ("--workers", "100000"), "local worker processes only share them",
+                 id="absurd-workers"),
+    pytest.param("interaction:x", "cv", ("--seed", "-1"), "--seed -1: must be a whole number from 0 to 2147483647",
+                 id="negative-seed"),
+    pytest.param("interaction:x", "cv", ("--seed", "4294967296"), "--seed 4294967296: must be a whole number",
+                 id="seed-past-32-bits"),
 ])
-def test_bad_input_is_one_line_exit_2(data, predictor, message, tmp_path):
+def test_bad_input_is_one_line_exit_2(data, predictor, extra, message, tmp_path):
     if data.endswith(":x"):
         (tmp_path / "vehicle_tracks_000.csv").write_text(
             "track_id,frame_id,timestamp_ms,x,y,vx,vy,psi_rad,length,width\n" +
             "".join(f"1,{f},{f * 100},{f * 0.1},0,1,0,0,4,2\n" for f in range(1, 50)))
         data = data.replace(":x", f":{tmp_path}")
-    r = run_cli("evaluate", "--predictor", predictor, "--data", data)
+    r = run_cli("evaluate", "--predictor", predictor, "--data", data, *extra)
     assert r.returncode == 2, r.stderr
     assert message in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
@@ -135,17 +143,6 @@ def test_a_predictor_returning_nan_is_an_error_naming_it_never_a_hit(tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert f"predictor 'dipa:{ckpt}' returned NaN or infinite values" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "m.json").exists()
-
-
-@pytest.mark.parametrize("flag, value, message", [
-    pytest.param("--threads", "100000", "only slow torch down", id="absurd-threads"),
-    pytest.param("--workers", "100000", "local worker processes only share them", id="absurd-workers"),
-    pytest.param("--seed", "-1", "--seed -1: must be a whole number from 0 to 2147483647", id="negative-seed"),
-    pytest.param("--seed", "4294967296", "--seed 4294967296: must be a whole number", id="seed-past-32-bits"),
-])
-def test_evaluate_refuses_what_would_crash_in_one_line(tmp_path, flag, value, message):
-    r = run_cli("evaluate", "--predictor", "cv", "--data", small_recording(tmp_path), flag, value)
-    assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
 def test_the_same_predictor_twice_is_refused_not_written_twice(tmp_path):

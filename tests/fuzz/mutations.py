@@ -87,3 +87,18 @@ def _pick(draw, doc: object):
             break
         node = node[key]
     return parent, key
+
+
+def written(tmp_path_factory, name: str, data: bytes):
+    """`data` as a file called `name` in a fresh temporary folder; its path."""
+    path = tmp_path_factory.mktemp("fuzz") / name
+    path.write_bytes(data)
+    return path
+
+
+def accepted(read, *args):
+    """What `read(*args)` returns, or None where it refuses with one of USER_ERRORS."""
+    try:
+        return read(*args)
+    except USER_ERRORS:
+        return None

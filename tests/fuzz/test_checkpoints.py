@@ -12,7 +12,7 @@ from dipa.model.config import DiPAConfig
 from dipa.model.network import DiPA
 from dipa.prediction import require_finite
 from tests.dipa.model.helpers import random_batch
-from tests.fuzz.mutations import JSON_VALUES, USER_ERRORS, json_edited, mutated
+from tests.fuzz.mutations import JSON_VALUES, USER_ERRORS, json_edited, mutated, written
 
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -39,9 +39,7 @@ def test_a_checkpoint_with_mutated_bytes_loads_and_predicts_or_is_refused(tmp_pa
     @FUZZ
     @given(data=mutated(original))
     def check(data):
-        path = tmp_path_factory.mktemp("ckpt") / "m.pt"
-        path.write_bytes(data)
-        _predicts_or_refuses(path)
+        _predicts_or_refuses(written(tmp_path_factory, "m.pt", data))
 
     check()
 
@@ -59,8 +57,6 @@ def test_a_checkpoint_with_edited_config_or_weights_loads_and_predicts_or_is_ref
         edited = {**payload, "config": config, "state_dict": payload["state_dict"] if weights is None else weights}
         buffer = io.BytesIO()
         torch.save(edited, buffer)
-        path = tmp_path_factory.mktemp("ckpt") / "m.pt"
-        path.write_bytes(buffer.getvalue())
-        _predicts_or_refuses(path)
+        _predicts_or_refuses(written(tmp_path_factory, "m.pt", buffer.getvalue()))
 
     check()

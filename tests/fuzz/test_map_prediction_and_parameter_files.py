@@ -17,7 +17,7 @@ from dipa.prediction_file import predictor_names, predictions_table, read_predic
 from dipa.predictors.constant_velocity import ConstantVelocity
 from dipa.predictors.registry import load_cv_params
 from tests.dipa.model.helpers import random_batch
-from tests.fuzz.mutations import USER_ERRORS, json_edited, mutated
+from tests.fuzz.mutations import USER_ERRORS, accepted, json_edited, mutated, written
 
 FUZZ = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -49,11 +49,8 @@ def test_the_hand_made_map_imports():
 @FUZZ
 @given(data=mutated(MAP))
 def test_a_mutated_lanelet2_map_is_read_and_imported_or_refused(tmp_path_factory, data):
-    path = tmp_path_factory.mktemp("osm") / "m.osm"
-    path.write_bytes(data)
-    try:
-        lanelet_map = read_lanelet2_map(path)
-    except USER_ERRORS:
+    lanelet_map = accepted(read_lanelet2_map, written(tmp_path_factory, "m.osm", data))
+    if lanelet_map is None:
         return
     assert 0.0 <= lanelet_map.share_inside(np.zeros((3, 2))) <= 1.0
     try:
@@ -94,9 +91,7 @@ def test_a_predictions_file_with_mutated_bytes_is_read_or_refused(tmp_path_facto
     @FUZZ
     @given(data=mutated(original))
     def check(data):
-        path = tmp_path_factory.mktemp("parquet") / "p.parquet"
-        path.write_bytes(data)
-        _read_whole_or_refuse(path)
+        _read_whole_or_refuse(written(tmp_path_factory, "p.parquet", data))
 
     check()
 

@@ -8,7 +8,7 @@ from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.interaction import load_interaction_file
 from dipa.data.ngsim import load_ngsim_file
 from tests.dipa.data.ngsim_fixture import ngsim_rows, write_ngsim
-from tests.fuzz.mutations import USER_ERRORS, mutated
+from tests.fuzz.mutations import accepted, mutated, written
 
 HEADER = "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width\n"
 INTERACTION = (HEADER + "".join(f"{t},{f},{f * 100},car,{f * 0.8:.3f},{3.5 * t:.3f},8.000,0.000,0.000,4.500,1.800\n"
@@ -26,13 +26,9 @@ def _usable(tracks) -> None:
 @FUZZ
 @given(data=mutated(INTERACTION))
 def test_a_mutated_interaction_file_is_read_whole_or_refused_in_one_error(tmp_path_factory, data):
-    path = tmp_path_factory.mktemp("csv") / "vehicle_tracks_000.csv"
-    path.write_bytes(data)
-    try:
-        tracks = load_interaction_file(path)
-    except USER_ERRORS:
-        return
-    _usable(tracks)
+    tracks = accepted(load_interaction_file, written(tmp_path_factory, "vehicle_tracks_000.csv", data))
+    if tracks is not None:
+        _usable(tracks)
 
 
 def _ngsim_bytes(tmp_path_factory) -> bytes:
@@ -47,12 +43,8 @@ def test_a_mutated_ngsim_file_is_read_whole_or_refused_in_one_error(tmp_path_fac
     @FUZZ
     @given(data=mutated(original))
     def check(data):
-        path = tmp_path_factory.mktemp("ngsim") / "r.txt"
-        path.write_bytes(data)
-        try:
-            tracks = load_ngsim_file(path)
-        except USER_ERRORS:
-            return
-        _usable(tracks)
+        tracks = accepted(load_ngsim_file, written(tmp_path_factory, "r.txt", data))
+        if tracks is not None:
+            _usable(tracks)
 
     check()
