@@ -26,6 +26,7 @@ LOCK_NAME = ".dipa-sumo.lock"
 # Temporary files are `.NAME.PID.tmp` beside what they become: a killed run's are known by
 # their dead PID and removed by the next run that takes the folder (remove_dead_temporaries).
 _TEMPORARY = re.compile(r"^\..+\.(\d+)\.tmp$")
+_STAGING = re.compile(r"^\..+\.partial-(\d+)$")
 
 
 @contextmanager
@@ -64,18 +65,26 @@ def atomic_output(path: Path) -> Iterator[Path]:
         raise
 
 
-def remove_dead_temporaries(folder: Path) -> None:
-    """Remove the `.NAME.PID.tmp` files (and `.NAME.partial-PID` staging folders) in `folder`
-    whose process no longer runs: what a killed run left behind."""
-    if not folder.is_dir():
-        return
-    for entry in folder.iterdir():
-        m = _TEMPORARY.match(entry.name) or re.match(r"^\..+\.partial-(\d+)$", entry.name)
-        if m and not process_running(int(m.group(1))):
-            if entry.is_dir():
-                shutil.rmtree(entry, ignore_errors=True)
-            else:
-                entry.unlink(missing_ok=True)
+def remove_dead_temporaries(folder: Path, depth: int = 0) -> None:
+    """Remove the `.NAME.PID.tmp` files and `.NAME.partial-PID` staging folders in `folder`,
+    and in its sub-folders `depth` levels down, whose process no longer runs: what a killed
+    run left behind."""
+    top = len(folder.parts)
+    for root, dirs, names in os.walk(folder):
+        for name in [*names, *dirs]:
+            m = _TEMPORARY.match(name) or _STAGING.match(name)
+            if m and not process_running(int(m.group(1))):
+                path = Path(root) / name
+                if path.is_dir():
+                    shutil.rmtree(path, ignore_errors=True)
+                else:
+                    path.unlink(missing_ok=True)
+        deeper = len(Path(root).parts) - top < depth
+        dirs[:] = [d for d in dirs if deeper and (Path(root) / d).is_dir()]
+
+
+# how deep a run's own temporaries lie in its output folder (simulate: tracks/SCENARIO/.seed_N.partial-PID)
+OUTPUT_DEPTH = 3
 
 
 def lock_path(output: Path, file: bool = False) -> Path:
@@ -110,7 +119,8 @@ def exclusive_output(output: Path, file: bool = False) -> Iterator[None]:
         break
     else:
         raise UserInputError(f"{output}: another run took it while a dead run's lock was cleared; choose another --out")
-    remove_dead_temporaries(folder)
+    # a file's folder is the user's (their home, say): only its top level is a run's
+    remove_dead_temporaries(folder, 0 if file else OUTPUT_DEPTH)
     try:
         yield
     finally:

@@ -77,3 +77,25 @@ def test_an_atomic_output_that_fails_leaves_neither_file_nor_temporary(tmp_path)
             tmp.write_bytes(b"half")
             raise OSError(27, "File too large")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_dead_runs_staging_deeper_in_the_folder_is_removed_too(tmp_path):
+    dead = _dead_pid()
+    nested = tmp_path / "tracks" / "roundabout_1lane"
+    (nested / f".seed_0000.partial-{dead}").mkdir(parents=True)
+    (nested / f".seed_0000.partial-{dead}" / "vehicle_tracks_000.csv").write_text("x")
+    (nested / "seed_0001").mkdir()
+    with exclusive_output(tmp_path):
+        pass
+    assert [p.name for p in nested.iterdir()] == ["seed_0001"]
+
+
+def test_a_file_outputs_lock_cleans_only_its_own_folder_not_those_below(tmp_path):
+    dead = _dead_pid()
+    (tmp_path / f".m.json.{dead}.tmp").write_text("{")
+    (tmp_path / "someone_elses").mkdir()
+    (tmp_path / "someone_elses" / f".x.{dead}.tmp").write_text("")
+    with exclusive_output(tmp_path / "m.json", file=True):
+        pass
+    assert not (tmp_path / f".m.json.{dead}.tmp").exists()
+    assert (tmp_path / "someone_elses" / f".x.{dead}.tmp").exists()
