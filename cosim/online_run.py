@@ -112,10 +112,12 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                                   on_road)
     with startup_objects_frozen():   # no full collection over the imported modules mid-run
         t_start = time.perf_counter()
-        beside = PredictionWorker(predicting, sim.recorder) if worker else None
+        beside = None
         bar = ProgressBar(total=sim.end_frame - sim.frame, unit="step", desc=f"{sim.scenario.name} seed {seed}",
                           disable=not show_bar)
         try:
+            # inside the try: a Ctrl-C or SIGTERM as the worker starts must still stop it
+            beside = PredictionWorker(predicting, sim.recorder) if worker else None
             outcome, stopped, interrupted = (_steps_beside(sim, beside, every, bar) if beside is not None
                                              else _steps_in_process(sim, predicting, bar))
         except BaseException:

@@ -161,6 +161,14 @@ class PredictionWorker:
         return message
 
 
+def _tell(back: Connection, message: tuple) -> None:
+    """Hand a failure back, unless the run's process is gone already (nobody to tell)."""
+    try:
+        back.send(message)
+    except (BrokenPipeError, ConnectionResetError):
+        pass
+
+
 def _widen(connection: Connection) -> None:
     try:
         fcntl.fcntl(connection.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
@@ -219,11 +227,13 @@ def _serve(predicting: OnlinePredicting, frames: Connection, back: Connection, p
             if ctrl_c_pending() and stopped is None:
                 stopped, interrupted = interrupted_at(predicting.frame), True
             back.send(("done", predicting.finish(), stopped, interrupted))
+    except EOFError:             # the run's process closed the frames without "end": it is gone or stopping
+        predicting.abort()
     except OSError as exc:       # the machine's fault (a full disk, a file-size limit), not the code's
         predicting.abort()
-        back.send(("oserror", exc.errno, exc.strerror or str(exc), exc.filename))
+        _tell(back, ("oserror", exc.errno, exc.strerror or str(exc), exc.filename))
     except BaseException:
         predicting.abort()
-        back.send(("error", traceback.format_exc()))
+        _tell(back, ("error", traceback.format_exc()))
     finally:
         predicting.recorder.close()
