@@ -11,11 +11,11 @@ from pathlib import Path
 
 from cosim.generation import LAYOUTS, MANIFEST, ShardTask, shard_complete
 from cosim.pool import BACKENDS
+from dipa.atomic_io import exclusive_output
 from dipa.errors import UserInputError
 from dipa.seeding import SEED_MAX
 from sumo_scenarios.catalog import get_scenario
 from sumo_scenarios.demand import DriverBehaviour
-from dipa.atomic_io import exclusive_output
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import check_workers, usable_cores
 from dipa_sumo.commands.run_length import check_run_length
