@@ -120,6 +120,9 @@ class NonFinitePrediction(UserInputError):
 def require_finite(prediction: GMMPrediction, who: str, where: Callable[[int], str]) -> None:
     """Raise NonFinitePrediction naming `who` (the predictor) and, through `where(i)`, the
     first instance i whose target's mixture is not finite."""
+    parts = (prediction.means, prediction.scales, prediction.rho, prediction.weights)
+    if all(bool(torch.isfinite(t).all()) for t in parts):     # one reduction each: the online loop's usual case
+        return
     bad = prediction.non_finite()[:, 0]
     if bad.any():
         i = int(torch.nonzero(bad)[0, 0])
