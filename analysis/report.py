@@ -17,7 +17,7 @@ from analysis.road_map import draw_lanelet2_map, draw_sumo_network
 from analysis.runs import RunOutputs, load_run, unique_labels
 from analysis.scene_plot import plot_risky_pair, plot_scenes
 from analysis.tables import agent_type_table, methods_table, realism_table, toy_fork_table, training_runs_table
-from dipa.atomic_io import signals_held, write_text_atomic
+from dipa.atomic_io import process_running, signals_held, write_text_atomic
 from dipa.experiments.toy_fork import LEFT_SHARE
 from dipa.data.interaction import load_interaction
 from dipa.data.specs import load_spec, parse_spec
@@ -34,7 +34,7 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
         r.label = label
     out.mkdir(parents=True, exist_ok=True)
     for stale in out.glob(".report-*.partial"):     # a report stopped by Ctrl-C or a kill
-        if not _running(int(stale.name.split("-")[1].split(".")[0])):
+        if not process_running(int(stale.name.split("-")[1].split(".")[0])):
             shutil.rmtree(stale, ignore_errors=True)
     staging = out / f".report-{os.getpid()}.partial"
     shutil.rmtree(staging, ignore_errors=True)
@@ -47,16 +47,6 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
         with signals_held():
             shutil.rmtree(staging, ignore_errors=True)
     return out / "report.md"
-
-
-def _running(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _write_report(runs: list[RunOutputs], out: Path) -> None:

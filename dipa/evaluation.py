@@ -14,6 +14,7 @@ from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import InstanceSet
 from dipa.data.scenes import SceneBatch
 from dipa.data.tracks import FRAME_DT_S
+from dipa.geometry import from_frame
 from dipa.prediction import GMMPrediction, PredictionWindow, require_finite
 from dipa.progress import ProgressBar
 
@@ -95,13 +96,9 @@ def offroad_scores(mu: np.ndarray, weights: np.ndarray, future: np.ndarray, mask
     mu [N, K, T, 2] and future [N, T, 2] in each target's frame (m), weights [N, K], mask
     [N, T], origin [N, 2] (world m) and yaw [N] (rad) of the frames; `on_road(xy [..., 2])`
     says for world points whether they are on the road (dipa.data.lanes.DrivableArea)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-
     def world(p: np.ndarray) -> np.ndarray:
         shape = (-1,) + (1,) * (p.ndim - 2)
-        cc, ss = c.reshape(shape), s.reshape(shape)
-        return np.stack([cc * p[..., 0] - ss * p[..., 1], ss * p[..., 0] + cc * p[..., 1]], -1) \
-            + origin.reshape(shape + (2,))
+        return from_frame(p, np.cos(yaw).reshape(shape), np.sin(yaw).reshape(shape)) + origin.reshape(shape + (2,))
 
     mass = metrics.offroad_mass(on_road(world(np.asarray(mu, float))), np.asarray(weights, float))
     left = ~on_road(world(np.asarray(future, float))) & np.asarray(mask, bool)

@@ -169,8 +169,11 @@ REQUIRED_COLUMNS = ("predictor", "scene", "frame", "track_id", "agent_type", "we
                     "means", "scales", "rho")
 
 
-_TEXT = lambda t: pa.types.is_string(t) or pa.types.is_large_string(t)          # noqa: E731
-_COLUMN_KINDS = {"predictor": _TEXT, "scene": _TEXT, "track_id": _TEXT, "sumo_id": _TEXT, "agent_type": _TEXT,
+def _text(t: pa.DataType) -> bool:
+    return pa.types.is_string(t) or pa.types.is_large_string(t)
+
+
+_COLUMN_KINDS = {"predictor": _text, "scene": _text, "track_id": _text, "sumo_id": _text, "agent_type": _text,
                  "frame": pa.types.is_integer, "time_s": pa.types.is_floating,
                  **{k: pa.types.is_list for k in ("weights", "weights_s", "weights_n", "means", "scales", "rho")}}
 

@@ -94,7 +94,10 @@ def parameter_count(cfg: DiPAConfig) -> int:
     """The number of parameters DiPA(cfg) has, from its layer sizes, without building it
     (tests hold it to the built network's count)."""
     h, f, k, tf = cfg.hidden, cfg.history_features + 1, cfg.modes, cfg.future_frames
-    linear = lambda n_in, n_out, bias=True: n_in * n_out + (n_out if bias else 0)   # noqa: E731
+
+    def linear(n_in: int, n_out: int, bias: bool = True) -> int:
+        return n_in * n_out + (n_out if bias else 0)
+
     return (3 * f * h + h + 3 * h * h + h                                     # temporal convolutions
             + linear(h * cfg.history_frames + cfg.attribute_features, h) + linear(h, h)
             + linear(h, h) + linear(h, h, False) + linear(PAIR_FEATURES, h, False) + linear(h, h)
