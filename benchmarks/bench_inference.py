@@ -5,6 +5,9 @@ built by the real featuriser:
 
 - latency_ms_20_agents: one call predicting 20 agents jointly (the paper's 16 ms per call is
   on a 2080Ti GPU), and the constant-velocity baseline's in the same run;
+  latency_ms_20_agents_lanes: the map-aware network (DiPAConfig.lanes) on the same agents
+  with 12 lane pieces each from a street grid, and lanes_latency_ratio against the first;
+  latency_ms_by_agents_lanes: the scenes below, map-aware;
 - latency_ms_by_agents: one call predicting every agent of a scene of 20 ... 200 agents,
   each with its own 20 nearest neighbours within 50 m (the online workload: cost linear in
   agents), and joint_latency_ms_by_agents, all of them as one instance (quadratic);
@@ -103,6 +106,14 @@ def main() -> None:
     out["cv_latency_ms_20_agents"] = median_ms(lambda: cv.predict(cpu_one), args.repeats, torch.device("cpu"))
     out["ratio_to_cv"] = out["latency_ms_20_agents"] / out["cv_latency_ms_20_agents"]
     out["ratio_to_paper_16ms_gpu"] = out["latency_ms_20_agents"] / PAPER_MS_20_AGENTS_GPU
+    torch.manual_seed(0)
+    map_aware = DiPAPredictor(DiPA(DiPAConfig(lanes=True)).to(device))
+    one_lanes = joint_batch(20, lanes=True).to(device)
+    out["latency_ms_20_agents_lanes"] = median_ms(lambda: map_aware.predict(one_lanes), args.repeats, device)
+    out["lanes_latency_ratio"] = out["latency_ms_20_agents_lanes"] / out["latency_ms_20_agents"]
+    lane_scenes = {a: scene_batch(a, lanes=True).to(device) for a in AGENT_COUNTS}
+    out["latency_ms_by_agents_lanes"] = {a: median_ms(lambda s=s: map_aware.predict_scene(s), few, device)
+                                         for a, s in lane_scenes.items()}
     scenes = {a: scene_batch(a).to(device) for a in AGENT_COUNTS}
     out["latency_ms_by_agents"] = {a: median_ms(lambda s=s: predictor.predict_scene(s), few, device)
                                    for a, s in scenes.items()}
@@ -195,8 +206,11 @@ def main() -> None:
     print(f"latency, 20 agents jointly, K=6, 30 steps: {out['latency_ms_20_agents']:.2f} ms (median)  "
           f"[cv {out['cv_latency_ms_20_agents']:.3f} ms, ratio {out['ratio_to_cv']:.1f}x; "
           f"paper 16 ms on GPU, ratio {out['ratio_to_paper_16ms_gpu']:.2f}]")
+    print(f"latency, 20 agents jointly, map-aware (12 lane pieces each): {out['latency_ms_20_agents_lanes']:.2f} ms "
+          f"(median; {out['lanes_latency_ratio']:.2f}x the map-free network's)")
     for a in AGENT_COUNTS:
-        print(f"latency, scene of {a:>3} agents (20 neighbours each): {out['latency_ms_by_agents'][a]:6.2f} ms;"
+        print(f"latency, scene of {a:>3} agents (20 neighbours each): {out['latency_ms_by_agents'][a]:6.2f} ms "
+              f"(map-aware {out['latency_ms_by_agents_lanes'][a]:6.2f} ms);"
               f"  all {a:>3} in one instance: {out['joint_latency_ms_by_agents'][a]:6.2f} ms")
     print(f"scene latency 200 / 20 agents: {out['latency_ratio_200_to_20']:.1f}x")
     print(f"scene latency with simulate's {out['online_threads']} thread(s): " + ", ".join(

@@ -7,6 +7,8 @@ runs them: with its torch threads unless --threads says otherwise, freed memory 
 reuse unless --give-memory-back, and prediction in a worker process beside the simulation
 where one can be forked (cosim.prediction_worker) unless --in-process. Ratios are steps/s
 with the predictor over steps/s without (1.0 = free; the aim is >= 0.5 for DiPA).
+dipa_map is the map-aware network (DiPAConfig.lanes): its bridge also finds every
+vehicle's lane pieces in the network's lanes.
 tick_ms_<arm> splits a prediction tick (10 simulated steps) into the bridge (recent states,
 scene, tensors), scoring (realised futures, scores, streaming metrics, flushes) and the
 predictor, in milliseconds, and `rest`: the rest of the arm's extra time over the same
@@ -96,11 +98,12 @@ def main() -> None:
     torch.manual_seed(0)
     device = resolve_device(args.device)
     dipa = DiPAPredictor(DiPA(DiPAConfig()), device=device)
+    dipa_map = DiPAPredictor(DiPA(DiPAConfig(lanes=True)), device=device)
     out: dict = {"device": str(device), "threads": torch.get_num_threads(), "keeps_freed_memory": kept, "worker": None,
                  "minutes": args.minutes, "repeats": args.repeats, "cases": {}}
     as_simulate = False if args.in_process else None      # None: a worker where run_online can fork one
     arms = [("sim_only", None, None, False), ("cv", ConstantVelocity(30), as_simulate, False),
-            ("dipa", dipa, as_simulate, False)]
+            ("dipa", dipa, as_simulate, False), ("dipa_map", dipa_map, as_simulate, False)]
     if args.with_in_process:
         arms += [("cv_in_process", ConstantVelocity(30), False, False), ("dipa_in_process", dipa, False, False)]
     if args.with_conflicts:

@@ -8,6 +8,8 @@ import pandas as pd
 
 from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import Anchors, InstanceSet, TrackColumns, WindowConfig, make_instances
+from dipa.data.lane_context import LanePieces
+from dipa.data.lanes import Lanes
 from dipa.data.scenes import SceneBatch, make_scene
 from dipa.data.tracks import FRAME_DT_S
 
@@ -35,10 +37,26 @@ def synthetic_tracks(agents: int, seed: int = 0, area_per_agent_m2: float = AREA
         "yaw": np.repeat(heading, len(frames)), "length": 4.5, "width": 1.8, "agent_type": "car"})
 
 
-def joint_instances(agents: int | list[int], instances: int = 1, seed: int = 0) -> InstanceSet:
+LANE_GRID_M = 10.0     # the synthetic map: lanes along x and along y every 10 m, both ways
+
+
+def lane_grid(agents: int) -> LanePieces:
+    """A street grid over the square synthetic_tracks(agents) fills (and 50 m around it), one
+    lane each way along every line: every agent has a full set of lane pieces nearby."""
+    side = np.sqrt(agents * AREA_PER_AGENT_M2)
+    lines = np.arange(-50.0, side + 50.0, LANE_GRID_M)
+    along = np.arange(-50.0, side + 50.0 + 1e-9, 1.0)
+    centres = []
+    for c in lines:
+        for line in (np.stack([along, np.full_like(along, c)], 1), np.stack([np.full_like(along, c), along], 1)):
+            centres += [line, line[::-1]]
+    return LanePieces.of_lanes(Lanes(tuple(map(str, range(len(centres)))), tuple(centres), np.full(len(centres), 3.5)))
+
+
+def joint_instances(agents: int | list[int], instances: int = 1, seed: int = 0, lanes: bool = False) -> InstanceSet:
     """`instances` instances of `agents` agents each (or one instance per entry of a list of
     counts), every agent of its own synthetic scene, predicted jointly: the paper's "up to
-    20 agents at a time"."""
+    20 agents at a time"; with `lanes`, on the lane_grid map."""
     counts = agents if isinstance(agents, list) else [agents] * instances
     parts = []
     for i, n in enumerate(counts):
@@ -46,12 +64,12 @@ def joint_instances(agents: int | list[int], instances: int = 1, seed: int = 0) 
         cfg = WindowConfig(HISTORY_FRAMES, FUTURE_FRAMES, max_neighbours=n - 1, neighbour_radius_m=1e9)
         anchors = Anchors(np.array(["synthetic"], object), np.array(["a0"], object),
                           np.array([HISTORY_FRAMES - 1]))
-        parts.append(make_instances(tracks, cfg, anchors=anchors))
+        parts.append(make_instances(tracks, cfg, anchors=anchors, maps={"synthetic": lane_grid(n)} if lanes else None))
     return InstanceSet.concat(parts)
 
 
-def joint_batch(agents: int, instances: int = 1, seed: int = 0) -> AgentBatch:
-    return collate(joint_instances(agents, instances, seed))
+def joint_batch(agents: int, instances: int = 1, seed: int = 0, lanes: bool = False) -> AgentBatch:
+    return collate(joint_instances(agents, instances, seed, lanes))
 
 
 def real_like_agent_counts(n: int, seed: int = 0) -> list[int]:
@@ -60,9 +78,11 @@ def real_like_agent_counts(n: int, seed: int = 0) -> list[int]:
     return [int(k) for k in np.clip(np.random.default_rng(seed).geometric(1 / 6.0, n), 1, 21)]
 
 
-def scene_batch(agents: int, seed: int = 0) -> SceneBatch:
+def scene_batch(agents: int, seed: int = 0, lanes: bool = False) -> SceneBatch:
     """A scene of `agents` agents at the benchmark density, every agent a target with the
-    default WindowConfig's neighbours (20 nearest within 50 m): the online workload."""
+    default WindowConfig's neighbours (20 nearest within 50 m): the online workload; with
+    `lanes`, on the lane_grid map."""
     cols = TrackColumns.from_table(synthetic_tracks(agents, seed))
-    scene = make_scene(cols, WindowConfig(HISTORY_FRAMES, FUTURE_FRAMES), HISTORY_FRAMES - 1, np.ones(agents, bool))
+    scene = make_scene(cols, WindowConfig(HISTORY_FRAMES, FUTURE_FRAMES), HISTORY_FRAMES - 1, np.ones(agents, bool),
+                       lane_grid(agents) if lanes else None)
     return scene.tensors()

@@ -4,11 +4,13 @@ internal lanes, and tracks drive on them), resampled like a lanelet map's centre
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 
+from dipa.data.lane_context import LanePieces
 from dipa.data.lanes import Lanes, points_for, resample
 
 # Lanes a road user of these classes may use are mapped; sidewalks and crossings are not.
@@ -45,3 +47,10 @@ def network_lanes(net_file: Path) -> Lanes:
         centres.append(resample(shape, points_for(shape)))
         widths.append(lane.getWidth())
     return Lanes(tuple(ids), tuple(centres), np.asarray(widths, dtype=float))
+
+
+@functools.lru_cache(maxsize=8)
+def network_lane_pieces(net_file: Path) -> LanePieces:
+    """The network's lanes cut into the predictor's lane pieces, read once per network file
+    (a run asks at every prediction time; a built network's file never changes)."""
+    return LanePieces.of_lanes(network_lanes(net_file))

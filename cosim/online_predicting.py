@@ -25,6 +25,7 @@ from cosim.recorder import TrackRecorder
 from cosim.scoring import OnlineScorer, ScoredBlock
 from dipa.conflict_scoring import PAIR_COLUMNS, score_conflicts
 from dipa.data.instances import TrackColumns, WindowConfig
+from dipa.data.lane_context import LanePieces
 from dipa.data.scenes import SceneBatch, SceneSet
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
 from dipa.evaluation import Predictor
@@ -69,8 +70,11 @@ class OnlinePredicting:
 
     def __init__(self, recorder: TrackRecorder, start_frame: int, end_frame: int, predictors: dict[str, Predictor],
                  cfg: WindowConfig, every: int, sink: "OutputSink", track_rolling: bool,
-                 on_road: Callable[[np.ndarray], np.ndarray] | None = None):
+                 on_road: Callable[[np.ndarray], np.ndarray] | None = None, lanes: LanePieces | None = None):
+        """`on_road`: the network's drivable area (off-road rates); `lanes`: its lane pieces
+        (the map-aware predictors' lane context)."""
         self.recorder = recorder
+        self._lanes = lanes
         self.frame = start_frame
         self.every = every     # steps between prediction ticks
         self._end_frame, self._predictors, self._cfg, self._sink = end_frame, predictors, cfg, sink
@@ -105,7 +109,7 @@ class OnlinePredicting:
         self._scoring_s += t_scored - t_cols
         if frame + cfg.future_frames > self._end_frame:
             return
-        scene = scene_at(cols, frame, cfg)
+        scene = scene_at(cols, frame, cfg, self._lanes)
         if scene is None:
             return
         tensors = scene.tensors()

@@ -18,7 +18,7 @@ from cosim.garbage_collection import startup_objects_frozen
 from cosim.generation import MAP_FILE, NETWORK_FILE
 from cosim.interrupts import ctrl_c_deferred, raise_pending
 from cosim.lanelet2_export import write_lanelet2_map
-from cosim.network_lanes import network_lanes
+from cosim.network_lanes import network_lane_pieces, network_lanes
 from cosim.online_predicting import (OnlinePredicting, OutputSink, PredictingOutcome, PredictorFailed,
                                      interrupted_at)
 from cosim.prediction_worker import PredictionWorker, worker_is_possible
@@ -107,9 +107,12 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     # no bar in a log, where it leaves escape codes (tqdm's own rule for disable=None)
     show_bar = progress and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     # the off-road rates read the network's lanes, as offline evaluation reads the exported map.osm
+    # and map-aware predictors read the same lanes as offline featurising reads map.osm
     on_road = DrivableArea.of_lanes(network_lanes(sim.net_file)).contains if sim.net_file is not None else None
+    reads_lanes = any(getattr(p, "reads_lanes", False) for p in predictors.values())
+    lanes = network_lane_pieces(sim.net_file) if sim.net_file is not None and reads_lanes else None
     predicting = OnlinePredicting(recorder, start_frame, sim.end_frame, predictors, cfg, every, sink, show_bar,
-                                  on_road)
+                                  on_road, lanes)
     with startup_objects_frozen():   # no full collection over the imported modules mid-run
         t_start = time.perf_counter()
         beside = None

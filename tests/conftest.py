@@ -81,8 +81,9 @@ def one_torch_thread():
 
 @pytest.fixture(scope="session")
 def online_run(tmp_path_factory):
-    """One short real co-simulation run with cv and an untrained DiPA, shared by the online
-    scoring and analysis tests: (run folder, OnlineResult, predictors by name)."""
+    """One short real co-simulation run with cv and untrained map-free and map-aware DiPAs,
+    shared by the online scoring and analysis tests: (run folder, OnlineResult, predictors
+    by name)."""
     import torch
 
     from cosim.online_run import run_online
@@ -95,7 +96,8 @@ def online_run(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("online_run")
     torch.manual_seed(0)
-    predictors = {"cv": ConstantVelocity(30), "dipa": DiPAPredictor(DiPA(DiPAConfig(hidden=16)))}
+    predictors = {"cv": ConstantVelocity(30), "dipa": DiPAPredictor(DiPA(DiPAConfig(hidden=16))),
+                  "dipa_map": DiPAPredictor(DiPA(DiPAConfig(hidden=16, lanes=True)))}
     with SumoSimulation("roundabout_1lane", minutes=1.0, warmup_s=40.0) as sim:
         result = run_online(sim, predictors, WindowConfig(), seed=2, out_dir=out, progress=False)
     return out, result, predictors

@@ -11,18 +11,21 @@ import json
 import os
 import sys
 import zipfile
-from dataclasses import asdict, fields
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from dipa.atomic_io import atomic_output
-from dipa.data.instances import InstanceSet, WindowConfig
+from dipa.data.instances import ROW_FIELDS, InstanceSet, WindowConfig
+from dipa.data.lane_context import LanePieces
 from dipa.provenance import file_sha256
 
 # Bump when the featuriser's output changes, so old entries are not reused.
-FEATURISER_VERSION = 4
+FEATURISER_VERSION = 5
 _TEXT_FIELDS = ("scene", "track_ids", "agent_types")
+# the lane piece table, kept beside the per-instance arrays
+_PIECE_ARRAYS = ("lane_points", "lane_widths_m")
 
 
 def cache_dir() -> Path:
@@ -31,9 +34,10 @@ def cache_dir() -> Path:
 
 
 def cache_key(files: list[Path], scheme: str, split: str | None, cfg: WindowConfig) -> str:
-    """sha256 over every file's bytes, the scheme, split and windowing, and the two folders
-    above each file: scene names (and splits drawn from them) come from those, so the same
-    bytes elsewhere are other scenes. Moving the data higher up keeps the cache."""
+    """sha256 over every file's bytes (track files and the maps their lanes come from), the
+    scheme, split and windowing, and the two folders above each file: scene names (and
+    splits drawn from them) come from those, so the same bytes elsewhere are other scenes.
+    Moving the data higher up keeps the cache."""
     h = hashlib.sha256()
     for f in sorted(files):
         h.update("/".join((*Path(f).resolve().parent.parts[-2:], f.name)).encode())
@@ -51,7 +55,7 @@ def load_cached(key: str) -> InstanceSet | None:
         return None
     try:
         with np.load(path, allow_pickle=False) as data:
-            arrays = {f.name: data[f.name] for f in fields(InstanceSet)}
+            arrays = {name: data[name] for name in ROW_FIELDS + _PIECE_ARRAYS}
             stored_key, stored_digest = str(data["_key"]), str(data["_digest"])
         intact = stored_key == key and stored_digest == _digest(arrays)
     except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile, EOFError):
@@ -61,15 +65,16 @@ def load_cached(key: str) -> InstanceSet | None:
         return None
     for name in _TEXT_FIELDS:
         arrays[name] = arrays[name].astype(object)
-    return InstanceSet(**arrays)
+    pieces = LanePieces(arrays.pop("lane_points"), arrays.pop("lane_widths_m"))
+    return InstanceSet(**arrays, lane_pieces=pieces)
 
 
 def _digest(arrays: dict[str, np.ndarray]) -> str:
     """sha256 over every array's name, dtype, shape and bytes, in field order."""
     h = hashlib.sha256()
-    for f in fields(InstanceSet):
-        a = np.ascontiguousarray(arrays[f.name])
-        h.update(f"{f.name}:{a.dtype.str}:{a.shape}".encode())
+    for name in ROW_FIELDS + _PIECE_ARRAYS:
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
         h.update(a.tobytes())
     return h.hexdigest()
 
@@ -79,7 +84,8 @@ def store(key: str, instances: InstanceSet) -> None:
     say so once and go on without it."""
     global _unwritable_said
     folder = cache_dir()
-    arrays = {f.name: getattr(instances, f.name) for f in fields(InstanceSet)}
+    arrays = {**instances.rows(), "lane_points": instances.lane_pieces.points,
+              "lane_widths_m": instances.lane_pieces.widths_m}
     for name in _TEXT_FIELDS:
         arrays[name] = arrays[name].astype(str)      # fixed-width text: no pickle needed to read back
     try:

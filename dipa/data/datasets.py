@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+from pathlib import Path
+
 from dipa.data import cache
 from dipa.data.instances import InstanceSet, WindowConfig, make_instances
+from dipa.data.lane_context import LanePieces
 from dipa.data.specs import DataSpec, load_spec
 from dipa.errors import UserInputError
 
@@ -21,19 +24,48 @@ def window_for(spec: DataSpec, base: WindowConfig | None = None) -> WindowConfig
 def load_instances(spec: DataSpec, cfg: WindowConfig | None = None, use_cache: bool = True) -> InstanceSet:
     """All instances of one spec; its split picks targets, other tracks are context only.
 
-    Reused from the cache when the same file contents were windowed the same way before.
+    Each recording with a lanelet2 map (its INTERACTION `maps/<scenario>.osm`, or a SUMO
+    export's own `map.osm`) gives its instances lane context. Reused from the cache when the
+    same file contents (maps included) were windowed the same way before.
     """
     cfg = cfg or window_for(spec)
-    key = cache.cache_key(spec.source.files(spec.path), spec.scheme,
-                          spec.split_key, cfg) if use_cache else None
+    files = spec.source.files(spec.path)
+    maps = recording_maps(spec, files)
+    key = cache.cache_key(files + sorted(set(maps.values())), spec.scheme, spec.split_key, cfg) if use_cache else None
     instances = cache.load_cached(key) if key else None
     if instances is None:
         tracks, in_split = load_spec(spec)
         if tracks.empty:
             raise UserInputError(f"{spec}: the files hold no track rows (a header only?)")
-        instances = make_instances(tracks, cfg, in_split=in_split)
+        read = {osm: LanePieces.of_lanelet2(osm) for osm in sorted(set(maps.values()))}
+        instances = make_instances(tracks, cfg, in_split=in_split, maps={s: read[osm] for s, osm in maps.items()})
         if key:
             cache.store(key, instances)
     if len(instances) == 0:
         raise UserInputError(f"{spec}: no track is observed long enough to make an instance")
     return instances
+
+
+def recording_maps(spec: DataSpec, files: list[Path]) -> dict[str, Path]:
+    """The lanelet2 map of each recording of `spec` that has one, by scene name; {} for a
+    source whose files have no maps (NGSIM)."""
+    from dipa.data.interaction import load_interaction_file, scene_maps
+
+    if spec.source.load_file is not load_interaction_file:
+        return {}
+    return scene_maps(files)
+
+
+def drivable_areas(spec: DataSpec) -> dict:
+    """Each recording's drivable area test (DrivableArea.contains of its lanelet2 map's
+    lanelets, dipa.data.lanes), by scene, for the recordings of `spec` that have a map."""
+    from dipa.data.lanelet2_maps import read_lanelet2_map
+    from dipa.data.lanes import DrivableArea
+
+    read: dict = {}
+    areas = {}
+    for scene, osm in recording_maps(spec, spec.source.files(spec.path)).items():
+        if osm not in read:
+            read[osm] = DrivableArea.of_lanelet2(read_lanelet2_map(osm)).contains
+        areas[scene] = read[osm]
+    return areas

@@ -10,12 +10,14 @@ target's centre at t0, rotated so that the target's yaw at t0 is 0.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields, replace
+from typing import Mapping
 
 import numpy as np
 import pandas as pd
 
 from dipa.data.features import AGENT_TYPES, HISTORY_FEATURES
+from dipa.data.lane_context import LANES_PER_AGENT, LanePieces, base_scene
 from dipa.data.tracks import validate_tracks
 from dipa.geometry import to_frame
 
@@ -54,7 +56,12 @@ class InstanceSet:
     the target frame, and speed, m/s, at the last future frame; NaN where not observed),
     origin [N, 2] float64 (world m), yaw [N] float64 (rad),
     scene [N] str, frame [N] int64 (t0), track_ids [N, A] str ('' for padding),
-    agent_types [N, A] str ('' for padding).
+    agent_types [N, A] str ('' for padding), lanes [N, A, L] int32 (each agent's nearest
+    lane pieces at t0, indices into `lane_pieces`; -1 pads, and an instance without a map
+    has none).
+
+    `lane_pieces` is the one table of lane pieces (dipa.data.lane_context) the instances
+    index; every other field has one row per instance.
     """
 
     history: np.ndarray
@@ -70,21 +77,42 @@ class InstanceSet:
     frame: np.ndarray
     track_ids: np.ndarray
     agent_types: np.ndarray
+    lanes: np.ndarray
+    lane_pieces: LanePieces = field(default_factory=LanePieces.empty)
 
     def __len__(self) -> int:
         return int(self.history.shape[0])
 
+    def rows(self) -> dict[str, np.ndarray]:
+        """The per-instance fields by name (all but lane_pieces)."""
+        return {name: getattr(self, name) for name in ROW_FIELDS}
+
     def subset(self, index: np.ndarray) -> "InstanceSet":
         """The instances at `index` (int array or bool mask over N)."""
-        return InstanceSet(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+        return InstanceSet(**{name: a[index] for name, a in self.rows().items()}, lane_pieces=self.lane_pieces)
+
+    def without_lanes(self) -> "InstanceSet":
+        """The same instances with no lane context (L = 0): a map-free view."""
+        return replace(self, lanes=self.lanes[..., :0], lane_pieces=LanePieces.empty())
+
+    @property
+    def has_lanes(self) -> np.ndarray:
+        """[N] bool: whether the instance's target has lane context (its recording has a map)."""
+        return (self.lanes[:, 0] >= 0).any(-1)
 
     @staticmethod
     def concat(parts: list["InstanceSet"]) -> "InstanceSet":
-        """Join instance sets, padding the agent axis to the widest."""
+        """Join instance sets, padding the agent axis to the widest; their lane piece tables
+        are joined (each distinct table once) and the indices moved with them."""
         width = max(p.agent_mask.shape[1] for p in parts)
         padded = [p.pad_agents(width) for p in parts]
-        return InstanceSet(**{f.name: np.concatenate([getattr(p, f.name) for p in padded])
-                              for f in fields(InstanceSet)})
+        tables = list({id(p.lane_pieces): p.lane_pieces for p in parts}.values())
+        pieces, offsets = LanePieces.joined(tables)
+        offset_of = {id(t): o for t, o in zip(tables, offsets)}
+        out = {name: np.concatenate([getattr(p, name) for p in padded]) for name in ROW_FIELDS if name != "lanes"}
+        out["lanes"] = np.concatenate([np.where(p.lanes >= 0, p.lanes + int(offset_of[id(p.lane_pieces)]), -1)
+                                       for p in padded]).astype(np.int32)
+        return InstanceSet(**out, lane_pieces=pieces)
 
     def pad_agents(self, width: int) -> "InstanceSet":
         """Pad the agent axis with masked-out agents up to `width`."""
@@ -92,13 +120,15 @@ class InstanceSet:
         if extra == 0:
             return self
         out = {}
-        for f in fields(self):
-            a = getattr(self, f.name)
-            if a.ndim >= 2 and f.name not in ("origin", "target_end"):
+        for name, a in self.rows().items():
+            if a.ndim >= 2 and name not in ("origin", "target_end"):
                 pad = [(0, 0), (0, extra)] + [(0, 0)] * (a.ndim - 2)
-                a = np.pad(a, pad, constant_values="" if a.dtype == object else 0)
-            out[f.name] = a
-        return InstanceSet(**out)
+                a = np.pad(a, pad, constant_values="" if a.dtype == object else -1 if name == "lanes" else 0)
+            out[name] = a
+        return InstanceSet(**out, lane_pieces=self.lane_pieces)
+
+
+ROW_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(InstanceSet) if f.name != "lane_pieces")
 
 
 @dataclass
@@ -251,7 +281,7 @@ class Anchors:
 
 def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = WindowConfig(),
                    anchors: pd.DataFrame | Anchors | None = None, in_split: pd.Series | None = None,
-                   require_future: bool = True) -> InstanceSet:
+                   require_future: bool = True, maps: Mapping[str, LanePieces] | None = None) -> InstanceSet:
     """Window a track table into instances.
 
     anchors: optional (scene, track_id, frame) rows naming each target and its last observed
@@ -260,7 +290,9 @@ def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = Wind
     bool per track-table row (TrackColumns carry their own); only windows whose every row
     is in the split become instances (a time split thus leaves a guard of one window at
     block edges), and out-of-split rows of other agents serve as history context but are
-    masked out of the future.
+    masked out of the future. maps: the lane pieces of each recording by scene name (a
+    challenge case 'X/caseK' is looked up as X); instances of a scene without one have no
+    lane context.
     """
     if isinstance(tracks, TrackColumns):
         cols = tracks
@@ -271,13 +303,14 @@ def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = Wind
         target, t0 = _grid_anchors(cols, idx, cfg, require_future)
     else:
         target, t0 = _given_anchors(idx, anchors if isinstance(anchors, Anchors) else Anchors.of(anchors))
-    return featurise(cols, idx, cfg, t0, neighbour_codes(cols, idx, target, t0, cfg))
+    return featurise(cols, idx, cfg, t0, neighbour_codes(cols, idx, target, t0, cfg), maps)
 
 
 def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.ndarray,
-              agents: np.ndarray) -> InstanceSet:
+              agents: np.ndarray, maps: Mapping[str, LanePieces] | None = None) -> InstanceSet:
     """Instances of the agents `agents` [N, A] (track codes, -1 padding; column 0 the
-    target) at frames t0 [N], in each target's frame."""
+    target) at frames t0 [N], in each target's frame, with lane context from `maps` (see
+    make_instances)."""
     th, tf = cfg.history_frames, cfg.future_frames
     target = agents[:, 0]
     valid_agent = agents >= 0
@@ -322,6 +355,10 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
     attributes[~valid_agent] = 0.0
     types = np.where(valid_agent, cols.track_type[safe], "")
     track_ids = np.where(valid_agent, cols.track_name[safe], "")
+    lanes = np.full((n, a, LANES_PER_AGENT), -1, np.int32)
+    pieces = LanePieces.empty()
+    if maps:
+        pieces, lanes[vi, va] = _nearest_lanes(cols, cols.track_scene[target][vi], hist_rows[:, -1], maps)
     return InstanceSet(
         history=history, history_mask=history_mask,
         attributes=attributes.astype(np.float32), agent_mask=valid_agent,
@@ -329,7 +366,27 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
         origin=origin.astype(np.float64), yaw=yaw0.astype(np.float64),
         scene=cols.track_scene[target].astype(object), frame=t0.astype(np.int64),
         track_ids=track_ids.astype(object), agent_types=types.astype(object),
+        lanes=lanes, lane_pieces=pieces,
     )
+
+
+def _nearest_lanes(cols: TrackColumns, scene: np.ndarray, row: np.ndarray, maps: Mapping[str, LanePieces]
+                   ) -> tuple[LanePieces, np.ndarray]:
+    """The lane pieces of the maps these pairs use, joined, and each pair's nearest pieces
+    [M, L] in that table, for pairs in scenes `scene` [M] at their rows at t0 `row` [M]."""
+    scenes, scene_of_pair = np.unique(scene.astype(str), return_inverse=True)
+    table_of_scene = [maps.get(s, maps.get(base_scene(s))) for s in scenes]
+    tables = list({id(t): t for t in table_of_scene if t is not None}.values())
+    pieces, offsets = LanePieces.joined(tables)
+    offset_of = {id(t): o for t, o in zip(tables, offsets)}
+    out = np.full((len(row), LANES_PER_AGENT), -1, np.int64)
+    for table in tables:
+        on_it = np.isin(scene_of_pair, [i for i, t in enumerate(table_of_scene) if t is table])
+        # an agent is a neighbour in many instances at one frame: each row is looked up once
+        rows, back = np.unique(row[on_it], return_inverse=True)
+        near = table.nearest(cols.xy[rows])[back]
+        out[on_it] = np.where(near >= 0, near + offset_of[id(table)], -1)
+    return pieces, out
 
 
 def target_futures(cols: TrackColumns, anchors: Anchors, future_frames: int

@@ -110,9 +110,11 @@ class Lanes:
 
 
 def lanelet2_lanes(lanelet_map: Lanelet2Map) -> Lanes:
-    """A lanelet2 map's road lanelets as lanes."""
+    """A lanelet2 map's road lanelets as lanes, each centre line resampled every STEP_M
+    along its own length (on a curve the outer bound is longer than the centre line, and a
+    SUMO lane's shape is resampled along the centre line too)."""
     lanelets = road_lanelets(lanelet_map)
-    return Lanes(tuple(f"ll{g.id}" for g in lanelets), tuple(g.centre for g in lanelets),
+    return Lanes(tuple(f"ll{g.id}" for g in lanelets), tuple(resample(g.centre, points_for(g.centre)) for g in lanelets),
                  np.array([g.width_m for g in lanelets]))
 
 

@@ -17,6 +17,7 @@ import torch
 
 from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import InstanceSet, TrackColumns, WindowConfig, featurise, neighbour_codes
+from dipa.data.lane_context import LanePieces
 
 
 @dataclass
@@ -71,10 +72,11 @@ class SceneBatch:
         return AgentBatch(**{f.name: getattr(self.agents, f.name)[t] for f in fields(AgentBatch)})
 
 
-def make_scene(cols: TrackColumns, cfg: WindowConfig, frame: int, is_target: np.ndarray | None = None) -> SceneSet:
+def make_scene(cols: TrackColumns, cfg: WindowConfig, frame: int, is_target: np.ndarray | None = None,
+               lanes: LanePieces | None = None) -> SceneSet:
     """The scene of `cols` at `frame` (one scene only): every agent with a row at `frame`,
     and one instance per agent where `is_target` (bool per such agent, in row order;
-    default: every agent).
+    default: every agent), with lane context from the scene's map `lanes` (None: none).
 
     Neighbours follow WindowConfig exactly as make_instances does (nearest first within
     neighbour_radius_m, at most max_neighbours, agents present at `frame`)."""
@@ -82,7 +84,8 @@ def make_scene(cols: TrackColumns, cfg: WindowConfig, frame: int, is_target: np.
     rows = np.flatnonzero(cols.frame == frame)
     codes = cols.track_code[rows]
     t0 = np.full(len(codes), frame, np.int64)
-    agents = featurise(cols, idx, replace(cfg, max_neighbours=0), t0, codes[:, None])
+    maps = None if lanes is None else {str(cols.track_scene[0]): lanes}
+    agents = featurise(cols, idx, replace(cfg, max_neighbours=0), t0, codes[:, None], maps)
     target_codes = codes if is_target is None else codes[np.asarray(is_target, bool)]
     neighbours = neighbour_codes(cols, idx, target_codes, t0[:len(target_codes)], cfg)      # [N, A] track codes
     agent_of_code = np.full(len(idx.start), -1, np.int64)

@@ -22,6 +22,10 @@ validation and test blocks; dipa.data.splits.fold_blocks), each fold's runs in r
 Besides mean ± std per arm, the summary pairs each run with the real-only run of the same
 variant, fold and seed: those paired changes separate the recipes' effect from how hard a
 fold's test blocks are and how lucky a seed is.
+
+A variant named with MAP_SUFFIX ('dipa+map') is that variant's map-aware network; its runs
+are also paired with the map-free variant's runs of the same arm, fold and seed. Where the
+evaluation recordings have maps, every row carries the off-road rates.
 """
 
 from __future__ import annotations
@@ -36,10 +40,11 @@ import numpy as np
 import torch
 
 from dipa.data.batch import collate
-from dipa.data.datasets import load_instances
+from dipa.data.datasets import drivable_areas, load_instances
 from dipa.data.instances import InstanceSet
 from dipa.data.specs import DataSpec, parse_spec
-from dipa.evaluation import predict_targets
+from dipa.evaluation import instance_offroad, predict_targets
+from dipa.experiments.arms import ARM_SLUGS, ARMS, MAP_SUFFIX
 from dipa.metrics_summary import summarise
 from dipa.model.checkpoint import load_model
 from dipa.model.config import DiPAConfig
@@ -50,24 +55,18 @@ from dipa.training.trainer import TrainConfig, train
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class Arm:
-    name: str
-    slug: str                        # its run folders: runs/<slug>-<variant>-seed<N>
-    synthetic_share: float | None    # of each batch; None: the plan's mix share
-    pretrained: bool = False         # starts from the synthetic-only model of its seed
-
-
-# Synthetic only comes first: it is the pre-trained model that fine-tuning starts from.
-ARMS: tuple[Arm, ...] = (
-    Arm("synthetic only", "synthetic_only", 1.0),
-    Arm("real only", "real_only", 0.0),
-    Arm("mix", "mix", None),
-    Arm("pretrain + fine-tune", "pretrain_finetune", 0.0, pretrained=True),
-)
 CV_ROW = "cv (fitted on real)"
 # Summary columns: key in the evaluate metrics, and the seconds for per-horizon ones.
-SUMMARY_METRICS: tuple[str, ...] = ("minADE", "minFDE", "MR", "NLL@3.0")
+SUMMARY_METRICS: tuple[str, ...] = ("minADE", "minFDE", "MR", "NLL@3.0", "offroad_rate", "offroad_rate_realised")
+
+
+def variant_config(cfg: DiPAConfig, label: str) -> DiPAConfig:
+    """The network a variant label names: 'dipa' the paper's, 'dipa+map' its map-aware form."""
+    return replace(cfg, variant=label.removesuffix(MAP_SUFFIX), lanes=label.endswith(MAP_SUFFIX))
+
+
+def variant_label(cfg: DiPAConfig) -> str:
+    return cfg.variant + (MAP_SUFFIX if cfg.lanes else "")
 
 
 @dataclass(frozen=True)
@@ -82,6 +81,7 @@ class AugmentationPlan:
     batch_size: int = 64
     variants: tuple[str, ...] = ("dipa",)
     pretrain_steps: int | None = None   # steps of the synthetic-only run; None: budget_steps
+    arms: tuple[str, ...] = ARM_SLUGS   # the arms to run (slugs); fine-tuning needs synthetic only
 
 
 def source_shares(real: list[InstanceSet], synthetic_share: float) -> list[float]:
@@ -92,48 +92,58 @@ def source_shares(real: list[InstanceSet], synthetic_share: float) -> list[float
 
 def run_augmentation(real: list[InstanceSet], synthetic: InstanceSet, val: InstanceSet, evaluation: InstanceSet,
                      out: Path, plan: AugmentationPlan, model_cfg: DiPAConfig, data: dict | None = None,
-                     fold: int | None = None) -> list[dict]:
+                     fold: int | None = None, areas: dict | None = None) -> list[dict]:
     """Train and evaluate every arm, variant and seed. Returns one row per run (arm,
     variant, seed, fold, metrics on `evaluation`) after a cv reference row fitted on the real
     data. `data` (specs, file digests) is recorded in every run's config and checkpoints;
     with a cross-validation `fold`, the real sets are that fold's and the runs go to
-    out/runs/fold<K>/."""
-    rows = [cv_row(real, evaluation, fold)]
-    for variant in plan.variants:
+    out/runs/fold<K>/. `areas`: the evaluation recordings' drivable areas by scene
+    (datasets.drivable_areas), for the off-road rates."""
+    rows = [cv_row(real, evaluation, fold, areas)]
+    for label in plan.variants:
         for seed in plan.seeds:
-            rows += train_seed(real, synthetic, val, evaluation, out, plan, replace(model_cfg, variant=variant), seed,
-                               data, fold)
+            rows += train_seed(real, synthetic, val, evaluation, out, plan, variant_config(model_cfg, label), seed,
+                               data, fold, areas)
     return rows
 
 
-def cv_row(real: list[InstanceSet], evaluation: InstanceSet, fold: int | None = None) -> dict:
+def evaluated(predictor, evaluation: InstanceSet, areas: dict | None) -> dict:
+    """The predictor's metrics on `evaluation`, with the off-road rates where `areas` has maps."""
+    tp = predict_targets(predictor, evaluation)
+    offroad = instance_offroad(tp, evaluation.origin, evaluation.yaw, evaluation.scene, areas) if areas else None
+    return summarise(tp, offroad).to_json()
+
+
+def cv_row(real: list[InstanceSet], evaluation: InstanceSet, fold: int | None = None, areas: dict | None = None
+           ) -> dict:
     """The reference row: constant velocity with its spreads fitted on the real training data."""
-    cv = ConstantVelocity(evaluation.future.shape[2]).fit(collate(InstanceSet.concat(real)))
-    return {"arm": CV_ROW, "variant": "cv", "seed": None, "fold": fold,
-            "metrics": summarise(predict_targets(cv, evaluation)).to_json()}
+    cv = ConstantVelocity(evaluation.future.shape[2]).fit(collate(InstanceSet.concat(real), lanes=False))
+    return {"arm": CV_ROW, "variant": "cv", "seed": None, "fold": fold, "metrics": evaluated(cv, evaluation, areas)}
 
 
 def train_seed(real: list[InstanceSet], synthetic: InstanceSet, val: InstanceSet, evaluation: InstanceSet,
                out: Path, plan: AugmentationPlan, cfg: DiPAConfig, seed: int, data: dict | None = None,
-               fold: int | None = None) -> list[dict]:
-    """The four arms of one seed and variant (cfg.variant), in ARMS order: synthetic only
-    first, since fine-tuning starts from it. One row per arm."""
+               fold: int | None = None, areas: dict | None = None) -> list[dict]:
+    """The plan's arms of one seed and variant (cfg.variant, map-aware where cfg.lanes), in
+    ARMS order: synthetic only first, since fine-tuning starts from it. One row per arm."""
     steps = max(1, plan.budget_steps // plan.epochs)
     runs = out / "runs" / ("" if fold is None else f"fold{fold}")
-    where = ("" if fold is None else f"fold {fold}, ") + f"seed {seed}, {cfg.variant}"
+    label = variant_label(cfg)
+    where = ("" if fold is None else f"fold {fold}, ") + f"seed {seed}, {label}"
+    arms = [a for a in ARMS if a.slug in plan.arms]
     rows = []
-    for i, arm in enumerate(ARMS):
+    for i, arm in enumerate(arms):
         arm_steps = max(1, plan.pretrain_steps // plan.epochs) if plan.pretrain_steps and arm is ARMS[0] else steps
         train_cfg = TrainConfig(epochs=plan.epochs, batch_size=plan.batch_size, seed=seed, steps_per_epoch=arm_steps)
-        run_dir = runs / f"{arm.slug}-{cfg.variant}-seed{seed}"
-        log.info("[%s: %d/%d] %s, %d steps", where, i + 1, len(ARMS), arm.name, plan.epochs * arm_steps)
+        run_dir = runs / f"{arm.slug}-{label}-seed{seed}"
+        log.info("[%s: %d/%d] %s, %d steps", where, i + 1, len(arms), arm.name, plan.epochs * arm_steps)
         share = plan.mix_share if arm.synthetic_share is None else arm.synthetic_share
-        init = runs / f"{ARMS[0].slug}-{cfg.variant}-seed{seed}" / "best.pt" if arm.pretrained else None
+        init = runs / f"{ARMS[0].slug}-{label}-seed{seed}" / "best.pt" if arm.pretrained else None
         train(run_dir, cfg, train_cfg, real + [synthetic], val, shares=source_shares(real, share),
               data={**(data or {}), "arm": arm.name}, init=init)
         model = DiPAPredictor(load_model(run_dir / "best.pt"))
-        rows.append({"arm": arm.name, "variant": cfg.variant, "seed": seed, "fold": fold, "synthetic_share": share,
-                     "metrics": summarise(predict_targets(model, evaluation)).to_json()})
+        rows.append({"arm": arm.name, "variant": label, "seed": seed, "fold": fold, "synthetic_share": share,
+                     "metrics": evaluated(model, evaluation, areas)})
     return rows
 
 
@@ -152,6 +162,10 @@ class ExperimentSpecs:
             return parse_spec(text) if fold is None else parse_spec(text).in_fold(fold)
         val = spec(self.val)
         return [spec(t) for t in self.real], val, spec(self.test) if self.test else val
+
+    def areas(self, fold: int | None) -> dict:
+        """The evaluation recordings' drivable areas by scene ({} without maps)."""
+        return drivable_areas(self.in_fold(fold)[2])
 
     def load(self, fold: int | None) -> tuple[list[InstanceSet], InstanceSet, InstanceSet, InstanceSet]:
         """(real, synthetic, val, evaluation) instance sets of `fold`, each loaded once per
@@ -199,13 +213,15 @@ def run_seed_task(task: SeedTask) -> list[dict]:
     logging.basicConfig(level=logging.INFO, format=f"[{prefix}] %(message)s", stream=sys.stdout, force=True)
     real, synthetic, val, evaluation = task.specs.load(task.fold)
     return train_seed(real, synthetic, val, evaluation, Path(task.out), task.plan, task.cfg, task.seed, task.data,
-                      task.fold)
+                      task.fold, task.specs.areas(task.fold))
 
 
 def metric_value(metrics: dict, name: str) -> float:
-    """One SUMMARY_METRICS value from evaluate metrics ('NLL@3.0' reads NLL at 3.0 s)."""
+    """One SUMMARY_METRICS value from evaluate metrics ('NLL@3.0' reads NLL at 3.0 s); NaN
+    for an off-road rate that was not measured (no map)."""
     key, _, seconds = name.partition("@")
-    return float(metrics[key][seconds] if seconds else metrics[key])
+    value = metrics[key][seconds] if seconds else metrics.get(key) if key.startswith("offroad") else metrics[key]
+    return float("nan") if value is None else float(value)
 
 
 def summarise_arms(rows: list[dict]) -> list[dict]:
@@ -214,27 +230,38 @@ def summarise_arms(rows: list[dict]) -> list[dict]:
     and seed: {"arm", "variant", "n_seeds", "n_folds", "mean": {metric: v}, "std": {metric: v},
     "paired_minFDE_change": {"mean_percent", "std_percent", "better", "pairs"} or None,
     "by_fold": [{"fold", "minFDE", "paired_percent"}, ...] (means over seeds; cross-validated
-    rows only)}."""
+    rows only), "vs_map_free": the same paired change against the map-free variant's run of
+    the same arm, fold and seed, for map-aware variants (else None)}."""
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
         groups.setdefault((r["arm"], r["variant"]), []).append(r)
     real_only = {(r["variant"], r.get("fold"), r["seed"]): metric_value(r["metrics"], "minFDE")
                  for r in rows if r["arm"] == "real only"}
+    by_run = {(r["arm"], r["variant"], r.get("fold"), r["seed"]): metric_value(r["metrics"], "minFDE") for r in rows}
     out = []
     for (arm, variant), rs in groups.items():
         values = {m: np.array([metric_value(r["metrics"], m) for r in rs]) for m in SUMMARY_METRICS}
         changes = {id(r): 100.0 * (metric_value(r["metrics"], "minFDE") / real_only[key] - 1.0) for r in rs
                    if (key := (variant, r.get("fold"), r["seed"])) in real_only}
-        change = np.array(list(changes.values()))
-        paired = None if arm in ("real only", CV_ROW) or not len(change) else {
-            "mean_percent": float(change.mean()), "std_percent": float(change.std(ddof=1)) if len(change) > 1 else 0.0,
-            "better": int((change < 0).sum()), "pairs": len(change)}
+        paired = None if arm in ("real only", CV_ROW) else _paired(np.array(list(changes.values())))
+        map_free = [100.0 * (metric_value(r["metrics"], "minFDE") / by_run[key] - 1.0) for r in rs
+                    if variant.endswith(MAP_SUFFIX)
+                    and (key := (arm, variant.removesuffix(MAP_SUFFIX), r.get("fold"), r["seed"])) in by_run]
         out.append({"arm": arm, "variant": variant, "n_seeds": len({r["seed"] for r in rs}),
                     "n_folds": len({r.get("fold") for r in rs}),
-                    "mean": {m: float(v.mean()) for m, v in values.items()},
-                    "std": {m: float(v.std(ddof=1)) if len(v) > 1 else 0.0 for m, v in values.items()},
-                    "paired_minFDE_change": paired, "by_fold": _by_fold(rs, changes if paired else {})})
+                    "mean": {m: float(np.mean(v)) for m, v in values.items()},
+                    "std": {m: float(np.std(v, ddof=1)) if len(v) > 1 else 0.0 for m, v in values.items()},
+                    "paired_minFDE_change": paired, "by_fold": _by_fold(rs, changes if paired else {}),
+                    "vs_map_free": _paired(np.array(map_free))})
     return out
+
+
+def _paired(change: np.ndarray) -> dict | None:
+    """Mean and std of paired changes (percent), and how many are improvements; None if none."""
+    if not len(change):
+        return None
+    return {"mean_percent": float(change.mean()), "std_percent": float(change.std(ddof=1)) if len(change) > 1 else 0.0,
+            "better": int((change < 0).sum()), "pairs": len(change)}
 
 
 def _by_fold(rs: list[dict], changes: dict[int, float]) -> list[dict]:
@@ -257,19 +284,27 @@ def summary_table(summary: list[dict], n_instances: int) -> str:
     real_only = {s["variant"]: s["mean"]["minFDE"] for s in summary if s["arm"] == "real only"}
     folds = max(s.get("n_folds", 1) for s in summary)   # results written before folds have none
     head = ["arm", "variant", "seeds" if folds == 1 else "seeds x folds", "minADE (m)", "minFDE (m)", "MR (>2 m)",
-            "NLL@3s (ln m^-2)", "minFDE vs real only", "paired (better / pairs)"]
+            "NLL@3s (ln m^-2)", "off-road mass", "off-road realised", "minFDE vs real only", "paired (better / pairs)"]
     over = "seeds" if folds == 1 else f"seeds and {folds} cross-validation folds (each fold's own test blocks)"
     lines = [f"Evaluated on {n_instances} real instances; mean ± std over {over}.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for s in summary:
         cells = [s["arm"], s["variant"], str(s["n_seeds"]) if folds == 1 else f"{s['n_seeds']} x {s['n_folds']}"]
-        cells += [f"{s['mean'][m]:.3f} ± {s['std'][m]:.3f}" for m in SUMMARY_METRICS]
+        cells += ["" if np.isnan(s["mean"].get(m, np.nan)) else f"{s['mean'][m]:.3f} ± {s['std'][m]:.3f}"
+                  for m in SUMMARY_METRICS]
         base = real_only.get(s["variant"])
         cells.append(f"{100 * (s['mean']['minFDE'] / base - 1):+.1f} %" if base and s["arm"] != CV_ROW else "")
         paired = s.get("paired_minFDE_change")
         cells.append(f"{paired['mean_percent']:+.1f} ± {paired['std_percent']:.1f} % ({paired['better']} / "
                      f"{paired['pairs']})" if paired else "")
         lines.append("| " + " | ".join(cells) + " |")
+    map_aware = [s for s in summary if s.get("vs_map_free")]
+    if map_aware:
+        lines += ["", "Map-aware against map-free (minFDE, paired by arm, fold and seed; negative is better):", "",
+                  "| arm | variant | paired change (better / pairs) |", "|---|---|---|"]
+        lines += [f"| {s['arm']} | {s['variant']} | {s['vs_map_free']['mean_percent']:+.1f} ± "
+                  f"{s['vs_map_free']['std_percent']:.1f} % ({s['vs_map_free']['better']} / {s['vs_map_free']['pairs']}) |"
+                  for s in map_aware]
     if folds > 1:   # does a recipe win on every fold, or only on average?
         fold_ids = sorted({b["fold"] for s in summary for b in s.get("by_fold", [])})
         lines += ["", "minFDE per fold (m, mean over seeds), and the paired change against real only:", "",

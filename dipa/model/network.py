@@ -1,6 +1,8 @@
 """The DiPA network: temporal-convolution agent encoder, edge-based interaction with max
 reduction, scene context, and a decoder to K trajectory modes with 2D Gaussians and two
-mode-weight heads (W_s, W_n).
+mode-weight heads (W_s, W_n). A map-aware network (`DiPAConfig.lanes`) adds each agent's
+nearby lane pieces to its encoding: every point through a small shared MLP, max-pooled
+per piece and then over pieces, as VectorNet-style polyline encoders do.
 
 Every agent is encoded and decoded in its own frame (origin at its last observed centre,
 x along its heading); pair features carry where the other agent is in that frame. The
@@ -27,6 +29,7 @@ _X, _Y, _COS, _SIN, _VX, _VY, _SPEED = range(len(HISTORY_FEATURES))
 # Fixed input scales so that features are O(1): positions /10 m, speeds /10 m/s, sizes /5 m.
 _POS_SCALE, _VEL_SCALE, _SIZE_SCALE = 10.0, 10.0, 5.0
 PAIR_FEATURES = 8
+LANE_POINT_FEATURES = 5      # x, y, direction cos, sin (own frame), lane width
 _CONTEXT_CHUNK = 8      # instances per gather of their pair blocks (forward_scene)
 
 
@@ -52,6 +55,14 @@ def local_history(batch: AgentBatch) -> tuple[torch.Tensor, torch.Tensor, torch.
         h[..., _SPEED:_SPEED + 1],
     ], -1) * batch.history_mask[..., None]
     return local, pos, torch.cat([c, s], -1)
+
+
+def own_frame_lanes(batch: AgentBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Each agent's lane pieces in its own frame: points [B, A, L, P, 2] (m), widths and mask
+    [B, A, L], from the batch-frame pieces."""
+    pos, c, s = _own_frames(batch)
+    points = to_frame(batch.lane_points - pos[:, :, None, None], c[..., None], s[..., None])
+    return points, batch.lane_widths, batch.lane_mask
 
 
 def futures_in_own_frames(batch: AgentBatch) -> torch.Tensor:
@@ -102,7 +113,8 @@ def parameter_count(cfg: DiPAConfig) -> int:
             + linear(h * cfg.history_frames + cfg.attribute_features, h) + linear(h, h)
             + linear(h, h) + linear(h, h, False) + linear(PAIR_FEATURES, h, False) + linear(h, h)
             + linear(3 * h, 2 * h) + linear(2 * h, 2 * h)
-            + 2 * linear(2 * h, k * tf * 2) + linear(2 * h, k * tf) + 2 * linear(2 * h, k))
+            + 2 * linear(2 * h, k * tf * 2) + linear(2 * h, k * tf) + 2 * linear(2 * h, k)
+            + (linear(LANE_POINT_FEATURES, h // 2) + linear(h // 2, h) + linear(h + 1, h) if cfg.lanes else 0))
 
 
 def check_size(cfg: DiPAConfig) -> None:
@@ -135,6 +147,11 @@ class DiPA(nn.Module):
         )
         self.agent = nn.Sequential(nn.Linear(h * cfg.history_frames + cfg.attribute_features, h), nn.ReLU(),
                                    nn.Linear(h, h), nn.ReLU())
+        if cfg.lanes:
+            self.lane_point = nn.Sequential(nn.Linear(LANE_POINT_FEATURES, h // 2), nn.ReLU(),
+                                            nn.Linear(h // 2, h), nn.ReLU())
+            # + 1: whether the agent has any lane, so that a masked map reads as "no map"
+            self.lane_merge = nn.Sequential(nn.Linear(h + 1, h), nn.ReLU())
         # First edge layer on concat(e_i, e_j, pair_ij) split into three linear maps: the
         # same function, without materialising the [..., 2H + P] concatenation.
         self.edge_i = nn.Linear(h, h)
@@ -155,16 +172,40 @@ class DiPA(nn.Module):
         sizes = torch.tensor([1 / _SIZE_SCALE] * 2 + [1.0] * (cfg.attribute_features - 2))  # length, width, types
         self.register_buffer("attribute_scale", sizes, persistent=False)
 
-    def encode(self, local: torch.Tensor, history_mask: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
+    def encode(self, local: torch.Tensor, history_mask: torch.Tensor, attributes: torch.Tensor,
+               lanes: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
         """Agent encodings [..., H] from own-frame histories [..., Th, F], their masks
-        [..., Th] and attributes [..., C] (sizes in m)."""
+        [..., Th] and attributes [..., C] (sizes in m); a map-aware network also reads
+        `lanes`: own-frame lane points [..., L, P, 2] (m), widths [..., L] (m), mask [..., L]."""
         lead, (th, _) = local.shape[:-2], local.shape[-2:]
         x = torch.cat([local * self.feature_scale, history_mask[..., None].to(local.dtype)], -1)
         x = x.reshape(-1, th, x.shape[-1])                                            # [M, Th, F + 1]
         for layer in self.temporal:
             x = _conv_over_time(x, layer) if isinstance(layer, nn.Conv1d) else layer(x)
         enc = x.transpose(1, 2).reshape(*lead, -1)          # channel-major, as Conv1d's output flattens
-        return self.agent(torch.cat([enc, attributes * self.attribute_scale], -1))
+        e = self.agent(torch.cat([enc, attributes * self.attribute_scale], -1))
+        return e + self.encode_lanes(*lanes) if self.cfg.lanes else e
+
+    def encode_lanes(self, points: torch.Tensor, widths: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """[..., H] lane context from own-frame lane pieces: points [..., L, P, 2] (m), widths
+        [..., L] (m), mask [..., L]. Directions come from the points (central differences,
+        one-sided at the ends); masked pieces change nothing, and an agent with none gets
+        the encoding of "no lane"."""
+        # only the pieces that exist go through the point MLP: most of a padded batch's are
+        # padding (agents or pieces), which would triple its cost
+        seen = mask.nonzero(as_tuple=True)
+        kept = points[seen]                                                              # [M, P, 2]
+        step = kept.diff(dim=-2)
+        direction = torch.cat([step[:, :1], step], -2) + torch.cat([step, step[:, -1:]], -2)
+        direction = direction / torch.linalg.vector_norm(direction, dim=-1, keepdim=True).clamp_min(1e-6)
+        width = (widths[seen] / _SIZE_SCALE)[:, None, None].expand(*kept.shape[:-1], 1)
+        x = torch.cat([kept / _POS_SCALE, direction, width], -1)                         # [M, P, 5]
+        # ReLU outputs are >= 0: zeros for the pieces left out change no maximum over pieces
+        piece = points.new_zeros(*mask.shape, self.cfg.hidden)
+        piece = piece.index_put(seen, self.lane_point(x).amax(-2))                       # [..., L, H]
+        pooled = piece.amax(-2) if piece.shape[-2] else piece.sum(-2)
+        has = mask.any(-1, keepdim=True).to(pooled.dtype)
+        return self.lane_merge(torch.cat([pooled, has], -1))
 
     def edges(self, agent_terms: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
         """Edge encodings [..., H] of pairs (i, j) from their agent terms edge_i(e_i) +
@@ -219,7 +260,7 @@ class DiPA(nn.Module):
         `futures_in_own_frames`)."""
         mask = batch.agent_mask
         local, pos, heading = local_history(batch)
-        e = self.encode(local, batch.history_mask, batch.attributes)                   # [B, A, H]
+        e = self.encode(local, batch.history_mask, batch.attributes, own_frame_lanes(batch) if self.cfg.lanes else None)
         state = pair_state(pos, batch.history[:, :, -1, _VX:_VY + 1], heading)            # [B, A, 6]
         # padding seen as the other agent of a pair stands for the target (agent 0), as in
         # forward_scene: pair (i, pad) repeats pair (i, 0), which changes no maximum, so the
@@ -244,7 +285,8 @@ class DiPA(nn.Module):
         # heading along +x: their histories are already what local_history would return,
         # and each target's mixture is already in its instance's frame
         local = agents.history[:, 0]                                                      # [S, Th, F]
-        e = self.encode(local, agents.history_mask[:, 0], agents.attributes[:, 0])       # [S, H]
+        lanes = (agents.lane_points[:, 0], agents.lane_widths[:, 0], agents.lane_mask[:, 0]) if self.cfg.lanes else None
+        e = self.encode(local, agents.history_mask[:, 0], agents.attributes[:, 0], lanes)        # [S, H]
         n_agents = e.shape[0]
         # padding stands for the target: it adds only pairs the instance holds anyway (the
         # target with a member, or with itself), which change neither maximum below, so

@@ -38,6 +38,8 @@ class DiPAPredictor:
         self.window = PredictionWindow(model.cfg.history_frames, model.cfg.future_frames)
         self.k_n = model.cfg.k_n if k_n is None else k_n
         self.max_speed_mps = max_speed_mps
+        # a map-aware network wants lane context in its inputs (online, the network's lanes)
+        self.reads_lanes = model.cfg.lanes
 
     @torch.inference_mode()
     def predict(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:

@@ -4,7 +4,8 @@ from dipa.errors import UserInputError
 
 # the specs the command line takes (dipa.predictors.registry reads them); here, without
 # torch, so that a command's --help can list them
-PREDICTOR_SCHEMES = ("cv", "cv:PARAMS.json", "dipa (the shipped model)", "dipa:CHECKPOINT")
+PREDICTOR_SCHEMES = ("cv", "cv:PARAMS.json", "dipa (the shipped map-aware model)",
+                     "dipa-mapfree (the shipped map-free model)", "dipa:CHECKPOINT")
 
 
 def refuse_repeated(specs: list[str]) -> None:

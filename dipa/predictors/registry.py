@@ -29,7 +29,7 @@ def load_predictor(text: str, fit_on: InstanceSet | None = None, device: torch.d
     if scheme == "cv" and not arg:
         if fit_on is None:
             return ConstantVelocity(future_frames)
-        return ConstantVelocity(fit_on.future.shape[2]).fit(collate(fit_on))
+        return ConstantVelocity(fit_on.future.shape[2]).fit(collate(fit_on, lanes=False))
     if scheme == "cv":
         return load_cv_params(Path(arg))
     if scheme == "dipa" and arg:

@@ -12,7 +12,7 @@ import contextlib
 import json
 import logging
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +60,9 @@ class TrainConfig:
     grad_clip_norm: float = 10.0         # max global gradient norm; 0 turns clipping off
     ema_decay: float = 0.999             # 0: no averaging, checkpoints hold the raw weights
     bucket_batches: bool = False         # each batch in groups of similar agent counts (width_groups)
+    # share of training instances whose lanes are masked, so that a map-aware model also
+    # serves recordings without a map (ignored by a map-free model)
+    lane_dropout: float = 0.2
 
     def __post_init__(self) -> None:
         checks = [
@@ -75,6 +78,7 @@ class TrainConfig:
             ("gradient clip norm", self.grad_clip_norm, math.isfinite(self.grad_clip_norm) and self.grad_clip_norm >= 0,
              "0 or more"),
             ("EMA decay", self.ema_decay, 0 <= self.ema_decay < 1, "in [0, 1)"),
+            ("--lane-dropout", self.lane_dropout, 0 <= self.lane_dropout <= 1, "in [0, 1]"),
             ("--seed", self.seed, 0 <= self.seed <= SEED_MAX, f"a whole number from 0 to {SEED_MAX}"),
         ]
         for name, value, ok, want in checks:
@@ -153,6 +157,8 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
                 for params in opt.param_groups:
                     params["lr"] = train_cfg.learning_rate * factor
                 part, weight = (part, 1.0) if group is None else group.share(part)
+                if model_cfg.lanes and train_cfg.lane_dropout:
+                    part = drop_lanes(part, train_cfg.lane_dropout, np.random.default_rng([train_cfg.seed, epoch, i]))
                 opt.zero_grad()
                 terms = backpropagate_batch(net, part, model_cfg, device, weight, train_cfg.bucket_batches,
                                             group is not None)
@@ -190,6 +196,12 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
             if group is not None:
                 group.barrier()
     return history[-1]["val"] if main else {}
+
+
+def drop_lanes(part: InstanceSet, share: float, rng: np.random.Generator) -> InstanceSet:
+    """The instances with every lane masked in a random `share` of them (all their agents)."""
+    drop = rng.random(len(part)) < share
+    return replace(part, lanes=np.where(drop[:, None, None], -1, part.lanes))
 
 
 def make_optimizer(model: torch.nn.Module, train_cfg: TrainConfig) -> torch.optim.AdamW:
@@ -250,17 +262,18 @@ class _EpochLog:
 
 def _load_initial_weights(model: DiPA, path: Path) -> None:
     config, weights = checkpoint_parts(path)
-    sizes = ("history_frames", "future_frames", "history_features", "attribute_features", "modes", "hidden")
+    sizes = ("history_frames", "future_frames", "history_features", "attribute_features", "modes", "hidden", "lanes")
     theirs, ours = config.to_dict(), model.cfg.to_dict()
     differ = [f"{k} {theirs[k]} vs {ours[k]}" for k in sizes if theirs[k] != ours[k]]
     if differ:
         raise UserInputError(f"--init {path}: its network differs from this run's ({', '.join(differ)}); "
-                             "fine-tune with the same --modes, --hidden and windowing")
+                             "fine-tune with the same --modes, --hidden, --map and windowing")
     load_weights(model, weights, path)
 
 
 # What runs written before a training option existed did, so that they still resume.
-_BEFORE_OPTION_EXISTED = {"bucket_batches": False}
+# (lane dropout: those runs were map-free, which ignores it whatever its value)
+_BEFORE_OPTION_EXISTED = {"bucket_batches": False, "lane_dropout": TrainConfig.lane_dropout}
 
 
 def _check_same_run(run_dir: Path, stored: dict, current: dict) -> None:

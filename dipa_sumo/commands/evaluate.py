@@ -76,7 +76,7 @@ def _run(args: argparse.Namespace) -> None:
     spec = parse_spec(args.data)
     # after the checks: a mistake is refused before torch loads
     from dipa.conflict_scoring import CONFLICT_DEFINITION, conflict_line, score_conflicts, summarise_conflicts
-    from dipa.data.datasets import load_instances
+    from dipa.data.datasets import drivable_areas, load_instances
     from dipa.evaluation import instance_offroad
     from dipa.metrics_summary import format_table, summarise
     from dipa.predictors.registry import load_predictor
@@ -95,6 +95,10 @@ def _run(args: argparse.Namespace) -> None:
         predictor.window.require(instances.history.shape[2], instances.future.shape[2], f"predictor {text!r}")
         if args.k_n is not None and hasattr(predictor, "k_n"):
             predictor.k_n = args.k_n
+        unmapped = int((~instances.has_lanes).sum())
+        if getattr(predictor, "reads_lanes", False) and unmapped:
+            print(f"note: {unmapped} of {len(instances)} instances have no lanelet2 map (maps/<scene>.osm or a "
+                  f"shard's map.osm); the map-aware {text!r} predicts them with its lane input masked")
         if args.workers == 1:
             predictions, kept = predict_and_keep(predictor, text, instances, keep_blocks, progress=True)
         else:
@@ -172,24 +176,6 @@ def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet
     bar.close()
     joined = TargetPredictions.concat([tp for tp, _ in done])
     return joined, [b for _, blocks in done for b in blocks]
-
-
-def drivable_areas(spec: DataSpec) -> dict:
-    """Each recording's drivable area (its lanelet2 map's lanelets, dipa.data.lanes), by
-    scene, for the recordings of `spec` that have a map; {} for a source without maps."""
-    from dipa.data.interaction import load_interaction_file, scene_maps
-    from dipa.data.lanelet2_maps import read_lanelet2_map
-    from dipa.data.lanes import DrivableArea
-
-    if spec.source.load_file is not load_interaction_file:
-        return {}
-    read: dict = {}
-    areas = {}
-    for scene, osm in scene_maps(spec.source.files(spec.path)).items():
-        if osm not in read:
-            read[osm] = DrivableArea.of_lanelet2(read_lanelet2_map(osm)).contains
-        areas[scene] = read[osm]
-    return areas
 
 
 def predictions_path(metrics_file: Path) -> Path:

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import argparse
 import os
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 
 from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic, write_text_atomic
 from dipa.data.time_blocks import FOLDS
 from dipa.errors import UserInputError
 from dipa.model.config import VARIANTS
+from dipa.experiments.arms import ARM_SLUGS, MAP_SUFFIX
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import ENV as THREADS_ENV, add_compute_options, apply_threads, usable_cores
 
@@ -50,7 +51,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                           "(default: the specs' own split)")
     aug.add_argument("--mix-share", type=float, default=0.5, help="synthetic share of each batch in the mix arm")
     aug.add_argument("--variants", default="dipa",
-                     help=f"comma-separated training variants to run every arm with ({', '.join(VARIANTS)})")
+                     help=f"comma-separated training variants to run every arm with ({', '.join(VARIANTS)}); "
+                          "a variant with +map (dipa+map) is its map-aware network, paired in the summary with "
+                          "the map-free one")
+    aug.add_argument("--arms", default=",".join(ARM_SLUGS),
+                     help="comma-separated arms to run (default: all; pretrain_finetune needs synthetic_only)")
     aug.add_argument("--jobs", type=int, default=1, metavar="N",
                      help="train N seeds (or folds) at once in worker processes, each with cores / N torch "
                           "threads unless --threads says otherwise; with the same --threads, the runs are those "
@@ -86,9 +91,15 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     if any(f is not None and f >= FOLDS for f in folds):
         raise UserInputError(f"--folds {args.folds!r}: folds are 0 to {FOLDS - 1}")
     variants = tuple(v for v in args.variants.split(",") if v)
-    unknown = [v for v in variants if v not in VARIANTS]
+    unknown = [v for v in variants if v.removesuffix(MAP_SUFFIX) not in VARIANTS]
     if unknown or not variants:
-        raise UserInputError(f"--variants {args.variants!r}: expected comma-separated names from {', '.join(VARIANTS)}")
+        raise UserInputError(f"--variants {args.variants!r}: expected comma-separated names from {', '.join(VARIANTS)}"
+                             f", each optionally with {MAP_SUFFIX}")
+    arms = tuple(a for a in args.arms.split(",") if a)
+    if not arms or set(arms) - set(ARM_SLUGS):
+        raise UserInputError(f"--arms {args.arms!r}: expected comma-separated arms from {', '.join(ARM_SLUGS)}")
+    if "pretrain_finetune" in arms and "synthetic_only" not in arms:
+        raise UserInputError("--arms: pretrain_finetune fine-tunes the synthetic_only model; add synthetic_only")
     if args.jobs < 1:
         raise UserInputError(f"--jobs {args.jobs}: expected a whole number of at least 1")
     if not 0.0 < args.mix_share < 1.0:
@@ -103,7 +114,7 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     from dipa.data.specs import parse_spec
     from dipa.experiments.augmentation import (AugmentationPlan, ExperimentSpecs, SeedTask, cv_row,
                                                release_loaded_synthetic, run_augmentation, run_seed_task,
-                                               summarise_arms, summary_table)
+                                               summarise_arms, summary_table, variant_config)
     from dipa.model.config import DiPAConfig
     from dipa.provenance import file_digests
 
@@ -111,7 +122,7 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     with exclusive_output(args.out):   # one run at a time on a folder
         plan = AugmentationPlan(budget_steps=args.budget, pretrain_steps=args.pretrain_budget, seeds=seeds,
                                 mix_share=args.mix_share, epochs=args.epochs,
-                                variants=variants)
+                                variants=variants, arms=arms)
         specs = ExperimentSpecs(tuple(args.real), tuple(args.synthetic), args.val, args.test)
         parsed = [parse_spec(t) for t in args.real + args.synthetic + [args.val] + ([args.test] if args.test else [])]
         files = file_digests(sorted({f for s in parsed for f in s.source.files(s.path)}))
@@ -134,10 +145,10 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
             evaluated += len(evaluation)
             if jobs == 1:
                 rows += run_augmentation(real, synthetic, val, evaluation, args.out, plan, model_cfg, data=data,
-                                         fold=fold)
+                                         fold=fold, areas=specs.areas(fold))
                 continue
-            rows.append(cv_row(real, evaluation, fold))   # the seeds' rows follow once the workers are done
-            tasks += [SeedTask(specs, fold, seed, str(args.out), plan, replace(model_cfg, variant=v), data, threads)
+            rows.append(cv_row(real, evaluation, fold, specs.areas(fold)))   # the seeds' rows follow from the workers
+            tasks += [SeedTask(specs, fold, seed, str(args.out), plan, variant_config(model_cfg, v), data, threads)
                       for v in plan.variants for seed in plan.seeds]
         if tasks:
             release_loaded_synthetic()   # each worker loads its own copy from the instance cache

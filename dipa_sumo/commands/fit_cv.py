@@ -38,7 +38,7 @@ def _run(args: argparse.Namespace) -> None:
     from dipa.predictors.constant_velocity import ConstantVelocity
 
     instances = load_instances(spec)
-    cv = ConstantVelocity(instances.future.shape[2]).fit(collate(instances))
+    cv = ConstantVelocity(instances.future.shape[2]).fit(collate(instances, lanes=False))
     write_json_atomic(args.out, cv.to_json())
     last = cv.to_json()
     print(f"fitted on {len(instances)} instances: sigma at {cv.future_frames * FRAME_DT_S:.1f} s = "

@@ -33,6 +33,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--hidden", type=int, default=None, help="width of the network (default 64, or --init's)")
     p.add_argument("--init", type=Path, default=None, metavar="CKPT",
                    help="start from this checkpoint's weights (e.g. pre-trained on synthetic data) and fine-tune")
+    p.add_argument("--map", choices=("auto", "none"), default="auto",
+                   help="auto: lane context from each recording's lanelet2 map wherever one is found (with "
+                        "--init, as the checkpoint was trained); none: the paper's map-free network")
+    p.add_argument("--lane-dropout", type=float, default=0.2, metavar="SHARE",
+                   help="share of training instances whose lanes are masked, so that the model also serves "
+                        "recordings without a map (default 0.2)")
     p.add_argument("--bucket", action="store_true",
                    help="compute each random batch in groups of similar agent counts, each padded to its own "
                         "widest instance, instead of padding the whole batch to its widest (about 2x faster: "
@@ -65,7 +71,8 @@ def _run(args: argparse.Namespace) -> None:
     apply_threads(args)
     device = apply_device(args)
     train_cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
-                            seed=args.seed, steps_per_epoch=args.steps_per_epoch, bucket_batches=args.bucket)
+                            seed=args.seed, steps_per_epoch=args.steps_per_epoch, bucket_batches=args.bucket,
+                            lane_dropout=args.lane_dropout)
     sources = [load_instances(s) for s in specs]
     val = load_instances(val_spec)
     shapes = {(s.history.shape[2], s.future.shape[2]) for s in sources + [val]}
@@ -75,16 +82,36 @@ def _run(args: argparse.Namespace) -> None:
     (th, tf), = shapes
     shares = mix_shares(args.mix, [s.scheme for s in specs])
     sizes = checkpoint_parts(args.init)[0] if args.init else DiPAConfig()
+    with_lanes = sum(int(s.has_lanes.sum()) for s in sources)
+    if args.map == "none":
+        lanes = False
+    else:
+        lanes = sizes.lanes if args.init else with_lanes > 0
     model_cfg = DiPAConfig(history_frames=th, future_frames=tf, modes=_or(args.modes, sizes.modes),
-                           hidden=_or(args.hidden, sizes.hidden), variant=args.variant)
+                           hidden=_or(args.hidden, sizes.hidden), variant=args.variant, lanes=lanes)
     main = os.environ.get("RANK", "0") == "0"     # under torchrun only the first process reports
     if main:
-        print(f"training {args.variant} on {sum(map(len, sources))} instances, validating on {len(val)}")
+        total = sum(map(len, sources))
+        if args.map == "auto" and not args.init and not lanes:
+            print("note: no training recording has a lanelet2 map; training map-free, as with --map none")
+        kind = "map-aware" if lanes else "map-free"
+        print(f"training {kind} {args.variant} on {total} instances ({with_lanes} with lanes), validating on {len(val)}")
     train(args.out, model_cfg, train_cfg, sources, val, shares=shares, init=args.init, device=device,
           data={"train": [str(s) for s in specs], "val": str(val_spec),
-                "files": file_digests([f for s in specs + [val_spec] for f in s.source.files(s.path)])})
+                "files": file_digests(_data_files(specs + [val_spec]))})
     if main:
         print(f"checkpoints in {args.out} (best.pt, last.pt)")
+
+
+def _data_files(specs: list) -> list[Path]:
+    """Every track file the specs read, and the maps their lanes came from."""
+    from dipa.data.datasets import recording_maps
+
+    files = []
+    for spec in specs:
+        tracks = spec.source.files(spec.path)
+        files += tracks + sorted(set(recording_maps(spec, tracks).values()))
+    return list(dict.fromkeys(files))
 
 
 def _or(value: int | None, default: int) -> int:

@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "whatif.json with each decision's candidates and the rank agreement.")
     p.add_argument("--scenario", required=True, help="scenario name (see `dipa-sumo scenarios`)")
     p.add_argument("--seed", type=int, default=0, help="seeds demand, SUMO, Python, numpy and torch")
-    p.add_argument("--predictor", default="dipa", help="predictor spec (dipa, dipa:CKPT, cv)")
+    p.add_argument("--predictor", default="dipa", help="predictor spec (dipa, dipa-mapfree, dipa:CKPT, cv)")
     p.add_argument("--ego", default="auto", help="SUMO id of the ego vehicle, or auto: each vehicle that "
                                                  "reaches a decision point in turn")
     p.add_argument("--decisions", type=int, default=5, help="decision points to query")

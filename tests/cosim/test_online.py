@@ -27,7 +27,7 @@ CFG = WindowConfig()
 def test_outputs_are_written(online_run):
     out, result, _ = online_run
     metrics = json.loads((out / "online_metrics.json").read_text())
-    for name in ("cv", "dipa"):
+    for name in ("cv", "dipa", "dipa_map"):
         m = metrics["predictors"][name]
         for key in ("n_instances", "K", "minADE", "minFDE", "MR", "brier_minFDE", "predRMS", "NLL", "NLL_raw",
                     "n_censored", "by_agent_type", "by_scenario", "timeline"):
@@ -35,7 +35,7 @@ def test_outputs_are_written(online_run):
         assert m["n_instances"] > 100 and m["timeline"]
     assert metrics["predictors"]["cv"]["n_instances"] == metrics["predictors"]["dipa"]["n_instances"]
     table = pq.read_table(out / "predictions.parquet").to_pandas()
-    assert set(table["predictor"]) == {"cv", "dipa"}
+    assert set(table["predictor"]) == {"cv", "dipa", "dipa_map"}
     assert len(np.asarray(table[table["predictor"] == "dipa"]["weights"].iloc[0])) == 6
     assert (out / "tracks/roundabout_1lane/seed_0002/vehicle_tracks_000.csv").is_file()
     assert (out / "map.osm").is_file() and (out / "network.net.xml").is_file()
@@ -47,7 +47,7 @@ def test_predictions_carry_metadata_and_the_exported_ids(online_run):
     meta = read_prediction_metadata(out / "predictions.parquet")
     assert meta["schema_version"] == 1 and meta["scenario"] == "roundabout_1lane" and meta["seed"] == 2
     assert meta["units"]["means"] == "m" and meta["frame_dt_s"] == 0.1 and meta["future_frames"] == 30
-    assert set(meta["predictors"]) == {"cv", "dipa"}
+    assert set(meta["predictors"]) == {"cv", "dipa", "dipa_map"}
     table = pq.read_table(out / "predictions.parquet").to_pandas()
     shard = out / "tracks/roundabout_1lane/seed_0002"
     tracks = pd.concat([pd.read_csv(f) for f in shard.glob("*_tracks_000.csv")])   # bicycles: pedestrian file
@@ -62,6 +62,21 @@ def test_censored_predictions_are_counted_and_keep_their_prefix(online_run):
     assert 0 < m["n_censored"] < m["n_instances"]         # vehicles leave the 200 m arms
 
 
+def exported_map(out):
+    """The lane pieces of the online run's exported `map.osm`, by scene, as offline
+    featurising reads them."""
+    from dipa.data.lane_context import LanePieces
+
+    tracks, _ = load_spec(parse_spec(f"sumo:{out / 'tracks'}"))
+    return {tracks["scene"].iloc[0]: LanePieces.of_lanelet2(out / "tracks/roundabout_1lane/seed_0002/map.osm")}
+
+
+# the map-aware model reads the network's lanes online and the exported map's offline: the
+# same lanes to within their export's rounding (a centimetre), so its scores agree closely
+# but not to the last digit, as the map-free predictors' do
+TOLERANCE = {"cv": 1e-6, "dipa": 1e-6, "dipa_map": 2e-3}
+
+
 def test_offline_evaluation_of_exported_tracks_matches_online_scores(online_run):
     out, result, predictors = online_run
     tracks, _ = load_spec(parse_spec(f"sumo:{out / 'tracks'}"))
@@ -70,14 +85,44 @@ def test_offline_evaluation_of_exported_tracks_matches_online_scores(online_run)
         times = table[table["predictor"] == name]
         anchors = pd.DataFrame({"scene": tracks["scene"].iloc[0], "track_id": times["track_id"],
                                 "frame": times["frame"]})
-        offline = summarise(predict_targets(predictor, make_instances(tracks, CFG, anchors=anchors))).to_json()
+        instances = make_instances(tracks, CFG, anchors=anchors, maps=exported_map(out))
+        assert instances.has_lanes.all()
+        offline = summarise(predict_targets(predictor, instances)).to_json()
         online = result.metrics["predictors"][name]
         assert offline["n_instances"] == online["n_instances"]
+        rel = TOLERANCE[name]
         for key in ("minADE", "minFDE", "MR", "brier_minFDE"):
-            assert offline[key] == pytest.approx(online[key], rel=1e-6, abs=1e-9), (name, key)
+            assert offline[key] == pytest.approx(online[key], rel=rel, abs=1e-9), (name, key)
         for key in ("predRMS", "NLL", "NLL_raw"):
             for s in offline[key]:
-                assert offline[key][s] == pytest.approx(online[key][s], rel=1e-6, abs=1e-9), (name, key, s)
+                assert offline[key][s] == pytest.approx(online[key][s], rel=rel, abs=1e-9), (name, key, s)
+
+
+def test_online_lane_context_is_the_exported_maps(online_run):
+    """online = offline for map features: each target's lane pieces, read from the network
+    online and from the exported map.osm offline, in the target's frame."""
+    from cosim.bridge import scene_at
+    from cosim.network_lanes import network_lane_pieces
+    from dipa.data.batch import lane_tensors
+    from dipa.data.instances import Anchors, TrackColumns
+
+    out, _, _ = online_run
+    tracks, _ = load_spec(parse_spec(f"sumo:{out / 'tracks'}"))
+    frame = int(np.median(tracks["frame"]))
+    cols = TrackColumns.from_table(tracks[tracks["frame"] <= frame])        # as recorded up to then
+    online = scene_at(cols, frame, CFG, network_lane_pieces(out / "network.net.xml")).target_instances()
+    offline = make_instances(tracks, CFG, anchors=Anchors(online.scene, online.track_ids[:, 0], online.frame),
+                             require_future=False, maps=exported_map(out))
+    assert len(online) > 10
+    (p_on, w_on, m_on), (p_off, w_off, m_off) = lane_tensors(online, 1), lane_tensors(offline, 1)
+    np.testing.assert_array_equal(m_on.numpy(), m_off.numpy())
+    # pieces are ranked by distance: compare them as sets, in a fixed order of their points
+    def ordered(points):
+        key = points[..., 0, 0] * 1e3 + points[..., 0, 1]
+        return np.take_along_axis(points.numpy(), np.argsort(key.numpy(), -1)[..., None, None], -3)
+    same = np.abs(ordered(p_on) - ordered(p_off)).max((-1, -2)) < 0.1           # [N, 1, L], m
+    assert same[m_on.numpy()].mean() > 0.97
+    np.testing.assert_allclose(np.sort(w_on.numpy(), -1), np.sort(w_off.numpy(), -1), atol=0.01)
 
 
 def test_off_road_rates_online_match_those_offline_on_the_exported_map(online_run):

@@ -1,15 +1,16 @@
 import torch
 
 from dipa_sumo.cli import main
-from dipa_sumo.shipped import SHIPPED_CV, SHIPPED_MODEL
+from dipa_sumo.shipped import SHIPPED_CV, SHIPPED_MAPFREE_MODEL, SHIPPED_MODEL
 
 
 def test_shipped_assets_are_small_and_load_with_weights_only():
-    model = SHIPPED_MODEL
-    assert model.stat().st_size < 5_000_000
-    payload = torch.load(model, weights_only=True)
-    assert payload["format"] == "dipa-checkpoint-v1" and payload["config"]["modes"] == 6
-    assert all(spec.startswith("sumo:") for spec in payload["run_config"]["data"]["train"])   # synthetic only
+    for model, lanes in ((SHIPPED_MODEL, True), (SHIPPED_MAPFREE_MODEL, False)):
+        assert model.stat().st_size < 5_000_000
+        payload = torch.load(model, weights_only=True)
+        assert payload["format"] == "dipa-checkpoint-v1" and payload["config"]["modes"] == 6
+        assert payload["config"].get("lanes", False) is lanes
+        assert all(spec.startswith("sumo:") for spec in payload["run_config"]["data"]["train"])   # synthetic only
     assert SHIPPED_CV.is_file()
 
 

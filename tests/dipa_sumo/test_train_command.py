@@ -113,3 +113,28 @@ def test_two_trainings_into_one_folder_do_not_both_run(tmp_path, capsys):
         code = main(["train", "--data", data, "--val", data, "--out", str(tmp_path / "run"), "--lr", "3e-4"])
     assert code == 2 and "another run (process" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("flag, lanes", [([], True), (["--map", "none"], False)], ids=["auto-reads-the-map", "none"])
+def test_the_map_option_picks_the_network(interaction_dir, tmp_path, capsys, flag, lanes):
+    data = f"interaction:{interaction_dir}/recorded_trackfiles/DR_DEU_Roundabout_OF"   # has maps/<scene>.osm
+    assert main(["train", "--data", f"{data}?split=train", "--val", f"{data}?split=val", "--out", str(tmp_path / "run"),
+                 "--epochs", "1", "--steps-per-epoch", "2", "--hidden", "8", *flag]) == 0
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["model"]["lanes"] is lanes
+    assert ("training map-aware" if lanes else "training map-free") in capsys.readouterr().out
+
+
+def test_auto_without_a_map_trains_map_free_and_a_map_aware_model_says_when_it_masks(interaction_dir, tmp_path,
+                                                                                      capsys):
+    unmapped = f"interaction:{interaction_dir}/recorded_trackfiles/Roundabout_v1_0_excerpt"
+    mapped = f"interaction:{interaction_dir}/recorded_trackfiles/DR_DEU_Roundabout_OF"
+    assert main(["train", "--data", unmapped, "--val", f"{mapped}?split=val", "--out", str(tmp_path / "free"),
+                 "--epochs", "1", "--steps-per-epoch", "2", "--hidden", "8"]) == 0
+    out = capsys.readouterr().out
+    assert "no training recording has a lanelet2 map; training map-free" in out
+    assert json.loads((tmp_path / "free" / "config.json").read_text())["model"]["lanes"] is False
+    assert main(["train", "--data", f"{mapped}?split=train", "--val", f"{mapped}?split=val", "--out",
+                 str(tmp_path / "map"), "--epochs", "1", "--steps-per-epoch", "2", "--hidden", "8"]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", "--predictor", f"dipa:{tmp_path / 'map' / 'best.pt'}", "--data", unmapped]) == 0
+    assert "the map-aware" in (said := capsys.readouterr().out) and "with its lane input masked" in said

@@ -206,8 +206,9 @@ def test_training_gradients_of_a_padded_instance_are_those_of_the_instance_alone
 
 
 @pytest.mark.parametrize("cfg", [DiPAConfig(), DiPAConfig(hidden=16, modes=3), DiPAConfig(history_frames=30,
-                                                                                           future_frames=50)],
-                         ids=["default", "small", "ngsim-window"])
+                                                                                           future_frames=50),
+                                 DiPAConfig(lanes=True)],
+                         ids=["default", "small", "ngsim-window", "map-aware"])
 def test_the_parameter_count_from_layer_sizes_is_the_networks(cfg):
     from dipa.model.network import parameter_count
 
@@ -220,3 +221,85 @@ def test_a_network_too_large_to_build_is_refused_before_it_is_built():
 
     with pytest.raises(UserInputError, match="hidden 2048, 6 modes and 10 \\+ 30 frames has 117 M parameters"):
         check_size(DiPAConfig(hidden=2048))
+
+
+LANE_FIELDS = ("lane_points", "lane_widths", "lane_mask")
+
+
+def test_a_map_aware_network_permutes_its_outputs_with_its_agents():
+    model = small_model(lanes=True)
+    batch = random_batch(a=5)
+    perm = torch.tensor([3, 0, 4, 1, 2])
+    permuted = replace(batch, **{k: getattr(batch, k)[:, perm] for k in
+                                 ("history", "history_mask", "attributes", "agent_mask", "future", "future_mask")
+                                 + LANE_FIELDS})
+    a, b = model(batch), model(permuted)
+    torch.testing.assert_close(b.means, a.means[:, perm], atol=1e-5, rtol=1e-4)
+
+
+def test_map_aware_predictions_do_not_depend_on_the_batch_frame():
+    model = small_model(lanes=True)
+    batch = random_batch(a=4)
+    angle = torch.tensor(-1.1)
+    c, s = torch.cos(angle), torch.sin(angle)
+    rot = torch.tensor([[c, -s], [s, c]])
+    shift = torch.tensor([-7.0, 3.0])
+    h = batch.history.clone()
+    h[..., 0:2] = h[..., 0:2] @ rot.T + shift
+    h[..., 2:4] = h[..., 2:4] @ rot.T
+    h[..., 4:6] = h[..., 4:6] @ rot.T
+    moved = replace(batch, history=h, lane_points=batch.lane_points @ rot.T + shift)
+    torch.testing.assert_close(model(moved).means, model(batch).means @ rot.T + shift, atol=1e-4, rtol=1e-4)
+
+
+def test_lanes_move_a_map_aware_prediction_and_masked_pieces_do_not():
+    model = small_model(lanes=True)
+    batch = random_batch(a=3)
+    masked_moved = replace(batch, lane_points=batch.lane_points.clone())
+    masked_moved.lane_points[:, :, -1] += 50.0                 # the last piece of every agent is masked
+    seen_moved = replace(batch, lane_points=batch.lane_points.clone())
+    seen_moved.lane_points[:, 0, 0] += 5.0
+    torch.testing.assert_close(model(masked_moved).means, model(batch).means)
+    assert not torch.allclose(model(seen_moved).means[:, 0], model(batch).means[:, 0])
+
+
+def test_an_agent_without_lanes_is_predicted_as_with_every_piece_masked():
+    model = small_model(lanes=True)
+    batch = random_batch(a=3)
+    masked = replace(batch, lane_mask=torch.zeros_like(batch.lane_mask))
+    none = replace(batch, **{k: getattr(batch, k)[:, :, :0] for k in LANE_FIELDS})
+    torch.testing.assert_close(model(none).means, model(masked).means)
+
+
+def test_a_map_free_network_reads_no_lanes():
+    model = small_model()
+    batch = random_batch(a=3)
+    moved = replace(batch, lane_points=batch.lane_points + 5.0, lane_mask=torch.ones_like(batch.lane_mask))
+    torch.testing.assert_close(model(moved).means, model(batch).means)
+
+
+def test_map_aware_scene_prediction_equals_instance_prediction():
+    """forward_scene reads each agent's lanes in its own frame, forward in the instance's;
+    both give a target the same mixture."""
+    from dipa.data.lane_context import LanePieces
+    from dipa.data.lanes import Lanes
+
+    rng = np.random.default_rng(3)
+    frames = range(0, 10)
+    tracks = pd.concat([straight_track(f"a{i}", *rng.uniform(-30, 30, 2), *rng.uniform(-8, 8, 2), frames)
+                        for i in range(8)], ignore_index=True)
+    road = [np.stack([np.linspace(-60, 60, 121), np.full(121, y)], 1) for y in (-10.0, 0.0, 12.0)]
+    pieces = LanePieces.of_lanes(Lanes(("a", "b", "c"), tuple(road), np.array([3.5, 3.0, 4.0])))
+    cfg = WindowConfig(max_neighbours=5, neighbour_radius_m=30.0)
+    cols = TrackColumns.from_table(tracks)
+    scene = make_scene(cols, cfg, 9, np.ones(8, bool), pieces)
+    targets = scene.target_instances()
+    inst = make_instances(tracks, cfg, anchors=Anchors(targets.scene, targets.track_ids[:, 0], targets.frame),
+                          require_future=False, maps={str(targets.scene[0]): pieces})
+    assert inst.has_lanes.all()
+    model = small_model(lanes=True).eval()
+    with torch.no_grad():
+        dense = model(collate(inst), targets_only=True)
+        sparse = model.forward_scene(scene.tensors())
+    torch.testing.assert_close(sparse.means, dense.means, atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(sparse.weights, dense.weights, atol=1e-4, rtol=1e-4)

@@ -1,0 +1,116 @@
+"""Lane context: a map's lanes cut into short pieces, and each agent's nearest pieces, the
+predictor's map input.
+
+Every lane centre line (dipa.data.lanes, from a lanelet2 map or a SUMO network alike) is
+cut into pieces of PIECE_POINTS points PIECE_SPACING_M apart. An agent's context is the
+LANES_PER_AGENT pieces nearest to its position at t0 within LANE_RADIUS_M. Instances hold
+piece indices, not points: a piece near twenty agents is stored once, and the points are
+turned into each instance's frame only when a batch is built (dipa.data.batch).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from dipa.data.lanes import STEP_M, Lanes, lanelet2_lanes, resample
+
+PIECE_POINTS = 8
+PIECE_SPACING_M = 2.0
+LANES_PER_AGENT = 12
+LANE_RADIUS_M = 40.0
+# pairs of agents and candidate pieces measured per shapely call: bounds the temporaries
+_PAIRS_PER_CALL = 1_000_000
+
+
+class LanePieces:
+    """C lane pieces of one map or several: points [C, PIECE_POINTS, 2] float64 (world m, in
+    driving direction, every point distinct) and widths [C] float64 (m)."""
+
+    def __init__(self, points: np.ndarray, widths_m: np.ndarray):
+        self.points = np.asarray(points, np.float64).reshape(-1, PIECE_POINTS, 2)
+        self.widths_m = np.asarray(widths_m, np.float64).reshape(-1)
+        self._tree: shapely.STRtree | None = None
+
+    def __len__(self) -> int:
+        return len(self.widths_m)
+
+    def __getstate__(self) -> dict:
+        # the search tree is rebuilt where it is used (a worker process), not pickled
+        return {"points": self.points, "widths_m": self.widths_m}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["points"], state["widths_m"])
+
+    @classmethod
+    def empty(cls) -> "LanePieces":
+        return cls(np.zeros((0, PIECE_POINTS, 2)), np.zeros(0))
+
+    @classmethod
+    def of_lanes(cls, lanes: Lanes) -> "LanePieces":
+        """Each lane's centre line taken every PIECE_SPACING_M and cut into pieces that share
+        their end points; the last piece of a lane ends at the lane's end (overlapping the one
+        before), and a lane shorter than one piece is resampled to PIECE_POINTS points."""
+        step = max(1, round(PIECE_SPACING_M / STEP_M))
+        points, widths = [], []
+        for centre, width in zip(lanes.centres, lanes.widths_m):
+            line = centre[::step] if (len(centre) - 1) % step == 0 else np.vstack([centre[::step], centre[-1:]])
+            if len(line) < PIECE_POINTS:
+                line = resample(centre, PIECE_POINTS)
+            starts = list(range(0, len(line) - PIECE_POINTS + 1, PIECE_POINTS - 1))
+            if starts[-1] + PIECE_POINTS < len(line):
+                starts.append(len(line) - PIECE_POINTS)
+            points.extend(line[s:s + PIECE_POINTS] for s in starts)
+            widths.extend([float(width)] * len(starts))
+        if not points:
+            return cls.empty()
+        return cls(np.stack(points), np.asarray(widths))
+
+    @classmethod
+    def of_lanelet2(cls, path: Path) -> "LanePieces":
+        """The road lanelets of a lanelet2 map file."""
+        from dipa.data.lanelet2_maps import read_lanelet2_map
+
+        return cls.of_lanes(lanelet2_lanes(read_lanelet2_map(path)))
+
+    @staticmethod
+    def joined(tables: list["LanePieces"]) -> tuple["LanePieces", np.ndarray]:
+        """One table holding `tables` one after another, and the index offset [len(tables)]
+        at which each starts."""
+        offsets = np.cumsum([0] + [len(t) for t in tables])[:-1].astype(np.int64)
+        if len(tables) == 1:
+            return tables[0], offsets
+        return (LanePieces(np.concatenate([t.points for t in tables]) if tables else np.zeros((0, PIECE_POINTS, 2)),
+                           np.concatenate([t.widths_m for t in tables]) if tables else np.zeros(0)), offsets)
+
+    def nearest(self, xy: np.ndarray) -> np.ndarray:
+        """[M, LANES_PER_AGENT] int64: the pieces nearest to each position xy [M, 2] (world
+        m), nearest first (ties by piece index), within LANE_RADIUS_M; -1 pads."""
+        out = np.full((len(xy), LANES_PER_AGENT), -1, np.int64)
+        if len(self) == 0 or len(xy) == 0:
+            return out
+        if self._tree is None:
+            self._lines = shapely.linestrings(self.points)
+            self._tree = shapely.STRtree(self._lines)
+        where = shapely.points(np.asarray(xy, np.float64))
+        agent, piece = self._tree.query(where, predicate="dwithin", distance=LANE_RADIUS_M)
+        if len(agent) == 0:
+            return out
+        dist = np.concatenate([shapely.distance(where[agent[i:i + _PAIRS_PER_CALL]],
+                                                self._lines[piece[i:i + _PAIRS_PER_CALL]])
+                               for i in range(0, len(agent), _PAIRS_PER_CALL)])
+        order = np.lexsort((piece, dist, agent))
+        agent, piece = agent[order], piece[order]
+        first = np.searchsorted(agent, np.arange(len(xy)))
+        rank = np.arange(len(agent)) - first[agent]
+        keep = rank < LANES_PER_AGENT
+        out[agent[keep], rank[keep]] = piece[keep]
+        return out
+
+
+def base_scene(scene: str) -> str:
+    """The recording a scene belongs to: a challenge case 'X/case7' is on X's map."""
+    head, sep, tail = scene.rpartition("/case")
+    return head if sep and tail.isdigit() else scene
