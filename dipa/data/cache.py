@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import sys
 import zipfile
 from dataclasses import asdict
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from dipa.atomic_io import atomic_output
+from dipa.data.instance_store import InstanceStore, StoreWriter
 from dipa.data.instances import ROW_FIELDS, InstanceSet, WindowConfig
 from dipa.data.lane_context import LanePieces
 from dipa.provenance import file_sha256
@@ -100,3 +102,25 @@ def store(key: str, instances: InstanceSet) -> None:
 
 
 _unwritable_said = False
+
+
+def open_store(folder: Path, key: str) -> InstanceStore | None:
+    """The cached store at `folder` if it is the entry for `key` and its files have the
+    sizes its manifest promises; a damaged one is removed, never used."""
+    if not (folder / "manifest.json").is_file():
+        return None
+    try:
+        manifest = json.loads((folder / "manifest.json").read_text())
+        intact = manifest.get("key") == key and all(
+            (folder / f"{name}.bin").stat().st_size == expected for name, expected in manifest["bytes"].items())
+        store = InstanceStore(folder) if intact else None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        store = None
+    if store is None:
+        shutil.rmtree(folder, ignore_errors=True)
+    return store
+
+
+def seal_store(writer: StoreWriter, key: str) -> None:
+    """Close a store being written into the cache, recording its key and file sizes."""
+    writer.close(extra={"key": key})

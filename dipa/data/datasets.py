@@ -7,8 +7,10 @@ from dataclasses import replace
 from pathlib import Path
 
 from dipa.data import cache
+from dipa.data.instance_store import InstanceStore, StoreWriter
 from dipa.data.instances import InstanceSet, WindowConfig, make_instances
 from dipa.data.lane_context import LanePieces
+from dipa.progress import ProgressBar
 from dipa.data.specs import DataSpec, load_spec
 from dipa.errors import UserInputError
 
@@ -44,6 +46,44 @@ def load_instances(spec: DataSpec, cfg: WindowConfig | None = None, use_cache: b
     if len(instances) == 0:
         raise UserInputError(f"{spec}: no track is observed long enough to make an instance")
     return instances
+
+
+def store_instances(spec: DataSpec, cfg: WindowConfig | None = None) -> InstanceStore:
+    """The instances of load_instances, in the same order, in a ragged memory-mapped store
+    (dipa.data.instance_store) in the cache: built one recording at a time, so that
+    neither building nor training holds the whole set in memory. Reused like a cache entry."""
+    from dipa.data.interaction import scene_name
+    from dipa.data.specs import load_spec
+
+    cfg = cfg or window_for(spec)
+    files = spec.source.files(spec.path)
+    maps = recording_maps(spec, files)
+    key = cache.cache_key(files + sorted(set(maps.values())), spec.scheme, spec.split_key, cfg)
+    folder = cache.cache_dir() / f"{key}.store"
+    if (store := cache.open_store(folder, key)) is not None:
+        return store
+    # a recording's vehicle and pedestrian files together (neighbours of each other), in
+    # scene order, as make_instances orders one table of them all
+    groups: dict[str, list[Path]] = {}
+    for f in files:
+        groups.setdefault(scene_name(f), []).append(f)
+    read = {osm: LanePieces.of_lanelet2(osm) for osm in sorted(set(maps.values()))}
+    writer = StoreWriter(folder)
+    try:
+        for scene in ProgressBar(sorted(groups), desc=f"windowing {spec.scheme}", unit="recording", leave=False,
+                                 disable=True if len(groups) < 4 else None):
+            tracks, in_split = load_spec(spec, groups[scene])
+            if not tracks.empty:
+                writer.add(make_instances(tracks, cfg, in_split=in_split,
+                                          maps={s: read[osm] for s, osm in maps.items()}))
+        cache.seal_store(writer, key)
+    except BaseException:
+        writer.abort()
+        raise
+    store = InstanceStore(folder)
+    if len(store) == 0:
+        raise UserInputError(f"{spec}: no track is observed long enough to make an instance")
+    return store
 
 
 def recording_maps(spec: DataSpec, files: list[Path]) -> dict[str, Path]:

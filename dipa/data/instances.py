@@ -96,6 +96,16 @@ class InstanceSet:
         return replace(self, lanes=self.lanes[..., :0], lane_pieces=LanePieces.empty())
 
     @property
+    def frames(self) -> tuple[int, int]:
+        """(Th, Tf): history and future steps."""
+        return int(self.history.shape[2]), int(self.future.shape[2])
+
+    @property
+    def width(self) -> int:
+        """The agent axis' length A (the widest instance, with padding)."""
+        return int(self.agent_mask.shape[1])
+
+    @property
     def has_lanes(self) -> np.ndarray:
         """[N] bool: whether the instance's target has lane context (its recording has a map)."""
         return (self.lanes[:, 0] >= 0).any(-1)

@@ -130,13 +130,14 @@ def parse_spec(text: str) -> DataSpec:
     return spec if fold is None else spec.in_fold(fold)
 
 
-def load_spec(spec: DataSpec) -> tuple[pd.DataFrame, pd.Series | None]:
-    """The spec's whole track table, and per row whether that row is in the spec's split.
+def load_spec(spec: DataSpec, files: list[Path] | None = None) -> tuple[pd.DataFrame, pd.Series | None]:
+    """The spec's whole track table (or that of `files`, some of its files), and per row
+    whether that row is in the spec's split.
 
     Rows outside the split stay as neighbours' history (context) but are never targets'
     windows, and their positions are never trained on or scored as futures.
     """
-    files = spec.source.files(spec.path)
+    files = spec.source.files(spec.path) if files is None else files
     parts = [spec.source.load_file(f) for f in ProgressBar(files, desc=f"reading {spec.scheme}", unit="file",
                                                     disable=True if len(files) < 4 else None, leave=False)]
     tracks = validate_tracks(pd.concat(parts, ignore_index=True), source=str(spec.path))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dipa.data.instance_store import InstanceStore
 from dipa.data.instances import InstanceSet
 from dipa.errors import UserInputError
 
@@ -23,14 +24,16 @@ class BatchSampler:
     `steps_per_epoch` fixes the number of batches (a training budget).
     """
 
-    def __init__(self, sources: list[InstanceSet], batch_size: int, shares: list[float] | None = None,
+    def __init__(self, sources: list[InstanceSet | InstanceStore], batch_size: int, shares: list[float] | None = None,
                  steps_per_epoch: int | None = None):
+        """`sources`: instance sets or stores (dipa.data.instance_store), read a batch at a
+        time; a pass over several indexes them one after another, with no joined copy."""
         self.sources = sources
         self.batch_size = batch_size
         self.shares = shares
         self.steps_per_epoch = steps_per_epoch
         self.total = sum(len(s) for s in sources)
-        self.joined = InstanceSet.concat(sources) if shares is None else None
+        self._starts = np.cumsum([0] + [len(s) for s in sources])[:-1]
 
     def __len__(self) -> int:
         return self.steps_per_epoch or max(1, -(-self.total // self.batch_size))
@@ -42,16 +45,17 @@ class BatchSampler:
 
     def _take(self, source: np.ndarray, index: np.ndarray) -> InstanceSet:
         """The instances (source[m], index[m]), in that order."""
-        if self.joined is not None:
-            return self.joined.subset(index)
         keys = np.unique(source)
+        if len(keys) == 1:
+            return self.sources[keys[0]].subset(index)
         batch = InstanceSet.concat([self.sources[k].subset(index[source == k]) for k in keys])
         grouped = np.concatenate([np.flatnonzero(source == k) for k in keys])   # where each row came from
         return batch if (np.diff(grouped) > 0).all() else batch.subset(np.argsort(grouped))
 
     def _batch_indices(self, rng: np.random.Generator):
-        """(source [B], index [B]) of each batch; one shuffled pass uses the joined set (source 0)."""
-        if self.joined is not None:
+        """(source [B], index [B]) of each batch; one shuffled pass draws from all sources as
+        if they were one, numbered one after another."""
+        if self.shares is None:
             order = rng.permutation(self.total)
             if self.steps_per_epoch:  # a fixed budget: keep drawing fresh permutations
                 order = np.concatenate([order] + [rng.permutation(self.total) for _ in range(
@@ -60,7 +64,8 @@ class BatchSampler:
                 if step == len(self):
                     return
                 index = order[start:start + self.batch_size]
-                yield np.zeros(len(index), np.int64), index
+                source = np.searchsorted(self._starts, index, side="right") - 1
+                yield source, index - self._starts[source]
             return
         for _ in range(len(self)):
             counts = rng.multinomial(self.batch_size, self.shares)

@@ -21,6 +21,7 @@ from torch.nn.parallel import DistributedDataParallel
 
 from dipa.atomic_io import write_json_atomic
 from dipa.data.batch import collate
+from dipa.data.instance_store import InstanceStore
 from dipa.data.instances import InstanceSet
 from dipa.errors import UserInputError
 from dipa.evaluation import predict_targets
@@ -86,7 +87,7 @@ class TrainConfig:
                 raise UserInputError(f"training {name} {value}: must be {want}")
 
 
-def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources: list[InstanceSet],
+def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources: list[InstanceSet | InstanceStore],
           val: InstanceSet, shares: list[float] | None = None, data: dict | None = None,
           progress: bool = True, init: Path | None = None, device: torch.device | str = "cpu") -> dict:
     """Train, validating the averaged weights each epoch; resumes from run_dir/last.pt when
@@ -100,7 +101,7 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
     """
     config = {"model": model_cfg.to_dict(), "train": asdict(train_cfg), "data": data or {}, "mix": shares,
               "init": None if init is None else {"path": str(init), "sha256": file_sha256(init)}}
-    check_batch_fits(model_cfg, train_cfg.batch_size, max(s.agent_mask.shape[1] for s in sources))
+    check_batch_fits(model_cfg, train_cfg.batch_size, max(s.width for s in sources))
     device = torch.device(device)
     group = process_group(device)          # several processes under torchrun, else None
     if group is not None:

@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> None:
 
 
 def _run(args: argparse.Namespace) -> None:
-    from dipa.data.datasets import load_instances
+    from dipa.data.datasets import load_instances, store_instances
     from dipa.data.specs import parse_spec
 
     specs = [parse_spec(t) for t in args.data]
@@ -73,9 +73,11 @@ def _run(args: argparse.Namespace) -> None:
     train_cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
                             seed=args.seed, steps_per_epoch=args.steps_per_epoch, bucket_batches=args.bucket,
                             lane_dropout=args.lane_dropout)
-    sources = [load_instances(s) for s in specs]
+    # training data memory-mapped from the cache (built once per data and windowing), read a
+    # batch at a time: a dataset of millions of instances trains in bounded memory
+    sources = [store_instances(s) for s in specs]
     val = load_instances(val_spec)
-    shapes = {(s.history.shape[2], s.future.shape[2]) for s in sources + [val]}
+    shapes = {s.frames for s in sources + [val]}
     if len(shapes) > 1:
         raise UserInputError(f"data specs window to different history/future lengths {sorted(shapes)}; "
                              "train on sources of one kind (INTERACTION and SUMO share 1 s / 3 s)")
