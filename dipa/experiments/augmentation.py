@@ -317,3 +317,58 @@ def summary_table(summary: list[dict], n_instances: int) -> str:
                      for f in fold_ids]
             lines.append("| " + " | ".join([s["arm"], s["variant"]] + cells) + " |")
     return "\n".join(lines)
+
+
+# The paper's table columns (INTERACTION, K = 6): probabilistic scores per horizon, then
+# closest-mode scores, and the off-road rate this project adds.
+PAPER_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("predRMS@1.0", "predRMS@1s (m)"), ("predRMS@2.0", "predRMS@2s (m)"), ("predRMS@3.0", "predRMS@3s (m)"),
+    ("NLL@1.0", "NLL@1s"), ("NLL@2.0", "NLL@2s"), ("NLL@3.0", "NLL@3s"),
+    ("minADE", "minADE6 (m)"), ("minFDE", "minFDE6 (m)"), ("MR", "MR6"), ("offroad_rate", "off-road"))
+# What the paper's INTERACTION closest-mode table says of DiPA's training ablations: the
+# variant, the metric, and the paper's two values (DiPA's, the variant's); lower is better.
+PAPER_RELATIONS: tuple[tuple[str, str, float, float], ...] = (
+    ("standard-nll", "minADE", 0.11, 0.18), ("standard-nll", "minFDE", 0.34, 0.47), ("standard-nll", "MR", 0.02, 0.03),
+    ("posterior", "minFDE", 0.34, 0.36))
+
+
+def paper_table(rows: list[dict], arm: str = "pretrain + fine-tune") -> str:
+    """Markdown in the form of the paper's INTERACTION tables: one row per variant of `arm`,
+    each column mean ± std over its runs (seeds, and folds); then which of the paper's
+    relations between DiPA and its ablations hold here, and how each map-aware variant
+    compares with its map-free one, column by column."""
+    by_variant: dict[str, list[dict]] = {}
+    for r in rows:
+        if r["arm"] == arm:
+            by_variant.setdefault(r["variant"], []).append(r)
+    if not by_variant:
+        return f"(no {arm!r} runs)"
+    means = {v: {key: float(np.nanmean([metric_value(r["metrics"], key) for r in rs])) for key, _ in PAPER_COLUMNS}
+             for v, rs in by_variant.items()}
+    lines = [f"{arm}, mean ± std over {max(len(rs) for rs in by_variant.values())} runs per variant "
+             "(NLL in ln m^-2; lower is better throughout):", "",
+             "| variant | runs | " + " | ".join(label for _, label in PAPER_COLUMNS) + " |",
+             "|" + "---|" * (2 + len(PAPER_COLUMNS))]
+    for variant, rs in by_variant.items():
+        cells = []
+        for key, _ in PAPER_COLUMNS:
+            values = np.array([metric_value(r["metrics"], key) for r in rs])
+            cells.append("" if np.isnan(values).all() else
+                         f"{np.nanmean(values):.3f} ± {np.nanstd(values, ddof=1) if len(values) > 1 else 0.0:.3f}")
+        lines.append(f"| {variant} | {len(rs)} | " + " | ".join(cells) + " |")
+    notes = []
+    for variant, key, ours, theirs in PAPER_RELATIONS:
+        for suffix in ("", MAP_SUFFIX):
+            base, other = "dipa" + suffix, variant + suffix
+            if base in means and other in means:
+                holds = means[base][key] < means[other][key]
+                notes.append(f"- paper: DiPA's {key} below {variant}'s ({ours} vs {theirs}); here {base} "
+                             f"{means[base][key]:.3f} vs {other} {means[other][key]:.3f}: "
+                             + ("holds" if holds else "does not hold"))
+    for variant in means:
+        free = variant.removesuffix(MAP_SUFFIX)
+        if variant.endswith(MAP_SUFFIX) and free in means:
+            better = [label for key, label in PAPER_COLUMNS if means[variant][key] < means[free][key]]
+            notes.append(f"- {variant} below {free} in {len(better)} of {len(PAPER_COLUMNS)} columns"
+                         + (f" ({', '.join(better)})" if better else ""))
+    return "\n".join(lines + ([""] + notes if notes else []))

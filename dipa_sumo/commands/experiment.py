@@ -34,6 +34,22 @@ def register(sub: argparse._SubParsersAction) -> None:
                                      "synthetic only, over several seeds; select epochs on the real validation "
                                      "set and report mean ± std on the real evaluation set (--test, else --val). "
                                      "Writes results.json, table.md and augmentation.png; resumable.")
+    _augmentation_options(aug)
+    aug.set_defaults(run=run_augmentation_cmd)
+    paper = exp.add_parser("paper-tables", help="the paper's INTERACTION tables in form: DiPA, its training "
+                                                "ablations, map-free and map-aware, pre-trained on SUMO then fine-tuned",
+                           description="The augmentation experiment's synthetic-only and pretrain + fine-tune arms "
+                                       "for every training variant, map-free and map-aware (+map), cross-validated "
+                                       "over the time-block folds; paper_table.md holds predRMS and NLL at 1, 2 and "
+                                       "3 s, minADE6, minFDE6, MR6 and the off-road rate, mean ± std, and which of "
+                                       "the paper's relations hold. Resumable; each run as in `augmentation`.")
+    _augmentation_options(paper)
+    paper.set_defaults(run=run_augmentation_cmd, arms="synthetic_only,pretrain_finetune", folds="0,1,2,3,4",
+                       variants=",".join(v + m for m in ("", MAP_SUFFIX) for v in VARIANTS))
+
+
+def _augmentation_options(aug: argparse.ArgumentParser) -> None:
+    """The options of the augmentation experiment (and of paper-tables, its preset)."""
     aug.add_argument("--real", action="append", required=True, help="real training data spec, repeatable")
     aug.add_argument("--val", required=True, help="real validation data spec (epoch selection)")
     aug.add_argument("--test", default=None, help="real evaluation data spec (default: --val)")
@@ -62,7 +78,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                           "of one process (default: 1)")
     aug.add_argument("--overwrite", action="store_true", help="replace an existing results.json")
     add_compute_options(aug, device=False)
-    aug.set_defaults(run=run_augmentation_cmd)
 
 
 def run_toy_fork(args: argparse.Namespace) -> None:
@@ -114,7 +129,7 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     from dipa.data.specs import parse_spec
     from dipa.experiments.augmentation import (AugmentationPlan, ExperimentSpecs, SeedTask, cv_row,
                                                release_loaded_synthetic, run_augmentation, run_seed_task,
-                                               summarise_arms, summary_table, variant_config)
+                                               paper_table, summarise_arms, summary_table, variant_config)
     from dipa.model.config import DiPAConfig
     from dipa.provenance import file_digests
 
@@ -159,14 +174,18 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
                     for r in [cv] + [x for t, xs in zip(tasks, done) if t.fold == cv["fold"] for x in xs]]
         summary = summarise_arms(rows)
         table = summary_table(summary, evaluated)
+        paper = paper_table(rows)
         write_json_atomic(args.out / "results.json", {
             "rows": rows, "summary": summary, "plan": asdict(plan), "folds": list(folds) if args.folds else None,
             "real": args.real, "synthetic": args.synthetic,
             "val": args.val, "test": args.test or args.val, "threads": threads, "table_md": table})
         write_text_atomic(args.out / "table.md", table + "\n")
+        write_text_atomic(args.out / "paper_table.md", paper + "\n")
         plot_augmentation(summary, args.out / "augmentation.png", rows)
         print(table)
-        print(f"wrote {args.out}/results.json, table.md and augmentation.png")
+        print()
+        print(paper)
+        print(f"wrote {args.out}/results.json, table.md, paper_table.md and augmentation.png")
 
 
 def _int_list(text: str, flag: str) -> tuple[int, ...]:

@@ -59,12 +59,32 @@ def test_folds_in_two_worker_processes_give_the_runs_of_one(interaction_dir, syn
     pytest.param("--mix-share", "1", "--mix-share 1.0: must be strictly between 0 and 1", id="mix-of-one"),
     pytest.param("--folds", "0,5", "--folds '0,5': folds are 0 to 4", id="fold-out-of-range"),
     pytest.param("--jobs", "0", "--jobs 0: expected a whole number of at least 1", id="no-jobs"),
+    pytest.param("--arms", "pretrain_finetune", "pretrain_finetune fine-tunes the synthetic_only model",
+                 id="fine-tuning-without-its-pre-training"),
+    pytest.param("--arms", "everything", "--arms 'everything': expected comma-separated arms", id="unknown-arm"),
 ])
 def test_augmentation_rejects_bad_options_in_one_line(tmp_path, capsys, flag, value, message):
     code = main(["experiment", "augmentation", "--real", "interaction:x", "--val", "interaction:x",
                  "--synthetic", "sumo:y", "--out", str(tmp_path), flag, value])
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+
+
+def test_paper_tables_runs_both_arms_for_map_free_and_map_aware_variants(interaction_dir, synthetic, tmp_path):
+    r = interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF"
+    out = tmp_path / "paper"
+    assert main(["experiment", "paper-tables", "--real", f"interaction:{r}?split=train",
+                 "--val", f"interaction:{r}?split=val&hz=2", "--test", f"interaction:{r}?split=test&hz=2",
+                 "--synthetic", f"sumo:{synthetic}", "--out", str(out), "--budget", "2", "--epochs", "1",
+                 "--seeds", "0", "--folds", "1", "--variants", "dipa,standard-nll,dipa+map", "--threads", "1"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    runs = {(x["arm"], x["variant"]) for x in results["rows"] if x["variant"] != "cv"}
+    assert runs == {(arm, v) for arm in ("synthetic only", "pretrain + fine-tune")
+                    for v in ("dipa", "standard-nll", "dipa+map")}
+    assert all(x["metrics"]["offroad_rate"] is not None for x in results["rows"])      # the recording has a map
+    paper = (out / "paper_table.md").read_text()
+    assert "| dipa+map | 1 |" in paper and "DiPA's minFDE below standard-nll's" in paper
+    assert "dipa+map below dipa in" in paper
 
 
 def test_a_second_experiment_on_a_folder_in_use_stops_in_one_line(interaction_dir, synthetic, tmp_path, capsys):

@@ -2,8 +2,8 @@ import json
 
 import pytest
 
-from dipa.experiments.augmentation import (ARMS, CV_ROW, AugmentationPlan, run_augmentation, source_shares,
-                                           summarise_arms, summary_table)
+from dipa.experiments.augmentation import (ARMS, CV_ROW, AugmentationPlan, paper_table, run_augmentation,
+                                           source_shares, summarise_arms, summary_table)
 from dipa.experiments.toy_fork import fork_instances
 from dipa.model.config import DiPAConfig
 
@@ -82,3 +82,30 @@ def test_summary_gives_mean_and_sample_std_over_seeds():
     assert real["std"]["minFDE"] == pytest.approx(2 ** 0.5)             # sample std of 1 and 3
     table = summary_table(summary, 10)
     assert "| mix | dipa | 2 | 0.750 ± 0.000 | 1.500 ± 0.000 |" in table and "-25.0 %" in table
+
+
+def test_a_map_aware_variant_is_paired_with_its_map_free_runs():
+    def row(variant, fold, seed, fde):
+        return {"arm": "pretrain + fine-tune", "variant": variant, "seed": seed, "fold": fold,
+                "metrics": {"minADE": fde / 2, "minFDE": fde, "MR": 0.1, "NLL": {"3.0": 1.0}, "offroad_rate": 0.3}}
+    # map-aware 20 % better on fold 0 (both seeds), 10 % worse on fold 1 seed 0
+    rows = [row("dipa", 0, 0, 2.0), row("dipa", 0, 1, 1.0), row("dipa", 1, 0, 1.0),
+            row("dipa+map", 0, 0, 1.6), row("dipa+map", 0, 1, 0.8), row("dipa+map", 1, 0, 1.1)]
+    aware = next(s for s in summarise_arms(rows) if s["variant"] == "dipa+map")
+    assert aware["vs_map_free"]["mean_percent"] == pytest.approx((-20 - 20 + 10) / 3)
+    assert aware["vs_map_free"]["better"] == 2 and aware["vs_map_free"]["pairs"] == 3
+    assert next(s for s in summarise_arms(rows) if s["variant"] == "dipa")["vs_map_free"] is None
+    assert "| pretrain + fine-tune | dipa+map | -10.0 ± 17.3 % (2 / 3) |" in summary_table(summarise_arms(rows), 9)
+
+
+def test_the_paper_table_gives_every_column_and_checks_the_papers_relations():
+    def row(variant, fde, rms1):
+        return {"arm": "pretrain + fine-tune", "variant": variant, "seed": 0, "fold": None,
+                "metrics": {"minADE": fde / 2, "minFDE": fde, "MR": 0.1, "offroad_rate": 0.2,
+                            "NLL": {"1.0": 0.1, "2.0": 0.2, "3.0": 0.3}, "predRMS": {"1.0": rms1, "2.0": 1.0, "3.0": 2.0}}}
+    rows = [row("dipa", 1.0, 0.5), row("standard-nll", 1.2, 0.4), row("dipa+map", 0.9, 0.6)]
+    table = paper_table(rows)
+    assert "| dipa | 1 | 0.500 ± 0.000 | 1.000 ± 0.000 | 2.000 ± 0.000 | 0.100 ± 0.000 |" in table
+    # the paper: DiPA's minFDE6 below standard NLL's; here 1.0 vs 1.2, so it holds
+    assert "DiPA's minFDE below standard-nll's (0.34 vs 0.47); here dipa 1.000 vs standard-nll 1.200: holds" in table
+    assert "- dipa+map below dipa in 2 of 10 columns (minADE6 (m), minFDE6 (m))" in table
