@@ -192,17 +192,22 @@ class DiPA(nn.Module):
         one-sided at the ends); masked pieces change nothing, and an agent with none gets
         the encoding of "no lane"."""
         # only the pieces that exist go through the point MLP: most of a padded batch's are
-        # padding (agents or pieces), which would triple its cost
-        seen = mask.nonzero(as_tuple=True)
-        kept = points[seen]                                                              # [M, P, 2]
+        # padding (agents or pieces), which would triple its cost; where every piece exists
+        # (a busy scene online), the gather and scatter back are skipped
+        dense = bool(mask.all())
+        seen = None if dense else mask.nonzero(as_tuple=True)
+        kept = points if dense else points[seen]                                          # [M, P, 2]
         step = kept.diff(dim=-2)
-        direction = torch.cat([step[:, :1], step], -2) + torch.cat([step, step[:, -1:]], -2)
+        direction = torch.cat([step[..., :1, :], step], -2) + torch.cat([step, step[..., -1:, :]], -2)
         direction = direction / torch.linalg.vector_norm(direction, dim=-1, keepdim=True).clamp_min(1e-6)
-        width = (widths[seen] / _SIZE_SCALE)[:, None, None].expand(*kept.shape[:-1], 1)
+        width = ((widths if dense else widths[seen]) / _SIZE_SCALE)[..., None, None].expand(*kept.shape[:-1], 1)
         x = torch.cat([kept / _POS_SCALE, direction, width], -1)                         # [M, P, 5]
-        # ReLU outputs are >= 0: zeros for the pieces left out change no maximum over pieces
-        piece = points.new_zeros(*mask.shape, self.cfg.hidden)
-        piece = piece.index_put(seen, self.lane_point(x).amax(-2))                       # [..., L, H]
+        encoded = self.lane_point(x).amax(-2)
+        if dense:
+            piece = encoded                                                              # [..., L, H]
+        else:
+            # ReLU outputs are >= 0: zeros for the pieces left out change no maximum over pieces
+            piece = points.new_zeros(*mask.shape, self.cfg.hidden).index_put(seen, encoded)
         pooled = piece.amax(-2) if piece.shape[-2] else piece.sum(-2)
         has = mask.any(-1, keepdim=True).to(pooled.dtype)
         return self.lane_merge(torch.cat([pooled, has], -1))
