@@ -13,7 +13,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import shapely
 
 from dipa.data.lanes import STEP_M, Lanes, lanelet2_lanes, resample
 
@@ -21,8 +20,8 @@ PIECE_POINTS = 8
 PIECE_SPACING_M = 2.0
 LANES_PER_AGENT = 12
 LANE_RADIUS_M = 40.0
-# pairs of agents and candidate pieces measured per shapely call: bounds the temporaries
-_PAIRS_PER_CALL = 1_000_000
+# positions whose candidate pieces are found at once: bounds the [agents, pieces] temporaries
+_AGENTS_PER_CHUNK = 2048
 
 
 class LanePieces:
@@ -32,13 +31,14 @@ class LanePieces:
     def __init__(self, points: np.ndarray, widths_m: np.ndarray):
         self.points = np.asarray(points, np.float64).reshape(-1, PIECE_POINTS, 2)
         self.widths_m = np.asarray(widths_m, np.float64).reshape(-1)
-        self._tree: shapely.STRtree | None = None
+        self._boxes: tuple[np.ndarray, np.ndarray] | None = None
+        self._segments: tuple[np.ndarray, ...] | None = None
 
     def __len__(self) -> int:
         return len(self.widths_m)
 
     def __getstate__(self) -> dict:
-        # the search tree is rebuilt where it is used (a worker process), not pickled
+        # the search boxes are rebuilt where they are used (a worker process), not pickled
         return {"points": self.points, "widths_m": self.widths_m}
 
     def __setstate__(self, state: dict) -> None:
@@ -87,27 +87,50 @@ class LanePieces:
 
     def nearest(self, xy: np.ndarray) -> np.ndarray:
         """[M, LANES_PER_AGENT] int64: the pieces nearest to each position xy [M, 2] (world
-        m), nearest first (ties by piece index), within LANE_RADIUS_M; -1 pads."""
+        m), nearest first (ties by piece index), within LANE_RADIUS_M; -1 pads.
+
+        Candidates are the pieces whose bounding box, grown by the radius, holds the
+        position; their exact distance is the least over the piece's segments. Written in
+        numpy: at a busy junction's 150 agents this is several times faster than a shapely
+        tree query and distance, and a prediction tick runs it."""
+        xy = np.asarray(xy, np.float64).reshape(-1, 2)
         out = np.full((len(xy), LANES_PER_AGENT), -1, np.int64)
         if len(self) == 0 or len(xy) == 0:
             return out
-        if self._tree is None:
-            self._lines = shapely.linestrings(self.points)
-            self._tree = shapely.STRtree(self._lines)
-        where = shapely.points(np.asarray(xy, np.float64))
-        agent, piece = self._tree.query(where, predicate="dwithin", distance=LANE_RADIUS_M)
-        if len(agent) == 0:
-            return out
-        dist = np.concatenate([shapely.distance(where[agent[i:i + _PAIRS_PER_CALL]],
-                                                self._lines[piece[i:i + _PAIRS_PER_CALL]])
-                               for i in range(0, len(agent), _PAIRS_PER_CALL)])
-        order = np.lexsort((piece, dist, agent))
-        agent, piece = agent[order], piece[order]
-        first = np.searchsorted(agent, np.arange(len(xy)))
-        rank = np.arange(len(agent)) - first[agent]
-        keep = rank < LANES_PER_AGENT
-        out[agent[keep], rank[keep]] = piece[keep]
+        if self._boxes is None:
+            self._boxes = (self.points.min(1) - LANE_RADIUS_M, self.points.max(1) + LANE_RADIUS_M)
+        lo, hi = self._boxes
+        for start in range(0, len(xy), _AGENTS_PER_CHUNK):
+            part = xy[start:start + _AGENTS_PER_CHUNK]
+            inside = ((part[:, None, 0] >= lo[None, :, 0]) & (part[:, None, 0] <= hi[None, :, 0])
+                      & (part[:, None, 1] >= lo[None, :, 1]) & (part[:, None, 1] <= hi[None, :, 1]))
+            agent, piece = np.nonzero(inside)
+            dist = self._distances(part[agent], piece)
+            keep = dist <= LANE_RADIUS_M
+            agent, piece, dist = agent[keep], piece[keep], dist[keep]
+            # nonzero lists pairs by agent, then piece: a stable sort by (agent, distance) in
+            # one float key breaks ties in distance by piece, as a three-key sort would
+            order = np.argsort(agent * (2.0 * LANE_RADIUS_M + 1.0) + dist, kind="stable")
+            agent, piece = agent[order], piece[order]
+            first = np.searchsorted(agent, np.arange(len(part)))
+            rank = np.arange(len(agent)) - first[agent]
+            ranked = rank < LANES_PER_AGENT
+            out[start + agent[ranked], rank[ranked]] = piece[ranked]
         return out
+
+    def _distances(self, xy: np.ndarray, piece: np.ndarray) -> np.ndarray:
+        """[K] distance (m) from each point xy [K, 2] to the polyline of its piece [K]."""
+        if self._segments is None:
+            a = self.points[:, :-1]
+            ab = self.points[:, 1:] - a
+            self._segments = (a[..., 0], a[..., 1], ab[..., 0], ab[..., 1],
+                              1.0 / np.maximum((ab * ab).sum(-1), 1e-12))           # each [C, P - 1]
+        ax, ay, abx, aby, inv_len2 = (s[piece] for s in self._segments)              # [K, P - 1]
+        # x and y apart: numpy sums over a trailing axis of two slowly
+        apx, apy = xy[:, 0, None] - ax, xy[:, 1, None] - ay
+        t = np.clip((apx * abx + apy * aby) * inv_len2, 0.0, 1.0)
+        gx, gy = apx - t * abx, apy - t * aby
+        return np.sqrt((gx * gx + gy * gy).min(-1))
 
 
 def base_scene(scene: str) -> str:
