@@ -11,8 +11,9 @@ and print:
 
 - store_instances, store_mb (on disk), in_memory_mb_per_1m (what the padded in-memory
   form of one million such instances would take);
-- peak_rss_mb_store: the store process' peak resident memory over its whole epoch;
-  peak_rss_mb_in_memory for the subset;
+- peak_rss_mb_store: the store process' peak resident memory over its whole epoch, and at
+  its end its anonymous memory (anonymous_mb_store) and its resident pages of the mapped
+  files (file_pages_mb_store, page cache the kernel can reclaim); the same for the subset;
 - instances_per_s_store and instances_per_s_in_memory, and their ratio
   (throughput_ratio; 1.0 = the store costs nothing).
 
@@ -92,10 +93,21 @@ def train_epoch(store_folder: str, subset: int | None, threads: int, steps: int 
             opt.step()
             seen += len(part)
     seconds = time.perf_counter() - start
-    queue.put((seen, seconds, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
+    queue.put((seen, seconds, memory_mb()))
 
 
-def in_fresh_process(*args) -> tuple[int, float, float]:
+def memory_mb() -> dict[str, float]:
+    """This process' peak resident memory (VmHWM: ru_maxrss would carry the peak of the
+    parent that forked it across its exec), and at this moment its anonymous memory and
+    its resident file pages (the mapped store's page cache, which the kernel can reclaim),
+    in MB."""
+    status = {line.split(":")[0]: int(line.split()[1]) / 1024 for line in
+              Path("/proc/self/status").read_text().splitlines() if line.startswith(("VmHWM", "RssAnon", "RssFile"))}
+    return {"peak": status.get("VmHWM", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+            "anonymous_end": status.get("RssAnon", float("nan")), "file_end": status.get("RssFile", float("nan"))}
+
+
+def in_fresh_process(*args) -> tuple[int, float, dict[str, float]]:
     context = multiprocessing.get_context("spawn")     # peak RSS of this arm alone
     queue = context.Queue()
     process = context.Process(target=train_epoch, args=(*args, queue))
@@ -128,19 +140,23 @@ def main() -> None:
     out = {"store_instances": len(store), "store_mb": disk / 2**20, "in_memory_mb_per_1m": per_instance * 1e6 / 2**20,
            "threads": args.threads}
     seen, seconds, rss = in_fresh_process(str(store.folder), args.subset, args.threads, None)
-    out.update(in_memory_instances=seen, instances_per_s_in_memory=seen / seconds, peak_rss_mb_in_memory=rss)
+    out.update(in_memory_instances=seen, instances_per_s_in_memory=seen / seconds, peak_rss_mb_in_memory=rss["peak"],
+               anonymous_mb_in_memory=rss["anonymous_end"], file_pages_mb_in_memory=rss["file_end"])
     seen, seconds, rss = in_fresh_process(str(store.folder), None, args.threads, args.steps)
-    out.update(store_epoch_instances=seen, instances_per_s_store=seen / seconds, peak_rss_mb_store=rss)
+    out.update(store_epoch_instances=seen, instances_per_s_store=seen / seconds, peak_rss_mb_store=rss["peak"],
+               anonymous_mb_store=rss["anonymous_end"], file_pages_mb_store=rss["file_end"])
     out["throughput_ratio"] = out["instances_per_s_store"] / out["instances_per_s_in_memory"]
     if args.json:
         print(json.dumps(out, indent=2))
         return
     print(f"store: {out['store_instances']} instances, {out['store_mb']:.0f} MB on disk "
           f"(padded in memory: {out['in_memory_mb_per_1m']:.0f} MB per million)")
-    print(f"in memory, {out['in_memory_instances']} instances: {out['instances_per_s_in_memory']:.0f} instances/s, "
-          f"peak RSS {out['peak_rss_mb_in_memory']:.0f} MB")
-    print(f"store, one epoch of {out['store_epoch_instances']} instances: {out['instances_per_s_store']:.0f} "
-          f"instances/s, peak RSS {out['peak_rss_mb_store']:.0f} MB; throughput ratio {out['throughput_ratio']:.2f}")
+    for arm, what in (("in_memory", f"in memory, {out['in_memory_instances']} instances"),
+                      ("store", f"store, an epoch of {out['store_epoch_instances']} instances")):
+        print(f"{what}: {out[f'instances_per_s_{arm}']:.0f} instances/s, peak RSS {out[f'peak_rss_mb_{arm}']:.0f} MB "
+              f"(at the end: {out[f'anonymous_mb_{arm}']:.0f} MB anonymous, {out[f'file_pages_mb_{arm}']:.0f} MB of "
+              "mapped file pages)")
+    print(f"throughput ratio {out['throughput_ratio']:.2f}")
 
 
 if __name__ == "__main__":
