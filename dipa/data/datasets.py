@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import replace
-
 from pathlib import Path
 
 from dipa.data import cache
 from dipa.data.instance_store import InstanceStore, StoreWriter
 from dipa.data.instances import InstanceSet, WindowConfig, make_instances
 from dipa.data.lane_context import LanePieces
-from dipa.progress import ProgressBar
 from dipa.data.specs import DataSpec, load_spec
 from dipa.errors import UserInputError
+from dipa.progress import ProgressBar
 
 
 def window_for(spec: DataSpec, base: WindowConfig | None = None) -> WindowConfig:
@@ -31,17 +30,14 @@ def load_instances(spec: DataSpec, cfg: WindowConfig | None = None, use_cache: b
     same file contents (maps included) were windowed the same way before.
     """
     cfg = cfg or window_for(spec)
-    files = spec.source.files(spec.path)
-    maps = recording_maps(spec, files)
-    key = cache.cache_key(files + sorted(set(maps.values())), spec.scheme, spec.split_key, cfg) if use_cache else None
-    instances = cache.load_cached(key) if key else None
+    files, maps, key = _sources(spec, cfg)
+    instances = cache.load_cached(key) if use_cache else None
     if instances is None:
         tracks, in_split = load_spec(spec)
         if tracks.empty:
             raise UserInputError(f"{spec}: the files hold no track rows (a header only?)")
-        read = {osm: LanePieces.of_lanelet2(osm) for osm in sorted(set(maps.values()))}
-        instances = make_instances(tracks, cfg, in_split=in_split, maps={s: read[osm] for s, osm in maps.items()})
-        if key:
+        instances = make_instances(tracks, cfg, in_split=in_split, maps=_lane_pieces(maps))
+        if use_cache:
             cache.store(key, instances)
     if len(instances) == 0:
         raise UserInputError(f"{spec}: no track is observed long enough to make an instance")
@@ -53,12 +49,9 @@ def store_instances(spec: DataSpec, cfg: WindowConfig | None = None) -> Instance
     (dipa.data.instance_store) in the cache: built one recording at a time, so that
     neither building nor training holds the whole set in memory. Reused like a cache entry."""
     from dipa.data.interaction import scene_name
-    from dipa.data.specs import load_spec
 
     cfg = cfg or window_for(spec)
-    files = spec.source.files(spec.path)
-    maps = recording_maps(spec, files)
-    key = cache.cache_key(files + sorted(set(maps.values())), spec.scheme, spec.split_key, cfg)
+    files, maps, key = _sources(spec, cfg)
     folder = cache.cache_dir() / f"{key}.store"
     if (store := cache.open_store(folder, key)) is not None:
         return store
@@ -67,15 +60,14 @@ def store_instances(spec: DataSpec, cfg: WindowConfig | None = None) -> Instance
     groups: dict[str, list[Path]] = {}
     for f in files:
         groups.setdefault(scene_name(f), []).append(f)
-    read = {osm: LanePieces.of_lanelet2(osm) for osm in sorted(set(maps.values()))}
+    pieces = _lane_pieces(maps)
     writer = StoreWriter(folder)
     try:
         for scene in ProgressBar(sorted(groups), desc=f"windowing {spec.scheme}", unit="recording", leave=False,
                                  disable=True if len(groups) < 4 else None):
             tracks, in_split = load_spec(spec, groups[scene])
             if not tracks.empty:
-                writer.add(make_instances(tracks, cfg, in_split=in_split,
-                                          maps={s: read[osm] for s, osm in maps.items()}))
+                writer.add(make_instances(tracks, cfg, in_split=in_split, maps=pieces))
         cache.seal_store(writer, key)
     except BaseException:
         writer.abort()
@@ -84,6 +76,20 @@ def store_instances(spec: DataSpec, cfg: WindowConfig | None = None) -> Instance
     if len(store) == 0:
         raise UserInputError(f"{spec}: no track is observed long enough to make an instance")
     return store
+
+
+def _sources(spec: DataSpec, cfg: WindowConfig) -> tuple[list[Path], dict[str, Path], str]:
+    """The spec's track files, its recordings' maps by scene, and the cache key of both
+    windowed by `cfg`."""
+    files = spec.source.files(spec.path)
+    maps = recording_maps(spec, files)
+    return files, maps, cache.cache_key(files + sorted(set(maps.values())), spec.scheme, spec.split_key, cfg)
+
+
+def _lane_pieces(maps: dict[str, Path]) -> dict[str, LanePieces]:
+    """Each scene's lane pieces, every map file read once."""
+    read = {osm: LanePieces.of_lanelet2(osm) for osm in sorted(set(maps.values()))}
+    return {scene: read[osm] for scene, osm in maps.items()}
 
 
 def recording_maps(spec: DataSpec, files: list[Path]) -> dict[str, Path]:
