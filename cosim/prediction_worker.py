@@ -17,6 +17,7 @@ from __future__ import annotations
 import fcntl
 import multiprocessing as mp
 import os
+import signal
 import sys
 import threading
 import traceback
@@ -30,6 +31,7 @@ from cosim.online_predicting import OnlinePredicting, PredictingOutcome, Predict
 from cosim.pool import die_with_parent
 from cosim.recorder import RecordedFrames, TrackRecorder
 
+_HELD_DURING_FORK = {signal.SIGINT, signal.SIGTERM}
 PIPE_BYTES = 1 << 20     # Linux's default ceiling for an unprivileged pipe (/proc/sys/fs/pipe-max-size)
 
 
@@ -75,7 +77,14 @@ class PredictionWorker:
         self._process = context.Process(target=_serve, name="dipa-prediction-worker", daemon=True,
                                         args=(predicting, frames_out, back_in, (self._frames, self._back),
                                               os.getpid()))
-        self._process.start()
+        # the child starts with Ctrl-C and SIGTERM held until its own handlers stand: one
+        # landing during the fork would run this process' handlers in the child, inside
+        # the at-fork hooks (logging's), where no exception can be handled
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_DURING_FORK)
+        try:
+            self._process.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
         frames_out.close()       # the child's ends: its exit must show as the pipes' end here
         back_in.close()
         self._recorder = recorder
@@ -200,6 +209,7 @@ def _serve(predicting: OnlinePredicting, frames: Connection, back: Connection, p
     interrupted = False
     try:
         with ctrl_c_deferred():
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, _HELD_DURING_FORK)   # held since the fork
             while True:
                 try:
                     message = frames.recv()
