@@ -1,7 +1,7 @@
 """Training at full-dataset scale (figures, not a timed test).
 
 Generates SUMO shards until they hold at least --instances training instances (1 M by
-default), windows them into the ragged memory-mapped store that `train` reads
+default), windows them into the ragged store that `train` reads
 (dipa.data.instance_store, in the instance cache), and trains one epoch over all of it in
 a fresh process. For the baseline, another fresh process holds --subset instances drawn at
 random from the store (seeded, so their agent counts are the whole set's) in memory as one
@@ -12,8 +12,8 @@ and print:
 - store_instances, store_mb (on disk), in_memory_mb_per_1m (what the padded in-memory
   form of one million such instances would take);
 - peak_rss_mb_store: the store process' peak resident memory over its whole epoch, and at
-  its end its anonymous memory (anonymous_mb_store) and its resident pages of the mapped
-  files (file_pages_mb_store, page cache the kernel can reclaim); the same for the subset;
+  its end its anonymous memory (anonymous_mb_store) and its resident pages of mapped
+  files (file_pages_mb_store: the libraries it loaded); the same for the subset;
 - instances_per_s_store and instances_per_s_in_memory, and their ratio
   (throughput_ratio; 1.0 = the store costs nothing).
 
@@ -99,8 +99,7 @@ def train_epoch(store_folder: str, subset: int | None, threads: int, steps: int 
 def memory_mb() -> dict[str, float]:
     """This process' peak resident memory (VmHWM: ru_maxrss would carry the peak of the
     parent that forked it across its exec), and at this moment its anonymous memory and
-    its resident file pages (the mapped store's page cache, which the kernel can reclaim),
-    in MB."""
+    its resident pages of mapped files, in MB."""
     status = {line.split(":")[0]: int(line.split()[1]) / 1024 for line in
               Path("/proc/self/status").read_text().splitlines() if line.startswith(("VmHWM", "RssAnon", "RssFile"))}
     return {"peak": status.get("VmHWM", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
@@ -155,7 +154,7 @@ def main() -> None:
                       ("store", f"store, an epoch of {out['store_epoch_instances']} instances")):
         print(f"{what}: {out[f'instances_per_s_{arm}']:.0f} instances/s, peak RSS {out[f'peak_rss_mb_{arm}']:.0f} MB "
               f"(at the end: {out[f'anonymous_mb_{arm}']:.0f} MB anonymous, {out[f'file_pages_mb_{arm}']:.0f} MB of "
-              "mapped file pages)")
+              "mapped files)")
     print(f"throughput ratio {out['throughput_ratio']:.2f}")
 
 

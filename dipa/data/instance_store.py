@@ -1,11 +1,17 @@
 """Instances at full-dataset scale: stored ragged (each instance's real agents only, no
-padding to the widest) in flat files, memory-mapped when read.
+padding to the widest) in flat files, read row range by row range.
 
 An InstanceSet pads every instance to the widest one's agents and lives in memory; a
 million instances of a busy junction would need tens of GB. A store keeps agent rows
 back to back (`offsets` [N + 1] says where each instance's rows start) and strings as
 integer codes, so that a training set of millions of instances occupies disk, not memory:
 `subset` reads only the rows a batch needs and pads them to that batch's widest instance.
+
+Rows are read with positioned reads (os.preadv) into the batch's own arrays, not through
+memory maps: pages a mapping has touched count in the process' resident memory until it
+is unmapped, and random batches touch the whole file within an epoch, so a mapped store
+of 4 GB read as 4 GB resident. Read this way, the file's pages stay in the kernel's page
+cache, which the system reclaims as it needs, and the process holds only its batches.
 
 Layout of a store folder: `manifest.json` (counts, dtypes, shapes, the vocabularies), one
 raw `<field>.bin` per array, and the lane piece table (`lane_points.npy`,
@@ -27,9 +33,6 @@ from dipa.data.instances import InstanceSet
 from dipa.data.lane_context import LanePieces
 
 FORMAT = "dipa-instance-store-v1"
-# batches read between remappings of the files: the pages a mapping has touched count in
-# the process' resident memory until it is unmapped, and an epoch touches every page
-REMAP_EVERY = 256
 # per agent row [M, ...] and per instance [N, ...]; strings are stored as int32 codes
 AGENT_FIELDS = ("history", "history_mask", "attributes", "future", "future_mask", "lanes", "track_ids",
                 "agent_types")
@@ -131,9 +134,10 @@ def write_store(folder: Path, parts: Iterable[InstanceSet]) -> "InstanceStore":
 
 
 class InstanceStore:
-    """A store opened for reading: its arrays memory-mapped, so that only the rows a batch
-    reads are ever in memory. Offers what training reads of an InstanceSet: len, width,
-    has_lanes and `subset`, which builds a padded InstanceSet of the instances asked for."""
+    """A store opened for reading: per-instance fields in memory, agent rows read from
+    their files as batches ask for them. Offers what training reads of an InstanceSet:
+    len, width, has_lanes and `subset`, which builds a padded InstanceSet of the instances
+    asked for."""
 
     def __init__(self, folder: Path):
         self.folder = Path(folder)
@@ -143,19 +147,25 @@ class InstanceStore:
         self._n, self.width = manifest["instances"], manifest["width"]
         self.offsets = np.load(self.folder / "offsets.npy")
         self._manifest = manifest
-        self._map()
+        self._specs = {name: (np.dtype(spec["dtype"]), tuple(spec["tail"])) for name, spec in manifest["fields"].items()}
+        # a few dozen bytes per instance: a million instances hold tens of MB
+        self._instance = {name: np.fromfile(self.folder / f"{name}.bin", dtype=self._specs[name][0]).reshape(
+            self._n, *self._specs[name][1]) for name in INSTANCE_FIELDS if name in self._specs}
+        self._files = {name: os.open(self.folder / f"{name}.bin", os.O_RDONLY) for name in AGENT_FIELDS
+                       if name in self._specs}
         self._vocab = {name: np.array(v, dtype=object) for name, v in manifest["vocabularies"].items()}
         self.lane_pieces = LanePieces(np.load(self.folder / "lane_points.npy"), np.load(self.folder / "lane_widths_m.npy"))
 
-    def _map(self) -> None:
-        manifest = self._manifest
-        self._arrays = {}
-        self._reads = 0
-        for name, spec in manifest["fields"].items():
-            rows = manifest["agent_rows"] if name in AGENT_FIELDS else self._n
-            self._arrays[name] = np.memmap(self.folder / f"{name}.bin", dtype=np.dtype(spec["dtype"]), mode="r",
-                                           shape=(rows, *spec["tail"])) if rows else \
-                np.zeros((0, *spec["tail"]), np.dtype(spec["dtype"]))
+    def __getstate__(self) -> dict:
+        # file descriptors do not travel to another process: it opens the folder again
+        return {"folder": self.folder}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["folder"])
+
+    def __del__(self) -> None:
+        for fd in getattr(self, "_files", {}).values():
+            os.close(fd)
 
     def __len__(self) -> int:
         return self._n
@@ -163,38 +173,49 @@ class InstanceStore:
     @property
     def frames(self) -> tuple[int, int]:
         """(Th, Tf), as InstanceSet.frames."""
-        return int(self._arrays["history"].shape[1]), int(self._arrays["future"].shape[1])
+        return int(self._specs["history"][1][0]), int(self._specs["future"][1][0])
 
     @property
     def has_lanes(self) -> np.ndarray:
         """[N] bool, as InstanceSet.has_lanes."""
-        return np.asarray(self._arrays["has_lanes"]) if self._n else np.zeros(0, bool)
+        return self._instance["has_lanes"] if self._n else np.zeros(0, bool)
 
     def subset(self, index: np.ndarray) -> InstanceSet:
         """The instances at `index` [B] (ints) as an InstanceSet padded to their widest."""
-        self._reads += 1
-        if self._reads > REMAP_EVERY:
-            self._map()
         index = np.asarray(index, np.int64)
-        start, count = self.offsets[index], np.diff(self.offsets)[index]
+        start, count = self.offsets[index], self.offsets[index + 1] - self.offsets[index]
         width = max(int(count.max(initial=1)), 1)
         inst = np.repeat(np.arange(len(index)), count)
         slot = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
-        rows = np.repeat(start, count) + slot
         out = {}
         for name in AGENT_FIELDS:
-            stored = self._arrays[name]
+            dtype, tail = self._specs[name]
+            rows = self._read_rows(name, start, count)
             fill = -1 if name == "lanes" else 0
-            padded = np.full((len(index), width, *stored.shape[1:]), fill, stored.dtype)
-            padded[inst, slot] = stored[rows]
+            padded = np.full((len(index), width, *tail), fill, dtype)
+            padded[inst, slot] = rows
             out[name] = self._decoded(name, padded, inst, slot) if name in _CODED else padded
         agent_mask = np.zeros((len(index), width), bool)
         agent_mask[inst, slot] = True
         for name in INSTANCE_FIELDS:
             if name != "has_lanes":
-                values = np.asarray(self._arrays[name][index])
+                values = self._instance[name][index]
                 out[name] = self._vocab[name][values] if name in _CODED else values
         return InstanceSet(agent_mask=agent_mask, **out, lane_pieces=self.lane_pieces)
+
+    def _read_rows(self, name: str, start: np.ndarray, count: np.ndarray) -> np.ndarray:
+        """[sum(count), ...] the rows start[i] .. start[i] + count[i] - 1 of each i, one
+        positioned read per instance into one array."""
+        dtype, tail = self._specs[name]
+        row_bytes = dtype.itemsize * int(np.prod(tail, dtype=np.int64))
+        rows = np.empty((int(count.sum()), *tail), dtype)
+        view = memoryview(rows.reshape(-1).view(np.uint8))
+        fd, at = self._files[name], 0
+        for first, n in zip((start * row_bytes).tolist(), (count * row_bytes).tolist()):
+            if n and os.preadv(fd, [view[at:at + n]], first) != n:
+                raise OSError(f"{self.folder / name}.bin: shorter than its manifest says; delete the store to rebuild it")
+            at += n
+        return rows
 
     def _decoded(self, name: str, codes: np.ndarray, inst: np.ndarray, slot: np.ndarray) -> np.ndarray:
         text = np.full(codes.shape, "", dtype=object)

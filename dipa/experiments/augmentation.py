@@ -325,11 +325,16 @@ PAPER_COLUMNS: tuple[tuple[str, str], ...] = (
     ("predRMS@1.0", "predRMS@1s (m)"), ("predRMS@2.0", "predRMS@2s (m)"), ("predRMS@3.0", "predRMS@3s (m)"),
     ("NLL@1.0", "NLL@1s"), ("NLL@2.0", "NLL@2s"), ("NLL@3.0", "NLL@3s"),
     ("minADE", "minADE6 (m)"), ("minFDE", "minFDE6 (m)"), ("MR", "MR6"), ("offroad_rate", "off-road"))
-# What the paper's INTERACTION closest-mode table says of DiPA's training ablations: the
-# variant, the metric, and the paper's two values (DiPA's, the variant's); lower is better.
+# What the paper's INTERACTION tables say of DiPA against its training ablations (the
+# closest-mode table) and against MFP-general (all three tables): the variant, the metric,
+# and the paper's two values (DiPA's, the variant's); lower is better.
 PAPER_RELATIONS: tuple[tuple[str, str, float, float], ...] = (
     ("standard-nll", "minADE", 0.11, 0.18), ("standard-nll", "minFDE", 0.34, 0.47), ("standard-nll", "MR", 0.02, 0.03),
-    ("posterior", "minFDE", 0.34, 0.36))
+    ("posterior", "minFDE", 0.34, 0.36),
+    ("mfp-general", "minADE", 0.11, 0.43), ("mfp-general", "minFDE", 0.34, 1.20), ("mfp-general", "MR", 0.02, 0.19),
+    ("mfp-general", "predRMS@1.0", 0.11, 0.21), ("mfp-general", "predRMS@2.0", 0.47, 0.95),
+    ("mfp-general", "predRMS@3.0", 1.28, 2.37),
+    ("mfp-general", "NLL@1.0", -2.09, -1.87), ("mfp-general", "NLL@2.0", -0.85, 0.46), ("mfp-general", "NLL@3.0", 0.76, 2.17))
 
 
 def paper_table(rows: list[dict], arm: str = "pretrain + fine-tune") -> str:

@@ -7,17 +7,18 @@ import warnings
 from pathlib import Path
 
 import torch
+from torch import nn
 
 from dipa.atomic_io import atomic_output
 from dipa.errors import UserInputError
+from dipa.model.build import build_network
 from dipa.model.config import DiPAConfig
-from dipa.model.network import DiPA, check_size
 from dipa.model.predictor import DiPAPredictor
 
 FORMAT = "dipa-checkpoint-v1"
 
 
-def save_checkpoint(path: Path, model: DiPA, **extra) -> None:
+def save_checkpoint(path: Path, model: nn.Module, **extra) -> None:
     """Write {format, config, state_dict, **extra} through a temp file and a rename."""
     payload = {"format": FORMAT, "config": model.cfg.to_dict(), "state_dict": model.state_dict(), **extra}
     with atomic_output(path) as tmp:
@@ -68,7 +69,7 @@ def checkpoint_parts(path: Path) -> tuple[DiPAConfig, dict[str, torch.Tensor]]:
     return config, weights
 
 
-def load_weights(model: DiPA, weights: dict[str, torch.Tensor], path: Path) -> None:
+def load_weights(model: nn.Module, weights: dict[str, torch.Tensor], path: Path) -> None:
     """Load `weights` into `model`, or one UserInputError saying how they differ."""
     try:
         model.load_state_dict(weights)
@@ -77,11 +78,10 @@ def load_weights(model: DiPA, weights: dict[str, torch.Tensor], path: Path) -> N
         raise UserInputError(f"{path}: weights do not match its config ({first})") from None
 
 
-def load_model(path: Path) -> DiPA:
+def load_model(path: Path) -> nn.Module:
     """The network stored in a checkpoint, with its own config."""
     config, weights = checkpoint_parts(path)
-    check_size(config)
-    model = DiPA(config)
+    model = build_network(config)
     load_weights(model, weights, path)
     return model
 

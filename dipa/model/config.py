@@ -7,7 +7,9 @@ from dataclasses import asdict, dataclass, fields
 from dipa.data.features import ATTRIBUTE_FEATURES, HISTORY_FEATURES
 from dipa.errors import UserInputError
 
-VARIANTS: tuple[str, ...] = ("dipa", "standard-nll", "closest-mode", "posterior")
+# DiPA, its ablations, and the paper's MFP baseline (another network: dipa.model.mfp)
+MFP_VARIANT = "mfp-general"
+VARIANTS: tuple[str, ...] = ("dipa", "standard-nll", "closest-mode", "posterior", MFP_VARIANT)
 # Far above any useful network on this data (the paper's is 64 wide, 6 modes, 1 s + 3 s):
 # beyond them a typo or a corrupt checkpoint would ask for hundreds of GB.
 SIZE_LIMITS = {"modes": 64, "hidden": 2048, "history_frames": 600, "future_frames": 600,
@@ -16,7 +18,8 @@ SIZE_LIMITS = {"modes": 64, "hidden": 2048, "history_frames": 600, "future_frame
 
 @dataclass(frozen=True)
 class DiPAConfig:
-    """Sizes of the network and the constants of the training regime (paper Sec. III)."""
+    """Sizes of the network and the constants of the training regime (paper Sec. III);
+    `variant` names the loss ablation, or MFP_VARIANT for the MFP-general network."""
 
     history_frames: int = 10
     future_frames: int = 30

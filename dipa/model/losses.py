@@ -2,6 +2,7 @@
 L_spatial for mu and Sigma, L_MSE for W_s (normalised per instance unless
 `cfg.normalise_mse` is off), L_DIST (+ KL(W_r || W_n)) for W_n; and the
 `standard-nll` ablation. Each loss sees only what it may train: the others are detached.
+MFP-general trains by EM over its modes instead (mfp_loss).
 
 Shapes: mu, sigma [B, A, K, T, 2], rho [B, A, K, T], weights [B, A, K], gt [B, A, T, 2],
 mask [B, A, T]. Losses are averaged over agents with at least one known future step.
@@ -15,10 +16,9 @@ import torch
 
 from dipa.data.batch import AgentBatch
 from dipa.metrics import component_log_density, squared_norm
-from dipa.model.config import DiPAConfig
+from dipa.model.config import MFP_VARIANT, DiPAConfig
 from dipa.model.network import futures_in_own_frames
 from dipa.prediction import GMMPrediction
-
 
 # Below (10 cm)^2 of mean squared error an instance is already fitted; the floor keeps
 # the normalised L_MSE from amplifying rounding noise there.
@@ -60,7 +60,10 @@ def batch_loss(net: torch.nn.Module, batch: AgentBatch, cfg: DiPAConfig) -> Loss
     """`dipa_loss` of the DiPA network `net` (or its distributed wrapper) on a batch, in
     each agent's own frame. The loss is the same in every frame, since densities and
     distances do not change under a rotation and shift, but the move of each mixture into
-    the batch frame is a sizeable share of a training step, and its clamps are not needed."""
+    the batch frame is a sizeable share of a training step, and its clamps are not needed.
+    MFP-general trains on each instance's target, in its frame (the batch frame)."""
+    if cfg.variant == MFP_VARIANT:
+        return mfp_loss(net(batch, targets_only=True), batch.future[:, :1], batch.future_mask[:, :1])
     return dipa_loss(net(batch, own_frames=True), futures_in_own_frames(batch), batch.future_mask, cfg)
 
 
@@ -103,3 +106,26 @@ def dipa_loss(pred: GMMPrediction, gt: torch.Tensor, mask: torch.Tensor, cfg: Di
 
     spatial, mse, dist = mean(l_spatial), mean(l_mse), mean(l_dist)
     return LossTerms(total=spatial + mse + dist, spatial=spatial, mse=mse, dist=dist)
+
+
+def mfp_loss(pred: GMMPrediction, gt: torch.Tensor, mask: torch.Tensor) -> LossTerms:
+    """MFP's EM over its K modes. E-step: the posterior over modes q(z) proportional to
+    p(z | x) prod_t N(y_t | z), held constant; M-step: minimise -sum_z q(z) ln N(y | z) per
+    known step (`spatial`) and the prior's cross-entropy to q, -sum_z q(z) ln p(z | x)
+    (`dist`); `mse` is zero. Shapes as dipa_loss's."""
+    agents = mask.any(-1)
+    n_agents = agents.sum().clamp_min(1)
+    m = mask.to(pred.means.dtype)
+    log_n = component_log_density(pred.means, pred.scales, pred.rho, gt)                # [B, A, K, T]
+    path_log_n = (log_n * m[..., None, :]).sum(-1)                                      # [B, A, K]
+    log_prior = pred.log_weights_n if pred.log_weights_n is not None else torch.log(pred.weights_n)
+    posterior = torch.softmax(log_prior.detach() + path_log_n.detach(), -1)
+    steps = m.sum(-1).clamp_min(1.0)
+    spatial = -(posterior * path_log_n).sum(-1) / steps
+    dist = -(posterior * log_prior).sum(-1)
+
+    def mean(v: torch.Tensor) -> torch.Tensor:
+        return (v * agents).sum() / n_agents
+
+    zero = spatial.new_zeros(())
+    return LossTerms(total=mean(spatial) + mean(dist), spatial=mean(spatial), mse=zero, dist=mean(dist))

@@ -27,7 +27,9 @@ from dipa.prediction import GMMPrediction, agent_frame_to_batch
 
 _X, _Y, _COS, _SIN, _VX, _VY, _SPEED = range(len(HISTORY_FEATURES))
 # Fixed input scales so that features are O(1): positions /10 m, speeds /10 m/s, sizes /5 m.
-_POS_SCALE, _VEL_SCALE, _SIZE_SCALE = 10.0, 10.0, 5.0
+POS_SCALE, VEL_SCALE, SIZE_SCALE = 10.0, 10.0, 5.0
+# the history features' scales, in HISTORY_FEATURES order
+HISTORY_SCALE = torch.tensor([1 / POS_SCALE] * 2 + [1.0, 1.0] + [1 / VEL_SCALE] * 3)
 PAIR_FEATURES = 8
 LANE_POINT_FEATURES = 5      # x, y, direction cos, sin (own frame), lane width
 _CONTEXT_CHUNK = 8      # instances per gather of their pair blocks (forward_scene)
@@ -73,10 +75,10 @@ def futures_in_own_frames(batch: AgentBatch) -> torch.Tensor:
 
 
 def pair_state(position: torch.Tensor, velocity: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
-    """[..., 6] what pair_features needs of an agent: position / _POS_SCALE, velocity /
-    _VEL_SCALE and heading (cos, sin), from position [..., 2] (m), velocity [..., 2] (m/s)
+    """[..., 6] what pair_features needs of an agent: position / POS_SCALE, velocity /
+    VEL_SCALE and heading (cos, sin), from position [..., 2] (m), velocity [..., 2] (m/s)
     and heading [..., 2] in one common frame. Scaling each agent once, not each pair."""
-    return torch.cat([position / _POS_SCALE, velocity / _VEL_SCALE, heading], -1)
+    return torch.cat([position / POS_SCALE, velocity / VEL_SCALE, heading], -1)
 
 
 def pair_features(state_i: torch.Tensor, state_j: torch.Tensor) -> torch.Tensor:
@@ -89,16 +91,11 @@ def pair_features(state_i: torch.Tensor, state_j: torch.Tensor) -> torch.Tensor:
     # the three vectors (position, velocity, heading of j) turned into i's frame at once
     local = to_frame(seen, state_i[..., 4:5], state_i[..., 5:6]).flatten(-2)         # [..., 6]
     dx, dy, dvx, dvy = local[..., 0], local[..., 1], local[..., 2], local[..., 3]
-    # both scaled already: dist / _POS_SCALE from scaled offsets, and closing / _VEL_SCALE
+    # both scaled already: dist / POS_SCALE from scaled offsets, and closing / VEL_SCALE
     # = -(d . dv) / |d| whatever the two scales are
-    dist = torch.sqrt(dx * dx + dy * dy + 1e-6 / _POS_SCALE**2)
+    dist = torch.sqrt(dx * dx + dy * dy + 1e-6 / POS_SCALE**2)
     closing = (dx * dvx + dy * dvy).div_(dist).neg_()
     return torch.cat([local[..., :2], dist[..., None], local[..., 2:], closing[..., None]], -1)
-
-
-# Parameters of the largest network built: the paper's has about 0.2 M; beyond this a
-# checkpoint or a typo would allocate gigabytes before anything else could go wrong.
-MAX_PARAMETERS = 20_000_000
 
 
 def parameter_count(cfg: DiPAConfig) -> int:
@@ -115,18 +112,6 @@ def parameter_count(cfg: DiPAConfig) -> int:
             + linear(3 * h, 2 * h) + linear(2 * h, 2 * h)
             + 2 * linear(2 * h, k * tf * 2) + linear(2 * h, k * tf) + 2 * linear(2 * h, k)
             + (linear(LANE_POINT_FEATURES, h // 2) + linear(h // 2, h) + linear(h + 1, h) if cfg.lanes else 0))
-
-
-def check_size(cfg: DiPAConfig) -> None:
-    """One UserInputError for a config whose network would exceed MAX_PARAMETERS, before
-    any memory is allocated for it."""
-    from dipa.errors import UserInputError
-
-    count = parameter_count(cfg)
-    if count > MAX_PARAMETERS:
-        raise UserInputError(f"a network of hidden {cfg.hidden}, {cfg.modes} modes and {cfg.history_frames} + "
-                             f"{cfg.future_frames} frames has {count / 1e6:.0f} M parameters, above "
-                             f"{MAX_PARAMETERS / 1e6:.0f} M; choose a smaller --hidden or window")
 
 
 class DiPA(nn.Module):
@@ -167,9 +152,8 @@ class DiPA(nn.Module):
         self.head_w_n = nn.Linear(2 * h, k)
         t = torch.arange(1, tf + 1, dtype=torch.float32) * FRAME_DT_S
         self.register_buffer("horizon_s", t, persistent=False)
-        scale = torch.tensor([1 / _POS_SCALE] * 2 + [1.0, 1.0] + [1 / _VEL_SCALE] * 3)
-        self.register_buffer("feature_scale", scale, persistent=False)
-        sizes = torch.tensor([1 / _SIZE_SCALE] * 2 + [1.0] * (cfg.attribute_features - 2))  # length, width, types
+        self.register_buffer("feature_scale", HISTORY_SCALE.clone(), persistent=False)
+        sizes = torch.tensor([1 / SIZE_SCALE] * 2 + [1.0] * (cfg.attribute_features - 2))  # length, width, types
         self.register_buffer("attribute_scale", sizes, persistent=False)
 
     def encode(self, local: torch.Tensor, history_mask: torch.Tensor, attributes: torch.Tensor,
@@ -200,8 +184,8 @@ class DiPA(nn.Module):
         step = kept.diff(dim=-2)
         direction = torch.cat([step[..., :1, :], step], -2) + torch.cat([step, step[..., -1:, :]], -2)
         direction = direction / torch.linalg.vector_norm(direction, dim=-1, keepdim=True).clamp_min(1e-6)
-        width = ((widths if dense else widths[seen]) / _SIZE_SCALE)[..., None, None].expand(*kept.shape[:-1], 1)
-        x = torch.cat([kept / _POS_SCALE, direction, width], -1)                         # [M, P, 5]
+        width = ((widths if dense else widths[seen]) / SIZE_SCALE)[..., None, None].expand(*kept.shape[:-1], 1)
+        x = torch.cat([kept / POS_SCALE, direction, width], -1)                         # [M, P, 5]
         encoded = self.lane_point(x).amax(-2)
         if dense:
             piece = encoded                                                              # [..., L, H]
@@ -243,10 +227,10 @@ class DiPA(nn.Module):
         # Means integrate a residual velocity on top of constant velocity, and standard
         # deviations integrate a non-negative growth rate: paths stay smooth, spreads never
         # shrink with horizon, and one step cannot wander off on its own.
-        # the residual velocity comes over _VEL_SCALE; its scale and the step's length apply
+        # the residual velocity comes over VEL_SCALE; its scale and the step's length apply
         # once, to the sum
         residual_v = self.head_means(z).reshape(b, a, k, tf, 2)
-        means = torch.add(cv, torch.cumsum(residual_v, -2), alpha=_VEL_SCALE * FRAME_DT_S)
+        means = torch.add(cv, torch.cumsum(residual_v, -2), alpha=VEL_SCALE * FRAME_DT_S)
         growth = nn.functional.softplus(self.head_scales(z).reshape(b, a, k, tf, 2))
         scales = cfg.sigma_min_m + torch.cumsum(growth, -2) * FRAME_DT_S
         rho = 0.95 * torch.tanh(self.head_rho(z).reshape(b, a, k, tf))

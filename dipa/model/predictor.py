@@ -1,16 +1,15 @@
-"""DiPA as a predictor: eval mode, no gradients, k_n settable at prediction time, and the
+"""A trained network (DiPA or MFP-general) as a predictor: eval mode, no gradients, k_n settable at prediction time, and the
 optional speed cap the paper uses against unrealistic outputs."""
 
 from __future__ import annotations
 
 import torch
+from torch import nn
 
 from dipa.data.batch import AgentBatch
 from dipa.data.scenes import SceneBatch
 from dipa.data.tracks import FRAME_DT_S
-from dipa.model.network import DiPA
 from dipa.prediction import GMMPrediction, PredictionWindow
-
 
 # On the CPU, a network call takes instances up to this many agent pairs (A * A each).
 # Past it, a call's temporaries outgrow the caches, and glibc hands their memory back to
@@ -26,7 +25,7 @@ class DiPAPredictor:
     the metrics live. Predictions are made in inference mode, which skips autograd's
     version and view bookkeeping on every call, so they cannot enter a graph that trains."""
 
-    def __init__(self, model: DiPA, k_n: float | None = None, max_speed_mps: float | None = None,
+    def __init__(self, model: nn.Module, k_n: float | None = None, max_speed_mps: float | None = None,
                  device: torch.device | str = "cpu", pairs_per_call: int | None = None):
         """`pairs_per_call`: the most agent pairs per network call (a batch of B instances of
         A agents holds B * A * A); None: CPU_PAIRS_PER_CALL on the CPU, a batch per call on

@@ -26,10 +26,15 @@ from dipa.data.instances import InstanceSet
 from dipa.errors import UserInputError
 from dipa.evaluation import predict_targets
 from dipa.metrics_summary import summarise
-from dipa.model.checkpoint import checkpoint_parts, load_weights, read_checkpoint, save_checkpoint
-from dipa.model.config import DiPAConfig
+from dipa.model.build import build_network
+from dipa.model.checkpoint import (
+    checkpoint_parts,
+    load_weights,
+    read_checkpoint,
+    save_checkpoint,
+)
+from dipa.model.config import MFP_VARIANT, DiPAConfig
 from dipa.model.losses import LossTerms, batch_loss
-from dipa.model.network import DiPA, check_size
 from dipa.model.predictor import DiPAPredictor
 from dipa.progress import ProgressBar
 from dipa.provenance import code_commit, file_sha256
@@ -110,8 +115,7 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
     runtime = {"threads": torch.get_num_threads(), "torch": str(torch.__version__), "commit": code_commit(),
                "device": str(device), "processes": 1 if group is None else group.world}
     seed_everything(train_cfg.seed)
-    check_size(model_cfg)
-    model = DiPA(model_cfg)
+    model = build_network(model_cfg)
     if init is not None:
         _load_initial_weights(model, init)
     model.to(device)
@@ -261,14 +265,16 @@ class _EpochLog:
                 "clipped_fraction": self.clipped / max(len(g), 1)}
 
 
-def _load_initial_weights(model: DiPA, path: Path) -> None:
+def _load_initial_weights(model: torch.nn.Module, path: Path) -> None:
     config, weights = checkpoint_parts(path)
     sizes = ("history_frames", "future_frames", "history_features", "attribute_features", "modes", "hidden", "lanes")
     theirs, ours = config.to_dict(), model.cfg.to_dict()
     differ = [f"{k} {theirs[k]} vs {ours[k]}" for k in sizes if theirs[k] != ours[k]]
+    if (theirs["variant"] == MFP_VARIANT) != (ours["variant"] == MFP_VARIANT):     # another network altogether
+        differ.insert(0, f"variant {theirs['variant']} vs {ours['variant']}")
     if differ:
         raise UserInputError(f"--init {path}: its network differs from this run's ({', '.join(differ)}); "
-                             "fine-tune with the same --modes, --hidden, --map and windowing")
+                             "fine-tune with the same --variant network, --modes, --hidden, --map and windowing")
     load_weights(model, weights, path)
 
 
@@ -282,6 +288,10 @@ def _check_same_run(run_dir: Path, stored: dict, current: dict) -> None:
         a, b = stored.get(part), current.get(part)
         if part == "train" and a is not None:
             a = {**_BEFORE_OPTION_EXISTED, **a}
+        if part == "init" and a is not None and b is not None:
+            # the same initial weights wherever their file now lies: a run folder moved or
+            # copied with its pre-training still resumes
+            a, b = a.get("sha256"), b.get("sha256")
         if a != b:
             raise UserInputError(f"{run_dir} holds a run with another {part} config ({a} vs {b}); "
                                  "choose a new --out to start a different run")

@@ -37,9 +37,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     _augmentation_options(aug)
     aug.set_defaults(run=run_augmentation_cmd)
     paper = exp.add_parser("paper-tables", help="the paper's INTERACTION tables in form: DiPA, its training "
-                                                "ablations, map-free and map-aware, pre-trained on SUMO then fine-tuned",
+                                                "ablations and MFP-general, map-free and map-aware, pre-trained on "
+                                                "SUMO then fine-tuned",
                            description="The augmentation experiment's synthetic-only and pretrain + fine-tune arms "
-                                       "for every training variant, map-free and map-aware (+map), cross-validated "
+                                       "for every training variant (MFP-general included), map-free and map-aware "
+                                       "(+map), cross-validated "
                                        "over the time-block folds; paper_table.md holds predRMS and NLL at 1, 2 and "
                                        "3 s, minADE6, minFDE6, MR6 and the off-road rate, mean ± std, and which of "
                                        "the paper's relations hold. Resumable; each run as in `augmentation`.")

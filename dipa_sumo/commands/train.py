@@ -21,7 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", action="append", required=True, help="training data spec, repeatable")
     p.add_argument("--val", required=True, help="validation data spec")
     p.add_argument("--out", type=Path, required=True, help="run directory (config, checkpoints, history)")
-    p.add_argument("--variant", choices=VARIANTS, default="dipa", help="training regime or ablation")
+    p.add_argument("--variant", choices=VARIANTS, default="dipa",
+                   help="DiPA's training regime or one of its ablations, or mfp-general: the paper's MFP "
+                        "baseline, with its neighbour grid on the lanes (default: dipa)")
     p.add_argument("--mix", action="append", default=[], metavar="SCHEME=SHARE",
                    help="share of each batch drawn from the sources of a scheme, e.g. sumo=0.5")
     p.add_argument("--epochs", type=int, default=10)

@@ -22,6 +22,22 @@ def test_trained_dipa_beats_cv_on_held_out_real_tracks(interaction_dir, tmp_path
     assert sum(dipa["NLL"].values()) < sum(cv["NLL"].values())
 
 
+
+def test_mfp_general_trains_on_a_mapped_recording_and_scores_as_a_predictor(interaction_dir, tmp_path):
+    d = f"{interaction_dir}/recorded_trackfiles/DR_DEU_Roundabout_OF"
+    assert main(["train", "--data", f"interaction:{d}?split=train", "--val", f"interaction:{d}?split=val",
+                 "--variant", "mfp-general", "--out", str(tmp_path / "run"), "--epochs", "4", "--seed", "0"]) == 0
+    config = json.loads((tmp_path / "run" / "config.json").read_text())["model"]
+    assert config["variant"] == "mfp-general" and config["lanes"] is True
+    metrics = {}
+    for name, pred in (("cv", "cv"), ("mfp", f"dipa:{tmp_path / 'run' / 'best.pt'}")):
+        out = tmp_path / f"{name}.json"
+        assert main(["evaluate", "--predictor", pred, "--data", f"interaction:{d}?split=test",
+                     "--fit", f"interaction:{d}?split=train", "--out", str(out)]) == 0
+        metrics[name] = json.loads(out.read_text())
+    assert metrics["mfp"]["K"] == 6 and metrics["mfp"]["minFDE"] < metrics["cv"]["minFDE"]
+    assert 0.0 <= metrics["mfp"]["offroad_rate"] <= 1.0
+
 def test_train_rejects_bad_mix(interaction_dir, tmp_path, capsys):
     code = main(["train", "--data", f"interaction:{interaction_dir}", "--val", f"interaction:{interaction_dir}",
                  "--out", str(tmp_path), "--mix", "sumo=0.5"])

@@ -57,7 +57,6 @@ def test_rows_are_stored_without_padding(tmp_path):
     assert manifest["agent_rows"] == sum(int(p.agent_mask.sum()) for p in parts)
     history_row = 10 * 7 * 4                                   # Th x F float32
     assert manifest["bytes"]["history"] == manifest["agent_rows"] * history_row
-    assert isinstance(store._arrays["history"], np.memmap)
 
 
 def test_a_spec_stored_in_the_cache_matches_its_in_memory_instances_and_is_reused(tmp_path):

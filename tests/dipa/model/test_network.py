@@ -217,7 +217,7 @@ def test_the_parameter_count_from_layer_sizes_is_the_networks(cfg):
 
 def test_a_network_too_large_to_build_is_refused_before_it_is_built():
     from dipa.errors import UserInputError
-    from dipa.model.network import check_size
+    from dipa.model.build import check_size
 
     with pytest.raises(UserInputError, match="hidden 2048, 6 modes and 10 \\+ 30 frames has 117 M parameters"):
         check_size(DiPAConfig(hidden=2048))

@@ -143,6 +143,33 @@ def test_fine_tuning_from_another_network_size_is_refused(tmp_path, data):
               progress=False, init=tmp_path / "pre" / "best.pt")
 
 
+
+def test_fine_tuning_a_dipa_checkpoint_into_mfp_general_is_refused(tmp_path, data):
+    train(tmp_path / "pre", CFG, TrainConfig(epochs=1, batch_size=32), [data[0]], data[1], progress=False)
+    with pytest.raises(UserInputError, match="--init .*variant dipa vs mfp-general"):
+        train(tmp_path / "tuned", DiPAConfig(hidden=16, modes=2, variant="mfp-general"), TrainConfig(epochs=1),
+              [data[0]], data[1], progress=False, init=tmp_path / "pre" / "best.pt")
+
+
+def test_a_fine_tuning_run_resumes_after_its_folder_and_pre_training_move(tmp_path, data):
+    """The initial weights are known by their hash: a copied experiment folder resumes;
+    other initial weights are another run."""
+    import shutil
+
+    one = TrainConfig(epochs=1, batch_size=32)
+    train(tmp_path / "a" / "pre", CFG, one, [data[0]], data[1], progress=False)
+    train(tmp_path / "a" / "tuned", CFG, TrainConfig(epochs=2, batch_size=32), [data[0]], data[1], progress=False,
+          init=tmp_path / "a" / "pre" / "best.pt")
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    before = (tmp_path / "b" / "tuned" / "last.pt").read_bytes()
+    train(tmp_path / "b" / "tuned", CFG, TrainConfig(epochs=2, batch_size=32), [data[0]], data[1], progress=False,
+          init=tmp_path / "b" / "pre" / "best.pt")
+    assert (tmp_path / "b" / "tuned" / "last.pt").read_bytes() == before          # nothing left to train
+    train(tmp_path / "other", CFG, TrainConfig(epochs=1, batch_size=32, seed=3), [data[0]], data[1], progress=False)
+    with pytest.raises(UserInputError, match="another init config"):
+        train(tmp_path / "b" / "tuned", CFG, TrainConfig(epochs=2, batch_size=32), [data[0]], data[1],
+              progress=False, init=tmp_path / "other" / "best.pt")
+
 def test_training_steps_run_with_denormals_flushed_and_the_mode_ends_with_the_run(tmp_path, data, monkeypatch):
     if not torch.set_flush_denormal(False):
         pytest.skip("this CPU cannot flush denormal numbers")
