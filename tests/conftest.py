@@ -81,14 +81,15 @@ def one_torch_thread():
 
 @pytest.fixture(scope="session")
 def online_run(tmp_path_factory):
-    """One short real co-simulation run with cv and untrained map-free and map-aware DiPAs,
-    shared by the online scoring and analysis tests: (run folder, OnlineResult, predictors
-    by name)."""
+    """One short real co-simulation run with cv, untrained map-free and map-aware DiPAs and
+    an untrained map-aware MFP-general, shared by the online scoring and analysis tests:
+    (run folder, OnlineResult, predictors by name)."""
     import torch
 
     from cosim.online_run import run_online
     from cosim.simulation import SumoSimulation
     from dipa.data.instances import WindowConfig
+    from dipa.model.build import build_network
     from dipa.model.config import DiPAConfig
     from dipa.model.network import DiPA
     from dipa.model.predictor import DiPAPredictor
@@ -97,7 +98,8 @@ def online_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("online_run")
     torch.manual_seed(0)
     predictors = {"cv": ConstantVelocity(30), "dipa": DiPAPredictor(DiPA(DiPAConfig(hidden=16))),
-                  "dipa_map": DiPAPredictor(DiPA(DiPAConfig(hidden=16, lanes=True)))}
+                  "dipa_map": DiPAPredictor(DiPA(DiPAConfig(hidden=16, lanes=True))),
+                  "mfp_map": DiPAPredictor(build_network(DiPAConfig(hidden=16, lanes=True, variant="mfp-general")))}
     with SumoSimulation("roundabout_1lane", minutes=1.0, warmup_s=40.0) as sim:
         result = run_online(sim, predictors, WindowConfig(), seed=2, out_dir=out, progress=False)
     return out, result, predictors

@@ -27,7 +27,7 @@ CFG = WindowConfig()
 def test_outputs_are_written(online_run):
     out, result, _ = online_run
     metrics = json.loads((out / "online_metrics.json").read_text())
-    for name in ("cv", "dipa", "dipa_map"):
+    for name in ("cv", "dipa", "dipa_map", "mfp_map"):
         m = metrics["predictors"][name]
         for key in ("n_instances", "K", "minADE", "minFDE", "MR", "brier_minFDE", "predRMS", "NLL", "NLL_raw",
                     "n_censored", "by_agent_type", "by_scenario", "timeline"):
@@ -35,7 +35,7 @@ def test_outputs_are_written(online_run):
         assert m["n_instances"] > 100 and m["timeline"]
     assert metrics["predictors"]["cv"]["n_instances"] == metrics["predictors"]["dipa"]["n_instances"]
     table = pq.read_table(out / "predictions.parquet").to_pandas()
-    assert set(table["predictor"]) == {"cv", "dipa", "dipa_map"}
+    assert set(table["predictor"]) == {"cv", "dipa", "dipa_map", "mfp_map"}
     assert len(np.asarray(table[table["predictor"] == "dipa"]["weights"].iloc[0])) == 6
     assert (out / "tracks/roundabout_1lane/seed_0002/vehicle_tracks_000.csv").is_file()
     assert (out / "map.osm").is_file() and (out / "network.net.xml").is_file()
@@ -47,7 +47,7 @@ def test_predictions_carry_metadata_and_the_exported_ids(online_run):
     meta = read_prediction_metadata(out / "predictions.parquet")
     assert meta["schema_version"] == 1 and meta["scenario"] == "roundabout_1lane" and meta["seed"] == 2
     assert meta["units"]["means"] == "m" and meta["frame_dt_s"] == 0.1 and meta["future_frames"] == 30
-    assert set(meta["predictors"]) == {"cv", "dipa", "dipa_map"}
+    assert set(meta["predictors"]) == {"cv", "dipa", "dipa_map", "mfp_map"}
     table = pq.read_table(out / "predictions.parquet").to_pandas()
     shard = out / "tracks/roundabout_1lane/seed_0002"
     tracks = pd.concat([pd.read_csv(f) for f in shard.glob("*_tracks_000.csv")])   # bicycles: pedestrian file
@@ -74,7 +74,7 @@ def exported_map(out):
 # the map-aware model reads the network's lanes online and the exported map's offline: the
 # same lanes to within their export's rounding (a centimetre), so its scores agree closely
 # but not to the last digit, as the map-free predictors' do
-TOLERANCE = {"cv": 1e-6, "dipa": 1e-6, "dipa_map": 2e-3}
+TOLERANCE = {"cv": 1e-6, "dipa": 1e-6, "dipa_map": 2e-3, "mfp_map": 2e-3}
 
 
 def test_offline_evaluation_of_exported_tracks_matches_online_scores(online_run):
@@ -140,7 +140,7 @@ def test_off_road_rates_online_match_those_offline_on_the_exported_map(online_ru
         times = table[table["predictor"] == name]
         anchors = pd.DataFrame({"scene": tracks["scene"].iloc[0], "track_id": times["track_id"],
                                 "frame": times["frame"]})
-        instances = make_instances(tracks, CFG, anchors=anchors)
+        instances = make_instances(tracks, CFG, anchors=anchors, maps=exported_map(out))
         mass, realised = instance_offroad(predict_targets(predictor, instances), instances.origin, instances.yaw,
                                           instances.scene, {tracks["scene"].iloc[0]: area.contains})
         online = result.metrics["predictors"][name]
