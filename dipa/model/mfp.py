@@ -173,8 +173,10 @@ class MFPGeneral(nn.Module):
         e = self.encode(inputs.history, inputs.history_mask, inputs.attributes)     # [N, A, H]
         n, a, h = e.shape
         positions = inputs.history[:, :, -1, _X:_Y + 1]
+        # a map-free network (--map none) builds MFP's highway grid whatever lanes the data has
+        lane_mask = inputs.lane_mask if cfg.lanes else torch.zeros_like(inputs.lane_mask)
         cells, has_lane = neighbour_cells(positions, inputs.agent_mask, inputs.lane_points, inputs.lane_widths,
-                                          inputs.lane_mask)
+                                          lane_mask)
         grid = e.new_zeros(n, GRID_ROWS * GRID_COLUMNS + 1, h)
         # agents off the grid write into a spare last cell, dropped below
         slot = torch.where(cells >= 0, cells, GRID_ROWS * GRID_COLUMNS)

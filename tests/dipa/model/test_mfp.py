@@ -123,6 +123,16 @@ def test_only_neighbours_on_the_grid_move_the_targets_prediction():
     assert not torch.allclose(shifted("ahead", 6.0), base)
 
 
+def test_a_map_free_mfp_builds_its_grid_without_the_lanes_it_is_given():
+    _, inst = road_scene(6)
+    batch = collate(inst)
+    free, aware = mfp(cfg=replace(CFG, lanes=False)), mfp(cfg=CFG)
+    no_lanes = replace(batch, lane_mask=torch.zeros_like(batch.lane_mask))
+    with torch.no_grad():
+        torch.testing.assert_close(free(batch, targets_only=True).means, free(no_lanes, targets_only=True).means)
+        assert not torch.allclose(aware(batch, targets_only=True).means, aware(no_lanes, targets_only=True).means)
+
+
 def test_the_em_loss_by_hand():
     """Two modes, one step: posterior q ~ prior x density, spatial = -sum q ln N, dist =
     -sum q ln prior."""
