@@ -6,21 +6,26 @@ from dipa_sumo.cli import main
 from tests.conftest import small_recording
 
 
+def evaluated_against_cv(recording: str, checkpoint, folder) -> dict[str, dict]:
+    """`evaluate` of cv (fitted on the train split) and of the checkpoint on the test split."""
+    metrics = {}
+    for name, pred in (("cv", "cv"), ("trained", f"dipa:{checkpoint}")):
+        out = folder / f"{name}.json"
+        assert main(["evaluate", "--predictor", pred, "--data", f"interaction:{recording}?split=test",
+                     "--fit", f"interaction:{recording}?split=train", "--out", str(out)]) == 0
+        metrics[name] = json.loads(out.read_text())
+    return metrics
+
+
 def test_trained_dipa_beats_cv_on_held_out_real_tracks(interaction_dir, tmp_path, capsys):
     d = interaction_dir
     assert main(["train", "--data", f"interaction:{d}?split=train", "--val", f"interaction:{d}?split=val",
                  "--out", str(tmp_path / "run"), "--epochs", "12", "--seed", "0"]) == 0
-    metrics = {}
-    for name, pred in (("cv", "cv"), ("dipa", f"dipa:{tmp_path / 'run' / 'best.pt'}")):
-        out = tmp_path / f"{name}.json"
-        assert main(["evaluate", "--predictor", pred, "--data", f"interaction:{d}?split=test",
-                     "--fit", f"interaction:{d}?split=train", "--out", str(out)]) == 0
-        metrics[name] = json.loads(out.read_text())
-    cv, dipa = metrics["cv"], metrics["dipa"]
+    metrics = evaluated_against_cv(d, tmp_path / "run" / "best.pt", tmp_path)
+    cv, dipa = metrics["cv"], metrics["trained"]
     assert dipa["K"] == 6 and dipa["n_instances"] == cv["n_instances"]
     assert dipa["minADE"] < cv["minADE"] and dipa["minFDE"] < cv["minFDE"]
     assert sum(dipa["NLL"].values()) < sum(cv["NLL"].values())
-
 
 
 def test_mfp_general_trains_on_a_mapped_recording_and_scores_as_a_predictor(interaction_dir, tmp_path):
@@ -29,14 +34,10 @@ def test_mfp_general_trains_on_a_mapped_recording_and_scores_as_a_predictor(inte
                  "--variant", "mfp-general", "--out", str(tmp_path / "run"), "--epochs", "4", "--seed", "0"]) == 0
     config = json.loads((tmp_path / "run" / "config.json").read_text())["model"]
     assert config["variant"] == "mfp-general" and config["lanes"] is True
-    metrics = {}
-    for name, pred in (("cv", "cv"), ("mfp", f"dipa:{tmp_path / 'run' / 'best.pt'}")):
-        out = tmp_path / f"{name}.json"
-        assert main(["evaluate", "--predictor", pred, "--data", f"interaction:{d}?split=test",
-                     "--fit", f"interaction:{d}?split=train", "--out", str(out)]) == 0
-        metrics[name] = json.loads(out.read_text())
-    assert metrics["mfp"]["K"] == 6 and metrics["mfp"]["minFDE"] < metrics["cv"]["minFDE"]
-    assert 0.0 <= metrics["mfp"]["offroad_rate"] <= 1.0
+    metrics = evaluated_against_cv(d, tmp_path / "run" / "best.pt", tmp_path)
+    assert metrics["trained"]["K"] == 6 and metrics["trained"]["minFDE"] < metrics["cv"]["minFDE"]
+    assert 0.0 <= metrics["trained"]["offroad_rate"] <= 1.0
+
 
 def test_train_rejects_bad_mix(interaction_dir, tmp_path, capsys):
     code = main(["train", "--data", f"interaction:{interaction_dir}", "--val", f"interaction:{interaction_dir}",
