@@ -38,6 +38,7 @@ AGENT_FIELDS = ("history", "history_mask", "attributes", "future", "future_mask"
                 "agent_types")
 INSTANCE_FIELDS = ("target_end", "origin", "yaw", "frame", "scene", "has_lanes")
 _CODED = ("track_ids", "agent_types", "scene")
+_ADVISE = hasattr(os, "posix_fadvise")     # not on macOS
 
 
 class StoreWriter:
@@ -189,6 +190,8 @@ class InstanceStore:
         slot = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
         out = {}
         for name in AGENT_FIELDS:
+            self._announce(name, start, count)
+        for name in AGENT_FIELDS:
             dtype, tail = self._specs[name]
             rows = self._read_rows(name, start, count)
             fill = -1 if name == "lanes" else 0
@@ -203,11 +206,25 @@ class InstanceStore:
                 out[name] = self._vocab[name][values] if name in _CODED else values
         return InstanceSet(agent_mask=agent_mask, **out, lane_pieces=self.lane_pieces)
 
+    def _announce(self, name: str, start: np.ndarray, count: np.ndarray) -> None:
+        """Tell the kernel every row range a batch will read, so that the reads of pages not
+        yet cached run at once, not one after another as the reads below reach them."""
+        if not _ADVISE:
+            return
+        row_bytes = self._row_bytes(name)
+        fd = self._files[name]
+        for first, n in zip((start * row_bytes).tolist(), (count * row_bytes).tolist()):
+            os.posix_fadvise(fd, first, n, os.POSIX_FADV_WILLNEED)
+
+    def _row_bytes(self, name: str) -> int:
+        dtype, tail = self._specs[name]
+        return dtype.itemsize * int(np.prod(tail, dtype=np.int64))
+
     def _read_rows(self, name: str, start: np.ndarray, count: np.ndarray) -> np.ndarray:
         """[sum(count), ...] the rows start[i] .. start[i] + count[i] - 1 of each i, one
         positioned read per instance into one array."""
         dtype, tail = self._specs[name]
-        row_bytes = dtype.itemsize * int(np.prod(tail, dtype=np.int64))
+        row_bytes = self._row_bytes(name)
         rows = np.empty((int(count.sum()), *tail), dtype)
         view = memoryview(rows.reshape(-1).view(np.uint8))
         fd, at = self._files[name], 0

@@ -3,6 +3,8 @@ share), and how a batch splits into groups of similar agent counts."""
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from dipa.data.instance_store import InstanceStore
@@ -40,8 +42,22 @@ class BatchSampler:
 
     def epoch(self, seed: int, epoch: int):
         rng = np.random.default_rng([seed, epoch])
-        for source, index in self._batch_indices(rng):
-            yield self._take(source, index)
+        batches = self._batch_indices(rng)
+        if not any(isinstance(s, InstanceStore) for s in self.sources):
+            for source, index in batches:
+                yield self._take(source, index)
+            return
+        # a store's batch is read from disk while the one before it trains: the reads wait
+        # on the disk (and release the GIL) where torch computes on its own threads
+        with ThreadPoolExecutor(1, thread_name_prefix="dipa-batch-reader") as reader:
+            pending = None
+            for source, index in batches:
+                following = reader.submit(self._take, source, index)
+                if pending is not None:
+                    yield pending.result()
+                pending = following
+            if pending is not None:
+                yield pending.result()
 
     def _take(self, source: np.ndarray, index: np.ndarray) -> InstanceSet:
         """The instances (source[m], index[m]), in that order."""

@@ -64,3 +64,26 @@ def test_width_groups_cover_a_batch_once_at_the_least_padding_of_any_three_cuts(
 
     least = min(pairs(c) for c in itertools.combinations_with_replacement(range(1, len(ordered)), 2))
     assert sum(len(g) * int(widths[g].max()) ** 2 for g in groups) == least
+
+
+@pytest.mark.parametrize("shares", [None, [0.5, 0.5]], ids=["one-pass", "mixed"])
+def test_a_stores_batches_read_ahead_are_the_in_memory_batches_in_order(tmp_path, shares):
+    from dipa.data.instance_store import write_store
+    from dipa.training.sampling import BatchSampler
+
+    parts = [fork_instances(40, seed=0), fork_instances(30, seed=1)]
+    stores = [write_store(tmp_path / f"s{i}", [p]) for i, p in enumerate(parts)]
+    in_memory = list(BatchSampler(parts, 16, shares).epoch(3, 1))
+    from_store = list(BatchSampler(stores, 16, shares).epoch(3, 1))
+    assert len(from_store) == len(in_memory) == 5
+    for a, b in zip(from_store, in_memory):
+        np.testing.assert_array_equal(a.history[:, :b.history.shape[1]], b.history)
+        np.testing.assert_array_equal(a.track_ids[:, 0], b.track_ids[:, 0])
+    # a consumer that stops early leaves no reader thread behind
+    import threading
+
+    batches = BatchSampler(stores, 16, shares).epoch(3, 1)
+    np.testing.assert_array_equal(next(batches).track_ids[:, 0], in_memory[0].track_ids[:, 0])
+    assert any(t.name.startswith("dipa-batch-reader") for t in threading.enumerate())
+    batches.close()
+    assert not any(t.name.startswith("dipa-batch-reader") for t in threading.enumerate())
