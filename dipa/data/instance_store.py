@@ -147,7 +147,6 @@ class InstanceStore:
             raise ValueError(f"{self.folder}: not a {FORMAT} folder")
         self._n, self.width = manifest["instances"], manifest["width"]
         self.offsets = np.load(self.folder / "offsets.npy")
-        self._manifest = manifest
         self._specs = {name: (np.dtype(spec["dtype"]), tuple(spec["tail"])) for name, spec in manifest["fields"].items()}
         # a few dozen bytes per instance: a million instances hold tens of MB
         self._instance = {name: np.fromfile(self.folder / f"{name}.bin", dtype=self._specs[name][0]).reshape(
