@@ -27,12 +27,7 @@ import numpy as np
 import torch
 
 from cosim.interrupts import ctrl_c_deferred, ctrl_c_pending, raise_pending
-from cosim.online_predicting import (
-    OnlinePredicting,
-    PredictingOutcome,
-    PredictorFailed,
-    interrupted_at,
-)
+from cosim.online_predicting import OnlinePredicting, PredictingOutcome, PredictorFailed, interrupted_at
 from cosim.pool import die_with_parent
 from cosim.recorder import RecordedFrames, TrackRecorder
 

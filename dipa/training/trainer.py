@@ -27,12 +27,7 @@ from dipa.errors import UserInputError
 from dipa.evaluation import predict_targets
 from dipa.metrics_summary import summarise
 from dipa.model.build import build_network
-from dipa.model.checkpoint import (
-    checkpoint_parts,
-    load_weights,
-    read_checkpoint,
-    save_checkpoint,
-)
+from dipa.model.checkpoint import checkpoint_parts, load_weights, read_checkpoint, save_checkpoint
 from dipa.model.config import MFP_VARIANT, DiPAConfig
 from dipa.model.losses import LossTerms, batch_loss
 from dipa.model.predictor import DiPAPredictor
