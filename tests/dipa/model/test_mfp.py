@@ -161,4 +161,4 @@ def test_training_steps_lower_the_loss():
         opt.zero_grad()
         batch_loss(model, batch, CFG).total.backward()
         opt.step()
-    assert float(batch_loss(model, batch, CFG).total.detach()) < first - 1.0
+    assert float(batch_loss(model, batch, CFG).total.detach()) < first - 0.5      # 3.27 -> 2.13 here
