@@ -6,19 +6,21 @@ from __future__ import annotations
 import numpy as np
 
 from analysis.runs import realised_paths
-from dipa import metrics
-from dipa.prediction_file import PredictionArrays
+from dipa.eval import metrics
+from dipa.io.prediction_file import PredictionArrays
 
 # predictions per pass: the metrics' float64 temporaries stay bounded however long the run
 CHUNK_ROWS = 20_000
 
 
 def kn_sweep(preds: PredictionArrays, tracks, future_frames: int,
-             k_values: np.ndarray = np.linspace(0.0, 1.0, 11),
+             k_values: np.ndarray | None = None,
              chunk_rows: int = CHUNK_ROWS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(k_n [S], predRMS at the last step [S] in m, NLL at the last step [S] in ln m^-2),
-    over the predictions whose whole horizon was realised, `chunk_rows` at a time."""
-    gt, mask = realised_paths(tracks, preds.track_id, preds.frame, future_frames)
+    over the predictions whose whole horizon was realised, `chunk_rows` at a time; k_n runs
+    over 0, 0.1, ..., 1 unless `k_values` is given."""
+    k_values = np.linspace(0.0, 1.0, 11) if k_values is None else k_values
+    gt, mask = realised_paths(tracks, preds.scene, preds.track_id, preds.frame, future_frames)
     full = np.flatnonzero(mask.all(1))
     squared, nll = np.zeros(len(k_values)), np.zeros(len(k_values))
     for start in range(0, len(full), chunk_rows):

@@ -10,11 +10,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
 
-from dipa.data.interaction import WALKER_TYPES  # noqa: E402
+from dipa.data.interaction import WALKER_TYPES
 from dipa.data.tracks import FRAME_DT_S
 
 COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -48,7 +48,7 @@ def short_name(name: str) -> str:
 def plot_horizon(methods: dict[str, dict], path: Path, title: str = "") -> Figure:
     """predRMS and NLL against horizon with methods overlaid, and minADE / minFDE / MR bars."""
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
-    for i, (name, m) in enumerate(methods.items()):
+    for name, m in methods.items():
         secs = [float(s) for s in m["predRMS"]]
         c = predictor_colour(name)
         axes[0].plot(secs, list(m["predRMS"].values()), "o-", color=c, label=short_name(name))

@@ -17,12 +17,12 @@ from analysis.road_map import draw_lanelet2_map, draw_sumo_network
 from analysis.runs import RunOutputs, load_run, unique_labels
 from analysis.scene_plot import plot_risky_pair, plot_scenes
 from analysis.tables import agent_type_table, methods_table, realism_table, toy_fork_table, training_runs_table
-from dipa.atomic_io import process_running, signals_held, write_text_atomic
-from dipa.experiments.toy_fork import LEFT_SHARE
 from dipa.data.interaction import load_interaction
 from dipa.data.specs import load_spec, parse_spec
-from dipa.prediction_file import predictor_names, read_prediction_metadata, read_predictions
 from dipa.data.tracks import FRAME_DT_S
+from dipa.experiments.toy_fork import LEFT_SHARE
+from dipa.io.atomic import remove_dead_temporaries, signals_held, staging_path, write_text_atomic
+from dipa.io.prediction_file import predictor_names, read_prediction_metadata, read_predictions
 
 
 def build_report(run_paths: list[Path], out: Path) -> Path:
@@ -33,10 +33,8 @@ def build_report(run_paths: list[Path], out: Path) -> Path:
     for r, label in zip(runs, unique_labels(run_paths)):
         r.label = label
     out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob(".report-*.partial"):     # a report stopped by Ctrl-C or a kill
-        if not process_running(int(stale.name.split("-")[1].split(".")[0])):
-            shutil.rmtree(stale, ignore_errors=True)
-    staging = out / f".report-{os.getpid()}.partial"
+    remove_dead_temporaries(out)     # a report stopped by Ctrl-C or a kill
+    staging = staging_path(out / "report")
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir()
     try:
@@ -128,7 +126,8 @@ def _cv_section(r: RunOutputs) -> list[str]:
     steps = {s: i for s, i in ((1.0, 9), (2.0, 19), (3.0, 29)) if i < len(c["sigma_lon_m"])}
     return [f"## Constant-velocity parameters: {r.label}", "",
             "| horizon (s) | " + " | ".join(f"{s:g}" for s in steps) + " |", "|---|" + "---|" * len(steps),
-            "| spread along the heading (m) | " + " | ".join(f"{c['sigma_lon_m'][i]:.2f}" for i in steps.values()) + " |",
+            "| spread along the heading (m) | "
+            + " | ".join(f"{c['sigma_lon_m'][i]:.2f}" for i in steps.values()) + " |",
             "| spread across it (m) | " + " | ".join(f"{c['sigma_lat_m'][i]:.2f}" for i in steps.values()) + " |", ""]
 
 
@@ -139,7 +138,8 @@ def _shards_section(r: RunOutputs, out: Path) -> list[str]:
     for shard in r.shards:
         m = json.loads((shard / "manifest.json").read_text())
         c = m.get("counts", {})
-        rows.append(f"| {shard.relative_to(r.path) if shard != r.path else shard.name} | {m.get('layout', 'recording')} "
+        name = shard.relative_to(r.path) if shard != r.path else shard.name
+        rows.append(f"| {name} | {m.get('layout', 'recording')} "
                     f"| {m.get('minutes')} | {c.get('vehicle_tracks', '')} | {c.get('pedestrian_tracks', '')} | "
                     f"{c.get('vehicle_rows', 0) + c.get('pedestrian_rows', 0) or ''} | {m.get('teleports', '')} |")
     md = [f"## Synthetic data: {r.label}", "", f"{len(r.shards)} shards.", "", *rows, ""]
@@ -197,10 +197,12 @@ def _online_section(r: RunOutputs, out: Path) -> list[str]:
     run = r.online["run"]
     md = [f"## Online co-simulation: {run['scenario']}, seed {run['seed']}", "",
           f"{run['minutes']:.1f} simulated minutes, predictions every {run['predict_every_s']:.1f} s, "
-          f"{run['history_frames'] * FRAME_DT_S:.1f} s observed and {run['future_frames'] * FRAME_DT_S:.1f} s predicted. "
+          f"{run['history_frames'] * FRAME_DT_S:.1f} s observed and "
+          f"{run['future_frames'] * FRAME_DT_S:.1f} s predicted. "
           "Predictors are scored on the same instances.", ""]
     plots.plot_timeline(r.online, out / f"timeline_{r.slug}.png")
-    md += [f"![online timeline](timeline_{r.slug}.png)", "", "Per target agent type:", "", agent_type_table(r.online), "",
+    md += [f"![online timeline](timeline_{r.slug}.png)", "", "Per target agent type:", "",
+           agent_type_table(r.online), "",
            "*Censored*: predictions whose target left the network (or was teleported) before its horizon "
            "ended. Their realised steps count in predRMS and NLL; they are left out of minADE, minFDE, MR "
            "and brier-minFDE, which need the whole future.", ""]
@@ -215,8 +217,8 @@ def _online_section(r: RunOutputs, out: Path) -> list[str]:
         if not np.allclose(preds.weights_s, preds.weights_n):
             k, rms, nll = kn_sweep(preds, tracks, run["future_frames"])
             model_k_n = read_prediction_metadata(preds_file).get("predictors", {}).get(name, {}).get("k_n")
-            plots.plot_kn_tradeoff(k, rms, nll, run["future_frames"] * FRAME_DT_S, out / f"kn_tradeoff_{r.slug}.png", name,
-                                   model_k_n)
+            plots.plot_kn_tradeoff(k, rms, nll, run["future_frames"] * FRAME_DT_S, out / f"kn_tradeoff_{r.slug}.png",
+                                   name, model_k_n)
             md += ["### The k_n trade-off", "", f"![k_n trade-off](kn_tradeoff_{r.slug}.png)", "",
                    "| k_n | " + " | ".join(f"{v:.1f}" for v in k) + " |", "|---|" + "---|" * len(k),
                    "| predRMS@last (m) | " + " | ".join(f"{v:.2f}" for v in rms) + " |",

@@ -10,8 +10,9 @@ import numpy as np
 import pandas as pd
 
 from dipa.data.interaction import load_interaction
+from dipa.data.tracks import by_key, realised_after
 from dipa.errors import UserInputError
-from dipa.prediction_file import PREDICTIONS_SUFFIX
+from dipa.io.prediction_file import PREDICTIONS_SUFFIX
 
 
 @dataclass
@@ -41,8 +42,12 @@ class RunOutputs:
         return self.label.replace("/", "--")
 
     def tracks(self) -> pd.DataFrame:
-        """The realised tracks a simulate run exported."""
-        return load_interaction(self.path / "tracks")
+        """The realised tracks a simulate run exported, their scene named as the run's
+        predictions name it (the scenario; the export's scene is its file's path)."""
+        tracks = load_interaction(self.path / "tracks")
+        if self.online is not None:
+            tracks["scene"] = self.online["run"]["scenario"]
+        return tracks
 
     @property
     def network(self) -> Path | None:
@@ -105,7 +110,7 @@ def unique_labels(paths: list[Path]) -> list[str]:
     if len(set(resolved)) < len(resolved):
         twice = next(p for p, r in zip(paths, resolved) if resolved.count(r) > 1)
         raise UserInputError(f"{twice}: given more than once; name each run once")
-    for parents in range(0, 64):
+    for parents in range(64):
         labels = ["/".join([*r.parent.parts[max(1, len(r.parent.parts) - parents):], r.stem if r.is_file() else r.name])
                   for r in resolved]
         if len(set(labels)) == len(labels):
@@ -158,12 +163,9 @@ def _check_metrics(m: dict, where: str) -> None:
         raise UserInputError(f"{where}: horizons {sorted(horizons)} are not seconds") from None
 
 
-def realised_paths(tracks: pd.DataFrame, track_ids: np.ndarray, frames: np.ndarray,
+def realised_paths(tracks: pd.DataFrame, scenes: np.ndarray, track_ids: np.ndarray, frames: np.ndarray,
                    future_frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """World positions [N, Tf, 2] after each (track, frame) and their mask [N, Tf]."""
-    table = tracks.set_index(["track_id", "frame"])[["x", "y"]]
-    want = pd.MultiIndex.from_arrays([np.repeat(track_ids, future_frames),
-                                      (frames[:, None] + np.arange(1, future_frames + 1)).ravel()])
-    xy = table.reindex(want).to_numpy().reshape(len(frames), future_frames, 2)
-    mask = np.isfinite(xy).all(-1)
+    """World positions [N, Tf, 2] after each (scene, track, frame), 0 where unrecorded, and
+    their mask [N, Tf]."""
+    xy, mask = realised_after(by_key(tracks), scenes, track_ids, frames, future_frames)
     return np.nan_to_num(xy), mask

@@ -4,24 +4,23 @@ and step, drawn more opaque for heavier modes."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.patches import Ellipse, Polygon  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Ellipse, Polygon
 
-from matplotlib.figure import Figure  # noqa: E402
-
-from analysis.plots import save_figure, short_name  # noqa: E402
-from dipa.prediction_file import PredictionArrays  # noqa: E402
-from dipa.data.tracks import FRAME_DT_S  # noqa: E402
-from dipa.geometry import rectangle_corners  # noqa: E402
+from analysis.plots import save_figure, short_name
+from dipa.data.tracks import FRAME_DT_S, footprint_sizes
+from dipa.geometry import rectangle_corners
+from dipa.io.prediction_file import PredictionArrays
 
 HISTORY_COLOUR, FUTURE_COLOUR = "#e6b800", "black"
 NEIGHBOUR_COLOUR = "#bdbdbd"
@@ -70,12 +69,10 @@ def draw_moment(ax: Axes, tracks: pd.DataFrame, preds: PredictionArrays, frame: 
         ax.set_xlim(focus[0] - half_width_m, focus[0] + half_width_m)
         ax.set_ylim(focus[1] - half_width_m, focus[1] + half_width_m)
     colour_of = {t: TARGET_COLOURS[j % len(TARGET_COLOURS)] for j, t in enumerate(preds.track_id[chosen])}
-    for _, r in now.iterrows():
-        length = r["length"] if np.isfinite(r["length"]) else 0.5
-        width = r["width"] if np.isfinite(r["width"]) else 0.5
+    for (_, r), length, width in zip(now.iterrows(), *footprint_sizes(now)):
         box = rectangle_corners(np.array([r["x"], r["y"]]), np.array(r["yaw"]), length, width)
-        ax.add_patch(Polygon(box, closed=True, facecolor=colour_of.get(r["track_id"], NEIGHBOUR_COLOUR), edgecolor="black",
-                             linewidth=0.5, alpha=0.85, zorder=5))
+        ax.add_patch(Polygon(box, closed=True, facecolor=colour_of.get(r["track_id"], NEIGHBOUR_COLOUR),
+                             edgecolor="black", linewidth=0.5, alpha=0.85, zorder=5))
     by_track = tracks.set_index("track_id")
     tf = preds.means.shape[2]
     for i in chosen:

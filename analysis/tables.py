@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from analysis.plots import short_name
-from dipa.metrics_summary import MetricsSummary, format_table
+from dipa.eval.summary import MetricsSummary, format_table
 
 
 def methods_table(methods: dict[str, dict]) -> str:

@@ -23,8 +23,9 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from dipa_sumo.commands import COMMANDS  # noqa: E402
-from user_command import dipa_sumo_command  # noqa: E402
+from user_command import dipa_sumo_command
+
+from dipa_sumo.commands import COMMANDS
 
 MISTAKE = ["simulate", "--scenario", "no_such_scenario", "--predictor", "cv"]
 

@@ -26,10 +26,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from dipa.data import instances  # noqa: E402
-from dipa.data.instances import TrackColumns, WindowConfig  # noqa: E402
-from dipa.data.scenes import make_scene  # noqa: E402
-from synthetic_scenes import HISTORY_FRAMES, synthetic_tracks  # noqa: E402
+from synthetic_scenes import HISTORY_FRAMES, synthetic_tracks
+
+from dipa.data import instances
+from dipa.data.instances import TrackColumns, WindowConfig
+from dipa.data.scenes import make_scene
 
 AGENT_COUNTS = (100, 1000, 3000, 10000)
 NEIGHBOUR_AGENT_COUNTS = (100, 150, 200, 250, 300, 350, 400)

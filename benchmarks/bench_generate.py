@@ -46,18 +46,19 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from cosim.generation import ShardTask, generate_shard  # noqa: E402
-from cosim.pool import START_METHODS, run_tasks, start_method  # noqa: E402
-from cosim.simulation import SumoSimulation  # noqa: E402
-from dipa.data.tracks import FRAME_DT_S  # noqa: E402
-from dipa_sumo.commands.compute import usable_cores  # noqa: E402
-from sumo_scenarios.catalog import SCENARIOS, get_scenario  # noqa: E402
-from sumo_scenarios.errors import ScenarioError  # noqa: E402
-from user_command import dipa_sumo_command  # noqa: E402
+from user_command import dipa_sumo_command
+
+from cosim.generation import ShardTask, generate_shard
+from cosim.pool import START_METHODS, run_tasks, start_method
+from cosim.simulation import SumoSimulation
+from dipa.data.tracks import FRAME_DT_S
+from dipa_sumo.commands.compute import usable_cores
+from sumo_scenarios.catalog import SCENARIOS, get_scenario
+from sumo_scenarios.errors import ScenarioError
 
 WARMUP_S = 60.0
 SCALING_SEEDS = [0, 1, 2, 3]
@@ -164,7 +165,8 @@ def main() -> None:
                              "cosim.pool.start_method picks here); the command always picks its own")
     args = parser.parse_args()
     if args.repeats < 1 or not args.minutes > 0:
-        parser.error(f"--repeats {args.repeats} --minutes {args.minutes:g}: need at least 1 repeat and positive minutes")
+        parser.error(f"--repeats {args.repeats} --minutes {args.minutes:g}: "
+                     "need at least 1 repeat and positive minutes")
     names = args.scenario or list(SCENARIOS)
     for name in names:     # built in or imported with `import-map`
         try:

@@ -44,18 +44,19 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from dipa.devices import resolve_device, synchronise  # noqa: E402
-from dipa.model.config import DiPAConfig  # noqa: E402
-from dipa.model.losses import batch_loss  # noqa: E402
-from dipa.model.network import DiPA  # noqa: E402
-from dipa.model.predictor import DiPAPredictor  # noqa: E402
-from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
-from dipa.data.batch import collate  # noqa: E402
-from dipa.training.denormals import denormals_flushed  # noqa: E402
-from dipa.training.sampling import BatchSampler, width_groups  # noqa: E402
-from dipa.training.trainer import TrainConfig, backpropagate_batch, make_optimizer  # noqa: E402
-from dipa_sumo.commands.compute import ONLINE_THREADS  # noqa: E402
-from synthetic_scenes import joint_batch, joint_instances, real_like_agent_counts, scene_batch  # noqa: E402
+from synthetic_scenes import joint_batch, joint_instances, real_like_agent_counts, scene_batch
+
+from dipa.data.batch import collate
+from dipa.model.config import DiPAConfig
+from dipa.model.losses import batch_loss
+from dipa.model.network import DiPA
+from dipa.model.predictor import DiPAPredictor
+from dipa.predictors.constant_velocity import ConstantVelocity
+from dipa.runtime.devices import resolve_device, synchronise
+from dipa.training.denormals import denormals_flushed
+from dipa.training.sampling import BatchSampler, width_groups
+from dipa.training.trainer import TrainConfig, backpropagate_batch, make_optimizer
+from dipa_sumo.commands.compute import ONLINE_THREADS
 
 PAPER_MS_20_AGENTS_GPU = 16.0
 AGENT_COUNTS = (20, 50, 100, 200)
@@ -124,8 +125,9 @@ def main() -> None:
     out["latency_ms_by_agents_online_threads"] = {a: median_ms(lambda s=s: predictor.predict_scene(s), few, device)
                                                   for a, s in scenes.items()}
     torch.set_num_threads(threads)
-    out["joint_latency_ms_by_agents"] = {
-        a: median_ms(lambda b=joint_batch(a).to(device): predictor.predict(b), few, device) for a in AGENT_COUNTS}
+    joint = {a: joint_batch(a).to(device) for a in AGENT_COUNTS}
+    out["joint_latency_ms_by_agents"] = {a: median_ms(lambda b=b: predictor.predict(b), few, device)
+                                         for a, b in joint.items()}
     batched = joint_batch(20, instances=64).to(device)
     ms = median_ms(lambda: predictor.predict(batched), max(args.repeats // 5, 5), device)
     out["agents_per_s_batched"] = 64 * 20 / (ms / 1e3)
@@ -164,7 +166,7 @@ def main() -> None:
         sampler = BatchSampler([pool], 64)
         parts = list(sampler.epoch(0, 0))
         for by_width in (False, True):
-            def load() -> None:    # the loader's share of a step: drawing, gathering and collating one batch
+            def load(by_width=by_width) -> None:    # the loader's share of a step: drawing, gathering, collating
                 for part in sampler.epoch(0, 0):
                     for index in width_groups(part) if by_width else [None]:
                         collate(part, index)
@@ -173,7 +175,7 @@ def main() -> None:
                 median_ms(load, 5, device, warmup=1) / len(sampler))
             steps = iter(range(10**9))
 
-            def real_step(by_width=by_width) -> None:
+            def real_step(by_width=by_width, steps=steps) -> None:
                 opt.zero_grad()
                 backpropagate_batch(model, parts[next(steps) % len(parts)], model.cfg, device, 1.0, by_width, False)
                 opt.step()
@@ -181,7 +183,8 @@ def main() -> None:
             # one pass over the pool's batches per repeat, so both arms see the same instances
             per_pass = median_ms(lambda: [real_step() for _ in parts], 3, device, warmup=1)
             out["train_instances_per_s_real_counts" + ("_bucketed" if by_width else "")] = len(pool) / (per_pass / 1e3)
-    out["bucketing_speedup"] = out["train_instances_per_s_real_counts_bucketed"] / out["train_instances_per_s_real_counts"]
+    out["bucketing_speedup"] = (out["train_instances_per_s_real_counts_bucketed"]
+                                / out["train_instances_per_s_real_counts"])
 
     # last, so that their large one-call allocations leave the figures above as they were:
     # batches as the predictor splits them (at most pairs_per_call agent pairs per network

@@ -32,16 +32,16 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from cosim import online_run  # noqa: E402
-from cosim.memory_reuse import keep_freed_memory  # noqa: E402
-from cosim.simulation import SumoSimulation  # noqa: E402
-from dipa.data.instances import WindowConfig  # noqa: E402
-from dipa.model.config import DiPAConfig  # noqa: E402
-from dipa.model.network import DiPA  # noqa: E402
-from dipa.model.predictor import DiPAPredictor  # noqa: E402
-from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
-from dipa.data.tracks import FRAMES_PER_MINUTE  # noqa: E402
-from dipa_sumo.commands.compute import ONLINE_THREADS  # noqa: E402
+from cosim import online_run
+from cosim.memory_reuse import keep_freed_memory
+from cosim.simulation import SumoSimulation
+from dipa.data.instances import WindowConfig
+from dipa.data.tracks import FRAMES_PER_MINUTE
+from dipa.model.config import DiPAConfig
+from dipa.model.network import DiPA
+from dipa.model.predictor import DiPAPredictor
+from dipa.predictors.constant_velocity import ConstantVelocity
+from dipa_sumo.commands.compute import ONLINE_THREADS
 
 SCENARIO, RATE_SCALE, WARMUP_S = "junction_signalised", 3.5, 120.0
 

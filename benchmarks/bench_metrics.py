@@ -21,8 +21,8 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from dipa import metrics_summary  # noqa: E402
-from dipa.evaluation import TargetPredictions  # noqa: E402
+from dipa.eval import summary as metrics_summary
+from dipa.eval.evaluation import TargetPredictions
 
 STEPS = 30
 

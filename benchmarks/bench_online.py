@@ -34,16 +34,16 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from cosim.memory_reuse import keep_freed_memory  # noqa: E402
-from cosim.online_run import run_online  # noqa: E402
-from cosim.simulation import SumoSimulation  # noqa: E402
-from dipa.data.instances import WindowConfig  # noqa: E402
-from dipa.devices import resolve_device  # noqa: E402
-from dipa.model.config import DiPAConfig  # noqa: E402
-from dipa.model.network import DiPA  # noqa: E402
-from dipa.model.predictor import DiPAPredictor  # noqa: E402
-from dipa.predictors.constant_velocity import ConstantVelocity  # noqa: E402
-from dipa_sumo.commands.compute import ONLINE_THREADS  # noqa: E402
+from cosim.memory_reuse import keep_freed_memory
+from cosim.online_run import run_online
+from cosim.simulation import SumoSimulation
+from dipa.data.instances import WindowConfig
+from dipa.model.config import DiPAConfig
+from dipa.model.network import DiPA
+from dipa.model.predictor import DiPAPredictor
+from dipa.predictors.constant_velocity import ConstantVelocity
+from dipa.runtime.devices import resolve_device
+from dipa_sumo.commands.compute import ONLINE_THREADS
 
 CASES = {"busy_junction": ("junction_signalised", 3.5), "roundabout": ("roundabout_1lane", 1.0)}
 WARMUP_S = 120.0
@@ -118,7 +118,8 @@ def main() -> None:
         row["agents_per_frame"] = runs[0]["sim_only"]["agents"]
         row["sim_ms_per_tick"] = 1e3 * PREDICT_EVERY_STEPS / row["steps_per_s_sim_only"]
         for label in predicting:
-            row[f"ratio_{label}"] = statistics.median(r[label]["steps_per_s"] / r["sim_only"]["steps_per_s"] for r in runs)
+            row[f"ratio_{label}"] = statistics.median(r[label]["steps_per_s"] / r["sim_only"]["steps_per_s"]
+                                                      for r in runs)
             row[f"tick_ms_{label}"] = {part: statistics.median(r[label]["tick_ms"][part] for r in runs)
                                        for part in ("bridge", "scoring", "predict")}
             row[f"tick_ms_{label}"]["rest"] = statistics.median(rest_ms_per_tick(r[label], r["sim_only"]) for r in runs)

@@ -53,7 +53,7 @@ def build_store(folder: Path, target: int):
 
     seeds = 2
     while True:
-        generate(folder, range(0, seeds))
+        generate(folder, range(seeds))
         store = store_instances(parse_spec(f"sumo:{folder}"))
         if len(store) >= target:
             return store

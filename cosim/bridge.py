@@ -8,7 +8,7 @@ import numpy as np
 
 from cosim.network_lanes import network_lane_pieces
 from cosim.simulation import SumoSimulation
-from dipa.data.instances import Anchors, TrackColumns, WindowConfig, target_futures
+from dipa.data.instances import TrackColumns, WindowConfig
 from dipa.data.lane_context import LanePieces
 from dipa.data.scenes import SceneSet, make_scene
 
@@ -39,10 +39,3 @@ def scene_at(cols: TrackColumns | None, now: int, cfg: WindowConfig, lanes: Lane
         return None
     return make_scene(cols, cfg, now, full[present], lanes)
 
-
-def realised_futures(cols: TrackColumns, keys: Anchors, cfg: WindowConfig
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Target futures [N, Tf, 2] (target frame, m), masks [N, Tf] and ends [N, 2] (recorded
-    yaw in the target frame, rad, and speed, m/s, at the last step; NaN if unseen) for
-    (scene, track_id, frame) keys, from track columns that cover their windows."""
-    return target_futures(cols, keys, cfg.future_frames)

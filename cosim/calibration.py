@@ -1,7 +1,7 @@
 """Calibrate a scenario's driver behaviour and demand against a real recording.
 
 A seeded optuna (TPE) search over `DriverBehaviour` and the rate scale minimises the
-realism score (dipa.realism) of a short simulation against the real tracks. Every trial
+realism score (dipa.eval.realism) of a short simulation against the real tracks. Every trial
 simulates the same seed, so trials differ only by their parameters; the best one is then
 scored again on a held-out seed. Trials are appended to a JSON log as they finish, and a
 rerun with the same log resumes the search where it stopped.
@@ -11,16 +11,16 @@ from __future__ import annotations
 
 import json
 import tempfile
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
 
 import optuna
 import pandas as pd
 
 from cosim.simulation import SumoSimulation, scratch_prefix
-from dipa.atomic_io import write_json_atomic
-from dipa.realism import TrafficProfile, compare, profile
+from dipa.eval.realism import TrafficProfile, compare, profile
+from dipa.io.atomic import write_json_atomic
 from sumo_scenarios.demand import CAR_FOLLOW_MODELS, DriverBehaviour
 
 # (low, high) of each searched parameter; rate_scale multiplies the scenario's demand.

@@ -9,9 +9,11 @@ extra columns after the standard ones, which the devkit (it reads by position) i
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Iterable
+from typing import BinaryIO
 
 import numpy as np
 import pandas as pd
@@ -44,7 +46,7 @@ class ExportIds:
     track_ids: dict[str, str]
 
     @classmethod
-    def of(cls, tracks: pd.DataFrame) -> "ExportIds":
+    def of(cls, tracks: pd.DataFrame) -> ExportIds:
         if tracks.empty:
             return cls(1, {})
         first = tracks.groupby("track_id", sort=True).agg(frame=("frame", "min"), agent_type=("agent_type", "first"))
@@ -117,24 +119,22 @@ def write_interaction_csvs(tracks: pd.DataFrame | Iterable[pd.DataFrame], folder
     (TrackRecorder.track_chunks), written one after another so that only a chunk is held."""
     counts: dict[str, int] = {}
     files: dict[str, BinaryIO] = {}
-    try:
+    with contextlib.ExitStack() as open_files:
         for chunk in [tracks] if isinstance(tracks, pd.DataFrame) else tracks:
             for name, walkers in (("vehicle", False), ("pedestrian", True)):
                 table = interaction_table(chunk, ids, walkers)
                 if walkers and table.empty and name not in files:
                     continue
                 if name not in files:
-                    files[name] = open(folder / f"{name}_tracks_{number}.csv", "wb")
+                    files[name] = open_files.enter_context(open(folder / f"{name}_tracks_{number}.csv", "wb"))
                     _write_header(table, files[name])
                 _write_rows(table, files[name])
-                counts[f"{name}_rows"] = counts.get(f"{name}_rows", 0) + int(len(table))
+                counts[f"{name}_rows"] = counts.get(f"{name}_rows", 0) + len(table)
                 counts[f"{name}_tracks"] = counts.get(f"{name}_tracks", 0) + int(table["track_id"].nunique())
         if "vehicle" not in files:     # a recording without vehicles still has its vehicle file
-            _write_csv(pd.DataFrame(columns=list(VEHICLE_COLUMNS + EXTRA_COLUMNS)), folder / f"vehicle_tracks_{number}.csv")
+            _write_csv(pd.DataFrame(columns=list(VEHICLE_COLUMNS + EXTRA_COLUMNS)),
+                       folder / f"vehicle_tracks_{number}.csv")
             counts |= {"vehicle_rows": 0, "vehicle_tracks": 0}
-    finally:
-        for fh in files.values():
-            fh.close()
     return counts
 
 

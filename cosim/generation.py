@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
-from dipa.atomic_io import signals_held
+from dipa.io.atomic import staged_folder
 from sumo_scenarios.demand import DriverBehaviour
 from sumo_scenarios.install import sumo_version
 
@@ -104,10 +103,7 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
     target.parent.mkdir(parents=True, exist_ok=True)
     for stale in target.parent.glob(f".{target.name}.partial-*"):
         shutil.rmtree(stale, ignore_errors=True)
-    staging = target.parent / f".{target.name}.partial-{os.getpid()}"
-    try:
-        # inside the try: a Ctrl-C noticed as mkdir returns must not leave the folder behind
-        staging.mkdir()
+    with staged_folder(target) as staging:
         with SumoSimulation(task.scenario, task.minutes, warmup_s=task.warmup_s, rate_scale=task.rate_scale,
                             workdir=staging / "sumo", behaviour=task.behaviour,
                             view_radius_m=task.view_radius_m) as sim:
@@ -130,14 +126,11 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
                 "layout": task.layout, "export": ids.manifest(), "map": {"sumo": NETWORK_FILE, "lanelet2": MAP_FILE},
                 "sumo_version": sumo_version(),
                 "sumo_options": [Path(o).name if "/" in o else o for o in sim.options],
-                "frames": [1, int(ids.frame_id(sim.recorder.last_frame))] if sim.recorder.last_frame is not None else [],
-                "teleports": sim.teleports, "overlap_removals": sim.overlap_removals, "counts": counts, "demand": sim.demand,
+                "frames": ([1, int(ids.frame_id(sim.recorder.last_frame))]
+                           if sim.recorder.last_frame is not None else []),
+                "teleports": sim.teleports, "overlap_removals": sim.overlap_removals, "counts": counts,
+                "demand": sim.demand,
             }
         shutil.rmtree(staging / "sumo", ignore_errors=True)
         (staging / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
-        staging.rename(target)
-    except BaseException:
-        with signals_held():
-            shutil.rmtree(staging, ignore_errors=True)
-        raise
     return {"shard": str(target), "skipped": False, **counts}

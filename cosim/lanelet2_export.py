@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from cosim.network_lanes import is_vehicle_lane, vehicle_lanes
-from dipa.atomic_io import atomic_output
-from dipa.data.lanes import lane_bounds
 from dipa.data.lanelet2_maps import metres_to_latlon
+from dipa.data.lanes import lane_bounds
+from dipa.io.atomic import atomic_output
 
 LANELET_TAGS = {"type": "lanelet", "subtype": "road", "location": "urban", "one_way": "yes"}
 

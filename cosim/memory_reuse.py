@@ -7,7 +7,8 @@ or returns the top of its heap once enough is free (its trim threshold), so each
 starts with page faults, and the simulation's own steps after a tick meet a colder
 machine. On a quiet 2-core machine, bench_online's constant-velocity tick at the busy
 junction took 0.6-1.0 ms longer this way (its scoring, its bridge and the steps after it),
-and ratio_cv rose from 0.72-0.74 to 0.78 with the memory kept (`--give-memory-back` is the baseline; README.md, later benchmarks/README.md).
+and ratio_cv rose from 0.72-0.74 to 0.78 with the memory kept (`--give-memory-back` is the
+baseline; benchmarks/README.md).
 Keeping it costs no memory over a long run: bench_memory's 20 simulated minutes grew by
 the same MB per minute and peaked at the same RSS either way.
 """

@@ -5,8 +5,8 @@ internal lanes, and tracks drive on them), resampled like a lanelet map's centre
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 

@@ -11,27 +11,27 @@ same outputs.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pandas as pd
 
-from cosim.bridge import realised_futures, scene_at
+from cosim.bridge import scene_at
 from cosim.export import ExportIds
 from cosim.interrupts import interruptible, terminated
 from cosim.recorder import TrackRecorder
 from cosim.scoring import OnlineScorer, ScoredBlock
-from dipa.conflict_scoring import PAIR_COLUMNS, score_conflicts
-from dipa.data.instances import TrackColumns, WindowConfig
+from dipa.data.instances import TrackColumns, WindowConfig, target_futures
 from dipa.data.lane_context import LanePieces
 from dipa.data.scenes import SceneBatch, SceneSet
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
-from dipa.evaluation import Predictor
-from dipa.metrics_summary import SUMMARY_CHUNK
+from dipa.eval.conflict_scoring import PAIR_COLUMNS, score_conflicts
+from dipa.eval.evaluation import Predictor
+from dipa.eval.summary import SUMMARY_CHUNK
+from dipa.io.prediction_file import PredictionWriter
 from dipa.prediction import GMMPrediction, NonFinitePrediction, require_finite
-from dipa.prediction_file import PredictionWriter
 
 
 class PredictorFailed(Exception):
@@ -69,7 +69,7 @@ class OnlinePredicting:
     prediction is only made when its whole horizon fits before `end_frame`."""
 
     def __init__(self, recorder: TrackRecorder, start_frame: int, end_frame: int, predictors: dict[str, Predictor],
-                 cfg: WindowConfig, every: int, sink: "OutputSink", track_rolling: bool,
+                 cfg: WindowConfig, every: int, sink: OutputSink, track_rolling: bool,
                  on_road: Callable[[np.ndarray], np.ndarray] | None = None, lanes: LanePieces | None = None):
         """`on_road`: the network's drivable area (off-road rates); `lanes`: its lane pieces
         (the map-aware predictors' lane context)."""
@@ -79,7 +79,7 @@ class OnlinePredicting:
         self.every = every     # steps between prediction ticks
         self._end_frame, self._predictors, self._cfg, self._sink = end_frame, predictors, cfg, sink
         self._scorer = OnlineScorer(cfg.future_frames, track_rolling=track_rolling, on_road=on_road)
-        self._spent = {name: 0.0 for name in predictors}
+        self._spent = dict.fromkeys(predictors, 0.0)
         self._bridge_s = self._scoring_s = 0.0
         self._ticks = 0
 
@@ -156,7 +156,7 @@ class OnlinePredicting:
     def _resolve_due(self, due: list, cols: TrackColumns | None) -> None:
         """Score the `due` blocks (their horizon is realised by now) from `cols` (_recent_columns)."""
         for block in due:     # their targets were recorded at block.frame >= cols' first frame
-            future, mask, end = realised_futures(cols, block.keys, self._cfg)
+            future, mask, end = target_futures(cols, block.keys, self._cfg.future_frames)
             self._scorer.resolve(block, future, mask, end, self.frame)
 
 

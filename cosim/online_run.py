@@ -3,7 +3,6 @@ online, and write online_metrics.json, predictions.parquet and the realised trac
 
 from __future__ import annotations
 
-import os
 import shutil
 import sys
 import time
@@ -19,21 +18,20 @@ from cosim.generation import MAP_FILE, NETWORK_FILE
 from cosim.interrupts import ctrl_c_deferred, raise_pending
 from cosim.lanelet2_export import write_lanelet2_map
 from cosim.network_lanes import network_lane_pieces, network_lanes
-from cosim.online_predicting import (OnlinePredicting, OutputSink, PredictingOutcome, PredictorFailed,
-                                     interrupted_at)
+from cosim.online_predicting import OnlinePredicting, OutputSink, PredictingOutcome, PredictorFailed, interrupted_at
 from cosim.prediction_worker import PredictionWorker, worker_is_possible
 from cosim.recorder import TrackRecorder
 from cosim.simulation import SumoSimulation
 from cosim.ssm import SSM_THRESHOLDS, read_ssm, ssm_flags
 from dipa import __version__
-from dipa.atomic_io import atomic_output, write_json_atomic
-from dipa.cpu import usable_cores
-from dipa.conflict_scoring import CONFLICT_DEFINITION, summarise_conflicts
 from dipa.data.instances import WindowConfig
 from dipa.data.lanes import DrivableArea
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
-from dipa.evaluation import Predictor
-from dipa.progress import ProgressBar
+from dipa.eval.conflict_scoring import CONFLICT_DEFINITION, summarise_conflicts
+from dipa.eval.evaluation import Predictor
+from dipa.io.atomic import atomic_output, staged_folder, write_json_atomic
+from dipa.runtime.cpu import usable_cores
+from dipa.runtime.progress import ProgressBar
 
 __all__ = ["OnlineResult", "PredictorFailed", "RunInterrupted", "run_online", "write_outputs"]
 
@@ -68,7 +66,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
 
     `predictor_sources` ({label: {"spec": ..., "sha256": ...}}) goes into the predictions
     file's metadata. With `conflicts`, every pair of agents predicted at the same time is
-    scored for conflict risk against what SUMO then realised (dipa.conflict_scoring): a
+    scored for conflict risk against what SUMO then realised (dipa.eval.conflict_scoring): a
     `conflicts` block in the metrics and conflicts.parquet; a simulation made with
     `ssm=True` also scores against its surrogate-safety device (TTC, DRAC, PET), and the
     run is closed at its end so that the device's log is complete.
@@ -225,12 +223,8 @@ def write_outputs(out_dir: Path, metrics: dict, sim: SumoSimulation, seed: int,
             table.to_parquet(tmp, index=False)
     scenario = sim.scenario.name
     shard = out_dir / "tracks" / scenario / f"seed_{seed:04d}"
-    staging = shard.parent / f".{shard.name}.partial-{os.getpid()}"
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    write_interaction_csvs(sim.recorder.track_chunks(), staging, ids)
-    if net_file is not None:   # the shard carries its map, as generate's shards do
-        shutil.copyfile(out_dir / MAP_FILE, staging / MAP_FILE)
-    shutil.rmtree(shard, ignore_errors=True)
-    staging.rename(shard)
+    with staged_folder(shard, replace=True) as staging:
+        write_interaction_csvs(sim.recorder.track_chunks(), staging, ids)
+        if net_file is not None:   # the shard carries its map, as generate's shards do
+            shutil.copyfile(out_dir / MAP_FILE, staging / MAP_FILE)
     write_json_atomic(out_dir / "online_metrics.json", metrics)

@@ -14,6 +14,7 @@ without bound.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import multiprocessing as mp
 import os
@@ -172,17 +173,14 @@ class PredictionWorker:
 
 def _tell(back: Connection, message: tuple) -> None:
     """Hand a failure back, unless the run's process is gone already (nobody to tell)."""
-    try:
+    with contextlib.suppress(BrokenPipeError, ConnectionResetError):
         back.send(message)
-    except (BrokenPipeError, ConnectionResetError):
-        pass
 
 
 def _widen(connection: Connection) -> None:
-    try:
+    # an older kernel or a lower ceiling: the default pipe still works
+    with contextlib.suppress(AttributeError, OSError):
         fcntl.fcntl(connection.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
-    except (AttributeError, OSError):   # an older kernel or a lower ceiling: the default pipe still works
-        pass
 
 
 def _received_frames(message: tuple, frames: Connection) -> RecordedFrames:

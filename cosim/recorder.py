@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import functools
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pandas as pd
@@ -53,7 +53,7 @@ class RecordedFrames:
     values: list[np.ndarray]
     new_tracks: list[tuple[int, str, str]]
 
-    def one_by_one(self) -> Iterator["RecordedFrames"]:
+    def one_by_one(self) -> Iterator[RecordedFrames]:
         """Each frame on its own, with the tracks it names first."""
         named = 0
         for i, frame in enumerate(self.frames):
@@ -158,7 +158,7 @@ class TrackRecorder:
         self._names[start:stop] = [t for t, _ in new]
         self._types[start:stop] = [k for _, k in new]
 
-    def recorded_since(self, frame: int | None) -> "RecordedFrames":
+    def recorded_since(self, frame: int | None) -> RecordedFrames:
         """The frames in memory after `frame` (None: all), with the tracks they name first:
         what a mirror (`extend`) needs to hold the same recording."""
         start = 0 if frame is None else int(np.searchsorted(self._frames, frame, "right"))
@@ -171,7 +171,7 @@ class TrackRecorder:
         return RecordedFrames(frames, keys, self._values[start:],
                               [(int(self._span[k, 0]), self._names[k], self._types[k]) for k in new])
 
-    def extend(self, recorded: "RecordedFrames") -> None:
+    def extend(self, recorded: RecordedFrames) -> None:
         """Append frames another recorder recorded after this one's last frame
         (`recorded_since(self.last_frame)`), naming their tracks as it named them."""
         for one in recorded.one_by_one():

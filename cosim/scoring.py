@@ -13,18 +13,18 @@ run writes them to disk); only a few numbers per prediction stay, for the timeli
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import torch
 
 from dipa.data.instances import Anchors, InstanceSet
 from dipa.data.tracks import FRAME_DT_S
-from dipa.evaluation import TargetPredictions, offroad_scores
-from dipa.metrics_summary import MetricsAccumulator, instance_metrics
+from dipa.eval.evaluation import TargetPredictions, offroad_scores
+from dipa.eval.summary import MetricsAccumulator, instance_metrics
+from dipa.io.prediction_file import prediction_block
 from dipa.prediction import GMMPrediction
-from dipa.prediction_file import prediction_block
 
 
 @dataclass

@@ -19,9 +19,9 @@ from cosim.bumper_paths import PATH_CENTRE_MIN_LENGTH_M, BumperPaths
 from cosim.garbage_collection import startup_objects_frozen
 from cosim.recorder import TrackRecorder, sumo_to_centre
 from cosim.ssm import ssm_options
-from dipa.atomic_io import process_running
 from dipa.data.kinematics import VEHICLE_TYPES, overlapping_footprint_pairs
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
+from dipa.io.atomic import process_running
 from sumo_scenarios.build import build_network
 from sumo_scenarios.catalog import Scenario, get_scenario
 from sumo_scenarios.demand import DemandConfig, DriverBehaviour, write_routes
@@ -269,7 +269,7 @@ class SumoSimulation:
             self._sumo.close()
             self._running = False
 
-    def __enter__(self) -> "SumoSimulation":
+    def __enter__(self) -> SumoSimulation:
         return self
 
     def __exit__(self, *exc) -> None:

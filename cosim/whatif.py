@@ -7,7 +7,7 @@ scored twice:
 - predicted risk: the ego's path under the plan (the geometry of its most probable
   predicted mode, retimed by the plan's speed profile; for SUMO's own driving, the ego's
   own predicted mixture) against the other agents' predicted mixtures at the same step:
-  P(conflict with any of them) = 1 - prod(1 - p_j), p_j from dipa.conflicts;
+  P(conflict with any of them) = 1 - prod(1 - p_j), p_j from dipa.eval.conflicts;
 - realised: the simulation is rerun with the same seed up to the decision and then the
   ego is held to its plan with libsumo speed control for the horizon; the least footprint
   distance to any other agent is its realised severity (closer is more severe).
@@ -27,11 +27,11 @@ import pandas as pd
 
 from cosim.bridge import current_scene
 from cosim.simulation import SumoSimulation
-from dipa.conflicts import DEFAULT_MARGIN_M, AgentMixture, conflict_probabilities
 from dipa.data.features import HISTORY_FEATURES
 from dipa.data.instances import WindowConfig
-from dipa.data.tracks import FRAME_DT_S
-from dipa.evaluation import Predictor
+from dipa.data.tracks import FRAME_DT_S, footprint_sizes
+from dipa.eval.conflicts import DEFAULT_MARGIN_M, AgentMixture, conflict_probabilities
+from dipa.eval.evaluation import Predictor
 from dipa.geometry import rectangles_distance
 from dipa.prediction import require_finite
 
@@ -126,14 +126,15 @@ def find_decisions(sim: SumoSimulation, predictor: Predictor, cfg: WindowConfig,
         dist = np.hypot(*(origin - centre).T)
         speed = instances.history[:, 0, -1, HISTORY_FEATURES.index("speed")].astype(float)
         approaching = (dist >= APPROACH_M[0]) & (dist <= APPROACH_M[1]) & (speed > 1.0)
-        approaching &= (origin - centre).T[0] * np.cos(instances.yaw) + (origin - centre).T[1] * np.sin(instances.yaw) < 0
+        outward = (origin - centre).T
+        approaching &= outward[0] * np.cos(instances.yaw) + outward[1] * np.sin(instances.yaw) < 0
         chosen = [i for i in np.flatnonzero(approaching) if ids[i] not in taken and (ego is None or ids[i] == ego)]
         if not chosen:
             continue
         tensors = scene.tensors()
         batch = tensors.target_batch()
         predicted = predictor.predict_scene(tensors)
-        require_finite(predicted, "the what-if predictor", lambda k: f"vehicle {ids[k]!r} at step {sim.frame}")
+        require_finite(predicted, "the what-if predictor", lambda k, ids=ids: f"vehicle {ids[k]!r} at step {sim.frame}")
         world = predicted.to_world(batch.origin, batch.yaw)
         now = sim.tracks(since_frame=sim.frame).set_index("track_id")
         i = chosen[0]
@@ -204,9 +205,8 @@ def realised_outcome(scenario, minutes: float, warmup_s: float, seed: int, decis
         if not rows.empty:
             mine = own.loc[rows["frame"].to_numpy()]           # the ego at each row's frame
             best = float(rectangles_distance(
-                mine[["x", "y"]].to_numpy(), mine["yaw"].to_numpy(), mine["length"].to_numpy(), mine["width"].to_numpy(),
-                rows[["x", "y"]].to_numpy(), rows["yaw"].to_numpy(), rows["length"].fillna(0.5).to_numpy(),
-                rows["width"].fillna(0.5).to_numpy()).min())
+                mine[["x", "y"]].to_numpy(), mine["yaw"].to_numpy(), *footprint_sizes(mine),
+                rows[["x", "y"]].to_numpy(), rows["yaw"].to_numpy(), *footprint_sizes(rows)).min())
     # the ego removed by a collision before the horizon ended counts as a conflict at 0 m
     collided = len(own) < horizon
     distance = 0.0 if collided else best

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
-from typing import Callable
 
 import torch
 
@@ -70,29 +70,29 @@ class GMMPrediction:
     weights_n: torch.Tensor
     log_weights_n: torch.Tensor | None = None
 
-    def _map(self, fn) -> "GMMPrediction":
+    def _map(self, fn) -> GMMPrediction:
         return GMMPrediction(**{f.name: None if getattr(self, f.name) is None else fn(getattr(self, f.name))
                                 for f in fields(self)})
 
     @staticmethod
-    def concat(parts: list["GMMPrediction"]) -> "GMMPrediction":
+    def concat(parts: list[GMMPrediction]) -> GMMPrediction:
         """The predictions of consecutive parts of a batch as one (along instances)."""
         if len(parts) == 1:
             return parts[0]
         return GMMPrediction(**{f.name: None if getattr(parts[0], f.name) is None
                                 else torch.cat([getattr(p, f.name) for p in parts]) for f in fields(GMMPrediction)})
 
-    def detach(self) -> "GMMPrediction":
+    def detach(self) -> GMMPrediction:
         return self._map(lambda t: t.detach())
 
-    def to(self, device: torch.device | str) -> "GMMPrediction":
+    def to(self, device: torch.device | str) -> GMMPrediction:
         return self._map(lambda t: t.to(device))
 
-    def reblend(self, k_n: float) -> "GMMPrediction":
+    def reblend(self, k_n: float) -> GMMPrediction:
         """W_o = (1 - k_n) W_s + k_n W_n, without retraining."""
         return replace(self, weights=(1.0 - k_n) * self.weights_s + k_n * self.weights_n)
 
-    def target(self) -> "GMMPrediction":
+    def target(self) -> GMMPrediction:
         """Only agent 0 of each instance (the evaluated target), keeping the agent axis."""
         return self._map(lambda t: t[:, :1])
 
@@ -102,7 +102,7 @@ class GMMPrediction:
         return (~torch.isfinite(self.means).flatten(2).all(-1) | ~torch.isfinite(self.scales).flatten(2).all(-1)
                 | ~torch.isfinite(self.rho).flatten(2).all(-1) | ~torch.isfinite(self.weights).all(-1))
 
-    def to_world(self, origin: torch.Tensor, yaw: torch.Tensor) -> "GMMPrediction":
+    def to_world(self, origin: torch.Tensor, yaw: torch.Tensor) -> GMMPrediction:
         """Rotate and shift means and covariances from the target frame (origin [B, 2] m,
         yaw [B] rad in the world) to the world (float64)."""
         b, a = self.means.shape[:2]

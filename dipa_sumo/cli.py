@@ -134,7 +134,7 @@ def _failed(command: str) -> int:
     """The exit status of the exception being handled, said in one line, for the errors a
     user can act on; any other is raised on (a fault of the code: its traceback)."""
     try:
-        raise
+        raise  # noqa: PLE0704 - called inside the command's handler: re-raises the error being handled
     except (UserInputError, ScenarioError) as exc:
         print(f"dipa-sumo {command}: error: {exc}", file=sys.stderr)
         return 2

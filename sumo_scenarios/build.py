@@ -11,6 +11,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from dipa.io.atomic import staged_folder
 from sumo_scenarios.catalog import Scenario
 from sumo_scenarios.errors import ScenarioError
 from sumo_scenarios.install import sumo_binary, sumo_version
@@ -79,8 +80,8 @@ def build_network(scenario: Scenario) -> Path:
             # a cache entry damaged or emptied after it was built (a full disk, a deleted or
             # edited file): build it again rather than fail on it in every later run
             shutil.rmtree(target, ignore_errors=True)
-        staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}."))
-        try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with staged_folder(target) as staging:     # a worker that finishes the same build first wins
             for path in files.values():
                 shutil.copy(path, staging / path.name)
             cmd = [str(sumo_binary("netconvert"))]
@@ -93,11 +94,4 @@ def build_network(scenario: Scenario) -> Path:
                 msg = " ".join(line for line in result.stderr.splitlines() if line.startswith("Error"))
                 raise ScenarioError(f"netconvert failed for {scenario.name}: {msg or result.stderr.strip()}")
             (staging / DIGEST_FILE).write_text(hashlib.sha256((staging / net.name).read_bytes()).hexdigest() + "\n")
-            try:
-                staging.rename(target)
-            except OSError:          # another worker finished the same build first
-                shutil.rmtree(staging, ignore_errors=True)
-        except BaseException:
-            shutil.rmtree(staging, ignore_errors=True)
-            raise
         return net

@@ -12,10 +12,11 @@ import json
 import math
 import os
 import re
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable
 
+from dipa.io.atomic import write_text_atomic
 from sumo_scenarios.errors import ScenarioError
 from sumo_scenarios.plain_xml import PlainNetwork, arc
 
@@ -63,8 +64,8 @@ class Scenario:
     netconvert_options: tuple[str, ...] = ()
     pedestrian_rate_ph: float = 0.0
     pedestrian_walks: tuple[tuple[str, str], ...] = ()
-    vehicle_mix: dict[str, float] = field(default_factory=lambda: dict(
-        car=0.86, truck=0.04, bus=0.02, motorcycle=0.04, bicycle=0.04))
+    vehicle_mix: dict[str, float] = field(default_factory=lambda: {
+        "car": 0.86, "truck": 0.04, "bus": 0.02, "motorcycle": 0.04, "bicycle": 0.04})
     centre: tuple[float, float] = CENTRE      # where streams meet (a drone's view is centred here)
 
 
@@ -186,7 +187,7 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario("merge", "three-lane motorway with an on-ramp and acceleration lane (NGSIM-like)",
              _merge, (Route("hw_in", "hw_out", "through", 0.8), Route("ramp_in", "hw_out", "merge", 0.2)),
              3600.0, ("--no-turnarounds", "true"),
-             vehicle_mix=dict(car=0.88, truck=0.08, bus=0.01, motorcycle=0.03)),
+             vehicle_mix={"car": 0.88, "truck": 0.08, "bus": 0.01, "motorcycle": 0.03}),
 )}
 
 
@@ -219,9 +220,7 @@ def save_user_scenario(scenario: Scenario, source: dict) -> Path:
     folder = user_scenario_dir()
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{scenario.name}.json"
-    tmp = folder / f".{scenario.name}.json.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(payload, indent=1) + "\n")
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(payload, indent=1) + "\n")
     return path
 
 

@@ -76,12 +76,12 @@ def _vtype(rng: np.random.Generator, cls: str, index: int, probability: float, b
             "jmDriveAfterYellowTime": f"{rng.uniform(0.0, 1.0):.3f}", "jmIgnoreFoeProb": "0"}
     u = rng.uniform
     size = {
-        "car": dict(length=u(4.0, 5.0), width=u(1.7, 1.9), accel=max(0.5, b.car_accel_mps2 + u(-0.75, 0.75)),
-                    decel=max(1.0, b.car_decel_mps2 + u(-1.0, 1.0))),
-        "truck": dict(length=u(8.0, 12.0), width=2.5, accel=u(1.0, 1.5), decel=u(3.0, 4.0)),
-        "bus": dict(length=12.0, width=2.5, accel=u(1.0, 1.4), decel=u(3.0, 4.0)),
-        "motorcycle": dict(length=2.2, width=0.8, accel=u(3.0, 4.5), decel=u(5.0, 7.0)),
-        "bicycle": dict(length=1.8, width=0.65, accel=u(0.8, 1.5), decel=u(2.5, 3.5), maxSpeed=u(4.5, 6.5)),
+        "car": {"length": u(4.0, 5.0), "width": u(1.7, 1.9), "accel": max(0.5, b.car_accel_mps2 + u(-0.75, 0.75)),
+                    "decel": max(1.0, b.car_decel_mps2 + u(-1.0, 1.0))},
+        "truck": {"length": u(8.0, 12.0), "width": 2.5, "accel": u(1.0, 1.5), "decel": u(3.0, 4.0)},
+        "bus": {"length": 12.0, "width": 2.5, "accel": u(1.0, 1.4), "decel": u(3.0, 4.0)},
+        "motorcycle": {"length": 2.2, "width": 0.8, "accel": u(3.0, 4.5), "decel": u(5.0, 7.0)},
+        "bicycle": {"length": 1.8, "width": 0.65, "accel": u(0.8, 1.5), "decel": u(2.5, 3.5), "maxSpeed": u(4.5, 6.5)},
     }[cls]
     return base | {k: f"{v:.3f}" for k, v in size.items()}
 

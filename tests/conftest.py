@@ -17,6 +17,20 @@ settings.register_profile("explore")
 settings.load_profile("reproducible")
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def pinned_version(package: str) -> str:
+    """The version pyproject.toml pins `package` to (`package==X`): the one place tests
+    read a dependency's version from."""
+    import tomllib
+
+    for requirement in tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]:
+        name, _, pinned = requirement.partition("==")
+        if name.strip() == package:
+            return pinned.split(";")[0].strip()
+    raise KeyError(f"pyproject.toml pins no {package}")
+
+
 SHARED_DATA = REPO.parent / "shared" / "data"
 INTERACTION_DIR = SHARED_DATA / "interaction"
 

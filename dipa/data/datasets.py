@@ -11,7 +11,7 @@ from dipa.data.instances import InstanceSet, WindowConfig, make_instances
 from dipa.data.lane_context import LanePieces
 from dipa.data.specs import DataSpec, load_spec
 from dipa.errors import UserInputError
-from dipa.progress import ProgressBar
+from dipa.runtime.progress import ProgressBar
 
 
 def window_for(spec: DataSpec, base: WindowConfig | None = None) -> WindowConfig:

@@ -31,6 +31,7 @@ import numpy as np
 
 from dipa.data.instances import InstanceSet
 from dipa.data.lane_context import LanePieces
+from dipa.io.atomic import publish_folder, staging_path
 
 FORMAT = "dipa-instance-store-v1"
 # per agent row [M, ...] and per instance [N, ...]; strings are stored as int32 codes
@@ -46,7 +47,7 @@ class StoreWriter:
 
     def __init__(self, folder: Path):
         self.folder = Path(folder)
-        self._staging = self.folder.with_name(f".{self.folder.name}.{os.getpid()}.partial")
+        self._staging = staging_path(self.folder)
         shutil.rmtree(self._staging, ignore_errors=True)
         self._staging.mkdir(parents=True)
         self._files = {name: open(self._staging / f"{name}.bin", "wb") for name in AGENT_FIELDS + INSTANCE_FIELDS}
@@ -94,11 +95,7 @@ class StoreWriter:
                     "bytes": {name: (self._staging / f"{name}.bin").stat().st_size for name in self._files},
                     **(extra or {})}
         (self._staging / "manifest.json").write_text(json.dumps(manifest))
-        if self.folder.exists():
-            # another process built the same store meanwhile (a cache entry): keep the first
-            shutil.rmtree(self._staging)
-        else:
-            self._staging.rename(self.folder)
+        publish_folder(self._staging, self.folder)   # a store another process built meanwhile is kept
         return self.folder
 
     def abort(self) -> None:

@@ -16,7 +16,7 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
-from dipa.data.features import AGENT_TYPES, HISTORY_FEATURES
+from dipa.data.features import AGENT_TYPES, DEFAULT_SIZE_M, HISTORY_FEATURES
 from dipa.data.lane_context import LANES_PER_AGENT, LanePieces, base_scene
 from dipa.data.tracks import validate_tracks
 from dipa.geometry import to_frame
@@ -26,11 +26,6 @@ _TYPE_CODE = {t: i for i, t in enumerate(AGENT_TYPES)}
 # searching a grid: at a busy junction's density the pairwise form is the faster one up to
 # at least this size (`benchmarks/bench_featurise.py` prints both, by pairs)
 DENSE_NEIGHBOUR_PAIRS = 90_000
-# Pedestrian files carry no size; these stand in so attributes stay finite.
-DEFAULT_SIZE_M: dict[str, tuple[float, float]] = {
-    "car": (4.5, 1.8), "truck": (10.0, 2.5), "bus": (12.0, 2.5), "motorcycle": (2.2, 0.8),
-    "bicycle": (1.8, 0.6), "pedestrian": (0.5, 0.5),
-}
 
 
 @dataclass(frozen=True)

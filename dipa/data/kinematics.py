@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from dipa.data.tracks import FRAME_DT_S
+from dipa.data.tracks import FRAME_DT_S, footprint_sizes
 from dipa.geometry import rectangles_overlap, to_frame
 
 VEHICLE_TYPES: tuple[str, ...] = ("car", "truck", "bus", "motorcycle")
@@ -103,7 +103,7 @@ def leader_headways(tracks: pd.DataFrame, frame_stride: int = 5) -> pd.DataFrame
     t = tracks[tracks["agent_type"].isin(VEHICLE_TYPES)].reset_index(drop=True)
     i, j = _frame_pairs(t, frame_stride)
     xy, yaw = t[["x", "y"]].to_numpy(float), t["yaw"].to_numpy(float)
-    length = t["length"].fillna(4.5).to_numpy(float)
+    length, _ = footprint_sizes(t)
     d = xy[j] - xy[i]
     lon, lat = to_frame(d, np.cos(yaw[i]), np.sin(yaw[i])).T
     same_way = np.abs(np.angle(np.exp(1j * (yaw[j] - yaw[i])))) < LEADER_MAX_HEADING_RAD
@@ -120,24 +120,32 @@ def leader_headways(tracks: pd.DataFrame, frame_stride: int = 5) -> pd.DataFrame
 def footprint_overlaps(tracks: pd.DataFrame, shrink: float = FOOTPRINT_SHRINK) -> int:
     """How many (frame, vehicle pair) footprints overlap once each is shrunk by `shrink`
     (oriented rectangles, length x width around the centre)."""
-    t = tracks[tracks["agent_type"].isin(VEHICLE_TYPES)].reset_index(drop=True)
-    i, j = _frame_pairs(t, 1)
-    keep = i < j
-    return int(_footprints_overlap(t[["x", "y"]].to_numpy(float), t["yaw"].to_numpy(float),
-                                     t["length"].fillna(4.5).to_numpy(float) * shrink,
-                                     t["width"].fillna(1.8).to_numpy(float) * shrink, i[keep], j[keep]).sum())
+    t = tracks[tracks["agent_type"].isin(VEHICLE_TYPES)]
+    if t.empty:
+        return 0
+    length, width = footprint_sizes(t)
+    i, _ = overlapping_footprint_pairs(t[["x", "y"]].to_numpy(float), t["yaw"].to_numpy(float), length, width,
+                                       shrink, group=t.groupby(["scene", "frame"]).ngroup().to_numpy())
+    return len(i)
 
 
 def overlapping_footprint_pairs(xy: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray,
-                                shrink: float = FOOTPRINT_SHRINK) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs (i, j) of one frame's vehicles whose footprints overlap once each is
-    shrunk by `shrink`: centres xy [N, 2] (m), yaw [N] (rad), sizes [N] (m).
+                                shrink: float = FOOTPRINT_SHRINK, group: np.ndarray | None = None
+                                ) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i, j) of vehicles whose footprints overlap once each is shrunk by
+    `shrink`: centres xy [N, 2] (m), yaw [N] (rad), sizes [N] (m); with `group` [N] (ints:
+    one per scene and frame), only vehicles of one group are paired. The one overlap test
+    of the package: the simulation removes what it finds every step, realism counts it.
 
     Sweeps along x over the enclosing discs' extents, so the cost follows the number of
-    vehicles side by side in x, not N^2 (the simulation runs this every step)."""
+    vehicles side by side in x, not N^2."""
     length, width = length * shrink, width * shrink
     radius = np.hypot(length, width) / 2
     left = xy[:, 0] - radius
+    if group is not None and len(left):
+        # each group on a stretch of x of its own, farther from the next than any extent
+        stride = np.ptp(left) + 4 * radius.max() + 1.0
+        left = left + group * stride
     order = np.argsort(left)
     left = left[order]
     # two extents overlap exactly when one's left end lies within the other: pair each
@@ -174,32 +182,51 @@ CONFLICT_MIN_ANGLE_RAD = np.pi / 6
 MAX_PET_S = 10.0
 
 
-def post_encroachment_times(tracks: pd.DataFrame, frame_stride: int = 2) -> np.ndarray:
-    """[P] post-encroachment time (s) of every pair of vehicles whose paths cross or merge:
-    the least time between the two passing the same point (within 1 m, headings at least
-    30 deg apart), up to 10 s. At a roundabout entry or a crossing this is the gap the
-    second driver accepted. Positions are sampled every `frame_stride` frames."""
-    t = tracks[tracks["agent_type"].isin(VEHICLE_TYPES) & (tracks["frame"] % frame_stride == 0)]
-    if t.empty:
-        return np.zeros(0)
-    pts = pd.DataFrame({"scene": t["scene"].to_numpy(), "track": (t["scene"] + "/" + t["track_id"]).to_numpy(),
-                        "t": t["frame"].to_numpy(np.int64) * FRAME_DT_S, "x": t["x"].to_numpy(float),
-                        "y": t["y"].to_numpy(float), "yaw": t["yaw"].to_numpy(float)})
-    pts["cx"] = np.floor(pts["x"] / CONFLICT_RADIUS_M).astype(np.int64)
-    pts["cy"] = np.floor(pts["y"] / CONFLICT_RADIUS_M).astype(np.int64)
-    # a vehicle standing still repeats its cell: one point per track, cell and second is enough
-    pts = pts.assign(sec=np.floor(pts["t"]).astype(np.int64)).drop_duplicates(["track", "cx", "cy", "sec"])
-    best: dict[tuple[str, str], float] = {}
+def encroachment_gaps(agent: np.ndarray, t: np.ndarray, xy: np.ndarray, yaw: np.ndarray,
+                      group: np.ndarray | None = None, max_gap_s: float = MAX_PET_S) -> pd.Series:
+    """The post-encroachment time of every pair of agents whose paths cross or merge: the
+    least time (s) between the two passing the same point, that is between a point of one
+    and a point of the other within CONFLICT_RADIUS_M of it at headings at least
+    CONFLICT_MIN_ANGLE_RAD apart, up to `max_gap_s`. Points [M]: agent codes `agent` (ints),
+    times `t` (s), positions `xy` [M, 2] (m), headings `yaw` (rad), and optionally a `group`
+    (a scene) outside which no point meets another. Returns a Series indexed by (a, b),
+    a < b, for the pairs that cross; the one PET of the package (realism and conflict scores)."""
+    pts = pd.DataFrame({"group": np.zeros(len(agent), np.int64) if group is None else group,
+                        "agent": agent, "t": t, "x": xy[:, 0], "y": xy[:, 1], "yaw": yaw,
+                        "cx": np.floor(xy[:, 0] / CONFLICT_RADIUS_M).astype(np.int64),
+                        "cy": np.floor(xy[:, 1] / CONFLICT_RADIUS_M).astype(np.int64)})
+    found = []
+    # points within the radius lie in the same or a neighbouring cell of that size
     for dx in (-1, 0, 1):
         for dy in (-1, 0, 1):
             other = pts.assign(cx=pts["cx"] + dx, cy=pts["cy"] + dy)
-            pairs = pts.merge(other, on=["scene", "cx", "cy"], suffixes=("_a", "_b"))
-            pairs = pairs[pairs["track_a"] < pairs["track_b"]]
-            dt = (pairs["t_a"] - pairs["t_b"]).abs()
-            close = np.hypot(pairs["x_a"] - pairs["x_b"], pairs["y_a"] - pairs["y_b"]) < CONFLICT_RADIUS_M
-            angle = np.abs(np.angle(np.exp(1j * (pairs["yaw_a"] - pairs["yaw_b"]).to_numpy())))
-            keep = close.to_numpy() & (angle >= CONFLICT_MIN_ANGLE_RAD) & (dt.to_numpy() <= MAX_PET_S)
-            hits = pd.DataFrame({"a": pairs["track_a"][keep], "b": pairs["track_b"][keep], "dt": dt[keep]})
-            for (a, b), v in hits.groupby(["a", "b"])["dt"].min().items():
-                best[(a, b)] = min(v, best.get((a, b), np.inf))
-    return np.array(sorted(best.values()))
+            pairs = pts.merge(other, on=["group", "cx", "cy"], suffixes=("_a", "_b"))
+            pairs = pairs[pairs["agent_a"].to_numpy() < pairs["agent_b"].to_numpy()]
+            gap = np.abs(pairs["t_a"].to_numpy() - pairs["t_b"].to_numpy())
+            close = np.hypot(pairs["x_a"].to_numpy() - pairs["x_b"].to_numpy(),
+                             pairs["y_a"].to_numpy() - pairs["y_b"].to_numpy()) <= CONFLICT_RADIUS_M
+            angle = np.abs(np.angle(np.exp(1j * (pairs["yaw_a"].to_numpy() - pairs["yaw_b"].to_numpy()))))
+            keep = close & (angle >= CONFLICT_MIN_ANGLE_RAD) & (gap <= max_gap_s)
+            found.append(pd.DataFrame({"a": pairs["agent_a"].to_numpy()[keep], "b": pairs["agent_b"].to_numpy()[keep],
+                                       "gap": gap[keep]}))
+    hits = pd.concat(found, ignore_index=True)
+    return hits.groupby(["a", "b"])["gap"].min()
+
+
+def post_encroachment_times(tracks: pd.DataFrame, frame_stride: int = 2) -> np.ndarray:
+    """[P] post-encroachment time (s) of every pair of vehicles of a track table whose paths
+    cross or merge (encroachment_gaps), sorted. At a roundabout entry or a crossing this is
+    the gap the second driver accepted. Positions are sampled every `frame_stride` frames."""
+    t = tracks[tracks["agent_type"].isin(VEHICLE_TYPES) & (tracks["frame"] % frame_stride == 0)]
+    if t.empty:
+        return np.zeros(0)
+    pts = pd.DataFrame({"group": pd.factorize(t["scene"])[0],
+                        "agent": pd.factorize(t["scene"] + "/" + t["track_id"])[0],
+                        "t": t["frame"].to_numpy(np.int64) * FRAME_DT_S, "x": t["x"].to_numpy(float),
+                        "y": t["y"].to_numpy(float), "yaw": t["yaw"].to_numpy(float)})
+    # a vehicle standing still repeats its cell: one point per track, cell and second is enough
+    pts = pts.assign(cx=np.floor(pts["x"] / CONFLICT_RADIUS_M), cy=np.floor(pts["y"] / CONFLICT_RADIUS_M),
+                     sec=np.floor(pts["t"])).drop_duplicates(["agent", "cx", "cy", "sec"])
+    gaps = encroachment_gaps(pts["agent"].to_numpy(), pts["t"].to_numpy(), pts[["x", "y"]].to_numpy(),
+                             pts["yaw"].to_numpy(), pts["group"].to_numpy())
+    return np.sort(gaps.to_numpy())

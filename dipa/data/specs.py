@@ -14,7 +14,7 @@ from dipa.data.splits import SPLITS, split_by_hash, split_by_id_order, split_by_
 from dipa.data.time_blocks import FOLDS
 from dipa.data.tracks import validate_tracks
 from dipa.errors import UserInputError
-from dipa.progress import ProgressBar
+from dipa.runtime.progress import ProgressBar
 
 
 @dataclass(frozen=True)

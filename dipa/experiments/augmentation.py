@@ -43,9 +43,9 @@ from dipa.data.batch import collate
 from dipa.data.datasets import drivable_areas, load_instances
 from dipa.data.instances import InstanceSet
 from dipa.data.specs import DataSpec, parse_spec
-from dipa.evaluation import instance_offroad, predict_targets
+from dipa.eval.evaluation import instance_offroad, predict_targets
+from dipa.eval.summary import summarise
 from dipa.experiments.arms import ARM_SLUGS, ARMS, MAP_SUFFIX
-from dipa.metrics_summary import summarise
 from dipa.model.checkpoint import load_model
 from dipa.model.config import DiPAConfig
 from dipa.model.predictor import DiPAPredictor
@@ -174,7 +174,7 @@ class ExperimentSpecs:
         return ([_load(s) for s in real], _load_synthetic(self.synthetic), _load(val), _load(evaluation))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _load(spec: DataSpec) -> InstanceSet:
     return load_instances(spec)
 
@@ -303,7 +303,8 @@ def summary_table(summary: list[dict], n_instances: int) -> str:
         lines += ["", "Map-aware against map-free (minFDE, paired by arm, fold and seed; negative is better):", "",
                   "| arm | variant | paired change (better / pairs) |", "|---|---|---|"]
         lines += [f"| {s['arm']} | {s['variant']} | {s['vs_map_free']['mean_percent']:+.1f} ± "
-                  f"{s['vs_map_free']['std_percent']:.1f} % ({s['vs_map_free']['better']} / {s['vs_map_free']['pairs']}) |"
+                  f"{s['vs_map_free']['std_percent']:.1f} % "
+                  f"({s['vs_map_free']['better']} / {s['vs_map_free']['pairs']}) |"
                   for s in map_aware]
     if folds > 1:   # does a recipe win on every fold, or only on average?
         fold_ids = sorted({b["fold"] for s in summary for b in s.get("by_fold", [])})
@@ -334,7 +335,8 @@ PAPER_RELATIONS: tuple[tuple[str, str, float, float], ...] = (
     ("mfp-general", "minADE", 0.11, 0.43), ("mfp-general", "minFDE", 0.34, 1.20), ("mfp-general", "MR", 0.02, 0.19),
     ("mfp-general", "predRMS@1.0", 0.11, 0.21), ("mfp-general", "predRMS@2.0", 0.47, 0.95),
     ("mfp-general", "predRMS@3.0", 1.28, 2.37),
-    ("mfp-general", "NLL@1.0", -2.09, -1.87), ("mfp-general", "NLL@2.0", -0.85, 0.46), ("mfp-general", "NLL@3.0", 0.76, 2.17))
+    ("mfp-general", "NLL@1.0", -2.09, -1.87), ("mfp-general", "NLL@2.0", -0.85, 0.46),
+    ("mfp-general", "NLL@3.0", 0.76, 2.17))
 
 
 def paper_table(rows: list[dict], arm: str = "pretrain + fine-tune") -> str:

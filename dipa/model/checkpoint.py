@@ -9,8 +9,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from dipa.atomic_io import atomic_output
 from dipa.errors import UserInputError
+from dipa.io.atomic import atomic_output
 from dipa.model.build import build_network
 from dipa.model.config import DiPAConfig
 from dipa.model.predictor import DiPAPredictor

@@ -64,7 +64,7 @@ class DiPAConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "DiPAConfig":
+    def from_dict(cls, d: dict) -> DiPAConfig:
         if not isinstance(d, dict):
             raise UserInputError(f"model config is a {type(d).__name__}, not a mapping of settings")
         known = {f.name for f in fields(cls)}

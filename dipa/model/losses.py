@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from dipa.data.batch import AgentBatch
-from dipa.metrics import component_log_density, squared_norm
+from dipa.eval.metrics import component_log_density, squared_norm
 from dipa.model.config import MFP_VARIANT, DiPAConfig
 from dipa.model.network import futures_in_own_frames
 from dipa.prediction import GMMPrediction

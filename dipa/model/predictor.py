@@ -1,5 +1,5 @@
-"""A trained network (DiPA or MFP-general) as a predictor: eval mode, no gradients, k_n settable at prediction time, and the
-optional speed cap the paper uses against unrealistic outputs."""
+"""A trained network (DiPA or MFP-general) as a predictor: eval mode, no gradients, k_n
+settable at prediction time, and the optional speed cap the paper uses against unrealistic outputs."""
 
 from __future__ import annotations
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import torch
 
 from dipa.data.batch import AgentBatch
-from dipa.data.scenes import SceneBatch
 from dipa.data.features import HISTORY_FEATURES
+from dipa.data.scenes import SceneBatch
 from dipa.data.tracks import FRAME_DT_S
 from dipa.geometry import from_frame, to_frame
 from dipa.prediction import GMMPrediction, PredictionWindow, agent_frame_to_batch
@@ -44,7 +44,7 @@ class ConstantVelocity:
         local = torch.stack([v_lon[..., None] * t, v_lat[..., None] * t], -1)  # [B, A, Tf, 2]
         return local, last[..., [_X, _Y]], heading
 
-    def fit(self, batch: AgentBatch) -> "ConstantVelocity":
+    def fit(self, batch: AgentBatch) -> ConstantVelocity:
         """Fit the per-step along/across standard deviations on the batch's known futures."""
         local, pos, heading = self._local_means(batch)
         c, s = heading[..., 0][..., None], heading[..., 1][..., None]
@@ -91,7 +91,7 @@ class ConstantVelocity:
                 "sigma_lat_m": [round(float(v), 6) for v in self.sigma_lat]}
 
     @staticmethod
-    def from_json(d: dict) -> "ConstantVelocity":
+    def from_json(d: dict) -> ConstantVelocity:
         """From `to_json`'s dict; ValueError for anything else (a horizon outside 1-600
         frames, spreads that are not one positive finite number per step)."""
         frames = d["future_frames"]

@@ -12,11 +12,11 @@ import torch
 from dipa.data.batch import collate
 from dipa.data.instances import InstanceSet, WindowConfig
 from dipa.errors import UserInputError
-from dipa.evaluation import Predictor
+from dipa.eval.evaluation import Predictor
+from dipa.io.provenance import file_sha256
 from dipa.prediction import PredictionWindow, common_window
 from dipa.predictors import PREDICTOR_SCHEMES, refuse_repeated
 from dipa.predictors.constant_velocity import ConstantVelocity
-from dipa.provenance import file_sha256
 
 
 def load_predictor(text: str, fit_on: InstanceSet | None = None, device: torch.device | str = "cpu",
@@ -105,7 +105,7 @@ def predictor_labels(specs: list[str]) -> list[str]:
         path = Path(rest)
         return f"{scheme}:" + "/".join([*path.parent.parts[len(path.parent.parts) - parents:], path.stem])
 
-    for parents in range(0, 8):
+    for parents in range(8):
         labels = [label(t, parents) for t in specs]
         if len(set(labels)) == len(labels):
             return labels

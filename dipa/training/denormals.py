@@ -11,7 +11,7 @@ below a weight's rounding.
 from __future__ import annotations
 
 import contextlib
-from typing import Iterator
+from collections.abc import Iterator
 
 import torch
 

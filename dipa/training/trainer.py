@@ -19,21 +19,21 @@ import numpy as np
 import torch
 from torch.nn.parallel import DistributedDataParallel
 
-from dipa.atomic_io import write_json_atomic
 from dipa.data.batch import collate
 from dipa.data.instance_store import InstanceStore
 from dipa.data.instances import InstanceSet
 from dipa.errors import UserInputError
-from dipa.evaluation import predict_targets
-from dipa.metrics_summary import summarise
+from dipa.eval.evaluation import predict_targets
+from dipa.eval.summary import summarise
+from dipa.io.atomic import write_json_atomic
+from dipa.io.provenance import code_commit, file_sha256
 from dipa.model.build import build_network
 from dipa.model.checkpoint import checkpoint_parts, load_weights, read_checkpoint, save_checkpoint
 from dipa.model.config import MFP_VARIANT, DiPAConfig
 from dipa.model.losses import LossTerms, batch_loss
 from dipa.model.predictor import DiPAPredictor
-from dipa.progress import ProgressBar
-from dipa.provenance import code_commit, file_sha256
-from dipa.seeding import SEED_MAX, seed_everything
+from dipa.runtime.progress import ProgressBar
+from dipa.runtime.seeding import SEED_MAX, seed_everything
 from dipa.training.denormals import denormals_flushed
 from dipa.training.distributed import process_group
 from dipa.training.memory import check_batch_fits
@@ -148,15 +148,16 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
     with denormals_flushed():
         for epoch in range(start_epoch, train_cfg.epochs):
             model.train()
-            bar = ProgressBar(sampler.epoch(train_cfg.seed, epoch), total=len(sampler), disable=None if progress else True,
-                       desc=f"epoch {epoch + 1}/{train_cfg.epochs}", unit="batch", leave=False)
+            bar = ProgressBar(sampler.epoch(train_cfg.seed, epoch), total=len(sampler),
+                              disable=None if progress else True, desc=f"epoch {epoch + 1}/{train_cfg.epochs}",
+                              unit="batch", leave=False)
             epoch_log = _EpochLog()
-            for i, part in enumerate(bar):
+            for i, drawn in enumerate(bar):
                 factor = learning_rate_factor(epoch * len(sampler) + i, total_steps, train_cfg.warmup_fraction,
                                               train_cfg.final_lr_fraction)
                 for params in opt.param_groups:
                     params["lr"] = train_cfg.learning_rate * factor
-                part, weight = (part, 1.0) if group is None else group.share(part)
+                part, weight = (drawn, 1.0) if group is None else group.share(drawn)
                 if model_cfg.lanes and train_cfg.lane_dropout:
                     part = drop_lanes(part, train_cfg.lane_dropout, np.random.default_rng([train_cfg.seed, epoch, i]))
                 opt.zero_grad()

@@ -6,9 +6,9 @@ import argparse
 import math
 from pathlib import Path
 
-from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
-from dipa.seeding import check_seed
+from dipa.io.atomic import exclusive_output, refuse_overwrite, write_json_atomic
+from dipa.runtime.seeding import check_seed
 from dipa_sumo.commands import COMMANDS
 from sumo_scenarios.catalog import get_scenario
 
@@ -34,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    """One run at a time on an output (dipa.io.atomic.exclusive_output)."""
     with exclusive_output(args.out, file=True):
         _run(args)
 
@@ -51,9 +51,9 @@ def _run(args: argparse.Namespace) -> None:
                              "(0: the whole network)")
     if not (math.isfinite(args.minutes) and 0 < args.minutes <= 60):
         raise UserInputError(f"--minutes {args.minutes}: must be in (0, 60]")
-    from cosim.calibration import CalibrationPlan, calibrate   # after the checks: optuna, libsumo
+    from cosim.calibration import CalibrationPlan, calibrate  # after the checks: optuna, libsumo
     from dipa.data.specs import load_split_rows
-    from dipa.progress import ProgressBar
+    from dipa.runtime.progress import ProgressBar
 
     plan = CalibrationPlan(scenario, args.trials, args.minutes, args.seed,
                            args.view_radius if args.view_radius and args.view_radius > 0 else None)

@@ -15,8 +15,8 @@ import argparse
 import os
 from typing import TYPE_CHECKING
 
-from dipa.cpu import usable_cores
 from dipa.errors import UserInputError
+from dipa.runtime.cpu import usable_cores
 
 if TYPE_CHECKING:
     import torch
@@ -86,6 +86,6 @@ def apply_threads(args: argparse.Namespace, default: int | None = None) -> int:
 
 
 def apply_device(args: argparse.Namespace) -> torch.device:
-    from dipa.devices import resolve_device
+    from dipa.runtime.devices import resolve_device
 
     return resolve_device(args.device)

@@ -7,8 +7,8 @@ import argparse
 import json
 from pathlib import Path
 
-from dipa.atomic_io import exclusive_output, refuse_overwrite
-from dipa.seeding import check_seed
+from dipa.io.atomic import exclusive_output, refuse_overwrite
+from dipa.runtime.seeding import check_seed
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
 from sumo_scenarios.catalog import get_scenario
@@ -32,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    """One run at a time on an output (dipa.io.atomic.exclusive_output)."""
     with exclusive_output(args.out):
         _run(args)
 
@@ -56,7 +56,7 @@ def _run(args: argparse.Namespace) -> None:
     from cosim.memory_reuse import keep_freed_memory
     from cosim.online_run import run_online
     from cosim.simulation import SumoSimulation
-    from dipa.seeding import seed_everything
+    from dipa.runtime.seeding import seed_everything
     from dipa_sumo.commands.compute import ONLINE_THREADS, apply_threads
     from dipa_sumo.commands.simulate import build_predictors, print_summary
 

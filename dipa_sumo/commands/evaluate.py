@@ -10,18 +10,17 @@ from typing import TYPE_CHECKING
 
 from cosim.pool import BACKENDS
 from dipa import __version__
-from dipa.atomic_io import atomic_output, exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
+from dipa.io.atomic import atomic_output, exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.predictors import PREDICTOR_SCHEMES, refuse_repeated
 from dipa_sumo.commands import COMMANDS
-from dipa_sumo.commands.compute import (add_compute_options, apply_device, apply_threads, check_workers,
-                                         usable_cores)
+from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads, check_workers, usable_cores
 from dipa_sumo.shipped import with_shipped_model
 
 if TYPE_CHECKING:
     from dipa.data.instances import InstanceSet
     from dipa.data.specs import DataSpec
-    from dipa.evaluation import Predictor, TargetPredictions
+    from dipa.eval.evaluation import Predictor, TargetPredictions
 
 
 # Parts per worker: several, so that one slow part does not leave the other workers idle.
@@ -56,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    """One run at a time on an output (dipa.io.atomic.exclusive_output)."""
     with exclusive_output(args.out, file=True) if args.out is not None else contextlib.nullcontext():
         _run(args)
 
@@ -69,18 +68,18 @@ def _run(args: argparse.Namespace) -> None:
         # the metrics file is written last: without it, the files beside it are an unfinished run's
         refuse_overwrite(args.out, args.overwrite)
     from dipa.data.specs import load_spec, parse_spec
-    from dipa.seeding import check_seed
+    from dipa.runtime.seeding import check_seed
 
     refuse_repeated(args.predictor)
     check_seed(args.seed)
     spec = parse_spec(args.data)
     # after the checks: a mistake is refused before torch loads
-    from dipa.conflict_scoring import CONFLICT_DEFINITION, conflict_line, score_conflicts, summarise_conflicts
     from dipa.data.datasets import drivable_areas, load_instances
-    from dipa.evaluation import instance_offroad
-    from dipa.metrics_summary import format_table, summarise
+    from dipa.eval.conflict_scoring import CONFLICT_DEFINITION, conflict_line, score_conflicts, summarise_conflicts
+    from dipa.eval.evaluation import instance_offroad
+    from dipa.eval.summary import format_table, summarise
     from dipa.predictors.registry import load_predictor
-    from dipa.seeding import seed_everything
+    from dipa.runtime.seeding import seed_everything
 
     seed_everything(args.seed)
     apply_threads(args)
@@ -140,8 +139,8 @@ class _Part:
 def predict_and_keep(predictor: Predictor, label: str, instances: InstanceSet, keep_blocks: bool,
                      progress: bool = False) -> tuple[TargetPredictions, list[dict]]:
     """The instances' target predictions and, if kept, their world-frame blocks."""
-    from dipa.evaluation import predict_targets
-    from dipa.prediction_file import world_block
+    from dipa.eval.evaluation import predict_targets
+    from dipa.io.prediction_file import world_block
 
     blocks: list[dict] = []
     keep = (lambda i, b, p: blocks.append(world_block(label, i, instances, b, p))) if keep_blocks else None
@@ -162,10 +161,10 @@ def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet
     the instances (which are ordered by recording); the parts' predictions are joined in
     instance order. Local workers share the cores: cores // workers torch threads each."""
     import numpy as np
-    from dipa.progress import ProgressBar
 
     from cosim.pool import run_tasks
-    from dipa.evaluation import TargetPredictions
+    from dipa.eval.evaluation import TargetPredictions
+    from dipa.runtime.progress import ProgressBar
 
     parts = [p for p in np.array_split(np.arange(len(instances)), min(len(instances), workers * PARTS_PER_WORKER))
              if len(p)]
@@ -181,7 +180,7 @@ def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet
 def predictions_path(metrics_file: Path) -> Path:
     """Where evaluate keeps the predictions behind a metrics file: metrics.json ->
     metrics.predictions.parquet."""
-    from dipa.prediction_file import PREDICTIONS_SUFFIX
+    from dipa.io.prediction_file import PREDICTIONS_SUFFIX
 
     return metrics_file.with_name(metrics_file.stem + PREDICTIONS_SUFFIX)
 
@@ -193,12 +192,13 @@ def write_predictions(path: Path, blocks: list[dict], spec: DataSpec, instances:
 
     from dipa.data.interaction import load_interaction_file, scene_maps
     from dipa.data.tracks import FRAME_DT_S
-    from dipa.prediction_file import predictions_table
+    from dipa.io.prediction_file import predictions_table
 
     maps = {}
     if spec.source.load_file is load_interaction_file:
         maps = {scene: str(osm) for scene, osm in scene_maps(spec.source.files(spec.path)).items()}
-    meta = {"data": str(replace(spec, path=spec.path.resolve())), "frame_dt_s": FRAME_DT_S, "history_frames": int(instances.history.shape[2]),
+    meta = {"data": str(replace(spec, path=spec.path.resolve())), "frame_dt_s": FRAME_DT_S,
+            "history_frames": int(instances.history.shape[2]),
             "future_frames": int(instances.future.shape[2]), "maps": maps, "package_version": __version__,
             "coordinates": "world: the recording's metres"}
     with atomic_output(path) as tmp:

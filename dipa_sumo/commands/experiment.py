@@ -7,13 +7,14 @@ import os
 from dataclasses import asdict
 from pathlib import Path
 
-from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic, write_text_atomic
 from dipa.data.time_blocks import FOLDS
 from dipa.errors import UserInputError
-from dipa.model.config import VARIANTS
 from dipa.experiments.arms import ARM_SLUGS, MAP_SUFFIX
+from dipa.io.atomic import exclusive_output, refuse_overwrite, write_json_atomic, write_text_atomic
+from dipa.model.config import VARIANTS
 from dipa_sumo.commands import COMMANDS
-from dipa_sumo.commands.compute import ENV as THREADS_ENV, add_compute_options, apply_threads, usable_cores
+from dipa_sumo.commands.compute import ENV as THREADS_ENV
+from dipa_sumo.commands.compute import add_compute_options, apply_threads, usable_cores
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -129,11 +130,21 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     from analysis.plots import plot_augmentation
     from cosim.pool import run_tasks
     from dipa.data.specs import parse_spec
-    from dipa.experiments.augmentation import (AugmentationPlan, ExperimentSpecs, SeedTask, cv_row,
-                                               release_loaded_synthetic, run_augmentation, run_seed_task,
-                                               paper_table, summarise_arms, summary_table, variant_config)
+    from dipa.experiments.augmentation import (
+        AugmentationPlan,
+        ExperimentSpecs,
+        SeedTask,
+        cv_row,
+        paper_table,
+        release_loaded_synthetic,
+        run_augmentation,
+        run_seed_task,
+        summarise_arms,
+        summary_table,
+        variant_config,
+    )
+    from dipa.io.provenance import file_digests
     from dipa.model.config import DiPAConfig
-    from dipa.provenance import file_digests
 
     threads = apply_threads(args)
     with exclusive_output(args.out):   # one run at a time on a folder

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic
+from dipa.io.atomic import exclusive_output, refuse_overwrite, write_json_atomic
 from dipa_sumo.commands import COMMANDS
 
 
@@ -21,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    """One run at a time on an output (dipa.io.atomic.exclusive_output)."""
     with exclusive_output(args.out, file=True):
         _run(args)
 

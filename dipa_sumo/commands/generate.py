@@ -11,14 +11,14 @@ from pathlib import Path
 
 from cosim.generation import LAYOUTS, MANIFEST, ShardTask, shard_complete
 from cosim.pool import BACKENDS
-from dipa.atomic_io import exclusive_output
 from dipa.errors import UserInputError
-from dipa.seeding import SEED_MAX
-from sumo_scenarios.catalog import get_scenario
-from sumo_scenarios.demand import DriverBehaviour
+from dipa.io.atomic import exclusive_output
+from dipa.runtime.seeding import SEED_MAX
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import check_workers, usable_cores
 from dipa_sumo.commands.run_length import check_run_length
+from sumo_scenarios.catalog import get_scenario
+from sumo_scenarios.demand import DriverBehaviour
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -95,7 +95,7 @@ def check_writable(folder: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    """One run at a time on an output (dipa.io.atomic.exclusive_output)."""
     check_writable(args.out)
     with exclusive_output(args.out):
         _run(args)

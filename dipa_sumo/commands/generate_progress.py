@@ -12,7 +12,7 @@ from tqdm import tqdm
 
 from cosim.generation import ShardTask, generate_shard, report_progress_to
 from cosim.pool import quiet_resource_tracker, run_tasks
-from dipa.progress import ProgressBar
+from dipa.runtime.progress import ProgressBar
 
 
 def run_with_progress(todo: list[ShardTask], backend: str, workers: int) -> None:

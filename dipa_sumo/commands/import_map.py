@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> None:
     from dipa.data.interaction import WALKER_TYPES
     from dipa.data.lanelet2_maps import read_lanelet2_map
     from dipa.data.specs import load_split_rows
-    from dipa.provenance import file_sha256
+    from dipa.io.provenance import file_sha256
     from sumo_scenarios.build import build_network
     from sumo_scenarios.catalog import SCENARIOS, save_user_scenario, user_scenarios
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic
+from dipa.io.atomic import exclusive_output, refuse_overwrite, write_json_atomic
 from dipa_sumo.commands import COMMANDS
 
 
@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    """One run at a time on an output (dipa.io.atomic.exclusive_output)."""
     with exclusive_output(args.out):
         _run(args)
 
@@ -34,9 +34,9 @@ def _run(args: argparse.Namespace) -> None:
     from dipa.data.specs import load_split_rows
 
     real, synthetic = load_split_rows(args.real), load_split_rows(args.synthetic)
-    from analysis.plots import plot_realism     # after the data's checks: matplotlib
+    from analysis.plots import plot_realism  # after the data's checks: matplotlib
     from analysis.tables import realism_table
-    from dipa.realism import compare
+    from dipa.eval.realism import compare
 
     result = compare(real, synthetic)
     result.update(real=args.real, synthetic=args.synthetic)

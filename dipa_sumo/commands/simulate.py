@@ -8,10 +8,10 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from dipa.atomic_io import exclusive_output, refuse_overwrite
 from dipa.errors import UserInputError
+from dipa.io.atomic import exclusive_output, refuse_overwrite
 from dipa.predictors import PREDICTOR_SCHEMES, refuse_repeated
-from dipa.seeding import check_seed
+from dipa.runtime.seeding import check_seed
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import ONLINE_THREADS, add_compute_options, apply_device, apply_threads
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> None:
     from cosim.online_run import PredictorFailed, RunInterrupted, run_online
     from cosim.prediction_worker import WorkerDied
     from cosim.simulation import SumoSimulation
-    from dipa.seeding import seed_everything
+    from dipa.runtime.seeding import seed_everything
 
     seed_everything(args.seed)
     apply_threads(args, default=ONLINE_THREADS)
@@ -111,8 +111,8 @@ def build_predictors(specs: list[str], fit: str | None, device: torch.device | s
 
 
 def print_summary(metrics: dict) -> None:
-    from dipa.conflict_scoring import conflict_line
-    from dipa.metrics_summary import MetricsSummary, format_table
+    from dipa.eval.conflict_scoring import conflict_line
+    from dipa.eval.summary import MetricsSummary, format_table
 
     scored = metrics["predictors"]
     if not scored:

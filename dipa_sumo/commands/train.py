@@ -8,8 +8,8 @@ import os
 from pathlib import Path
 
 from dipa.errors import UserInputError
+from dipa.io.atomic import exclusive_output
 from dipa.model.config import VARIANTS, DiPAConfig
-from dipa.atomic_io import exclusive_output
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 
@@ -53,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    """One run at a time on an output (dipa.io.atomic.exclusive_output)."""
     with exclusive_output(args.out) if os.environ.get("RANK", "0") == "0" else contextlib.nullcontext():
         _run(args)
 
@@ -65,8 +65,8 @@ def _run(args: argparse.Namespace) -> None:
     specs = [parse_spec(t) for t in args.data]
     val_spec = parse_spec(args.val)
     # after the specs' check: a mistyped one is refused before torch loads
+    from dipa.io.provenance import file_digests
     from dipa.model.checkpoint import checkpoint_parts
-    from dipa.provenance import file_digests
     from dipa.training.sampling import mix_shares
     from dipa.training.trainer import TrainConfig, train
 
@@ -99,7 +99,8 @@ def _run(args: argparse.Namespace) -> None:
         if args.map == "auto" and not args.init and not lanes:
             print("note: no training recording has a lanelet2 map; training map-free, as with --map none")
         kind = "map-aware" if lanes else "map-free"
-        print(f"training {kind} {args.variant} on {total} instances ({with_lanes} with lanes), validating on {len(val)}")
+        print(f"training {kind} {args.variant} on {total} instances ({with_lanes} with lanes), "
+              f"validating on {len(val)}")
     train(args.out, model_cfg, train_cfg, sources, val, shares=shares, init=args.init, device=device,
           data={"train": [str(s) for s in specs], "val": str(val_spec),
                 "files": file_digests(_data_files(specs + [val_spec]))})

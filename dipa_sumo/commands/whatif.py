@@ -6,9 +6,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dipa.atomic_io import exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
-from dipa.seeding import check_seed
+from dipa.io.atomic import exclusive_output, refuse_overwrite, write_json_atomic
+from dipa.runtime.seeding import check_seed
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 from dipa_sumo.commands.run_length import add_force_option, check_run_length
@@ -40,7 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    """One run at a time on an output (dipa.atomic_io.exclusive_output)."""
+    """One run at a time on an output (dipa.io.atomic.exclusive_output)."""
     with exclusive_output(args.out):
         _run(args)
 
@@ -56,11 +56,18 @@ def _run(args: argparse.Namespace) -> None:
     import numpy as np
 
     from cosim.simulation import SumoSimulation
-    from cosim.whatif import (FAR_M, candidate_plans, find_decisions, predicted_risk, predicted_severity,
-                              realised_outcome, spearman)
-    from dipa.conflicts import DEFAULT_MARGIN_M
+    from cosim.whatif import (
+        FAR_M,
+        candidate_plans,
+        find_decisions,
+        predicted_risk,
+        predicted_severity,
+        realised_outcome,
+        spearman,
+    )
     from dipa.data.tracks import FRAME_DT_S
-    from dipa.seeding import seed_everything
+    from dipa.eval.conflicts import DEFAULT_MARGIN_M
+    from dipa.runtime.seeding import seed_everything
     from dipa_sumo.commands.simulate import build_predictors
 
     seed_everything(args.seed)

@@ -9,8 +9,10 @@ from analysis import plots
 from analysis.kn_sweep import kn_sweep
 from analysis.runs import load_run, realised_paths
 from analysis.scene_plot import ellipse_of, plot_scenes
-from dipa import metrics
-from dipa.prediction_file import read_predictions
+from dipa.eval import metrics
+from dipa.io.prediction_file import read_predictions
+
+pytestmark = pytest.mark.integration
 
 
 @pytest.mark.parametrize("sx, sy, width, height, angle", [
@@ -42,8 +44,8 @@ def test_kn_sweep_end_points_are_w_s_and_w_n(online_run):
     run = load_run(online_run[0])
     preds = read_predictions(online_run[0] / "predictions.parquet", "dipa")
     tracks = run.tracks()
-    k, rms, nll = kn_sweep(preds, tracks, 30, np.array([0.0, 1.0]))
-    gt, mask = realised_paths(tracks, preds.track_id, preds.frame, 30)
+    _k, rms, nll = kn_sweep(preds, tracks, 30, np.array([0.0, 1.0]))
+    gt, mask = realised_paths(tracks, preds.scene, preds.track_id, preds.frame, 30)
     full = mask.all(1)
     expected = metrics.pred_rms(preds.means[full], preds.weights_s[full], gt[full])[-1]
     assert rms[0] == pytest.approx(expected)
@@ -51,7 +53,7 @@ def test_kn_sweep_end_points_are_w_s_and_w_n(online_run):
                                gt[full])[-1]
     assert nll[1] == pytest.approx(expected_nll)
     # in passes of a few predictions (a long run's bounded memory): the same figures
-    k_chunked, rms_chunked, nll_chunked = kn_sweep(preds, tracks, 30, np.array([0.0, 1.0]), chunk_rows=7)
+    _k_chunked, rms_chunked, nll_chunked = kn_sweep(preds, tracks, 30, np.array([0.0, 1.0]), chunk_rows=7)
     np.testing.assert_allclose(rms_chunked, rms, rtol=1e-9)
     np.testing.assert_allclose(nll_chunked, nll, rtol=1e-9)
 
@@ -119,7 +121,7 @@ def test_network_plot_shows_direction_lights_and_crossings(tmp_path):
     plt.close(fig)
     # the merge's zoom holds its on-ramp's start (x = 150 m) and its joint (x = 370 m)
     cx, _ = interaction_area_centre(build_network(get_scenario("merge")))
-    assert cx - 130 < 150 and 370 < cx + 130
+    assert cx - 130 < 150 and cx + 130 > 370
 
 
 def test_lanelet2_map_is_drawn_in_the_tracks_metres(interaction_dir):

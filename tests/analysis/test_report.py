@@ -6,6 +6,8 @@ from analysis.report import build_report
 from dipa.errors import UserInputError
 from dipa_sumo.cli import main
 
+pytestmark = pytest.mark.integration
+
 
 def test_report_writes_pngs_and_embeds_them(online_run, tmp_path):
     report = build_report([online_run[0]], tmp_path)
@@ -22,7 +24,7 @@ def test_report_refuses_to_overwrite_and_rejects_unknown_folders(online_run, tmp
     assert main(["report", str(online_run[0]), "--out", str(tmp_path)]) == 2
     empty = tmp_path / "empty"
     empty.mkdir()
-    with pytest.raises(UserInputError, match="holds no online_metrics.json"):
+    with pytest.raises(UserInputError, match=r"holds no online_metrics\.json"):
         build_report([empty], tmp_path / "r2")
 
 

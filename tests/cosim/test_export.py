@@ -12,6 +12,8 @@ from cosim.export import CASE_FRAMES, ExportIds
 from cosim.generation import ShardTask, challenge_scene_name, generate_shard
 from dipa.data.lanelet2_maps import read_lanelet2_map
 
+pytestmark = pytest.mark.integration
+
 VEHICLE_HEADER = ["track_id", "frame_id", "timestamp_ms", "agent_type", "x", "y", "vx", "vy", "psi_rad",
                   "length", "width"]
 VOCABULARY = {"car", "pedestrian/bicycle"}

@@ -20,6 +20,9 @@ from cosim.simulation import SumoSimulation
 from dipa.data.specs import load_spec, parse_spec
 from sumo_scenarios.catalog import Route, get_scenario
 from sumo_scenarios.errors import ScenarioError
+from tests.conftest import pinned_version
+
+pytestmark = pytest.mark.integration
 
 
 def shard_bytes(folder: Path) -> dict[str, bytes]:
@@ -36,7 +39,8 @@ def test_shard_files_manifest_and_loading(tmp_path):
     header = (folder / "vehicle_tracks_000.csv").read_text().splitlines()[0]
     assert header == "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width,agent_subtype,sumo_id"
     manifest = json.loads((folder / "manifest.json").read_text())
-    assert manifest["seed"] == 2 and manifest["sumo_version"] == "1.28.0" and "--seed" in manifest["sumo_options"]
+    assert manifest["seed"] == 2 and manifest["sumo_version"] == pinned_version("eclipse-sumo")
+    assert "--seed" in manifest["sumo_options"]
     assert manifest["counts"]["pedestrian_tracks"] > 0 and manifest["demand"]["total_veh_per_h"] == 1200.0
     for scheme in ("sumo", "interaction"):
         tracks, _ = load_spec(parse_spec(f"{scheme}:{tmp_path}"))
@@ -138,6 +142,7 @@ def test_forked_and_spawned_workers_write_the_same_bytes(tmp_path):
         assert shard_bytes(tmp_path / "fork/t_junction" / seed) == shard_bytes(tmp_path / "spawn/t_junction" / seed)
 
 
+@pytest.mark.slow
 def test_process_pool_and_ray_give_the_same_shards(tmp_path):
     pytest.importorskip("ray", reason="Ray is the optional 'ray' extra")
     tasks = lambda root: [ShardTask("t_junction", s, 0.2, str(root), warmup_s=10.0) for s in (0, 1)]  # noqa: E731

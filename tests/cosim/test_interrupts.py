@@ -8,6 +8,8 @@ import pytest
 
 from cosim.interrupts import ctrl_c_deferred, ctrl_c_pending, interruptible, raise_pending
 
+pytestmark = pytest.mark.integration
+
 
 def ctrl_c() -> None:
     """A Ctrl-C to this process: delivered before os.kill returns, handled right after."""

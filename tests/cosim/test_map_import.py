@@ -5,12 +5,21 @@ import pandas as pd
 import pytest
 
 from cosim.bumper_paths import PATH_CENTRE_MIN_LENGTH_M
-from cosim.map_import import (MapLane, estimate_demand, lanelet_chains, map_lanes, plain_network, scenario_from_map,
-                              share_on_network)
+from cosim.map_import import (
+    MapLane,
+    estimate_demand,
+    lanelet_chains,
+    map_lanes,
+    plain_network,
+    scenario_from_map,
+    share_on_network,
+)
 from dipa.data.interaction import load_interaction
 from dipa.data.lanelet2_maps import Lanelet2Map, read_lanelet2_map
-from dipa.realism import kinematic_checks
+from dipa.eval.realism import kinematic_checks
 from sumo_scenarios.build import build_network
+
+pytestmark = pytest.mark.integration
 
 
 def fork_map() -> Lanelet2Map:
@@ -74,7 +83,7 @@ def test_demand_counts_entry_exit_pairs_over_the_recording():
 
 
 def test_shared_map_succession_matches_lanelet2(interaction_dir):
-    lanelet2 = pytest.importorskip("lanelet2")
+    pytest.importorskip("lanelet2")
     import lanelet2.routing
     import lanelet2.traffic_rules
     from lanelet2.io import Origin
@@ -113,7 +122,7 @@ def test_recorded_vehicles_drive_on_the_imported_lanes(imported):
 def test_imported_scenario_simulates_on_the_real_map(imported):
     from cosim.simulation import SumoSimulation
 
-    scenario, lanelet_map, tracks = imported
+    scenario, lanelet_map, _tracks = imported
     assert 900 < scenario.total_rate_vph < 1300                      # ~99 vehicles in ~5.5 minutes
     with SumoSimulation(scenario, 2.0, warmup_s=30.0) as sim:
         sim.reset(0)

@@ -6,6 +6,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.integration
+
 LOOP = """
 import resource, sys
 import numpy as np

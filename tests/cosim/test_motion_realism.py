@@ -9,9 +9,11 @@ import shapely
 from cosim.bumper_paths import PATH_CENTRE_MIN_LENGTH_M
 from cosim.generation import ShardTask, generate_shard
 from dipa.data.specs import load_spec, parse_spec
-from dipa.realism import kinematic_checks
+from dipa.eval.realism import kinematic_checks
 from sumo_scenarios.build import build_network
 from sumo_scenarios.catalog import get_scenario
+
+pytestmark = pytest.mark.integration
 
 
 @pytest.fixture(scope="module", params=["junction_priority", "roundabout_1lane"])

@@ -16,16 +16,18 @@ from dipa.data.batch import collate
 from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.specs import load_spec, parse_spec
 from dipa.data.tracks import FRAMES_PER_MINUTE
-from dipa.evaluation import predict_targets
-from dipa.metrics_summary import summarise
-from dipa.prediction_file import read_prediction_metadata, read_predictions
+from dipa.eval.evaluation import predict_targets
+from dipa.eval.summary import summarise
+from dipa.io.prediction_file import read_prediction_metadata, read_predictions
 from dipa.predictors.constant_velocity import ConstantVelocity
+
+pytestmark = pytest.mark.integration
 
 CFG = WindowConfig()
 
 
 def test_outputs_are_written(online_run):
-    out, result, _ = online_run
+    out, _result, _ = online_run
     metrics = json.loads((out / "online_metrics.json").read_text())
     for name in ("cv", "dipa", "dipa_map", "mfp_map"):
         m = metrics["predictors"][name]
@@ -130,7 +132,7 @@ def test_off_road_rates_online_match_those_offline_on_the_exported_map(online_ru
     same instances leave it at the same rates (to the odd point on a lane's edge)."""
     from dipa.data.lanelet2_maps import read_lanelet2_map
     from dipa.data.lanes import DrivableArea
-    from dipa.evaluation import instance_offroad
+    from dipa.eval.evaluation import instance_offroad
 
     out, result, predictors = online_run
     tracks, _ = load_spec(parse_spec(f"sumo:{out / 'tracks'}"))
@@ -165,8 +167,8 @@ def test_world_frame_predictions_match_offline_predictions(online_run):
 # one torch thread, as simulate runs it and as a worker needs it
 IN_PROCESS_AND_WORKER = pytest.mark.parametrize("worker", [
     pytest.param(False, id="in-process"),
-    pytest.param(True, id="in-a-worker", marks=pytest.mark.skipif(sys.platform != "linux",
-                                                                  reason="prediction workers are forked on Linux only"))])
+    pytest.param(True, id="in-a-worker", marks=pytest.mark.skipif(
+        sys.platform != "linux", reason="prediction workers are forked on Linux only"))])
 
 
 @IN_PROCESS_AND_WORKER

@@ -13,6 +13,8 @@ from cosim.pool import START_METHODS, run_tasks
 from sumo_scenarios.errors import ScenarioError
 from tests.finalised_at_exit import exit_output
 
+pytestmark = pytest.mark.integration
+
 REPO = Path(__file__).resolve().parents[2]
 
 

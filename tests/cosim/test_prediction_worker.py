@@ -16,15 +16,15 @@ import torch
 from cosim.online_run import run_online
 from cosim.prediction_worker import WorkerDied, worker_is_possible
 from cosim.simulation import SumoSimulation
-from dipa.cpu import usable_cores
 from dipa.data.instances import WindowConfig
 from dipa.model.config import DiPAConfig
 from dipa.model.network import DiPA
 from dipa.model.predictor import DiPAPredictor
 from dipa.predictors.constant_velocity import ConstantVelocity
+from dipa.runtime.cpu import usable_cores
 
 pytestmark = [pytest.mark.skipif(sys.platform != "linux", reason="prediction workers are forked on Linux only"),
-              pytest.mark.usefixtures("one_torch_thread")]
+              pytest.mark.usefixtures("one_torch_thread"), pytest.mark.integration]
 
 
 def file_hashes(folder: Path) -> dict[str, str]:
@@ -32,6 +32,7 @@ def file_hashes(folder: Path) -> dict[str, str]:
             for f in sorted(folder.rglob("*")) if f.is_file()}
 
 
+@pytest.mark.slow
 def test_a_worker_writes_the_same_files_as_one_process(tmp_path):
     torch.manual_seed(0)
     predictors = {"cv": ConstantVelocity(30), "dipa": DiPAPredictor(DiPA(DiPAConfig(hidden=16)))}

@@ -11,7 +11,7 @@ from tests.conftest import straight_track
 
 def one_instance(t0: int):
     anchors = pd.DataFrame({"scene": ["s"], "track_id": ["a"], "frame": [t0]})
-    return make_instances(straight_track("a", 0, 0, 1, 0, range(0, 40)), WindowConfig(max_neighbours=0),
+    return make_instances(straight_track("a", 0, 0, 1, 0, range(40)), WindowConfig(max_neighbours=0),
                           anchors=anchors, require_future=False)
 
 
@@ -48,7 +48,8 @@ def test_without_a_progress_bar_the_scores_are_the_same_and_no_rolling_figure_is
         for t0, error in ((10, 1.0), (20, 2.0)):
             scorer.add(one_instance(t0), {"p": prediction_ending_at(error)})
         for block, now in zip(list(scorer.pending), (12, 22)):
-            scorer.resolve(block, np.zeros((1, 2, 2), np.float32), np.ones((1, 2), bool), np.zeros((1, 2), np.float32), now)
+            scorer.resolve(block, np.zeros((1, 2, 2), np.float32), np.ones((1, 2), bool),
+                           np.zeros((1, 2), np.float32), now)
         scorer.drain()
         summaries[track] = scorer.summary()
         assert (scorer.rolling("p") is None) == (not track)

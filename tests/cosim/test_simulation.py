@@ -9,6 +9,8 @@ from dipa.data.tracks import validate_tracks
 from sumo_scenarios.catalog import SCENARIOS, Route, Scenario
 from sumo_scenarios.plain_xml import PlainNetwork
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.fixture(scope="module")
 def priority_tracks():

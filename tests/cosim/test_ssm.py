@@ -1,9 +1,12 @@
 """SUMO's surrogate-safety device: its log read from a real run, and matched to scored pairs."""
 
 import pandas as pd
+import pytest
 
 from cosim.simulation import SumoSimulation
 from cosim.ssm import SSM_THRESHOLDS, read_ssm, ssm_flags
+
+pytestmark = pytest.mark.integration
 
 
 def test_ssm_log_of_a_real_run_is_parsed():

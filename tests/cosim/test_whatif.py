@@ -7,6 +7,8 @@ import pytest
 
 from cosim.whatif import Plan, retimed_path, spearman, speed_profile
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.mark.parametrize("v0, plan, last", [
     pytest.param(10.0, Plan("stop", 0.0), 4.0, id="braking-2-mps2"),     # 30 steps of 0.2 m/s

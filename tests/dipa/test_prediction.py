@@ -5,8 +5,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dipa import metrics
 from dipa.data.batch import frame_to_world
+from dipa.eval import metrics
 from dipa.prediction import GMMPrediction
 
 

@@ -6,9 +6,9 @@ from importlib.metadata import version
 import pytest
 
 import dipa
-
 from dipa_sumo import cli, commands
 from dipa_sumo.commands import scenarios
+from tests.conftest import pinned_version
 from tests.finalised_at_exit import exit_output
 
 
@@ -131,6 +131,7 @@ def test_version_names_this_package_and_the_pinned_sumo_and_torch(capsys):
         cli.main(["--version"])
     assert stop.value.code == 0
     line = capsys.readouterr().out.strip()
-    # pyproject.toml pins eclipse-sumo 1.28.0 and torch 2.13.0 (the CPU wheel reads 2.13.0+cpu)
-    assert line.startswith(f"dipa-sumo {dipa.__version__} (SUMO 1.28.0, torch 2.13.0")
+    # the CPU wheel's version carries a local label (2.13.0+cpu)
+    sumo, torch_version = pinned_version("eclipse-sumo"), pinned_version("torch")
+    assert line.startswith(f"dipa-sumo {dipa.__version__} (SUMO {sumo}, torch {torch_version}")
     assert version("dipa-sumo") == dipa.__version__    # the installed metadata reads dipa/__init__.py

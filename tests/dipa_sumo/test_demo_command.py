@@ -1,7 +1,10 @@
+import pytest
 import torch
 
 from dipa_sumo.cli import main
 from dipa_sumo.shipped import SHIPPED_CV, SHIPPED_MAPFREE_MODEL, SHIPPED_MODEL
+
+pytestmark = pytest.mark.integration
 
 
 def test_shipped_assets_are_small_and_load_with_weights_only():

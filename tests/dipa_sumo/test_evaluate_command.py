@@ -7,6 +7,8 @@ import pytest
 from dipa_sumo.cli import main
 from tests.conftest import small_recording
 
+pytestmark = pytest.mark.integration
+
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "dipa_sumo.cli", *args], capture_output=True, text=True)
@@ -76,7 +78,7 @@ def test_k_n_outside_zero_one_is_refused(interaction_dir, tmp_path, capsys, k_n)
 
 def test_evaluate_keeps_world_predictions_that_report_draws_on_the_real_map(interaction_dir, tmp_path):
     from analysis.report import build_report
-    from dipa.prediction_file import read_prediction_metadata, read_predictions
+    from dipa.io.prediction_file import read_prediction_metadata, read_predictions
 
     out = tmp_path / "metrics.json"
     data = f"interaction:{interaction_dir / 'recorded_trackfiles' / 'DR_DEU_Roundabout_OF'}?split=test"
@@ -105,6 +107,7 @@ def test_evaluate_scores_conflict_risk_on_a_real_recording(interaction_dir, tmp_
     assert block["n_pairs"] == len(pairs) > 100 and pairs["scene"].str.contains("DR_DEU_Roundabout_OF").all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["process", "ray"])
 def test_parallel_evaluation_scores_what_one_process_scores(interaction_dir, tmp_path, backend):
     if backend == "ray":
@@ -119,7 +122,7 @@ def test_parallel_evaluation_scores_what_one_process_scores(interaction_dir, tmp
     for key in ("minADE", "minFDE", "MR", "brier_minFDE"):
         assert b[key] == pytest.approx(a[key], rel=1e-5), key
     assert b["NLL"] == pytest.approx(a["NLL"], rel=1e-5)
-    from dipa.prediction_file import read_predictions
+    from dipa.io.prediction_file import read_predictions
     assert len(read_predictions(tmp_path / "many.predictions.parquet", "dipa").frame) == a["n_instances"]
 
 
@@ -151,7 +154,7 @@ def test_the_same_predictor_twice_is_refused_not_written_twice(tmp_path):
 
 
 def test_two_evaluations_into_one_file_do_not_both_run(tmp_path):
-    from dipa.atomic_io import exclusive_output
+    from dipa.io.atomic import exclusive_output
 
     out = tmp_path / "same.json"
     with exclusive_output(out, file=True):

@@ -5,6 +5,8 @@ import pytest
 
 from dipa_sumo.cli import main
 
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
 
 @pytest.fixture(scope="module")
 def synthetic(tmp_path_factory):
@@ -90,7 +92,7 @@ def test_paper_tables_runs_both_arms_for_map_free_and_map_aware_variants(interac
 def test_a_second_experiment_on_a_folder_in_use_stops_in_one_line(interaction_dir, synthetic, tmp_path, capsys):
     # both would pass the overwrite check at their start; the later would replace the
     # earlier's results.json when it ends
-    from dipa.atomic_io import exclusive_output
+    from dipa.io.atomic import exclusive_output
 
     r = interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF"
     with exclusive_output(tmp_path):          # a run in this process holds the folder

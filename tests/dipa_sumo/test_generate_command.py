@@ -6,11 +6,13 @@ import sys
 
 import pytest
 
+from dipa.errors import UserInputError
+from dipa.runtime.progress import ProgressBar
 from dipa_sumo.cli import build_parser
 from dipa_sumo.commands.generate import parse_seeds
 from dipa_sumo.commands.generate_progress import move_reports
-from dipa.errors import UserInputError
-from dipa.progress import ProgressBar
+
+pytestmark = pytest.mark.integration
 
 
 @pytest.mark.parametrize("text, seeds", [
@@ -91,7 +93,7 @@ def test_huge_seed_ranges_are_refused_before_any_work():
 
 
 def test_a_second_generate_into_the_same_folder_is_refused(tmp_path):
-    from dipa.atomic_io import exclusive_output
+    from dipa.io.atomic import exclusive_output
 
     with exclusive_output(tmp_path):          # a run in this process holds the folder
         r = run_cli("generate", "--scenario", "t_junction", "--minutes", "0.1", "--out", str(tmp_path))

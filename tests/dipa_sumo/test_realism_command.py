@@ -1,6 +1,10 @@
 import json
 
+import pytest
+
 from dipa_sumo.cli import main
+
+pytestmark = pytest.mark.integration
 
 
 def test_realism_of_a_sumo_shard_against_the_real_roundabout_with_report(interaction_dir, tmp_path, capsys):

@@ -7,6 +7,8 @@ import pytest
 
 from dipa_sumo.cli import main
 
+pytestmark = pytest.mark.integration
+
 
 def test_simulate_roundabout_with_cv_writes_the_three_outputs(tmp_path, capsys):
     out = tmp_path / "run"
@@ -25,7 +27,7 @@ def test_simulate_roundabout_with_cv_writes_the_three_outputs(tmp_path, capsys):
 
 @pytest.mark.skipif(sys.platform != "linux", reason="prediction workers are forked on Linux only")
 def test_in_process_scores_as_the_default_worker_does(tmp_path, capsys):
-    from dipa.cpu import usable_cores
+    from dipa.runtime.cpu import usable_cores
 
     run = ["simulate", "--scenario", "roundabout_1lane", "--predictor", "cv", "--minutes", "0.5", "--warmup", "30"]
     assert main(run + ["--out", str(tmp_path / "default")]) == 0
@@ -116,7 +118,8 @@ def test_simulate_scores_conflict_risk_against_what_sumo_realises(tmp_path, caps
 
     text = build_report([out], tmp_path / "report").read_text()
     assert "### Conflict risk" in text and f"| cv | all | {cv['n_pairs']} |" in text
-    assert (tmp_path / "report" / "conflicts_run.png").is_file() and (tmp_path / "report" / "risky_pair_run.png").is_file()
+    assert (tmp_path / "report" / "conflicts_run.png").is_file()
+    assert (tmp_path / "report" / "risky_pair_run.png").is_file()
 
 
 def test_threads_default_to_the_online_loops_and_the_flag_sets_them_and_refuses_zero(tmp_path, capsys, monkeypatch):

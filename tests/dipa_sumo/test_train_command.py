@@ -5,6 +5,8 @@ import pytest
 from dipa_sumo.cli import main
 from tests.conftest import small_recording
 
+pytestmark = pytest.mark.integration
+
 
 def evaluated_against_cv(recording: str, checkpoint, folder) -> dict[str, dict]:
     """`evaluate` of cv (fitted on the train split) and of the checkpoint on the test split."""
@@ -17,6 +19,7 @@ def evaluated_against_cv(recording: str, checkpoint, folder) -> dict[str, dict]:
     return metrics
 
 
+@pytest.mark.slow
 def test_trained_dipa_beats_cv_on_held_out_real_tracks(interaction_dir, tmp_path, capsys):
     d = interaction_dir
     assert main(["train", "--data", f"interaction:{d}?split=train", "--val", f"interaction:{d}?split=val",
@@ -28,6 +31,7 @@ def test_trained_dipa_beats_cv_on_held_out_real_tracks(interaction_dir, tmp_path
     assert sum(dipa["NLL"].values()) < sum(cv["NLL"].values())
 
 
+@pytest.mark.slow
 def test_mfp_general_trains_on_a_mapped_recording_and_scores_as_a_predictor(interaction_dir, tmp_path):
     d = f"{interaction_dir}/recorded_trackfiles/DR_DEU_Roundabout_OF"
     assert main(["train", "--data", f"interaction:{d}?split=train", "--val", f"interaction:{d}?split=val",
@@ -123,7 +127,7 @@ def test_init_from_a_checkpoint_without_its_config_is_one_line(tmp_path, capsys)
 
 
 def test_two_trainings_into_one_folder_do_not_both_run(tmp_path, capsys):
-    from dipa.atomic_io import exclusive_output
+    from dipa.io.atomic import exclusive_output
 
     data = small_recording(tmp_path / "data")
     with exclusive_output(tmp_path / "run"):          # a first run holds the folder

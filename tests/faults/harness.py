@@ -3,6 +3,7 @@ its whole process group, or a file-size limit; and what must hold afterwards."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import resource
@@ -10,13 +11,13 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 REPO = Path(__file__).resolve().parents[2]
 # what a run leaves only while it runs, or when it is killed: temporaries, staging, locks
-LEFTOVER = re.compile(r"^\..+\.\d+\.tmp$|\.partial-\d+$|^\.report-\d+\.partial$|\.lock$")
+LEFTOVER = re.compile(r"^\..+\.\d+\.tmp$|\.partial-\d+$|\.lock$")
 EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGKILL: -signal.SIGKILL}
 
 
@@ -100,10 +101,8 @@ def survivors(faulted: Faulted, grace_s: float = 15.0) -> list[int]:
         time.sleep(0.05)
         alive = [p for p in alive if _alive(p)]
     for p in alive:
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.kill(p, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
     return alive
 
 

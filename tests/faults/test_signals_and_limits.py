@@ -8,15 +8,25 @@ from __future__ import annotations
 
 import json
 import signal
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import pytest
 
-from dipa.cpu import usable_cores
-from tests.faults.harness import (EXIT_STATUS, appears, command, fault_with_signal, leftovers, one_line_or_none,
-                                  run, survivors)
+from dipa.runtime.cpu import usable_cores
+from tests.faults.harness import (
+    EXIT_STATUS,
+    appears,
+    command,
+    fault_with_signal,
+    leftovers,
+    one_line_or_none,
+    run,
+    survivors,
+)
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +89,7 @@ def _simulate_rerun(w: dict, out: Path) -> list[str]:
 
 
 def _simulate_finished(out: Path) -> None:
-    from dipa.prediction_file import read_predictions
+    from dipa.io.prediction_file import read_predictions
 
     metrics = json.loads((out / "online_metrics.json").read_text())
     assert metrics["run"]["stopped_early"] is None and metrics["predictors"]["cv"]["n_instances"] > 0
@@ -105,7 +115,7 @@ def _evaluate(w: dict, out: Path) -> list[str]:
 
 
 def _evaluate_finished(out: Path) -> None:
-    from dipa.prediction_file import predictor_names
+    from dipa.io.prediction_file import predictor_names
 
     assert set(json.loads((out / "metrics.json").read_text())) >= {"cv", "dipa", "conflicts"}
     assert predictor_names(out / "metrics.predictions.parquet") == ["cv", "dipa"]
@@ -138,7 +148,7 @@ PHASES = {
     "generate": Phase(_generate, lambda out: appears("t_junction/.seed_*.partial-*", out), _generate,
                       _generate_finished, lambda out: _complete_shards(out) <= 3),
     # stepping SUMO with its prediction worker forked beside it
-    "simulate": Phase(_simulate, lambda out: _simulate_ready(out), _simulate_rerun, _simulate_finished,
+    "simulate": Phase(_simulate, _simulate_ready, _simulate_rerun, _simulate_finished,
                       lambda out: not (out / "online_metrics.json").exists() or json.loads(
                           (out / "online_metrics.json").read_text())["run"]["stopped_early"] is not None),
     # after the first epoch's checkpoints, during the second
@@ -148,7 +158,7 @@ PHASES = {
     "evaluate": Phase(_evaluate, lambda out: appears(".metrics.json.lock", out), _evaluate, _evaluate_finished,
                       lambda out: not (out / "metrics.json").exists()),
     # drawing the figures into the report's staging folder
-    "report": Phase(_report, lambda out: appears(".report-*.partial/*.png", out), _report, _report_finished,
+    "report": Phase(_report, lambda out: appears(".report.partial-*/*.png", out), _report, _report_finished,
                     lambda out: not (out / "report.md").exists()),
 }
 SIGNALS = [signal.SIGINT, signal.SIGTERM, signal.SIGKILL]

@@ -10,6 +10,8 @@ import pytest
 
 from tests.conftest import small_recording
 
+pytestmark = pytest.mark.integration
+
 REPO = Path(__file__).resolve().parents[2]
 
 

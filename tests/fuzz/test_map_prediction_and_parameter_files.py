@@ -1,6 +1,7 @@
 """Lanelet2 maps, predictions.parquet files and cv parameter files, mutated or edited: read
 whole, or one user error."""
 
+import contextlib
 import json
 
 import numpy as np
@@ -13,7 +14,7 @@ from hypothesis import strategies as st
 from cosim.map_import import scenario_from_map
 from dipa.data.lanelet2_maps import read_lanelet2_map
 from dipa.errors import UserInputError
-from dipa.prediction_file import predictor_names, predictions_table, read_prediction_metadata, read_predictions
+from dipa.io.prediction_file import predictions_table, predictor_names, read_prediction_metadata, read_predictions
 from dipa.predictors.constant_velocity import ConstantVelocity
 from dipa.predictors.registry import load_cv_params
 from tests.dipa.model.helpers import random_batch
@@ -53,10 +54,8 @@ def test_a_mutated_lanelet2_map_is_read_and_imported_or_refused(tmp_path_factory
     if lanelet_map is None:
         return
     assert 0.0 <= lanelet_map.share_inside(np.zeros((3, 2))) <= 1.0
-    try:
+    with contextlib.suppress(ValueError):   # import-map reports these as one line (a map with no road lanelets)
         scenario_from_map("fuzzed", lanelet_map, None, "")
-    except ValueError:      # import-map reports these as one line (a map with no road lanelets)
-        pass
 
 
 def _predictions_file(folder) -> bytes:

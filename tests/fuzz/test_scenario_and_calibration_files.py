@@ -72,6 +72,6 @@ def test_an_edited_calibration_is_usable_or_refused(tmp_path_factory, doc):
         behaviour, rate, view = read_calibration(path)
     except UserInputError:
         return
-    assert isinstance(behaviour, DriverBehaviour) and 0 < rate and (view is None or view > 0)
+    assert isinstance(behaviour, DriverBehaviour) and rate > 0 and (view is None or view > 0)
     write_routes(get_scenario("t_junction"), DemandConfig(duration_s=10.0, rate_scale=rate, behaviour=behaviour), 0,
                  path.with_name("routes.xml"))

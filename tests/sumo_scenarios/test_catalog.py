@@ -6,11 +6,13 @@ from sumo_scenarios.build import build_network
 from sumo_scenarios.catalog import SCENARIOS, T_ARMS, TURNS, get_scenario, turning_routes
 from sumo_scenarios.errors import ScenarioError
 
+pytestmark = pytest.mark.integration
+
 REQUIRED = {"junction_priority", "junction_signalised", "t_junction", "roundabout_1lane", "roundabout_2lane", "merge"}
 
 
 def test_catalog_has_the_six_scenarios():
-    assert REQUIRED <= set(SCENARIOS)
+    assert set(SCENARIOS) >= REQUIRED
 
 
 def test_unknown_scenario_lists_known_ones():

@@ -5,7 +5,7 @@ import pytest
 from dipa.data.kinematics import (FOOTPRINT_SHRINK, footprint_overlaps, leader_headways, motion_quantities,
                                   overlapping_footprint_pairs, post_encroachment_times)
 from dipa.geometry import rectangles_overlap
-from dipa.realism import kinematic_checks
+from dipa.eval.realism import kinematic_checks
 from tests.conftest import straight_track
 
 

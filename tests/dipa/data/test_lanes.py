@@ -8,7 +8,7 @@ import shapely
 
 from dipa.data.lanelet2_maps import read_lanelet2_map
 from dipa.data.lanes import DrivableArea, Lanes, lanelet2_lanes, resample
-from dipa.evaluation import offroad_scores
+from dipa.eval.evaluation import offroad_scores
 
 STRAIGHT = Lanes(("a",), (resample(np.array([[0.0, 0.0], [100.0, 0.0]]), 101),), np.array([4.0]))
 

@@ -5,8 +5,8 @@ from dipa.data.datasets import load_instances
 from dipa.data.ngsim import FEET_TO_M
 from dipa.data.specs import load_spec, parse_spec
 from dipa.errors import UserInputError
-from dipa.evaluation import predict_targets
-from dipa.metrics_summary import summarise
+from dipa.eval.evaluation import predict_targets
+from dipa.eval.summary import summarise
 from dipa.predictors.constant_velocity import ConstantVelocity
 from tests.dipa.data.ngsim_fixture import ngsim_rows, write_ngsim
 

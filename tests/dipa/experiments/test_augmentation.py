@@ -2,8 +2,16 @@ import json
 
 import pytest
 
-from dipa.experiments.augmentation import (ARMS, CV_ROW, AugmentationPlan, paper_table, run_augmentation,
-                                           source_shares, summarise_arms, summary_table)
+from dipa.experiments.augmentation import (
+    ARMS,
+    CV_ROW,
+    AugmentationPlan,
+    paper_table,
+    run_augmentation,
+    source_shares,
+    summarise_arms,
+    summary_table,
+)
 from dipa.experiments.toy_fork import fork_instances
 from dipa.model.config import DiPAConfig
 
@@ -67,8 +75,10 @@ def test_paired_change_compares_each_run_with_real_only_of_its_fold_and_seed():
     table = summary_table(summarise_arms(rows), 40)
     assert "2 cross-validation folds" in table and "| mix | dipa | 2 x 2 |" in table
     assert "-5.0 ± 10.0 % (3 / 4)" in table
-    assert [(b["fold"], b["paired_percent"]) for b in mix["by_fold"]] == [(0, pytest.approx(-10.0)), (1, pytest.approx(0.0, abs=1e-9))]
-    assert "| mix | dipa | 1.800 (-10.0 %) | 1.000 (+0.0 %) |" in table and "| real only | dipa | 2.000 | 1.000 |" in table
+    assert [(b["fold"], b["paired_percent"]) for b in mix["by_fold"]] == [
+        (0, pytest.approx(-10.0)), (1, pytest.approx(0.0, abs=1e-9))]
+    assert "| mix | dipa | 1.800 (-10.0 %) | 1.000 (+0.0 %) |" in table
+    assert "| real only | dipa | 2.000 | 1.000 |" in table
 
 
 def test_summary_gives_mean_and_sample_std_over_seeds():
@@ -102,7 +112,8 @@ def test_the_paper_table_gives_every_column_and_checks_the_papers_relations():
     def row(variant, fde, rms1):
         return {"arm": "pretrain + fine-tune", "variant": variant, "seed": 0, "fold": None,
                 "metrics": {"minADE": fde / 2, "minFDE": fde, "MR": 0.1, "offroad_rate": 0.2,
-                            "NLL": {"1.0": 0.1, "2.0": 0.2, "3.0": 0.3}, "predRMS": {"1.0": rms1, "2.0": 1.0, "3.0": 2.0}}}
+                            "NLL": {"1.0": 0.1, "2.0": 0.2, "3.0": 0.3},
+                            "predRMS": {"1.0": rms1, "2.0": 1.0, "3.0": 2.0}}}
     rows = [row("dipa", 1.0, 0.5), row("standard-nll", 1.2, 0.4), row("dipa+map", 0.9, 0.6)]
     table = paper_table(rows)
     assert "| dipa | 1 | 0.500 ± 0.000 | 1.000 ± 0.000 | 2.000 ± 0.000 | 0.100 ± 0.000 |" in table

@@ -11,6 +11,8 @@ import pytest
 
 from dipa.experiments.toy_fork import run_fork
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.mark.parametrize("seed", [0, 1], ids=["seed-0", "seed-1"])
 def test_dipa_puts_modes_on_both_branches_with_matching_weight(tmp_path, seed):

@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from dipa.metrics import component_log_density
+from dipa.eval.metrics import component_log_density
 from dipa.model.config import DiPAConfig
 from dipa.model.losses import batch_loss, closest_mode_weights, dipa_loss, posterior_mode_weights
 from tests.dipa.model.helpers import random_batch, small_model

@@ -91,7 +91,8 @@ def test_every_agent_is_predicted_as_the_target_of_its_own_instance():
     turn = yaw0 - yaw1
     c, s = math.cos(turn), math.sin(turn)
     d = inst.origin[0] - inst.origin[other]
-    shift = torch.tensor([math.cos(yaw1) * d[0] + math.sin(yaw1) * d[1], -math.sin(yaw1) * d[0] + math.cos(yaw1) * d[1]])
+    shift = torch.tensor([math.cos(yaw1) * d[0] + math.sin(yaw1) * d[1],
+                          -math.sin(yaw1) * d[0] + math.cos(yaw1) * d[1]])
     rot = torch.tensor([[c, -s], [s, c]], dtype=torch.float32)
     torch.testing.assert_close(moved.means[0, 0] @ rot.T + shift.float(), own.means[0, 0], atol=1e-3, rtol=1e-3)
     torch.testing.assert_close(moved.weights, own.weights, atol=1e-5, rtol=1e-4)

@@ -8,10 +8,10 @@ import torch
 from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
 from dipa.data.scenes import make_scene
-from dipa.model.network import DiPA, _reduce, futures_in_own_frames, local_history, pair_features, pair_state
-from dipa.prediction import agent_frame_to_batch
 from dipa.model.config import DiPAConfig
 from dipa.model.losses import batch_loss
+from dipa.model.network import DiPA, _reduce, futures_in_own_frames, local_history, pair_features, pair_state
+from dipa.prediction import agent_frame_to_batch
 from tests.conftest import straight_track
 from tests.dipa.model.helpers import random_batch, small_model
 
@@ -137,7 +137,7 @@ def test_scene_prediction_equals_instance_prediction(seed):
     """forward_scene (each agent and pair encoded once per scene) gives each target what
     forward(targets_only) gives on its own padded instance, up to float rounding."""
     rng = np.random.default_rng(seed)
-    frames = range(0, 10)
+    frames = range(10)
     tracks = pd.concat([straight_track(f"a{i}", *rng.uniform(-30, 30, 2), *rng.uniform(-8, 8, 2), frames)
                         for i in range(12)], ignore_index=True)
     cfg = WindowConfig(max_neighbours=5, neighbour_radius_m=30.0)
@@ -285,7 +285,7 @@ def test_map_aware_scene_prediction_equals_instance_prediction():
     from dipa.data.lanes import Lanes
 
     rng = np.random.default_rng(3)
-    frames = range(0, 10)
+    frames = range(10)
     tracks = pd.concat([straight_track(f"a{i}", *rng.uniform(-30, 30, 2), *rng.uniform(-8, 8, 2), frames)
                         for i in range(8)], ignore_index=True)
     road = [np.stack([np.linspace(-60, 60, 121), np.full(121, y)], 1) for y in (-10.0, 0.0, 12.0)]

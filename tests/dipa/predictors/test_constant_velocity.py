@@ -26,7 +26,7 @@ def test_fit_recovers_known_along_track_spread():
     # is exactly 1 m/s * t; across-track error is zero.
     parts = []
     for i, dv in enumerate([1.0, -1.0] * 4):
-        hist = straight_track(f"t{i}", 0.0, 100.0 * i, 10.0, 0.0, range(0, 10))
+        hist = straight_track(f"t{i}", 0.0, 100.0 * i, 10.0, 0.0, range(10))
         fut = straight_track(f"t{i}", 9.0, 100.0 * i, 10.0 + dv, 0.0, range(9, 40)).iloc[1:]
         fut = fut.assign(x=9.0 + (10.0 + dv) * 0.1 * (fut["frame"] - 9))
         parts += [hist, fut]

@@ -16,6 +16,8 @@ from dipa.model.config import DiPAConfig
 from dipa.training.trainer import TrainConfig, train
 from tests.dipa.training.convoys import convoy_instances
 
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
 CFG = DiPAConfig(hidden=16, modes=2)
 # 2 epochs of 3 batches; batch 35 does not split evenly over two processes
 RUN = TrainConfig(epochs=2, batch_size=35, seed=4)

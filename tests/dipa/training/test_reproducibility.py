@@ -6,7 +6,7 @@ recipe keeps seeds within 6 % and 1 vs 2 threads within 7.5 % per epoch (assets 
 This small case (24 minutes of real SUMO traffic, 3 epochs) overfits after the first
 epoch at the default learning rate (runs up to 16 % apart), so it trains at 1e-4, where
 measured runs ended 0.2 % apart for 1 vs 2 threads and 10.8 % apart across seeds (seed 1
-is 7 % behind from the first epoch on; 7 % on the shards generated before 843e82a): the
+is 7 % behind from the first epoch on): the
 test asks 10 % for threads and 15 % for seeds, and a training loss that falls every epoch.
 
 The split is by track here: a time split's validation block holds only 24 s of each
@@ -14,6 +14,7 @@ shard, a few dozen vehicles, so its minFDE is itself noisy; this test is about t
 and the track split spreads validation over the whole recording.
 """
 
+import itertools
 import json
 
 import pytest
@@ -24,6 +25,8 @@ from dipa.data.datasets import load_instances
 from dipa.data.specs import parse_spec
 from dipa.model.config import DiPAConfig
 from dipa.training.trainer import TrainConfig, train
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 RUNS = {"seed-0-1-thread": (0, 1), "seed-0-2-threads": (0, 2), "seed-1": (1, 1), "seed-2": (2, 1)}
 
@@ -65,4 +68,4 @@ def test_final_validation_min_fde_agrees_across_seeds(histories):
 @pytest.mark.parametrize("name", list(RUNS))
 def test_training_loss_falls_every_epoch(histories, name):
     losses = [e["train_loss"] for e in histories[name]]
-    assert all(b < a for a, b in zip(losses, losses[1:])), losses
+    assert all(b < a for a, b in itertools.pairwise(losses)), losses

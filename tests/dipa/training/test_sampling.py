@@ -60,7 +60,7 @@ def test_width_groups_cover_a_batch_once_at_the_least_padding_of_any_three_cuts(
 
     def pairs(cuts):       # groups of the sorted widths between cuts, each padded to its widest
         bounds = [0, *cuts, len(ordered)]
-        return sum((b - a) * int(ordered[b - 1]) ** 2 for a, b in zip(bounds, bounds[1:]) if b > a)
+        return sum((b - a) * int(ordered[b - 1]) ** 2 for a, b in itertools.pairwise(bounds) if b > a)
 
     least = min(pairs(c) for c in itertools.combinations_with_replacement(range(1, len(ordered)), 2))
     assert sum(len(g) * int(widths[g].max()) ** 2 for g in groups) == least

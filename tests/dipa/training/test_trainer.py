@@ -138,7 +138,7 @@ def test_fine_tuning_starts_from_the_initial_weights(tmp_path, data):
 
 def test_fine_tuning_from_another_network_size_is_refused(tmp_path, data):
     train(tmp_path / "pre", CFG, TrainConfig(epochs=1, batch_size=32), [data[0]], data[1], progress=False)
-    with pytest.raises(UserInputError, match="--init .*hidden 16 vs 8"):
+    with pytest.raises(UserInputError, match=r"--init .*hidden 16 vs 8"):
         train(tmp_path / "tuned", DiPAConfig(hidden=8, modes=2), TrainConfig(epochs=1), [data[0]], data[1],
               progress=False, init=tmp_path / "pre" / "best.pt")
 
@@ -146,7 +146,7 @@ def test_fine_tuning_from_another_network_size_is_refused(tmp_path, data):
 
 def test_fine_tuning_a_dipa_checkpoint_into_mfp_general_is_refused(tmp_path, data):
     train(tmp_path / "pre", CFG, TrainConfig(epochs=1, batch_size=32), [data[0]], data[1], progress=False)
-    with pytest.raises(UserInputError, match="--init .*variant dipa vs mfp-general"):
+    with pytest.raises(UserInputError, match=r"--init .*variant dipa vs mfp-general"):
         train(tmp_path / "tuned", DiPAConfig(hidden=16, modes=2, variant="mfp-general"), TrainConfig(epochs=1),
               [data[0]], data[1], progress=False, init=tmp_path / "pre" / "best.pt")
 

@@ -5,7 +5,7 @@ A pair is two targets predicted at the same time in the same scene whose centres
 within PAIR_RADIUS_M now. Its realised outcome: the least distance between their
 footprints over the horizon (from the realised tracks) and whether it is within the
 margin; pairs with a censored future (either agent left) are not scored. Its type comes
-from the two headings now (dipa.conflicts.conflict_type).
+from the two headings now (dipa.eval.conflicts.conflict_type).
 """
 
 from __future__ import annotations
@@ -13,11 +13,18 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from dipa.conflicts import (DEFAULT_MARGIN_M, AgentMixture, brier, conflict_probabilities, conflict_type,
-                            expected_calibration_error, reliability, roc_auc)
-from dipa.data.instances import DEFAULT_SIZE_M
-from dipa.data.kinematics import CONFLICT_MIN_ANGLE_RAD, CONFLICT_RADIUS_M
-from dipa.data.tracks import FRAME_DT_S
+from dipa.data.kinematics import encroachment_gaps
+from dipa.data.tracks import FRAME_DT_S, by_key, footprint_sizes, realised_after
+from dipa.eval.conflicts import (
+    DEFAULT_MARGIN_M,
+    AgentMixture,
+    brier,
+    conflict_probabilities,
+    conflict_type,
+    expected_calibration_error,
+    reliability,
+    roc_auc,
+)
 from dipa.geometry import rectangles_distance
 
 PAIR_RADIUS_M = 30.0
@@ -25,13 +32,6 @@ CONFLICT_SAMPLES = 128
 CONFLICT_DEFINITION = (f"footprints within {DEFAULT_MARGIN_M} m at some step of the horizon; pairs of agents "
                        f"predicted at the same time within {PAIR_RADIUS_M:.0f} m of each other; predicted by "
                        f"seeded Monte Carlo, {CONFLICT_SAMPLES} samples per agent")
-
-
-def _sizes(rows: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    fallback = rows["agent_type"].map(DEFAULT_SIZE_M)
-    length = rows["length"].fillna(fallback.map(lambda s: s[0])).to_numpy(float)
-    width = rows["width"].fillna(fallback.map(lambda s: s[1])).to_numpy(float)
-    return length, width
 
 
 PAIR_COLUMNS = ("predictor", "scene", "frame", "track_a", "track_b", "type", "probability", "probability_se",
@@ -46,16 +46,16 @@ def score_conflicts(blocks: list[dict], tracks: pd.DataFrame, margin_m: float = 
     realised surrogate measures from the tracks: ttc_s (time to collision at constant
     velocity from now) and pet_s (post-encroachment time over the realised paths).
 
-    `blocks` are prediction blocks (dipa.prediction_file.world_block); `tracks` the track
+    `blocks` are prediction blocks (dipa.io.prediction_file.world_block); `tracks` the track
     table holding the realised futures, keyed like the blocks (scene, track_id, frame).
     `seed` may be a Generator, so that blocks scored in several calls draw one sequence.
     """
     rng = np.random.default_rng(seed)
-    by_key = tracks.set_index(["scene", "track_id", "frame"]).sort_index()
+    indexed = by_key(tracks)
     ticks = []
     for block in blocks:
         for (scene, frame), index in _ticks(block):
-            scored = _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples, rng)
+            scored = _score_tick(block, scene, frame, index, indexed, margin_m, radius_m, samples, rng)
             if scored is not None:
                 ticks.append(scored)
     if not ticks:
@@ -68,13 +68,13 @@ def _ticks(block: dict):
     return keys.groupby(["scene", "frame"]).indices.items()
 
 
-def _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples, rng) -> pd.DataFrame | None:
+def _score_tick(block, scene, frame, index, indexed, margin_m, radius_m, samples, rng) -> pd.DataFrame | None:
     """The scored pairs of one prediction time, or None where it has none; each agent's
     realised future and constant-velocity path are looked up or built once, for all its pairs."""
     ids = np.asarray(block["track_id"])[index]
     frame = int(frame)
     try:
-        now = by_key.loc[[(scene, t, frame) for t in ids]]
+        now = indexed.loc[[(scene, t, frame) for t in ids]]
     except KeyError:
         return None
     xy = now[["x", "y"]].to_numpy(float)
@@ -84,13 +84,13 @@ def _score_tick(block, scene, frame, index, by_key, margin_m, radius_m, samples,
     if len(a) == 0:
         return None
     horizon = block["means"].shape[2]
-    future = _futures(by_key, scene, ids, frame, horizon)                     # [N, T, 3]
-    complete = ~np.isnan(future).any((1, 2))
+    future, recorded = realised_after(indexed, scene, ids, frame, horizon, ("x", "y", "yaw"))   # [N, T, 3]
+    complete = recorded.all(1)
     keep = complete[a] & complete[b]
     a, b = a[keep], b[keep]
     if len(a) == 0:
         return None
-    length, width = _sizes(now.reset_index())
+    length, width = footprint_sizes(now.reset_index())
     yaw, velocity = now["yaw"].to_numpy(float), now[["vx", "vy"]].to_numpy(float)
     agents = [AgentMixture(block["weights"][i], block["means"][i], block["scales"][i], block["rho"][i],
                            float(yaw[k]), float(length[k]), float(width[k])) for k, i in enumerate(index)]
@@ -121,34 +121,16 @@ def times_to_collision(xy: np.ndarray, velocity: np.ndarray, yaw: np.ndarray, le
     return np.where(hit.any(1) & ~touching, t[hit.argmax(1)], np.nan)
 
 
-def post_encroachment_times(paths: np.ndarray, pairs: np.ndarray, chunk: int = 256) -> np.ndarray:
-    """[P] seconds between one agent leaving a point and the other reaching it, for each pair
-    [P, 2] of realised paths [N, T, 2] that cross (centres within CONFLICT_RADIUS_M, headings
-    at least CONFLICT_MIN_ANGLE_RAD apart, as the realism's conflict points); NaN where they
-    do not. In chunks of pairs: each holds a [chunk, T, T] grid of distances."""
+def post_encroachment_times(paths: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """[P] post-encroachment time (s) of each pair [P, 2] of realised paths [N, T, 2] (one
+    point per frame, headings along the path), as dipa.data.kinematics.encroachment_gaps
+    defines it; NaN for a pair whose paths do not cross."""
+    n, steps = paths.shape[:2]
     along = np.gradient(paths, axis=1)
-    heading = np.arctan2(along[..., 1], along[..., 0])                                  # [N, T]
-    steps = paths.shape[1]
-    lag = np.abs(np.arange(steps)[:, None] - np.arange(steps)[None, :])
-    out = np.empty(len(pairs))
-    for start in range(0, len(pairs), chunk):
-        a, b = pairs[start:start + chunk, 0], pairs[start:start + chunk, 1]
-        d = np.linalg.norm(paths[a][:, :, None] - paths[b][:, None, :], axis=-1)            # [chunk, T, T]
-        angle = np.abs((heading[a][:, :, None] - heading[b][:, None, :] + np.pi) % (2 * np.pi) - np.pi)
-        crossing = (d <= CONFLICT_RADIUS_M) & (angle >= CONFLICT_MIN_ANGLE_RAD)
-        least = np.where(crossing, lag, steps).min((1, 2))
-        out[start:start + chunk] = np.where(least < steps, least * FRAME_DT_S, np.nan)
-    return out
-
-
-def _futures(by_key: pd.DataFrame, scene: str, track_ids: np.ndarray, frame: int, horizon: int) -> np.ndarray:
-    """[N, T, 3] each track's realised x, y, yaw after `frame`, NaN for a track whose future
-    misses a step."""
-    index = pd.MultiIndex.from_arrays([np.full(len(track_ids) * horizon, scene, dtype=object),
-                                       np.repeat(track_ids, horizon),
-                                       np.tile(np.arange(frame + 1, frame + horizon + 1), len(track_ids))])
-    rows = by_key[["x", "y", "yaw"]].reindex(index).to_numpy(float)
-    return rows.reshape(len(track_ids), horizon, 3)
+    gaps = encroachment_gaps(np.repeat(np.arange(n), steps), np.tile(np.arange(steps) * FRAME_DT_S, n),
+                             paths.reshape(-1, 2), np.arctan2(along[..., 1], along[..., 0]).ravel())
+    low, high = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
+    return gaps.reindex(pd.MultiIndex.from_arrays([low, high])).to_numpy(float)
 
 
 def summarise_conflicts(pairs: pd.DataFrame, margin_m: float = DEFAULT_MARGIN_M) -> dict:
@@ -168,7 +150,7 @@ def _scores(g: pd.DataFrame) -> dict:
     def finite(v: float) -> float | None:   # JSON has no NaN: a score that cannot be computed is null
         return v if np.isfinite(v) else None
 
-    return {"n_pairs": int(len(g)), "n_realised": int(y.sum()), "brier": finite(brier(p, y)),
+    return {"n_pairs": len(g), "n_realised": int(y.sum()), "brier": finite(brier(p, y)),
             "auc": finite(roc_auc(p, y)), "ece": finite(expected_calibration_error(p, y))}
 
 

@@ -6,9 +6,9 @@ import math
 import pytest
 import torch
 
-from dipa.evaluation import TargetPredictions
-from dipa import metrics_summary
-from dipa.metrics_summary import MetricsAccumulator, MetricsSummary, instance_metrics, summarise
+from dipa.eval import summary as metrics_summary
+from dipa.eval.evaluation import TargetPredictions
+from dipa.eval.summary import MetricsAccumulator, MetricsSummary, instance_metrics, summarise
 
 
 def one_mode(ends: list[tuple[float, float]], end_yaw: list[float], end_speed: list[float],

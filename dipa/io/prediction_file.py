@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -36,9 +35,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from dipa.atomic_io import temporary_path
 from dipa.data.tracks import FRAME_DT_S
 from dipa.errors import UserInputError
+from dipa.io.atomic import publish, temporary_path
 
 METADATA_KEY = b"dipa_sumo"
 # evaluate writes metrics.json and, beside it, metrics.predictions.parquet
@@ -65,7 +64,7 @@ class PredictionArrays:
     scales: np.ndarray
     rho: np.ndarray
 
-    def subset(self, index: np.ndarray) -> "PredictionArrays":
+    def subset(self, index: np.ndarray) -> PredictionArrays:
         """The predictions at `index` (int array or bool mask over N)."""
         return PredictionArrays(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
 
@@ -140,7 +139,7 @@ class PredictionWriter:
             pq.write_table(predictions_table([], self._metadata), self._tmp)
         else:
             self._writer.close()
-        os.replace(self._tmp, self.path)
+        publish(self._tmp, self.path)
 
     def abort(self) -> None:
         """Drop the unfinished file (a run that failed: a full disk, a file-size limit)."""
@@ -175,7 +174,7 @@ def _text(t: pa.DataType) -> bool:
 
 _COLUMN_KINDS = {"predictor": _text, "scene": _text, "track_id": _text, "sumo_id": _text, "agent_type": _text,
                  "frame": pa.types.is_integer, "time_s": pa.types.is_floating,
-                 **{k: pa.types.is_list for k in ("weights", "weights_s", "weights_n", "means", "scales", "rho")}}
+                 **dict.fromkeys(("weights", "weights_s", "weights_n", "means", "scales", "rho"), pa.types.is_list)}
 
 
 def _read_table(path: Path, columns: list[str] | None = None, predictor: str | None = None) -> pa.Table:

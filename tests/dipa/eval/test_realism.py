@@ -2,7 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dipa.realism import compare, wasserstein_1d
+from dipa.eval.realism import compare, wasserstein_1d
 from tests.conftest import straight_track
 
 

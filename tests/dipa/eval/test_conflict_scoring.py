@@ -4,10 +4,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dipa.conflict_scoring import score_conflicts, summarise_conflicts
 from dipa.data.batch import collate
 from dipa.data.instances import WindowConfig, make_instances
-from dipa.prediction_file import world_block
+from dipa.eval.conflict_scoring import score_conflicts, summarise_conflicts
+from dipa.io.prediction_file import world_block
 from dipa.predictors.constant_velocity import ConstantVelocity
 from tests.conftest import straight_track
 
@@ -21,7 +21,7 @@ def blocks_for(tracks: pd.DataFrame, frame: int) -> list[dict]:
 
 
 def test_collision_course_is_predicted_and_realised_parallel_lanes_are_neither():
-    frames = range(0, 60)
+    frames = range(60)
     tracks = pd.concat([
         straight_track("west", -30, 0, 10, 0, frames),       # reaches the origin at frame 30
         straight_track("south", 0, -30, 0, 10, frames),      # and so does this one: a crossing crash
@@ -36,8 +36,8 @@ def test_collision_course_is_predicted_and_realised_parallel_lanes_are_neither()
 
 
 def test_censored_pairs_are_not_scored():
-    tracks = pd.concat([straight_track("a", -30, 0, 10, 0, range(0, 60)),
-                        straight_track("b", 0, -30, 0, 10, range(0, 25))])     # b's track ends early
+    tracks = pd.concat([straight_track("a", -30, 0, 10, 0, range(60)),
+                        straight_track("b", 0, -30, 0, 10, range(25))])     # b's track ends early
     assert score_conflicts(blocks_for(tracks, 9), tracks).empty
 
 
@@ -51,7 +51,7 @@ def test_summary_scores_and_nulls():
 
 
 def test_times_to_collision_of_several_pairs_by_hand():
-    from dipa.conflict_scoring import times_to_collision
+    from dipa.eval.conflict_scoring import times_to_collision
 
     # cars 4 x 2 m: a eastwards and b westwards at 10 m/s, 24 m apart, so their bumpers meet
     # after 20 m, in 1.0 s; c beside a, 10 m north; d 3 m ahead of a (overlapping it now),
@@ -65,7 +65,7 @@ def test_times_to_collision_of_several_pairs_by_hand():
 
 
 def test_post_encroachment_times_of_several_pairs_by_hand():
-    from dipa.conflict_scoring import post_encroachment_times
+    from dipa.eval.conflict_scoring import post_encroachment_times
 
     # a crosses the origin at step 10, b (northwards) at step 25; the closest moments in time
     # at which their centres are within 1 m: a at (1, 0) at step 11, b at (0, 0) at step 25.

@@ -9,9 +9,9 @@ import os
 import re
 import shutil
 import signal
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 from dipa.errors import UserInputError
 
@@ -62,6 +62,44 @@ def atomic_output(path: Path) -> Iterator[Path]:
     except BaseException:
         with signals_held():
             tmp.unlink(missing_ok=True)
+        raise
+
+
+def staging_path(path: Path) -> Path:
+    """Where this process builds the folder `path` before renaming it into place."""
+    return path.with_name(f".{path.name}.partial-{os.getpid()}")
+
+
+def publish_folder(staging: Path, path: Path, replace: bool = False) -> bool:
+    """Rename the finished folder `staging` to `path` in one step; whether it was published.
+    Where `path` exists, `replace` removes it first; otherwise the folder already there is
+    kept and `staging` dropped (two processes built the same cache entry: the first wins)."""
+    if replace:
+        shutil.rmtree(path, ignore_errors=True)
+    try:
+        staging.rename(path)
+    except OSError:
+        if not path.exists():
+            raise
+        shutil.rmtree(staging, ignore_errors=True)
+        return False
+    return True
+
+
+@contextmanager
+def staged_folder(path: Path, replace: bool = False) -> Iterator[Path]:
+    """A staging folder to build the folder `path` in (publish_folder when the block ends);
+    removed, with what it holds, if the block raises."""
+    staging = staging_path(path)
+    try:
+        # inside the try: a Ctrl-C noticed as mkdir returns must not leave the folder behind
+        shutil.rmtree(staging, ignore_errors=True)
+        staging.mkdir(parents=True)
+        yield staging
+        publish_folder(staging, path, replace)
+    except BaseException:
+        with signals_held():
+            shutil.rmtree(staging, ignore_errors=True)
         raise
 
 

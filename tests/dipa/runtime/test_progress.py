@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from dipa.progress import ProgressBar
+from dipa.runtime.progress import ProgressBar
 
 PACKAGES = ("dipa", "cosim", "analysis", "dipa_sumo", "sumo_scenarios")
 
@@ -21,11 +21,11 @@ def test_a_bar_starts_no_thread(disable):
 
 
 def test_every_bar_of_the_package_is_a_progress_bar():
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     direct = []
     for package in PACKAGES:
         for path in (root / package).rglob("*.py"):
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "tqdm":
                     direct.append(f"{path.relative_to(root)}:{node.lineno}")
-    assert direct == [], "construct dipa.progress.ProgressBar, not tqdm, which starts a monitor thread"
+    assert direct == [], "construct dipa.runtime.progress.ProgressBar, not tqdm, which starts a monitor thread"

@@ -6,8 +6,8 @@ import sys
 import numpy as np
 import pytest
 
-from dipa.atomic_io import LOCK_NAME, exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.errors import UserInputError
+from dipa.io.atomic import LOCK_NAME, exclusive_output, refuse_overwrite, write_json_atomic
 
 
 def _no_constants(name: str):
@@ -70,7 +70,7 @@ def test_a_file_output_is_locked_beside_it_and_a_folder_made_for_nothing_is_remo
 
 
 def test_an_atomic_output_that_fails_leaves_neither_file_nor_temporary(tmp_path):
-    from dipa.atomic_io import atomic_output
+    from dipa.io.atomic import atomic_output
 
     with pytest.raises(OSError):
         with atomic_output(tmp_path / "out.bin") as tmp:

@@ -5,7 +5,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dipa import metrics
+from dipa.eval import metrics
 
 
 def sample(seed: int, n: int = 4, k: int = 3, t: int = 6, scale: float = 10.0):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from dipa import metrics
+from dipa.eval import metrics
 
 # Two modes, three steps. gt runs along x at 1 m per step.
 GT = np.array([[[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]])
@@ -74,7 +74,7 @@ def test_nll_threshold_caps_density(thresholded, expected):
     gt = np.zeros((1, 1, 2))
     out = metrics.nll(mu, sigma, np.zeros((1, 1, 1)), np.ones((1, 1)), gt, thresholded=thresholded)
     np.testing.assert_allclose(out, [expected], rtol=1e-9)
-    assert metrics.NLL_MIN == pytest.approx(-2.767, abs=1e-3)
+    assert pytest.approx(-2.767, abs=1e-3) == metrics.NLL_MIN
 
 
 def test_nll_matches_torch_distributions_oracle():
@@ -119,7 +119,7 @@ def test_interpret_miss_rule(err, speed, missed):
 def test_a_nan_prediction_is_a_miss_never_a_hit():
     import torch
 
-    from dipa.metrics import miss_rate, missed_interpret
+    from dipa.eval.metrics import miss_rate, missed_interpret
 
     gt = torch.zeros(2, 3, 2)
     mu = torch.zeros(2, 1, 3, 2)

@@ -1,22 +1,23 @@
 """Offline evaluation: run a predictor over instances and stack its target predictions with
-the ground truth (dipa.metrics_summary turns them into metrics)."""
+the ground truth (dipa.eval.summary turns them into metrics)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 import torch
 
-from dipa import metrics
 from dipa.data.batch import AgentBatch, collate
 from dipa.data.instances import InstanceSet
 from dipa.data.scenes import SceneBatch
 from dipa.data.tracks import FRAME_DT_S
+from dipa.eval import metrics
 from dipa.geometry import from_frame
 from dipa.prediction import GMMPrediction, PredictionWindow, require_finite
-from dipa.progress import ProgressBar
+from dipa.runtime.progress import ProgressBar
 
 
 class Predictor(Protocol):
@@ -78,7 +79,7 @@ def predict_targets(predictor: Predictor, instances: InstanceSet, batch_size: in
         batch = collate(instances, index)
         with torch.inference_mode():
             p = predictor.predict(batch, targets_only=True)
-        require_finite(p, who, lambda i: f"scene {instances.scene[index[i]]}, track "
+        require_finite(p, who, lambda i, index=index: f"scene {instances.scene[index[i]]}, track "
                                          f"{instances.track_ids[index[i], 0]}, frame {instances.frame[index[i]]}")
         if on_batch is not None:
             on_batch(index, batch, p)

@@ -3,8 +3,17 @@
 import numpy as np
 import pytest
 
-from dipa.conflicts import (AgentMixture, brier, conflict_probabilities, conflict_probability, conflict_type,
-                            expected_calibration_error, mode_headings, realised_min_distance, roc_auc)
+from dipa.eval.conflicts import (
+    AgentMixture,
+    brier,
+    conflict_probabilities,
+    conflict_probability,
+    conflict_type,
+    expected_calibration_error,
+    mode_headings,
+    realised_min_distance,
+    roc_auc,
+)
 
 T = 30
 

@@ -8,7 +8,8 @@ Each function returns the type it was given (numpy in, numpy out).
 from __future__ import annotations
 
 import math
-from typing import Callable, TypeVar
+from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 import torch

@@ -13,8 +13,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
-from dipa import metrics
-from dipa.evaluation import StackedRows, TargetPredictions, horizon_steps
+from dipa.eval import metrics
+from dipa.eval.evaluation import StackedRows, TargetPredictions, horizon_steps
 
 # Python field -> the name in the JSON outputs and tables (the field's usual spelling)
 JSON_NAMES = {"n_instances": "n_instances", "k": "K", "min_ade": "minADE", "min_fde": "minFDE",
@@ -74,7 +74,7 @@ class MetricsSummary:
         return out | {"units": UNITS}
 
     @classmethod
-    def from_json(cls, data: dict) -> "MetricsSummary":
+    def from_json(cls, data: dict) -> MetricsSummary:
         """Read back to_json's form (other keys, such as the online breakdowns, are ignored)."""
         values = {}
         for f in fields(cls):
@@ -118,7 +118,7 @@ def instance_metrics(tp: TargetPredictions) -> InstanceMetrics:
         mu, gt, w = c.mu.double(), c.gt.double(), c.weights.double()
         full = c.mask.bool().all(1)
 
-        def where_full(values: torch.Tensor) -> torch.Tensor:
+        def where_full(values: torch.Tensor, full: torch.Tensor = full) -> torch.Tensor:
             return torch.where(full, values.double(), torch.nan)
 
         fde = metrics.min_fde(mu, gt)
@@ -169,7 +169,7 @@ class MetricsAccumulator:
 
     def add_offroad(self, mass: np.ndarray, realised: np.ndarray) -> None:
         """Add instances' off-road mode mass [N] and whether their realised future left the
-        road [N] (dipa.evaluation.offroad_scores); only instances with a map."""
+        road [N] (dipa.eval.evaluation.offroad_scores); only instances with a map."""
         self._offroad["n"] += len(mass)
         self._offroad["mass"] += float(np.sum(mass))
         self._offroad["realised"] += int(np.sum(realised))

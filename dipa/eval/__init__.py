@@ -1,0 +1,1 @@
+"""Evaluation: the metrics, their streaming summary, offline evaluation, conflicts and their scores, and realism."""

@@ -1,0 +1,1 @@
+"""Files: atomic writes and the output lock, the predictions file, and provenance."""

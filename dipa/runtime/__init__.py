@@ -1,0 +1,1 @@
+"""The process: usable cores, devices, the progress bar and seeding."""
