@@ -12,7 +12,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from dipa.data.interaction import WALKER_TYPES
 from dipa.data.tracks import FRAME_DT_S
@@ -34,7 +36,7 @@ def predictor_colour(name: str) -> str:
 def save_figure(fig: Figure, path: Path) -> Figure:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")    # a long suptitle or label stays inside the image
     plt.close(fig)
     return fig
 
@@ -138,6 +140,7 @@ def plot_training(history: list[dict], path: Path, title: str) -> Figure:
     axes[2].set(xlabel="epoch", ylabel="ln m$^{-2}$", title=f"validation NLL at {last_s} s (capped at σ = 0.1 m)")
     for ax in axes:
         ax.grid(alpha=0.3)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))    # epochs are whole
     fig.suptitle(title)
     return save_figure(fig, path)
 
@@ -234,18 +237,42 @@ def plot_calibration(trials: list[dict], uncalibrated: float, path: Path) -> Fig
     return save_figure(fig, path)
 
 
-def plot_tracks_on_map(tracks, osm_file: Path, path: Path, title: str) -> Figure:
-    """Every track of a recording as a thin line over its lanelet2 map, vehicles blue,
-    pedestrians and bicycles orange."""
+SHARD_PANELS = 4
+OCCUPANCY_CELLS = 80      # cells across a panel: coarse enough to see at a whole network's scale
+
+
+def plot_shards_on_maps(shards: list[tuple[str, pd.DataFrame, Path]], path: Path) -> Figure:
+    """Up to SHARD_PANELS shards (label, track table, lanelet2 map), a panel each: the map,
+    and where its agents were as a density over square cells, OCCUPANCY_CELLS across the
+    tracks' extent (vehicle-seconds per cell, log scale, blue; pedestrians and bicycles
+    orange). A density stays visible at a whole network's scale, where single tracks would
+    be thinner than a pixel."""
+    from matplotlib.colors import LogNorm
+
     from analysis.road_map import draw_lanelet2_map
 
-    fig, ax = plt.subplots(figsize=(7, 7))
-    draw_lanelet2_map(ax, osm_file)
-    for _, t in tracks.groupby("track_id"):
-        walker = t["agent_type"].iloc[0] in WALKER_TYPES
-        ax.plot(t["x"], t["y"], color=COLOURS[1] if walker else COLOURS[0], linewidth=0.5, alpha=0.6)
-    ax.set(xlabel="x (m)", ylabel="y (m)", title=title)
-    ax.set_aspect("equal")
+    shown = shards[:SHARD_PANELS]
+    fig, axes = plt.subplots(1, len(shown), figsize=(5.5 * len(shown), 5.5), squeeze=False)
+    for ax, (label, tracks, osm_file) in zip(axes[0], shown):
+        draw_lanelet2_map(ax, osm_file)
+        walker = tracks["agent_type"].isin(WALKER_TYPES).to_numpy()
+        x, y = tracks["x"].to_numpy(float), tracks["y"].to_numpy(float)
+        cell = max(np.ptp(x), np.ptp(y), 1.0) / OCCUPANCY_CELLS
+        bins = [np.arange(x.min(), x.max() + cell, cell), np.arange(y.min(), y.max() + cell, cell)]
+        for who, cmap in ((~walker, "Blues"), (walker, "Oranges")):
+            if not who.any():
+                continue
+            counts, xe, ye = np.histogram2d(x[who], y[who], bins=bins)
+            seconds = np.where(counts > 0, counts * FRAME_DT_S, np.nan).T
+            # vehicles over walkers: sidewalks run beside the lanes
+            image = ax.pcolormesh(xe, ye, seconds, cmap=cmap, norm=LogNorm(), zorder=3 if cmap == "Blues" else 2,
+                                  alpha=0.9 if cmap == "Blues" else 0.6)
+            if cmap == "Blues":
+                fig.colorbar(image, ax=ax, shrink=0.7, label=f"vehicle-seconds per {cell:.0f} m cell")
+        ax.set(xlabel="x (m)", ylabel="y (m)", title=label)
+        ax.set_aspect("equal")
+    more = f" (the first {SHARD_PANELS} of {len(shards)})" if len(shards) > SHARD_PANELS else ""
+    fig.suptitle(f"where agents were, vehicles blue, pedestrians and bicycles orange{more}", fontsize=10)
     return save_figure(fig, path)
 
 
@@ -283,3 +310,41 @@ def _roc_points(p: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     y = y[order]
     tp, fp = np.r_[0, np.cumsum(y)], np.r_[0, np.cumsum(~y)]
     return fp / max(fp[-1], 1), tp / max(tp[-1], 1)
+
+
+WHATIF_PANELS = 8
+
+
+def plot_whatif(whatif: dict, path: Path) -> Figure:
+    """One panel per decision (the first WHATIF_PANELS): each candidate plan's predicted
+    conflict risk against the least footprint distance the counterfactual run realised, the
+    plans labelled; a predictor that ranks well puts its risky plans low (close calls)."""
+    decisions = whatif["decisions"][:WHATIF_PANELS]
+    columns = min(len(decisions), 4)
+    rows = -(-len(decisions) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(3.6 * columns, 3.3 * rows), squeeze=False)
+    margin = whatif.get("margin_m")
+    for ax, d in zip(axes.flat, decisions):
+        risk = [c["predicted_risk"] for c in d["candidates"]]
+        near = [np.nan if c["realised"]["min_distance_m"] is None else c["realised"]["min_distance_m"]
+                for c in d["candidates"]]
+        ax.plot(risk, near, "o", color=COLOURS[0])
+        for c, x, y in zip(d["candidates"], risk, near):
+            if np.isfinite(y):
+                ax.annotate(c["plan"], (x, y), xytext=(3, 3), textcoords="offset points", fontsize=7)
+        if margin is not None:
+            ax.axhline(margin, color="red", linestyle=":", linewidth=1)
+        agreement = d["rank_agreement"]
+        ax.set_title(f"ego {d['ego']}, t = {d['time_s']:.0f} s: rank agreement "
+                     + ("n/a" if agreement is None else f"{agreement:.2f}"), fontsize=8)
+        ax.set_xlabel("predicted conflict risk", fontsize=8)
+        ax.set_ylabel("realised least distance (m)", fontsize=8)
+        ax.set_xlim(-0.05, 1.05)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(decisions):]:
+        ax.set_visible(False)
+    more = f", the first {WHATIF_PANELS} of {len(whatif['decisions'])} decisions" \
+        if len(whatif["decisions"]) > WHATIF_PANELS else ""
+    fig.suptitle(f"what-if: {whatif['scenario']}, seed {whatif['seed']}, {short_name(whatif['predictor'])}: "
+                 f"each plan's predicted risk and realised closeness (red: the conflict margin){more}", fontsize=9)
+    return save_figure(fig, path)

@@ -14,7 +14,7 @@ import pandas as pd
 from analysis import plots
 from analysis.kn_sweep import kn_sweep
 from analysis.road_map import draw_lanelet2_map, draw_sumo_network
-from analysis.runs import RunOutputs, load_run, unique_labels
+from analysis.runs import RunOutputs, load_run, recipe_key, unique_labels
 from analysis.scene_plot import plot_risky_pair, plot_scenes
 from analysis.tables import agent_type_table, methods_table, realism_table, toy_fork_table, training_runs_table
 from dipa.data.interaction import load_interaction
@@ -87,7 +87,7 @@ def _write_report(runs: list[RunOutputs], out: Path) -> None:
         if r.shards and r.online is None:
             md += _shards_section(r, out)
         if r.whatif is not None:
-            md += _whatif_section(r)
+            md += _whatif_section(r, out)
         if r.cv_parameters is not None:
             md += _cv_section(r)
         if r.realism is not None:
@@ -98,11 +98,12 @@ def _write_report(runs: list[RunOutputs], out: Path) -> None:
     trained = {r.label: r.history for r in runs if r.history}
     if len(trained) > 1:
         md += ["## Training runs compared", "", "Validation minFDE per epoch (the averaged weights that "
-               "checkpoints hold).", "", training_runs_table(trained), ""]
+               "checkpoints hold).", "",
+               training_runs_table(trained, {r.label: recipe_key(r.train_config) for r in runs if r.history}), ""]
     write_text_atomic(out / "report.md", "\n".join(md) + "\n")
 
 
-def _whatif_section(r: RunOutputs) -> list[str]:
+def _whatif_section(r: RunOutputs, out: Path) -> list[str]:
     w = r.whatif
     mean = w.get("rank_agreement")
     md = [f"## What-if: {w['scenario']}, seed {w['seed']}, {w['predictor']}", "", w.get("definition", "") + ".", "",
@@ -118,7 +119,11 @@ def _whatif_section(r: RunOutputs) -> list[str]:
         ra = d["rank_agreement"]
         md.append(f"| {d['ego']} | {d['time_s']:.1f} | {d['ego_speed_mps']:.1f} | " + " | ".join(cells)
                   + f" | {'n/a' if ra is None else f'{ra:.2f}'} |")
-    return md + ["", "Cells: predicted conflict risk / realised least footprint distance.", ""]
+    md += ["", "Cells: predicted conflict risk / realised least footprint distance.", ""]
+    if w["decisions"]:
+        plots.plot_whatif(w, out / f"whatif_{r.slug}.png")
+        md += [f"![predicted risk against realised closeness](whatif_{r.slug}.png)", ""]
+    return md
 
 
 def _cv_section(r: RunOutputs) -> list[str]:
@@ -132,7 +137,7 @@ def _cv_section(r: RunOutputs) -> list[str]:
 
 
 def _shards_section(r: RunOutputs, out: Path) -> list[str]:
-    """generate's output: one row per shard, and the first shard's tracks on its own map."""
+    """generate's output: one row per shard, and where each shard's agents were on its own map."""
     rows = ["| shard | layout | minutes | vehicles | pedestrians and bicycles | rows | teleports |",
             "|---|---|---|---|---|---|---|"]
     for shard in r.shards:
@@ -143,11 +148,17 @@ def _shards_section(r: RunOutputs, out: Path) -> list[str]:
                     f"| {m.get('minutes')} | {c.get('vehicle_tracks', '')} | {c.get('pedestrian_tracks', '')} | "
                     f"{c.get('vehicle_rows', 0) + c.get('pedestrian_rows', 0) or ''} | {m.get('teleports', '')} |")
     md = [f"## Synthetic data: {r.label}", "", f"{len(r.shards)} shards.", "", *rows, ""]
-    first = r.shards[0]
-    if (first / "map.osm").is_file() and list(first.glob("vehicle_tracks_*.csv")):
-        plots.plot_tracks_on_map(load_interaction(first), first / "map.osm", out / f"shard_{r.slug}.png",
-                                 f"{first.relative_to(r.path) if first != r.path else first.name}: tracks on its map")
-        md += [f"![tracks on the shard's map](shard_{r.slug}.png)", ""]
+    drawn = [s for s in r.shards if (s / "map.osm").is_file() and list(s.glob("vehicle_tracks_*.csv"))]
+    firsts, further, scenarios = [], [], set()
+    for s in drawn:              # one shard of each scenario first, then further seeds
+        (further if s.parent in scenarios else firsts).append(s)
+        scenarios.add(s.parent)
+    drawn = firsts + further
+    if drawn:
+        panels = [(str(s.relative_to(r.path)) if s != r.path else s.name, load_interaction(s), s / "map.osm")
+                  for s in drawn[:plots.SHARD_PANELS]]
+        plots.plot_shards_on_maps(panels, out / f"shard_{r.slug}.png")
+        md += [f"![where each shard's agents were](shard_{r.slug}.png)", ""]
     return md
 
 

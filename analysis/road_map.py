@@ -81,14 +81,17 @@ def _direction_arrows(ax: Axes, shape: np.ndarray) -> None:
 
 def interaction_area_centre(net_file: Path, approach_m: float = 300.0) -> tuple[float, float]:
     """Where traffic streams meet: the centre of the nodes where roads join (two or more
-    incoming edges) and of where their approaches shorter than approach_m start, so that a
-    merge's zoom holds its whole on-ramp and a roundabout's stays on its ring."""
+    incoming edges) and of the starts of one-way entries into them shorter than approach_m,
+    so that a junction's zoom centres on the junction, a roundabout's on its ring and a
+    merge's holds its whole on-ramp (two-way arms, whose far end traffic also enters, do not
+    pull it away)."""
     import sumolib
 
     net = sumolib.net.readNet(str(net_file), withInternal=False)
     joins = [n for n in net.getNodes() if len(n.getIncoming()) >= 2]
     points = [n.getCoord() for n in joins]
-    points += [e.getFromNode().getCoord() for n in joins for e in n.getIncoming() if e.getLength() < approach_m]
+    points += [e.getFromNode().getCoord() for n in joins for e in n.getIncoming()
+               if e.getLength() < approach_m and not e.getFromNode().getIncoming()]
     xy = np.asarray(points or [n.getCoord() for n in net.getNodes()], dtype=float)
     return float(xy[:, 0].mean()), float(xy[:, 1].mean())
 
@@ -135,7 +138,8 @@ def plot_network_file(net_file: Path, title: str, out_png: Path, zoom_centre: tu
         h = zoom_half_width_m
         hy = min(h, 0.5 * (y1 - y0) + 10.0)   # a long thin road (a merge) keeps its zoom thin
         panels.append(((cx - h, cx + h), (cy - hy, cy + hy), f"where streams meet, {2 * h:.0f} m across"))
-    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 6), squeeze=False)
+    # constrained layout keeps the suptitle clear of the panels' titles and every label inside
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 6), squeeze=False, layout="constrained")
     for ax, (xlim, ylim, label) in zip(axes[0], panels):
         ax.set_xlim(*xlim)
         ax.set_ylim(*ylim)
@@ -147,7 +151,6 @@ def plot_network_file(net_file: Path, title: str, out_png: Path, zoom_centre: tu
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
     out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
+    fig.savefig(out_png, dpi=110, bbox_inches="tight")
     plt.close(fig)

@@ -23,6 +23,7 @@ class RunOutputs:
     methods: dict[str, dict] = field(default_factory=dict)   # name -> evaluate-style metrics
     online: dict | None = None                               # online_metrics.json
     history: list[dict] | None = None                        # train history.json epochs
+    train_config: dict | None = None                         # train config.json
     experiment: dict | None = None                           # experiment results.json
     realism: dict | None = None                              # realism realism.json
     offline_predictions: Path | None = None                  # evaluate's OUT.predictions.parquet
@@ -81,6 +82,8 @@ def load_run(path: Path) -> RunOutputs:
         out.methods = _methods_of(out.online["predictors"], "", path / "online_metrics.json")
     if (path / "history.json").is_file():
         out.history = _read_json(path / "history.json")["epochs"]
+        if (path / "config.json").is_file():
+            out.train_config = _read_json(path / "config.json")
     if (path / "results.json").is_file():
         out.experiment = _read_json(path / "results.json")
     if (path / "realism.json").is_file():
@@ -169,3 +172,15 @@ def realised_paths(tracks: pd.DataFrame, scenes: np.ndarray, track_ids: np.ndarr
     their mask [N, Tf]."""
     xy, mask = realised_after(by_key(tracks), scenes, track_ids, frames, future_frames)
     return np.nan_to_num(xy), mask
+
+
+def recipe_key(config: dict | None) -> str | None:
+    """What a training run's config.json says of its recipe with the seed left out: runs
+    with one key are seeds of one recipe (the same network, settings and data files), whose
+    figures may be averaged. None without a config (a run that matches no other)."""
+    if not config:
+        return None
+    train = {k: v for k, v in config.get("train", {}).items() if k != "seed"}
+    data = config.get("data", {})
+    return json.dumps({"model": config.get("model"), "train": train, "files": data.get("files"),
+                       "mix": config.get("mix"), "init": config.get("init")}, sort_keys=True)

@@ -4,6 +4,7 @@ and step, drawn more opaque for heavier modes."""
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Callable
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Ellipse, Polygon
 
 from analysis.plots import save_figure, short_name
@@ -75,6 +77,7 @@ def draw_moment(ax: Axes, tracks: pd.DataFrame, preds: PredictionArrays, frame: 
                              edgecolor="black", linewidth=0.5, alpha=0.85, zorder=5))
     by_track = tracks.set_index("track_id")
     tf = preds.means.shape[2]
+    labels = []
     for i in chosen:
         tid = preds.track_id[i]
         colour = colour_of[tid]
@@ -96,11 +99,15 @@ def draw_moment(ax: Axes, tracks: pd.DataFrame, preds: PredictionArrays, frame: 
         if len(fut) == tf:   # censored futures (the agent left the recording) have no final error
             end = fut[["x", "y"]].to_numpy()[-1]
             label += f", minFDE {np.hypot(*(preds.means[i, :, -1] - end).T).min():.1f} m"
+        labels.append(Line2D([], [], color=colour, linewidth=2.5, label=label))
+        # beside the box only the id: the details are in the legend, where labels cannot collide
         x0, y0 = pos.loc[tid].to_numpy()
-        ax.annotate(label, (x0, y0), xytext=(4, 4), textcoords="offset points", fontsize=7, color=colour,
-                    zorder=9, bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "alpha": 0.7,
-                                    "edgecolor": "none"})
-    ax.set_title(f"t = {frame * FRAME_DT_S:.1f} s", fontsize=9)
+        ax.annotate(tid, (x0, y0), xytext=(3, 3), textcoords="offset points", fontsize=7, color=colour,
+                    zorder=9, annotation_clip=True)
+    ax.legend(handles=labels, loc="best", fontsize=7, framealpha=0.85)
+    clock = preds.time_s[idx[0]] if preds.time_s is not None else frame * FRAME_DT_S
+    ax.set_title(f"t = {clock:.1f} s (simulated)" if preds.time_s is not None else f"t = {clock:.1f} s",
+                 fontsize=9)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     return len(chosen)
@@ -113,9 +120,10 @@ def plot_scenes(tracks: pd.DataFrame, preds: PredictionArrays, predictor: str, p
     fig, axes = plt.subplots(1, len(frames), figsize=(5.2 * len(frames), 5.4), squeeze=False)
     for ax, frame in zip(axes[0], frames):
         draw_moment(ax, tracks, preds, frame, history_frames, road=road)
-    fig.suptitle(f"{short_name(predictor)}: targets in colour (label: id, heaviest mode weight, minFDE), "
-                 "neighbours grey; yellow history, black dashed realised future, each target's modes in its "
-                 "colour with 1σ ellipses every 0.5 s (opacity by mode weight)", fontsize=9)
+    fig.suptitle(textwrap.fill(f"{short_name(predictor)}: targets in colour (legend: id, heaviest mode weight, "
+                               "minFDE), neighbours grey; yellow history, black dashed realised future, each "
+                               "target's modes in its colour with 1σ ellipses every 0.5 s (opacity by mode weight)",
+                               width=60 * len(frames)), fontsize=9)
     return save_figure(fig, path)
 
 
@@ -131,9 +139,7 @@ def plot_risky_pair(tracks: pd.DataFrame, preds: PredictionArrays, predictor: st
     now = tracks[(tracks["frame"] == frame) & tracks["track_id"].isin(pair)].set_index("track_id")
     (xa, ya), (xb, yb) = now.loc[pair[0], ["x", "y"]], now.loc[pair[1], ["x", "y"]]
     ax.plot([xa, xb], [ya, yb], "-", color="red", linewidth=2.5, zorder=10)
-    ax.annotate(f"P(conflict) {probability:.2f}\nrealised least distance {realised_m:.1f} m",
-                ((xa + xb) / 2, (ya + yb) / 2), xytext=(6, -18), textcoords="offset points", color="red",
-                fontsize=8, zorder=11, bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "alpha": 0.8,
-                                             "edgecolor": "none"})
-    fig.suptitle(f"{short_name(predictor)}: the riskiest predicted pair, {pair[0]} and {pair[1]}", fontsize=9)
+    # the figures go in the title, where they cannot hide either vehicle
+    fig.suptitle(f"{short_name(predictor)}: the riskiest predicted pair, {pair[0]} and {pair[1]} (red link): "
+                 f"P(conflict) {probability:.2f}, realised least distance {realised_m:.1f} m", fontsize=9)
     return save_figure(fig, path)

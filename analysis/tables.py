@@ -25,20 +25,27 @@ def agent_type_table(online: dict) -> str:
     return "\n".join(lines)
 
 
-def training_runs_table(histories: dict[str, list[dict]]) -> str:
+def training_runs_table(histories: dict[str, list[dict]], recipes: dict[str, str | None] | None = None) -> str:
     """Validation minFDE (m) per epoch, one row per training run, then the best epoch's
-    value; a last row gives mean and sample standard deviation over the runs."""
+    value; for each recipe that two or more runs share (`recipes`: run -> recipe_key; seeds
+    of one recipe), a row with the mean and sample standard deviation of their best values.
+    Runs of different recipes are never averaged together."""
     n_epochs = max(len(h) for h in histories.values())
     lines = ["| run | " + " | ".join(f"epoch {e}" for e in range(1, n_epochs + 1)) + " | best (m) |",
              "|---|" + "---|" * (n_epochs + 1)]
-    bests = []
+    bests: dict[str, list[tuple[str, float]]] = {}
     for name, history in histories.items():
         fde = [h["val"]["minFDE"] for h in history]
-        bests.append(min(fde))
         cells = [f"{v:.3f}" for v in fde] + [""] * (n_epochs - len(fde)) + [f"{min(fde):.3f}"]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    spread = f"{np.mean(bests):.3f} ± {np.std(bests, ddof=1):.3f}" if len(bests) > 1 else f"{bests[0]:.3f}"
-    lines.append("| mean ± std | " + " | ".join([""] * n_epochs) + f" | {spread} |")
+        key = (recipes or {}).get(name)
+        if key is not None:
+            bests.setdefault(key, []).append((name, min(fde)))
+    for runs in bests.values():
+        if len(runs) > 1:
+            values = [v for _, v in runs]
+            lines.append(f"| mean ± std of {', '.join(n for n, _ in runs)} (seeds of one recipe) | "
+                         + " | ".join([""] * n_epochs) + f" | {np.mean(values):.3f} ± {np.std(values, ddof=1):.3f} |")
     return "\n".join(lines)
 
 

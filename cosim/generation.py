@@ -6,9 +6,10 @@ import json
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from dipa.errors import UserInputError
 from dipa.io.atomic import staged_folder
 from sumo_scenarios.demand import DriverBehaviour
 from sumo_scenarios.install import sumo_version
@@ -134,3 +135,39 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
         shutil.rmtree(staging / "sumo", ignore_errors=True)
         (staging / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     return {"shard": str(target), "skipped": False, **counts}
+
+
+def check_same_settings(task: ShardTask, shard: Path) -> None:
+    """New shards join a folder, and complete ones are reused, only if the folder's `shard`
+    was made with `task`'s settings (scenario and seed aside)."""
+    try:
+        made = json.loads((shard / MANIFEST).read_text())
+    except (OSError, ValueError):
+        made = None
+    if not isinstance(made, dict) or not isinstance(made.get("demand", {}), dict):
+        raise UserInputError(f"{shard / MANIFEST}: unreadable; delete that shard to make it again")
+    want = {"minutes": task.minutes, "warmup_s": task.warmup_s, "rate_scale": task.rate_scale,
+            "view_radius_m": task.view_radius_m, "behaviour": asdict(task.behaviour), "layout": task.layout}
+    have = {"behaviour": made.get("demand", {}).get("behaviour", asdict(DriverBehaviour())),
+            **{k: made.get(k) for k in want if k != "behaviour"}, "layout": made.get("layout", "recording")}
+    differ = [f"{k} {have[k]} vs {want[k]}" for k in want if have[k] != want[k]]
+    if differ:
+        raise UserInputError(f"{shard} was made with other settings ({'; '.join(differ)}); "
+                             "choose another --out or delete that shard")
+
+
+def read_calibration(path: Path) -> tuple[DriverBehaviour, float, float | None]:
+    """(behaviour, rate scale, view radius) from a `dipa-sumo calibrate` output file."""
+    try:
+        calib = json.loads(path.read_text())
+        behaviour, rate, view = DriverBehaviour(**calib["behaviour"]), calib["rate_scale"], calib.get("view_radius_m")
+        for name, value in (("rate_scale", rate), ("view_radius_m", 1.0 if view is None else view)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < 1e6:
+                raise ValueError(f"{name} {value!r} is not a positive number")
+        return behaviour, float(rate), None if view is None else float(view)
+    except FileNotFoundError:
+        raise UserInputError(f"--calibration {path}: file not found") from None
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise UserInputError(f"--calibration {path}: not a file written by `dipa-sumo calibrate` ({exc})") from None
+    except OSError as exc:
+        raise UserInputError(f"--calibration {path}: cannot be read ({exc.strerror})") from None

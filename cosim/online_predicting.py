@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +30,7 @@ from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
 from dipa.eval.conflict_scoring import PAIR_COLUMNS, score_conflicts
 from dipa.eval.evaluation import Predictor
 from dipa.eval.summary import SUMMARY_CHUNK
-from dipa.io.prediction_file import PredictionWriter
+from dipa.io.prediction_file import PredictionArrays, PredictionWriter
 from dipa.prediction import GMMPrediction, NonFinitePrediction, require_finite
 
 
@@ -200,10 +200,10 @@ class OutputSink:
         if self._writer is not None:
             self._writer.abort()
 
-    def _world(self, blocks: list) -> list[dict]:
+    def _world(self, blocks: list) -> list[PredictionArrays]:
         return OnlineScorer.world_blocks(blocks) if blocks and (self._out_dir is not None or self.conflicts) else []
 
-    def _write(self, world: list[dict]) -> None:
+    def _write(self, world: list[PredictionArrays]) -> None:
         if self._out_dir is not None and world:
             ids = self._recorder.export_ids()
             self._open(ids).write(_exported(world, ids))
@@ -235,7 +235,7 @@ def _predict_or_name_the_vehicle(name: str, predictor: Predictor, scene: SceneSe
     return prediction
 
 
-def _exported(rows: list[dict], ids: ExportIds) -> list[dict]:
-    """Prediction rows keyed like the exported tracks: their frame_id and track_id."""
-    return [r | {"frame": ids.frame_id(r["frame"]), "track_id": ids.track_id(r["track_id"]), "sumo_id": r["track_id"]}
-            for r in rows]
+def _exported(blocks: list[PredictionArrays], ids: ExportIds) -> list[PredictionArrays]:
+    """Prediction blocks keyed like the exported tracks: their frame_id and track_id."""
+    return [replace(b, frame=ids.frame_id(b.frame), track_id=ids.track_id(b.track_id), sumo_id=b.track_id)
+            for b in blocks]

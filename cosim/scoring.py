@@ -23,7 +23,7 @@ from dipa.data.instances import Anchors, InstanceSet
 from dipa.data.tracks import FRAME_DT_S
 from dipa.eval.evaluation import TargetPredictions, offroad_scores
 from dipa.eval.summary import MetricsAccumulator, instance_metrics
-from dipa.io.prediction_file import prediction_block
+from dipa.io.prediction_file import PredictionArrays, prediction_block
 from dipa.prediction import GMMPrediction
 
 
@@ -162,7 +162,7 @@ class OnlineScorer:
         return out
 
     @staticmethod
-    def world_blocks(blocks: list[ScoredBlock] | list[_Pending]) -> list[dict]:
+    def world_blocks(blocks: list[ScoredBlock] | list[_Pending]) -> list[PredictionArrays]:
         """`blocks` as predictions_table blocks in the world frame, one per block and
         predictor, in the order given."""
         out = []

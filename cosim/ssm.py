@@ -1,6 +1,6 @@
 """SUMO's surrogate-safety device (TTC, DRAC, PET): options and a streaming reader of its log.
 
-The thresholds are the usual ones (DESIGN.md); SUMO logs an encounter as a conflict when
+The thresholds are the usual ones (docs/conflicts-whatif.md); SUMO logs an encounter as a conflict when
 any measure crosses its threshold, and the thresholds travel with every output.
 """
 

@@ -20,10 +20,10 @@ prediction implies breaks the ties, so that the ranking is still the prediction'
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 
 from cosim.bridge import current_scene
 from cosim.simulation import SumoSimulation
@@ -100,10 +100,11 @@ def predicted_severity(candidate: dict) -> float:
 
 def spearman(a: np.ndarray, b: np.ndarray) -> float | None:
     """Rank correlation (average ranks for ties); None when either side is constant."""
-    ra, rb = pd.Series(a).rank().to_numpy(), pd.Series(b).rank().to_numpy()
-    if ra.std() == 0 or rb.std() == 0:
+    from scipy.stats import spearmanr
+
+    if np.ptp(a) == 0 or np.ptp(b) == 0:
         return None
-    return float(np.corrcoef(ra, rb)[0, 1])
+    return float(spearmanr(a, b).statistic)
 
 
 def find_decisions(sim: SumoSimulation, predictor: Predictor, cfg: WindowConfig, seed: int, count: int,
@@ -157,7 +158,8 @@ def predicted_risk(decision: dict, plan: Plan, rng: np.random.Generator, margin_
     path = retimed_path(decision["origin"][i], geometry, decision["yaw"][i],
                         speed_profile(float(decision["speed"][i]), plan, steps))
     now = decision["now"]
-    ego_size = now.loc[decision["ego"], ["length", "width"]].to_numpy(float)
+    length, width = footprint_sizes(now.loc[decision["ids"]])     # [N] each, in the decision's order
+    ego_size = (length[i], width[i])
     others = [j for j in range(len(decision["ids"])) if j != i
               and np.hypot(*(decision["origin"][j] - decision["origin"][i])) <= NEIGHBOUR_RADIUS_M]
     if not others:
@@ -170,9 +172,8 @@ def predicted_risk(decision: dict, plan: Plan, rng: np.random.Generator, margin_
                                  float(decision["yaw"][i]), float(ego_size[0]), float(ego_size[1]))
     agents = [ego_agent]
     for j in others:
-        size = now.loc[decision["ids"][j], ["length", "width"]].to_numpy(float)
         agents.append(AgentMixture(w["weights"][j], w["means"][j], w["scales"][j], w["rho"][j],
-                                   float(decision["yaw"][j]), *np.nan_to_num(size, nan=0.5)))
+                                   float(decision["yaw"][j]), float(length[j]), float(width[j])))
     starts = np.vstack([decision["origin"][i], decision["origin"][others]])
     pairs = np.stack([np.zeros(len(others), int), np.arange(1, len(others) + 1)], 1)
     p, _, least = conflict_probabilities(agents, starts, pairs, margin_m, RISK_SAMPLES, rng)
@@ -212,3 +213,36 @@ def realised_outcome(scenario, minutes: float, warmup_s: float, seed: int, decis
     distance = 0.0 if collided else best
     return {"min_distance_m": None if not np.isfinite(distance) else distance,
             "conflict": bool(collided or distance <= margin_m), "ego_collided": bool(collided)}
+
+
+WHATIF_DEFINITION = ("predicted_risk: P(conflict with any other agent within the horizon) for the ego on its "
+                     "plan; realised: least footprint distance to any other agent when the ego is held to the "
+                     "plan from the same state; rank_agreement: Spearman correlation of predicted risk and "
+                     "realised closeness over a decision's candidates")
+
+
+def score_decisions(decisions: list[dict], scenario, minutes: float, warmup_s: float, seed: int,
+                    future_frames: int, on_decision: Callable[[int, dict, int], None] | None = None) -> list[dict]:
+    """Every decision's candidate plans, each with its predicted risk (seeded by `seed`) and
+    the outcome of a counterfactual rerun of `scenario` (`minutes` after `warmup_s`, `seed`)
+    with the ego held to it, and the decision's rank agreement (WHATIF_DEFINITION).
+    `on_decision(n, decision, plans)` is told before the n-th decision (from 1) is scored."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for n, d in enumerate(decisions, 1):
+        speed = float(d["speed"][d["ego_index"]])
+        plans = candidate_plans(speed, d["limit_mps"])
+        if on_decision is not None:
+            on_decision(n, d, len(plans))
+        candidates = []
+        for plan in plans:
+            risk, least = predicted_risk(d, plan, rng)
+            realised = realised_outcome(scenario, minutes, warmup_s, seed, d, plan, future_frames)
+            candidates.append({"plan": plan.name, "target_mps": plan.target_mps, "predicted_risk": risk,
+                               "predicted_least_distance_m": least, "realised": realised})
+        realised_closeness = [-(FAR_M if c["realised"]["min_distance_m"] is None else c["realised"]["min_distance_m"])
+                              for c in candidates]
+        agreement = spearman(np.array([predicted_severity(c) for c in candidates]), np.array(realised_closeness))
+        out.append({"frame": d["frame"], "time_s": d["frame"] * FRAME_DT_S, "ego": d["ego"], "ego_speed_mps": speed,
+                    "candidates": candidates, "rank_agreement": agreement})
+    return out

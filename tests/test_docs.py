@@ -84,3 +84,9 @@ def test_a_runnable_block_runs_as_written(block, tmp_path):
     done = subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=tmp_path, env=env, capture_output=True,
                           text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
+
+
+def test_code_and_docs_point_to_the_projects_own_pages():
+    team_notes = "DESIGN" + ".md"       # outside the repository: users cannot follow it
+    pointing = [_id(path) for path in _tracked_text_files() if team_notes in path.read_text()]
+    assert not pointing, pointing

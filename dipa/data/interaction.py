@@ -25,6 +25,9 @@ SUBTYPE_COLUMN = "agent_subtype"
 # the types INTERACTION files as pedestrian/bicycle (its pedestrian files)
 WALKER_TYPES = frozenset(t for t, label in INTERACTION_AGENT_TYPE.items() if label == "pedestrian/bicycle")
 _FILE_RE = re.compile(r"^(vehicle|pedestrian)_tracks_(\w+)\.csv$")
+# the prediction challenge's case files: <scenario>_train.csv, _val.csv, and _obs.csv (test
+# cases, observed part only), each in a folder of its split
+_CASE_FILE_RE = re.compile(r"^(.+)_(train|val|obs)\.csv$")
 # INTERACTION labels both as "pedestrian/bicycle"; walking is under ~2.5 m/s, cycling above.
 _CYCLIST_MEDIAN_SPEED_MPS = 2.5
 _HEADING_MIN_SPEED_MPS = 0.2
@@ -32,17 +35,31 @@ FRAME_PERIOD_MS = 1000.0 * FRAME_DT_S
 
 
 def find_track_files(path: Path) -> list[Path]:
-    """The INTERACTION track csv files at `path` (a file, or a directory searched recursively)."""
+    """The INTERACTION track csv files at `path` (a file, or a directory searched
+    recursively): recordings (vehicle_tracks_*.csv, pedestrian_tracks_*.csv) and the
+    prediction challenge's case files (*_train.csv, *_val.csv, *_obs.csv whose header has
+    case_id)."""
     if path.is_file():
         return [path]
     if not path.exists():
         raise UserInputError(f"{path}: no such file or directory")
-    files = [p for p in files_under(path) if _FILE_RE.match(p.name)]
+    files = [p for p in files_under(path) if _FILE_RE.match(p.name) or _is_case_file(p)]
     if not files:
         raise UserInputError(
-            f"{path}: no vehicle_tracks_*.csv or pedestrian_tracks_*.csv found under this directory"
+            f"{path}: no vehicle_tracks_*.csv, pedestrian_tracks_*.csv or challenge case files "
+            "(*_train.csv, *_val.csv with a case_id column) found under this directory"
         )
     return files
+
+
+def _is_case_file(path: Path) -> bool:
+    if not _CASE_FILE_RE.match(path.name):
+        return False
+    try:
+        header = first_line(path, "a challenge case file's header")
+    except UserInputError:
+        return False
+    return "case_id" in {c.strip() for c in header.split(",")}
 
 
 def scene_name(file: Path) -> str:
@@ -59,10 +76,13 @@ def map_for(track_file: Path) -> Path | None:
     """The lanelet2 map of a recording: a shard's own `map.osm`, or INTERACTION's
     `maps/<scenario>.osm` beside `recorded_trackfiles/`; None if there is none."""
     f = Path(track_file).resolve()
-    if (f.parent / "map.osm").is_file():
-        return f.parent / "map.osm"
+    case = _CASE_FILE_RE.match(f.name)
+    # a challenge case file lies in its split's folder, one below the recording's own
+    own, scenario = (f.parent.parent, case.group(1)) if case else (f.parent, f.parent.name)
+    if (own / "map.osm").is_file():
+        return own / "map.osm"
     for up in f.parents[1:4]:
-        candidate = up / "maps" / f"{f.parent.name}.osm"
+        candidate = up / "maps" / f"{scenario}.osm"
         if candidate.is_file():
             return candidate
     return None
@@ -96,7 +116,7 @@ def load_interaction_file(file: Path) -> pd.DataFrame:
     _check_frame_period(df, file)
     scene = scene_name(file)
     out = pd.DataFrame({
-        "scene": scene if "case_id" not in df.columns else scene + "/case" + df["case_id"].astype(str),
+        "scene": scene if "case_id" not in df.columns else scene + "/case" + _case_names(df["case_id"]),
         "track_id": df["track_id"].astype(str),
         "frame": df["frame_id"].astype(np.int64),
         "x": df["x"], "y": df["y"], "vx": df["vx"], "vy": df["vy"],
@@ -108,6 +128,15 @@ def load_interaction_file(file: Path) -> pd.DataFrame:
     out["agent_type"] = _agent_type(df, out, file)
     out = out.sort_values(["scene", "track_id", "frame"], kind="stable")
     return validate_tracks(out, source=str(file))
+
+
+def _case_names(case_id: pd.Series) -> pd.Series:
+    """Case ids as scene suffixes: '7' for the challenge release's 7.0, so that a case's
+    scene names the recording it belongs to (lane_context.base_scene) and its map."""
+    number = pd.to_numeric(case_id, errors="coerce")
+    if number.notna().all() and (number == np.round(number)).all():
+        return number.astype(np.int64).astype(str)
+    return case_id.astype(str)
 
 
 def _check_frame_period(df: pd.DataFrame, file: Path) -> None:

@@ -1,6 +1,6 @@
 """Quantities derived from a track table's motion, the same way for real and synthetic
 tracks: speed, accelerations, jerk and yaw rate from position differences, headway to the
-leader, and the kinematic consistency checks of ../shared/DESIGN.md.
+leader, and the quantities behind the kinematic consistency checks (docs/formats.md, "Realism").
 
 Differences are taken only between consecutive frames of one track (a gap breaks them).
 Units: m/s, m/s^2, m/s^3, rad/s, m, s.
@@ -20,7 +20,7 @@ LEADER_LATERAL_M = 1.75
 LEADER_MAX_HEADING_RAD = np.pi / 4
 LEADER_MAX_GAP_M = 100.0
 MIN_HEADWAY_SPEED_MPS = 1.0
-FOOTPRINT_SHRINK = 0.9   # real footprints shrunk by 10 % never overlap (DESIGN.md)
+FOOTPRINT_SHRINK = 0.9   # real footprints shrunk by 10 % never overlap (docs/formats.md, "Realism")
 
 
 def motion_quantities(tracks: pd.DataFrame) -> pd.DataFrame:
@@ -191,8 +191,11 @@ def encroachment_gaps(agent: np.ndarray, t: np.ndarray, xy: np.ndarray, yaw: np.
     times `t` (s), positions `xy` [M, 2] (m), headings `yaw` (rad), and optionally a `group`
     (a scene) outside which no point meets another. Returns a Series indexed by (a, b),
     a < b, for the pairs that cross; the one PET of the package (realism and conflict scores)."""
-    pts = pd.DataFrame({"group": np.zeros(len(agent), np.int64) if group is None else group,
-                        "agent": agent, "t": t, "x": xy[:, 0], "y": xy[:, 1], "yaw": yaw,
+    known = np.isfinite(xy).all(1) & np.isfinite(t) & np.isfinite(yaw)     # unrecorded steps pass nowhere
+    xy = xy[known]
+    pts = pd.DataFrame({"group": np.zeros(len(xy), np.int64) if group is None else np.asarray(group)[known],
+                        "agent": np.asarray(agent)[known], "t": np.asarray(t)[known], "x": xy[:, 0], "y": xy[:, 1],
+                        "yaw": np.asarray(yaw)[known],
                         "cx": np.floor(xy[:, 0] / CONFLICT_RADIUS_M).astype(np.int64),
                         "cy": np.floor(xy[:, 1] / CONFLICT_RADIUS_M).astype(np.int64)})
     found = []

@@ -26,6 +26,7 @@ from dipa.eval.conflicts import (
     roc_auc,
 )
 from dipa.geometry import rectangles_distance
+from dipa.io.prediction_file import PredictionArrays
 
 PAIR_RADIUS_M = 30.0
 CONFLICT_SAMPLES = 128
@@ -38,7 +39,7 @@ PAIR_COLUMNS = ("predictor", "scene", "frame", "track_a", "track_b", "type", "pr
                 "realised_min_distance_m", "realised", "ttc_s", "pet_s")
 
 
-def score_conflicts(blocks: list[dict], tracks: pd.DataFrame, margin_m: float = DEFAULT_MARGIN_M,
+def score_conflicts(blocks: list[PredictionArrays], tracks: pd.DataFrame, margin_m: float = DEFAULT_MARGIN_M,
                     radius_m: float = PAIR_RADIUS_M, samples: int = CONFLICT_SAMPLES,
                     seed: int | np.random.Generator = 0) -> pd.DataFrame:
     """One row per predictor and scored pair: scene, frame, track_a, track_b, type,
@@ -63,15 +64,15 @@ def score_conflicts(blocks: list[dict], tracks: pd.DataFrame, margin_m: float = 
     return pd.concat(ticks, ignore_index=True)
 
 
-def _ticks(block: dict):
-    keys = pd.DataFrame({"scene": block["scene"], "frame": block["frame"]})
+def _ticks(block: PredictionArrays):
+    keys = pd.DataFrame({"scene": block.scene, "frame": block.frame})
     return keys.groupby(["scene", "frame"]).indices.items()
 
 
 def _score_tick(block, scene, frame, index, indexed, margin_m, radius_m, samples, rng) -> pd.DataFrame | None:
     """The scored pairs of one prediction time, or None where it has none; each agent's
     realised future and constant-velocity path are looked up or built once, for all its pairs."""
-    ids = np.asarray(block["track_id"])[index]
+    ids = np.asarray(block.track_id)[index]
     frame = int(frame)
     try:
         now = indexed.loc[[(scene, t, frame) for t in ids]]
@@ -83,7 +84,7 @@ def _score_tick(block, scene, frame, index, indexed, margin_m, radius_m, samples
     a, b = a[near], b[near]
     if len(a) == 0:
         return None
-    horizon = block["means"].shape[2]
+    horizon = block.means.shape[2]
     future, recorded = realised_after(indexed, scene, ids, frame, horizon, ("x", "y", "yaw"))   # [N, T, 3]
     complete = recorded.all(1)
     keep = complete[a] & complete[b]
@@ -92,14 +93,14 @@ def _score_tick(block, scene, frame, index, indexed, margin_m, radius_m, samples
         return None
     length, width = footprint_sizes(now.reset_index())
     yaw, velocity = now["yaw"].to_numpy(float), now[["vx", "vy"]].to_numpy(float)
-    agents = [AgentMixture(block["weights"][i], block["means"][i], block["scales"][i], block["rho"][i],
+    agents = [AgentMixture(block.weights[i], block.means[i], block.scales[i], block.rho[i],
                            float(yaw[k]), float(length[k]), float(width[k])) for k, i in enumerate(index)]
     pairs = np.stack([a, b], 1)
     p, se, _ = conflict_probabilities(agents, xy, pairs, margin_m, samples, rng, least=False)
     dist = rectangles_distance(future[a, :, :2], future[a, :, 2], length[a, None], width[a, None],
                                future[b, :, :2], future[b, :, 2], length[b, None], width[b, None]).min(-1)
     return pd.DataFrame({
-        "predictor": block["predictor"], "scene": scene, "frame": frame, "track_a": ids[a], "track_b": ids[b],
+        "predictor": block.predictor, "scene": scene, "frame": frame, "track_a": ids[a], "track_b": ids[b],
         "type": [conflict_type(yaw[i], yaw[j]) for i, j in pairs], "probability": p, "probability_se": se,
         "realised_min_distance_m": dist, "realised": dist <= margin_m,
         "ttc_s": times_to_collision(xy, velocity, yaw, length, width, horizon, pairs),

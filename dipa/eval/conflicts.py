@@ -1,5 +1,5 @@
 """Conflict risk between two road users from their predicted mixtures, and the same test
-on realised paths (DESIGN.md: two oriented footprints come within a margin at one step).
+on realised paths (docs/conflicts-whatif.md: two oriented footprints come within a margin at one step).
 
 Predicted probability, seeded Monte Carlo: each sample draws one mode per agent by its
 weight W_o, then one standard normal pair z per agent that holds along the whole horizon
@@ -184,12 +184,9 @@ def roc_auc(p: np.ndarray, y: np.ndarray) -> float:
     pos, neg = p[y], p[~y]
     if len(pos) == 0 or len(neg) == 0:
         return float("nan")
-    ranks = np.argsort(np.argsort(np.r_[pos, neg], kind="stable"), kind="stable").astype(float) + 1.0
-    # average ranks over ties
-    values = np.r_[pos, neg]
-    for v in np.unique(values):
-        tie = values == v
-        ranks[tie] = ranks[tie].mean()
+    from scipy.stats import rankdata
+
+    ranks = rankdata(np.r_[pos, neg])       # tied probabilities share their average rank
     return float((ranks[:len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
 
 

@@ -1,4 +1,4 @@
-"""Evaluation metrics, exactly as DESIGN.md defines them; numpy arrays and torch tensors alike.
+"""Evaluation metrics, exactly as docs/formats.md defines them; numpy arrays and torch tensors alike.
 
 Shapes: mu [N, K, T, 2] (m), sigma [N, K, T, 2] (standard deviations, m), rho [N, K, T],
 weights [N, K] (sum to 1), gt [N, T, 2] (m), mask [N, T] (True where the future is known).

@@ -1,4 +1,4 @@
-"""How close synthetic traffic moves to real traffic (../shared/DESIGN.md, "Realism").
+"""How close synthetic traffic moves to real traffic (docs/formats.md, "Realism").
 
 Per quantity, the 1-Wasserstein distance between the real and the synthetic samples; the
 summary score is the sum over quantities of distance / standard deviation of the real
@@ -39,14 +39,11 @@ QUANTITIES: tuple[Quantity, ...] = (
 def wasserstein_1d(u: np.ndarray, v: np.ndarray) -> float:
     """1-Wasserstein distance between two 1-D samples [N], [M]: the area between their
     empirical CDFs (in the samples' unit)."""
-    u, v = np.sort(np.asarray(u, float)), np.sort(np.asarray(v, float))
+    from scipy.stats import wasserstein_distance
+
     if len(u) == 0 or len(v) == 0:
         raise ValueError("wasserstein_1d needs two non-empty samples")
-    points = np.sort(np.concatenate([u, v]))
-    widths = np.diff(points)
-    cdf_u = np.searchsorted(u, points[:-1], side="right") / len(u)
-    cdf_v = np.searchsorted(v, points[:-1], side="right") / len(v)
-    return float(np.sum(np.abs(cdf_u - cdf_v) * widths))
+    return float(wasserstein_distance(np.asarray(u, float), np.asarray(v, float)))
 
 
 @dataclass(frozen=True)

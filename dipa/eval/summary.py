@@ -1,4 +1,4 @@
-"""Summaries of target predictions: DESIGN.md's metrics per whole second of horizon, as a
+"""Summaries of target predictions: the metrics of docs/formats.md per whole second of horizon, as a
 typed result with the JSON form that `evaluate` and `simulate` write.
 
 The summary is accumulated chunk by chunk (in float64), so memory stays flat however many

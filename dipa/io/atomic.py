@@ -16,6 +16,15 @@ from pathlib import Path
 from dipa.errors import UserInputError
 
 
+def check_writable(folder: Path) -> None:
+    """One clear line for an --out that cannot be made or written, before any work (the
+    nearest folder that exists must be writable)."""
+    existing = next(p for p in (folder, *folder.parents) if p.exists())
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        why = f"{existing} is a file" if not existing.is_dir() else f"{existing} is read-only"
+        raise UserInputError(f"--out {folder}: not writable ({why}); choose another folder")
+
+
 def refuse_overwrite(path: Path, overwrite: bool) -> None:
     """Stop with a clear message if `path` exists and the user did not pass --overwrite."""
     if path.exists() and not overwrite:

@@ -49,9 +49,14 @@ UNITS = {"means": "m", "scales": "m", "time_s": "s", "frame": "0.1 s frames from
 
 @dataclass
 class PredictionArrays:
-    """N predictions of one predictor, world frame: scene [N], frame [N], track_id [N],
-    agent_type [N], weights / weights_s / weights_n [N, K], means and scales [N, K, Tf, 2]
-    (m), rho [N, K, Tf]."""
+    """N predictions of one predictor, world frame: the rows of a predictions file, as a
+    run holds them before writing (means float64, the rest float32) and as read_predictions
+    reads them back (float64 throughout).
+
+    scene [N], frame [N], track_id [N], agent_type [N], weights / weights_s / weights_n
+    [N, K], means and scales [N, K, Tf, 2] (m), rho [N, K, Tf]; `predictor` the label of
+    the predictor that made them, `sumo_id` [N] SUMO's ids ('' offline; None: not known),
+    `time_s` [N] the simulation's clock at `frame` (None: frame x 0.1 s, as offline)."""
 
     scene: np.ndarray
     frame: np.ndarray
@@ -63,10 +68,17 @@ class PredictionArrays:
     means: np.ndarray
     scales: np.ndarray
     rho: np.ndarray
+    predictor: str = ""
+    sumo_id: np.ndarray | None = None
+    time_s: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.frame)
 
     def subset(self, index: np.ndarray) -> PredictionArrays:
         """The predictions at `index` (int array or bool mask over N)."""
-        return PredictionArrays(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+        return PredictionArrays(**{f.name: (value if value is None or isinstance(value, str) else value[index])
+                                   for f in fields(self) for value in [getattr(self, f.name)]})
 
 
 def _modes(a: np.ndarray, dtype: type = np.float32) -> pa.Array:
@@ -78,7 +90,7 @@ def _modes(a: np.ndarray, dtype: type = np.float32) -> pa.Array:
     return pa.ListArray.from_arrays(offsets, inner)
 
 
-def world_block(predictor: str, instances_index: np.ndarray, instances, batch, pred) -> dict:
+def world_block(predictor: str, instances_index: np.ndarray, instances, batch, pred) -> PredictionArrays:
     """One batch's target predictions as a block of predictions_table: the world frame,
     keyed by the instances' scene, frame and target id. `instances` is an InstanceSet,
     `batch` its AgentBatch at `instances_index`, `pred` the batch's GMMPrediction."""
@@ -88,30 +100,31 @@ def world_block(predictor: str, instances_index: np.ndarray, instances, batch, p
 
 
 def prediction_block(predictor: str, scene: np.ndarray, frame: np.ndarray, track_id: np.ndarray,
-                     agent_type: np.ndarray, world) -> dict:
+                     agent_type: np.ndarray, world) -> PredictionArrays:
     """A block of predictions_table from N targets' keys ([N] each) and their world-frame
     GMMPrediction [N, 1, ...]."""
-    return {"predictor": predictor, "scene": scene, "frame": frame, "time_s": frame * FRAME_DT_S,
-            "track_id": track_id, "sumo_id": np.full(len(frame), ""), "agent_type": agent_type,
-            "means": world.means[:, 0].double().numpy(),
-            **{k: getattr(world, k)[:, 0].float().numpy() for k in
-               ("weights", "weights_s", "weights_n", "scales", "rho")}}
+    return PredictionArrays(scene=scene, frame=frame, track_id=track_id, agent_type=agent_type,
+                            means=world.means[:, 0].double().numpy(), predictor=predictor,
+                            sumo_id=np.full(len(frame), ""), time_s=np.asarray(frame) * FRAME_DT_S,
+                            **{k: getattr(world, k)[:, 0].float().numpy() for k in
+                               ("weights", "weights_s", "weights_n", "scales", "rho")})
 
 
-def predictions_table(blocks: list[dict], metadata: dict) -> pa.Table:
-    """Blocks of predictions (dicts of the columns above as numpy arrays, `predictor` a str)
-    -> one Arrow table carrying `metadata` (JSON-able) under METADATA_KEY."""
+def predictions_table(blocks: list[PredictionArrays], metadata: dict) -> pa.Table:
+    """Blocks of predictions -> one Arrow table carrying `metadata` (JSON-able) under
+    METADATA_KEY."""
     meta = {METADATA_KEY: json.dumps({"schema_version": SCHEMA_VERSION, "units": UNITS, **metadata},
                                      sort_keys=True).encode()}
     if not blocks:
         return pa.table({"predictor": pa.array([], pa.string())}).replace_schema_metadata(meta)
     tables = [pa.table({
-        "predictor": [b["predictor"]] * len(b["frame"]), "scene": np.asarray(b["scene"]).astype(str),
-        "frame": np.asarray(b["frame"], np.int64),
-        "time_s": np.asarray(b["time_s"], np.float64), "track_id": np.asarray(b["track_id"]).astype(str),
-        "sumo_id": np.asarray(b["sumo_id"]).astype(str), "agent_type": np.asarray(b["agent_type"]).astype(str),
-        "means": _modes(b["means"], np.float64),
-        **{k: _modes(b[k]) for k in ("weights", "weights_s", "weights_n", "scales", "rho")},
+        "predictor": [b.predictor] * len(b), "scene": np.asarray(b.scene).astype(str),
+        "frame": np.asarray(b.frame, np.int64),
+        "time_s": np.asarray(b.time_s if b.time_s is not None else np.asarray(b.frame) * FRAME_DT_S, np.float64),
+        "track_id": np.asarray(b.track_id).astype(str),
+        "sumo_id": np.asarray(b.sumo_id if b.sumo_id is not None else np.full(len(b), "")).astype(str),
+        "agent_type": np.asarray(b.agent_type).astype(str), "means": _modes(b.means, np.float64),
+        **{k: _modes(getattr(b, k)) for k in ("weights", "weights_s", "weights_n", "scales", "rho")},
     }) for b in blocks]
     return pa.concat_tables(tables).replace_schema_metadata(meta)
 
@@ -126,7 +139,7 @@ class PredictionWriter:
         self._metadata = metadata
         self._writer: pq.ParquetWriter | None = None
 
-    def write(self, blocks: list[dict]) -> None:
+    def write(self, blocks: list[PredictionArrays]) -> None:
         if not blocks:
             return
         table = predictions_table(blocks, self._metadata)
@@ -228,7 +241,10 @@ def read_predictions(path: Path, predictor: str) -> PredictionArrays:
             frame=table.column("frame").to_numpy(), track_id=np.asarray(table.column("track_id").to_pylist(), object),
             agent_type=np.asarray(table.column("agent_type").to_pylist(), object),
             weights=dense("weights"), weights_s=dense("weights_s"), weights_n=dense("weights_n"),
-            means=dense("means"), scales=dense("scales"), rho=dense("rho"))
+            means=dense("means"), scales=dense("scales"), rho=dense("rho"), predictor=predictor,
+            sumo_id=(np.asarray(table.column("sumo_id").to_pylist(), object) if "sumo_id" in table.column_names
+                     else None),
+            time_s=table.column("time_s").to_numpy() if "time_s" in table.column_names else None)
         n, k = arrays.weights.shape[:2] if arrays.weights.ndim == 2 else (len(arrays.frame), -1)
         shapes_agree = (arrays.weights.ndim == 2 and arrays.means.ndim == 4 and arrays.means.shape[-1] == 2
                         and arrays.means.shape[:2] == (n, k) and arrays.scales.shape == arrays.means.shape
@@ -240,3 +256,30 @@ def read_predictions(path: Path, predictor: str) -> PredictionArrays:
     except (ValueError, TypeError, pa.ArrowException) as exc:
         raise UserInputError(f"{path}: its columns do not hold predictions as dipa-sumo writes them "
                              f"({str(exc).splitlines()[0]})") from None
+
+
+def predictions_path(metrics_file: Path) -> Path:
+    """Where evaluate keeps the predictions behind a metrics file: metrics.json ->
+    metrics.predictions.parquet."""
+    return metrics_file.with_name(metrics_file.stem + PREDICTIONS_SUFFIX)
+
+
+def write_evaluation_predictions(path: Path, blocks: list[PredictionArrays], spec, instances) -> None:
+    """An offline evaluation's predictions (`spec` the DataSpec, `instances` the InstanceSet
+    they were made on), with the data spec, the window and each recording's lanelet2 map
+    (where it has one) in the metadata, written through a temporary name."""
+    from dataclasses import replace
+
+    from dipa import __version__
+    from dipa.data.interaction import load_interaction_file, scene_maps
+    from dipa.io.atomic import atomic_output
+
+    maps = {}
+    if spec.source.load_file is load_interaction_file:
+        maps = {scene: str(osm) for scene, osm in scene_maps(spec.source.files(spec.path)).items()}
+    meta = {"data": str(replace(spec, path=spec.path.resolve())), "frame_dt_s": FRAME_DT_S,
+            "history_frames": int(instances.history.shape[2]),
+            "future_frames": int(instances.future.shape[2]), "maps": maps, "package_version": __version__,
+            "coordinates": "world: the recording's metres"}
+    with atomic_output(path) as tmp:
+        pq.write_table(predictions_table(blocks, meta), tmp)

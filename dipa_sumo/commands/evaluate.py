@@ -4,27 +4,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from cosim.pool import BACKENDS
-from dipa import __version__
 from dipa.errors import UserInputError
 from dipa.io.atomic import atomic_output, exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.predictors import PREDICTOR_SCHEMES, refuse_repeated
 from dipa_sumo.commands import COMMANDS
-from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads, check_workers, usable_cores
+from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads, check_workers
 from dipa_sumo.shipped import with_shipped_model
-
-if TYPE_CHECKING:
-    from dipa.data.instances import InstanceSet
-    from dipa.data.specs import DataSpec
-    from dipa.eval.evaluation import Predictor, TargetPredictions
-
-
-# Parts per worker: several, so that one slow part does not leave the other workers idle.
-PARTS_PER_WORKER = 4
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -74,10 +62,12 @@ def _run(args: argparse.Namespace) -> None:
     check_seed(args.seed)
     spec = parse_spec(args.data)
     # after the checks: a mistake is refused before torch loads
+    from cosim.parallel_evaluation import predict_and_keep, predict_in_parallel
     from dipa.data.datasets import drivable_areas, load_instances
     from dipa.eval.conflict_scoring import CONFLICT_DEFINITION, conflict_line, score_conflicts, summarise_conflicts
     from dipa.eval.evaluation import instance_offroad
     from dipa.eval.summary import format_table, summarise
+    from dipa.io.prediction_file import predictions_path, write_evaluation_predictions
     from dipa.predictors.registry import load_predictor
     from dipa.runtime.seeding import seed_everything
 
@@ -122,84 +112,6 @@ def _run(args: argparse.Namespace) -> None:
             payload = payload | {"conflicts": summarise_conflicts(conflicts) | {"definition": CONFLICT_DEFINITION}}
             with atomic_output(args.out.with_name(args.out.stem + ".conflicts.parquet")) as tmp:
                 conflicts.to_parquet(tmp, index=False)
-        write_predictions(predictions_path(args.out), blocks, spec, instances)
+        write_evaluation_predictions(predictions_path(args.out), blocks, spec, instances)
         write_json_atomic(args.out, payload)
         print(f"wrote {args.out} and {predictions_path(args.out)}")
-
-
-@dataclass(frozen=True)
-class _Part:
-    predictor: Predictor
-    label: str
-    instances: InstanceSet
-    keep_blocks: bool
-    threads: int
-
-
-def predict_and_keep(predictor: Predictor, label: str, instances: InstanceSet, keep_blocks: bool,
-                     progress: bool = False) -> tuple[TargetPredictions, list[dict]]:
-    """The instances' target predictions and, if kept, their world-frame blocks."""
-    from dipa.eval.evaluation import predict_targets
-    from dipa.io.prediction_file import world_block
-
-    blocks: list[dict] = []
-    keep = (lambda i, b, p: blocks.append(world_block(label, i, instances, b, p))) if keep_blocks else None
-    return predict_targets(predictor, instances, progress=progress, on_batch=keep, who=label), blocks
-
-
-def _predict_part(part: _Part) -> tuple[TargetPredictions, list[dict]]:
-    """One worker's share, with its share of the cores."""
-    import torch
-
-    torch.set_num_threads(part.threads)
-    return predict_and_keep(part.predictor, part.label, part.instances, part.keep_blocks)
-
-
-def predict_in_parallel(predictor: Predictor, label: str, instances: InstanceSet, keep_blocks: bool, workers: int,
-                        backend: str) -> tuple[TargetPredictions, list[dict]]:
-    """predict_targets over `workers` processes (local or Ray), each on contiguous parts of
-    the instances (which are ordered by recording); the parts' predictions are joined in
-    instance order. Local workers share the cores: cores // workers torch threads each."""
-    import numpy as np
-
-    from cosim.pool import run_tasks
-    from dipa.eval.evaluation import TargetPredictions
-    from dipa.runtime.progress import ProgressBar
-
-    parts = [p for p in np.array_split(np.arange(len(instances)), min(len(instances), workers * PARTS_PER_WORKER))
-             if len(p)]
-    threads = max(1, usable_cores() // workers)
-    tasks = [_Part(predictor, label, instances.subset(p), keep_blocks, threads) for p in parts]
-    bar = ProgressBar(total=len(tasks), desc=f"predicting {label}", unit="part", disable=None, leave=False)
-    done = run_tasks(_predict_part, tasks, backend=backend, workers=workers, on_result=lambda _: bar.update())
-    bar.close()
-    joined = TargetPredictions.concat([tp for tp, _ in done])
-    return joined, [b for _, blocks in done for b in blocks]
-
-
-def predictions_path(metrics_file: Path) -> Path:
-    """Where evaluate keeps the predictions behind a metrics file: metrics.json ->
-    metrics.predictions.parquet."""
-    from dipa.io.prediction_file import PREDICTIONS_SUFFIX
-
-    return metrics_file.with_name(metrics_file.stem + PREDICTIONS_SUFFIX)
-
-
-def write_predictions(path: Path, blocks: list[dict], spec: DataSpec, instances: InstanceSet) -> None:
-    """The predictions, with the data spec and each recording's lanelet2 map (when the
-    recording has one) in the metadata, written through a temporary name."""
-    import pyarrow.parquet as pq
-
-    from dipa.data.interaction import load_interaction_file, scene_maps
-    from dipa.data.tracks import FRAME_DT_S
-    from dipa.io.prediction_file import predictions_table
-
-    maps = {}
-    if spec.source.load_file is load_interaction_file:
-        maps = {scene: str(osm) for scene, osm in scene_maps(spec.source.files(spec.path)).items()}
-    meta = {"data": str(replace(spec, path=spec.path.resolve())), "frame_dt_s": FRAME_DT_S,
-            "history_frames": int(instances.history.shape[2]),
-            "future_frames": int(instances.future.shape[2]), "maps": maps, "package_version": __version__,
-            "coordinates": "world: the recording's metres"}
-    with atomic_output(path) as tmp:
-        pq.write_table(predictions_table(blocks, meta), tmp)

@@ -3,16 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
-from dataclasses import asdict
 from pathlib import Path
 
-from cosim.generation import LAYOUTS, MANIFEST, ShardTask, shard_complete
+from cosim.generation import LAYOUTS, MANIFEST, ShardTask, check_same_settings, read_calibration, shard_complete
 from cosim.pool import BACKENDS
 from dipa.errors import UserInputError
-from dipa.io.atomic import exclusive_output
+from dipa.io.atomic import check_writable, exclusive_output
 from dipa.runtime.seeding import SEED_MAX
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import check_workers, usable_cores
@@ -85,15 +82,6 @@ def parse_seeds(text: str) -> list[int]:
     return sorted(seeds)
 
 
-def check_writable(folder: Path) -> None:
-    """One clear line for an --out that cannot be made or written, before any work (the
-    nearest folder that exists must be writable)."""
-    existing = next(p for p in (folder, *folder.parents) if p.exists())
-    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
-        why = f"{existing} is a file" if not existing.is_dir() else f"{existing} is read-only"
-        raise UserInputError(f"--out {folder}: not writable ({why}); choose another folder")
-
-
 def run(args: argparse.Namespace) -> None:
     """One run at a time on an output (dipa.io.atomic.exclusive_output)."""
     check_writable(args.out)
@@ -141,37 +129,3 @@ def _run(args: argparse.Namespace) -> None:
     print(f"{len(tasks)} shards in {args.out}")
 
 
-def check_same_settings(task: ShardTask, shard: Path) -> None:
-    """New shards join a folder, and complete ones are reused, only if the folder's `shard`
-    was made with `task`'s settings (scenario and seed aside)."""
-    try:
-        made = json.loads((shard / MANIFEST).read_text())
-    except (OSError, ValueError):
-        made = None
-    if not isinstance(made, dict) or not isinstance(made.get("demand", {}), dict):
-        raise UserInputError(f"{shard / MANIFEST}: unreadable; delete that shard to make it again")
-    want = {"minutes": task.minutes, "warmup_s": task.warmup_s, "rate_scale": task.rate_scale,
-            "view_radius_m": task.view_radius_m, "behaviour": asdict(task.behaviour), "layout": task.layout}
-    have = {"behaviour": made.get("demand", {}).get("behaviour", asdict(DriverBehaviour())),
-            **{k: made.get(k) for k in want if k != "behaviour"}, "layout": made.get("layout", "recording")}
-    differ = [f"{k} {have[k]} vs {want[k]}" for k in want if have[k] != want[k]]
-    if differ:
-        raise UserInputError(f"{shard} was made with other settings ({'; '.join(differ)}); "
-                             "choose another --out or delete that shard")
-
-
-def read_calibration(path: Path) -> tuple[DriverBehaviour, float, float | None]:
-    """(behaviour, rate scale, view radius) from a `dipa-sumo calibrate` output file."""
-    try:
-        calib = json.loads(path.read_text())
-        behaviour, rate, view = DriverBehaviour(**calib["behaviour"]), calib["rate_scale"], calib.get("view_radius_m")
-        for name, value in (("rate_scale", rate), ("view_radius_m", 1.0 if view is None else view)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < 1e6:
-                raise ValueError(f"{name} {value!r} is not a positive number")
-        return behaviour, float(rate), None if view is None else float(view)
-    except FileNotFoundError:
-        raise UserInputError(f"--calibration {path}: file not found") from None
-    except (ValueError, KeyError, TypeError, AttributeError) as exc:
-        raise UserInputError(f"--calibration {path}: not a file written by `dipa-sumo calibrate` ({exc})") from None
-    except OSError as exc:
-        raise UserInputError(f"--calibration {path}: cannot be read ({exc.strerror})") from None

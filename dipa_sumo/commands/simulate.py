@@ -95,7 +95,8 @@ def run(args: argparse.Namespace) -> None:
     print(f"{result.steps} steps in {result.wall_seconds:.1f} s ({result.steps / result.wall_seconds:.0f} steps/s); "
           f"prediction took {spent}, the bridge {result.bridge_seconds:.1f} s, scoring {result.scoring_seconds:.1f} s"
           + (" (in a second process, while SUMO stepped)" if result.worker else ""))
-    print(f"wrote {args.out}/online_metrics.json, predictions.parquet and tracks/")
+    written = ["online_metrics.json", "predictions.parquet", *(["conflicts.parquet"] if args.conflicts else [])]
+    print(f"wrote {args.out}/{', '.join(written)} and tracks/")
 
 
 def build_predictors(specs: list[str], fit: str | None, device: torch.device | str = "cpu"

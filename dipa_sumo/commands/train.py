@@ -26,8 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "baseline, with its neighbour grid on the lanes (default: dipa)")
     p.add_argument("--mix", action="append", default=[], metavar="SCHEME=SHARE",
                    help="share of each batch drawn from the sources of a scheme, e.g. sumo=0.5")
-    p.add_argument("--epochs", type=int, default=10)
-    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--epochs", type=int, default=10,
+                   help="epochs to train; each validates and may keep a checkpoint")
+    p.add_argument("--batch-size", type=int, default=64, help="instances per optimiser step")
     p.add_argument("--steps-per-epoch", type=int, default=None, metavar="N",
                    help="optimiser steps per epoch (a fixed budget; default: one pass over the data)")
     p.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate (warm-up, then cosine decay)")

@@ -56,15 +56,7 @@ def _run(args: argparse.Namespace) -> None:
     import numpy as np
 
     from cosim.simulation import SumoSimulation
-    from cosim.whatif import (
-        FAR_M,
-        candidate_plans,
-        find_decisions,
-        predicted_risk,
-        predicted_severity,
-        realised_outcome,
-        spearman,
-    )
+    from cosim.whatif import WHATIF_DEFINITION, find_decisions, predicted_severity, score_decisions
     from dipa.data.tracks import FRAME_DT_S
     from dipa.eval.conflicts import DEFAULT_MARGIN_M
     from dipa.runtime.seeding import seed_everything
@@ -77,38 +69,33 @@ def _run(args: argparse.Namespace) -> None:
     ego = None if args.ego == "auto" else args.ego
     with SumoSimulation(scenario, args.minutes, warmup_s=args.warmup) as sim:
         decisions = find_decisions(sim, predictor, window, args.seed, args.decisions, ego)
+        drove = set(sim.tracks()["track_id"]) if ego is not None and not decisions else set()
+    if ego is not None and not decisions and ego not in drove:
+        example = f" (for example {sorted(drove)[0]!r})" if drove else ""
+        raise UserInputError(f"--ego {ego!r}: no vehicle of that id drove in {args.minutes:g} min of {scenario.name} "
+                             f"(seed {args.seed}); give a SUMO vehicle id{example}, the sumo_id column of "
+                             "simulate's tracks, or --ego auto")
     if not decisions:
         raise UserInputError(f"no decision point found in {args.minutes:g} min of {scenario.name}"
                              + (f" for vehicle {ego!r}" if ego else "") + "; run longer or pick another --ego")
-    rng = np.random.default_rng(args.seed)
-    out = []
-    for n, d in enumerate(decisions, 1):
-        speed = float(d["speed"][d["ego_index"]])
-        plans = candidate_plans(speed, d["limit_mps"])
-        print(f"[{n}/{len(decisions)}] ego {d['ego']} at t = {d['frame'] * FRAME_DT_S:.1f} s, {speed:.1f} m/s: "
-              f"{len(plans)} plans", flush=True)
-        candidates = []
-        for plan in plans:
-            risk, least = predicted_risk(d, plan, rng)
-            realised = realised_outcome(scenario, args.minutes, args.warmup, args.seed, d, plan, window.future_frames)
-            candidates.append({"plan": plan.name, "target_mps": plan.target_mps, "predicted_risk": risk,
-                               "predicted_least_distance_m": least, "realised": realised})
-        agreement = spearman(np.array([predicted_severity(c) for c in candidates]),
-                             np.array([-(c["realised"]["min_distance_m"] if c["realised"]["min_distance_m"] is not None
-                                         else FAR_M) for c in candidates]))
-        out.append({"frame": d["frame"], "time_s": d["frame"] * FRAME_DT_S, "ego": d["ego"], "ego_speed_mps": speed,
-                    "candidates": candidates, "rank_agreement": agreement})
+    def said(n: int, d: dict, plans: int) -> None:
+        print(f"[{n}/{len(decisions)}] ego {d['ego']} at t = {d['frame'] * FRAME_DT_S:.1f} s, "
+              f"{float(d['speed'][d['ego_index']]):.1f} m/s: {plans} plans", flush=True)
+
+    out = score_decisions(decisions, scenario, args.minutes, args.warmup, args.seed, window.future_frames,
+                          on_decision=said)
     valid = [d["rank_agreement"] for d in out if d["rank_agreement"] is not None]
     result = {"scenario": scenario.name, "seed": args.seed, "predictor": label, "predictor_source": sources[label],
               "margin_m": DEFAULT_MARGIN_M, "horizon_s": window.future_frames * FRAME_DT_S,
-              "definition": "predicted_risk: P(conflict with any other agent within the horizon) for the ego "
-                            "on its plan; realised: least footprint distance to any other agent when the ego "
-                            "is held to the plan from the same state; rank_agreement: Spearman correlation of "
-                            "predicted risk and realised closeness over a decision's candidates",
-              "decisions": out, "rank_agreement": float(np.mean(valid)) if valid else None}
+              "definition": WHATIF_DEFINITION, "decisions": out,
+              "rank_agreement": float(np.mean(valid)) if valid else None}
     write_json_atomic(args.out / "whatif.json", result)
     for d in out:
-        best = min(d["candidates"], key=lambda c: c["predicted_risk"])
+        best = min(d["candidates"], key=predicted_severity)     # the ranking's own tie-break
         print(f"ego {d['ego']}: safest predicted plan {best['plan']} (risk {best['predicted_risk']:.2f}); "
-              f"rank agreement {d['rank_agreement'] if d['rank_agreement'] is None else round(d['rank_agreement'], 2)}")
-    print(f"mean rank agreement {result['rank_agreement']}; wrote {args.out / 'whatif.json'}")
+              f"rank agreement {_agreement(d['rank_agreement'])}")
+    print(f"mean rank agreement {_agreement(result['rank_agreement'])}; wrote {args.out / 'whatif.json'}")
+
+
+def _agreement(value: float | None) -> str:
+    return "n/a (the plans' risks or outcomes all equal)" if value is None else f"{value:.2f}"

@@ -76,16 +76,20 @@ def test_scene_plot_draws_boxes_history_and_ellipses(online_run, tmp_path):
     ax = fig.axes[0]
     assert sum(isinstance(p, Ellipse) for p in ax.patches) >= 6 * 5      # K modes x 6 steps, >= 1 target
     assert sum(isinstance(p, Polygon) for p in ax.patches) >= 2           # vehicles as boxes
-    assert ax.get_title().startswith("t = ")
+    # the simulation's clock, as the timeline counts it (warm-up included), not the export's frame
+    shown = float(re.match(r"t = ([\d.]+) s \(simulated\)", ax.get_title()).group(1))
+    assert shown in np.round(preds.time_s, 1) and shown > preds.frame.min() * 0.1
 
 
 def test_scene_plot_labels_each_target_with_id_weight_and_error(online_run, tmp_path):
     run = load_run(online_run[0])
     preds = read_predictions(online_run[0] / "predictions.parquet", "dipa")
     ax = plot_scenes(run.tracks(), preds, "dipa", tmp_path / "s.png", 10, moments=1).axes[0]
-    labels = [t.get_text() for t in ax.texts]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert labels and all(re.match(r"^P?\d+: W_o max 0\.\d\d", t) for t in labels)
-    assert len({t.get_color() for t in ax.texts}) == len(labels)        # one colour per target
+    # beside each box only its id, in its target's colour
+    assert [t.get_text() for t in ax.texts] == [label.split(":")[0] for label in labels]
+    assert len({t.get_color() for t in ax.texts}) == len(labels)
 
 
 def test_predictor_keeps_its_colour_across_reports():

@@ -2,6 +2,7 @@ import json
 
 import pytest
 
+from analysis import plots
 from analysis.report import build_report
 from dipa.errors import UserInputError
 from dipa_sumo.cli import main
@@ -37,22 +38,34 @@ def test_report_reads_evaluate_json(tmp_path):
     assert "| cv | 3 | 1 | 0.500 | 1.000 |" in report.read_text()
 
 
-def _training_run(folder, fde):
+def _training_run(folder, fde, seed=0, hidden=64):
     folder.mkdir(parents=True)
     epochs = [{"epoch": i + 1, "train_loss": 3.0 - i, "val": {"minADE": v / 2, "minFDE": v, "n_instances": 40,
                                                               "NLL": {"3.0": 1.0}}} for i, v in enumerate(fde)]
     (folder / "history.json").write_text(json.dumps({"epochs": epochs, "val_instances": 40}))
+    (folder / "config.json").write_text(json.dumps({"model": {"hidden": hidden}, "train": {"seed": seed},
+                                                    "data": {"files": {"a.csv": "0"}}}))
     return folder
 
 
 def test_report_compares_training_runs_with_mean_and_spread_of_best_epochs(tmp_path):
     a = _training_run(tmp_path / "seed0", [1.0, 0.8, 0.9])
-    b = _training_run(tmp_path / "seed1", [1.2, 0.6])
+    b = _training_run(tmp_path / "seed1", [1.2, 0.6], seed=1)
     text = build_report([a, b], tmp_path / "out").read_text()
     assert "| seed0 | 1.000 | 0.800 | 0.900 | 0.800 |" in text
     assert "| seed1 | 1.200 | 0.600 |  | 0.600 |" in text
+    assert "| mean ± std of seed0, seed1 (seeds of one recipe) |" in text
     assert "| 0.700 ± 0.141 |" in text                        # mean 0.7, sample std sqrt(0.02)
     assert "Best epoch 2 of 3 (kept as best.pt): validation minFDE 0.800 m" in text
+
+
+def test_runs_of_different_recipes_are_not_averaged(tmp_path):
+    a = _training_run(tmp_path / "small", [1.0], hidden=16)
+    b = _training_run(tmp_path / "large", [0.6], seed=1)
+    c = _training_run(tmp_path / "large_again", [0.8], seed=2)
+    text = build_report([a, b, c], tmp_path / "out").read_text()
+    assert "mean ± std of large, large_again" in text and "| 0.700 ± 0.141 |" in text
+    assert "small," not in text and "of small" not in text
 
 
 def test_report_draws_a_toy_fork_experiment(tmp_path):
@@ -101,6 +114,9 @@ def test_report_reads_whatif_and_cv_parameters(tmp_path):
                        "rank_agreement": 0.5}]}))
     text = build_report([folder, SHIPPED_CV], tmp_path / "out").read_text()
     assert "| a | 61.0 | 7.0 | 0.25 / 1.5 m | 0.50 |" in text
+    assert "![predicted risk against realised closeness](whatif_whatif.png)" in text
+    fig = plots.plot_whatif(json.loads((folder / "whatif.json").read_text()), tmp_path / "w.png")
+    assert list(fig.axes[0].lines[0].get_xdata()) == [0.25] and list(fig.axes[0].lines[0].get_ydata()) == [1.5]
     assert "## Constant-velocity parameters: cv_synthetic" in text and "| spread along the heading (m) |" in text
 
 
@@ -135,3 +151,11 @@ def test_a_damaged_predictions_file_is_one_line_and_leaves_no_half_report(online
     err = capsys.readouterr().err
     assert "predictions.parquet: not a readable" in err and len(err.strip().splitlines()) == 1
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_training_figures_tick_whole_epochs(tmp_path):
+    history = json.loads((_training_run(tmp_path / "run", [1.0, 0.8]) / "history.json").read_text())["epochs"]
+    fig = plots.plot_training(history, tmp_path / "t.png", "two epochs")
+    for ax in fig.axes:
+        ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
+        assert ticks and all(float(t).is_integer() for t in ticks), ticks

@@ -129,3 +129,20 @@ def test_exported_vehicles_drive_inside_the_map(shards):
     folder = shards["recording"].folder
     vehicles = pd.read_csv(folder / "vehicle_tracks_000.csv")
     assert read_lanelet2_map(folder / "map.osm").share_inside(vehicles[["x", "y"]].to_numpy()) >= 0.85
+
+
+def test_a_challenge_folder_reads_as_data_with_its_cases_and_its_map(shards):
+    from dipa.data.datasets import load_instances
+    from dipa.data.specs import parse_spec
+
+    task = shards["challenge"]
+    table = pd.read_csv(task.folder / "train" / f"{challenge_scene_name(task)}_train.csv")
+    # a case is 40 frames, the default window (1 s observed, 3 s predicted) exactly: one
+    # instance per agent seen in all 40 frames of its case, predicted from frame 10
+    whole = table.groupby(["case_id", "track_id"])["frame_id"].nunique() == CASE_FRAMES
+    instances = load_instances(parse_spec(f"interaction:{task.folder}/train"))
+    assert len(instances) == whole.sum()
+    assert sorted({s.rpartition("/case")[2] for s in instances.scene}, key=int) == \
+        [str(c) for c in sorted(whole[whole].index.get_level_values("case_id").unique())]
+    assert (instances.frame == 10).all()
+    assert (instances.lanes[:, 0] >= 0).any(), "the shard's map.osm gives the cases lane context"

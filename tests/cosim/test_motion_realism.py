@@ -1,6 +1,7 @@
-"""Exported motion is self-consistent, checked on real generated shards (DESIGN.md's real
-INTERACTION figures: speed from positions within 0.25 m/s of the recorded speed at the
-99th percentile, lateral speed under 1.1 m/s)."""
+"""Exported motion is self-consistent, checked on real generated shards against what real
+INTERACTION recordings show (docs/formats.md, "Realism": speed from positions within 0.11
+m/s of the recorded speed at the 99th percentile, lateral speed under 1.2 m/s), with room
+for SUMO's own: 0.25 m/s and 1.1 m/s at the 99th percentile."""
 
 import numpy as np
 import pytest

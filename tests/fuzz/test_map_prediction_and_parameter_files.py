@@ -14,7 +14,13 @@ from hypothesis import strategies as st
 from cosim.map_import import scenario_from_map
 from dipa.data.lanelet2_maps import read_lanelet2_map
 from dipa.errors import UserInputError
-from dipa.io.prediction_file import predictions_table, predictor_names, read_prediction_metadata, read_predictions
+from dipa.io.prediction_file import (
+    prediction_block,
+    predictions_table,
+    predictor_names,
+    read_prediction_metadata,
+    read_predictions,
+)
 from dipa.predictors.constant_velocity import ConstantVelocity
 from dipa.predictors.registry import load_cv_params
 from tests.dipa.model.helpers import random_batch
@@ -65,10 +71,8 @@ def _predictions_file(folder) -> bytes:
     torch.manual_seed(0)
     batch = random_batch(b=3, a=2)
     pred = DiPA(DiPAConfig(hidden=4, modes=2))(batch).detach().target().to_world(batch.origin, batch.yaw)
-    block = {"predictor": "dipa", "scene": np.array(["s"] * 3), "frame": np.arange(3), "time_s": np.arange(3) * 0.1,
-             "track_id": np.array(["1", "2", "3"]), "sumo_id": np.array([""] * 3), "agent_type": np.array(["car"] * 3),
-             "means": pred.means[:, 0].numpy(), **{k: getattr(pred, k)[:, 0].float().numpy()
-                                                    for k in ("weights", "weights_s", "weights_n", "scales", "rho")}}
+    block = prediction_block("dipa", np.array(["s"] * 3), np.arange(3), np.array(["1", "2", "3"]),
+                             np.array(["car"] * 3), pred)
     path = folder / "p.parquet"
     pq.write_table(predictions_table([block], {"scenario": "s"}), path)
     return path.read_bytes()

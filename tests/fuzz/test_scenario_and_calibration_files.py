@@ -7,8 +7,8 @@ import json
 
 from hypothesis import HealthCheck, given, settings
 
+from cosim.generation import read_calibration
 from dipa.errors import UserInputError
-from dipa_sumo.commands.generate import read_calibration
 from sumo_scenarios.build import build_network, cache_root
 from sumo_scenarios.catalog import get_scenario, save_user_scenario
 from sumo_scenarios.demand import DemandConfig, DriverBehaviour, write_routes

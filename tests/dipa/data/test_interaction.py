@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dipa.data.datasets import load_instances
-from dipa.data.interaction import load_interaction
+from dipa.data.interaction import load_interaction, map_for
 from dipa.data.specs import parse_spec
 from dipa.errors import UserInputError
 
@@ -43,7 +43,19 @@ def test_v10_layout_defaults_to_car(tmp_path):
 
 def test_challenge_layout_makes_one_scene_per_case_and_ignores_extra_columns(tmp_path):
     t = load_interaction(write(tmp_path, "vehicle_tracks_000.csv", CHALLENGE))
-    assert sorted(s.split("/", 1)[1] for s in t["scene"]) == ["rec/000/case1.0", "rec/000/case2.0"]
+    # the release writes case ids as 1.0: a case's scene is named by its whole number
+    assert sorted(s.split("/", 1)[1] for s in t["scene"]) == ["rec/000/case1", "rec/000/case2"]
+
+
+def test_a_challenge_folder_reads_its_case_files_and_leaves_other_csv_files(tmp_path):
+    write(tmp_path, "DR_X_train.csv", CHALLENGE, folder="train")
+    write(tmp_path, "notes_train.csv", "a,b\n1,2\n", folder="train")     # no case_id: not a case file
+    t = load_interaction(tmp_path / "train")
+    assert sorted(set(t["scene"])) == [f"{tmp_path.name}/train/DR_X_train/case1", f"{tmp_path.name}/train/DR_X_train/case2"]
+    # the release keeps maps/<scenario>.osm beside train/ and val/
+    (tmp_path / "maps").mkdir()
+    (tmp_path / "maps" / "DR_X.osm").write_text("<osm/>")
+    assert map_for(tmp_path / "train" / "DR_X_train.csv") == (tmp_path / "maps" / "DR_X.osm").resolve()
 
 
 def test_pedestrians_get_heading_from_motion_held_when_standing(tmp_path):

@@ -18,7 +18,8 @@ def test_projection_round_trips_and_puts_the_origin_at_zero():
 
 
 def test_real_tracks_lie_on_the_real_map(interaction_dir):
-    """DESIGN.md: 0.90 of DR_DEU_Roundabout_OF's track points lie inside a lanelet (0.3 m)."""
+    """0.90 of DR_DEU_Roundabout_OF's track points lie inside a lanelet (0.3 m margin), as
+    the map's own measure (docs/results.md, "The real map in SUMO")."""
     lanelet_map = read_lanelet2_map(interaction_dir / "maps" / "DR_DEU_Roundabout_OF.osm")
     tracks = load_interaction(interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF" / "vehicle_tracks_000.csv")
     assert len(lanelet_map.lanelets) == 48
