@@ -6,7 +6,7 @@ of synthetic traffic at a busy junction's density (one agent per 200 m^2), for 1
 agents; and the ratio of 10 000 to 1 000 agents (10 for a cost linear in agents, 100 for
 one that compares every pair). neighbour_ms_by_pairs: the neighbour search of such a
 frame alone, every agent a target, through the grid and through the comparison of every
-pair, by targets x agents (the measure behind dipa.data.instances.DENSE_NEIGHBOUR_PAIRS,
+pair, by targets x agents (the measure behind dipa.data.neighbours.DENSE_NEIGHBOUR_PAIRS,
 up to which the search compares every pair).
 
     python benchmarks/bench_featurise.py [--json] [--repeats N]
@@ -28,9 +28,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from synthetic_scenes import HISTORY_FRAMES, synthetic_tracks
 
-from dipa.data import instances
-from dipa.data.instances import TrackColumns, WindowConfig
+from dipa.data import neighbours
+from dipa.data.instances import WindowConfig
 from dipa.data.scenes import make_scene
+from dipa.data.track_columns import TrackColumns
 
 AGENT_COUNTS = (100, 1000, 3000, 10000)
 NEIGHBOUR_AGENT_COUNTS = (100, 150, 200, 250, 300, 350, 400)
@@ -53,16 +54,17 @@ def neighbour_ms(agents: int, repeats: int) -> dict[str, float]:
     rows = np.flatnonzero(cols.frame == HISTORY_FRAMES - 1)
     targets, t0 = cols.track_code[rows], np.full(len(rows), HISTORY_FRAMES - 1)
     times: dict[str, list[float]] = {"grid": [], "every_pair": []}
-    default = instances.DENSE_NEIGHBOUR_PAIRS
+    default = neighbours.DENSE_NEIGHBOUR_PAIRS
     try:
         for _ in range(repeats):     # the two searches alternate, so a slow spell hits both
             for search, limit in (("grid", 0), ("every_pair", len(targets) * len(rows))):
-                instances.DENSE_NEIGHBOUR_PAIRS = limit
+                neighbours.DENSE_NEIGHBOUR_PAIRS = limit
                 start = time.perf_counter()
-                instances.neighbour_codes(cols, cols.index, targets, t0, WindowConfig())
+                neighbours.neighbour_codes(cols, cols.index, targets, t0, WindowConfig().max_neighbours,
+                                           WindowConfig().neighbour_radius_m)
                 times[search].append(1000 * (time.perf_counter() - start))
     finally:
-        instances.DENSE_NEIGHBOUR_PAIRS = default
+        neighbours.DENSE_NEIGHBOUR_PAIRS = default
     return {search: statistics.median(t) for search, t in times.items()}
 
 
@@ -73,7 +75,7 @@ def main() -> None:
     args = parser.parse_args()
     ms = {a: scene_ms(a, args.repeats) for a in AGENT_COUNTS}
     out = {"featurise_ms_by_agents": ms, "featurise_ratio_10000_to_1000": ms[10000] / ms[1000],
-           "dense_neighbour_pairs": instances.DENSE_NEIGHBOUR_PAIRS,
+           "dense_neighbour_pairs": neighbours.DENSE_NEIGHBOUR_PAIRS,
            "neighbour_ms_by_pairs": {a * a: neighbour_ms(a, 10 * args.repeats) for a in NEIGHBOUR_AGENT_COUNTS}}
     if args.json:
         print(json.dumps(out, indent=2))

@@ -7,10 +7,11 @@ import numpy as np
 import pandas as pd
 
 from dipa.data.batch import AgentBatch, collate
-from dipa.data.instances import Anchors, InstanceSet, TrackColumns, WindowConfig, make_instances
+from dipa.data.instances import InstanceSet, WindowConfig, make_instances
 from dipa.data.lane_context import LanePieces
 from dipa.data.lanes import Lanes
 from dipa.data.scenes import SceneBatch, make_scene
+from dipa.data.track_columns import Anchors, TrackColumns
 from dipa.data.tracks import FRAME_DT_S
 
 # One agent per 200 m^2 (a 14 m x 14 m cell): about 40 within the 50 m neighbour radius,

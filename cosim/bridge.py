@@ -8,9 +8,10 @@ import numpy as np
 
 from cosim.network_lanes import network_lane_pieces
 from cosim.simulation import SumoSimulation
-from dipa.data.instances import TrackColumns, WindowConfig
+from dipa.data.instances import WindowConfig
 from dipa.data.lane_context import LanePieces
 from dipa.data.scenes import SceneSet, make_scene
+from dipa.data.track_columns import TrackColumns
 
 
 def current_scene(sim: SumoSimulation, cfg: WindowConfig, cols: TrackColumns | None = None) -> SceneSet | None:

@@ -23,9 +23,10 @@ from cosim.export import ExportIds
 from cosim.interrupts import interruptible, terminated
 from cosim.recorder import TrackRecorder
 from cosim.scoring import OnlineScorer, ScoredBlock
-from dipa.data.instances import TrackColumns, WindowConfig, target_futures
+from dipa.data.instances import WindowConfig, target_futures
 from dipa.data.lane_context import LanePieces
 from dipa.data.scenes import SceneBatch, SceneSet
+from dipa.data.track_columns import TrackColumns
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
 from dipa.eval.conflict_scoring import PAIR_COLUMNS, score_conflicts
 from dipa.eval.evaluation import Predictor

@@ -23,8 +23,8 @@ import pyarrow.compute as pc
 import pyarrow.feather as feather
 
 from cosim.export import DECIMALS, ExportIds
-from dipa.data.instances import TrackColumns
 from dipa.data.interaction import WALKER_TYPES
+from dipa.data.track_columns import TrackColumns
 from dipa.data.tracks import TRACK_COLUMNS
 from sumo_scenarios.errors import ScenarioError
 

@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from dipa.data.instances import Anchors, InstanceSet
+from dipa.data.instances import InstanceSet
+from dipa.data.track_columns import Anchors
 from dipa.data.tracks import FRAME_DT_S
 from dipa.eval.evaluation import TargetPredictions, offroad_scores
 from dipa.eval.summary import MetricsAccumulator, instance_metrics

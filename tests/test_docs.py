@@ -17,7 +17,7 @@ PAGES = [REPO / "README.md", REPO / "CHANGELOG.md", *sorted((REPO / "docs").glob
          REPO / "benchmarks" / "README.md", REPO / "dipa_sumo" / "assets" / "README.md"]
 # a word of 7 to 12 hex digits with a letter and a digit in it: how a short commit hash reads
 COMMIT = re.compile(r"(?<![0-9A-Za-z_./-])(?=[0-9a-f]*[a-f])(?=[0-9a-f]*[0-9])[0-9a-f]{7,12}(?![0-9A-Za-z_-])")
-RUNNABLE = re.compile(r"^<!-- runnable -->\n```bash\n(.*?)^```", re.M | re.S)
+RUNNABLE = re.compile(r"^<!-- runnable -->\n```(bash|python)\n(.*?)^```", re.M | re.S)
 
 
 def _id(path: Path) -> str:
@@ -63,27 +63,27 @@ def test_the_command_reference_is_current():
         "rewrite it: python -m dipa_sumo.cli_reference --write docs/cli.md"
 
 
-def _runnable_blocks() -> list[tuple[str, str]]:
-    blocks = []
-    for page in PAGES:
-        for n, match in enumerate(RUNNABLE.finditer(page.read_text())):
-            blocks.append((f"{_id(page)}-{n}", match.group(1)))
-    return blocks
+def _runnable(page: Path) -> list[tuple[str, str]]:
+    """The page's blocks marked runnable, as (language, text), in the page's order."""
+    return [(m.group(1), m.group(2)) for m in RUNNABLE.finditer(page.read_text())]
 
 
-def test_the_readme_has_runnable_commands():
-    assert any(name.startswith("README.md") for name, _ in _runnable_blocks())
+def test_the_readme_and_the_python_page_have_runnable_examples():
+    assert _runnable(REPO / "README.md") and _runnable(REPO / "docs" / "python.md")
 
 
 @pytest.mark.integration
 @pytest.mark.slow
-@pytest.mark.parametrize("block", [b for _, b in _runnable_blocks()], ids=[n for n, _ in _runnable_blocks()])
-def test_a_runnable_block_runs_as_written(block, tmp_path):
-    # as in an activated environment: this interpreter's scripts (dipa-sumo) come first
+@pytest.mark.parametrize("page", [p for p in PAGES if _runnable(p)], ids=_id)
+def test_the_runnable_examples_of_a_page_run_as_written(page, tmp_path):
+    # one folder per page, its blocks in order, as a reader runs them: a later example may
+    # use what an earlier one made. As in an activated environment: this interpreter's
+    # scripts (dipa-sumo) come first on PATH.
     env = os.environ | {"PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    done = subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=tmp_path, env=env, capture_output=True,
-                          text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-3000:]
+    for n, (language, block) in enumerate(_runnable(page), 1):
+        command = ["bash", "-euo", "pipefail", "-c", block] if language == "bash" else [sys.executable, "-c", block]
+        done = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, f"example {n} of {_id(page)}:\n{done.stderr[-3000:]}"
 
 
 def test_code_and_docs_point_to_the_projects_own_pages():

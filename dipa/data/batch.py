@@ -36,14 +36,14 @@ class AgentBatch:
     lane_widths: torch.Tensor
     lane_mask: torch.Tensor
 
-    def to(self, device: torch.device | str) -> "AgentBatch":
+    def to(self, device: torch.device | str) -> AgentBatch:
         return AgentBatch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
 
     @property
     def size(self) -> int:
         return int(self.history.shape[0])
 
-    def instances(self, start: int, stop: int) -> "AgentBatch":
+    def instances(self, start: int, stop: int) -> AgentBatch:
         """Instances start..stop-1 (views, no copies)."""
         return AgentBatch(**{f.name: getattr(self, f.name)[start:stop] for f in fields(self)})
 

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dipa.io.atomic import atomic_output
 from dipa.data.instance_store import InstanceStore, StoreWriter
 from dipa.data.instances import ROW_FIELDS, InstanceSet, WindowConfig
 from dipa.data.lane_context import LanePieces
+from dipa.io.atomic import atomic_output
 from dipa.io.provenance import file_sha256
 
 # Bump when the featuriser's output changes, so old entries are not reused.

@@ -10,7 +10,6 @@ import pandas as pd
 
 from dipa.errors import UserInputError
 
-
 GZIP_MAGIC = b"\x1f\x8b"
 
 
@@ -63,7 +62,7 @@ def read_csv_checked(path: Path, required: tuple[str, ...], numeric: tuple[str, 
     try:
         names = read_kwargs.get("names") or pd.read_csv(path, nrows=0, sep=read_kwargs.get("sep", ",")).columns
         text_cols = [c for c in names if c not in numeric]
-        df = pd.read_csv(path, dtype={c: str for c in text_cols}, keep_default_na=False, na_values=[""],
+        df = pd.read_csv(path, dtype=dict.fromkeys(text_cols, str), keep_default_na=False, na_values=[""],
                          **read_kwargs)
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise UserInputError(f"{path}: not a readable csv ({str(exc).strip().splitlines()[-1]})") from None

@@ -24,8 +24,8 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
@@ -50,7 +50,9 @@ class StoreWriter:
         self._staging = staging_path(self.folder)
         shutil.rmtree(self._staging, ignore_errors=True)
         self._staging.mkdir(parents=True)
-        self._files = {name: open(self._staging / f"{name}.bin", "wb") for name in AGENT_FIELDS + INSTANCE_FIELDS}
+        # held open until close() or abort(): the writer appends to them part by part
+        self._files = {name: open(self._staging / f"{name}.bin", "wb")  # noqa: SIM115
+                       for name in AGENT_FIELDS + INSTANCE_FIELDS}
         self._specs: dict[str, dict] = {}
         self._vocab: dict[str, dict[str, int]] = {name: {} for name in _CODED}
         self._counts = [np.zeros(0, np.int64)]
@@ -118,7 +120,7 @@ class StoreWriter:
         self._files[name].write(array.tobytes())
 
 
-def write_store(folder: Path, parts: Iterable[InstanceSet]) -> "InstanceStore":
+def write_store(folder: Path, parts: Iterable[InstanceSet]) -> InstanceStore:
     """A store of every part's instances, in order, at `folder`."""
     writer = StoreWriter(folder)
     try:
@@ -144,14 +146,16 @@ class InstanceStore:
             raise ValueError(f"{self.folder}: not a {FORMAT} folder")
         self._n, self.width = manifest["instances"], manifest["width"]
         self.offsets = np.load(self.folder / "offsets.npy")
-        self._specs = {name: (np.dtype(spec["dtype"]), tuple(spec["tail"])) for name, spec in manifest["fields"].items()}
+        self._specs = {name: (np.dtype(spec["dtype"]), tuple(spec["tail"]))
+                       for name, spec in manifest["fields"].items()}
         # a few dozen bytes per instance: a million instances hold tens of MB
         self._instance = {name: np.fromfile(self.folder / f"{name}.bin", dtype=self._specs[name][0]).reshape(
             self._n, *self._specs[name][1]) for name in INSTANCE_FIELDS if name in self._specs}
         self._files = {name: os.open(self.folder / f"{name}.bin", os.O_RDONLY) for name in AGENT_FIELDS
                        if name in self._specs}
         self._vocab = {name: np.array(v, dtype=object) for name, v in manifest["vocabularies"].items()}
-        self.lane_pieces = LanePieces(np.load(self.folder / "lane_points.npy"), np.load(self.folder / "lane_widths_m.npy"))
+        self.lane_pieces = LanePieces(np.load(self.folder / "lane_points.npy"),
+                                      np.load(self.folder / "lane_widths_m.npy"))
 
     def __getstate__(self) -> dict:
         # file descriptors do not travel to another process: it opens the folder again
@@ -226,7 +230,8 @@ class InstanceStore:
         fd, at = self._files[name], 0
         for first, n in zip((start * row_bytes).tolist(), (count * row_bytes).tolist()):
             if n and os.preadv(fd, [view[at:at + n]], first) != n:
-                raise OSError(f"{self.folder / name}.bin: shorter than its manifest says; delete the store to rebuild it")
+                raise OSError(f"{self.folder / name}.bin: shorter than its manifest says; "
+                              "delete the store to rebuild it")
             at += n
         return rows
 

@@ -9,23 +9,19 @@ target's centre at t0, rotated so that the target's yaw at t0 is 0.
 
 from __future__ import annotations
 
-import functools
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
-from typing import Mapping
 
 import numpy as np
 import pandas as pd
 
 from dipa.data.features import AGENT_TYPES, DEFAULT_SIZE_M, HISTORY_FEATURES
 from dipa.data.lane_context import LANES_PER_AGENT, LanePieces, base_scene
-from dipa.data.tracks import validate_tracks
+from dipa.data.neighbours import neighbour_codes
+from dipa.data.track_columns import Anchors, TrackColumns, TrackIndex
 from dipa.geometry import to_frame
 
 _TYPE_CODE = {t: i for i, t in enumerate(AGENT_TYPES)}
-# Targets x agents of one frame up to which neighbour_codes compares every pair instead of
-# searching a grid: at a busy junction's density the pairwise form is the faster one up to
-# at least this size (`benchmarks/bench_featurise.py` prints both, by pairs)
-DENSE_NEIGHBOUR_PAIRS = 90_000
 
 
 @dataclass(frozen=True)
@@ -82,11 +78,11 @@ class InstanceSet:
         """The per-instance fields by name (all but lane_pieces)."""
         return {name: getattr(self, name) for name in ROW_FIELDS}
 
-    def subset(self, index: np.ndarray) -> "InstanceSet":
+    def subset(self, index: np.ndarray) -> InstanceSet:
         """The instances at `index` (int array or bool mask over N)."""
         return InstanceSet(**{name: a[index] for name, a in self.rows().items()}, lane_pieces=self.lane_pieces)
 
-    def without_lanes(self) -> "InstanceSet":
+    def without_lanes(self) -> InstanceSet:
         """The same instances with no lane context (L = 0): a map-free view."""
         return replace(self, lanes=self.lanes[..., :0], lane_pieces=LanePieces.empty())
 
@@ -106,7 +102,7 @@ class InstanceSet:
         return (self.lanes[:, 0] >= 0).any(-1)
 
     @staticmethod
-    def concat(parts: list["InstanceSet"]) -> "InstanceSet":
+    def concat(parts: list[InstanceSet]) -> InstanceSet:
         """Join instance sets, padding the agent axis to the widest; their lane piece tables
         are joined (each distinct table once) and the indices moved with them."""
         width = max(p.agent_mask.shape[1] for p in parts)
@@ -119,7 +115,7 @@ class InstanceSet:
                                        for p in padded]).astype(np.int32)
         return InstanceSet(**out, lane_pieces=pieces)
 
-    def pad_agents(self, width: int) -> "InstanceSet":
+    def pad_agents(self, width: int) -> InstanceSet:
         """Pad the agent axis with masked-out agents up to `width`."""
         extra = width - self.agent_mask.shape[1]
         if extra == 0:
@@ -128,160 +124,13 @@ class InstanceSet:
         for name, a in self.rows().items():
             if a.ndim >= 2 and name not in ("origin", "target_end"):
                 pad = [(0, 0), (0, extra)] + [(0, 0)] * (a.ndim - 2)
-                a = np.pad(a, pad, constant_values="" if a.dtype == object else -1 if name == "lanes" else 0)
-            out[name] = a
+                out[name] = np.pad(a, pad, constant_values="" if a.dtype == object else -1 if name == "lanes" else 0)
+            else:
+                out[name] = a
         return InstanceSet(**out, lane_pieces=self.lane_pieces)
 
 
 ROW_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(InstanceSet) if f.name != "lane_pieces")
-
-
-@dataclass
-class TrackColumns:
-    """A track table as numpy arrays: R rows sorted by scene, track and frame, and T tracks
-    coded 0..T-1 in that order (by scene name, then track id).
-
-    The featuriser's working form. Per row: frame [R] int64, xy [R, 2] and vel [R, 2] (m,
-    m/s), yaw [R] (rad), length and width [R] (m), in_split [R] bool, scene_code and
-    track_code [R]. Per track: track_scene, track_name and track_type [T] str (a track's
-    type is that of its first row). `from_table` validates a DataFrame; `from_keyed` takes
-    the SUMO recorder's arrays, valid by construction, and builds no per-row strings on the
-    simulation's hot path.
-    """
-
-    frame: np.ndarray
-    xy: np.ndarray
-    vel: np.ndarray
-    yaw: np.ndarray
-    length: np.ndarray
-    width: np.ndarray
-    in_split: np.ndarray
-    scene_code: np.ndarray
-    track_code: np.ndarray      # increasing along the rows
-    track_scene: np.ndarray
-    track_name: np.ndarray
-    track_type: np.ndarray
-
-    @functools.cached_property
-    def index(self) -> "TrackIndex":
-        """The (track, frame) row lookup, built on first use: a prediction tick scores and
-        featurises from the same columns, whose arrays nothing modifies."""
-        return TrackIndex(self)
-
-    @staticmethod
-    def from_table(tracks: pd.DataFrame, in_split: np.ndarray | None = None) -> "TrackColumns":
-        t = validate_tracks(tracks)  # keeps row order, so in_split still lines up
-        scene_code, scenes = pd.factorize(t["scene"].to_numpy(), sort=True)
-        name_code, names = pd.factorize(t["track_id"].to_numpy(), sort=True)
-        order = np.lexsort((t["frame"].to_numpy(), name_code, scene_code))
-        scene_code, name_code = scene_code[order], name_code[order]
-        # [:n]: an empty table has no first row
-        new_track = np.r_[True, (scene_code[1:] != scene_code[:-1]) | (name_code[1:] != name_code[:-1])][:len(order)]
-        flag = np.ones(len(order), bool) if in_split is None else np.asarray(in_split, bool)[order]
-        return TrackColumns._sorted(
-            t, order, flag, scene_code, np.cumsum(new_track) - 1,
-            np.asarray(scenes, dtype=object)[scene_code[new_track]], np.asarray(names, dtype=object)[name_code[new_track]],
-            t["agent_type"].to_numpy(dtype=object)[order[new_track]])
-
-    @staticmethod
-    def from_keyed(scene: str, key: np.ndarray, names: np.ndarray, types: np.ndarray,
-                   columns: dict[str, np.ndarray]) -> "TrackColumns":
-        """One scene's rows, each naming its track by an integer `key` [R] into `names` and
-        `types` [K] (the recorder's track ids and agent types); `columns`: frame, x, y, vx,
-        vy, yaw, length, width [R]. Only the tracks present are sorted by name."""
-        present = np.zeros(len(names), bool)
-        present[key] = True
-        keys = np.flatnonzero(present)
-        by_name = keys[np.argsort(names[keys].astype(str), kind="stable")]
-        code_of_key = np.empty(len(names), np.int64)
-        code_of_key[by_name] = np.arange(len(by_name))
-        track_code = code_of_key[key]
-        frame = np.asarray(columns["frame"])
-        if (frame[1:] >= frame[:-1]).all():
-            # rows in frame order, as the recorder keeps them: a stable sort by track alone
-            # keeps each track's rows in that order, and numpy sorts 16-bit keys by radix,
-            # much faster than the two-key lexsort (this runs every prediction tick)
-            order = np.argsort(track_code.astype(np.uint16) if len(by_name) <= 2**16 else track_code, kind="stable")
-        else:
-            order = np.lexsort((frame, track_code))
-        return TrackColumns._sorted(
-            columns, order, np.ones(len(order), bool), np.zeros(len(order), np.int64), track_code[order],
-            np.full(len(by_name), scene, dtype=object), names[by_name].astype(object), types[by_name].astype(object))
-
-    @staticmethod
-    def _sorted(columns: pd.DataFrame | dict[str, np.ndarray], order: np.ndarray, in_split: np.ndarray,
-                scene_code: np.ndarray, track_code: np.ndarray,
-                track_scene: np.ndarray, track_name: np.ndarray, track_type: np.ndarray) -> "TrackColumns":
-        def col(name: str) -> np.ndarray:
-            return np.asarray(columns[name], np.float64)[order]
-        return TrackColumns(
-            frame=np.asarray(columns["frame"], np.int64)[order], xy=np.stack([col("x"), col("y")], -1),
-            vel=np.stack([col("vx"), col("vy")], -1), yaw=col("yaw"), length=col("length"), width=col("width"),
-            in_split=in_split, scene_code=scene_code, track_code=track_code,
-            track_scene=track_scene, track_name=track_name, track_type=track_type)
-
-
-class TrackIndex:
-    """Row lookup for (track, frame) pairs over rows sorted by track code, then frame."""
-
-    def __init__(self, cols: TrackColumns):
-        self.codes = cols.track_code
-        # np.concatenate, not np.r_: this runs every prediction tick, and np.r_ costs ~10 us
-        self.start = np.flatnonzero(np.concatenate([[True], self.codes[1:] != self.codes[:-1]])[:len(self.codes)])
-        self.length = np.concatenate([self.start[1:], [len(self.codes)]]) - self.start
-        self.frames = cols.frame
-        self.first = self.frames[self.start]
-        self.last = self.frames[self.start + self.length - 1]
-        # tracks with missing frames cannot be indexed by offset from their first frame
-        self.gappy = self.last - self.first + 1 != self.length
-        self.any_gappy = bool(self.gappy.any())
-        self._frame0 = self.frames.min(initial=0)
-        self._row_key = (self.codes.astype(np.int64) << 32) | (self.frames - self._frame0) if self.any_gappy else None
-        # the names, not the columns: the columns hold their index, and a cycle between
-        # them would outlive each tick until the cyclic collector ran
-        self._names = (cols.track_scene, cols.track_name)
-        self._keys: dict[tuple[str, str], int] | None = None
-
-    def code_of(self, scene: np.ndarray, track_id: np.ndarray) -> np.ndarray:
-        """Track code of each (scene, track_id), -1 if absent."""
-        if self._keys is None:
-            self._keys = {k: i for i, k in enumerate(zip(*self._names))}
-        return np.array([self._keys.get(k, -1) for k in zip(scene, track_id)], dtype=np.int64)
-
-    def rows(self, track: np.ndarray, frame: np.ndarray) -> np.ndarray:
-        """Row of each (track code, frame), or -1 where that track has no such frame.
-
-        Offset arithmetic for gap-free tracks (the hot path); a binary search over the
-        sorted rows for tracks with missing frames, so a gap masks only those frames."""
-        offset = frame - self.first[track]
-        inside = (offset >= 0) & (offset < self.length[track])
-        row = np.where(inside, self.start[track] + np.maximum(offset, 0), 0)
-        row = np.minimum(row, len(self.frames) - 1)
-        out = np.where(inside & (self.frames[row] == frame), row, -1)
-        if self.any_gappy:
-            track, frame = np.broadcast_arrays(track, frame)
-            gap = self.gappy[track]
-            if gap.any():
-                key = (track[gap].astype(np.int64) << 32) | (frame[gap] - self._frame0)
-                pos = np.minimum(np.searchsorted(self._row_key, key), len(self._row_key) - 1)
-                out[gap] = np.where(self._row_key[pos] == key, pos, -1)
-        return out
-
-
-@dataclass(frozen=True)
-class Anchors:
-    """Named instance times: target (scene, track_id) and last observed frame t0, [N] each.
-
-    The array form of make_instances' anchors table, for hot paths that build no DataFrame."""
-
-    scene: np.ndarray
-    track_id: np.ndarray
-    frame: np.ndarray
-
-    @staticmethod
-    def of(table: pd.DataFrame) -> "Anchors":
-        return Anchors(table["scene"].astype(str).to_numpy(object), table["track_id"].astype(str).to_numpy(object),
-                       table["frame"].to_numpy(np.int64))
 
 
 def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = WindowConfig(),
@@ -308,7 +157,8 @@ def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = Wind
         target, t0 = _grid_anchors(cols, idx, cfg, require_future)
     else:
         target, t0 = _given_anchors(idx, anchors if isinstance(anchors, Anchors) else Anchors.of(anchors))
-    return featurise(cols, idx, cfg, t0, neighbour_codes(cols, idx, target, t0, cfg), maps)
+    neighbours = neighbour_codes(cols, idx, target, t0, cfg.max_neighbours, cfg.neighbour_radius_m)
+    return featurise(cols, idx, cfg, t0, neighbours, maps)
 
 
 def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.ndarray,
@@ -465,122 +315,6 @@ def _given_anchors(idx: TrackIndex, anchors: Anchors) -> tuple[np.ndarray, np.nd
         bad = int(np.argmax(target < 0))
         raise KeyError(f"anchor track {anchors.track_id[bad]!r} not in scene {anchors.scene[bad]!r}")
     return target, np.asarray(anchors.frame, np.int64)
-
-
-def neighbour_codes(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0: np.ndarray,
-                    cfg: WindowConfig) -> np.ndarray:
-    """[N, 1 + k] track codes: the target, then up to max_neighbours nearest present at t0
-    (ties by row order).
-
-    A uniform grid of neighbour_radius_m cells indexes the agents present at each target's
-    frame: only the 3 x 3 cells around a target can hold agents within the radius, so the
-    work per target follows the local density, not the number of agents in the frame.
-    Distances are compared squared (dx * dx + dy * dy, m^2), by the grid and by the search
-    over every pair alike, so that ties and the radius fall the same way in both."""
-    if cfg.max_neighbours == 0 or len(target) == 0:
-        return target[:, None]
-    radius = cfg.neighbour_radius_m
-    # the rows at the targets' frames, keyed by (scene, frame, cell x, cell y)
-    scene_of_track = cols.scene_code[idx.start]
-    frame_key = cols.scene_code.astype(np.int64) << 32 | cols.frame
-    query_key = scene_of_track[target].astype(np.int64) << 32 | t0
-    # every target has a row at its frame, so these are exactly the frames the rows hold;
-    # a scene's targets share one, which a comparison finds faster than isin
-    frames = np.unique(query_key)
-    rows = np.flatnonzero(frame_key == frames[0] if len(frames) == 1 else np.isin(frame_key, frames))
-    if len(frames) == 1 and len(target) * len(rows) <= DENSE_NEIGHBOUR_PAIRS:
-        return _neighbours_in_one_frame(cols, idx, target, t0, rows, cfg)
-    cell = np.floor(cols.xy[rows] / radius).astype(np.int64)
-    lo_cell = cell.min(0) - 1
-    span = cell.max(0) - lo_cell + 2                                      # room for the +-1 neighbours
-    frame_id = np.searchsorted(frames, frame_key[rows])
-
-    def key(frame_ids: np.ndarray, cx: np.ndarray, cy: np.ndarray) -> np.ndarray:
-        return (frame_ids.astype(np.int64) * span[0] + (cx - lo_cell[0])) * span[1] + (cy - lo_cell[1])
-
-    row_key = key(frame_id, cell[:, 0], cell[:, 1])
-    order = np.argsort(row_key, kind="stable")                            # by cell, then row
-    sorted_key, sorted_rows = row_key[order], rows[order]
-    target_row = idx.rows(target, t0)
-    target_xy = cols.xy[target_row]
-    target_cell = np.floor(target_xy / radius).astype(np.int64)
-    target_frame = np.searchsorted(frames, query_key)
-    offsets = np.array([(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)])
-    keys = key(target_frame[:, None], target_cell[:, None, 0] + offsets[:, 0], target_cell[:, None, 1] + offsets[:, 1])
-    lo = np.searchsorted(sorted_key, keys, "left").ravel()               # [N * 9] segments of candidates
-    count = np.searchsorted(sorted_key, keys, "right").ravel() - lo
-    # ragged, not padded to the fullest cell: a crowded cell then costs its own agents once
-    # per target near it, not once per target of the scene
-    seg_end = np.cumsum(count)
-    cand_pos = np.arange(seg_end[-1] if len(seg_end) else 0) + np.repeat(lo - (seg_end - count), count)
-    cand_of = np.repeat(np.arange(len(target)), count.reshape(len(target), -1).sum(1))   # target of each
-    sorted_x, sorted_y = cols.xy[sorted_rows, 0], cols.xy[sorted_rows, 1]
-    dx, dy = sorted_x[cand_pos] - target_xy[cand_of, 0], sorted_y[cand_pos] - target_xy[cand_of, 1]
-    dist = dx * dx + dy * dy                                               # squared, m^2
-    cand_rows = sorted_rows[cand_pos]
-    cand_track = idx.codes[cand_rows]
-    ok = (cand_track != target[cand_of]) & (dist <= radius * radius)
-    cand_of, cand_rows, cand_track, dist = cand_of[ok], cand_rows[ok], cand_track[ok], dist[ok]
-    k = cfg.max_neighbours
-    first = np.searchsorted(cand_of, np.arange(len(target)))
-    per_target = np.diff(first, append=len(cand_of))
-    if per_target.max(initial=0) > k:
-        # only candidates no farther than a target's k-th nearest can be kept: one partition
-        # of a [N, most candidates] block instead of sorting every candidate
-        block = np.full((len(target), per_target.max()), np.inf)
-        block[cand_of, np.arange(len(cand_of)) - first[cand_of]] = dist
-        kth = np.partition(block, k - 1, axis=1)[:, k - 1]
-        near = dist <= kth[cand_of]
-        cand_of, cand_rows, cand_track, dist = cand_of[near], cand_rows[near], cand_track[near], dist[near]
-        first = np.searchsorted(cand_of, np.arange(len(target)))
-    return _nearest_first(target, cand_of, cand_rows, cand_track, dist, first, cfg)
-
-
-def _neighbours_in_one_frame(cols: TrackColumns, idx: TrackIndex, target: np.ndarray, t0: np.ndarray,
-                             rows: np.ndarray, cfg: WindowConfig) -> np.ndarray:
-    """neighbour_codes for targets that share one frame, whose agents are `rows` (ascending):
-    every target-agent distance at once, which for a junction's hundred-odd agents takes
-    fewer numpy calls than the grid; the candidates within the radius are ranked as the
-    grid's are."""
-    target_xy = cols.xy[idx.rows(target, t0)]
-    xy, track = cols.xy[rows], idx.codes[rows]
-    dx, dy = xy[None, :, 0] - target_xy[:, None, 0], xy[None, :, 1] - target_xy[:, None, 1]
-    dist = dx * dx + dy * dy                                  # [N, R] squared, as the grid search
-    within = dist <= cfg.neighbour_radius_m ** 2
-    within[track[None, :] == target[:, None]] = False
-    flat = np.flatnonzero(within)                             # by target, then row: as the grid's candidates
-    cand_of, j = np.divmod(flat, len(rows))
-    first = np.searchsorted(cand_of, np.arange(len(target)))
-    return _nearest_first(target, cand_of, rows[j], track[j], dist.ravel()[flat], first, cfg)
-
-
-def _nearest_first(target: np.ndarray, cand_of: np.ndarray, cand_rows: np.ndarray, cand_track: np.ndarray,
-                   dist: np.ndarray, first: np.ndarray, cfg: WindowConfig) -> np.ndarray:
-    """[N, 1 + k] track codes: each target, then its nearest max_neighbours candidates, ties
-    by row. Candidates [C] come grouped by target (cand_of ascending; `first` [N]: where each
-    target's candidates start), with their rows, track codes and squared distances (m^2)."""
-    radius = cfg.neighbour_radius_m
-    # one float sort of (target, distance) in one key, since targets' keys lie further
-    # apart than any squared distance within the radius, and a quicksort of floats is much
-    # faster than a stable or a multi-key sort. Equal keys (a tie in distance, which
-    # millimetre positions make common, or two distances that rounding merged) are put
-    # in (distance, row) order among themselves, not the whole frame re-sorted.
-    key = cand_of * (radius * radius + 1.0) + dist
-    order = np.argsort(key)
-    sorted_key = key[order]
-    tied = np.flatnonzero(sorted_key[1:] == sorted_key[:-1])
-    if len(tied):
-        runs = np.union1d(tied, tied + 1)     # positions in runs of equal keys, ascending
-        members = order[runs]
-        order[runs] = members[np.lexsort((cand_rows[members], dist[members], key[members]))]
-    cand_of, cand_track = cand_of[order], cand_track[order]
-    k = cfg.max_neighbours
-    rank = np.arange(len(cand_of)) - first[cand_of]
-    keep = rank < k
-    used = int(rank[keep].max(initial=-1)) + 1
-    neighbours = np.full((len(target), used), -1, np.int64)
-    neighbours[cand_of[keep], rank[keep]] = cand_track[keep]
-    return np.concatenate([target[:, None], neighbours], 1)
 
 
 def _attributes(cols: TrackColumns, idx: TrackIndex, tracks: np.ndarray) -> np.ndarray:

@@ -123,8 +123,8 @@ def load_interaction_file(file: Path) -> pd.DataFrame:
     })
     # INTERACTION pedestrian files lack heading and size; SUMO exports carry both
     out["yaw"] = df["psi_rad"] if "psi_rad" in df else _heading_from_velocity(out)
-    out["length"] = df["length"] if "length" in df else np.nan
-    out["width"] = df["width"] if "width" in df else np.nan
+    out["length"] = df.get("length", np.nan)
+    out["width"] = df.get("width", np.nan)
     out["agent_type"] = _agent_type(df, out, file)
     out = out.sort_values(["scene", "track_id", "frame"], kind="stable")
     return validate_tracks(out, source=str(file))

@@ -45,11 +45,11 @@ class LanePieces:
         self.__init__(state["points"], state["widths_m"])
 
     @classmethod
-    def empty(cls) -> "LanePieces":
+    def empty(cls) -> LanePieces:
         return cls(np.zeros((0, PIECE_POINTS, 2)), np.zeros(0))
 
     @classmethod
-    def of_lanes(cls, lanes: Lanes) -> "LanePieces":
+    def of_lanes(cls, lanes: Lanes) -> LanePieces:
         """Each lane's centre line taken every PIECE_SPACING_M and cut into pieces that share
         their end points; the last piece of a lane ends at the lane's end (overlapping the one
         before), and a lane shorter than one piece is resampled to PIECE_POINTS points."""
@@ -69,14 +69,14 @@ class LanePieces:
         return cls(np.stack(points), np.asarray(widths))
 
     @classmethod
-    def of_lanelet2(cls, path: Path) -> "LanePieces":
+    def of_lanelet2(cls, path: Path) -> LanePieces:
         """The road lanelets of a lanelet2 map file."""
         from dipa.data.lanelet2_maps import read_lanelet2_map
 
         return cls.of_lanes(lanelet2_lanes(read_lanelet2_map(path)))
 
     @staticmethod
-    def joined(tables: list["LanePieces"]) -> tuple["LanePieces", np.ndarray]:
+    def joined(tables: list[LanePieces]) -> tuple[LanePieces, np.ndarray]:
         """One table holding `tables` one after another, and the index offset [len(tables)]
         at which each starts."""
         offsets = np.cumsum([0] + [len(t) for t in tables])[:-1].astype(np.int64)

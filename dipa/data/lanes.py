@@ -114,7 +114,8 @@ def lanelet2_lanes(lanelet_map: Lanelet2Map) -> Lanes:
     along its own length (on a curve the outer bound is longer than the centre line, and a
     SUMO lane's shape is resampled along the centre line too)."""
     lanelets = road_lanelets(lanelet_map)
-    return Lanes(tuple(f"ll{g.id}" for g in lanelets), tuple(resample(g.centre, points_for(g.centre)) for g in lanelets),
+    return Lanes(tuple(f"ll{g.id}" for g in lanelets),
+                 tuple(resample(g.centre, points_for(g.centre)) for g in lanelets),
                  np.array([g.width_m for g in lanelets]))
 
 
@@ -128,11 +129,11 @@ class DrivableArea:
         shapely.prepare(self.area)
 
     @classmethod
-    def of_lanes(cls, lanes: Lanes, margin_m: float = OFFROAD_MARGIN_M) -> "DrivableArea":
+    def of_lanes(cls, lanes: Lanes, margin_m: float = OFFROAD_MARGIN_M) -> DrivableArea:
         return cls(lanes.polygons(), margin_m)
 
     @classmethod
-    def of_lanelet2(cls, lanelet_map: Lanelet2Map, margin_m: float = OFFROAD_MARGIN_M) -> "DrivableArea":
+    def of_lanelet2(cls, lanelet_map: Lanelet2Map, margin_m: float = OFFROAD_MARGIN_M) -> DrivableArea:
         """The map's lanelets (every subtype: a crossing or a parking lane is drivable too)."""
         return cls(lanelet_map.lanelet_polygons(), margin_m)
 

@@ -16,8 +16,10 @@ import numpy as np
 import torch
 
 from dipa.data.batch import AgentBatch, collate
-from dipa.data.instances import InstanceSet, TrackColumns, WindowConfig, featurise, neighbour_codes
+from dipa.data.instances import InstanceSet, WindowConfig, featurise
 from dipa.data.lane_context import LanePieces
+from dipa.data.neighbours import neighbour_codes
+from dipa.data.track_columns import TrackColumns
 
 
 @dataclass
@@ -46,11 +48,11 @@ class SceneSet:
         frame, track id), poses and histories of the N instances."""
         return self.agents.subset(self.targets)
 
-    def subset(self, index: np.ndarray) -> "SceneSet":
+    def subset(self, index: np.ndarray) -> SceneSet:
         """The instances at `index` over the same agents."""
         return SceneSet(self.agents, self.members[index])
 
-    def tensors(self) -> "SceneBatch":
+    def tensors(self) -> SceneBatch:
         return SceneBatch(collate(self.agents), torch.from_numpy(self.members))
 
 
@@ -62,7 +64,7 @@ class SceneBatch:
     agents: AgentBatch
     members: torch.Tensor
 
-    def to(self, device: torch.device | str) -> "SceneBatch":
+    def to(self, device: torch.device | str) -> SceneBatch:
         return SceneBatch(self.agents.to(device), self.members.to(device))
 
     def target_batch(self) -> AgentBatch:
@@ -87,7 +89,8 @@ def make_scene(cols: TrackColumns, cfg: WindowConfig, frame: int, is_target: np.
     maps = None if lanes is None else {str(cols.track_scene[0]): lanes}
     agents = featurise(cols, idx, replace(cfg, max_neighbours=0), t0, codes[:, None], maps)
     target_codes = codes if is_target is None else codes[np.asarray(is_target, bool)]
-    neighbours = neighbour_codes(cols, idx, target_codes, t0[:len(target_codes)], cfg)      # [N, A] track codes
+    neighbours = neighbour_codes(cols, idx, target_codes, t0[:len(target_codes)], cfg.max_neighbours,
+                                 cfg.neighbour_radius_m)                                    # [N, A] track codes
     agent_of_code = np.full(len(idx.start), -1, np.int64)
     agent_of_code[codes] = np.arange(len(codes))
     members = np.where(neighbours >= 0, agent_of_code[np.maximum(neighbours, 0)], -1)

@@ -3,9 +3,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable
 
 import pandas as pd
 
@@ -77,7 +77,7 @@ class DataSpec:
             return None
         return f"{self.split}/{self.split_rule}" + ("" if self.fold is None else f"/fold{self.fold}")
 
-    def in_fold(self, fold: int) -> "DataSpec":
+    def in_fold(self, fold: int) -> DataSpec:
         """This spec in cross-validation fold `fold`; a spec with no split (every track) is
         the same in every fold."""
         if self.split is None:

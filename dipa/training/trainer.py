@@ -12,7 +12,8 @@ import contextlib
 import json
 import logging
 import math
-from dataclasses import asdict, dataclass, replace
+from collections import deque
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -58,7 +59,13 @@ class TrainConfig:
     weight_decay: float = 1e-4           # AdamW, decoupled
     warmup_fraction: float = 0.05        # of all steps, linear from 0
     final_lr_fraction: float = 0.05      # the cosine decay ends at this share of learning_rate
-    grad_clip_norm: float = 10.0         # max global gradient norm; 0 turns clipping off
+    # max global gradient norm; 0 turns clipping off. At the norms the losses give (30-140
+    # over the recipe's epochs) a norm of 10 rescales every step to 10, which with AdamW
+    # weighs each step's direction alike; grad_clip_spike clips only spikes instead.
+    grad_clip_norm: float = 10.0
+    # > 0: clip at this multiple of the median norm of the last SPIKE_WINDOW steps, in
+    # place of grad_clip_norm (the first step, with no norm before it, is not clipped)
+    grad_clip_spike: float = 0.0
     ema_decay: float = 0.999             # 0: no averaging, checkpoints hold the raw weights
     bucket_batches: bool = False         # each batch in groups of similar agent counts (width_groups)
     # share of training instances whose lanes are masked, so that a map-aware model also
@@ -78,6 +85,8 @@ class TrainConfig:
             ("final learning-rate fraction", self.final_lr_fraction, 0 <= self.final_lr_fraction <= 1, "in [0, 1]"),
             ("gradient clip norm", self.grad_clip_norm, math.isfinite(self.grad_clip_norm) and self.grad_clip_norm >= 0,
              "0 or more"),
+            ("--clip-spikes", self.grad_clip_spike, math.isfinite(self.grad_clip_spike)
+             and (self.grad_clip_spike == 0 or self.grad_clip_spike >= 1), "0 (off) or at least 1"),
             ("EMA decay", self.ema_decay, 0 <= self.ema_decay < 1, "in [0, 1)"),
             ("--lane-dropout", self.lane_dropout, 0 <= self.lane_dropout <= 1, "in [0, 1]"),
             ("--seed", self.seed, 0 <= self.seed <= SEED_MAX, f"a whole number from 0 to {SEED_MAX}"),
@@ -117,86 +126,144 @@ def train(run_dir: Path, model_cfg: DiPAConfig, train_cfg: TrainConfig, sources:
     net = model if group is None else DistributedDataParallel(model)
     opt = make_optimizer(model, train_cfg)
     average = WeightAverage(model, train_cfg.ema_decay)
-    history: list[dict] = []
-    start_epoch = 0
-    last = run_dir / "last.pt"
-    if last.exists():
-        state = read_checkpoint(last)
-        _check_same_run(run_dir, state.get("run_config", {}), config)
-        model.load_state_dict(state["train_state"]["weights"])
-        average.load_state_dict(state["train_state"]["average"])
-        opt.load_state_dict(state["train_state"]["optimizer"])
-        history = json.loads(state["history"])
-        start_epoch = int(state["epoch"]) + 1
-        if start_epoch >= train_cfg.epochs:
-            if main:
-                log.info("%s: already trained for %d epochs; nothing to do", run_dir, start_epoch)
-            return history[-1]["val"] if history else {}
+    run = _Run(run_dir, model_cfg, train_cfg, config, runtime, data or {}, model, net, opt, average, group, device,
+               BatchSampler(sources, train_cfg.batch_size, shares, train_cfg.steps_per_epoch), val,
+               progress and main)
+    start_epoch = _resume(run)
+    if start_epoch >= train_cfg.epochs:
         if main:
-            log.info("%s: resuming after epoch %d", run_dir, start_epoch)
-    progress = progress and main
+            log.info("%s: already trained for %d epochs; nothing to do", run_dir, start_epoch)
+        return run.history[-1]["val"] if run.history else {}
     if main:
+        if start_epoch:
+            log.info("%s: resuming after epoch %d", run_dir, start_epoch)
         run_dir.mkdir(parents=True, exist_ok=True)
         write_json_atomic(run_dir / "config.json", {**config, "runtime": runtime})
-    if progress and len(val) < SMALL_VALIDATION:
+    if run.progress and len(val) < SMALL_VALIDATION:
         log.warning("note: %d validation instances rank epochs noisily; %d+ are advised "
                     "(e.g. a denser validation spec, ?hz=10)", len(val), SMALL_VALIDATION)
-    sampler = BatchSampler(sources, train_cfg.batch_size, shares, train_cfg.steps_per_epoch)
-    total_steps = len(sampler) * train_cfg.epochs
-    best = min((h["val"]["minFDE"] for h in history), default=float("inf"))
     # the heads' gradients turn denormal late in training, which slows every step (denormals.py)
     with denormals_flushed():
         for epoch in range(start_epoch, train_cfg.epochs):
-            model.train()
-            bar = ProgressBar(sampler.epoch(train_cfg.seed, epoch), total=len(sampler),
-                              disable=None if progress else True, desc=f"epoch {epoch + 1}/{train_cfg.epochs}",
-                              unit="batch", leave=False)
-            epoch_log = _EpochLog()
-            for i, drawn in enumerate(bar):
-                factor = learning_rate_factor(epoch * len(sampler) + i, total_steps, train_cfg.warmup_fraction,
-                                              train_cfg.final_lr_fraction)
-                for params in opt.param_groups:
-                    params["lr"] = train_cfg.learning_rate * factor
-                part, weight = (drawn, 1.0) if group is None else group.share(drawn)
-                if model_cfg.lanes and train_cfg.lane_dropout:
-                    part = drop_lanes(part, train_cfg.lane_dropout, np.random.default_rng([train_cfg.seed, epoch, i]))
-                opt.zero_grad()
-                terms = backpropagate_batch(net, part, model_cfg, device, weight, train_cfg.bucket_batches,
-                                            group is not None)
-                if group is not None:      # the global batch's loss terms, the same on every process
-                    terms = LossTerms(*group.mean(torch.stack(
-                        [terms.total, terms.spatial, terms.mse, terms.dist]) * weight))
-                if not torch.isfinite(terms.total):
-                    raise UserInputError(f"{run_dir}: training loss became {terms.total.item()} at epoch {epoch + 1}, "
-                                         f"batch {i + 1}; check the data for extreme values or lower --lr")
-                grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip_norm or math.inf)
-                opt.step()
-                average.update(model)
-                epoch_log.add(terms, float(grad_norm), train_cfg.grad_clip_norm)
-                bar.set_postfix(loss=f"{epoch_log.mean('total'):.3f}")
-            if not main:           # rank 0 validates and writes; the others wait for it
-                group.barrier()
-                continue
-            val_metrics = summarise(predict_targets(DiPAPredictor(average.model, device=device), val))
-            history.append({"epoch": epoch + 1, "train_loss": epoch_log.mean("total"), **epoch_log.summary(),
-                            "learning_rate": train_cfg.learning_rate * factor, "val": val_metrics.to_json()})
-            extra = {"run_config": config, "epoch": epoch, "history": json.dumps(history),
-                     "provenance": {**runtime, "seed": train_cfg.seed, "data": data or {}},
-                     "train_state": {"weights": model.state_dict(), "average": average.state_dict(),
-                                     "optimizer": opt.state_dict()}}
-            if val_metrics.min_fde < best:
-                best = val_metrics.min_fde
-                save_checkpoint(run_dir / "best.pt", average.model, **extra)
-            save_checkpoint(last, average.model, **extra)
-            write_json_atomic(run_dir / "history.json", {"epochs": history, "val_instances": len(val)})
-            if progress:
-                last_s = max(val_metrics.nll)
-                log.info(f"epoch {epoch + 1}/{train_cfg.epochs}: loss {epoch_log.mean('total'):.3f}  val minADE "
-                         f"{val_metrics.min_ade:.3f} m  minFDE {val_metrics.min_fde:.3f} m  "
-                         f"NLL@{last_s:.1f}s {val_metrics.nll[last_s]:.3f}")
+            epoch_log = _train_epoch(run, epoch)
+            if main:           # rank 0 validates and writes; the others wait for it
+                _validate_and_checkpoint(run, epoch, epoch_log)
             if group is not None:
                 group.barrier()
-    return history[-1]["val"] if main else {}
+    return run.history[-1]["val"] if main else {}
+
+
+@dataclass
+class _Run:
+    """What one training run's steps share: its settings, the network and its optimiser
+    state, the data, and the history so far."""
+
+    run_dir: Path
+    model_cfg: DiPAConfig
+    train_cfg: TrainConfig
+    config: dict
+    runtime: dict
+    data: dict
+    model: torch.nn.Module
+    net: torch.nn.Module                  # the model, or its DDP wrapper under torchrun
+    opt: torch.optim.Optimizer
+    average: WeightAverage
+    group: object | None                  # the process group under torchrun
+    device: torch.device
+    sampler: BatchSampler
+    val: InstanceSet
+    progress: bool
+    history: list[dict] = field(default_factory=list)
+    grad_norms: deque = field(default_factory=lambda: deque(maxlen=SPIKE_WINDOW))
+
+    @property
+    def best(self) -> float:
+        return min((h["val"]["minFDE"] for h in self.history), default=float("inf"))
+
+
+# how many recent steps' gradient norms the spike threshold's median is taken over
+SPIKE_WINDOW = 100
+
+
+def _resume(run: _Run) -> int:
+    """The first epoch to train: after the last one run_dir/last.pt holds (its weights,
+    average, optimiser state and history restored), or 0 for a new run."""
+    last = run.run_dir / "last.pt"
+    if not last.exists():
+        return 0
+    state = read_checkpoint(last)
+    _check_same_run(run.run_dir, state.get("run_config", {}), run.config)
+    run.model.load_state_dict(state["train_state"]["weights"])
+    run.average.load_state_dict(state["train_state"]["average"])
+    run.opt.load_state_dict(state["train_state"]["optimizer"])
+    run.history = json.loads(state["history"])
+    run.grad_norms.extend(state["train_state"].get("recent_grad_norms", []))
+    return int(state["epoch"]) + 1
+
+
+def clip_threshold(train_cfg: TrainConfig, recent_norms: deque) -> float:
+    """The gradient norm a step is clipped to: the fixed grad_clip_norm, or with
+    grad_clip_spike a multiple of the recent steps' median norm (inf: no clipping)."""
+    if train_cfg.grad_clip_spike:
+        return train_cfg.grad_clip_spike * float(np.median(recent_norms)) if recent_norms else math.inf
+    return train_cfg.grad_clip_norm or math.inf
+
+
+def _train_epoch(run: _Run, epoch: int) -> _EpochLog:
+    """One epoch of optimiser steps on the sampler's batches."""
+    cfg, group, sampler = run.train_cfg, run.group, run.sampler
+    total_steps = len(sampler) * cfg.epochs
+    run.model.train()
+    bar = ProgressBar(sampler.epoch(cfg.seed, epoch), total=len(sampler), disable=None if run.progress else True,
+                      desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch", leave=False)
+    epoch_log = _EpochLog()
+    for i, drawn in enumerate(bar):
+        factor = learning_rate_factor(epoch * len(sampler) + i, total_steps, cfg.warmup_fraction,
+                                      cfg.final_lr_fraction)
+        for params in run.opt.param_groups:
+            params["lr"] = cfg.learning_rate * factor
+        part, weight = (drawn, 1.0) if group is None else group.share(drawn)
+        if run.model_cfg.lanes and cfg.lane_dropout:
+            part = drop_lanes(part, cfg.lane_dropout, np.random.default_rng([cfg.seed, epoch, i]))
+        run.opt.zero_grad()
+        terms = backpropagate_batch(run.net, part, run.model_cfg, run.device, weight, cfg.bucket_batches,
+                                    group is not None)
+        if group is not None:      # the global batch's loss terms, the same on every process
+            terms = LossTerms(*group.mean(torch.stack([terms.total, terms.spatial, terms.mse, terms.dist]) * weight))
+        if not torch.isfinite(terms.total):
+            raise UserInputError(f"{run.run_dir}: training loss became {terms.total.item()} at epoch {epoch + 1}, "
+                                 f"batch {i + 1}; check the data for extreme values or lower --lr")
+        threshold = clip_threshold(cfg, run.grad_norms)
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(run.model.parameters(), threshold))
+        run.grad_norms.append(grad_norm)
+        run.opt.step()
+        run.average.update(run.model)
+        epoch_log.add(terms, grad_norm, threshold)
+        bar.set_postfix(loss=f"{epoch_log.mean('total'):.3f}")
+    epoch_log.learning_rate = cfg.learning_rate * factor
+    return epoch_log
+
+
+def _validate_and_checkpoint(run: _Run, epoch: int, epoch_log: _EpochLog) -> None:
+    """Score the averaged weights on the validation instances, append the epoch to the
+    history, and write last.pt, best.pt (a new lowest minFDE) and history.json."""
+    best = run.best
+    val_metrics = summarise(predict_targets(DiPAPredictor(run.average.model, device=run.device), run.val))
+    run.history.append({"epoch": epoch + 1, "train_loss": epoch_log.mean("total"), **epoch_log.summary(),
+                        "learning_rate": epoch_log.learning_rate, "val": val_metrics.to_json()})
+    extra = {"run_config": run.config, "epoch": epoch, "history": json.dumps(run.history),
+             "provenance": {**run.runtime, "seed": run.train_cfg.seed, "data": run.data},
+             "train_state": {"weights": run.model.state_dict(), "average": run.average.state_dict(),
+                             "optimizer": run.opt.state_dict(), "recent_grad_norms": list(run.grad_norms)}}
+    if val_metrics.min_fde < best:
+        save_checkpoint(run.run_dir / "best.pt", run.average.model, **extra)
+    save_checkpoint(run.run_dir / "last.pt", run.average.model, **extra)
+    write_json_atomic(run.run_dir / "history.json", {"epochs": run.history, "val_instances": len(run.val)})
+    if run.progress:
+        last_s = max(val_metrics.nll)
+        log.info(f"epoch {epoch + 1}/{run.train_cfg.epochs}: loss {epoch_log.mean('total'):.3f}  val minADE "
+                 f"{val_metrics.min_ade:.3f} m  minFDE {val_metrics.min_fde:.3f} m  "
+                 f"NLL@{last_s:.1f}s {val_metrics.nll[last_s]:.3f}")
 
 
 def drop_lanes(part: InstanceSet, share: float, rng: np.random.Generator) -> InstanceSet:
@@ -244,12 +311,13 @@ class _EpochLog:
         self.terms: dict[str, list[float]] = {"total": [], "spatial": [], "mse": [], "dist": []}
         self.grad_norms: list[float] = []
         self.clipped = 0
+        self.learning_rate = float("nan")      # at the epoch's last step
 
-    def add(self, terms, grad_norm: float, clip: float) -> None:
+    def add(self, terms, grad_norm: float, threshold: float) -> None:
         for name, values in self.terms.items():
             values.append(float(getattr(terms, name).detach()))
         self.grad_norms.append(grad_norm)
-        self.clipped += bool(clip) and grad_norm > clip
+        self.clipped += grad_norm > threshold
 
     def mean(self, name: str) -> float:
         return float(np.mean(self.terms[name])) if self.terms[name] else float("nan")
@@ -276,7 +344,7 @@ def _load_initial_weights(model: torch.nn.Module, path: Path) -> None:
 
 # What runs written before a training option existed did, so that they still resume.
 # (lane dropout: those runs were map-free, which ignores it whatever its value)
-_BEFORE_OPTION_EXISTED = {"bucket_batches": False, "lane_dropout": TrainConfig.lane_dropout}
+_BEFORE_OPTION_EXISTED = {"bucket_batches": False, "lane_dropout": TrainConfig.lane_dropout, "grad_clip_spike": 0.0}
 
 
 def _check_same_run(run_dir: Path, stored: dict, current: dict) -> None:

@@ -47,6 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "widest instance, instead of padding the whole batch to its widest (about 2x faster: "
                         "time follows the real neighbour count); the same gradients up to float rounding, so "
                         "off by default only because the shipped model was trained without it")
+    p.add_argument("--clip-spikes", type=float, default=0.0, metavar="K",
+                   help="clip only gradient spikes, at K times the median norm of the last 100 steps, in place "
+                        "of the recipe's fixed norm of 10, which rescales nearly every step (docs/training.md)")
     p.add_argument("--seed", type=int, default=0, help="seeds Python, numpy, torch and batch sampling")
     add_compute_options(p)
     p.set_defaults(run=run)
@@ -75,7 +78,7 @@ def _run(args: argparse.Namespace) -> None:
     device = apply_device(args)
     train_cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
                             seed=args.seed, steps_per_epoch=args.steps_per_epoch, bucket_batches=args.bucket,
-                            lane_dropout=args.lane_dropout)
+                            lane_dropout=args.lane_dropout, grad_clip_spike=args.clip_spikes)
     # training data memory-mapped from the cache (built once per data and windowing), read a
     # batch at a time: a dataset of millions of instances trains in bounded memory
     sources = [store_instances(s) for s in specs]

@@ -106,7 +106,7 @@ def test_online_lane_context_is_the_exported_maps(online_run):
     from cosim.bridge import scene_at
     from cosim.network_lanes import network_lane_pieces
     from dipa.data.batch import lane_tensors
-    from dipa.data.instances import Anchors, TrackColumns
+    from dipa.data.track_columns import Anchors, TrackColumns
 
     out, _, _ = online_run
     tracks, _ = load_spec(parse_spec(f"sumo:{out / 'tracks'}"))

@@ -100,7 +100,10 @@ def test_ctrl_c_at_the_terminal_stops_simulate_and_its_worker_and_keeps_what_was
     while run.poll() is None and not children.read_text().split() and time.monotonic() < deadline:
         time.sleep(0.05)
     assert children.read_text().split(), "simulate forked no prediction worker"
-    time.sleep(2.0)             # some predictions scored and flushed before the Ctrl-C
+    # the Ctrl-C once the first scored predictions are flushed: their file is open under its temporary name
+    while run.poll() is None and not list(out.glob(".predictions.parquet.*.tmp")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert list(out.glob(".predictions.parquet.*.tmp")), "no scored prediction was flushed"
     os.killpg(run.pid, signal.SIGINT)
     _, err = run.communicate(timeout=120)
     assert run.returncode == 130, err

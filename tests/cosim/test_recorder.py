@@ -6,7 +6,7 @@ import pytest
 
 from cosim.export import ExportIds, write_interaction_csvs
 from cosim.recorder import TrackRecorder, sumo_to_centre
-from dipa.data.instances import TrackColumns
+from dipa.data.track_columns import TrackColumns
 
 
 @pytest.mark.parametrize("angle, centre, yaw", [

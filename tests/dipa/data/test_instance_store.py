@@ -20,7 +20,7 @@ from tests.conftest import small_recording, straight_track
 
 def scene(name: str, agents: int, seed: int) -> InstanceSet:
     rng = np.random.default_rng(seed)
-    tracks = pd.concat([straight_track(f"t{i}", *rng.uniform(-40, 40, 2), *rng.uniform(-6, 6, 2), range(0, 50),
+    tracks = pd.concat([straight_track(f"t{i}", *rng.uniform(-40, 40, 2), *rng.uniform(-6, 6, 2), range(50),
                                        scene=name) for i in range(agents)], ignore_index=True)
     road = Lanes(("x", "y"), (np.stack([np.linspace(-80, 80, 161), np.zeros(161)], 1),
                               np.stack([np.zeros(161), np.linspace(-80, 80, 161)], 1)), np.array([3.5, 3.0]))
@@ -52,7 +52,7 @@ def test_a_store_gives_back_its_instances_with_their_lanes_and_names(tmp_path):
 
 def test_rows_are_stored_without_padding(tmp_path):
     parts = [scene("narrow", 3, 0), scene("wide", 8, 1)]
-    store = write_store(tmp_path / "store", parts)
+    write_store(tmp_path / "store", parts)
     manifest = json.loads((tmp_path / "store" / "manifest.json").read_text())
     assert manifest["agent_rows"] == sum(int(p.agent_mask.sum()) for p in parts)
     history_row = 10 * 7 * 4                                   # Th x F float32

@@ -2,10 +2,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dipa.data import instances
 from dipa.data.batch import collate, frame_to_world
 from dipa.data.features import HISTORY_FEATURES
-from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances, target_futures
+from dipa.data.instances import WindowConfig, make_instances, target_futures
+from dipa.data.track_columns import Anchors, TrackColumns
 from tests.conftest import straight_track
 
 CFG = WindowConfig(history_frames=10, future_frames=30, stride=10)
@@ -13,7 +13,7 @@ CFG = WindowConfig(history_frames=10, future_frames=30, stride=10)
 
 def north_car() -> pd.DataFrame:
     """Drives north (yaw pi/2) at 1 m/s from (10, 20); at t0 = frame 9 it is at (10, 20.9)."""
-    return straight_track("ego", 10.0, 20.0, 0.0, 1.0, range(0, 40))
+    return straight_track("ego", 10.0, 20.0, 0.0, 1.0, range(40))
 
 
 def test_single_window_in_target_frame():
@@ -32,12 +32,12 @@ def test_single_window_in_target_frame():
 
 
 def test_stride_gives_one_window_per_stride_while_fully_observed():
-    long = straight_track("ego", 0, 0, 1, 0, range(0, 60))
+    long = straight_track("ego", 0, 0, 1, 0, range(60))
     assert list(make_instances(long, CFG).frame) == [9, 19, 29]
 
 
 def test_gap_in_track_removes_windows_that_span_it():
-    long = straight_track("ego", 0, 0, 1, 0, range(0, 60))
+    long = straight_track("ego", 0, 0, 1, 0, range(60))
     # windows are frames t0-9 .. t0+30: only t0 = 9 avoids frame 45
     assert list(make_instances(long[long["frame"] != 45], CFG).frame) == [9]
 
@@ -46,7 +46,7 @@ def test_neighbours_nearest_first_within_radius():
     ego = north_car()
     east3 = straight_track("east3", 13.0, 20.9, 0.0, 0.0, range(5, 12))     # 3 m east at t0
     west5 = straight_track("west5", 5.0, 20.9, 0.0, 0.0, range(9, 10))      # 5 m west
-    far = straight_track("far", 70.0, 20.9, 0.0, 0.0, range(0, 40))         # 60 m: outside radius
+    far = straight_track("far", 70.0, 20.9, 0.0, 0.0, range(40))         # 60 m: outside radius
     inst = make_instances(pd.concat([ego, far, west5, east3]), CFG)
     assert sorted(inst.track_ids[:, 0]) == ["ego", "far"]
     inst = inst.subset(inst.track_ids[:, 0] == "ego")
@@ -68,7 +68,7 @@ def test_neighbour_cap():
 
 def test_split_picks_targets_and_masks_out_of_split_futures():
     ego = north_car()
-    other = straight_track("other", 12.0, 20.0, 0.0, 1.0, range(0, 40))
+    other = straight_track("other", 12.0, 20.0, 0.0, 1.0, range(40))
     tracks = pd.concat([ego, other], ignore_index=True)
     in_split = pd.Series(tracks["track_id"] == "ego")
     inst = make_instances(tracks, CFG, in_split=in_split)
@@ -88,7 +88,7 @@ def test_target_futures_are_the_instances_target_futures():
     # the split: the scorer's future-only path must give exactly what the featuriser gives
     track = north_car()
     track.loc[track["frame"] >= 35, ["yaw", "vx", "vy"]] = [np.pi, -2.0, 0.0]
-    other = straight_track("other", 12.0, 20.0, -1.0, 0.5, range(0, 40))
+    other = straight_track("other", 12.0, 20.0, -1.0, 0.5, range(40))
     tracks = pd.concat([track, other], ignore_index=True)
     in_split = tracks["frame"] < 38
     anchors = Anchors(np.array(["s"] * 3, object), np.array(["ego", "ego", "other"], object), np.array([9, 15, 5]))
@@ -102,7 +102,7 @@ def test_target_futures_are_the_instances_target_futures():
 
 
 def test_frame_to_world_inverts_the_target_frame():
-    tracks = pd.concat([north_car(), straight_track("b", 15.0, 25.0, -1.0, 0.5, range(0, 40))])
+    tracks = pd.concat([north_car(), straight_track("b", 15.0, 25.0, -1.0, 0.5, range(40))])
     inst = make_instances(tracks, CFG)
     batch = collate(inst)
     world = frame_to_world(batch.future, batch.origin, batch.yaw)
@@ -114,15 +114,15 @@ def test_frame_to_world_inverts_the_target_frame():
 
 
 def test_a_gap_drops_only_the_windows_that_span_it():
-    long = straight_track("ego", 0, 0, 1, 0, range(0, 200))
+    long = straight_track("ego", 0, 0, 1, 0, range(200))
     gappy = long[~long["frame"].between(100, 104)]
     # windows t0-9 .. t0+30 that avoid frames 100-104: t0 <= 69 before it, t0 >= 114 after it
     assert list(make_instances(gappy, CFG).frame) == [9, 19, 29, 39, 49, 59, 69, 119, 129, 139, 149, 159, 169]
 
 
 def test_a_neighbour_with_a_gap_masks_only_its_missing_frames():
-    ego = straight_track("ego", 0.0, 0.0, 1.0, 0.0, range(0, 60))
-    other = straight_track("other", 0.0, 5.0, 1.0, 0.0, range(0, 60))
+    ego = straight_track("ego", 0.0, 0.0, 1.0, 0.0, range(60))
+    other = straight_track("other", 0.0, 5.0, 1.0, 0.0, range(60))
     other = other[~other["frame"].isin([12, 13])]          # two frames missing in ego's history
     inst = make_instances(pd.concat([ego, other], ignore_index=True), CFG)
     first = inst.frame.tolist().index(19)                  # history frames 10..19
@@ -141,59 +141,6 @@ def test_target_end_is_the_recorded_heading_and_speed_at_the_last_future_frame()
     assert np.isnan(inst.target_end[1]).all()                                     # frame 45 is not recorded
 
 
-def brute_force_neighbours(table: pd.DataFrame, track: str, frame: int, cfg: WindowConfig) -> list[str]:
-    """Every other agent at `frame` within the radius, nearest first, ties by table order
-    (squared distances, as the featuriser compares them)."""
-    now = table[table["frame"] == frame]
-    me = now[now["track_id"] == track].iloc[0]
-    others = now[now["track_id"] != track].assign(d=lambda t: (t["x"] - me["x"]) ** 2 + (t["y"] - me["y"]) ** 2)
-    others = others[others["d"] <= cfg.neighbour_radius_m ** 2]
-    return list(others.sort_values("d", kind="stable")["track_id"][:cfg.max_neighbours])
-
-
-@pytest.mark.parametrize("seed, extent_m", [
-    pytest.param(0, 60.0, id="dense-scene-within-two-cells"),
-    pytest.param(1, 600.0, id="sparse-scene-over-many-cells"),
-    pytest.param(2, 100.0, id="integer-positions-with-tied-distances"),
-])
-def test_grid_neighbour_search_finds_what_comparing_every_pair_finds(seed, extent_m):
-    rng = np.random.default_rng(seed)
-    cfg = WindowConfig(history_frames=2, future_frames=1, stride=1, max_neighbours=5, neighbour_radius_m=25.0)
-    xy = rng.uniform(-extent_m, extent_m, size=(80, 2))
-    if seed == 2:
-        xy = np.round(xy / 10.0) * 10.0                                    # many equal distances
-    table = pd.concat([straight_track(f"t{i:02d}", x, y, 1.0, 0.0, range(0, 3)) for i, (x, y) in enumerate(xy)])
-    table = table.sort_values(["scene", "track_id", "frame"], ignore_index=True)
-    inst = make_instances(table, cfg)
-    # rows of one frame are in track order, which is the table's order at that frame
-    for i in range(len(inst)):
-        got = [t for t in inst.track_ids[i, 1:] if t]
-        assert got == brute_force_neighbours(table, inst.track_ids[i, 0], int(inst.frame[i]), cfg), i
-
-
-@pytest.mark.parametrize("dense_pairs", [0, instances.DENSE_NEIGHBOUR_PAIRS], ids=["grid", "every-pair"])
-@pytest.mark.parametrize("seed, extent_m", [
-    pytest.param(0, 60.0, id="dense-scene"),
-    pytest.param(2, 100.0, id="integer-positions-with-tied-distances"),
-])
-def test_one_frames_neighbours_are_the_nearest_by_either_search(seed, extent_m, dense_pairs, monkeypatch):
-    # every target at one frame, as online: small scenes compare every pair, larger ones use
-    # the grid; both must choose what comparing every pair by hand chooses
-    monkeypatch.setattr(instances, "DENSE_NEIGHBOUR_PAIRS", dense_pairs)
-    rng = np.random.default_rng(seed)
-    cfg = WindowConfig(history_frames=2, future_frames=1, stride=1, max_neighbours=5, neighbour_radius_m=25.0)
-    xy = rng.uniform(-extent_m, extent_m, size=(80, 2))
-    if seed == 2:
-        xy = np.round(xy / 10.0) * 10.0
-    table = pd.concat([straight_track(f"t{i:02d}", x, y, 1.0, 0.0, range(0, 3)) for i, (x, y) in enumerate(xy)])
-    table = table.sort_values(["scene", "track_id", "frame"], ignore_index=True)
-    anchors = Anchors(np.array(["s"] * 80, object), np.array([f"t{i:02d}" for i in range(80)], object), np.full(80, 2))
-    inst = make_instances(table, cfg, anchors=anchors, require_future=False)
-    for i in range(len(inst)):
-        got = [t for t in inst.track_ids[i, 1:] if t]
-        assert got == brute_force_neighbours(table, inst.track_ids[i, 0], 2, cfg), i
-
-
 @pytest.mark.parametrize("shuffled", [False, True], ids=["rows_in_frame_order", "rows_shuffled"])
 def test_keyed_rows_give_the_columns_of_the_same_table(shuffled):
     # the recorder's keyed rows come in frame order (the radix path); any other order takes
@@ -206,20 +153,9 @@ def test_keyed_rows_give_the_columns_of_the_same_table(shuffled):
     names = np.array(["c", "b", "a"], object)                     # keys by first appearance, not by name
     key = pd.Series(names).reset_index().set_index(0)["index"][tracks["track_id"]].to_numpy()
     keyed = TrackColumns.from_keyed("s", key, names, np.array(["car"] * 3, object),
-                                    {c: tracks[c].to_numpy() for c in ("frame", "x", "y", "vx", "vy", "yaw", "length", "width")})
+                                    {c: tracks[c].to_numpy()
+                                     for c in ("frame", "x", "y", "vx", "vy", "yaw", "length", "width")})
     expected = TrackColumns.from_table(tracks.sort_values(["track_id", "frame"], ignore_index=True))
     assert list(keyed.track_name) == ["a", "b", "c"]
     for f in ("frame", "xy", "track_code", "track_name"):
         np.testing.assert_array_equal(getattr(keyed, f), getattr(expected, f))
-
-
-def test_neighbours_whose_distances_rounding_merges_are_still_nearest_first_then_by_row():
-    # a target with a high code puts its sort keys where 1e-13 m^2 is below their rounding:
-    # the three keys are equal, and the nearest-first order must come from the distances
-    cfg = WindowConfig(max_neighbours=3, neighbour_radius_m=50.0)
-    target = np.arange(1001)
-    first = np.full(1001, 0)
-    got = instances._nearest_first(target, np.array([1000, 1000, 1000]), np.array([5, 3, 7]), np.array([50, 30, 70]),
-                                   np.array([1.0 + 1e-13, 1.0, 1.0]), first, cfg)
-    assert got[1000].tolist() == [1000, 30, 70, 50]
-    assert (got[:1000, 1:] == -1).all()

@@ -51,7 +51,7 @@ def test_a_challenge_folder_reads_its_case_files_and_leaves_other_csv_files(tmp_
     write(tmp_path, "DR_X_train.csv", CHALLENGE, folder="train")
     write(tmp_path, "notes_train.csv", "a,b\n1,2\n", folder="train")     # no case_id: not a case file
     t = load_interaction(tmp_path / "train")
-    assert sorted(set(t["scene"])) == [f"{tmp_path.name}/train/DR_X_train/case1", f"{tmp_path.name}/train/DR_X_train/case2"]
+    assert sorted(set(t["scene"])) == [f"{tmp_path.name}/train/DR_X_train/case{k}" for k in (1, 2)]
     # the release keeps maps/<scenario>.osm beside train/ and val/
     (tmp_path / "maps").mkdir()
     (tmp_path / "maps" / "DR_X.osm").write_text("<osm/>")

@@ -2,10 +2,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dipa.data.kinematics import (FOOTPRINT_SHRINK, footprint_overlaps, leader_headways, motion_quantities,
-                                  overlapping_footprint_pairs, post_encroachment_times)
-from dipa.geometry import rectangles_overlap
+from dipa.data.kinematics import (
+    FOOTPRINT_SHRINK,
+    footprint_overlaps,
+    leader_headways,
+    motion_quantities,
+    overlapping_footprint_pairs,
+    post_encroachment_times,
+)
 from dipa.eval.realism import kinematic_checks
+from dipa.geometry import rectangles_overlap
 from tests.conftest import straight_track
 
 
@@ -59,12 +65,13 @@ def test_leader_is_the_nearest_ahead_in_the_lane():
 
 def test_post_encroachment_time_of_a_crossing_by_hand():
     # a car along +x passes (0, 0) at t = 1 s; another along +y passes it at t = 3 s: PET 2 s
-    east = straight_track("east", -10.0, 0.0, 10.0, 0.0, range(0, 40))
-    north = straight_track("north", 0.0, -30.0, 10.0, 0.0, range(0, 60)).assign(
+    east = straight_track("east", -10.0, 0.0, 10.0, 0.0, range(40))
+    north = straight_track("north", 0.0, -30.0, 10.0, 0.0, range(60)).assign(
         x=0.0, y=lambda d: -30.0 + 10.0 * 0.1 * (d["frame"] - 0), vx=0.0, vy=10.0, yaw=np.pi / 2)
-    follower = straight_track("follower", -40.0, 0.0, 10.0, 0.0, range(0, 60))   # same path, following
+    follower = straight_track("follower", -40.0, 0.0, 10.0, 0.0, range(60))   # same path, following
     pets = post_encroachment_times(pd.concat([east, north, follower], ignore_index=True), frame_stride=1)
-    np.testing.assert_allclose(sorted(pets), [1.0, 2.0], atol=0.11)   # north vs follower (3 s vs 4 s) and vs east (3 s vs 1 s)
+    # north vs follower (3 s vs 4 s) and vs east (3 s vs 1 s)
+    np.testing.assert_allclose(sorted(pets), [1.0, 2.0], atol=0.11)
 
 
 def test_overlapping_pairs_of_a_frame_are_those_every_pair_comparison_finds():

@@ -56,13 +56,14 @@ def test_a_challenge_case_is_on_its_recordings_map():
 
 
 def two_agents() -> pd.DataFrame:
-    frames = range(0, 40)
-    return pd.concat([straight_track("a", 0.0, 1.0, 5.0, 0.0, frames), straight_track("b", 10.0, 5.0, 5.0, 0.0, frames)],
-                     ignore_index=True)
+    frames = range(40)
+    return pd.concat([straight_track("a", 0.0, 1.0, 5.0, 0.0, frames),
+                      straight_track("b", 10.0, 5.0, 5.0, 0.0, frames)], ignore_index=True)
 
 
 def lanes_at_1_and_5_m() -> LanePieces:
-    return LanePieces.of_lanes(Lanes(("low", "high"), (straight_lane(-50.0, 300.0, 1.0), straight_lane(-50.0, 300.0, 5.0)),
+    return LanePieces.of_lanes(Lanes(("low", "high"),
+                                     (straight_lane(-50.0, 300.0, 1.0), straight_lane(-50.0, 300.0, 5.0)),
                                      np.array([3.5, 3.0])))
 
 

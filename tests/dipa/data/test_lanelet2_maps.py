@@ -21,7 +21,8 @@ def test_real_tracks_lie_on_the_real_map(interaction_dir):
     """0.90 of DR_DEU_Roundabout_OF's track points lie inside a lanelet (0.3 m margin), as
     the map's own measure (docs/results.md, "The real map in SUMO")."""
     lanelet_map = read_lanelet2_map(interaction_dir / "maps" / "DR_DEU_Roundabout_OF.osm")
-    tracks = load_interaction(interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF" / "vehicle_tracks_000.csv")
+    recording = interaction_dir / "recorded_trackfiles" / "DR_DEU_Roundabout_OF"
+    tracks = load_interaction(recording / "vehicle_tracks_000.csv")
     assert len(lanelet_map.lanelets) == 48
     assert lanelet_map.share_inside(tracks[["x", "y"]].to_numpy()) == pytest.approx(0.90, abs=0.01)
 
@@ -31,7 +32,7 @@ def test_a_broken_map_is_one_clear_error(tmp_path):
 
     bad = tmp_path / "m.osm"
     bad.write_text("<osm><node id='1'")
-    with pytest.raises(UserInputError, match="not a lanelet2 .osm map"):
+    with pytest.raises(UserInputError, match=r"not a lanelet2 \.osm map"):
         read_lanelet2_map(bad)
 
 

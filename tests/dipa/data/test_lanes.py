@@ -1,6 +1,5 @@
 """Lanes from lanelet2 maps and SUMO networks, the drivable area, and the off-road rates."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest

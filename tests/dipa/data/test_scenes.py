@@ -2,8 +2,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
+from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.scenes import make_scene
+from dipa.data.track_columns import Anchors, TrackColumns
 from tests.conftest import straight_track
 
 CFG = WindowConfig(history_frames=10, future_frames=30, max_neighbours=2, neighbour_radius_m=50.0)
@@ -13,11 +14,11 @@ def crossing_scene() -> pd.DataFrame:
     """At frame 9: ego at (0, 0) heading east, a car 3 m north heading north, a pedestrian 5 m
     south, a late car (seen from frame 6) 8 m east and a far car 80 m west."""
     return pd.concat([
-        straight_track("ego", -0.9, 0.0, 1.0, 0.0, range(0, 10)),
-        straight_track("north3", 0.0, 2.1, 0.0, 1.0, range(0, 10)),
-        straight_track("ped5", 0.0, -5.0, 0.0, 0.0, range(0, 10), agent_type="pedestrian"),
+        straight_track("ego", -0.9, 0.0, 1.0, 0.0, range(10)),
+        straight_track("north3", 0.0, 2.1, 0.0, 1.0, range(10)),
+        straight_track("ped5", 0.0, -5.0, 0.0, 0.0, range(10), agent_type="pedestrian"),
         straight_track("late8", 8.0, 0.0, 0.0, 0.0, range(6, 10)),
-        straight_track("far80", -80.0, 0.0, 0.0, 0.0, range(0, 10)),
+        straight_track("far80", -80.0, 0.0, 0.0, 0.0, range(10)),
     ], ignore_index=True)
 
 

@@ -6,8 +6,8 @@ import pandas as pd
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.features import AGENT_TYPES
+from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.tracks import validate_tracks
 from dipa.errors import UserInputError
 

@@ -7,10 +7,11 @@ import pytest
 import torch
 
 from dipa.data.batch import collate
-from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
+from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.lane_context import LanePieces
 from dipa.data.lanes import Lanes
 from dipa.data.scenes import make_scene
+from dipa.data.track_columns import Anchors, TrackColumns
 from dipa.model.build import build_network, parameter_count
 from dipa.model.config import DiPAConfig
 from dipa.model.losses import batch_loss, mfp_loss

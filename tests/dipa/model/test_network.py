@@ -6,8 +6,9 @@ import pytest
 import torch
 
 from dipa.data.batch import AgentBatch, collate
-from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
+from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.scenes import make_scene
+from dipa.data.track_columns import Anchors, TrackColumns
 from dipa.model.config import DiPAConfig
 from dipa.model.losses import batch_loss
 from dipa.model.network import DiPA, _reduce, futures_in_own_frames, local_history, pair_features, pair_state

@@ -4,8 +4,9 @@ import pytest
 import torch
 
 from dipa.data.batch import collate
-from dipa.data.instances import Anchors, TrackColumns, WindowConfig, make_instances
+from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.scenes import make_scene
+from dipa.data.track_columns import Anchors, TrackColumns
 from dipa.predictors.constant_velocity import ConstantVelocity
 from tests.conftest import straight_track
 

@@ -1,4 +1,6 @@
 import json
+import math
+from collections import deque
 
 import pytest
 import torch
@@ -9,7 +11,7 @@ from dipa.model.checkpoint import read_checkpoint
 from dipa.model.config import DiPAConfig
 from dipa.model.network import DiPA
 from dipa.training.sampling import BatchSampler
-from dipa.training.trainer import TrainConfig, backpropagate_batch, train
+from dipa.training.trainer import TrainConfig, backpropagate_batch, clip_threshold, train
 from tests.dipa.training.convoys import convoy_instances
 
 CFG = DiPAConfig(hidden=16, modes=2)
@@ -205,3 +207,31 @@ def test_a_batch_split_by_width_backpropagates_the_whole_batchs_gradients():
         torch.testing.assert_close(split, whole, rtol=1e-4, atol=1e-6)
     for name in ("total", "spatial", "mse", "dist"):
         torch.testing.assert_close(getattr(terms[1], name), getattr(terms[0], name), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("spike, norms, expected", [
+    pytest.param(0.0, [1.0, 2.0, 3.0, 100.0], 10.0, id="fixed-norm-of-the-recipe"),
+    pytest.param(3.0, [1.0, 2.0, 3.0, 100.0], 7.5, id="three-times-the-median-2.5"),
+    pytest.param(3.0, [], math.inf, id="first-step-unclipped"),
+])
+def test_clip_threshold_by_hand(spike, norms, expected):
+    assert clip_threshold(TrainConfig(grad_clip_spike=spike), deque(norms)) == expected
+
+
+def test_the_fixed_norm_clips_every_step_and_spike_clipping_none_of_a_steady_run(tmp_path, data):
+    # the fork's gradient norms stay at 12-16: above the recipe's 10 at every step, never
+    # three times their median
+    clipped = {}
+    for spike in (0.0, 3.0):
+        run = tmp_path / f"spike{spike:g}"
+        train(run, CFG, TrainConfig(epochs=2, batch_size=16, grad_clip_spike=spike), [data[0]], data[1],
+              progress=False)
+        clipped[spike] = [e["clipped_fraction"] for e in json.loads((run / "history.json").read_text())["epochs"]]
+    assert clipped == {0.0: [1.0, 1.0], 3.0: [0.0, 0.0]}
+
+
+def test_checkpoints_keep_the_recent_norms_a_resumed_spike_threshold_needs(tmp_path, data):
+    train(tmp_path, CFG, TrainConfig(epochs=2, batch_size=16, grad_clip_spike=3.0), [data[0]], data[1],
+          progress=False)
+    norms = read_checkpoint(tmp_path / "last.pt")["train_state"]["recent_grad_norms"]
+    assert len(norms) == 12 and all(10.0 < n < 17.0 for n in norms)    # 96 / 16 steps a epoch, two epochs
