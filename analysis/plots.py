@@ -140,7 +140,12 @@ def plot_training(history: list[dict], path: Path, title: str) -> Figure:
     axes[2].set(xlabel="epoch", ylabel="ln m$^{-2}$", title=f"validation NLL at {last_s} s (capped at σ = 0.1 m)")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))    # epochs are whole
+        # epochs are whole: each one ticked while they are few, else whole-number ticks
+        ax.set_xlim(min(epochs) - 0.5, max(epochs) + 0.5)
+        if len(epochs) <= 12:
+            ax.set_xticks(epochs)
+        else:
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     fig.suptitle(title)
     return save_figure(fig, path)
 

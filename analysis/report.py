@@ -63,7 +63,7 @@ def _write_report(runs: list[RunOutputs], out: Path) -> None:
         if r.offline_predictions is not None:
             md += _offline_scenes_section(r, out)
         if r.history:
-            plots.plot_training(r.history, out / f"training_{r.slug}.png", f"training run {r.label}")
+            plots.plot_training(r.history, out / f"training_{r.slug}.png", f"training: {r.label}")
             best = min(r.history, key=lambda h: h["val"]["minFDE"])
             md += [f"## Training: {r.label}", "", f"![training curves](training_{r.slug}.png)", "",
                    f"Best epoch {best['epoch']} of {len(r.history)} (kept as best.pt): validation minFDE "

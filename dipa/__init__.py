@@ -1,3 +1,3 @@
 """DiPA: probabilistic multi-modal interactive trajectory prediction (no SUMO inside)."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0.dev0"

@@ -153,8 +153,10 @@ def test_a_damaged_predictions_file_is_one_line_and_leaves_no_half_report(online
     assert not out.exists() or not any(out.iterdir())
 
 
-def test_training_figures_tick_whole_epochs(tmp_path):
-    history = json.loads((_training_run(tmp_path / "run", [1.0, 0.8]) / "history.json").read_text())["epochs"]
+@pytest.mark.parametrize("fde", [[1.0], [1.0, 0.8], [1.0 - 0.01 * e for e in range(30)]],
+                         ids=["one-epoch", "two-epochs", "thirty-epochs"])
+def test_training_figures_tick_whole_epochs(tmp_path, fde):
+    history = json.loads((_training_run(tmp_path / "run", fde) / "history.json").read_text())["epochs"]
     fig = plots.plot_training(history, tmp_path / "t.png", "two epochs")
     for ax in fig.axes:
         ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]

@@ -120,6 +120,8 @@ def test_mixing_draws_each_source_by_share(data):
     sampler = BatchSampler([big, small], batch_size=100, shares=[0.5, 0.5])
     from_small = sum(int((b.scene[:, None] == small.scene[None]).any(1).sum()) for b in sampler.epoch(0, 0))
     total = len(sampler) * 100
+    # 300 draws of a fair share: one standard deviation is sqrt(0.25 / 300) = 0.029, so 0.1
+    # is 3.5 of them, while a sampler that ignored the shares would draw 32 / 232 = 0.14
     assert abs(from_small / total - 0.5) < 0.1
 
 
