@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from dipa.data.interaction import load_interaction
-from dipa.data.tracks import by_key, realised_after
+from dipa.data.track_columns import TrackColumns, realised_after
 from dipa.errors import UserInputError
 from dipa.io.prediction_file import PREDICTIONS_SUFFIX
 
@@ -170,7 +170,7 @@ def realised_paths(tracks: pd.DataFrame, scenes: np.ndarray, track_ids: np.ndarr
                    future_frames: int) -> tuple[np.ndarray, np.ndarray]:
     """World positions [N, Tf, 2] after each (scene, track, frame), 0 where unrecorded, and
     their mask [N, Tf]."""
-    xy, mask = realised_after(by_key(tracks), scenes, track_ids, frames, future_frames)
+    xy, _, mask = realised_after(TrackColumns.from_table(tracks), scenes, track_ids, frames, future_frames)
     return np.nan_to_num(xy), mask
 
 

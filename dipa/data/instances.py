@@ -18,7 +18,7 @@ import pandas as pd
 from dipa.data.features import AGENT_TYPES, DEFAULT_SIZE_M, HISTORY_FEATURES
 from dipa.data.lane_context import LANES_PER_AGENT, LanePieces, base_scene
 from dipa.data.neighbours import neighbour_codes
-from dipa.data.track_columns import Anchors, TrackColumns, TrackIndex
+from dipa.data.track_columns import Anchors, TrackColumns, TrackIndex, future_rows
 from dipa.geometry import to_frame
 
 _TYPE_CODE = {t: i for i, t in enumerate(AGENT_TYPES)}
@@ -175,7 +175,7 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
     vi, va = np.nonzero(valid_agent)
     codes, pair_t0 = agents[vi, va], t0[vi]
     hist_rows = idx.rows(codes[:, None], pair_t0[:, None] + np.arange(-th + 1, 1)[None])      # [M, Th]
-    fut_rows = _future_rows(cols, idx, codes, pair_t0, tf)                                    # [M, Tf]
+    fut_rows = future_rows(cols, idx, codes, pair_t0, tf)                                    # [M, Tf]
 
     target_row = hist_rows[va == 0, -1]      # each target's row at t0: pairs are in (instance, agent) order
     origin = cols.xy[target_row]                                               # [N, 2]
@@ -252,7 +252,7 @@ def target_futures(cols: TrackColumns, anchors: Anchors, future_frames: int
     builds (online scoring needs only these)."""
     idx = cols.index
     target, t0 = _given_anchors(idx, anchors)
-    rows = _future_rows(cols, idx, target, t0, future_frames)
+    rows = future_rows(cols, idx, target, t0, future_frames)
     target_row = idx.rows(target, t0)
     yaw0 = cols.yaw[target_row]
     future = np.empty(rows.shape + (2,), np.float32)
@@ -261,16 +261,6 @@ def target_futures(cols: TrackColumns, anchors: Anchors, future_frames: int
     mask = rows >= 0
     future[~mask] = 0.0
     return future, mask, _target_end(cols, rows[:, -1], yaw0)
-
-
-def _future_rows(cols: TrackColumns, idx: TrackIndex, codes: np.ndarray, t0: np.ndarray, tf: int) -> np.ndarray:
-    """[M, Tf] rows of frames t0 + 1 .. t0 + Tf of tracks `codes` [M]; -1 where unrecorded or
-    out of the split."""
-    if not (len(t0) and cols.frame.max(initial=0) > t0.min()):
-        return np.full((len(codes), tf), -1)     # online, at the newest frame: no future exists yet
-    rows = idx.rows(codes[:, None], t0[:, None] + np.arange(1, tf + 1)[None])
-    rows[(rows >= 0) & ~cols.in_split[np.maximum(rows, 0)]] = -1
-    return rows
 
 
 def _target_end(cols: TrackColumns, end_row: np.ndarray, yaw0: np.ndarray) -> np.ndarray:

@@ -160,3 +160,32 @@ class Anchors:
     def of(table: pd.DataFrame) -> Anchors:
         return Anchors(table["scene"].astype(str).to_numpy(object), table["track_id"].astype(str).to_numpy(object),
                        table["frame"].to_numpy(np.int64))
+
+
+def future_rows(cols: TrackColumns, idx: TrackIndex, codes: np.ndarray, t0: np.ndarray, tf: int) -> np.ndarray:
+    """[M, Tf] rows of frames t0 + 1 .. t0 + Tf of tracks `codes` [M]; -1 where unrecorded or
+    out of the split."""
+    if not (len(t0) and cols.frame.max(initial=0) > t0.min()):
+        return np.full((len(codes), tf), -1)     # online, at the newest frame: no future exists yet
+    rows = idx.rows(codes[:, None], t0[:, None] + np.arange(1, tf + 1)[None])
+    rows[(rows >= 0) & ~cols.in_split[np.maximum(rows, 0)]] = -1
+    return rows
+
+
+def realised_after(cols: TrackColumns, scenes: np.ndarray | str, track_ids: np.ndarray, frames: np.ndarray | int,
+                   future_frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What each (scene, track, frame) key realised next, at frames + 1 .. + future_frames,
+    in world coordinates: xy [N, Tf, 2] (m) and yaw [N, Tf] (rad), NaN where unrecorded,
+    and mask [N, Tf]. `scenes` and `frames` may be one value for all N keys. The rows are
+    the featuriser's own (future_rows), so scores and figures read the futures the
+    instances hold."""
+    n = len(track_ids)
+    codes = cols.index.code_of(np.broadcast_to(np.asarray(scenes, dtype=object), (n,)), np.asarray(track_ids))
+    t0 = np.broadcast_to(np.asarray(frames, dtype=np.int64), (n,))
+    rows = np.full((n, future_frames), -1)
+    known = codes >= 0
+    rows[known] = future_rows(cols, cols.index, codes[known], t0[known], future_frames)
+    mask = rows >= 0
+    xy = np.where(mask[..., None], cols.xy[np.maximum(rows, 0)], np.nan)
+    yaw = np.where(mask, cols.yaw[np.maximum(rows, 0)], np.nan)
+    return xy, yaw, mask

@@ -126,27 +126,6 @@ def _check_bounds(out: pd.DataFrame, source: str) -> None:
                                  f"{name} {values[int(np.argmax(bad))]:.4g} is not {want}; repair or drop that row")
 
 
-def by_key(tracks: pd.DataFrame) -> pd.DataFrame:
-    """The track table indexed by (scene, track_id, frame), sorted: what realised_after reads."""
-    return tracks.set_index(["scene", "track_id", "frame"]).sort_index()
-
-
-def realised_after(indexed: pd.DataFrame, scenes: np.ndarray | str, track_ids: np.ndarray, frames: np.ndarray | int,
-                   future_frames: int, columns: tuple[str, ...] = ("x", "y")) -> tuple[np.ndarray, np.ndarray]:
-    """What each (scene, track, frame) key realised next: `columns` at frames + 1 .. +
-    future_frames, as values [N, Tf, C] (NaN where a step is unrecorded) and mask [N, Tf]
-    (every column recorded). `indexed` is by_key's table; `scenes` and `frames` may be one
-    value for all N keys. The one lookup of realised futures in a track table, for scores
-    and figures alike (the featuriser's own, in the target frame, is instances.target_futures)."""
-    n = len(track_ids)
-    scenes = np.broadcast_to(np.asarray(scenes, dtype=object), (n,))
-    frames = np.broadcast_to(np.asarray(frames, dtype=np.int64), (n,))
-    want = pd.MultiIndex.from_arrays([np.repeat(scenes, future_frames), np.repeat(np.asarray(track_ids), future_frames),
-                                      (frames[:, None] + np.arange(1, future_frames + 1)).ravel()])
-    values = indexed[list(columns)].reindex(want).to_numpy(float).reshape(n, future_frames, len(columns))
-    return values, np.isfinite(values).all(-1)
-
-
 def footprint_sizes(table: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     """Each row's length and width [N] (m), its agent type's DEFAULT_SIZE_M where the
     recording has none."""

@@ -14,7 +14,8 @@ import numpy as np
 import pandas as pd
 
 from dipa.data.kinematics import encroachment_gaps
-from dipa.data.tracks import FRAME_DT_S, by_key, footprint_sizes, realised_after
+from dipa.data.track_columns import TrackColumns, realised_after
+from dipa.data.tracks import FRAME_DT_S, footprint_sizes
 from dipa.eval.conflicts import (
     DEFAULT_MARGIN_M,
     AgentMixture,
@@ -52,11 +53,12 @@ def score_conflicts(blocks: list[PredictionArrays], tracks: pd.DataFrame, margin
     `seed` may be a Generator, so that blocks scored in several calls draw one sequence.
     """
     rng = np.random.default_rng(seed)
-    indexed = by_key(tracks)
+    indexed = tracks.set_index(["scene", "track_id", "frame"]).sort_index()
+    columns = TrackColumns.from_table(tracks)
     ticks = []
     for block in blocks:
         for (scene, frame), index in _ticks(block):
-            scored = _score_tick(block, scene, frame, index, indexed, margin_m, radius_m, samples, rng)
+            scored = _score_tick(block, scene, frame, index, indexed, columns, margin_m, radius_m, samples, rng)
             if scored is not None:
                 ticks.append(scored)
     if not ticks:
@@ -69,7 +71,7 @@ def _ticks(block: PredictionArrays):
     return keys.groupby(["scene", "frame"]).indices.items()
 
 
-def _score_tick(block, scene, frame, index, indexed, margin_m, radius_m, samples, rng) -> pd.DataFrame | None:
+def _score_tick(block, scene, frame, index, indexed, columns, margin_m, radius_m, samples, rng) -> pd.DataFrame | None:
     """The scored pairs of one prediction time, or None where it has none; each agent's
     realised future and constant-velocity path are looked up or built once, for all its pairs."""
     ids = np.asarray(block.track_id)[index]
@@ -85,7 +87,7 @@ def _score_tick(block, scene, frame, index, indexed, margin_m, radius_m, samples
     if len(a) == 0:
         return None
     horizon = block.means.shape[2]
-    future, recorded = realised_after(indexed, scene, ids, frame, horizon, ("x", "y", "yaw"))   # [N, T, 3]
+    future_xy, future_yaw, recorded = realised_after(columns, scene, ids, frame, horizon)   # [N, T, 2], [N, T]
     complete = recorded.all(1)
     keep = complete[a] & complete[b]
     a, b = a[keep], b[keep]
@@ -97,14 +99,14 @@ def _score_tick(block, scene, frame, index, indexed, margin_m, radius_m, samples
                            float(yaw[k]), float(length[k]), float(width[k])) for k, i in enumerate(index)]
     pairs = np.stack([a, b], 1)
     p, se, _ = conflict_probabilities(agents, xy, pairs, margin_m, samples, rng, least=False)
-    dist = rectangles_distance(future[a, :, :2], future[a, :, 2], length[a, None], width[a, None],
-                               future[b, :, :2], future[b, :, 2], length[b, None], width[b, None]).min(-1)
+    dist = rectangles_distance(future_xy[a], future_yaw[a], length[a, None], width[a, None],
+                               future_xy[b], future_yaw[b], length[b, None], width[b, None]).min(-1)
     return pd.DataFrame({
         "predictor": block.predictor, "scene": scene, "frame": frame, "track_a": ids[a], "track_b": ids[b],
         "type": [conflict_type(yaw[i], yaw[j]) for i, j in pairs], "probability": p, "probability_se": se,
         "realised_min_distance_m": dist, "realised": dist <= margin_m,
         "ttc_s": times_to_collision(xy, velocity, yaw, length, width, horizon, pairs),
-        "pet_s": post_encroachment_times(np.concatenate([xy[:, None], future[..., :2]], 1), pairs)},
+        "pet_s": post_encroachment_times(np.concatenate([xy[:, None], future_xy], 1), pairs)},
         columns=list(PAIR_COLUMNS))
 
 

@@ -1,6 +1,6 @@
 """Train DiPA into a run directory: config.json, last.pt, best.pt, history.json; resumable.
 
-The recipe around the paper's losses (see README, "Training recipe"): AdamW, a linear
+The recipe around the paper's losses (docs/training.md): AdamW, a linear
 warm-up then cosine decay of the learning rate, gradient-norm clipping, and an
 exponential moving average (EMA) of the weights, which is what validation scores and what
 checkpoints hold for prediction.

@@ -28,8 +28,8 @@ DEVICE_CHOICES = ("cpu", "cuda", "auto")
 # region waits for its slowest thread, and on a machine whose other core is taken (a
 # second process, a busy neighbour) that thread is often off the core. bench_online's DiPA
 # predictions per tick on a 2-core machine on 2026-12-21: 4.3-4.6 ms with 1 thread and
-# 4.0-4.4 with 2 while it was quiet, 6.3-7.2 against 15.1-28.9 ms while it was loaded (the
-# release notes in README.md, later in benchmarks/README.md).
+# 4.0-4.4 with 2 while it was quiet, 6.3-7.2 against 15.1-28.9 ms while it was loaded
+# (CHANGELOG.md, 0.1.0's measurements).
 ONLINE_THREADS = 1
 
 

@@ -50,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 MAX_SEEDS = 10_000
-# Measured on the built-in scenarios (README, bench_generate): about 0.9 MB of csv per
+# Measured on the built-in scenarios (benchmarks/bench_generate.py): about 0.9 MB of csv per
 # simulated shard-minute, and at least 266 simulated seconds per wall second per worker.
 MB_PER_SHARD_MINUTE = 0.9
 SIMULATED_S_PER_WALL_S = 266.0

@@ -59,7 +59,7 @@ def test_long_vehicles_keep_their_centre_on_a_lane(shard):
 def test_lane_changes_on_the_two_lane_ring_keep_speeds_from_positions_close(tmp_path):
     # SUMO moves a lane changer along each polyline segment's normal: on 8-point ring arcs
     # the p99 speed error here was 0.72 m/s; the switch of reference lane halfway through a
-    # change still jumps (README, known limitations), so only the p99 is held
+    # change still jumps (docs/limitations.md), so only the p99 is held
     generate_shard(ShardTask("roundabout_2lane", 0, 2.0, str(tmp_path)))
     tracks, _ = load_spec(parse_spec(f"sumo:{tmp_path}"))
     assert kinematic_checks(tracks)["speed_error_p99_mps"] < 0.45

@@ -4,7 +4,7 @@ branch and about the data's share of W_o on the left one.
 The branches end about 22 m apart, so a mode within 0.5 m of each (on average over the
 path) is a clear cover, while averaging the branches would leave every mode metres from
 both. Measured: 0.17-0.24 m and a W_o mass within 0.1 of the data's share on seeds 0 and 1
-(see README, "Training recipe"); the margins leave room for other CPUs and thread counts.
+(docs/training.md); the margins leave room for other CPUs and thread counts.
 """
 
 import pytest
