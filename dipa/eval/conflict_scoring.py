@@ -53,12 +53,11 @@ def score_conflicts(blocks: list[PredictionArrays], tracks: pd.DataFrame, margin
     `seed` may be a Generator, so that blocks scored in several calls draw one sequence.
     """
     rng = np.random.default_rng(seed)
-    indexed = tracks.set_index(["scene", "track_id", "frame"]).sort_index()
     columns = TrackColumns.from_table(tracks)
     ticks = []
     for block in blocks:
         for (scene, frame), index in _ticks(block):
-            scored = _score_tick(block, scene, frame, index, indexed, columns, margin_m, radius_m, samples, rng)
+            scored = _score_tick(block, scene, frame, index, columns, margin_m, radius_m, samples, rng)
             if scored is not None:
                 ticks.append(scored)
     if not ticks:
@@ -71,16 +70,16 @@ def _ticks(block: PredictionArrays):
     return keys.groupby(["scene", "frame"]).indices.items()
 
 
-def _score_tick(block, scene, frame, index, indexed, columns, margin_m, radius_m, samples, rng) -> pd.DataFrame | None:
+def _score_tick(block, scene, frame, index, columns, margin_m, radius_m, samples, rng) -> pd.DataFrame | None:
     """The scored pairs of one prediction time, or None where it has none; each agent's
     realised future and constant-velocity path are looked up or built once, for all its pairs."""
     ids = np.asarray(block.track_id)[index]
     frame = int(frame)
-    try:
-        now = indexed.loc[[(scene, t, frame) for t in ids]]
-    except KeyError:
+    codes = columns.index.code_of(np.full(len(ids), scene, dtype=object), ids)
+    rows = columns.index.rows(np.maximum(codes, 0), np.full(len(ids), frame))
+    if (codes < 0).any() or (rows < 0).any():     # an agent the tracks do not hold at that frame
         return None
-    xy = now[["x", "y"]].to_numpy(float)
+    xy = columns.xy[rows]
     a, b = np.triu_indices(len(ids), 1)
     near = np.linalg.norm(xy[a] - xy[b], axis=1) <= radius_m
     a, b = a[near], b[near]
@@ -93,8 +92,9 @@ def _score_tick(block, scene, frame, index, indexed, columns, margin_m, radius_m
     a, b = a[keep], b[keep]
     if len(a) == 0:
         return None
-    length, width = footprint_sizes(now.reset_index())
-    yaw, velocity = now["yaw"].to_numpy(float), now[["vx", "vy"]].to_numpy(float)
+    length, width = footprint_sizes(pd.DataFrame({"agent_type": columns.track_type[codes],
+                                                  "length": columns.length[rows], "width": columns.width[rows]}))
+    yaw, velocity = columns.yaw[rows], columns.vel[rows]
     agents = [AgentMixture(block.weights[i], block.means[i], block.scales[i], block.rho[i],
                            float(yaw[k]), float(length[k]), float(width[k])) for k, i in enumerate(index)]
     pairs = np.stack([a, b], 1)
