@@ -192,27 +192,38 @@ def encroachment_gaps(agent: np.ndarray, t: np.ndarray, xy: np.ndarray, yaw: np.
     (a scene) outside which no point meets another. Returns a Series indexed by (a, b),
     a < b, for the pairs that cross; the one PET of the package (realism and conflict scores)."""
     known = np.isfinite(xy).all(1) & np.isfinite(t) & np.isfinite(yaw)     # unrecorded steps pass nowhere
-    xy = xy[known]
-    pts = pd.DataFrame({"group": np.zeros(len(xy), np.int64) if group is None else np.asarray(group)[known],
-                        "agent": np.asarray(agent)[known], "t": np.asarray(t)[known], "x": xy[:, 0], "y": xy[:, 1],
-                        "yaw": np.asarray(yaw)[known],
-                        "cx": np.floor(xy[:, 0] / CONFLICT_RADIUS_M).astype(np.int64),
-                        "cy": np.floor(xy[:, 1] / CONFLICT_RADIUS_M).astype(np.int64)})
-    found = []
-    # points within the radius lie in the same or a neighbouring cell of that size
+    xy, t, yaw, agent = xy[known], np.asarray(t, float)[known], np.asarray(yaw, float)[known], np.asarray(agent)[known]
+    group = np.zeros(len(xy), np.int64) if group is None else np.asarray(group, np.int64)[known]
+    if len(xy) == 0:
+        return pd.Series([], index=pd.MultiIndex.from_arrays([[], []], names=["a", "b"]), dtype=float, name="gap")
+    # points within the radius lie in the same or a neighbouring cell of that size: one
+    # integer key per (group, cell), sorted once, and each point's 9 cells found by
+    # binary search (pandas merges cost a few ms each, which a prediction tick pays 9 times)
+    cell = np.floor(xy / CONFLICT_RADIUS_M).astype(np.int64)
+    cell -= cell.min(0) - 1                                   # from 1: room for the -1 offsets
+    span = cell.max(0) + 2
+    def key(g: np.ndarray, cx: np.ndarray, cy: np.ndarray) -> np.ndarray:
+        return (g * span[0] + cx) * span[1] + cy
+
+    order = np.argsort(key(group, cell[:, 0], cell[:, 1]), kind="stable")
+    sorted_key = key(group, cell[:, 0], cell[:, 1])[order]
+    i_parts, j_parts = [], []
     for dx in (-1, 0, 1):
         for dy in (-1, 0, 1):
-            other = pts.assign(cx=pts["cx"] + dx, cy=pts["cy"] + dy)
-            pairs = pts.merge(other, on=["group", "cx", "cy"], suffixes=("_a", "_b"))
-            pairs = pairs[pairs["agent_a"].to_numpy() < pairs["agent_b"].to_numpy()]
-            gap = np.abs(pairs["t_a"].to_numpy() - pairs["t_b"].to_numpy())
-            close = np.hypot(pairs["x_a"].to_numpy() - pairs["x_b"].to_numpy(),
-                             pairs["y_a"].to_numpy() - pairs["y_b"].to_numpy()) <= CONFLICT_RADIUS_M
-            angle = np.abs(np.angle(np.exp(1j * (pairs["yaw_a"].to_numpy() - pairs["yaw_b"].to_numpy()))))
-            keep = close & (angle >= CONFLICT_MIN_ANGLE_RAD) & (gap <= max_gap_s)
-            found.append(pd.DataFrame({"a": pairs["agent_a"].to_numpy()[keep], "b": pairs["agent_b"].to_numpy()[keep],
-                                       "gap": gap[keep]}))
-    hits = pd.concat(found, ignore_index=True)
+            wanted = key(group, cell[:, 0] + dx, cell[:, 1] + dy)
+            lo = np.searchsorted(sorted_key, wanted, "left")
+            count = np.searchsorted(sorted_key, wanted, "right") - lo
+            i = np.repeat(np.arange(len(xy)), count)
+            start = np.repeat(lo - (np.cumsum(count) - count), count)
+            i_parts.append(i)
+            j_parts.append(order[np.arange(len(i)) + start])
+    i, j = np.concatenate(i_parts), np.concatenate(j_parts)
+    i, j = i[agent[i] < agent[j]], j[agent[i] < agent[j]]
+    gap = np.abs(t[i] - t[j])
+    close = np.hypot(xy[i, 0] - xy[j, 0], xy[i, 1] - xy[j, 1]) <= CONFLICT_RADIUS_M
+    angle = np.abs(np.angle(np.exp(1j * (yaw[i] - yaw[j]))))
+    keep = close & (angle >= CONFLICT_MIN_ANGLE_RAD) & (gap <= max_gap_s)
+    hits = pd.DataFrame({"a": agent[i[keep]], "b": agent[j[keep]], "gap": gap[keep]})
     return hits.groupby(["a", "b"])["gap"].min()
 
 
