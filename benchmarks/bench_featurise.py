@@ -54,14 +54,14 @@ def neighbour_ms(agents: int, repeats: int) -> dict[str, float]:
     rows = np.flatnonzero(cols.frame == HISTORY_FRAMES - 1)
     targets, t0 = cols.track_code[rows], np.full(len(rows), HISTORY_FRAMES - 1)
     times: dict[str, list[float]] = {"grid": [], "every_pair": []}
+    cfg = WindowConfig()
     default = neighbours.DENSE_NEIGHBOUR_PAIRS
     try:
         for _ in range(repeats):     # the two searches alternate, so a slow spell hits both
             for search, limit in (("grid", 0), ("every_pair", len(targets) * len(rows))):
                 neighbours.DENSE_NEIGHBOUR_PAIRS = limit
                 start = time.perf_counter()
-                neighbours.neighbour_codes(cols, cols.index, targets, t0, WindowConfig().max_neighbours,
-                                           WindowConfig().neighbour_radius_m)
+                neighbours.neighbour_codes(cols, cols.index, targets, t0, cfg.max_neighbours, cfg.neighbour_radius_m)
                 times[search].append(1000 * (time.perf_counter() - start))
     finally:
         neighbours.DENSE_NEIGHBOUR_PAIRS = default

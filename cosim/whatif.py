@@ -34,6 +34,7 @@ from dipa.eval.conflicts import DEFAULT_MARGIN_M, AgentMixture, conflict_probabi
 from dipa.eval.evaluation import Predictor
 from dipa.geometry import rectangles_distance
 from dipa.prediction import require_finite
+from sumo_scenarios.catalog import Scenario
 
 APPROACH_M = (15.0, 40.0)       # the ego's distance to the junction centre at a decision
 NEIGHBOUR_RADIUS_M = 40.0
@@ -221,7 +222,7 @@ WHATIF_DEFINITION = ("predicted_risk: P(conflict with any other agent within the
                      "realised closeness over a decision's candidates")
 
 
-def score_decisions(decisions: list[dict], scenario, minutes: float, warmup_s: float, seed: int,
+def score_decisions(decisions: list[dict], scenario: Scenario, minutes: float, warmup_s: float, seed: int,
                     future_frames: int, on_decision: Callable[[int, dict, int], None] | None = None) -> list[dict]:
     """Every decision's candidate plans, each with its predicted risk (seeded by `seed`) and
     the outcome of a counterfactual rerun of `scenario` (`minutes` after `warmup_s`, `seed`)

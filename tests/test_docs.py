@@ -2,6 +2,7 @@
 link leads to a file, no page or code comment names a commit (history is the changelog's),
 the command reference matches the parsers, and the commands marked runnable run as written."""
 
+import hashlib
 import os
 import re
 import subprocess
@@ -53,8 +54,8 @@ def test_no_page_or_code_names_a_commit():
 def test_the_hash_pattern_finds_a_commit_and_passes_numbers_and_words():
     short, other = "843e" + "82a", "b8d5" + "73d"     # split, so that this file names no commit
     assert COMMIT.findall(f"measured at {short}, then {other}.") == [short, other]
-    digest = "9f86d081884c7d659a2feaa0c55ad015a3bf4f1b2b0b822cd15d6c15b0f00a08"
-    assert not COMMIT.findall(f"seed 2147483647, sha256 {digest}, decade, 0x1f2e3d4c, tests/a1b2c3d4e.py")
+    digest = hashlib.sha256(b"a data file").hexdigest()      # 64 hex digits: a file's hash, not a commit
+    assert not COMMIT.findall(f"seed {2**31 - 1}, sha256 {digest}, decade, 0x{digest[:8]}, tests/{digest[:9]}.py")
 
 
 def test_the_command_reference_is_current():

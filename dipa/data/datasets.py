@@ -30,7 +30,7 @@ def load_instances(spec: DataSpec, cfg: WindowConfig | None = None, use_cache: b
     same file contents (maps included) were windowed the same way before.
     """
     cfg = cfg or window_for(spec)
-    _files, maps, key = _sources(spec, cfg)
+    _, maps, key = _sources(spec, cfg)
     instances = cache.load_cached(key) if use_cache else None
     if instances is None:
         tracks, in_split = load_spec(spec)

@@ -205,8 +205,9 @@ def encroachment_gaps(agent: np.ndarray, t: np.ndarray, xy: np.ndarray, yaw: np.
     def key(g: np.ndarray, cx: np.ndarray, cy: np.ndarray) -> np.ndarray:
         return (g * span[0] + cx) * span[1] + cy
 
-    order = np.argsort(key(group, cell[:, 0], cell[:, 1]), kind="stable")
-    sorted_key = key(group, cell[:, 0], cell[:, 1])[order]
+    own_key = key(group, cell[:, 0], cell[:, 1])
+    order = np.argsort(own_key, kind="stable")
+    sorted_key = own_key[order]
     i_parts, j_parts = [], []
     for dx in (-1, 0, 1):
         for dy in (-1, 0, 1):
@@ -218,7 +219,8 @@ def encroachment_gaps(agent: np.ndarray, t: np.ndarray, xy: np.ndarray, yaw: np.
             i_parts.append(i)
             j_parts.append(order[np.arange(len(i)) + start])
     i, j = np.concatenate(i_parts), np.concatenate(j_parts)
-    i, j = i[agent[i] < agent[j]], j[agent[i] < agent[j]]
+    ordered = agent[i] < agent[j]               # each pair once, as (a, b) with a < b
+    i, j = i[ordered], j[ordered]
     gap = np.abs(t[i] - t[j])
     close = np.hypot(xy[i, 0] - xy[j, 0], xy[i, 1] - xy[j, 1]) <= CONFLICT_RADIUS_M
     angle = np.abs(np.angle(np.exp(1j * (yaw[i] - yaw[j]))))

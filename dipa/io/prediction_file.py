@@ -30,6 +30,7 @@ import contextlib
 import json
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
@@ -38,6 +39,10 @@ import pyarrow.parquet as pq
 from dipa.data.tracks import FRAME_DT_S
 from dipa.errors import UserInputError
 from dipa.io.atomic import publish, temporary_path
+
+if TYPE_CHECKING:       # the readers of predictions files need neither
+    from dipa.data.instances import InstanceSet
+    from dipa.data.specs import DataSpec
 
 METADATA_KEY = b"dipa_sumo"
 # evaluate writes metrics.json and, beside it, metrics.predictions.parquet
@@ -264,7 +269,8 @@ def predictions_path(metrics_file: Path) -> Path:
     return metrics_file.with_name(metrics_file.stem + PREDICTIONS_SUFFIX)
 
 
-def write_evaluation_predictions(path: Path, blocks: list[PredictionArrays], spec, instances) -> None:
+def write_evaluation_predictions(path: Path, blocks: list[PredictionArrays], spec: DataSpec,
+                                 instances: InstanceSet) -> None:
     """An offline evaluation's predictions (`spec` the DataSpec, `instances` the InstanceSet
     they were made on), with the data spec, the window and each recording's lanelet2 map
     (where it has one) in the metadata, written through a temporary name."""

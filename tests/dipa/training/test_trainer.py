@@ -221,8 +221,8 @@ def test_clip_threshold_by_hand(spike, norms, expected):
 
 
 def test_the_fixed_norm_clips_every_step_and_spike_clipping_none_of_a_steady_run(tmp_path, data):
-    # the fork's gradient norms stay at 12-16: above the recipe's 10 at every step, never
-    # three times their median
+    # the fork's gradient norms stay at 11.8-15.2 here: above the recipe's 10 at every step
+    # by 18 % or more, and below three times their median (about 38) by far
     clipped = {}
     for spike in (0.0, 3.0):
         run = tmp_path / f"spike{spike:g}"
@@ -236,4 +236,7 @@ def test_checkpoints_keep_the_recent_norms_a_resumed_spike_threshold_needs(tmp_p
     train(tmp_path, CFG, TrainConfig(epochs=2, batch_size=16, grad_clip_spike=3.0), [data[0]], data[1],
           progress=False)
     norms = read_checkpoint(tmp_path / "last.pt")["train_state"]["recent_grad_norms"]
-    assert len(norms) == 12 and all(10.0 < n < 17.0 for n in norms)    # 96 / 16 steps a epoch, two epochs
+    epochs = json.loads((tmp_path / "history.json").read_text())["epochs"]
+    assert len(norms) == 12                                  # 96 / 16 steps an epoch, two epochs
+    # the steps' own norms, in order: each epoch's largest is what its history records
+    assert [max(norms[:6]), max(norms[6:])] == [e["grad_norm"]["max"] for e in epochs]
