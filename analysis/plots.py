@@ -41,21 +41,21 @@ def save_figure(fig: Figure, path: Path) -> Figure:
     return fig
 
 
-def short_name(name: str) -> str:
-    """'dipa:/long/path/best.pt' -> 'dipa (best.pt)' for legends."""
-    scheme, _, arg = name.partition(":")
-    return f"{scheme} ({Path(arg).name})" if arg else scheme
-
-
 def plot_horizon(methods: dict[str, dict], path: Path, title: str = "") -> Figure:
-    """predRMS and NLL against horizon with methods overlaid, and minADE / minFDE / MR bars."""
+    """predRMS and NLL against horizon with methods overlaid, and minADE / minFDE / MR bars;
+    each with its 95 % interval (bands and error bars) where the metrics carry ci95."""
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
     for name, m in methods.items():
         secs = [float(s) for s in m["predRMS"]]
         c = predictor_colour(name)
-        axes[0].plot(secs, list(m["predRMS"].values()), "o-", color=c, label=short_name(name))
-        axes[1].plot(secs, list(m["NLL"].values()), "o-", color=c, label=f"{short_name(name)} (capped)")
+        ci = m.get("ci95") or {}
+        axes[0].plot(secs, list(m["predRMS"].values()), "o-", color=c, label=name)
+        axes[1].plot(secs, list(m["NLL"].values()), "o-", color=c, label=f"{name} (capped)")
         axes[1].plot(secs, list(m["NLL_raw"].values()), "x:", color=c, alpha=0.6)
+        for ax, key in ((axes[0], "predRMS"), (axes[1], "NLL")):
+            band = [ci.get(key, {}).get(s) for s in m[key]]
+            if band and all(band):
+                ax.fill_between(secs, [b[0] for b in band], [b[1] for b in band], color=c, alpha=0.2, lw=0)
     axes[0].set(xlabel="horizon (s)", ylabel="predRMS (m)", title="most probable mode, RMS error")
     axes[1].set(xlabel="horizon (s)", ylabel="NLL (ln m$^{-2}$)", title="NLL (solid: capped at σ=0.1 m; dotted: raw)")
     names = list(methods)
@@ -63,10 +63,15 @@ def plot_horizon(methods: dict[str, dict], path: Path, title: str = "") -> Figur
     width = 0.8 / max(len(names), 1)
     for i, name in enumerate(names):
         m = methods[name]
-        vals = [m["minADE"] or 0.0, m["minFDE"] or 0.0, m["MR"] or 0.0]
-        axes[2].bar(x + i * width, vals, width, color=predictor_colour(name), label=f"{short_name(name)}, K={m['K']}")
+        ci = m.get("ci95") or {}
+        keys = ("minADE", "minFDE", "MR")
+        vals = [m[k] or 0.0 for k in keys]
+        err = np.array([[v - ci[k][0], ci[k][1] - v] if ci.get(k) else [0.0, 0.0] for k, v in zip(keys, vals)]).T
+        axes[2].bar(x + i * width, vals, width, color=predictor_colour(name), label=f"{name}, K={m['K']}",
+                    yerr=err.clip(0) if ci else None, capsize=3)
     axes[2].set_xticks(x + width * (len(names) - 1) / 2, ["minADE (m)", "minFDE (m)", "MR (>2 m)"])
-    axes[2].set_title("closest-mode metrics")
+    axes[2].set_title("closest-mode metrics" + (", 95 % intervals" if any(m.get("ci95") for m in methods.values())
+                                                else ""))
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -83,8 +88,8 @@ def plot_timeline(online: dict, path: Path) -> Figure:
     for name, m in online["predictors"].items():
         t = [p["time_s"] for p in m["timeline"]]
         c = predictor_colour(name)
-        axes[0].plot(t, [p["rolling_minFDE"] for p in m["timeline"]], color=c, label=short_name(name))
-        axes[1].plot(t, [p["rolling_NLL"] for p in m["timeline"]], color=c, label=short_name(name))
+        axes[0].plot(t, [p["rolling_minFDE"] for p in m["timeline"]], color=c, label=name)
+        axes[1].plot(t, [p["rolling_NLL"] for p in m["timeline"]], color=c, label=name)
     axes[0].set(xlabel="simulated time (s)", ylabel="rolling minFDE (m)", title="online minFDE, last 60 s")
     axes[1].set(xlabel="simulated time (s)", ylabel="rolling NLL (ln m$^{-2}$)",
                 title=f"online NLL (capped), mean over steps 0.1-{horizon_s:g} s, last 60 s")
@@ -109,7 +114,7 @@ def plot_kn_tradeoff(k_n: np.ndarray, pred_rms_last: np.ndarray, nll_last: np.nd
     twin = ax.twinx()
     twin.plot(k_n, nll_last, "s--", color=COLOURS[1])
     twin.set_ylabel(f"NLL at {horizon_s:.0f} s (ln m$^{{-2}}$)", color=COLOURS[1])
-    ax.set_title(f"k_n trade-off, {short_name(name)}")
+    ax.set_title(f"k_n trade-off, {name}")
     ax.grid(alpha=0.3)
     return save_figure(fig, path)
 
@@ -295,11 +300,11 @@ def plot_conflict_scores(conflicts: dict, pairs, path: Path) -> Figure:
         axes[0].plot([b["predicted"] for b in bins], [b["realised"] for b in bins], "-", color=colour, alpha=0.5)
         axes[0].scatter([b["predicted"] for b in bins], [b["realised"] for b in bins],
                         s=[10 + 90 * np.sqrt(b["n"] / max(c["n_pairs"], 1)) for b in bins], color=colour,
-                        label=f"{short_name(name)} (ECE {c['ece']:.3f})" if c["ece"] is not None else short_name(name))
+                        label=f"{name} (ECE {c['ece']:.3f})" if c["ece"] is not None else name)
         g = pairs[pairs["predictor"] == name]
         fpr, tpr = _roc_points(g["probability"].to_numpy(float), g["realised"].to_numpy(bool))
         auc = f"AUC {c['auc']:.3f}" if c["auc"] is not None else "AUC n/a"
-        axes[1].plot(fpr, tpr, "-", color=colour, label=f"{short_name(name)} ({auc})")
+        axes[1].plot(fpr, tpr, "-", color=colour, label=f"{name} ({auc})")
     n = max((c["n_pairs"] for c in conflicts.values() if isinstance(c, dict) and "n_pairs" in c), default=0)
     axes[0].set(xlabel="predicted conflict probability", ylabel="realised conflict frequency",
                 title=f"reliability ({n} pairs)", xlim=(0, 1), ylim=(0, 1))
@@ -350,6 +355,25 @@ def plot_whatif(whatif: dict, path: Path) -> Figure:
         ax.set_visible(False)
     more = f", the first {WHATIF_PANELS} of {len(whatif['decisions'])} decisions" \
         if len(whatif["decisions"]) > WHATIF_PANELS else ""
-    fig.suptitle(f"what-if: {whatif['scenario']}, seed {whatif['seed']}, {short_name(whatif['predictor'])}: "
+    fig.suptitle(f"what-if: {whatif['scenario']}, seed {whatif['seed']}, {whatif['predictor']}: "
                  f"each plan's predicted risk and realised closeness (red: the conflict margin){more}", fontsize=9)
+    return save_figure(fig, path)
+
+
+def plot_ranking(groups: dict[str, dict], path: Path, metric: str = "minFDE") -> Figure:
+    """Per group (a scenario, or all pooled), each predictor's `metric` with its 95 %
+    interval as a horizontal error bar, best at the top."""
+    fig, axes = plt.subplots(1, len(groups), figsize=(4.5 * len(groups), 0.6 + 0.5 * max(
+        len(g["ranking"]) for g in groups.values())), squeeze=False, sharex=True)
+    for ax, (name, group) in zip(axes[0], groups.items()):
+        rows = [r for r in group["ranking"] if r[metric] is not None][::-1]
+        y = np.arange(len(rows))
+        values = np.array([r[metric] for r in rows])
+        err = np.array([[v - r["ci95"][0], r["ci95"][1] - v] if r["ci95"] else [0.0, 0.0]
+                        for v, r in zip(values, rows)]).T.clip(0)
+        ax.errorbar(values, y, xerr=err, fmt="none", ecolor="0.3", capsize=4)
+        ax.scatter(values, y, c=[predictor_colour(r["predictor"]) for r in rows], zorder=3)
+        ax.set_yticks(y, [r["predictor"] for r in rows])
+        ax.set(title=name, xlabel=f"{metric} (m), 95 % interval")
+        ax.grid(alpha=0.3, axis="x")
     return save_figure(fig, path)

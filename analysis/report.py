@@ -20,6 +20,7 @@ from analysis.tables import agent_type_table, methods_table, realism_table, toy_
 from dipa.data.interaction import load_interaction
 from dipa.data.specs import load_spec, parse_spec
 from dipa.data.tracks import FRAME_DT_S
+from dipa.eval.summary import format_paired
 from dipa.experiments.toy_fork import LEFT_SHARE
 from dipa.io.atomic import remove_dead_temporaries, signals_held, staging_path, write_text_atomic
 from dipa.io.prediction_file import predictor_names, read_prediction_metadata, read_predictions
@@ -56,7 +57,10 @@ def _write_report(runs: list[RunOutputs], out: Path) -> None:
     if methods:
         plots.plot_horizon(methods, out / "metrics_vs_horizon.png")
         md += ["## Metrics against horizon", "", "![metrics against horizon](metrics_vs_horizon.png)", "",
-               methods_table(methods), ""]
+               "Brackets: 95 % cluster-bootstrap intervals (docs/formats.md).", "", methods_table(methods), ""]
+        for r in runs:
+            if r.paired is not None:
+                md += [f"Paired differences of `{r.label}`:", "", "```", format_paired(r.paired), "```", ""]
     for r in runs:
         if r.online is not None:
             md += _online_section(r, out)

@@ -31,6 +31,7 @@ class RunOutputs:
     shards: list[Path] = field(default_factory=list)         # generate's shard folders (with manifest.json)
     whatif: dict | None = None                               # whatif's whatif.json
     cv_parameters: dict | None = None                        # fit-cv's parameters JSON
+    paired: dict | None = None                               # evaluate's or simulate's paired differences
 
     label: str = ""                                          # set by load_run; unique among a report's runs
 
@@ -71,6 +72,7 @@ def load_run(path: Path) -> RunOutputs:
             out.calibration = payload | {"trials": _read_json(trials)["trials"] if trials.is_file() else []}
             return out
         out.methods = _methods_of(payload, path.stem, path)
+        out.paired = payload.get("paired") if isinstance(payload.get("paired"), dict) else None
         beside = path.with_name(path.stem + PREDICTIONS_SUFFIX)
         out.offline_predictions = beside if beside.is_file() else None
         return out
@@ -80,6 +82,7 @@ def load_run(path: Path) -> RunOutputs:
             raise UserInputError(f"{path / 'online_metrics.json'}: lacks its run or predictors; was it written by "
                                  "`dipa-sumo simulate`?")
         out.methods = _methods_of(out.online["predictors"], "", path / "online_metrics.json")
+        out.paired = out.online.get("paired") if isinstance(out.online.get("paired"), dict) else None
     if (path / "history.json").is_file():
         out.history = _read_json(path / "history.json")["epochs"]
         if (path / "config.json").is_file():
@@ -134,8 +137,11 @@ def _read_json(path: Path) -> dict:
 
 
 def _methods_of(payload: dict, default_name: str, path: Path) -> dict[str, dict]:
-    """An evaluate JSON holds one method's metrics, or a map of predictor -> metrics; each
-    must hold what the figures and tables read."""
+    """An evaluate JSON holds a map of predictor -> metrics under `predictors` (and, as
+    version 0.1.0 wrote it, one method's metrics, or such a map at the top); each must hold
+    what the figures and tables read."""
+    if isinstance(payload.get("predictors"), dict):
+        payload = payload["predictors"]
     found = {default_name: payload} if "minFDE" in payload else {
         k: v for k, v in payload.items() if isinstance(v, dict) and "minFDE" in v}
     for name, m in found.items():

@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Ellipse, Polygon
 
-from analysis.plots import save_figure, short_name
+from analysis.plots import save_figure
 from dipa.data.tracks import FRAME_DT_S, footprint_sizes
 from dipa.geometry import rectangle_corners
 from dipa.io.prediction_file import PredictionArrays
@@ -120,7 +120,7 @@ def plot_scenes(tracks: pd.DataFrame, preds: PredictionArrays, predictor: str, p
     fig, axes = plt.subplots(1, len(frames), figsize=(5.2 * len(frames), 5.4), squeeze=False)
     for ax, frame in zip(axes[0], frames):
         draw_moment(ax, tracks, preds, frame, history_frames, road=road)
-    fig.suptitle(textwrap.fill(f"{short_name(predictor)}: targets in colour (legend: id, heaviest mode weight, "
+    fig.suptitle(textwrap.fill(f"{predictor}: targets in colour (legend: id, heaviest mode weight, "
                                "minFDE), neighbours grey; yellow history, black dashed realised future, each "
                                "target's modes in its colour with 1σ ellipses every 0.5 s (opacity by mode weight)",
                                width=60 * len(frames)), fontsize=9)
@@ -140,6 +140,6 @@ def plot_risky_pair(tracks: pd.DataFrame, preds: PredictionArrays, predictor: st
     (xa, ya), (xb, yb) = now.loc[pair[0], ["x", "y"]], now.loc[pair[1], ["x", "y"]]
     ax.plot([xa, xb], [ya, yb], "-", color="red", linewidth=2.5, zorder=10)
     # the figures go in the title, where they cannot hide either vehicle
-    fig.suptitle(f"{short_name(predictor)}: the riskiest predicted pair, {pair[0]} and {pair[1]} (red link): "
+    fig.suptitle(f"{predictor}: the riskiest predicted pair, {pair[0]} and {pair[1]} (red link): "
                  f"P(conflict) {probability:.2f}, realised least distance {realised_m:.1f} m", fontsize=9)
     return save_figure(fig, path)

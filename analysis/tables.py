@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis.plots import short_name
 from dipa.eval.summary import MetricsSummary, format_table
 
 
 def methods_table(methods: dict[str, dict]) -> str:
-    return format_table({short_name(k): MetricsSummary.from_json(v) for k, v in methods.items()})
+    return format_table({k: MetricsSummary.from_json(v) for k, v in methods.items()})
 
 
 def agent_type_table(online: dict) -> str:
@@ -20,7 +19,7 @@ def agent_type_table(online: dict) -> str:
         for agent_type, sub in m["by_agent_type"].items():
             last = list(sub["NLL"].values())[-1] if sub["NLL"] else None
             cells = [sub.get(k) for k in ("minADE", "minFDE", "MR")] + [last]
-            lines.append(f"| {short_name(name)} | {agent_type} | {sub['n_instances']} | {sub['n_censored']} | "
+            lines.append(f"| {name} | {agent_type} | {sub['n_instances']} | {sub['n_censored']} | "
                          + " | ".join("n/a" if v is None else f"{v:.3f}" for v in cells) + " |")
     return "\n".join(lines)
 

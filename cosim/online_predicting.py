@@ -30,7 +30,7 @@ from dipa.data.track_columns import TrackColumns
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
 from dipa.eval.conflict_scoring import PAIR_COLUMNS, score_conflicts
 from dipa.eval.evaluation import Predictor
-from dipa.eval.summary import SUMMARY_CHUNK
+from dipa.eval.summary import SUMMARY_CHUNK, ClusterSums
 from dipa.io.prediction_file import PredictionArrays, PredictionWriter
 from dipa.prediction import GMMPrediction, NonFinitePrediction, require_finite
 
@@ -51,8 +51,9 @@ def interrupted_at(frame: int) -> str:
 class PredictingOutcome:
     """What the prediction side hands back at the end of a run: each predictor's summary
     (OnlineScorer.summary), the seconds spent in each predictor, in the bridge and in
-    scoring, the number of prediction ticks, and the scored conflict pairs (None without
-    conflicts)."""
+    scoring, the number of prediction ticks, the scored conflict pairs (None without
+    conflicts), each predictor's metric sums per simulated minute with its K, and the paired
+    differences from the first predictor (None for one)."""
 
     summary: dict[str, dict]
     predict_seconds: dict[str, float]
@@ -60,6 +61,8 @@ class PredictingOutcome:
     scoring_seconds: float
     prediction_ticks: int
     conflict_pairs: pd.DataFrame | None
+    cluster_sums: dict[str, tuple[ClusterSums, int]]
+    paired: dict | None
 
 
 class OnlinePredicting:
@@ -71,15 +74,16 @@ class OnlinePredicting:
 
     def __init__(self, recorder: TrackRecorder, start_frame: int, end_frame: int, predictors: dict[str, Predictor],
                  cfg: WindowConfig, every: int, sink: OutputSink, track_rolling: bool,
-                 on_road: Callable[[np.ndarray], np.ndarray] | None = None, lanes: LanePieces | None = None):
+                 on_road: Callable[[np.ndarray], np.ndarray] | None = None, lanes: LanePieces | None = None,
+                 seed: int = 0):
         """`on_road`: the network's drivable area (off-road rates); `lanes`: its lane pieces
-        (the map-aware predictors' lane context)."""
+        (the map-aware predictors' lane context); `seed`: the intervals' bootstrap's."""
         self.recorder = recorder
         self._lanes = lanes
         self.frame = start_frame
         self.every = every     # steps between prediction ticks
         self._end_frame, self._predictors, self._cfg, self._sink = end_frame, predictors, cfg, sink
-        self._scorer = OnlineScorer(cfg.future_frames, track_rolling=track_rolling, on_road=on_road)
+        self._scorer = OnlineScorer(cfg.future_frames, track_rolling=track_rolling, on_road=on_road, seed=seed)
         self._spent = dict.fromkeys(predictors, 0.0)
         self._bridge_s = self._scoring_s = 0.0
         self._ticks = 0
@@ -142,7 +146,8 @@ class OnlinePredicting:
         self._sink.close(self.recorder.export_ids())
         self._scoring_s += time.perf_counter() - t
         return PredictingOutcome(self._scorer.summary(), self._spent, self._bridge_s, self._scoring_s, self._ticks,
-                                 self._sink.conflict_pairs() if self._sink.conflicts else None)
+                                 self._sink.conflict_pairs() if self._sink.conflicts else None,
+                                 self._scorer.cluster_sums(), self._scorer.paired())
 
     def abort(self) -> None:
         """Drop the unfinished predictions file: the run failed before finish()."""

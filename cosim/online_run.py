@@ -29,7 +29,10 @@ from dipa.data.lanes import DrivableArea
 from dipa.data.tracks import FRAME_DT_S, FRAMES_PER_MINUTE
 from dipa.eval.conflict_scoring import CONFLICT_DEFINITION, summarise_conflicts
 from dipa.eval.evaluation import Predictor
+from dipa.eval.intervals import CLUSTER_RULE
+from dipa.eval.summary import ClusterSums
 from dipa.io.atomic import atomic_output, staged_folder, write_json_atomic
+from dipa.io.cluster_sums import CLUSTER_SUMS_FILE, write_cluster_sums
 from dipa.runtime.cpu import usable_cores
 from dipa.runtime.progress import ProgressBar
 
@@ -110,7 +113,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
     reads_lanes = any(getattr(p, "reads_lanes", False) for p in predictors.values())
     lanes = network_lane_pieces(sim.net_file) if sim.net_file is not None and reads_lanes else None
     predicting = OnlinePredicting(recorder, start_frame, sim.end_frame, predictors, cfg, every, sink, show_bar,
-                                  on_road, lanes)
+                                  on_road, lanes, seed)
     with startup_objects_frozen():   # no full collection over the imported modules mid-run
         t_start = time.perf_counter()
         beside = None
@@ -135,7 +138,10 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                            "predict_every_s": every * FRAME_DT_S, "history_frames": cfg.history_frames,
                            "future_frames": cfg.future_frames, "teleports": sim.teleports, "stopped_early": stopped},
                    "predictors": {name: m | {"by_scenario": {sim.scenario.name: {k: m[k] for k in (
-                       "n_instances", "minADE", "minFDE", "MR", "NLL")}}} for name, m in outcome.summary.items()}}
+                       "n_instances", "minADE", "minFDE", "MR", "NLL")}}} for name, m in outcome.summary.items()},
+                   "cluster_rule": CLUSTER_RULE["online"]}
+        if outcome.paired is not None:
+            metrics["paired"] = outcome.paired
         pairs = outcome.conflict_pairs
         if conflicts:
             block = summarise_conflicts(pairs)
@@ -147,7 +153,7 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
                         "thresholds": SSM_THRESHOLDS}
             metrics["conflicts"] = block | {"definition": CONFLICT_DEFINITION}
         if out_dir is not None:
-            write_outputs(out_dir, metrics, sim, seed, pairs)
+            write_outputs(out_dir, metrics, sim, seed, pairs, outcome.cluster_sums)
         if stopped is not None:
             raise RunInterrupted(stopped) if interrupted else PredictorFailed(stopped)
         return OnlineResult(metrics, outcome.predict_seconds, wall, sim.end_frame - start_frame, outcome.bridge_seconds,
@@ -201,7 +207,8 @@ def _steps_beside(sim: SumoSimulation, worker: PredictionWorker, every: int, bar
 
 
 def write_outputs(out_dir: Path, metrics: dict, sim: SumoSimulation, seed: int,
-                  conflict_pairs: pd.DataFrame | None = None) -> None:
+                  conflict_pairs: pd.DataFrame | None = None,
+                  cluster_sums: dict[str, tuple[ClusterSums, int]] | None = None) -> None:
     """Each output through a temporary name and a rename, so none is ever half-written
     (predictions.parquet is already in place). The network is copied in, so that the run
     folder alone is enough to draw its scenes; the tracks are written a chunk of whole
@@ -227,4 +234,7 @@ def write_outputs(out_dir: Path, metrics: dict, sim: SumoSimulation, seed: int,
         write_interaction_csvs(sim.recorder.track_chunks(), staging, ids)
         if net_file is not None:   # the shard carries its map, as generate's shards do
             shutil.copyfile(out_dir / MAP_FILE, staging / MAP_FILE)
+    if cluster_sums:
+        write_cluster_sums(out_dir / CLUSTER_SUMS_FILE, {n: c for n, (c, _) in cluster_sums.items()},
+                           {n: k for n, (_, k) in cluster_sums.items()})
     write_json_atomic(out_dir / "online_metrics.json", metrics)

@@ -23,7 +23,8 @@ from dipa.data.instances import InstanceSet
 from dipa.data.track_columns import Anchors
 from dipa.data.tracks import FRAME_DT_S
 from dipa.eval.evaluation import TargetPredictions, offroad_scores
-from dipa.eval.summary import MetricsAccumulator, instance_metrics
+from dipa.eval.intervals import ONLINE_CLUSTER_S
+from dipa.eval.summary import ClusterSums, MetricsAccumulator, instance_metrics, paired_differences
 from dipa.io.prediction_file import PredictionArrays, prediction_block
 from dipa.prediction import GMMPrediction
 
@@ -79,6 +80,7 @@ class OnlineScorer:
     # says for world points [..., 2] whether they are on the road (the network's
     # DrivableArea): with it, the summary carries the off-road rates
     on_road: Callable[[np.ndarray], np.ndarray] | None = None
+    seed: int = 0      # of the intervals' bootstrap
     pending: list[_Pending] = field(default_factory=list)
     buffered: list[ScoredBlock] = field(default_factory=list)
     _scores: dict[str, _Scores] = field(default_factory=dict)
@@ -121,6 +123,7 @@ class OnlineScorer:
         if not blocks:
             return blocks
         types = np.concatenate([b.agent_type for b in blocks])
+        clusters = np.concatenate([np.full(len(b.agent_type), minute_cluster(b.frame)) for b in blocks])
         origin, yaw = np.concatenate([b.origin for b in blocks]), np.concatenate([b.yaw for b in blocks])
         self._resolved_frames.append(np.repeat([b.resolved_frame for b in blocks], [len(b.agent_type) for b in blocks]))
         for name in blocks[0].preds:
@@ -128,14 +131,15 @@ class OnlineScorer:
             values = instance_metrics(tp)      # each metric once; the breakdowns are sums of its parts
             k = int(tp.mu.shape[1])
             scores = self._scores.setdefault(name, _Scores())
-            scores.overall.add_values(values, k)
+            scores.overall.add_values(values, k, clusters)
             for t in sorted(set(types)):
-                sel = torch.from_numpy(types == t)
-                scores.by_type.setdefault(t, MetricsAccumulator()).add_values(values.subset(sel), k)
+                sel = types == t
+                scores.by_type.setdefault(t, MetricsAccumulator()).add_values(values.subset(torch.from_numpy(sel)),
+                                                                              k, clusters[sel])
                 scores.censored[t] = scores.censored.get(t, 0) + int((~values.full[sel]).sum())
             if self.on_road is not None:
                 scores.overall.add_offroad(*offroad_scores(tp.mu.numpy(), tp.weights.numpy(), tp.gt.numpy(),
-                                                           tp.mask.numpy(), origin, yaw, self.on_road))
+                                                           tp.mask.numpy(), origin, yaw, self.on_road), clusters)
             scores.fde.append(values.min_fde.numpy())
             scores.nll.append(values.mean_nll().numpy())
         return blocks
@@ -154,13 +158,23 @@ class OnlineScorer:
             raise RuntimeError("OnlineScorer.summary: drain() the buffered blocks first")
         out = {}
         for name, scores in self._scores.items():
-            result = scores.overall.result().to_json()
+            result = scores.overall.result(self.seed).to_json()
             result["n_censored"] = sum(scores.censored.values())
-            result["by_agent_type"] = {t: scores.by_type[t].result().to_json() | {"n_censored": scores.censored[t]}
-                                       for t in sorted(scores.by_type)}
+            result["by_agent_type"] = {t: scores.by_type[t].result(self.seed).to_json()
+                                       | {"n_censored": scores.censored[t]} for t in sorted(scores.by_type)}
             result["timeline"] = self._timeline(np.concatenate(scores.fde), np.concatenate(scores.nll))
             out[name] = result
         return out
+
+    def cluster_sums(self) -> dict[str, tuple[ClusterSums, int]]:
+        """Per predictor, its metric sums per simulated minute and its K (drain() first)."""
+        return {name: (scores.overall.sums, scores.overall.k) for name, scores in self._scores.items()
+                if scores.overall.sums is not None}
+
+    def paired(self) -> dict | None:
+        """The paired differences of every predictor from the first (None for one)."""
+        sums = {name: s for name, (s, _) in self.cluster_sums().items()}
+        return paired_differences(sums, self.seed) if len(sums) > 1 else None
 
     @staticmethod
     def world_blocks(blocks: list[ScoredBlock] | list[_Pending]) -> list[PredictionArrays]:
@@ -183,6 +197,12 @@ class OnlineScorer:
         rolling_fde, rolling_nll = _window_means(fde, lo, hi), _window_means(nll, lo, hi)
         return [{"time_s": float(now * FRAME_DT_S), "rolling_minFDE": f, "rolling_NLL": n, "n_scored": int(h)}
                 for now, f, n, h in zip(times, rolling_fde, rolling_nll, hi)]
+
+
+def minute_cluster(frame: int) -> str:
+    """The bootstrap cluster of a prediction made at `frame` online: its simulated minute
+    ('min0003'); a study puts the scenario and seed before it."""
+    return f"min{int(frame * FRAME_DT_S // ONLINE_CLUSTER_S):04d}"
 
 
 def _target_predictions(blocks: list[ScoredBlock], name: str) -> TargetPredictions:

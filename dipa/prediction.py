@@ -24,7 +24,11 @@ class PredictionWindow:
     frame_dt_s: float = FRAME_DT_S
 
     def require(self, history_frames: int, future_frames: int, who: str) -> None:
-        """Refuse data windowed otherwise (one clear line naming `who`)."""
+        """Refuse data windowed otherwise (one clear line naming `who`); all data here is
+        at FRAME_DT_S."""
+        if abs(self.frame_dt_s - FRAME_DT_S) > 1e-9:
+            raise UserInputError(f"{who}: predicts steps of {self.frame_dt_s:g} s but the data has {FRAME_DT_S:g} s "
+                                 "steps; give it a window at the data's rate")
         for name, have, want in (("history_frames", self.history_frames, history_frames),
                                  ("future_frames", self.future_frames, future_frames)):
             if have is not None and have != want:
@@ -111,6 +115,42 @@ class GMMPrediction:
         means, scales, rho = agent_frame_to_batch(self.means.double(), self.scales.double(), self.rho.double(),
                                                   origin.double()[:, None].expand(b, a, 2), heading)
         return replace(self, means=means, scales=scales, rho=rho)
+
+
+@dataclass
+class TrajectoryPrediction:
+    """K trajectories with probabilities per agent, for predictors that output no spread:
+    trajectories [B, A, K, Tf, 2] (m, batch or target frame as GMMPrediction), probabilities
+    [B, A, K] (sum to 1 over K), and `spread_m`, the standard deviation (m) the predictor
+    states for every trajectory: one number, or one per step [Tf].
+
+    `to_mixture` makes each trajectory an isotropic Gaussian mode of that spread, so every
+    metric is defined for it: minADE, minFDE and MR read the trajectories alone; NLL then
+    scores the trajectories *with the stated spread*, so it compares predictors only as far
+    as their stated spreads are apt (a spread too small or too large costs NLL, not the
+    displacement metrics)."""
+
+    trajectories: torch.Tensor
+    probabilities: torch.Tensor
+    spread_m: float | torch.Tensor
+
+    def to_mixture(self) -> GMMPrediction:
+        """The GMMPrediction: means the trajectories, scales spread_m on x and y, rho 0,
+        all three weights the probabilities. ValueError for a spread that is not positive
+        and finite, or shapes that do not match."""
+        traj, prob = self.trajectories, self.probabilities
+        if traj.ndim != 5 or traj.shape[-1] != 2 or prob.shape != traj.shape[:3]:
+            raise ValueError(f"trajectories must be [B, A, K, Tf, 2] and probabilities [B, A, K]; got "
+                             f"{tuple(traj.shape)} and {tuple(prob.shape)}")
+        spread = torch.as_tensor(self.spread_m, dtype=traj.dtype, device=traj.device)
+        if spread.ndim not in (0, 1) or (spread.ndim == 1 and spread.shape[0] != traj.shape[3]):
+            raise ValueError(f"spread_m must be one number or one per step ({traj.shape[3]}); got shape "
+                             f"{tuple(spread.shape)}")
+        if not bool((torch.isfinite(spread) & (spread > 0)).all()):
+            raise ValueError("spread_m must be positive and finite")
+        scales = spread.reshape(-1, 1).expand(traj.shape[3], 2).expand(traj.shape).contiguous()
+        return GMMPrediction(traj, scales, torch.zeros(traj.shape[:4], dtype=traj.dtype, device=traj.device),
+                             prob, prob, prob)
 
 
 class NonFinitePrediction(UserInputError):

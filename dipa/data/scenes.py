@@ -16,10 +16,12 @@ import numpy as np
 import torch
 
 from dipa.data.batch import AgentBatch, collate
+from dipa.data.features import HISTORY_FEATURES
 from dipa.data.instances import InstanceSet, WindowConfig, featurise
 from dipa.data.lane_context import LanePieces
 from dipa.data.neighbours import neighbour_codes
 from dipa.data.track_columns import TrackColumns
+from dipa.geometry import from_frame, to_frame
 
 
 @dataclass
@@ -72,6 +74,49 @@ class SceneBatch:
         ignores neighbours needs."""
         t = self.members[:, 0]
         return AgentBatch(**{f.name: getattr(self.agents, f.name)[t] for f in fields(AgentBatch)})
+
+    def instance_batch(self) -> AgentBatch:
+        """The N instances [N, A, ...] in each target's frame, as collate(make_instances(...))
+        builds them up to float rounding: for a predictor that reads only batches. Each
+        agent's features move from its own frame into its target's (positions, headings,
+        velocities, futures and lane points turn by the yaw difference and shift by the
+        agent's offset; speeds, sizes and masks stay)."""
+        a = self.agents
+        members = self.members
+        real = members >= 0
+        j = members.clamp_min(0)                                                   # [N, A]
+        t = members[:, 0]
+        ct, st = torch.cos(a.yaw[t]), torch.sin(a.yaw[t])                          # [N]
+        offset = to_frame(a.origin[j] - a.origin[t][:, None], ct[:, None], st[:, None]).to(a.history.dtype)
+        d = (a.yaw[j] - a.yaw[t][:, None]).to(a.history.dtype)                     # [N, A]
+        cd, sd = torch.cos(d)[..., None], torch.sin(d)[..., None]
+
+        def moved(points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:       # [N, A, X, 2], [N, A, X]
+            out = from_frame(points, cd, sd) + offset[:, :, None]
+            return torch.where(mask[..., None], out, torch.zeros_like(out))
+
+        history_mask = a.history_mask[j, 0] & real[..., None]
+        hist = a.history[j, 0]
+        x, y, c, s, vx, vy = (HISTORY_FEATURES.index(n) for n in ("x", "y", "cos_yaw", "sin_yaw", "vx", "vy"))
+        history = hist.clone()
+        history[..., [x, y]] = moved(hist[..., [x, y]], history_mask)
+        history[..., [c, s]] = from_frame(hist[..., [c, s]], cd, sd)
+        history[..., [vx, vy]] = from_frame(hist[..., [vx, vy]], cd, sd)
+        history = torch.where(history_mask[..., None], history, torch.zeros_like(history))
+        future_mask = a.future_mask[j, 0] & real[..., None]
+        lane_mask = a.lane_mask[j, 0] & real[..., None]
+        lanes = a.lane_points[j, 0]                                                # [N, A, L, P, 2]
+        n, na, nl, npts, _ = lanes.shape
+        lane_points = moved(lanes.reshape(n, na, nl * npts, 2),
+                            lane_mask[..., None].expand(n, na, nl, npts).reshape(n, na, nl * npts))
+        return AgentBatch(
+            history=history, history_mask=history_mask,
+            attributes=torch.where(real[..., None], a.attributes[j, 0], torch.zeros_like(a.attributes[j, 0])),
+            agent_mask=a.agent_mask[j, 0] & real, future=moved(a.future[j, 0], future_mask), future_mask=future_mask,
+            target_end=a.target_end[t], origin=a.origin[t], yaw=a.yaw[t],
+            lane_points=lane_points.reshape(n, na, nl, npts, 2),
+            lane_widths=torch.where(lane_mask, a.lane_widths[j, 0], torch.zeros_like(a.lane_widths[j, 0])),
+            lane_mask=lane_mask)
 
 
 def make_scene(cols: TrackColumns, cfg: WindowConfig, frame: int, is_target: np.ndarray | None = None,

@@ -48,14 +48,16 @@ def score_conflicts(blocks: list[PredictionArrays], tracks: pd.DataFrame, margin
     realised surrogate measures from the tracks: ttc_s (time to collision at constant
     velocity from now) and pet_s (post-encroachment time over the realised paths).
 
-    `blocks` are prediction blocks (dipa.io.prediction_file.world_block); `tracks` the track
-    table holding the realised futures, keyed like the blocks (scene, track_id, frame).
-    `seed` may be a Generator, so that blocks scored in several calls draw one sequence.
+    `blocks` are prediction blocks (dipa.io.prediction_file.world_block), joined per
+    predictor first, so that a batch or a worker's share that cuts through one prediction
+    time loses none of its pairs; `tracks` the track table holding the realised futures,
+    keyed like the blocks (scene, track_id, frame). `seed` may be a Generator, so that
+    blocks scored in several calls draw one sequence.
     """
     rng = np.random.default_rng(seed)
     columns = TrackColumns.from_table(tracks)
     ticks = []
-    for block in blocks:
+    for block in PredictionArrays.by_predictor(blocks):
         for (scene, frame), index in _ticks(block):
             scored = _score_tick(block, scene, frame, index, columns, margin_m, radius_m, samples, rng)
             if scored is not None:

@@ -15,6 +15,7 @@ from dipa.data.instances import InstanceSet
 from dipa.data.scenes import SceneBatch
 from dipa.data.tracks import FRAME_DT_S
 from dipa.eval import metrics
+from dipa.eval.intervals import OFFLINE_CLUSTER_S
 from dipa.geometry import from_frame
 from dipa.prediction import GMMPrediction, PredictionWindow, require_finite
 from dipa.runtime.progress import ProgressBar
@@ -108,19 +109,24 @@ def offroad_scores(mu: np.ndarray, weights: np.ndarray, future: np.ndarray, mask
 
 def instance_offroad(tp: TargetPredictions, origin: np.ndarray, yaw: np.ndarray, scene: np.ndarray,
                      areas: dict[str, Callable[[np.ndarray], np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
-    """offroad_scores of the instances whose scene has an area in `areas` (a challenge
-    case 'rec/000/case7' takes its recording's 'rec/000'), the others left out; origin [N, 2],
-    yaw [N] and scene [N] of the instances in `tp`'s order."""
-    masses, realised = [np.zeros(0)], [np.zeros(0, bool)]
+    """offroad_scores of each instance of `tp` [N] (mass NaN and realised False where its
+    scene has no area in `areas`; a challenge case 'rec/000/case7' takes its recording's
+    'rec/000'); origin [N, 2], yaw [N] and scene [N] of the instances in `tp`'s order."""
+    mass, realised = np.full(len(scene), np.nan), np.zeros(len(scene), bool)
     for name, on_road in areas.items():
         rows = np.flatnonzero([s == name or s.startswith(name + "/case") for s in scene])
         if len(rows):
             part = tp.subset(torch.from_numpy(rows))
-            m, r = offroad_scores(part.mu.numpy(), part.weights.numpy(), part.gt.numpy(), part.mask.numpy(),
-                                  origin[rows], yaw[rows], on_road)
-            masses.append(m)
-            realised.append(r)
-    return np.concatenate(masses), np.concatenate(realised)
+            mass[rows], realised[rows] = offroad_scores(part.mu.numpy(), part.weights.numpy(), part.gt.numpy(),
+                                                        part.mask.numpy(), origin[rows], yaw[rows], on_road)
+    return mass, realised
+
+
+def time_block_clusters(scene: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """[N] each instance's bootstrap cluster offline: its recording and its block of
+    OFFLINE_CLUSTER_S seconds ('scene@block'); scene [N], frame [N] (10 Hz frame index)."""
+    block = np.asarray(frame, np.int64) // round(OFFLINE_CLUSTER_S / FRAME_DT_S)
+    return np.array([f"{s}@{b}" for s, b in zip(scene, block)], dtype=object)
 
 
 def horizon_steps(future_frames: int) -> dict[str, int]:

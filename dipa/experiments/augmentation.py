@@ -43,8 +43,9 @@ from dipa.data.batch import collate
 from dipa.data.datasets import drivable_areas, load_instances
 from dipa.data.instances import InstanceSet
 from dipa.data.specs import DataSpec, parse_spec
-from dipa.eval.evaluation import instance_offroad, predict_targets
-from dipa.eval.summary import summarise
+from dipa.eval.evaluation import instance_offroad, predict_targets, time_block_clusters
+from dipa.eval.intervals import BOOTSTRAP_REPLICATES, ClusterBootstrap, interval
+from dipa.eval.summary import MetricsAccumulator
 from dipa.experiments.arms import ARM_SLUGS, ARMS, MAP_SUFFIX
 from dipa.model.checkpoint import load_model
 from dipa.model.config import DiPAConfig
@@ -108,10 +109,18 @@ def run_augmentation(real: list[InstanceSet], synthetic: InstanceSet, val: Insta
 
 
 def evaluated(predictor, evaluation: InstanceSet, areas: dict | None) -> dict:
-    """The predictor's metrics on `evaluation`, with the off-road rates where `areas` has maps."""
+    """The predictor's metrics on `evaluation` (with 95 % cluster-bootstrap intervals, and
+    the off-road rates where `areas` has maps), and under `cluster_sums` its minFDE sums
+    per cluster, from which the paired changes get their intervals."""
     tp = predict_targets(predictor, evaluation)
-    offroad = instance_offroad(tp, evaluation.origin, evaluation.yaw, evaluation.scene, areas) if areas else None
-    return summarise(tp, offroad).to_json()
+    clusters = time_block_clusters(evaluation.scene, evaluation.frame)
+    acc = MetricsAccumulator()
+    acc.add(tp, clusters)
+    if areas:
+        acc.add_offroad(*instance_offroad(tp, evaluation.origin, evaluation.yaw, evaluation.scene, areas), clusters)
+    return acc.result().to_json() | {"cluster_sums": {"keys": acc.sums.keys,
+                                                      "min_fde": acc.sums.scalars["min_fde"].tolist(),
+                                                      "n_full": acc.sums.scalars["n_full"].tolist()}}
 
 
 def cv_row(real: list[InstanceSet], evaluation: InstanceSet, fold: int | None = None, areas: dict | None = None
@@ -228,15 +237,16 @@ def summarise_arms(rows: list[dict]) -> list[dict]:
     """Mean and sample standard deviation over the runs (seeds, and folds) per (arm,
     variant), and the change in minFDE against the real-only run of the same variant, fold
     and seed: {"arm", "variant", "n_seeds", "n_folds", "mean": {metric: v}, "std": {metric: v},
-    "paired_minFDE_change": {"mean_percent", "std_percent", "better", "pairs"} or None,
+    "paired_minFDE_change": {"mean_percent", "std_percent", "better", "pairs", "ci95_percent"} or None
+    (ci95_percent from change_interval),
     "by_fold": [{"fold", "minFDE", "paired_percent"}, ...] (means over seeds; cross-validated
     rows only), "vs_map_free": the same paired change against the map-free variant's run of
     the same arm, fold and seed, for map-aware variants (else None)}."""
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
         groups.setdefault((r["arm"], r["variant"]), []).append(r)
-    real_only = {(r["variant"], r.get("fold"), r["seed"]): metric_value(r["metrics"], "minFDE")
-                 for r in rows if r["arm"] == "real only"}
+    real_rows = {(r["variant"], r.get("fold"), r["seed"]): r for r in rows if r["arm"] == "real only"}
+    real_only = {key: metric_value(r["metrics"], "minFDE") for key, r in real_rows.items()}
     by_run = {(r["arm"], r["variant"], r.get("fold"), r["seed"]): metric_value(r["metrics"], "minFDE") for r in rows}
     out = []
     for (arm, variant), rs in groups.items():
@@ -244,6 +254,9 @@ def summarise_arms(rows: list[dict]) -> list[dict]:
         changes = {id(r): 100.0 * (metric_value(r["metrics"], "minFDE") / real_only[key] - 1.0) for r in rs
                    if (key := (variant, r.get("fold"), r["seed"])) in real_only}
         paired = None if arm in ("real only", CV_ROW) else _paired(np.array(list(changes.values())))
+        if paired is not None:
+            paired["ci95_percent"] = change_interval([(r, real_rows[(variant, r.get("fold"), r["seed"])]) for r in rs
+                                                      if (variant, r.get("fold"), r["seed"]) in real_rows])
         map_free = [100.0 * (metric_value(r["metrics"], "minFDE") / by_run[key] - 1.0) for r in rs
                     if variant.endswith(MAP_SUFFIX)
                     and (key := (arm, variant.removesuffix(MAP_SUFFIX), r.get("fold"), r["seed"])) in by_run]
@@ -254,6 +267,29 @@ def summarise_arms(rows: list[dict]) -> list[dict]:
                     "paired_minFDE_change": paired, "by_fold": _by_fold(rs, changes if paired else {}),
                     "vs_map_free": _paired(np.array(map_free))})
     return out
+
+
+def change_interval(pairs: list[tuple[dict, dict]], seed: int = 0) -> list[float] | None:
+    """95 % interval of the mean paired minFDE change (percent) of (run, real-only run)
+    pairs: each replicate resamples the evaluation's clusters (time blocks; the same draws
+    for both runs of a pair, and for every pair of a fold) and the pairs themselves (seeds
+    and folds). None where a row lacks its cluster sums (results of version 0.1.0)."""
+    if not pairs or any("cluster_sums" not in r["metrics"] for pair in pairs for r in pair):
+        return None
+    rng = np.random.default_rng(seed)
+    changes = np.empty((BOOTSTRAP_REPLICATES, len(pairs)))
+    boots: dict = {}
+    for j, (run, real) in enumerate(pairs):
+        a, b = run["metrics"]["cluster_sums"], real["metrics"]["cluster_sums"]
+        if a["keys"] != b["keys"] or len(a["keys"]) < 2:
+            return None
+        boot = boots.setdefault(run.get("fold"), ClusterBootstrap(len(a["keys"]), seed))
+        ratio = boot.ratio(np.array(a["min_fde"]), np.array(a["n_full"])) / boot.ratio(np.array(b["min_fde"]),
+                                                                                       np.array(b["n_full"]))
+        changes[:, j] = 100.0 * (ratio - 1.0)
+    picks = rng.integers(0, len(pairs), size=changes.shape)
+    lo, hi = interval(np.take_along_axis(changes, picks, 1).mean(1))
+    return [float(lo), float(hi)]
 
 
 def _paired(change: np.ndarray) -> dict | None:
@@ -279,8 +315,8 @@ def _by_fold(rs: list[dict], changes: dict[int, float]) -> list[dict]:
 def summary_table(summary: list[dict], n_instances: int) -> str:
     """Markdown: one row per arm and variant, mean ± std over the runs (seeds, and folds),
     units in the header; the last columns compare minFDE with real only (same variant):
-    the change of the means, and the paired change per fold and seed (mean ± std, and in
-    how many of the pairs the arm was better). Negative is better."""
+    the change of the means, and the paired change per fold and seed (mean ± std, in how
+    many of the pairs the arm was better, and its 95 % interval). Negative is better."""
     real_only = {s["variant"]: s["mean"]["minFDE"] for s in summary if s["arm"] == "real only"}
     folds = max(s.get("n_folds", 1) for s in summary)   # results written before folds have none
     head = ["arm", "variant", "seeds" if folds == 1 else "seeds x folds", "minADE (m)", "minFDE (m)", "MR (>2 m)",
@@ -295,8 +331,10 @@ def summary_table(summary: list[dict], n_instances: int) -> str:
         base = real_only.get(s["variant"])
         cells.append(f"{100 * (s['mean']['minFDE'] / base - 1):+.1f} %" if base and s["arm"] != CV_ROW else "")
         paired = s.get("paired_minFDE_change")
+        ci = (paired or {}).get("ci95_percent")
         cells.append(f"{paired['mean_percent']:+.1f} ± {paired['std_percent']:.1f} % ({paired['better']} / "
-                     f"{paired['pairs']})" if paired else "")
+                     f"{paired['pairs']})" + (f", 95 % [{ci[0]:+.1f}, {ci[1]:+.1f}] %" if ci else "")
+                     if paired else "")
         lines.append("| " + " | ".join(cells) + " |")
     map_aware = [s for s in summary if s.get("vs_map_free")]
     if map_aware:

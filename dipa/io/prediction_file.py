@@ -85,6 +85,22 @@ class PredictionArrays:
         return PredictionArrays(**{f.name: (value if value is None or isinstance(value, str) else value[index])
                                    for f in fields(self) for value in [getattr(self, f.name)]})
 
+    @staticmethod
+    def by_predictor(blocks: list[PredictionArrays]) -> list[PredictionArrays]:
+        """The blocks joined into one per predictor (in order of first appearance), so that
+        predictions made at one time are together however the blocks were cut (batches,
+        workers). Blocks of one predictor share their K."""
+        joined = []
+        for name in dict.fromkeys(b.predictor for b in blocks):
+            parts = [b for b in blocks if b.predictor == name]
+            if len(parts) == 1:
+                joined.append(parts[0])
+                continue
+            joined.append(PredictionArrays(**{
+                f.name: name if f.name == "predictor" else None if getattr(parts[0], f.name) is None
+                else np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(PredictionArrays)}))
+        return joined
+
 
 def _modes(a: np.ndarray, dtype: type = np.float32) -> pa.Array:
     """[N, K, ...] -> list<fixed_size_list...> with K entries per row."""

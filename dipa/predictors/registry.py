@@ -1,5 +1,6 @@
-"""Predictor specs on the command line: `cv`, `cv:PARAMS.json` or `dipa:CHECKPOINT` (the
-command line also takes a bare `dipa` for the shipped model)."""
+"""Predictor specs on the command line: `cv`, `cv:PARAMS.json`, `dipa:CHECKPOINT`, an
+installed plugin's NAME or `py:MODULE:FACTORY` (dipa.predictors.plugins), each optionally
+as LABEL=SPEC (the command line also takes a bare `dipa` for the shipped model)."""
 
 from __future__ import annotations
 
@@ -15,8 +16,10 @@ from dipa.errors import UserInputError
 from dipa.eval.evaluation import Predictor
 from dipa.io.provenance import file_sha256
 from dipa.prediction import PredictionWindow, common_window
-from dipa.predictors import PREDICTOR_SCHEMES, refuse_repeated
+from dipa.predictors import PREDICTOR_SCHEMES
 from dipa.predictors.constant_velocity import ConstantVelocity
+from dipa.predictors.plugins import load_plugin
+from dipa.predictors.specs import known_plugins_line
 
 
 def load_predictor(text: str, fit_on: InstanceSet | None = None, device: torch.device | str = "cpu",
@@ -36,7 +39,11 @@ def load_predictor(text: str, fit_on: InstanceSet | None = None, device: torch.d
         from dipa.model.checkpoint import load_checkpoint_predictor  # torch model only when asked
 
         return load_checkpoint_predictor(Path(arg), device)
-    raise UserInputError(f"predictor {text!r}: unknown; expected one of {', '.join(PREDICTOR_SCHEMES)}")
+    plugin = load_plugin(text)
+    if plugin is not None:
+        return plugin
+    known = known_plugins_line() or "no plugin is installed"
+    raise UserInputError(f"predictor {text!r}: unknown; expected one of {', '.join(PREDICTOR_SCHEMES)} ({known})")
 
 
 def load_cv_params(path: Path) -> ConstantVelocity:
@@ -90,23 +97,3 @@ def load_predictors(specs: dict[str, str], fit_spec: str | None = None, device: 
         sources[label] = {"spec": text, "fit_on": fit_spec, "sha256": file_sha256(file) if file.is_file() else None,
                           "k_n": getattr(predictors[label], "k_n", None)}
     return LoadedPredictors(predictors, window, sources)
-
-
-def predictor_labels(specs: list[str]) -> list[str]:
-    """Short names for outputs: `dipa` and `cv` for the shipped ones, else scheme:file-stem
-    (scheme:folder/stem where two stems clash). A spec given twice is refused: its
-    predictions would be written twice under one name."""
-    refuse_repeated(specs)
-
-    def label(text: str, parents: int) -> str:
-        scheme, _, rest = text.partition(":")
-        if not rest:
-            return scheme
-        path = Path(rest)
-        return f"{scheme}:" + "/".join([*path.parent.parts[len(path.parent.parts) - parents:], path.stem])
-
-    for parents in range(8):
-        labels = [label(t, parents) for t in specs]
-        if len(set(labels)) == len(labels):
-            return labels
-    return specs

@@ -22,6 +22,7 @@ COMMANDS = {
     "train": "train DiPA into a run directory (resumable)",
     "fit-cv": "fit the cv baseline's covariance growth on data; save as JSON",
     "evaluate": "score predictors on a dataset; print a table, write JSON",
+    "study": "simulate scenarios x seeds in parallel and pool them, with intervals and paired differences",
     "experiment": "run an experiment (toy-fork, augmentation)",
     "realism": "compare motion distributions of real and synthetic tracks",
     "calibrate": "fit a scenario's driver behaviour and demand to real tracks",

@@ -10,7 +10,8 @@ from typing import TYPE_CHECKING
 
 from dipa.errors import UserInputError
 from dipa.io.atomic import exclusive_output, refuse_overwrite
-from dipa.predictors import PREDICTOR_SCHEMES, refuse_repeated
+from dipa.predictors import PREDICTOR_SCHEMES
+from dipa.predictors.specs import labelled_specs
 from dipa.runtime.seeding import check_seed
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import ONLINE_THREADS, add_compute_options, apply_device, apply_threads
@@ -31,7 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "scored once SUMO has realised its horizon.")
     p.add_argument("--scenario", required=True, help="scenario name (see `dipa-sumo scenarios`)")
     p.add_argument("--predictor", action="append", required=True,
-                   help=f"repeatable, scored on the same instances: {' | '.join(PREDICTOR_SCHEMES)}")
+                   help=f"repeatable, scored on the same instances (the first is the reference of the paired "
+                        f"differences): {' | '.join(PREDICTOR_SCHEMES)}")
     p.add_argument("--minutes", type=float, default=3.0, help="recorded minutes (after warm-up)")
     p.add_argument("--warmup", type=float, default=60.0, help="seconds simulated before recording")
     p.add_argument("--seed", type=int, default=0, help="seeds demand, SUMO, Python, numpy and torch")
@@ -59,7 +61,7 @@ def run(args: argparse.Namespace) -> None:
     refuse_overwrite(args.out / "online_metrics.json", args.overwrite)
     check_run_length(args)
     check_seed(args.seed)
-    refuse_repeated(args.predictor)
+    labelled_specs(args.predictor)
     if not (math.isfinite(args.predict_every) and args.predict_every > 0):
         raise UserInputError(f"--predict-every {args.predict_every:g}: must be a positive number of seconds")
     # after the checks: a mistake is refused before torch and libsumo load
@@ -103,23 +105,25 @@ def build_predictors(specs: list[str], fit: str | None, device: torch.device | s
                      ) -> tuple[dict, WindowConfig, dict[str, dict]]:
     """The command line's predictors under short labels, the window they share, and what
     the outputs record of each: a bare `dipa` is the shipped model, and a plain `cv`
-    without --fit the shipped cv parameters."""
-    from dipa.predictors.registry import load_predictors, predictor_labels
+    without --fit the shipped cv parameters; LABEL=SPEC labels a predictor itself."""
+    from dipa.predictors.registry import load_predictors
 
-    labels = predictor_labels(specs)
-    loaded = load_predictors(dict(zip(labels, map(with_shipped_model, specs))), fit, device, plain_cv=str(SHIPPED_CV))
+    loaded = load_predictors({label: with_shipped_model(spec) for label, spec in labelled_specs(specs).items()}, fit,
+                             device, plain_cv=str(SHIPPED_CV))
     return loaded.predictors, loaded.window.windowing(), loaded.sources
 
 
 def print_summary(metrics: dict) -> None:
     from dipa.eval.conflict_scoring import conflict_line
-    from dipa.eval.summary import MetricsSummary, format_table
+    from dipa.eval.summary import MetricsSummary, format_paired, format_table
 
     scored = metrics["predictors"]
     if not scored:
         print("no prediction was scored: run longer than the horizon")
         return
     print(format_table({k: MetricsSummary.from_json(v) for k, v in scored.items()}))
+    if "paired" in metrics:
+        print(format_paired(metrics["paired"]))
     for name, m in scored.items():
         print(f"{name}: {m['n_instances']} predictions scored, {m['n_censored']} censored")
     for name, c in metrics.get("conflicts", {}).items():

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from dipa.errors import UserInputError
 from dipa.io.atomic import exclusive_output, refuse_overwrite, write_json_atomic
+from dipa.predictors import PREDICTOR_SCHEMES
 from dipa.runtime.seeding import check_seed
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
@@ -25,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "whatif.json with each decision's candidates and the rank agreement.")
     p.add_argument("--scenario", required=True, help="scenario name (see `dipa-sumo scenarios`)")
     p.add_argument("--seed", type=int, default=0, help="seeds demand, SUMO, Python, numpy and torch")
-    p.add_argument("--predictor", default="dipa", help="predictor spec (dipa, dipa-mapfree, dipa:CKPT, cv)")
+    p.add_argument("--predictor", default="dipa", help=f"predictor spec: {' | '.join(PREDICTOR_SCHEMES)}")
     p.add_argument("--ego", default="auto", help="SUMO id of the ego vehicle, or auto: each vehicle that "
                                                  "reaches a decision point in turn")
     p.add_argument("--decisions", type=int, default=5, help="decision points to query")

@@ -161,3 +161,23 @@ def test_training_figures_tick_whole_epochs(tmp_path, fde):
     for ax in fig.axes:
         ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
         assert ticks and all(float(t).is_integer() for t in ticks), ticks
+
+
+def test_two_checkpoints_named_best_pt_stay_two_rows_with_their_intervals(tmp_path, capsys):
+    from dipa.model.checkpoint import save_checkpoint
+    from dipa.model.network import DiPA, DiPAConfig
+    from tests.conftest import small_recording
+
+    specs = []
+    for run in ("seed0", "seed1"):
+        (tmp_path / run).mkdir()
+        save_checkpoint(tmp_path / run / "best.pt", DiPA(DiPAConfig(hidden=8)))
+        specs += ["--predictor", f"dipa:{tmp_path / run / 'best.pt'}"]
+    out = tmp_path / "m.json"
+    assert main(["evaluate", *specs, "--data", small_recording(tmp_path / "data"), "--out", str(out)]) == 0
+    text = build_report([out], tmp_path / "report").read_text()
+    assert "| dipa:seed0/best |" in text and "| dipa:seed1/best |" in text
+    assert "Paired differences of `m`" in text and "dipa:seed1/best: minADE" in text
+    legend = [t.get_text() for t in plots.plot_horizon(json.loads(out.read_text())["predictors"], tmp_path / "h.png")
+              .axes[0].get_legend().get_texts()]
+    assert legend == ["dipa:seed0/best", "dipa:seed1/best"]

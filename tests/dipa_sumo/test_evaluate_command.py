@@ -20,7 +20,7 @@ def test_evaluate_cv_on_real_excerpts_writes_table_and_json(interaction_dir, tmp
                  "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "predRMS@3.0s (m)" in printed and "| cv |" in printed
-    result = json.loads(out.read_text())
+    result = json.loads(out.read_text())["predictors"]["cv"]
     for key in ("n_instances", "K", "minADE", "minFDE", "MR", "brier_minFDE", "predRMS", "NLL", "NLL_raw", "units"):
         assert key in result
     assert list(result["NLL"]) == ["1.0", "2.0", "3.0"] and result["K"] == 1
@@ -66,7 +66,7 @@ def test_bare_dipa_is_the_shipped_model_under_a_short_label(interaction_dir, tmp
     assert main(["evaluate", "--predictor", "dipa", "--data", f"interaction:{interaction_dir}?split=test",
                  "--out", str(out)]) == 0
     assert "| dipa |" in capsys.readouterr().out
-    assert json.loads(out.read_text())["K"] == 6
+    assert json.loads(out.read_text())["predictors"]["dipa"]["K"] == 6
 
 
 @pytest.mark.parametrize("k_n", ["5", "-3", "nan"], ids=["above-one", "negative", "nan"])
@@ -88,7 +88,7 @@ def test_evaluate_keeps_world_predictions_that_report_draws_on_the_real_map(inte
     assert meta["maps"] == {"recorded_trackfiles/DR_DEU_Roundabout_OF/000":
                             str((interaction_dir / "maps" / "DR_DEU_Roundabout_OF.osm").resolve())}
     dipa = read_predictions(predictions, "dipa")
-    n = json.loads(out.read_text())["dipa"]["n_instances"]
+    n = json.loads(out.read_text())["predictors"]["dipa"]["n_instances"]
     assert len(dipa.frame) == n and dipa.means.shape[1:] == (6, 30, 2)
     assert 950 < dipa.means[:, :, 0].mean() < 1050                   # world metres, not the target frame
     text = build_report([out], tmp_path / "report").read_text()
@@ -117,7 +117,7 @@ def test_parallel_evaluation_scores_what_one_process_scores(interaction_dir, tmp
     assert main(["evaluate", "--predictor", "dipa", "--data", data, "--out", str(one)]) == 0
     assert main(["evaluate", "--predictor", "dipa", "--data", data, "--out", str(many), "--workers", "2",
                  "--backend", backend]) == 0
-    a, b = json.loads(one.read_text()), json.loads(many.read_text())
+    a, b = (json.loads(f.read_text())["predictors"]["dipa"] for f in (one, many))
     assert b["n_instances"] == a["n_instances"]
     for key in ("minADE", "minFDE", "MR", "brier_minFDE"):
         assert b[key] == pytest.approx(a[key], rel=1e-5), key
@@ -144,7 +144,7 @@ def test_a_predictor_returning_nan_is_an_error_naming_it_never_a_hit(tmp_path):
     ckpt = inflated_checkpoint(tmp_path / "inflated.pt")
     r = run_cli("evaluate", "--predictor", f"dipa:{ckpt}", "--data", data, "--out", str(tmp_path / "m.json"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert f"predictor 'dipa:{ckpt}' returned NaN or infinite values" in r.stderr
+    assert "predictor 'dipa:inflated' returned NaN or infinite values" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "m.json").exists()
 
 
@@ -166,7 +166,7 @@ def test_evaluate_gives_off_road_rates_where_the_recording_has_a_map(interaction
     out = tmp_path / "m.json"
     assert main(["evaluate", "--predictor", "cv", "--data", f"interaction:{interaction_dir}?split=test",
                  "--out", str(out)]) == 0
-    m = json.loads(out.read_text())
+    m = json.loads(out.read_text())["predictors"]["cv"]
     # the realised futures leave the lanelets (plus 0.5 m) far less often than a straight line does
     assert 0.0 < m["offroad_rate_realised"] < m["offroad_rate"] < 1.0
     assert "| off-road | off-road (realised) |" in capsys.readouterr().out
@@ -176,6 +176,17 @@ def test_a_recording_without_a_map_has_no_off_road_rates_and_says_so(tmp_path, c
     out = tmp_path / "m.json"
     assert main(["evaluate", "--predictor", "cv", "--data", small_recording(tmp_path / "data"),
                  "--out", str(out)]) == 0
-    m = json.loads(out.read_text())
+    m = json.loads(out.read_text())["predictors"]["cv"]
     assert m["offroad_rate"] is None and m["offroad_rate_realised"] is None
     assert "no lanelet2 map found for it" in capsys.readouterr().out
+
+
+def test_plain_cv_uses_the_shipped_parameters_and_fitting_on_the_scored_data_is_warned_of(tmp_path, capsys):
+    data = small_recording(tmp_path / "data")
+    out = tmp_path / "m.json"
+    assert main(["evaluate", "--predictor", "cv", "--data", data, "--out", str(out)]) == 0
+    assert "uses the shipped constant-velocity parameters" in capsys.readouterr().out
+    source = json.loads(out.read_text())["predictors"]["cv"]["source"]
+    assert source["spec"].endswith("cv_synthetic.json") and source["fit_on"] is None
+    assert main(["evaluate", "--predictor", "cv", "--data", data, "--fit", data]) == 0
+    assert "warning: --fit names the evaluated data itself" in capsys.readouterr().out

@@ -12,7 +12,7 @@ def test_fit_cv_writes_parameters_that_cv_file_predictor_reads(interaction_dir, 
     out = tmp_path / "m.json"
     assert main(["evaluate", "--predictor", f"cv:{params}", "--data", f"interaction:{interaction_dir}?split=test",
                  "--out", str(out)]) == 0
-    assert json.loads(out.read_text())["K"] == 1
+    assert json.loads(out.read_text())["predictors"]["cv:cv"]["K"] == 1
 
 
 def test_unwritable_output_is_one_line_and_exit_2(interaction_dir, tmp_path, capsys):

@@ -84,7 +84,7 @@ def test_simulate_uses_the_checkpoints_window_for_every_predictor(tmp_path):
     pytest.param(["dipa:/runs/a/best.pt", "dipa:/runs/b/best.pt"], ["dipa:a/best", "dipa:b/best"], id="clash"),
 ])
 def test_predictor_labels_are_short(specs, labels):
-    from dipa.predictors.registry import predictor_labels
+    from dipa.predictors.specs import predictor_labels
 
     assert predictor_labels(specs) == labels
 

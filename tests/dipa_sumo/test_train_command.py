@@ -15,7 +15,7 @@ def evaluated_against_cv(recording: str, checkpoint, folder) -> dict[str, dict]:
         out = folder / f"{name}.json"
         assert main(["evaluate", "--predictor", pred, "--data", f"interaction:{recording}?split=test",
                      "--fit", f"interaction:{recording}?split=train", "--out", str(out)]) == 0
-        metrics[name] = json.loads(out.read_text())
+        metrics[name] = next(iter(json.loads(out.read_text())["predictors"].values()))
     return metrics
 
 

@@ -117,7 +117,8 @@ def _evaluate(w: dict, out: Path) -> list[str]:
 def _evaluate_finished(out: Path) -> None:
     from dipa.io.prediction_file import predictor_names
 
-    assert set(json.loads((out / "metrics.json").read_text())) >= {"cv", "dipa", "conflicts"}
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["predictors"]) == {"cv", "dipa"} and "conflicts" in metrics and "paired" in metrics
     assert predictor_names(out / "metrics.predictions.parquet") == ["cv", "dipa"]
 
 

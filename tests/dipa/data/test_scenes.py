@@ -2,6 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from dipa.data.batch import collate
 from dipa.data.instances import WindowConfig, make_instances
 from dipa.data.scenes import make_scene
 from dipa.data.track_columns import Anchors, TrackColumns
@@ -64,3 +65,25 @@ def test_scene_features_equal_the_instance_features_of_each_target_alone():
     np.testing.assert_array_equal(targets.history, alone.history)
     np.testing.assert_array_equal(targets.attributes, alone.attributes)
     np.testing.assert_array_equal(targets.origin, alone.origin)
+
+
+def turning_scene() -> pd.DataFrame:
+    """Frames 0-39: ego heading east, a car heading north-west, a pedestrian walking south."""
+    return pd.concat([
+        straight_track("ego", -0.9, 0.0, 1.0, 0.0, range(40)),
+        straight_track("nw", 3.0, 2.1, -2.0, 2.0, range(40)),
+        straight_track("ped", 1.0, -5.0, 0.0, -1.0, range(40), agent_type="pedestrian"),
+    ], ignore_index=True)
+
+
+def test_a_scene_as_instances_equals_the_instances_make_instances_cuts():
+    tracks = turning_scene()
+    cols = TrackColumns.from_table(tracks)
+    scene = make_scene(cols, CFG, 9, np.ones(3, bool)).tensors()
+    got = scene.instance_batch()
+    ids = list(make_scene(cols, CFG, 9, np.ones(3, bool)).target_instances().track_ids[:, 0])
+    want = collate(make_instances(tracks, CFG, anchors=pd.DataFrame({"scene": "s", "track_id": ids, "frame": 9})))
+    for name in ("history", "history_mask", "attributes", "agent_mask", "future", "future_mask", "target_end",
+                 "origin", "yaw"):
+        np.testing.assert_allclose(getattr(got, name).double(), getattr(want, name).double(), atol=1e-5,
+                                   err_msg=name)

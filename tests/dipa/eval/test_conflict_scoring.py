@@ -35,6 +35,17 @@ def test_collision_course_is_predicted_and_realised_parallel_lanes_are_neither()
     assert parallel["realised_min_distance_m"] == pytest.approx(4.0)   # 6 m apart, 2 m wide
 
 
+def test_blocks_that_cut_through_one_prediction_time_lose_no_pair():
+    # evaluate --workers hands back one block per worker share: the same pairs, same draws
+    frames = range(60)
+    tracks = pd.concat([straight_track("west", -30, 0, 10, 0, frames), straight_track("south", 0, -30, 0, 10, frames),
+                        straight_track("lane2", -30, 6, 10, 0, frames)])
+    (whole,) = blocks_for(tracks, 9)
+    split = [whole.subset(np.array([0])), whole.subset(np.array([1, 2]))]
+    pd.testing.assert_frame_equal(score_conflicts(split, tracks), score_conflicts([whole], tracks))
+    assert len(score_conflicts(split, tracks)) == 2     # south and lane2 lie more than 30 m apart
+
+
 def test_censored_pairs_are_not_scored():
     tracks = pd.concat([straight_track("a", -30, 0, 10, 0, range(60)),
                         straight_track("b", 0, -30, 0, 10, range(25))])     # b's track ends early

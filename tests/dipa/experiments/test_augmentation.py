@@ -81,6 +81,24 @@ def test_paired_change_compares_each_run_with_real_only_of_its_fold_and_seed():
     assert "| real only | dipa | 2.000 | 1.000 |" in table
 
 
+def test_the_paired_change_has_an_interval_over_clusters_and_pairs():
+    def row(arm, seed, sums):
+        fde = sum(sums) / 4.0
+        return {"arm": arm, "variant": "dipa", "seed": seed, "fold": None,
+                "metrics": {"minADE": fde / 2, "minFDE": fde, "MR": 0.0, "NLL": {"3.0": 1.0},
+                            "cluster_sums": {"keys": ["r@0", "r@1"], "min_fde": sums, "n_full": [2.0, 2.0]}}}
+    # the mix is 10 % better in every cluster of both seeds: every resample gives -10 %
+    same = [row("real only", 0, [2.0, 4.0]), row("real only", 1, [3.0, 3.0]),
+            row("mix", 0, [1.8, 3.6]), row("mix", 1, [2.7, 2.7])]
+    mix = next(s for s in summarise_arms(same) if s["arm"] == "mix")["paired_minFDE_change"]
+    assert mix["ci95_percent"] == pytest.approx([-10.0, -10.0])
+    # seed 1 is 10 % better in one block and 10 % worse in the other: the interval widens
+    mixed = same[:3] + [row("mix", 1, [2.7, 3.3])]
+    lo, hi = next(s for s in summarise_arms(mixed) if s["arm"] == "mix")["paired_minFDE_change"]["ci95_percent"]
+    assert lo < -5.0 < hi and lo >= -10.0 - 1e-9 and hi <= 1e-9
+    assert ", 95 % [" in summary_table(summarise_arms(mixed), 8)
+
+
 def test_summary_gives_mean_and_sample_std_over_seeds():
     def row(arm, seed, fde):
         return {"arm": arm, "variant": "dipa", "seed": seed,

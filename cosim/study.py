@@ -1,0 +1,174 @@
+"""Studies: `simulate` runs of the same predictors over scenarios x seeds, in parallel,
+resumable, pooled into one set of metrics with cluster-bootstrap intervals and paired
+differences (per scenario and over all of them).
+
+Each run is a `dipa-sumo simulate` in a process of its own (libsumo holds one simulation
+per process), writing its usual folder under OUT/runs/. A run whose online_metrics.json
+exists and did not stop early is done; a rerun of the same study does the rest. The runs'
+cluster sums (one cluster per simulated minute of a seed) are pooled: clusters are named
+scenario/seedS/minute, and the pooled intervals resample seeds x minutes within each
+scenario, so that every resample keeps each scenario's share.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cosim.pool import run_tasks
+from dipa.errors import UserInputError
+from dipa.eval.intervals import CLUSTER_RULE
+from dipa.eval.summary import ClusterSums, MetricsSummary, paired_differences, summary_of
+from dipa.io.atomic import write_json_atomic
+from dipa.io.cluster_sums import CLUSTER_SUMS_FILE, read_cluster_sums
+from dipa.runtime.progress import ProgressBar
+
+PLAN_FILE = "study_plan.json"
+METRICS_FILE = "study_metrics.json"
+
+
+@dataclass(frozen=True)
+class StudyPlan:
+    """What a study runs: every scenario x seed, `minutes` recorded after `warmup_s`, each
+    predictor (--predictor values, LABEL=SPEC allowed) on the same instances."""
+
+    scenarios: tuple[str, ...]
+    seeds: tuple[int, ...]
+    minutes: float
+    predictors: tuple[str, ...]
+    warmup_s: float = 60.0
+    predict_every_s: float = 1.0
+    fit: str | None = None
+
+    def runs(self) -> list[tuple[str, int]]:
+        return [(scenario, seed) for scenario in self.scenarios for seed in self.seeds]
+
+    def to_json(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+@dataclass(frozen=True)
+class _Run:
+    command: list[str]
+    folder: Path
+
+
+def run_folder(out: Path, scenario: str, seed: int) -> Path:
+    return out / "runs" / f"{scenario}_seed{seed}"
+
+
+def is_done(folder: Path) -> bool:
+    """A run that wrote its metrics and ran to its end."""
+    metrics = folder / "online_metrics.json"
+    if not metrics.is_file() or not (folder / CLUSTER_SUMS_FILE).is_file():
+        return False
+    try:
+        return json.loads(metrics.read_text())["run"].get("stopped_early") is None
+    except (ValueError, KeyError, TypeError):
+        return False
+
+
+def check_plan(out: Path, plan: StudyPlan, overwrite: bool) -> None:
+    """Refuse to mix two plans in one folder (unless `overwrite`), then record this one."""
+    path = out / PLAN_FILE
+    if path.is_file() and not overwrite:
+        try:
+            earlier = json.loads(path.read_text())
+        except ValueError:
+            earlier = None
+        if earlier != plan.to_json():
+            raise UserInputError(f"{out} holds a study of another plan ({path}); use another --out, or --overwrite "
+                                 "to run this plan there from the start")
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path, plan.to_json())
+
+
+def _simulate(run: _Run) -> tuple[Path, int]:
+    """One run, its output in its folder's log; (folder, exit status)."""
+    run.folder.mkdir(parents=True, exist_ok=True)
+    with open(run.folder / "simulate.log", "w") as log:
+        return run.folder, subprocess.run(run.command, stdout=log, stderr=subprocess.STDOUT).returncode
+
+
+def run_study(plan: StudyPlan, out: Path, workers: int = 1, backend: str = "process", overwrite: bool = False,
+              threads: int = 1) -> list[Path]:
+    """Run every run of `plan` not yet done (every run with `overwrite`), `workers` at a
+    time; returns the folders that failed (their simulate.log says why)."""
+    check_plan(out, plan, overwrite)
+    todo = []
+    for scenario, seed in plan.runs():
+        folder = run_folder(out, scenario, seed)
+        if overwrite or not is_done(folder):
+            command = [sys.executable, "-m", "dipa_sumo.cli", "simulate", "--scenario", scenario, "--seed", str(seed),
+                       "--minutes", f"{plan.minutes:g}", "--warmup", f"{plan.warmup_s:g}",
+                       "--predict-every", f"{plan.predict_every_s:g}", "--out", str(folder), "--overwrite",
+                       "--threads", str(threads), "--force"]
+            command += [a for p in plan.predictors for a in ("--predictor", p)]
+            command += ["--fit", plan.fit] if plan.fit else []
+            # parallel runs each keep to one process: a prediction worker beside each would
+            # put two processes on every core
+            command += ["--in-process"] if workers > 1 else []
+            todo.append(_Run(command, folder))
+    bar = ProgressBar(total=len(todo), desc="study runs", unit="run", disable=None)
+    failed = []
+
+    def done(result: tuple[Path, int]) -> None:
+        bar.update()
+        if result[1] != 0:
+            failed.append(result[0])
+
+    run_tasks(_simulate, todo, backend="sequential" if workers == 1 else backend, workers=workers, on_result=done)
+    bar.close()
+    return failed
+
+
+def pooled_sums(out: Path, plan: StudyPlan, scenarios: tuple[str, ...] | None = None
+                ) -> tuple[dict[str, ClusterSums], dict[str, int]]:
+    """Every predictor's cluster sums over the done runs of `scenarios` (all: None), their
+    clusters named scenario/seedS/minute; and each predictor's K."""
+    parts: dict[str, list[ClusterSums]] = {}
+    k: dict[str, int] = {}
+    for scenario, seed in plan.runs():
+        folder = run_folder(out, scenario, seed)
+        if (scenarios is not None and scenario not in scenarios) or not is_done(folder):
+            continue
+        for label, (sums, modes) in read_cluster_sums(folder / CLUSTER_SUMS_FILE, f"{scenario}/seed{seed}/").items():
+            parts.setdefault(label, []).append(sums)
+            k[label] = modes
+    return {label: ClusterSums.concat(p) for label, p in parts.items()}, k
+
+
+def aggregate(out: Path, plan: StudyPlan, seed: int = 0) -> dict:
+    """The study's metrics: per scenario and pooled, each predictor's summary (with 95 %
+    intervals), the paired differences from the first predictor, and a ranking by minFDE;
+    written to OUT/study_metrics.json."""
+    groups = {scenario: (scenario,) for scenario in plan.scenarios} | {"pooled": None}
+    result = {"plan": plan.to_json(), "cluster_rule": f"{CLUSTER_RULE['online']} (scenario x seed x minute)",
+              "runs_done": sum(is_done(run_folder(out, s, r)) for s, r in plan.runs()), "runs": len(plan.runs()),
+              "groups": {}}
+    for name, scenarios in groups.items():
+        sums, k = pooled_sums(out, plan, scenarios)
+        if not sums:
+            continue
+        # pooled: each scenario keeps its share of the clusters in every resample
+        strata = {label: np.array([key.split("/")[0] for key in s.keys]) for label, s in sums.items()}
+        summaries = {label: summary_of(s, k[label], seed, strata[label]) for label, s in sums.items()}
+        group = {"predictors": {label: s.to_json() for label, s in summaries.items()},
+                 "ranking": ranking(summaries)}
+        if len(sums) > 1:
+            group["paired"] = paired_differences(sums, seed, next(iter(strata.values())))
+        result["groups"][name] = group
+    write_json_atomic(out / METRICS_FILE, result)
+    return result
+
+
+def ranking(summaries: dict[str, MetricsSummary], metric: str = "minFDE") -> list[dict]:
+    """Predictors from the lowest `metric` up, each with its value and 95 % interval."""
+    rows = [{"predictor": label, metric: s.min_fde, "ci95": (s.ci95 or {}).get(metric)}
+            for label, s in summaries.items()]
+    return sorted(rows, key=lambda r: float("inf") if r[metric] is None else r[metric])
