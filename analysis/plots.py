@@ -191,25 +191,43 @@ def plot_augmentation(summary: list[dict], path: Path, rows: list[dict] | None =
     return save_figure(fig, path)
 
 
-def plot_realism(result: dict, path: Path) -> Figure:
-    """One panel per quantity of realism.json: real and synthetic ECDFs (from their
-    percentiles), with the quantity's W1 / real std in the title."""
-    quantities = {k: v for k, v in result["quantities"].items() if v.get("percentiles")}
+def plot_realism(result: dict, path: Path, samples: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> Figure:
+    """One panel per quantity of realism.json: real and synthetic ECDFs as steps, each with
+    its sample count, and the quantity's W1 / real std (and its floor) in the title. With
+    `samples` ({quantity: (real, synthetic)}) the ECDFs are exact; without, they are drawn
+    from the JSON's quantiles."""
+    quantities = {k: v for k, v in result["quantities"].items() if v.get("quantiles") or v.get("percentiles")}
+    floor = result.get("floor", {}).get("quantities", {})
     cols = 4
     rows = max(1, -(-len(quantities) // cols))
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
-    levels = np.linspace(0.0, 1.0, 101)
     for ax, (name, q) in zip(axes.ravel(), quantities.items()):
-        ax.plot(q["percentiles"]["real"], levels, color="black", label="real")
-        ax.plot(q["percentiles"]["synthetic"], levels, color=COLOURS[1], label="synthetic")
-        r, syn = q["percentiles"]["real"], q["percentiles"]["synthetic"]
-        ax.set_xlim(min(r[1], syn[1]), max(r[99], syn[99]))   # the 1-99 % range: extremes squash the rest
-        ax.set(xlabel=f"{name} ({q['unit']})", ylabel="ECDF", title=f"W1/std = {q['normalised']:.2f}")
+        for side, colour in (("real", "black"), ("synthetic", COLOURS[1])):
+            if samples is not None:
+                x = np.sort(samples[name][0 if side == "real" else 1])
+                y = np.arange(1, len(x) + 1) / len(x)
+                # the ECDF at 20 000 evenly spaced ranks at most: exact there, the same picture
+                ranks = np.unique(np.linspace(0, len(x) - 1, min(len(x), 20_000)).astype(int))
+                x, y = x[ranks], y[ranks]
+            else:
+                x = np.asarray((q.get("quantiles") or q["percentiles"])[side])
+                y = np.linspace(0.0, 1.0, len(x))
+            ax.plot(x, y, color=colour, drawstyle="steps-post", label=f"{side} (n={q['n_' + side]})")
+        quantiles = q.get("quantiles") or q["percentiles"]
+        lo, hi = (np.quantile(np.r_[quantiles["real"], quantiles["synthetic"]], [0.01, 0.99]))
+        ax.set_xlim(lo, hi)   # the 1-99 % range: extremes squash the rest
+        title = "not scored: too few samples" if not q.get("scored", True) else f"W1/std = {q['normalised']:.2f}"
+        if floor.get(name, {}).get("normalised") is not None:
+            title += f" (floor {floor[name]['normalised']:.2f})"
+        ax.set(xlabel=f"{name} ({q['unit']})", ylabel="ECDF", title=title)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="lower right")
     for ax in axes.ravel()[len(quantities):]:
         ax.axis("off")
-    fig.suptitle(f"realism: score {result['score']:.2f} (sum of W1 / real std; lower is better)")
+    suptitle = f"realism: score {result['score']:.2f} (sum of W1 / real std; lower is better)"
+    if "floor" in result:
+        suptitle += f"; real against itself: {result['floor']['score']:.2f}"
+    fig.suptitle(suptitle)
     return save_figure(fig, path)
 
 
@@ -360,20 +378,20 @@ def plot_whatif(whatif: dict, path: Path) -> Figure:
     return save_figure(fig, path)
 
 
-def plot_ranking(groups: dict[str, dict], path: Path, metric: str = "minFDE") -> Figure:
-    """Per group (a scenario, or all pooled), each predictor's `metric` with its 95 %
-    interval as a horizontal error bar, best at the top."""
+def plot_ranking(groups: dict[str, dict], path: Path) -> Figure:
+    """Per group (a scenario, or all pooled), each predictor's minFDE with its 95 %
+    interval as a horizontal error bar, best at the top (a study's `ranking`)."""
     fig, axes = plt.subplots(1, len(groups), figsize=(4.5 * len(groups), 0.6 + 0.5 * max(
         len(g["ranking"]) for g in groups.values())), squeeze=False, sharex=True)
     for ax, (name, group) in zip(axes[0], groups.items()):
-        rows = [r for r in group["ranking"] if r[metric] is not None][::-1]
+        rows = [r for r in group["ranking"] if r["minFDE"] is not None][::-1]
         y = np.arange(len(rows))
-        values = np.array([r[metric] for r in rows])
+        values = np.array([r["minFDE"] for r in rows])
         err = np.array([[v - r["ci95"][0], r["ci95"][1] - v] if r["ci95"] else [0.0, 0.0]
                         for v, r in zip(values, rows)]).T.clip(0)
         ax.errorbar(values, y, xerr=err, fmt="none", ecolor="0.3", capsize=4)
         ax.scatter(values, y, c=[predictor_colour(r["predictor"]) for r in rows], zorder=3)
         ax.set_yticks(y, [r["predictor"] for r in rows])
-        ax.set(title=name, xlabel=f"{metric} (m), 95 % interval")
+        ax.set(title=name, xlabel="minFDE (m), 95 % interval")
         ax.grid(alpha=0.3, axis="x")
     return save_figure(fig, path)

@@ -49,19 +49,42 @@ def training_runs_table(histories: dict[str, list[dict]], recipes: dict[str, str
 
 
 def realism_table(result: dict) -> str:
-    """realism.json as markdown: per quantity the medians, W1 and W1 / real std, then the
-    kinematic checks of both sides."""
-    lines = ["| quantity | unit | real median | synthetic median | W1 | W1 / real std |", "|---|---|---|---|---|---|"]
+    """realism.json as markdown: per quantity the sample counts, medians, W1 and W1 / real
+    std, the floor's term and the ratio to it; then the kinematic checks and the counts of
+    non-physical values of both sides."""
+    floor = result.get("floor", {}).get("quantities", {})
+
+    def num(v: float | None, fmt: str = ".3f") -> str:
+        return "n/a" if v is None else format(v, fmt)
+
+    lines = ["| quantity | unit | n real | n synthetic | real median | synthetic median | W1 | W1 / real std "
+             "| floor | / floor |", "|---|---|---|---|---|---|---|---|---|---|"]
     for name, q in result["quantities"].items():
-        cells = [q.get("real_median"), q.get("synthetic_median"), q["wasserstein"], q["normalised"]]
-        lines.append(f"| {name} | {q['unit']} | " + " | ".join("n/a" if v is None else f"{v:.3f}" for v in cells)
-                     + " |")
-    lines.append(f"| **score** (sum) | | | | | **{result['score']:.3f}** |")
+        f = floor.get(name, {})
+        # a term left out of the score for too few samples still shows, in brackets
+        shown = num(q["normalised"]) if q.get("scored", True) or q["normalised"] is None else \
+            f"({num(q['normalised'])}, too few)"
+        lines.append(f"| {name} | {q['unit']} | {q['n_real']} | {q['n_synthetic']} | {num(q.get('real_median'))} | "
+                     f"{num(q.get('synthetic_median'))} | {num(q['wasserstein'])} | {shown} | "
+                     f"{num(f.get('normalised'))} | {num(f.get('ratio'), '.2f')} |")
+    score = f"**{result['score']:.3f}**"
+    if "floor" in result:
+        fl = result["floor"]
+        score += (f" | | **{fl['score']:.3f}** (score on its terms {fl['score_on_its_terms']:.3f}, "
+                  f"{fl['score_on_its_terms'] / fl['score']:.2f}x) |" if fl["score"] else " | | | |")
+    else:
+        score += " | | |"
+    lines.append(f"| **score** (sum over {result['score_quantities']} quantities) | | | | | | | {score}")
     checks = result["kinematic_checks"]
     lines += ["", "| kinematic check | real | synthetic |", "|---|---|---|"]
     for key in checks["real"]:
         a, b = checks["real"][key], checks["synthetic"][key]
         lines.append(f"| {key} | " + " | ".join("n/a" if v is None else f"{v:.3g}" for v in (a, b)) + " |")
+    physical = result.get("non_physical")
+    if physical:
+        for name, bound in physical["bounds"].items():
+            lines.append(f"| {name} beyond {bound:g} (samples) | {physical['real'][name]} | "
+                         f"{physical['synthetic'][name]} |")
     return "\n".join(lines)
 
 

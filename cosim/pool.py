@@ -125,8 +125,22 @@ def _stop(signum: int, frame: object) -> None:
         signal.signal(s, _ignore)                 # then raise "ignored due to race condition"
     _interrupted = True
     if _in_task:
-        raise KeyboardInterrupt
+        _raise_outside_finalisers(frame)
+        return
     os._exit(128 + signum)
+
+
+def _raise_outside_finalisers(frame: object) -> None:
+    """KeyboardInterrupt where the signal found the task, unless that is inside a __del__:
+    Python prints an exception raised there as "Exception ignored" and drops it, so the
+    task would go on. Then it is raised a millisecond later, by an alarm, once out of it."""
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            signal.signal(signal.SIGALRM, lambda signum, later: _raise_outside_finalisers(later))
+            signal.setitimer(signal.ITIMER_REAL, 0.001)
+            return
+        frame = frame.f_back
+    raise KeyboardInterrupt
 
 
 def _ignore(signum: int, frame: object) -> None:

@@ -167,8 +167,8 @@ def aggregate(out: Path, plan: StudyPlan, seed: int = 0) -> dict:
     return result
 
 
-def ranking(summaries: dict[str, MetricsSummary], metric: str = "minFDE") -> list[dict]:
-    """Predictors from the lowest `metric` up, each with its value and 95 % interval."""
-    rows = [{"predictor": label, metric: s.min_fde, "ci95": (s.ci95 or {}).get(metric)}
+def ranking(summaries: dict[str, MetricsSummary]) -> list[dict]:
+    """Predictors from the lowest minFDE up, each with its value and 95 % interval."""
+    rows = [{"predictor": label, "minFDE": s.min_fde, "ci95": (s.ci95 or {}).get("minFDE")}
             for label, s in summaries.items()]
-    return sorted(rows, key=lambda r: float("inf") if r[metric] is None else r[metric])
+    return sorted(rows, key=lambda r: float("inf") if r["minFDE"] is None else r["minFDE"])

@@ -158,3 +158,26 @@ def load_split_rows(texts: list[str]) -> pd.DataFrame:
     if tracks.empty:
         raise UserInputError(f"{', '.join(texts)}: no track rows (is the split empty?)")
     return tracks
+
+
+def load_split_and_rest(texts: list[str]) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame, str]:
+    """For realism and its floor: the rows each spec names (its split, or every row), the
+    rows of its split and the rows of the same recordings outside it (the other blocks),
+    each stacked, and which split was taken. A spec that names no split gives its test
+    blocks (the time rule's) and the rest for the floor."""
+    named, chosen, rest, taken = [], [], [], []
+    for text in texts:
+        spec = parse_spec(text)
+        tracks, in_split = load_spec(spec if spec.split is not None else replace(spec, split="test"))
+        keep = in_split.to_numpy(bool)
+        named.append(tracks[keep] if spec.split is not None else tracks)
+        chosen.append(tracks[keep])
+        rest.append(tracks[~keep])
+        taken.append(spec.split or "test")
+    named_rows, chosen_rows, rest_rows = (pd.concat(p, ignore_index=True) for p in (named, chosen, rest))
+    if named_rows.empty:
+        raise UserInputError(f"{', '.join(texts)}: no track rows (is the split empty?)")
+    if chosen_rows.empty or rest_rows.empty:
+        raise UserInputError(f"{', '.join(texts)}: the floor needs rows both in the split and outside it "
+                             "(a recording too short for the time split's blocks?)")
+    return named_rows, chosen_rows, rest_rows, "/".join(dict.fromkeys(taken))

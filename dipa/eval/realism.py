@@ -2,8 +2,14 @@
 
 Per quantity, the 1-Wasserstein distance between the real and the synthetic samples; the
 summary score is the sum over quantities of distance / standard deviation of the real
-quantity (0 for identical distributions; lower is more realistic). Kinematic checks say
-whether exported motion is self-consistent at all.
+quantity (0 for identical distributions; lower is more realistic). A quantity with fewer
+than MIN_SAMPLES samples on either side is left out of the score (a W1 of a handful of
+values is mostly noise), and said so. Kinematic checks say whether exported motion is
+self-consistent at all, and values beyond NON_PHYSICAL are counted.
+
+The floor is what real traffic scores against itself: the same recordings' other time
+blocks against the chosen ones, term by term. Synthetic traffic cannot be expected to
+score below it.
 """
 
 from __future__ import annotations
@@ -34,6 +40,13 @@ QUANTITIES: tuple[Quantity, ...] = (
     Quantity("time headway to leader", "time_headway_s", "s"),
     Quantity("post-encroachment time", "pet_s", "s"),   # the accepted gap at entries and crossings
 )
+
+
+# fewer samples than this on either side, and a quantity is left out of the score
+MIN_SAMPLES = 50
+# |value| beyond which a vehicle's motion is not physical (counted, and warned of)
+NON_PHYSICAL: dict[str, float] = {"speed": 60.0, "longitudinal acceleration": 12.0, "lateral acceleration": 10.0,
+                                  "jerk": 100.0, "yaw rate": 3.0}
 
 
 def wasserstein_1d(u: np.ndarray, v: np.ndarray) -> float:
@@ -87,30 +100,60 @@ def _kinematic_checks(m: pd.DataFrame, tracks: pd.DataFrame) -> dict[str, float 
             "overlapping_footprints": footprint_overlaps(tracks)}
 
 
-ECDF_LEVELS = np.linspace(0.0, 1.0, 101)
+# the quantiles realism.json keeps of each sample, to draw its ECDF without the data
+ECDF_LEVELS = np.linspace(0.0, 1.0, 1001)
 
 
-def compare(real: pd.DataFrame | TrafficProfile, synthetic: pd.DataFrame) -> dict:
-    """realism.json's content: per quantity the distance, the real spread, medians and both
-    samples' percentiles 0..100 (to draw ECDFs without the data); the score; the checks."""
+def non_physical_counts(p: TrafficProfile) -> dict[str, int]:
+    """Per NON_PHYSICAL quantity, how many of its samples lie beyond the bound."""
+    return {name: int((np.abs(p.samples[name]) > bound).sum()) for name, bound in NON_PHYSICAL.items()}
+
+
+def compare(real: pd.DataFrame | TrafficProfile, synthetic: pd.DataFrame | TrafficProfile) -> dict:
+    """realism.json's content: per quantity the distance, the real spread, medians, both
+    sample counts and 1001 quantiles of each (to draw ECDFs without the data); the score
+    over the quantities with at least MIN_SAMPLES on both sides; the checks and the counts
+    of non-physical values."""
     real_p = real if isinstance(real, TrafficProfile) else profile(real)
-    synth_p = profile(synthetic)
+    synth_p = synthetic if isinstance(synthetic, TrafficProfile) else profile(synthetic)
     rs, ss = real_p.samples, synth_p.samples
     per = {}
     for q in QUANTITIES:
         r, s = rs[q.name], ss[q.name]
-        if len(r) < 2 or len(s) == 0:
-            per[q.name] = {"unit": q.unit, "n_real": len(r), "n_synthetic": len(s), "wasserstein": None,
-                           "real_std": None, "normalised": None}
-            continue
-        w, sd = wasserstein_1d(r, s), float(np.std(r, ddof=1))
-        per[q.name] = {"unit": q.unit, "n_real": len(r), "n_synthetic": len(s), "wasserstein": w,
-                       "real_std": sd, "normalised": w / sd if sd > 0 else None,
-                       "real_median": float(np.median(r)), "synthetic_median": float(np.median(s)),
-                       "percentiles": {"real": np.quantile(r, ECDF_LEVELS).round(4).tolist(),
-                                       "synthetic": np.quantile(s, ECDF_LEVELS).round(4).tolist()}}
-    scored = [v["normalised"] for v in per.values() if v["normalised"] is not None]
-    result = {"score": float(np.sum(scored)), "score_quantities": len(scored), "quantities": per,
-              "kinematic_checks": {"real": real_p.checks, "synthetic": synth_p.checks},
-              "definition": "score = sum over quantities of W1(real, synthetic) / std(real); lower is better"}
-    return result
+        entry = {"unit": q.unit, "n_real": len(r), "n_synthetic": len(s), "wasserstein": None, "real_std": None,
+                 "normalised": None, "scored": False}
+        if len(r) >= 2 and len(s) >= 1:
+            w, sd = wasserstein_1d(r, s), float(np.std(r, ddof=1))
+            entry |= {"wasserstein": w, "real_std": sd, "normalised": w / sd if sd > 0 else None,
+                      "real_median": float(np.median(r)), "synthetic_median": float(np.median(s)),
+                      "quantiles": {"real": np.quantile(r, ECDF_LEVELS).round(4).tolist(),
+                                    "synthetic": np.quantile(s, ECDF_LEVELS).round(4).tolist()}}
+            entry["scored"] = entry["normalised"] is not None and min(len(r), len(s)) >= MIN_SAMPLES
+        per[q.name] = entry
+    scored = [v["normalised"] for v in per.values() if v["scored"]]
+    return {"score": float(np.sum(scored)), "score_quantities": len(scored), "quantities": per,
+            "kinematic_checks": {"real": real_p.checks, "synthetic": synth_p.checks},
+            "non_physical": {"bounds": NON_PHYSICAL, "real": non_physical_counts(real_p),
+                             "synthetic": non_physical_counts(synth_p)},
+            "definition": f"score = sum over quantities of W1(real, synthetic) / std(real), over the quantities "
+                          f"with at least {MIN_SAMPLES} samples on both sides; lower is better"}
+
+
+def with_floor(result: dict, chosen: TrafficProfile, rest: TrafficProfile, split: str) -> dict:
+    """`result` (compare(chosen, synthetic)) with the floor beside it: the same recordings'
+    other blocks (`rest`) scored against the chosen ones (`chosen`, the `split` blocks),
+    term by term, over the terms both score (`score_on_its_terms`: the result's score over
+    those terms, to compare like with like); and each term's ratio to its floor."""
+    floor = compare(chosen, rest)
+    terms = {}
+    for name, q in result["quantities"].items():
+        f = floor["quantities"][name]
+        value = f["normalised"] if q["scored"] and f["scored"] else None
+        terms[name] = {"normalised": value, "n_rest": f["n_synthetic"],
+                       "ratio": q["normalised"] / value if value else None}
+    both = [name for name, t in terms.items() if t["normalised"] is not None]
+    score = float(np.sum([terms[name]["normalised"] for name in both]))
+    same_terms = float(np.sum([result["quantities"][name]["normalised"] for name in both]))
+    return result | {"floor": {"score": score, "score_on_its_terms": same_terms, "quantities": terms, "blocks": split,
+                               "definition": f"the real recordings' other blocks scored against their {split} "
+                                             "blocks, over the terms the score counts"}}

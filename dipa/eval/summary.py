@@ -188,11 +188,15 @@ class ClusterSums:
         """Add per-instance values: clusters [N] (names), scalars {name: [N]} and steps
         {name: [N, T]}, any subset of the names."""
         names, inverse = np.unique(np.asarray(clusters).astype(str), return_inverse=True)
-        rows = self._grow(list(names))[inverse]
+        rows = self._grow(list(names))
+        # per-cluster sums by one sort and reduceat: np.add.at over [N, T] values costs the
+        # online scorer several times more
+        order = np.argsort(inverse, kind="stable")
+        starts = np.searchsorted(inverse[order], np.arange(len(names)))
         for key, values in scalars.items():
-            np.add.at(self.scalars[key], rows, values)
+            self.scalars[key][rows] += np.add.reduceat(np.asarray(values, np.float64)[order], starts)
         for key, values in steps.items():
-            np.add.at(self.steps[key], rows, values)
+            self.steps[key][rows] += np.add.reduceat(np.asarray(values, np.float64)[order], starts, axis=0)
 
     def total(self) -> tuple[dict[str, float], dict[str, np.ndarray]]:
         return ({k: float(v.sum()) for k, v in self.scalars.items()}, {k: v.sum(0) for k, v in self.steps.items()})

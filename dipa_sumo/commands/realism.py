@@ -11,11 +11,16 @@ from dipa_sumo.commands import COMMANDS
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("realism", help=COMMANDS["realism"],
-                       description="Compare speed, accelerations, jerk, yaw rate and headway to the leader "
-                                   "between real and synthetic tracks (1-Wasserstein per quantity; score = sum "
-                                   "of distance / real standard deviation, lower is better) and check the "
-                                   "exported motion for consistency. Writes realism.json and realism_ecdf.png.")
-    p.add_argument("--real", action="append", required=True, help="real data spec, repeatable")
+                       description="Compare speed, longitudinal and lateral acceleration, jerk, yaw rate, gap and "
+                                   "time headway to the leader, and post-encroachment time between real and "
+                                   "synthetic tracks (1-Wasserstein per quantity; score = sum of distance / real "
+                                   "standard deviation over the quantities with at least 50 samples on both sides, "
+                                   "lower is better), beside the floor: the real recordings' other time blocks "
+                                   "scored against the chosen ones. Checks the exported motion for consistency and "
+                                   "counts non-physical values. Writes realism.json and realism_ecdf.png.")
+    p.add_argument("--real", action="append", required=True,
+                   help="real data spec, repeatable; its split (default: the test blocks for the floor) is compared, "
+                        "and the same recordings' other blocks make the floor")
     p.add_argument("--synthetic", action="append", required=True, help="synthetic data spec, repeatable")
     p.add_argument("--out", type=Path, required=True, help="folder for realism.json and realism_ecdf.png")
     p.add_argument("--overwrite", action="store_true", help="replace an existing realism.json")
@@ -31,17 +36,32 @@ def run(args: argparse.Namespace) -> None:
 
 def _run(args: argparse.Namespace) -> None:
     refuse_overwrite(args.out / "realism.json", args.overwrite)
-    from dipa.data.specs import load_split_rows
+    from dipa.data.specs import load_split_and_rest, load_split_rows
 
-    real, synthetic = load_split_rows(args.real), load_split_rows(args.synthetic)
+    real, chosen, rest, split = load_split_and_rest(args.real)
+    synthetic = load_split_rows(args.synthetic)
     from analysis.plots import plot_realism  # after the data's checks: matplotlib
     from analysis.tables import realism_table
-    from dipa.eval.realism import compare
+    from dipa.eval.realism import MIN_SAMPLES, compare, profile, with_floor
 
-    result = compare(real, synthetic)
+    real_p, synthetic_p = profile(real), profile(synthetic)
+    chosen_p = real_p if len(chosen) == len(real) else profile(chosen)
+    result = with_floor(compare(real_p, synthetic_p), chosen_p, profile(rest), split)
     result.update(real=args.real, synthetic=args.synthetic)
     write_json_atomic(args.out / "realism.json", result)
-    plot_realism(result, args.out / "realism_ecdf.png")
+    plot_realism(result, args.out / "realism_ecdf.png",
+                 {name: (real_p.samples[name], synthetic_p.samples[name]) for name in result["quantities"]})
     print(realism_table(result))
-    print(f"realism score {result['score']:.3f} (sum over {result['score_quantities']} quantities of "
-          f"W1 / real std; lower is better); wrote {args.out}/realism.json and realism_ecdf.png")
+    for side in ("real", "synthetic"):
+        for name, count in result["non_physical"][side].items():
+            if count:
+                print(f"warning: {side}: {count} samples of {name} beyond {result['non_physical']['bounds'][name]:g} "
+                      f"{result['quantities'][name]['unit']} (not physical; check the tracks)")
+    unscored = [n for n, q in result["quantities"].items() if not q["scored"]]
+    if unscored:
+        print(f"note: left out of the score for fewer than {MIN_SAMPLES} samples on a side: {', '.join(unscored)}")
+    floor = result["floor"]
+    print(f"realism score {result['score']:.3f} (sum over {result['score_quantities']} quantities of W1 / real std; "
+          f"lower is better); the floor, real {split} blocks against the other blocks: {floor['score']:.3f} "
+          f"(the score over the same terms: {floor['score_on_its_terms']:.3f}); wrote {args.out}/realism.json and "
+          "realism_ecdf.png")

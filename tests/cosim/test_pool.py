@@ -30,6 +30,18 @@ def _interrupt_or_mark(item: tuple[str, str]) -> None:
     Path(path).touch()
 
 
+class _SignalledInItsFinaliser:
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGTERM)   # the stop arrives while Python runs a finaliser
+        time.sleep(0.05)
+
+
+def _signalled_in_a_finaliser(path: str) -> None:
+    _SignalledInItsFinaliser()                 # collected at once, inside its __del__ the signal lands
+    time.sleep(5)
+    Path(path).touch()                         # the task went on: the stop was lost
+
+
 def _sleep(seconds: float) -> float:
     time.sleep(seconds)
     return seconds
@@ -53,6 +65,19 @@ def test_a_worker_interrupted_by_ctrl_c_runs_none_of_its_queued_tasks(tmp_path, 
     assert done.stdout.strip() == "interrupted"
     # the interpreter's exit waits for the pool's workers: a queued task would have run by now
     assert not (tmp_path / "first").exists() and not (tmp_path / "queued").exists()
+
+
+def test_a_stop_that_lands_in_a_finaliser_still_stops_the_task(tmp_path):
+    script = ("from cosim.pool import run_tasks\n"
+              "from tests.cosim.test_pool import _signalled_in_a_finaliser\n"
+              "try:\n"
+              f"    run_tasks(_signalled_in_a_finaliser, [{str(tmp_path / 'went_on')!r}], backend='process', "
+              "workers=1)\n"
+              "except KeyboardInterrupt:\n"
+              "    print('interrupted')\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert done.stdout.strip() == "interrupted" and "Exception ignored" not in done.stderr, done.stderr
+    assert not (tmp_path / "went_on").exists()
 
 
 @pytest.mark.parametrize("method", START_METHODS)

@@ -16,10 +16,17 @@ def test_realism_of_a_sumo_shard_against_the_real_roundabout_with_report(interac
     assert main(["realism", "--real", f"interaction:{real}", "--synthetic", f"sumo:{tmp_path / 'synth'}",
                  "--out", str(out)]) == 0
     result = json.loads((out / "realism.json").read_text())
-    assert result["score_quantities"] == 8 and result["score"] > 0
+    scored = [n for n, q in result["quantities"].items() if min(q["n_real"], q["n_synthetic"]) >= 50]
+    assert result["score_quantities"] == len(scored) >= 5 and result["score"] > 0
+    # the floor: the recording's test blocks against its other blocks, below the synthetic score
+    assert result["floor"]["blocks"] == "test" and 0 < result["floor"]["score"] < result["floor"]["score_on_its_terms"]
+    assert set(result["non_physical"]["real"]) == {"speed", "longitudinal acceleration", "lateral acceleration",
+                                                   "jerk", "yaw rate"}
     assert result["kinematic_checks"]["real"]["overlapping_footprints"] == 0
     assert (out / "realism_ecdf.png").stat().st_size > 10_000
-    assert "realism score" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "realism score" in printed and "the floor, real test blocks against the other blocks" in printed
+    assert "| n real | n synthetic |" in printed
     assert main(["report", str(out), "--out", str(tmp_path / "report")]) == 0
     assert "## Realism: realism" in (tmp_path / "report" / "report.md").read_text()
     assert main(["realism", "--real", f"interaction:{real}", "--synthetic", f"sumo:{tmp_path / 'synth'}",

@@ -2,7 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dipa.eval.realism import compare, wasserstein_1d
+from dipa.eval.realism import QUANTITIES, TrafficProfile, compare, wasserstein_1d
 from tests.conftest import straight_track
 
 
@@ -39,3 +39,50 @@ def test_same_traffic_scores_zero_and_faster_traffic_scores_its_speed_difference
     assert faster["quantities"]["gap to leader"]["wasserstein"] == pytest.approx(0.0, abs=1e-9)
     # a real spread of zero cannot normalise: those quantities are left out of the score
     assert faster["score_quantities"] < 8
+
+
+def _profile(speeds: np.ndarray, n_other: int = 100) -> TrafficProfile:
+    rest = {q.name: np.arange(n_other, dtype=float) for q in QUANTITIES}
+    return TrafficProfile(rest | {"speed": np.asarray(speeds, float)}, {})
+
+
+def test_the_floor_is_real_against_itself_term_by_term_by_hand():
+    from dipa.eval.realism import with_floor
+
+    chosen = _profile(np.arange(100.0))              # the test blocks: speeds 0..99 m/s
+    rest = _profile(np.arange(100.0) + 5.0)           # the other blocks: 5 m/s faster throughout
+    synthetic = _profile(np.arange(100.0) + 20.0)
+    result = with_floor(compare(chosen, synthetic), chosen, rest, "test")
+    std = np.std(np.arange(100.0), ddof=1)            # 29.011
+    assert result["quantities"]["speed"]["normalised"] == pytest.approx(20.0 / std)
+    assert result["floor"]["quantities"]["speed"]["normalised"] == pytest.approx(5.0 / std)
+    assert result["floor"]["quantities"]["speed"]["ratio"] == pytest.approx(4.0)
+    # every other term is the same sample on all three sides: zero, and zero floor
+    assert result["floor"]["score"] == pytest.approx(5.0 / std) and result["floor"]["blocks"] == "test"
+
+
+def test_a_term_with_too_few_samples_is_shown_but_not_scored():
+    from dipa.eval.realism import MIN_SAMPLES
+
+    few = _profile(np.arange(MIN_SAMPLES - 1.0))
+    result = compare(_profile(np.arange(100.0)), few)
+    assert not result["quantities"]["speed"]["scored"] and result["quantities"]["speed"]["normalised"] > 0
+    assert result["score_quantities"] == 7
+
+
+def test_non_physical_values_are_counted():
+    result = compare(_profile(np.arange(100.0)), _profile(np.r_[np.arange(98.0), 61.0, 75.0]))
+    assert result["non_physical"]["synthetic"]["speed"] == 2 + 37     # 61-97 and the two added
+    assert result["non_physical"]["real"]["speed"] == 39
+
+
+def test_split_and_rest_partition_a_recording(tmp_path):
+    from dipa.data.specs import load_split_and_rest
+    from tests.conftest import small_recording
+
+    spec = small_recording(tmp_path)
+    named, chosen, rest, split = load_split_and_rest([spec])
+    assert split == "test" and len(named) == len(chosen) + len(rest) == 180
+    assert set(chosen["frame"]).isdisjoint(rest["frame"])
+    named, chosen, rest, split = load_split_and_rest([spec + "?split=val"])
+    assert split == "val" and len(named) == len(chosen) and len(chosen) + len(rest) == 180
