@@ -305,8 +305,9 @@ def plot_shards_on_maps(shards: list[tuple[str, pd.DataFrame, Path]], path: Path
 
 
 def plot_conflict_scores(conflicts: dict, pairs, path: Path) -> Figure:
-    """Reliability diagram (10 equal-width bins, point size by count) and ROC curve of each
-    predictor's conflict probability against the realised conflicts."""
+    """Reliability diagram (10 equal-width bins, point size by count, each bin's count
+    written beside it) and ROC curve of each predictor's conflict probability against the
+    realised conflicts, with the number of them and each score's 95 % interval."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
     axes[0].plot([0, 1], [0, 1], ":", color="grey", label="perfectly calibrated")
     axes[1].plot([0, 1], [0, 1], ":", color="grey", label="chance")
@@ -318,19 +319,33 @@ def plot_conflict_scores(conflicts: dict, pairs, path: Path) -> Figure:
         axes[0].plot([b["predicted"] for b in bins], [b["realised"] for b in bins], "-", color=colour, alpha=0.5)
         axes[0].scatter([b["predicted"] for b in bins], [b["realised"] for b in bins],
                         s=[10 + 90 * np.sqrt(b["n"] / max(c["n_pairs"], 1)) for b in bins], color=colour,
-                        label=f"{name} (ECE {c['ece']:.3f})" if c["ece"] is not None else name)
+                        label=f"{name} (ECE {_with_interval(c, 'ece')})")
+        for b in bins:         # every bin's count: a frequency of 3 pairs is not one of 3000
+            axes[0].annotate(str(b["n"]), (b["predicted"], b["realised"]), fontsize=6, color=colour,
+                             xytext=(3, 3), textcoords="offset points")
         g = pairs[pairs["predictor"] == name]
         fpr, tpr = _roc_points(g["probability"].to_numpy(float), g["realised"].to_numpy(bool))
-        auc = f"AUC {c['auc']:.3f}" if c["auc"] is not None else "AUC n/a"
-        axes[1].plot(fpr, tpr, "-", color=colour, label=f"{name} ({auc})")
-    n = max((c["n_pairs"] for c in conflicts.values() if isinstance(c, dict) and "n_pairs" in c), default=0)
+        axes[1].plot(fpr, tpr, "-", color=colour, label=f"{name} (AUC {_with_interval(c, 'auc')}, "
+                                                         f"AUPRC {_with_interval(c, 'average_precision')})")
+    scored = [c for c in conflicts.values() if isinstance(c, dict) and "n_pairs" in c]
+    n = max((c["n_pairs"] for c in scored), default=0)
+    positives = max((c["n_realised"] for c in scored), default=0)
     axes[0].set(xlabel="predicted conflict probability", ylabel="realised conflict frequency",
-                title=f"reliability ({n} pairs)", xlim=(0, 1), ylim=(0, 1))
-    axes[1].set(xlabel="false positive rate", ylabel="true positive rate", title="ROC")
+                title=f"reliability ({n} pairs; pairs per bin beside it)", xlim=(0, 1), ylim=(0, 1))
+    axes[1].set(xlabel="false positive rate", ylabel="true positive rate",
+                title=f"ROC ({positives} realised conflicts; 95 % intervals)")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return save_figure(fig, path)
+
+
+def _with_interval(c: dict, key: str) -> str:
+    """A conflict score with its 95 % interval where it has one ('n/a' without the score)."""
+    if c.get(key) is None:
+        return "n/a"
+    ci = (c.get("ci95") or {}).get(key)
+    return f"{c[key]:.3f}" + (f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else "")
 
 
 def _roc_points(p: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

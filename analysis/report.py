@@ -16,7 +16,14 @@ from analysis.kn_sweep import kn_sweep
 from analysis.road_map import draw_lanelet2_map, draw_sumo_network
 from analysis.runs import RunOutputs, load_run, recipe_key, unique_labels
 from analysis.scene_plot import plot_risky_pair, plot_scenes
-from analysis.tables import agent_type_table, methods_table, realism_table, toy_fork_table, training_runs_table
+from analysis.tables import (
+    agent_type_table,
+    conflict_table,
+    methods_table,
+    realism_table,
+    toy_fork_table,
+    training_runs_table,
+)
 from dipa.data.interaction import load_interaction
 from dipa.data.specs import load_spec, parse_spec
 from dipa.data.tracks import FRAME_DT_S
@@ -249,17 +256,7 @@ def _conflicts_section(r: RunOutputs, out: Path) -> list[str]:
     pairs = pd.read_parquet(r.path / "conflicts.parquet")
     plots.plot_conflict_scores(block, pairs, out / f"conflicts_{r.slug}.png")
 
-    def fmt(v) -> str:
-        return f"{v:.3f}" if v is not None else "n/a"
-
-    rows = ["| predictor | type | pairs | realised | Brier | AUC | ECE |", "|---|---|---|---|---|---|---|"]
-    for name, c in block.items():
-        if not isinstance(c, dict) or "n_pairs" not in c:
-            continue
-        extra = [("SUMO SSM device", c["ssm"])] if "ssm" in c else []
-        for kind, s in [("all", c), *sorted(c["by_type"].items()), *extra]:
-            rows.append(f"| {name} | {kind} | {s['n_pairs']} | {s['n_realised']} | {fmt(s['brier'])} | "
-                        f"{fmt(s['auc'])} | {fmt(s['ece'])} |")
+    rows = conflict_table(block).splitlines()
     scene = []
     multi = [n for n, m in r.online["predictors"].items() if m["K"] > 1] or list(r.online["predictors"])
     risky = pairs[pairs["predictor"] == multi[0]].sort_values("probability", ascending=False).head(1)
@@ -275,5 +272,9 @@ def _conflicts_section(r: RunOutputs, out: Path) -> list[str]:
     against = (f" The SUMO SSM device rows score the same probabilities against the device's conflicts "
                f"(TTC < {ssm['TTC']} s, DRAC > {ssm['DRAC']} m/s², PET < {ssm['PET']} s within the horizon)."
                if ssm else "")
-    return ["### Conflict risk", "", f"Conflict: {block.get('definition', '')}.{against}", "",
+    intervals = (" Brackets: 95 % intervals over simulated minutes (whole minutes of pairs resampled). Over a few "
+                 "minutes and a handful of realised conflicts they understate the uncertainty: pool many seeds "
+                 "(`study --conflicts`) before resting on a score."
+                 if any(isinstance(c, dict) and c.get("ci95") for c in block.values()) else "")
+    return ["### Conflict risk", "", f"Conflict: {block.get('definition', '')}.{against}{intervals}", "",
             f"![conflict reliability and ROC](conflicts_{r.slug}.png)", "", *rows, "", *scene]

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from analysis import plots
+from analysis.tables import conflict_table
 from dipa.eval.summary import MetricsSummary, format_paired, format_table
 from dipa.io.atomic import write_text_atomic
 
@@ -35,5 +36,8 @@ def write_study_report(metrics: dict, out: Path) -> Path:
         if "paired" in group:
             md += ["```", format_paired(group["paired"]), "```", ""]
         md += [f"![metrics against horizon](study_horizon_{slug}.png)", ""]
+        if group.get("conflicts"):
+            md += [f"Conflict risk, {name}: " + group["conflicts"]["definition"] + ".", "",
+                   conflict_table(group["conflicts"]), ""]
     write_text_atomic(out / "study.md", "\n".join(md))
     return out / "study.md"

@@ -95,3 +95,24 @@ def toy_fork_table(outcomes: list[dict], nominal_left_share: float) -> str:
     lines += [f"| {o['variant']} | {o['left_ade_m']:.2f} | {o['right_ade_m']:.2f} | {o['left_mass']:.2f} | "
               f"{o['data_left_share']:.2f} |" for o in outcomes]
     return "\n".join(lines)
+
+
+def conflict_table(block: dict) -> str:
+    """A conflicts block (simulate's, evaluate's or a study group's) as markdown: per
+    predictor and conflict type (and against SUMO's SSM device) the pairs, the realised
+    conflicts, Brier, AUC, AUPRC and ECE, each with its 95 % interval where it has one."""
+    def cell(s: dict, key: str) -> str:
+        if s.get(key) is None:
+            return "n/a"
+        ci = (s.get("ci95") or {}).get(key)
+        return f"{s[key]:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
+
+    rows = ["| predictor | type | pairs | realised | Brier | AUC | AUPRC | ECE |", "|---|---|---|---|---|---|---|---|"]
+    for name, c in block.items():
+        if not isinstance(c, dict) or "n_pairs" not in c:
+            continue
+        extra = [("SUMO SSM device", c["ssm"])] if "ssm" in c else []
+        for kind, s in [("all", c), *sorted(c["by_type"].items()), *extra]:
+            rows.append(f"| {name} | {kind} | {s['n_pairs']} | {s['n_realised']} | "
+                        + " | ".join(cell(s, k) for k in ("brier", "auc", "average_precision", "ece")) + " |")
+    return "\n".join(rows)

@@ -21,6 +21,7 @@ from cosim.network_lanes import network_lane_pieces, network_lanes
 from cosim.online_predicting import OnlinePredicting, OutputSink, PredictingOutcome, PredictorFailed, interrupted_at
 from cosim.prediction_worker import PredictionWorker, worker_is_possible
 from cosim.recorder import TrackRecorder
+from cosim.scoring import minute_cluster
 from cosim.simulation import SumoSimulation
 from cosim.ssm import SSM_THRESHOLDS, read_ssm, ssm_flags
 from dipa import __version__
@@ -144,13 +145,17 @@ def run_online(sim: SumoSimulation, predictors: dict[str, Predictor], cfg: Windo
             metrics["paired"] = outcome.paired
         pairs = outcome.conflict_pairs
         if conflicts:
-            block = summarise_conflicts(pairs)
+            def minutes(g: pd.DataFrame) -> np.ndarray:   # the clusters the metrics' intervals resample
+                return np.array([minute_cluster(f) for f in g["frame"]])
+
+            block = summarise_conflicts(pairs, clusters=minutes, seed=seed)
             if sim.ssm_log is not None:
                 sim.close()            # SUMO completes the device's log when the run ends
                 pairs["ssm_conflict"] = ssm_flags(pairs, read_ssm(sim.ssm_log), FRAME_DT_S, cfg.future_frames)
+                against_ssm = summarise_conflicts(pairs.assign(realised=pairs["ssm_conflict"]), clusters=minutes,
+                                                  seed=seed)
                 for name, c in block.items():
-                    c["ssm"] = summarise_conflicts(pairs.assign(realised=pairs["ssm_conflict"]))[name] | {
-                        "thresholds": SSM_THRESHOLDS}
+                    c["ssm"] = against_ssm[name] | {"thresholds": SSM_THRESHOLDS}
             metrics["conflicts"] = block | {"definition": CONFLICT_DEFINITION}
         if out_dir is not None:
             write_outputs(out_dir, metrics, sim, seed, pairs, outcome.cluster_sums)

@@ -19,10 +19,12 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from cosim.pool import run_tasks
 from dipa.errors import UserInputError
-from dipa.eval.intervals import CLUSTER_RULE
+from dipa.eval.conflict_scoring import CONFLICT_DEFINITION, summarise_conflicts
+from dipa.eval.intervals import CLUSTER_RULE, ONLINE_CLUSTER_S
 from dipa.eval.summary import ClusterSums, MetricsSummary, paired_differences, summary_of
 from dipa.io.atomic import write_json_atomic
 from dipa.io.cluster_sums import CLUSTER_SUMS_FILE, read_cluster_sums
@@ -44,6 +46,7 @@ class StudyPlan:
     warmup_s: float = 60.0
     predict_every_s: float = 1.0
     fit: str | None = None
+    conflicts: bool = False       # score conflict risk too (simulate --conflicts), pooled the same way
 
     def runs(self) -> list[tuple[str, int]]:
         return [(scenario, seed) for scenario in self.scenarios for seed in self.seeds]
@@ -110,6 +113,7 @@ def run_study(plan: StudyPlan, out: Path, workers: int = 1, backend: str = "proc
                        "--threads", str(threads), "--force"]
             command += [a for p in plan.predictors for a in ("--predictor", p)]
             command += ["--fit", plan.fit] if plan.fit else []
+            command += ["--conflicts"] if plan.conflicts else []
             # parallel runs each keep to one process: a prediction worker beside each would
             # put two processes on every core
             command += ["--in-process"] if workers > 1 else []
@@ -162,9 +166,39 @@ def aggregate(out: Path, plan: StudyPlan, seed: int = 0) -> dict:
                  "ranking": ranking(summaries)}
         if len(sums) > 1:
             group["paired"] = paired_differences(sums, seed, next(iter(strata.values())))
+        if plan.conflicts:
+            group["conflicts"] = pooled_conflicts(out, plan, scenarios, seed)
         result["groups"][name] = group
     write_json_atomic(out / METRICS_FILE, result)
     return result
+
+
+def pooled_conflicts(out: Path, plan: StudyPlan, scenarios: tuple[str, ...] | None, seed: int = 0) -> dict:
+    """The conflict scores of the done runs of `scenarios` (all: None) pooled: every pair of
+    every run, with intervals over scenario/seedS/minute clusters resampled within each
+    scenario, and against SUMO's SSM device where the runs have it."""
+    parts = []
+    for scenario, run_seed in plan.runs():
+        folder = run_folder(out, scenario, run_seed)
+        wanted = scenarios is None or scenario in scenarios
+        if wanted and is_done(folder) and (folder / "conflicts.parquet").is_file():
+            pairs = pd.read_parquet(folder / "conflicts.parquet")
+            minute = (pairs["time_s"] // ONLINE_CLUSTER_S).astype(int)
+            parts.append(pairs.assign(cluster=[f"{scenario}/seed{run_seed}/min{m:04d}" for m in minute]))
+    if not parts:
+        return {}
+    pairs = pd.concat(parts, ignore_index=True)
+
+    def clusters(g: pd.DataFrame) -> np.ndarray:
+        return g["cluster"].to_numpy()
+
+    block = summarise_conflicts(pairs, clusters=clusters, seed=seed, stratified=True)
+    if "ssm_conflict" in pairs:
+        against = summarise_conflicts(pairs.assign(realised=pairs["ssm_conflict"]), clusters=clusters, seed=seed,
+                                      stratified=True)
+        for name, c in block.items():
+            c["ssm"] = against[name]
+    return block | {"definition": CONFLICT_DEFINITION}
 
 
 def ranking(summaries: dict[str, MetricsSummary]) -> list[dict]:

@@ -110,14 +110,19 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float | None:
 
 def find_decisions(sim: SumoSimulation, predictor: Predictor, cfg: WindowConfig, seed: int, count: int,
                    ego: str | None) -> list[dict]:
-    """Run until `count` decision points are found; each holds the frame, the ego, every
-    predicted target's world mixture and its state now."""
+    """Run until `count` decision points are found, spread over the run: the k-th is taken
+    no earlier than k / count of the way through the time that leaves a horizon. Each holds
+    the frame, the ego, every predicted target's world mixture and its state now."""
     sim.reset(seed)
     decisions, taken = [], set()
     centre = np.asarray(sim.scenario.centre)
+    start = sim.frame
+    spacing = max(DECISION_EVERY_FRAMES, (sim.end_frame - cfg.future_frames - start) // max(count, 1))
     while not sim.done and len(decisions) < count:
         sim.step()
         if sim.frame % DECISION_EVERY_FRAMES or sim.frame + cfg.future_frames > sim.end_frame:
+            continue
+        if sim.frame < start + len(decisions) * spacing:
             continue
         scene = current_scene(sim, cfg)
         if scene is None:

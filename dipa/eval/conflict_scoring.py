@@ -10,6 +10,8 @@ from the two headings now (dipa.eval.conflicts.conflict_type).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pandas as pd
 
@@ -19,6 +21,7 @@ from dipa.data.tracks import FRAME_DT_S, footprint_sizes
 from dipa.eval.conflicts import (
     DEFAULT_MARGIN_M,
     AgentMixture,
+    average_precision,
     brier,
     conflict_probabilities,
     conflict_type,
@@ -26,6 +29,7 @@ from dipa.eval.conflicts import (
     reliability,
     roc_auc,
 )
+from dipa.eval.intervals import BOOTSTRAP_REPLICATES, interval
 from dipa.geometry import rectangles_distance
 from dipa.io.prediction_file import PredictionArrays
 
@@ -138,31 +142,68 @@ def post_encroachment_times(paths: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     return gaps.reindex(pd.MultiIndex.from_arrays([low, high])).to_numpy(float)
 
 
-def summarise_conflicts(pairs: pd.DataFrame, margin_m: float = DEFAULT_MARGIN_M) -> dict:
-    """Per predictor: n_pairs, n_realised, brier, auc, ece (10 bins), the reliability bins
-    and the same scores by conflict type; null scores where a set cannot have them (AUC
-    needs both outcomes)."""
+def summarise_conflicts(pairs: pd.DataFrame, margin_m: float = DEFAULT_MARGIN_M,
+                        clusters: Callable[[pd.DataFrame], np.ndarray] | None = None, seed: int = 0,
+                        stratified: bool = False) -> dict:
+    """Per predictor: n_pairs, n_realised, brier, auc, average_precision (AUPRC), ece (10
+    bins), the reliability bins with their counts and the same scores by conflict type;
+    null scores where a set cannot have them (AUC needs both outcomes). With `clusters`
+    (the pairs -> each pair's bootstrap cluster, e.g. its simulated minute), `ci95` holds
+    each score's 95 % cluster-bootstrap interval and `n_clusters` their number; with
+    `stratified`, clusters named 'STRATUM/...' (a study's 'scenario/seedS/minute') are
+    resampled within their stratum."""
     out = {}
     for name, g in pairs.groupby("predictor"):
         out[name] = _scores(g) | {"margin_m": margin_m, "reliability": reliability(g["probability"], g["realised"]),
                                   "by_type": {t: _scores(s) for t, s in g.groupby("type")}}
+        if clusters is not None:
+            keys = np.asarray(clusters(g)).astype(str)
+            strata = np.array([k.split("/")[0] for k in keys]) if stratified else None
+            out[name] |= {"ci95": _score_intervals(g, keys, seed, strata), "n_clusters": len(set(keys))}
     return out
+
+
+_SCORES = {"brier": brier, "auc": roc_auc, "average_precision": average_precision, "ece": expected_calibration_error}
 
 
 def _scores(g: pd.DataFrame) -> dict:
     p, y = g["probability"].to_numpy(float), g["realised"].to_numpy(bool)
+    return {"n_pairs": len(g), "n_realised": int(y.sum())} | {k: _finite(fn(p, y)) for k, fn in _SCORES.items()}
 
-    def finite(v: float) -> float | None:   # JSON has no NaN: a score that cannot be computed is null
-        return v if np.isfinite(v) else None
 
-    return {"n_pairs": len(g), "n_realised": int(y.sum()), "brier": finite(brier(p, y)),
-            "auc": finite(roc_auc(p, y)), "ece": finite(expected_calibration_error(p, y))}
+def _finite(v: float) -> float | None:     # JSON has no NaN: a score that cannot be computed is null
+    return float(v) if np.isfinite(v) else None
+
+
+def _score_intervals(g: pd.DataFrame, keys: np.ndarray, seed: int, strata: np.ndarray | None = None
+                     ) -> dict[str, list[float] | None] | None:
+    """Each score's 95 % interval over resamples of whole clusters of pairs (keys [N];
+    within strata [N] where given; None with fewer than two clusters); a resample without
+    a realised conflict has no AUC or AUPRC and is left out of theirs."""
+    names, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    if len(names) < 2:
+        return None
+    p, y = g["probability"].to_numpy(float), g["realised"].to_numpy(bool)
+    members = [np.flatnonzero(inverse == c) for c in range(len(names))]
+    of_cluster = np.zeros(len(names)) if strata is None else np.asarray(strata)[first]
+    groups = [np.flatnonzero(of_cluster == s) for s in dict.fromkeys(of_cluster.tolist())]
+    rng = np.random.default_rng(seed)
+    reps = np.full((BOOTSTRAP_REPLICATES, len(_SCORES)), np.nan)
+    for r in range(BOOTSTRAP_REPLICATES):
+        picked = np.concatenate([rng.choice(group, len(group)) for group in groups])
+        rows = np.concatenate([members[c] for c in picked])
+        reps[r] = [fn(p[rows], y[rows]) for fn in _SCORES.values()]
+    bounds = interval(reps)
+    return {k: [float(bounds[0, i]), float(bounds[1, i])] if np.isfinite(bounds[:, i]).all() else None
+            for i, k in enumerate(_SCORES)}
 
 
 def conflict_line(name: str, c: dict) -> str:
     """One printed line of a predictor's conflict scores."""
     def scores(d: dict) -> str:
-        return ", ".join(f"{k} {d[k]:.3f}" if d[k] is not None else f"{k} n/a" for k in ("brier", "auc", "ece"))
+        ci = d.get("ci95") or {}
+        return ", ".join((f"{k} {d[k]:.3f}" + (f" [{ci[k][0]:.3f}, {ci[k][1]:.3f}]" if ci.get(k) else ""))
+                         if d.get(k) is not None else f"{k} n/a" for k in ("brier", "auc", "average_precision", "ece"))
 
     line = f"{name} conflict risk: {c['n_pairs']} pairs, {c['n_realised']} realised conflicts; {scores(c)}"
     if "ssm" in c:

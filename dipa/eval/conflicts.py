@@ -190,6 +190,23 @@ def roc_auc(p: np.ndarray, y: np.ndarray) -> float:
     return float((ranks[:len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
 
 
+def average_precision(p: np.ndarray, y: np.ndarray) -> float:
+    """Area under the precision-recall curve as the mean precision at each distinct
+    threshold, weighted by the recall it adds (AUPRC; tied probabilities form one
+    threshold); NaN without a realised conflict. A chance predictor scores the share of
+    positives, not 0.5: the figure to read where positives are rare."""
+    p, y = np.asarray(p, float), np.asarray(y, bool)
+    if not y.any():
+        return float("nan")
+    order = np.argsort(-p, kind="stable")
+    p, y = p[order], y[order]
+    last = np.r_[np.flatnonzero(np.diff(p)), len(p) - 1]          # the last row of each threshold
+    true_pos = np.cumsum(y)[last]
+    precision = true_pos / (last + 1)
+    recall_gain = np.diff(np.r_[0, true_pos]) / y.sum()
+    return float((precision * recall_gain).sum())
+
+
 def expected_calibration_error(p: np.ndarray, y: np.ndarray, bins: int = 10) -> float:
     """Expected calibration error over `bins` equal-width bins of predicted probability."""
     p, y = np.asarray(p, float), np.asarray(y, float)

@@ -66,7 +66,7 @@ def split_label(text: str) -> tuple[str | None, str]:
 
 
 def known_plugins_line() -> str:
-    """The installed plugins' names for --help and errors ('' when there are none)."""
+    """The installed plugins' names, for the error of an unknown spec ('' when there are none)."""
     names = sorted(installed_plugins())
     return f"installed plugins: {', '.join(names)}" if names else ""
 

@@ -68,6 +68,7 @@ def _run(args: argparse.Namespace) -> None:
     # after the checks: a mistake is refused before torch loads
     from cosim.parallel_evaluation import predict_and_keep, predict_in_parallel
     from dipa.data.datasets import drivable_areas, load_instances
+    from dipa.data.instances import WindowConfig
     from dipa.eval.conflict_scoring import CONFLICT_DEFINITION, conflict_line, score_conflicts, summarise_conflicts
     from dipa.eval.evaluation import instance_offroad, time_block_clusters
     from dipa.eval.intervals import CLUSTER_RULE
@@ -84,11 +85,15 @@ def _run(args: argparse.Namespace) -> None:
     if plain_cv and fit_spec is not None and fit_spec == spec:
         print(f"warning: --fit names the evaluated data itself: {', '.join(plain_cv)} is fitted on the instances "
               "it is scored on, so its NLL is optimistic (fit on a train split instead)")
-    elif plain_cv and fit_spec is None:
-        print(f"note: {', '.join(plain_cv)} uses the shipped constant-velocity parameters, fitted on synthetic SUMO "
-              f"traffic ({SHIPPED_CV.name}); --fit SPEC fits them on other data")
     loaded = load_predictors({label: with_shipped_model(text) for label, text in specs.items()}, args.fit, device,
                              plain_cv=str(SHIPPED_CV))
+    for label in plain_cv if fit_spec is None else ():
+        if loaded.sources[label]["spec"] == "cv":       # no shipped parameters for this horizon
+            print(f"note: {label} predicts with untuned spreads: the shipped parameters are for a "
+                  f"{WindowConfig.future_frames}-frame horizon; --fit SPEC fits them")
+        else:
+            print(f"note: {label} uses the shipped constant-velocity parameters, fitted on synthetic SUMO traffic "
+                  f"({SHIPPED_CV.name}); --fit SPEC fits them on other data")
     instances = load_instances(spec, loaded.window.windowing())
     clusters = time_block_clusters(instances.scene, instances.frame)
     accumulators: dict[str, MetricsAccumulator] = {}
@@ -127,7 +132,10 @@ def _run(args: argparse.Namespace) -> None:
     conflicts = None
     if args.conflicts:
         conflicts = score_conflicts(blocks, load_spec(spec)[0], seed=args.seed)
-        for name, c in summarise_conflicts(conflicts).items():
+        conflict_summary = summarise_conflicts(
+            conflicts, clusters=lambda g: time_block_clusters(g["scene"].to_numpy(), g["frame"].to_numpy()),
+            seed=args.seed)
+        for name, c in conflict_summary.items():
             print(conflict_line(name, c))
     if args.out:
         payload = {"predictors": {label: r.to_json() | {"source": loaded.sources[label]}
@@ -136,7 +144,7 @@ def _run(args: argparse.Namespace) -> None:
         if paired is not None:
             payload["paired"] = paired
         if conflicts is not None:
-            payload["conflicts"] = summarise_conflicts(conflicts) | {"definition": CONFLICT_DEFINITION}
+            payload["conflicts"] = conflict_summary | {"definition": CONFLICT_DEFINITION}
             with atomic_output(args.out.with_name(args.out.stem + ".conflicts.parquet")) as tmp:
                 conflicts.to_parquet(tmp, index=False)
         write_cluster_sums(cluster_sums_path(args.out), {label: acc.sums for label, acc in accumulators.items()},

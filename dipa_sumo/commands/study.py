@@ -40,6 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--backend", choices=[b for b in BACKENDS if b != "sequential"], default="process",
                    help="where runs go with --workers > 1: local processes or a Ray cluster (whose nodes share --out)")
     p.add_argument("--threads", type=int, default=1, help="torch threads of each run (default: 1)")
+    p.add_argument("--conflicts", action="store_true",
+                   help="score conflict risk too (simulate --conflicts), pooled with intervals over seeds x minutes")
     p.add_argument("--overwrite", action="store_true", help="rerun every run, and replace another plan's study")
     p.add_argument("--seed", type=int, default=0, help="seed of the intervals' bootstrap")
     p.set_defaults(run=run)
@@ -79,7 +81,8 @@ def run(args: argparse.Namespace) -> None:
     from analysis.study_report import write_study_report
     from cosim.study import StudyPlan, aggregate, run_study
 
-    plan = StudyPlan(scenarios, seeds, args.minutes, tuple(args.predictor), args.warmup, args.predict_every, args.fit)
+    plan = StudyPlan(scenarios, seeds, args.minutes, tuple(args.predictor), args.warmup, args.predict_every, args.fit,
+                     args.conflicts)
     with exclusive_output(args.out):
         failed = run_study(plan, args.out, workers, args.backend, args.overwrite, args.threads)
         metrics = aggregate(args.out, plan, args.seed)

@@ -16,7 +16,8 @@ def study(tmp_path_factory):
     from dipa_sumo.shipped import SHIPPED_CV
 
     out = tmp_path_factory.mktemp("study")
-    plan = StudyPlan(PLAN.scenarios, PLAN.seeds, PLAN.minutes, ("cv", f"shipped=cv:{SHIPPED_CV}"), PLAN.warmup_s)
+    plan = StudyPlan(PLAN.scenarios, PLAN.seeds, PLAN.minutes, ("cv", f"shipped=cv:{SHIPPED_CV}"), PLAN.warmup_s,
+                     conflicts=True)
     failed = run_study(plan, out, workers=2)
     return out, plan, failed
 
@@ -36,6 +37,11 @@ def test_every_run_is_done_and_pooled_per_scenario_and_over_all(study):
     assert pooled["paired"]["differences"]["shipped"]["minFDE"] == {"difference": 0.0, "ci95": [0.0, 0.0]}
     assert {r["predictor"] for r in pooled["ranking"]} == {"cv", "shipped"}
     assert json.loads((out / METRICS_FILE).read_text())["runs"] == 4
+    # conflict pairs of every run pooled, over the same seeds x minutes
+    conflicts = pooled["conflicts"]["cv"]
+    assert conflicts["n_pairs"] == sum(m["conflicts"]["cv"]["n_pairs"] for m in metrics["groups"].values()
+                                       if m is not pooled) > 0
+    assert conflicts["n_clusters"] == 4 and "ci95" in conflicts and "definition" in pooled["conflicts"]
 
 
 def test_a_rerun_does_only_what_is_not_done(study):

@@ -57,6 +57,8 @@ def test_whatif_command_writes_decisions_and_rank_agreement(tmp_path, capsys):
                  "--minutes", "1", "--warmup", "30", "--out", str(tmp_path)]) == 0
     result = json.loads((tmp_path / "whatif.json").read_text())
     assert len(result["decisions"]) == 2 and result["predictor"] == "cv"
+    # spread over the run: the second no earlier than half-way through the 57 s that leave a horizon
+    assert result["decisions"][1]["time_s"] - 30.0 >= 28.5
     for d in result["decisions"]:
         assert [c["plan"] for c in d["candidates"]] == ["sumo", "stop", "slow", "keep", "go"]
         assert all(0.0 <= c["predicted_risk"] <= 1.0 and "min_distance_m" in c["realised"] for c in d["candidates"])

@@ -61,6 +61,21 @@ def test_summary_scores_and_nulls():
     assert s["by_type"]["following"]["auc"] is None                    # one outcome only
 
 
+def test_scores_carry_intervals_over_clusters_of_pairs():
+    # two minutes: in the first the predictor ranks its one conflict first, in the second last
+    pairs = pd.DataFrame({"predictor": "cv", "type": "crossing", "frame": [0, 0, 0, 600, 600, 600],
+                          "probability": [0.9, 0.2, 0.1, 0.1, 0.2, 0.3], "realised": [1, 0, 0, 1, 0, 0]})
+    pairs["realised"] = pairs["realised"].astype(bool)
+    s = summarise_conflicts(pairs, clusters=lambda g: (g["frame"] // 600).to_numpy())["cv"]
+    assert s["n_clusters"] == 2 and s["n_realised"] == 2
+    # resamples: the first minute twice (AUC 1), the second twice (AUC 0), or both: 0.9 above
+    # all four non-conflicts, 0.1 tied with one of them, so (4 + 0.5) / 8
+    assert s["ci95"]["auc"] == [0.0, 1.0] and s["auc"] == pytest.approx(4.5 / 8)
+    lo, hi = s["ci95"]["brier"]
+    assert lo < s["brier"] < hi
+    assert summarise_conflicts(pairs, clusters=lambda g: np.zeros(len(g)))["cv"]["ci95"] is None
+
+
 def test_times_to_collision_of_several_pairs_by_hand():
     from dipa.eval.conflict_scoring import times_to_collision
 

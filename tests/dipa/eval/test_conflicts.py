@@ -122,3 +122,16 @@ def test_scores_by_hand():
     assert roc_auc(p, y) == pytest.approx(0.75)           # 3 of the 4 positive-negative pairs ranked right
     # bins: [0.9] -> |0.9 - 1|, [0.8] -> |0.8 - 0|, [0.3] -> |0.3 - 1|, [0.1] -> |0.1 - 0|, each a quarter
     assert expected_calibration_error(p, y) == pytest.approx((0.1 + 0.8 + 0.7 + 0.1) / 4)
+
+
+@pytest.mark.parametrize("p, y, expected", [
+    # ranked 0.9 (hit), 0.8 (miss), 0.7 (hit): precision 1 at recall 1/2, 2/3 at recall 1
+    pytest.param([0.9, 0.8, 0.7], [1, 0, 1], 0.5 * 1.0 + 0.5 * 2 / 3, id="hit-miss-hit"),
+    pytest.param([0.1, 0.2, 0.9], [0, 0, 1], 1.0, id="the-one-hit-ranked-first"),
+    # one threshold for all three: precision 1/3 at recall 1
+    pytest.param([0.5, 0.5, 0.5], [1, 0, 0], 1 / 3, id="ties-are-one-threshold"),
+])
+def test_average_precision_by_hand(p, y, expected):
+    from dipa.eval.conflicts import average_precision
+
+    assert average_precision(np.array(p), np.array(y, bool)) == pytest.approx(expected)
