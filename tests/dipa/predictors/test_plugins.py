@@ -187,3 +187,19 @@ def test_a_plugin_is_scored_beside_cv_under_its_label(plugin_file, tmp_path, cap
     m = json.loads(out.read_text())
     assert list(m["predictors"]) == ["cv", "still"] and m["predictors"]["still"]["K"] == 2
     assert m["paired"]["reference"] == "cv" and "still" in m["paired"]["differences"]
+
+
+def test_the_documented_plugin_runs_as_written(tmp_path):
+    import re
+
+    from dipa.data.batch import collate
+    from dipa.data.datasets import load_instances
+    from dipa.data.specs import parse_spec
+
+    page = (Path(__file__).resolve().parents[3] / "docs" / "predictors.md").read_text()
+    code = re.search(r"## Your own predictor.*?```python\n(.*?)```", page, re.S).group(1)
+    (tmp_path / "straight.py").write_text(code)
+    predictor = load_plugin(f"py:{tmp_path / 'straight.py'}:make")
+    instances = load_instances(parse_spec(small_recording(tmp_path / "data")), predictor.window.windowing())
+    prediction = predictor.predict(collate(instances), targets_only=True)
+    assert prediction.means.shape == (len(instances), 1, 1, 30, 2) and float(prediction.scales.max()) == 1.0
