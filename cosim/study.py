@@ -131,17 +131,38 @@ def run_study(plan: StudyPlan, out: Path, workers: int = 1, backend: str = "proc
     return failed
 
 
-def pooled_sums(out: Path, plan: StudyPlan, scenarios: tuple[str, ...] | None = None
-                ) -> tuple[dict[str, ClusterSums], dict[str, int]]:
-    """Every predictor's cluster sums over the done runs of `scenarios` (all: None), their
-    clusters named scenario/seedS/minute; and each predictor's K."""
-    parts: dict[str, list[ClusterSums]] = {}
-    k: dict[str, int] = {}
+@dataclass(frozen=True)
+class _RunResults:
+    """What aggregation reads of one done run, once: its cluster sums and K per predictor
+    (clusters named scenario/seedS/minute) and its conflict pairs (None without)."""
+
+    scenario: str
+    sums: dict[str, tuple[ClusterSums, int]]
+    pairs: pd.DataFrame | None
+
+
+def _read_done_runs(out: Path, plan: StudyPlan) -> list[_RunResults]:
+    runs = []
     for scenario, seed in plan.runs():
         folder = run_folder(out, scenario, seed)
-        if (scenarios is not None and scenario not in scenarios) or not is_done(folder):
+        if not is_done(folder):
             continue
-        for label, (sums, modes) in read_cluster_sums(folder / CLUSTER_SUMS_FILE, f"{scenario}/seed{seed}/").items():
+        prefix = f"{scenario}/seed{seed}/"
+        pairs = None
+        if plan.conflicts and (folder / "conflicts.parquet").is_file():
+            pairs = pd.read_parquet(folder / "conflicts.parquet")
+            minute = (pairs["time_s"] // ONLINE_CLUSTER_S).astype(int)
+            pairs = pairs.assign(cluster=[f"{prefix}min{m:04d}" for m in minute])
+        runs.append(_RunResults(scenario, read_cluster_sums(folder / CLUSTER_SUMS_FILE, prefix), pairs))
+    return runs
+
+
+def pooled_sums(runs: list[_RunResults]) -> tuple[dict[str, ClusterSums], dict[str, int]]:
+    """Every predictor's cluster sums over `runs`, and each predictor's K."""
+    parts: dict[str, list[ClusterSums]] = {}
+    k: dict[str, int] = {}
+    for run in runs:
+        for label, (sums, modes) in run.sums.items():
             parts.setdefault(label, []).append(sums)
             k[label] = modes
     return {label: ClusterSums.concat(p) for label, p in parts.items()}, k
@@ -151,12 +172,12 @@ def aggregate(out: Path, plan: StudyPlan, seed: int = 0) -> dict:
     """The study's metrics: per scenario and pooled, each predictor's summary (with 95 %
     intervals), the paired differences from the first predictor, and a ranking by minFDE;
     written to OUT/study_metrics.json."""
-    groups = {scenario: (scenario,) for scenario in plan.scenarios} | {"pooled": None}
+    done = _read_done_runs(out, plan)
+    groups = {scenario: [r for r in done if r.scenario == scenario] for scenario in plan.scenarios} | {"pooled": done}
     result = {"plan": plan.to_json(), "cluster_rule": f"{CLUSTER_RULE['online']} (scenario x seed x minute)",
-              "runs_done": sum(is_done(run_folder(out, s, r)) for s, r in plan.runs()), "runs": len(plan.runs()),
-              "groups": {}}
-    for name, scenarios in groups.items():
-        sums, k = pooled_sums(out, plan, scenarios)
+              "runs_done": len(done), "runs": len(plan.runs()), "groups": {}}
+    for name, runs in groups.items():
+        sums, k = pooled_sums(runs)
         if not sums:
             continue
         # pooled: each scenario keeps its share of the clusters in every resample
@@ -167,24 +188,16 @@ def aggregate(out: Path, plan: StudyPlan, seed: int = 0) -> dict:
         if len(sums) > 1:
             group["paired"] = paired_differences(sums, seed, next(iter(strata.values())))
         if plan.conflicts:
-            group["conflicts"] = pooled_conflicts(out, plan, scenarios, seed)
+            group["conflicts"] = pooled_conflicts([r.pairs for r in runs if r.pairs is not None], seed)
         result["groups"][name] = group
     write_json_atomic(out / METRICS_FILE, result)
     return result
 
 
-def pooled_conflicts(out: Path, plan: StudyPlan, scenarios: tuple[str, ...] | None, seed: int = 0) -> dict:
-    """The conflict scores of the done runs of `scenarios` (all: None) pooled: every pair of
-    every run, with intervals over scenario/seedS/minute clusters resampled within each
-    scenario, and against SUMO's SSM device where the runs have it."""
-    parts = []
-    for scenario, run_seed in plan.runs():
-        folder = run_folder(out, scenario, run_seed)
-        wanted = scenarios is None or scenario in scenarios
-        if wanted and is_done(folder) and (folder / "conflicts.parquet").is_file():
-            pairs = pd.read_parquet(folder / "conflicts.parquet")
-            minute = (pairs["time_s"] // ONLINE_CLUSTER_S).astype(int)
-            parts.append(pairs.assign(cluster=[f"{scenario}/seed{run_seed}/min{m:04d}" for m in minute]))
+def pooled_conflicts(parts: list[pd.DataFrame], seed: int = 0) -> dict:
+    """The conflict scores of runs' pairs pooled, with intervals over their `cluster`s
+    (scenario/seedS/minute) resampled within each scenario, and against SUMO's SSM device
+    where the runs have it."""
     if not parts:
         return {}
     pairs = pd.concat(parts, ignore_index=True)

@@ -164,7 +164,8 @@ def load_split_and_rest(texts: list[str]) -> tuple[pd.DataFrame, pd.DataFrame, p
     """For realism and its floor: the rows each spec names (its split, or every row), the
     rows of its split and the rows of the same recordings outside it (the other blocks),
     each stacked, and which split was taken. A spec that names no split gives its test
-    blocks (the time rule's) and the rest for the floor."""
+    blocks (the time rule's) and the rest for the floor; either may be empty (a recording
+    too short for the time split's blocks)."""
     named, chosen, rest, taken = [], [], [], []
     for text in texts:
         spec = parse_spec(text)
@@ -177,7 +178,4 @@ def load_split_and_rest(texts: list[str]) -> tuple[pd.DataFrame, pd.DataFrame, p
     named_rows, chosen_rows, rest_rows = (pd.concat(p, ignore_index=True) for p in (named, chosen, rest))
     if named_rows.empty:
         raise UserInputError(f"{', '.join(texts)}: no track rows (is the split empty?)")
-    if chosen_rows.empty or rest_rows.empty:
-        raise UserInputError(f"{', '.join(texts)}: the floor needs rows both in the split and outside it "
-                             "(a recording too short for the time split's blocks?)")
     return named_rows, chosen_rows, rest_rows, "/".join(dict.fromkeys(taken))

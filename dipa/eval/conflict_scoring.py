@@ -29,7 +29,7 @@ from dipa.eval.conflicts import (
     reliability,
     roc_auc,
 )
-from dipa.eval.intervals import BOOTSTRAP_REPLICATES, interval
+from dipa.eval.intervals import ClusterBootstrap, interval
 from dipa.geometry import rectangles_distance
 from dipa.io.prediction_file import PredictionArrays
 
@@ -179,23 +179,52 @@ def _score_intervals(g: pd.DataFrame, keys: np.ndarray, seed: int, strata: np.nd
                      ) -> dict[str, list[float] | None] | None:
     """Each score's 95 % interval over resamples of whole clusters of pairs (keys [N];
     within strata [N] where given; None with fewer than two clusters); a resample without
-    a realised conflict has no AUC or AUPRC and is left out of theirs."""
+    a realised conflict has no AUC or AUPRC and is left out of theirs.
+
+    A resample is a weight per pair (how often its cluster was drawn), so the pairs are
+    sorted by probability once and every resample's scores are weighted sums over them
+    (_weighted_scores), the same values the scores of the resampled pairs give."""
     names, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     if len(names) < 2:
         return None
-    p, y = g["probability"].to_numpy(float), g["realised"].to_numpy(bool)
-    members = [np.flatnonzero(inverse == c) for c in range(len(names))]
-    of_cluster = np.zeros(len(names)) if strata is None else np.asarray(strata)[first]
-    groups = [np.flatnonzero(of_cluster == s) for s in dict.fromkeys(of_cluster.tolist())]
-    rng = np.random.default_rng(seed)
-    reps = np.full((BOOTSTRAP_REPLICATES, len(_SCORES)), np.nan)
-    for r in range(BOOTSTRAP_REPLICATES):
-        picked = np.concatenate([rng.choice(group, len(group)) for group in groups])
-        rows = np.concatenate([members[c] for c in picked])
-        reps[r] = [fn(p[rows], y[rows]) for fn in _SCORES.values()]
-    bounds = interval(reps)
+    order = np.argsort(g["probability"].to_numpy(float), kind="stable")
+    p, y = g["probability"].to_numpy(float)[order], g["realised"].to_numpy(bool)[order]
+    cluster = inverse[order]
+    boot = ClusterBootstrap(len(names), seed, strata=None if strata is None else np.asarray(strata)[first])
+    per_pass = max(1, (1 << 22) // len(p))
+    reps = []
+    for counts in boot.counts():
+        for start in range(0, len(counts), per_pass):
+            reps.append(_weighted_scores(p, y, counts[start:start + per_pass][:, cluster]))
+    bounds = interval(np.concatenate(reps))
     return {k: [float(bounds[0, i]), float(bounds[1, i])] if np.isfinite(bounds[:, i]).all() else None
             for i, k in enumerate(_SCORES)}
+
+
+def _weighted_scores(p: np.ndarray, y: np.ndarray, w: np.ndarray, bins: int = 10) -> np.ndarray:
+    """[R, 4] Brier, AUC (ties count half), AUPRC (tied probabilities one threshold) and ECE
+    (`bins` equal-width bins) of pairs p [N] (sorted ascending), y [N] weighted by w [R, N]:
+    what those scores give for the pairs repeated by their weights (NaN where undefined)."""
+    yf = y.astype(float)
+    total = w.sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        brier_ = (w * (p - yf) ** 2).sum(1) / total
+        ties = np.r_[0, np.flatnonzero(np.diff(p)) + 1]                     # each distinct probability's first pair
+        pos = np.add.reduceat(w * yf, ties, axis=1)                            # [R, T] per threshold
+        neg = np.add.reduceat(w * (1.0 - yf), ties, axis=1)
+        n_pos, n_neg = pos.sum(1), neg.sum(1)
+        below = np.cumsum(neg, 1) - neg
+        auc = (pos * (below + 0.5 * neg)).sum(1) / (n_pos * n_neg)
+        auc[(n_pos == 0) | (n_neg == 0)] = np.nan
+        # thresholds from the highest probability down: precision at each, weighted by the recall it adds
+        true_pos = np.cumsum(pos[:, ::-1], 1)
+        taken = np.cumsum((pos + neg)[:, ::-1], 1)
+        ap = (np.where(taken > 0, true_pos / np.where(taken > 0, taken, 1.0), 0.0) * pos[:, ::-1]).sum(1) / n_pos
+        ap[n_pos == 0] = np.nan
+        which = np.minimum((p * bins).astype(int), bins - 1)                  # non-decreasing: p is sorted
+        starts = np.r_[0, np.flatnonzero(np.diff(which)) + 1]
+        ece = np.abs(np.add.reduceat(w * p, starts, axis=1) - np.add.reduceat(w * yf, starts, axis=1)).sum(1) / total
+    return np.stack([brier_, auc, ap, ece], 1)
 
 
 def conflict_line(name: str, c: dict) -> str:

@@ -42,7 +42,7 @@ class ClusterBootstrap:
         self._groups = [np.arange(n_clusters)] if strata is None else [
             np.flatnonzero(np.asarray(strata) == s) for s in dict.fromkeys(np.asarray(strata).tolist())]
 
-    def _counts(self):
+    def counts(self):
         """Chunks [r, C] of how often each cluster is drawn in each replicate."""
         rng = np.random.default_rng(self.seed)
         per_pass = max(1, _CELLS_PER_PASS // max(self.n_clusters, 1))
@@ -60,7 +60,7 @@ class ClusterBootstrap:
         num = np.asarray(numerator, np.float64).reshape(self.n_clusters, -1)
         den = np.broadcast_to(np.asarray(denominator, np.float64).reshape(self.n_clusters, -1), num.shape)
         out = []
-        for counts in self._counts():
+        for counts in self.counts():
             top, bottom = counts @ num, counts @ den
             with np.errstate(invalid="ignore", divide="ignore"):
                 out.append(np.where(bottom > 0, top / np.where(bottom > 0, bottom, 1.0), np.nan))

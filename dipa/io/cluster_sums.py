@@ -39,8 +39,12 @@ def read_cluster_sums(path: Path, prefix: str = "") -> dict[str, tuple[ClusterSu
     except Exception as exc:
         raise UserInputError(f"{path}: not a cluster-sums parquet ({type(exc).__name__})") from None
     out = {}
-    for label in dict.fromkeys(table["predictor"]):
-        rows = table[table["predictor"] == label]
-        sums = ClusterSums.from_frame(rows.assign(cluster=prefix + rows["cluster"].astype(str)))
-        out[str(label)] = (sums, int(rows["K"].iloc[0]))
+    try:
+        for label in dict.fromkeys(table["predictor"]):
+            rows = table[table["predictor"] == label]
+            sums = ClusterSums.from_frame(rows.assign(cluster=prefix + rows["cluster"].astype(str)))
+            out[str(label)] = (sums, int(rows["K"].iloc[0]))
+    except KeyError as exc:
+        raise UserInputError(f"{path}: lacks the column {exc.args[0]!r} of a cluster-sums parquet (written by "
+                             "evaluate --out or simulate); rerun it") from None
     return out

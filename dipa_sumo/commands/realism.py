@@ -45,8 +45,9 @@ def _run(args: argparse.Namespace) -> None:
     from dipa.eval.realism import MIN_SAMPLES, compare, profile, with_floor
 
     real_p, synthetic_p = profile(real), profile(synthetic)
-    chosen_p = real_p if len(chosen) == len(real) else profile(chosen)
-    result = with_floor(compare(real_p, synthetic_p), chosen_p, profile(rest), split)
+    result = compare(real_p, synthetic_p)
+    if len(chosen) and len(rest):    # the chosen rows are the compared ones where every spec names its split
+        result = with_floor(result, real_p if len(chosen) == len(real) else profile(chosen), profile(rest), split)
     result.update(real=args.real, synthetic=args.synthetic)
     write_json_atomic(args.out / "realism.json", result)
     plot_realism(result, args.out / "realism_ecdf.png",
@@ -60,8 +61,9 @@ def _run(args: argparse.Namespace) -> None:
     unscored = [n for n, q in result["quantities"].items() if not q["scored"]]
     if unscored:
         print(f"note: left out of the score for fewer than {MIN_SAMPLES} samples on a side: {', '.join(unscored)}")
-    floor = result["floor"]
+    floor = result.get("floor")
+    against = (f"the floor, real {split} blocks against the other blocks: {floor['score']:.3f} (the score over the "
+               f"same terms: {floor['score_on_its_terms']:.3f})" if floor else
+               f"no floor: the real recordings have no rows outside their {split} blocks, or none in them")
     print(f"realism score {result['score']:.3f} (sum over {result['score_quantities']} quantities of W1 / real std; "
-          f"lower is better); the floor, real {split} blocks against the other blocks: {floor['score']:.3f} "
-          f"(the score over the same terms: {floor['score_on_its_terms']:.3f}); wrote {args.out}/realism.json and "
-          "realism_ecdf.png")
+          f"lower is better); {against}; wrote {args.out}/realism.json and realism_ecdf.png")

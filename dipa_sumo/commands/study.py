@@ -80,6 +80,9 @@ def run(args: argparse.Namespace) -> None:
     check_workers(workers, args.backend)
     from analysis.study_report import write_study_report
     from cosim.study import StudyPlan, aggregate, run_study
+    from dipa_sumo.commands.simulate import build_predictors
+
+    build_predictors(args.predictor, args.fit)     # a spec that cannot load is one line now, not in every run's log
 
     plan = StudyPlan(scenarios, seeds, args.minutes, tuple(args.predictor), args.warmup, args.predict_every, args.fit,
                      args.conflicts)

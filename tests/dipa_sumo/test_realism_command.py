@@ -40,3 +40,13 @@ def test_realism_of_an_empty_split_is_one_clear_error(tmp_path, capsys):
     assert main(["realism", "--real", f"interaction:{tmp_path}?split=val", "--synthetic", f"sumo:{tmp_path}",
                  "--out", str(tmp_path / "o")]) == 2
     assert "no track rows" in capsys.readouterr().err
+
+
+def test_a_recording_too_short_for_a_floor_is_scored_without_one(tmp_path, capsys):
+    csv = tmp_path / "vehicle_tracks_000.csv"
+    csv.write_text("track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width\n"
+                   "1,1,100,car,0,0,1,0,0,4,2\n")
+    assert main(["realism", "--real", f"interaction:{tmp_path}", "--synthetic", f"sumo:{tmp_path}",
+                 "--out", str(tmp_path / "o")]) == 0
+    assert "no floor" in capsys.readouterr().out
+    assert "floor" not in json.loads((tmp_path / "o" / "realism.json").read_text())

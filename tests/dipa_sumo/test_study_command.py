@@ -36,3 +36,11 @@ def test_an_unknown_scenario_is_one_line(tmp_path, capsys):
     assert main(["study", "--scenario", "nowhere", "--predictor", "cv", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "nowhere" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_predictor_that_cannot_load_is_one_line_before_any_run(tmp_path, capsys):
+    out = tmp_path / "study"
+    assert main(["study", "--scenario", "t_junction", "--predictor", f"dipa:{tmp_path / 'missing.pt'}",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "missing.pt" in err and len(err.strip().splitlines()) == 1 and not out.exists()

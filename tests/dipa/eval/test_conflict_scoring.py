@@ -102,3 +102,18 @@ def test_post_encroachment_times_of_several_pairs_by_hand():
     b = np.stack([np.zeros(31), -25.0 + t], -1)
     pet = post_encroachment_times(np.stack([a, b, a + [0.0, 5.0]]), np.array([[0, 1], [0, 2], [2, 1], [1, 0]]))
     np.testing.assert_allclose(pet, [1.4, np.nan, 1.9, 1.4])
+
+
+def test_a_weighted_resample_scores_as_the_repeated_pairs_do():
+    from dipa.eval.conflict_scoring import _weighted_scores
+    from dipa.eval.conflicts import average_precision, brier, expected_calibration_error, roc_auc
+
+    rng = np.random.default_rng(0)
+    p = np.sort(np.round(rng.random(60), 1))          # rounded: tied probabilities on purpose
+    y = rng.random(60) < p
+    w = rng.integers(0, 3, size=(5, 60)).astype(float)
+    got = _weighted_scores(p, y, w)
+    for r in range(5):
+        rows = np.repeat(np.arange(60), w[r].astype(int))
+        want = [fn(p[rows], y[rows]) for fn in (brier, roc_auc, average_precision, expected_calibration_error)]
+        np.testing.assert_allclose(got[r], want, rtol=1e-12, atol=1e-12)

@@ -103,3 +103,4 @@ def test_intervals_are_the_same_for_the_same_seed():
     a = summarise(noisy_predictions(400, 0.0), clusters=CLUSTERS, seed=3).ci95
     assert a == summarise(noisy_predictions(400, 0.0), clusters=CLUSTERS, seed=3).ci95
     assert a != summarise(noisy_predictions(400, 0.0), clusters=CLUSTERS, seed=4).ci95
+
