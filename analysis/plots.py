@@ -126,9 +126,12 @@ def plot_training(history: list[dict], path: Path, title: str) -> Figure:
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     axes[0].plot(epochs, [h["train_loss"] for h in history], "o-", color="black", label="total")
     if all("loss_terms" in h for h in history):
-        for i, term in enumerate(("spatial", "mse", "dist")):
+        labels = {"spatial": "L_spatial", "mse": "L_MSE", "dist": "L_dist", "offroad": "off-road W_n"}
+        # the off-road term of runs without it (map-free, or written before it existed) is not drawn
+        drawn = [t for t in labels if t in ("spatial", "mse", "dist") or any(h["loss_terms"].get(t) for h in history)]
+        for i, term in enumerate(drawn):
             axes[0].plot(epochs, [h["loss_terms"][term] for h in history], ".--", color=COLOURS[i],
-                         label=f"L_{term.upper() if term == 'mse' else term}")
+                         label=labels[term])
     axes[0].set(xlabel="epoch", ylabel="training loss (mean over batches)", title="training loss")
     axes[0].legend(fontsize=8)
     fde = [h["val"]["minFDE"] for h in history]

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from dipa.data.features import AGENT_TYPES, DEFAULT_SIZE_M, HISTORY_FEATURES
-from dipa.data.lane_context import LANES_PER_AGENT, LanePieces, base_scene
+from dipa.data.lane_context import LANES_PER_AGENT, LanePieces, base_scene, lane_anchor
 from dipa.data.neighbours import neighbour_codes
 from dipa.data.track_columns import Anchors, TrackColumns, TrackIndex, future_rows
 from dipa.geometry import to_frame
@@ -227,8 +227,9 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
 
 def _nearest_lanes(cols: TrackColumns, scene: np.ndarray, row: np.ndarray, maps: Mapping[str, LanePieces]
                    ) -> tuple[LanePieces, np.ndarray]:
-    """The lane pieces of the maps these pairs use, joined, and each pair's nearest pieces
-    [M, L] in that table, for pairs in scenes `scene` [M] at their rows at t0 `row` [M]."""
+    """The lane pieces of the maps these pairs use, joined, and the pieces nearest to each
+    pair's lane_anchor [M, L] in that table, for pairs in scenes `scene` [M] at their rows at
+    t0 `row` [M]."""
     scenes, scene_of_pair = np.unique(scene.astype(str), return_inverse=True)
     table_of_scene = [maps.get(s, maps.get(base_scene(s))) for s in scenes]
     tables = list({id(t): t for t in table_of_scene if t is not None}.values())
@@ -239,7 +240,7 @@ def _nearest_lanes(cols: TrackColumns, scene: np.ndarray, row: np.ndarray, maps:
         on_it = np.isin(scene_of_pair, [i for i, t in enumerate(table_of_scene) if t is table])
         # an agent is a neighbour in many instances at one frame: each row is looked up once
         rows, back = np.unique(row[on_it], return_inverse=True)
-        near = table.nearest(cols.xy[rows])[back]
+        near = table.nearest(lane_anchor(cols.xy[rows], cols.vel[rows]))[back]
         out[on_it] = np.where(near >= 0, near + offset_of[id(table)], -1)
     return pieces, out
 

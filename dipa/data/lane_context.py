@@ -3,7 +3,9 @@ predictor's map input.
 
 Every lane centre line (dipa.data.lanes, from a lanelet2 map or a SUMO network alike) is
 cut into pieces of PIECE_POINTS points PIECE_SPACING_M apart. An agent's context is the
-LANES_PER_AGENT pieces nearest to its position at t0 within LANE_RADIUS_M. Instances hold
+LANES_PER_AGENT pieces within LANE_RADIUS_M nearest to where it would be LANE_LOOKAHEAD_S
+after t0 at its velocity then (lane_anchor): the road it is heading for, as a raster
+placed ahead of the agent shows, rather than the road behind it. Instances hold
 piece indices, not points: a piece near twenty agents is stored once, and the points are
 turned into each instance's frame only when a batch is built (dipa.data.batch).
 """
@@ -20,6 +22,9 @@ PIECE_POINTS = 8
 PIECE_SPACING_M = 2.0
 LANES_PER_AGENT = 12
 LANE_RADIUS_M = 40.0
+# Half the 3 s horizon: at 8 m/s the pieces centre 12 m ahead, and the farthest of the 12
+# held (about 15 m from there on a roundabout) still reaches the agent's own lane.
+LANE_LOOKAHEAD_S = 1.5
 # positions whose candidate pieces are found at once: bounds the [agents, pieces] temporaries
 _AGENTS_PER_CHUNK = 2048
 
@@ -131,6 +136,12 @@ class LanePieces:
         t = np.clip((apx * abx + apy * aby) * inv_len2, 0.0, 1.0)
         gx, gy = apx - t * abx, apy - t * aby
         return np.sqrt((gx * gx + gy * gy).min(-1))
+
+
+def lane_anchor(xy: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    """[..., 2] where the pieces of agents at xy [..., 2] (m) moving at velocity [..., 2]
+    (m/s) are sought: LANE_LOOKAHEAD_S ahead at that velocity."""
+    return xy + LANE_LOOKAHEAD_S * velocity
 
 
 def base_scene(scene: str) -> str:

@@ -48,7 +48,7 @@ from dipa.eval.intervals import BOOTSTRAP_REPLICATES, ClusterBootstrap, interval
 from dipa.eval.summary import MetricsAccumulator
 from dipa.experiments.arms import ARM_SLUGS, ARMS, MAP_SUFFIX
 from dipa.model.checkpoint import load_model
-from dipa.model.config import DiPAConfig
+from dipa.model.config import OFFROAD_LOSS_WEIGHT, DiPAConfig
 from dipa.model.predictor import DiPAPredictor
 from dipa.predictors.constant_velocity import ConstantVelocity
 from dipa.training.trainer import TrainConfig, train
@@ -83,6 +83,7 @@ class AugmentationPlan:
     variants: tuple[str, ...] = ("dipa",)
     pretrain_steps: int | None = None   # steps of the synthetic-only run; None: budget_steps
     arms: tuple[str, ...] = ARM_SLUGS   # the arms to run (slugs); fine-tuning needs synthetic only
+    offroad_weight: float = OFFROAD_LOSS_WEIGHT   # the map-aware networks' off-road term (TrainConfig)
 
 
 def source_shares(real: list[InstanceSet], synthetic_share: float) -> list[float]:
@@ -143,7 +144,8 @@ def train_seed(real: list[InstanceSet], synthetic: InstanceSet, val: InstanceSet
     rows = []
     for i, arm in enumerate(arms):
         arm_steps = max(1, plan.pretrain_steps // plan.epochs) if plan.pretrain_steps and arm is ARMS[0] else steps
-        train_cfg = TrainConfig(epochs=plan.epochs, batch_size=plan.batch_size, seed=seed, steps_per_epoch=arm_steps)
+        train_cfg = TrainConfig(epochs=plan.epochs, batch_size=plan.batch_size, seed=seed, steps_per_epoch=arm_steps,
+                                offroad_weight=plan.offroad_weight)
         run_dir = runs / f"{arm.slug}-{label}-seed{seed}"
         log.info("[%s: %d/%d] %s, %d steps", where, i + 1, len(arms), arm.name, plan.epochs * arm_steps)
         share = plan.mix_share if arm.synthetic_share is None else arm.synthetic_share

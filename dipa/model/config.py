@@ -12,6 +12,10 @@ MFP_VARIANT = "mfp-general"
 VARIANTS: tuple[str, ...] = ("dipa", "standard-nll", "closest-mode", "posterior", MFP_VARIANT)
 # Far above any useful network on this data (the paper's is 64 wide, 6 modes, 1 s + 3 s):
 # beyond them a typo or a corrupt checkpoint would ask for hundreds of GB.
+# The recipe's weight of a map-aware network's off-road term (dipa.model.losses.offroad_loss:
+# the weight W_n it gives modes that leave the lanes); a training option
+# (dipa.training.trainer.TrainConfig).
+OFFROAD_LOSS_WEIGHT = 5.0
 SIZE_LIMITS = {"modes": 64, "hidden": 2048, "history_frames": 600, "future_frames": 600,
                "history_features": 64, "attribute_features": 64}
 

@@ -67,6 +67,12 @@ def own_frame_lanes(batch: AgentBatch) -> tuple[torch.Tensor, torch.Tensor, torc
     return points, batch.lane_widths, batch.lane_mask
 
 
+def own_frame_velocity(batch: AgentBatch) -> torch.Tensor:
+    """[B, A, 2] each agent's velocity at t0 (m/s) in its own frame."""
+    _, c, s = _own_frames(batch)
+    return to_frame(batch.history[:, :, -1][..., [_VX, _VY]], c[..., 0], s[..., 0])
+
+
 def futures_in_own_frames(batch: AgentBatch) -> torch.Tensor:
     """[B, A, Tf, 2] each agent's recorded future in its own frame (m), where
     `forward(batch, own_frames=True)` leaves its mixture; masked steps hold no meaning."""

@@ -30,7 +30,7 @@ from dipa.io.atomic import write_json_atomic
 from dipa.io.provenance import code_commit, file_sha256
 from dipa.model.build import build_network
 from dipa.model.checkpoint import checkpoint_parts, load_weights, read_checkpoint, save_checkpoint
-from dipa.model.config import MFP_VARIANT, DiPAConfig
+from dipa.model.config import MFP_VARIANT, OFFROAD_LOSS_WEIGHT, DiPAConfig
 from dipa.model.losses import LossTerms, batch_loss
 from dipa.model.predictor import DiPAPredictor
 from dipa.runtime.progress import ProgressBar
@@ -71,6 +71,9 @@ class TrainConfig:
     # share of training instances whose lanes are masked, so that a map-aware model also
     # serves recordings without a map (ignored by a map-free model)
     lane_dropout: float = 0.2
+    # weight of a map-aware DiPA network's off-road term (dipa.model.losses.offroad_loss);
+    # 0 trains on the paper's loss alone
+    offroad_weight: float = OFFROAD_LOSS_WEIGHT
 
     def __post_init__(self) -> None:
         checks = [
@@ -89,6 +92,8 @@ class TrainConfig:
              and (self.grad_clip_spike == 0 or self.grad_clip_spike >= 1), "0 (off) or at least 1"),
             ("EMA decay", self.ema_decay, 0 <= self.ema_decay < 1, "in [0, 1)"),
             ("--lane-dropout", self.lane_dropout, 0 <= self.lane_dropout <= 1, "in [0, 1]"),
+            ("--offroad-loss", self.offroad_weight, math.isfinite(self.offroad_weight) and self.offroad_weight >= 0,
+             "0 (off) or more"),
             ("--seed", self.seed, 0 <= self.seed <= SEED_MAX, f"a whole number from 0 to {SEED_MAX}"),
         ]
         for name, value, ok, want in checks:
@@ -227,9 +232,9 @@ def _train_epoch(run: _Run, epoch: int) -> _EpochLog:
             part = drop_lanes(part, cfg.lane_dropout, np.random.default_rng([cfg.seed, epoch, i]))
         run.opt.zero_grad()
         terms = backpropagate_batch(run.net, part, run.model_cfg, run.device, weight, cfg.bucket_batches,
-                                    group is not None)
+                                    group is not None, cfg.offroad_weight)
         if group is not None:      # the global batch's loss terms, the same on every process
-            terms = LossTerms(*group.mean(torch.stack([terms.total, terms.spatial, terms.mse, terms.dist]) * weight))
+            terms = LossTerms(*group.mean(torch.stack([getattr(terms, name) for name in LossTerms.NAMES]) * weight))
         if not torch.isfinite(terms.total):
             raise UserInputError(f"{run.run_dir}: training loss became {terms.total.item()} at epoch {epoch + 1}, "
                                  f"batch {i + 1}; check the data for extreme values or lower --lr")
@@ -282,9 +287,10 @@ def make_optimizer(model: torch.nn.Module, train_cfg: TrainConfig) -> torch.opti
 
 
 def backpropagate_batch(net: torch.nn.Module, part: InstanceSet, cfg: DiPAConfig, device: torch.device,
-                        weight: float, by_width: bool, distributed: bool) -> LossTerms:
-    """Backpropagate the batch's loss (times `weight`, this process's share under DDP) into
-    the gradients, and return its loss terms. `by_width`: in groups of similar agent counts
+                        weight: float, by_width: bool, distributed: bool, offroad_weight: float = 0.0) -> LossTerms:
+    """Backpropagate the batch's loss (times `weight`, this process's share under DDP; with
+    `offroad_weight` times the off-road term, dipa.model.losses.offroad_loss) into the
+    gradients, and return its loss terms. `by_width`: in groups of similar agent counts
     (width_groups), each group's loss weighted by its share of the batch's loss agents, so
     that the gradients are the whole batch's, each group padded only to its own widest
     instance. Under DDP the gradients are all-reduced once, with the last group."""
@@ -296,19 +302,19 @@ def backpropagate_batch(net: torch.nn.Module, part: InstanceSet, cfg: DiPAConfig
         share = 1.0 if index is None else int(agents[index].sum()) / total
         quiet = distributed and n < len(groups) - 1
         with net.no_sync() if quiet else contextlib.nullcontext():
-            terms = batch_loss(net, collate(part, index).to(device), cfg)
+            terms = batch_loss(net, collate(part, index).to(device), cfg, offroad_weight)
             loss = terms.total if share == 1.0 and weight == 1.0 else terms.total * (share * weight)
             loss.backward()
         parts.append((share, terms))
     return LossTerms(*(sum(share * getattr(terms, name).detach() for share, terms in parts)
-                       for name in ("total", "spatial", "mse", "dist")))
+                       for name in LossTerms.NAMES))
 
 
 class _EpochLog:
     """Per-term loss means and gradient-norm statistics of one epoch, for history.json."""
 
     def __init__(self) -> None:
-        self.terms: dict[str, list[float]] = {"total": [], "spatial": [], "mse": [], "dist": []}
+        self.terms: dict[str, list[float]] = {name: [] for name in LossTerms.NAMES}
         self.grad_norms: list[float] = []
         self.clipped = 0
         self.learning_rate = float("nan")      # at the epoch's last step
@@ -324,7 +330,7 @@ class _EpochLog:
 
     def summary(self) -> dict:
         g = np.asarray(self.grad_norms)
-        return {"loss_terms": {k: self.mean(k) for k in ("spatial", "mse", "dist")},
+        return {"loss_terms": {k: self.mean(k) for k in LossTerms.NAMES[1:]},
                 "grad_norm": {"median": float(np.median(g)), "max": float(g.max())},
                 "clipped_fraction": self.clipped / max(len(g), 1)}
 
@@ -344,7 +350,8 @@ def _load_initial_weights(model: torch.nn.Module, path: Path) -> None:
 
 # What runs written before a training option existed did, so that they still resume.
 # (lane dropout: those runs were map-free, which ignores it whatever its value)
-_BEFORE_OPTION_EXISTED = {"bucket_batches": False, "lane_dropout": TrainConfig.lane_dropout, "grad_clip_spike": 0.0}
+_BEFORE_OPTION_EXISTED = {"bucket_batches": False, "lane_dropout": TrainConfig.lane_dropout, "grad_clip_spike": 0.0,
+                          "offroad_weight": 0.0}
 
 
 def _check_same_run(run_dir: Path, stored: dict, current: dict) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 from dataclasses import asdict
 from pathlib import Path
@@ -11,7 +12,7 @@ from dipa.data.time_blocks import FOLDS
 from dipa.errors import UserInputError
 from dipa.experiments.arms import ARM_SLUGS, MAP_SUFFIX
 from dipa.io.atomic import exclusive_output, refuse_overwrite, write_json_atomic, write_text_atomic
-from dipa.model.config import VARIANTS
+from dipa.model.config import OFFROAD_LOSS_WEIGHT, VARIANTS
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import ENV as THREADS_ENV
 from dipa_sumo.commands.compute import add_compute_options, apply_threads, usable_cores
@@ -75,6 +76,9 @@ def _augmentation_options(aug: argparse.ArgumentParser) -> None:
                           "the map-free one")
     aug.add_argument("--arms", default=",".join(ARM_SLUGS),
                      help="comma-separated arms to run (default: all; pretrain_finetune needs synthetic_only)")
+    aug.add_argument("--offroad-loss", type=float, default=OFFROAD_LOSS_WEIGHT, metavar="WEIGHT",
+                     help="weight of the map-aware networks' off-road term, as train's; 0 trains them on the "
+                          f"paper's loss alone (default {OFFROAD_LOSS_WEIGHT:g})")
     aug.add_argument("--jobs", type=int, default=1, metavar="N",
                      help="train N seeds (or folds) at once in worker processes, each with cores / N torch "
                           "threads unless --threads says otherwise; with the same --threads, the runs are those "
@@ -120,6 +124,8 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
         raise UserInputError("--arms: pretrain_finetune fine-tunes the synthetic_only model; add synthetic_only")
     if args.jobs < 1:
         raise UserInputError(f"--jobs {args.jobs}: expected a whole number of at least 1")
+    if not (math.isfinite(args.offroad_loss) and args.offroad_loss >= 0):
+        raise UserInputError(f"--offroad-loss {args.offroad_loss}: must be 0 (off) or a positive weight")
     if not 0.0 < args.mix_share < 1.0:
         raise UserInputError(f"--mix-share {args.mix_share}: must be strictly between 0 and 1")
     if args.budget < args.epochs or args.epochs < 1:
@@ -150,7 +156,7 @@ def run_augmentation_cmd(args: argparse.Namespace) -> None:
     with exclusive_output(args.out):   # one run at a time on a folder
         plan = AugmentationPlan(budget_steps=args.budget, pretrain_steps=args.pretrain_budget, seeds=seeds,
                                 mix_share=args.mix_share, epochs=args.epochs,
-                                variants=variants, arms=arms)
+                                variants=variants, arms=arms, offroad_weight=args.offroad_loss)
         specs = ExperimentSpecs(tuple(args.real), tuple(args.synthetic), args.val, args.test)
         parsed = [parse_spec(t) for t in args.real + args.synthetic + [args.val] + ([args.test] if args.test else [])]
         files = file_digests(sorted({f for s in parsed for f in s.source.files(s.path)}))

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from dipa.errors import UserInputError
 from dipa.io.atomic import exclusive_output
-from dipa.model.config import VARIANTS, DiPAConfig
+from dipa.model.config import OFFROAD_LOSS_WEIGHT, VARIANTS, DiPAConfig
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads
 
@@ -42,6 +42,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lane-dropout", type=float, default=0.2, metavar="SHARE",
                    help="share of training instances whose lanes are masked, so that the model also serves "
                         "recordings without a map (default 0.2)")
+    p.add_argument("--offroad-loss", type=float, default=OFFROAD_LOSS_WEIGHT, metavar="WEIGHT",
+                   help="weight of a map-aware network's off-road term: the weight its modes whose mean paths "
+                        "leave the lanes it is given by more than 0.5 m carry, where those lanes are known "
+                        f"(docs/maps.md); 0 trains on the paper's loss alone (default {OFFROAD_LOSS_WEIGHT:g})")
     p.add_argument("--bucket", action="store_true",
                    help="compute each random batch in groups of similar agent counts, each padded to its own "
                         "widest instance, instead of padding the whole batch to its widest (about 2x faster: "
@@ -78,7 +82,8 @@ def _run(args: argparse.Namespace) -> None:
     device = apply_device(args)
     train_cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
                             seed=args.seed, steps_per_epoch=args.steps_per_epoch, bucket_batches=args.bucket,
-                            lane_dropout=args.lane_dropout, grad_clip_spike=args.clip_spikes)
+                            lane_dropout=args.lane_dropout, grad_clip_spike=args.clip_spikes,
+                            offroad_weight=args.offroad_loss)
     # training data memory-mapped from the cache (built once per data and windowing), read a
     # batch at a time: a dataset of millions of instances trains in bounded memory
     sources = [store_instances(s) for s in specs]

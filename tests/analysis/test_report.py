@@ -173,6 +173,18 @@ def test_training_figures_tick_whole_epochs(tmp_path, fde):
         assert ticks and all(float(t).is_integer() for t in ticks), ticks
 
 
+@pytest.mark.parametrize("offroad, drawn", [
+    pytest.param([0.2, 0.1], {"L_spatial", "L_MSE", "L_dist", "off-road W_n"}, id="map-aware"),
+    pytest.param([0.0, 0.0], {"L_spatial", "L_MSE", "L_dist"}, id="map-free-zero-term-left-out"),
+])
+def test_training_figure_draws_the_off_road_term_a_run_has(tmp_path, offroad, drawn):
+    history = json.loads((_training_run(tmp_path / "run", [1.0, 0.8]) / "history.json").read_text())["epochs"]
+    for epoch, value in zip(history, offroad):
+        epoch["loss_terms"] = {"spatial": 1.0, "mse": 0.5, "dist": 0.2, "offroad": value}
+    fig = plots.plot_training(history, tmp_path / "t.png", "off-road")
+    assert {t.get_text() for t in fig.axes[0].get_legend().get_texts()} == drawn | {"total"}
+
+
 def test_two_checkpoints_named_best_pt_stay_two_rows_with_their_intervals(tmp_path, capsys):
     from dipa.model.checkpoint import save_checkpoint
     from dipa.model.network import DiPA, DiPAConfig

@@ -64,6 +64,10 @@ def test_folds_in_two_worker_processes_give_the_runs_of_one(interaction_dir, syn
     pytest.param("--arms", "pretrain_finetune", "pretrain_finetune fine-tunes the synthetic_only model",
                  id="fine-tuning-without-its-pre-training"),
     pytest.param("--arms", "everything", "--arms 'everything': expected comma-separated arms", id="unknown-arm"),
+    pytest.param("--offroad-loss", "nan", "--offroad-loss nan: must be 0 (off) or a positive weight",
+                 id="nan-offroad"),
+    pytest.param("--offroad-loss", "-2", "--offroad-loss -2.0: must be 0 (off) or a positive weight",
+                 id="negative-offroad"),
 ])
 def test_augmentation_rejects_bad_options_in_one_line(tmp_path, capsys, flag, value, message):
     code = main(["experiment", "augmentation", "--real", "interaction:x", "--val", "interaction:x",

@@ -89,6 +89,8 @@ def test_threads_are_applied_and_recorded_with_data_file_hashes(interaction_dir,
     pytest.param("--lr", "nan", "--lr nan: must be positive", id="nan-lr"),
     pytest.param("--modes", "0", "modes 0: must be a whole number from 1 to 64", id="no-modes"),
     pytest.param("--threads", "0", "expected a whole number of at least 1", id="no-threads"),
+    pytest.param("--offroad-loss", "-1", "--offroad-loss -1.0: must be 0 (off) or more", id="negative-offroad"),
+    pytest.param("--offroad-loss", "inf", "--offroad-loss inf: must be 0 (off) or more", id="infinite-offroad"),
 ])
 def test_bad_settings_end_in_one_line_and_write_nothing(interaction_dir, tmp_path, capsys, flag, value, message):
     code = main(["train", "--data", f"interaction:{interaction_dir}", "--val", f"interaction:{interaction_dir}",

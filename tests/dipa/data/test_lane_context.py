@@ -7,7 +7,14 @@ import pytest
 from dipa.data.batch import collate
 from dipa.data.cache import load_cached, store
 from dipa.data.instances import InstanceSet, WindowConfig, make_instances
-from dipa.data.lane_context import LANE_RADIUS_M, LANES_PER_AGENT, PIECE_POINTS, LanePieces, base_scene
+from dipa.data.lane_context import (
+    LANE_LOOKAHEAD_S,
+    LANE_RADIUS_M,
+    LANES_PER_AGENT,
+    PIECE_POINTS,
+    LanePieces,
+    base_scene,
+)
 from dipa.data.lanes import Lanes
 from tests.conftest import straight_track
 
@@ -81,6 +88,19 @@ def test_instances_carry_each_agents_pieces_in_the_instance_frame():
     assert batch.lane_widths[first, 0, 0].item() == pytest.approx(3.5)
     # and the lane at y = 5 m is among them, 4 m to its left
     assert np.isclose(points[mask][:, :, 1], 4.0).all(1).any()
+
+
+def test_an_agents_pieces_are_those_nearest_to_where_it_heads():
+    # a car at 20 m/s along the lane at y = 1 m (pieces every 14 m from x = -50 m): its
+    # pieces are the 12 nearest to the point 1.5 s x 20 m/s = 30 m ahead, not the 12
+    # nearest to where it stands
+    tracks = straight_track("fast", 0.0, 1.0, 20.0, 0.0, range(40))
+    pieces = lanes_at_1_and_5_m()
+    inst = make_instances(tracks, WindowConfig(), maps={"s": pieces})
+    ahead = inst.origin[0] + [30.0, 0.0]
+    assert pytest.approx(30.0) == LANE_LOOKAHEAD_S * 20.0
+    assert inst.lanes[0, 0].tolist() == pieces.nearest(ahead[None])[0].tolist()
+    assert set(inst.lanes[0, 0].tolist()) != set(pieces.nearest(inst.origin[0][None])[0].tolist())
 
 
 def test_instances_of_a_scene_without_a_map_have_no_lanes():

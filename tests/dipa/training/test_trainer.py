@@ -9,6 +9,7 @@ from dipa.errors import UserInputError
 from dipa.experiments.toy_fork import fork_instances
 from dipa.model.checkpoint import read_checkpoint
 from dipa.model.config import DiPAConfig
+from dipa.model.losses import LossTerms
 from dipa.model.network import DiPA
 from dipa.training.sampling import BatchSampler
 from dipa.training.trainer import TrainConfig, backpropagate_batch, clip_threshold, train
@@ -83,7 +84,7 @@ def test_history_records_loss_terms_gradient_norms_and_validation_size(tmp_path,
     stored = json.loads((tmp_path / "history.json").read_text())
     epoch = stored["epochs"][0]
     assert stored["val_instances"] == len(data[1])
-    assert set(epoch["loss_terms"]) == {"spatial", "mse", "dist"}
+    assert set(epoch["loss_terms"]) == {"spatial", "mse", "dist", "offroad"}
     assert epoch["grad_norm"]["max"] >= epoch["grad_norm"]["median"] > 0
     assert 0 <= epoch["clipped_fraction"] <= 1
 
@@ -207,7 +208,7 @@ def test_a_batch_split_by_width_backpropagates_the_whole_batchs_gradients():
         grads.append([p.grad.clone() for p in net.parameters()])
     for whole, split in zip(*grads):
         torch.testing.assert_close(split, whole, rtol=1e-4, atol=1e-6)
-    for name in ("total", "spatial", "mse", "dist"):
+    for name in LossTerms.NAMES:
         torch.testing.assert_close(getattr(terms[1], name), getattr(terms[0], name), rtol=1e-5, atol=1e-6)
 
 
