@@ -22,8 +22,8 @@ PIECE_POINTS = 8
 PIECE_SPACING_M = 2.0
 LANES_PER_AGENT = 12
 LANE_RADIUS_M = 40.0
-# Half the 3 s horizon: at 8 m/s the pieces centre 12 m ahead, and the farthest of the 12
-# held (about 15 m from there on a roundabout) still reaches the agent's own lane.
+# Half the 3 s horizon: at 8 m/s the pieces centre 12 m ahead of the agent, near enough
+# that the lane it stands on is still among the 12 held.
 LANE_LOOKAHEAD_S = 1.5
 # positions whose candidate pieces are found at once: bounds the [agents, pieces] temporaries
 _AGENTS_PER_CHUNK = 2048
