@@ -21,7 +21,8 @@ import numpy as np
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from cosim.whatif import RISK_SAMPLES, Plan, predicted_risk
+from cosim.interventions import Plan
+from cosim.whatif import RISK_SAMPLES, predicted_risk
 from dipa.data.tracks import FRAME_DT_S
 
 K, T = 6, 30

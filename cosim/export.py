@@ -56,6 +56,20 @@ class ExportIds:
         ids[walker] = [f"P{i}" for i in range(1, int(walker.sum()) + 1)]
         return cls(int(first["frame"].iloc[0]), dict(zip(first["track_id"], ids)))
 
+    def with_tracks_of(self, tracks: pd.DataFrame) -> ExportIds:
+        """These ids, and for the tracks of `tracks` they lack (a branch of the run that
+        inserts or teleports vehicles otherwise), new ones after the highest, in order of
+        first appearance: rows a branch shares with the run keep the run's ids."""
+        new = tracks.loc[~tracks["track_id"].isin(self.track_ids.keys())]
+        if new.empty:
+            return self
+        added = ExportIds.of(new).track_ids
+        top = {walker: max((int(i.lstrip("P")) for i in self.track_ids.values() if i.startswith("P") == walker),
+                           default=0) for walker in (False, True)}
+        moved = {sumo: (f"P{int(i[1:]) + top[True]}" if i.startswith("P") else str(int(i) + top[False]))
+                 for sumo, i in added.items()}
+        return ExportIds(self.first_frame, self.track_ids | moved)
+
     def frame_id(self, frame: np.ndarray) -> np.ndarray:
         """[N] recorded frames -> [N] exported frame_id (from 1)."""
         return np.asarray(frame, dtype=np.int64) - self.first_frame + 1

@@ -21,6 +21,10 @@ REPORT_INTERVAL_S = 0.2
 LAYOUTS = ("recording", "challenge")
 NETWORK_FILE = "network.net.xml"
 MAP_FILE = "map.osm"
+BRANCHES = "branches"           # a shard's intervention branches, one folder each
+BRANCH_FILE = "branch.json"
+PLANS_PER_DECISION = 5          # len(cosim.interventions.candidate_plans(...)), kept here free of its imports
+HORIZON_S = 3.0                 # the window's future (WindowConfig.future_frames), which a branch holds
 
 
 @dataclass(frozen=True)
@@ -34,10 +38,19 @@ class ShardTask:
     behaviour: DriverBehaviour = DriverBehaviour()
     view_radius_m: float | None = None
     layout: str = "recording"
+    interventions: int = 0      # decision points branched per shard (0: none)
 
     @property
     def folder(self) -> Path:
         return Path(self.out_root) / self.scenario / f"seed_{self.seed:04d}"
+
+    @property
+    def simulated_s(self) -> float:
+        """Seconds simulated after warm-up: the run, and its branches' reruns, which reach
+        the k-th of n decisions (from 0) about k / n of the way through, then hold a horizon."""
+        run_s = self.minutes * 60.0
+        n = self.interventions
+        return run_s + PLANS_PER_DECISION * ((run_s - HORIZON_S) * (n - 1) / 2 + n * HORIZON_S) if n else run_s
 
 
 def shard_complete(task: ShardTask) -> bool:
@@ -111,9 +124,13 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
             sim.reset(task.seed)
             queue = progress_queue if progress_queue is not None else _worker_progress_queue
             report = BatchedReports(queue, FRAME_DT_S) if queue is not None else None
-            sim.run_to_end(progress=report)
-            if report is not None:
-                report.flush()
+            finder = None
+            if task.interventions:
+                from cosim.interventions import DecisionFinder
+                from dipa.data.instances import WindowConfig
+
+                finder = DecisionFinder(sim, WindowConfig(), task.interventions)
+            sim.run_to_end(progress=report, after_step=finder)
             ids = sim.recorder.export_ids()
             if task.layout == "challenge":   # cases span tracks: this layout holds the whole table
                 counts = write_challenge_csvs(sim.tracks(), staging, challenge_scene_name(task), ids)
@@ -132,9 +149,67 @@ def generate_shard(task: ShardTask, progress_queue=None) -> dict:
                 "teleports": sim.teleports, "overlap_removals": sim.overlap_removals, "counts": counts,
                 "demand": sim.demand,
             }
+        if finder is not None:      # after the run is closed: libsumo holds one simulation at a time
+            from cosim.interventions import BRANCHING
+
+            branches = write_branches(task, finder.found, ids, staging, report)
+            manifest["interventions"] = {"decisions": task.interventions, "found": len(finder.found),
+                                         "branching": BRANCHING, "branches": branches}
+        if report is not None:
+            report.flush()
         shutil.rmtree(staging / "sumo", ignore_errors=True)
         (staging / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     return {"shard": str(target), "skipped": False, **counts}
+
+
+def write_branches(task: ShardTask, decisions: list, ids, shard: Path, progress=None) -> list[dict]:
+    """Every candidate plan of every decision point (cosim.interventions.DecisionPoint) of
+    `task`'s run as a branch in `shard`/BRANCHES/NAME/: the recording's layout (tracks from
+    the history window before the decision to the end of the horizon, under the run's
+    export ids `ids`), the map files, and BRANCH_FILE naming the ego and its plan. Returns
+    what the shard's manifest lists of each."""
+    from cosim.export import write_interaction_csvs
+    from cosim.interventions import BRANCHING, run_branch, speed_profile
+    from dipa.data.instances import WindowConfig
+    from dipa.data.tracks import FRAME_DT_S
+
+    window = WindowConfig()
+    settings = {"warmup_s": task.warmup_s, "rate_scale": task.rate_scale, "behaviour": task.behaviour,
+                "view_radius_m": task.view_radius_m}
+    listed = []
+    for k, point in enumerate(decisions, 1):
+        for plan in point.plans():
+            tracks = run_branch(task.scenario, task.minutes, task.seed, point.frame, point.ego, plan,
+                                point.speed_mps, window.future_frames, point.frame - window.history_frames + 1,
+                                progress, **settings)
+            name = f"{task.scenario}_s{task.seed:04d}_d{k:02d}_{plan.name}"
+            folder = shard / BRANCHES / name
+            folder.mkdir(parents=True)
+            branch_ids = ids.with_tracks_of(tracks)
+            counts = write_interaction_csvs(tracks, folder, branch_ids)
+            for file in (NETWORK_FILE, MAP_FILE):
+                shutil.copyfile(shard / file, folder / file)
+            ego = branch_ids.track_ids[point.ego]
+            held = tracks[tracks["track_id"] == point.ego]
+            entry = {"name": name, "decision": k, "plan": plan.name, "ego": ego,
+                     "decision_frame_id": int(branch_ids.frame_id(point.frame))}
+            (folder / BRANCH_FILE).write_text(json.dumps({
+                **entry, "scenario": task.scenario, "seed": task.seed, "ego_sumo_id": point.ego,
+                "target_mps": plan.target_mps, "ego_speed_mps": point.speed_mps, "speed_limit_mps": point.limit_mps,
+                "plan_speeds_mps": (None if plan.target_mps is None else
+                                    [round(float(v), 4) for v in speed_profile(point.speed_mps, plan,
+                                                                               window.future_frames)]),
+                "frames": [int(branch_ids.frame_id(point.frame - window.history_frames + 1)),
+                           int(branch_ids.frame_id(point.frame + window.future_frames))],
+                "frame_dt_s": FRAME_DT_S, "history_frames": window.history_frames,
+                "horizon_frames": window.future_frames,
+                # False where the ego left the recording early: removed by a collision, or out of view
+                "ego_recorded_to_end": bool(not held.empty
+                                            and held["frame"].max() >= point.frame + window.future_frames),
+                "counts": counts, "branching": BRANCHING,
+            }, indent=2) + "\n")
+            listed.append(entry)
+    return listed
 
 
 def check_same_settings(task: ShardTask, shard: Path) -> None:
@@ -147,9 +222,11 @@ def check_same_settings(task: ShardTask, shard: Path) -> None:
     if not isinstance(made, dict) or not isinstance(made.get("demand", {}), dict):
         raise UserInputError(f"{shard / MANIFEST}: unreadable; delete that shard to make it again")
     want = {"minutes": task.minutes, "warmup_s": task.warmup_s, "rate_scale": task.rate_scale,
-            "view_radius_m": task.view_radius_m, "behaviour": asdict(task.behaviour), "layout": task.layout}
+            "view_radius_m": task.view_radius_m, "behaviour": asdict(task.behaviour), "layout": task.layout,
+            "interventions": task.interventions}
     have = {"behaviour": made.get("demand", {}).get("behaviour", asdict(DriverBehaviour())),
-            **{k: made.get(k) for k in want if k != "behaviour"}, "layout": made.get("layout", "recording")}
+            **{k: made.get(k) for k in want if k != "behaviour"}, "layout": made.get("layout", "recording"),
+            "interventions": made.get("interventions", {}).get("decisions", 0)}
     differ = [f"{k} {have[k]} vs {want[k]}" for k in want if have[k] != want[k]]
     if differ:
         raise UserInputError(f"{shard} was made with other settings ({'; '.join(differ)}); "

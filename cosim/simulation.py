@@ -10,6 +10,7 @@ import os
 import re
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -252,13 +253,21 @@ class SumoSimulation:
         self.run_to_end(progress)
         return self.tracks()
 
-    def run_to_end(self, progress=None) -> None:
-        """Step to the end with memory flat: every simulated minute the recorded frames go to
-        the recorder's Arrow parts (read them with recorder.track_chunks())."""
+    def run_to_end(self, progress=None, after_step: Callable[[], object] | None = None) -> None:
+        """Step to the end (run_to)."""
+        self.run_to(self.end_frame, progress, after_step)
+
+    def run_to(self, frame: int, progress=None, after_step: Callable[[], object] | None = None) -> None:
+        """Step until `frame` (at most the end) with memory flat: every simulated minute the
+        recorded frames go to the recorder's Arrow parts (read them with
+        recorder.track_chunks()). `progress(frames)` is called every simulated second,
+        `after_step()` after every step."""
         per_s = int(round(1.0 / FRAME_DT_S))
         with startup_objects_frozen():
-            while not self.done:
+            while not self.done and self.frame < frame:
                 self.step()
+                if after_step is not None:
+                    after_step()
                 if progress is not None and self.frame % per_s == 0:
                     progress(per_s)
                 if self.frame % FRAMES_PER_MINUTE == 0:

@@ -1,6 +1,6 @@
 """What-if queries for an ego vehicle: which of its candidate plans is safest?
 
-At a decision point (the ego approaching the junction, APPROACH_M from its centre) each
+At a decision point (cosim.interventions: the ego approaching the junction) each
 candidate plan (a target speed reached at a comfortable rate, or SUMO's own driving) is
 scored twice:
 
@@ -21,11 +21,10 @@ prediction implies breaks the ties, so that the ranking is still the prediction'
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
-from cosim.bridge import current_scene
+from cosim.interventions import DecisionFinder, Plan, candidate_plans, run_branch, speed_profile
 from cosim.simulation import SumoSimulation
 from dipa.data.features import HISTORY_FEATURES
 from dipa.data.instances import WindowConfig
@@ -36,43 +35,9 @@ from dipa.geometry import rectangles_distance
 from dipa.prediction import require_finite
 from sumo_scenarios.catalog import Scenario
 
-APPROACH_M = (15.0, 40.0)       # the ego's distance to the junction centre at a decision
 NEIGHBOUR_RADIUS_M = 40.0
-PLAN_ACCEL_MPS2 = 2.0           # how fast a plan reaches its target speed
 PLAN_SIGMA_M = 0.3              # the ego's own spread about its planned path
 RISK_SAMPLES = 128
-DECISION_EVERY_FRAMES = round(1.0 / FRAME_DT_S)     # decision points are looked for once a second
-
-
-def sumo_vehicle_id(track_id: str) -> str:
-    """A track's SUMO vehicle: a teleport starts track '<id>#1' of the same vehicle."""
-    return track_id.split("#", 1)[0]
-
-
-@dataclass(frozen=True)
-class Plan:
-    """A candidate: hold `target_mps` (reached at PLAN_ACCEL_MPS2), or SUMO's own driving
-    when None."""
-
-    name: str
-    target_mps: float | None
-
-
-def candidate_plans(speed_mps: float, limit_mps: float) -> list[Plan]:
-    """Go on as SUMO would, stop (yield), slow to half, keep the speed, go at the limit."""
-    return [Plan("sumo", None), Plan("stop", 0.0), Plan("slow", round(0.5 * speed_mps, 2)),
-            Plan("keep", round(speed_mps, 2)), Plan("go", round(limit_mps, 2))]
-
-
-def speed_profile(v0: float, plan: Plan, steps: int) -> np.ndarray:
-    """[steps] speeds (m/s), one per future step, moving from v0 towards the plan's target."""
-    target = v0 if plan.target_mps is None else plan.target_mps
-    dv = PLAN_ACCEL_MPS2 * FRAME_DT_S
-    v, out = v0, np.empty(steps)
-    for t in range(steps):
-        v = min(v + dv, target) if target > v else max(v - dv, target)
-        out[t] = v
-    return out
 
 
 def retimed_path(start: np.ndarray, geometry: np.ndarray, yaw0: float, speeds: np.ndarray) -> np.ndarray:
@@ -110,45 +75,27 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float | None:
 
 def find_decisions(sim: SumoSimulation, predictor: Predictor, cfg: WindowConfig, seed: int, count: int,
                    ego: str | None) -> list[dict]:
-    """Run until `count` decision points are found, spread over the run: the k-th is taken
-    no earlier than k / count of the way through the time that leaves a horizon. Each holds
-    the frame, the ego, every predicted target's world mixture and its state now."""
+    """Run until `count` decision points are found, spread over the run
+    (cosim.interventions.DecisionFinder). Each holds the frame, the ego, every predicted
+    target's world mixture and its state now."""
     sim.reset(seed)
-    decisions, taken = [], set()
-    centre = np.asarray(sim.scenario.centre)
-    start = sim.frame
-    spacing = max(DECISION_EVERY_FRAMES, (sim.end_frame - cfg.future_frames - start) // max(count, 1))
-    while not sim.done and len(decisions) < count:
+    finder = DecisionFinder(sim, cfg, count, ego)
+    decisions = []
+    while not sim.done and not finder.complete:
         sim.step()
-        if sim.frame % DECISION_EVERY_FRAMES or sim.frame + cfg.future_frames > sim.end_frame:
+        point = finder()
+        if point is None:
             continue
-        if sim.frame < start + len(decisions) * spacing:
-            continue
-        scene = current_scene(sim, cfg)
-        if scene is None:
-            continue
-        instances = scene.target_instances()
-        ids = instances.track_ids[:, 0]
-        origin = instances.origin
-        dist = np.hypot(*(origin - centre).T)
-        speed = instances.history[:, 0, -1, HISTORY_FEATURES.index("speed")].astype(float)
-        approaching = (dist >= APPROACH_M[0]) & (dist <= APPROACH_M[1]) & (speed > 1.0)
-        outward = (origin - centre).T
-        approaching &= outward[0] * np.cos(instances.yaw) + outward[1] * np.sin(instances.yaw) < 0
-        chosen = [i for i in np.flatnonzero(approaching) if ids[i] not in taken and (ego is None or ids[i] == ego)]
-        if not chosen:
-            continue
-        tensors = scene.tensors()
+        instances, ids = point.instances, point.instances.track_ids[:, 0]
+        tensors = point.scene.tensors()
         batch = tensors.target_batch()
         predicted = predictor.predict_scene(tensors)
         require_finite(predicted, "the what-if predictor", lambda k, ids=ids: f"vehicle {ids[k]!r} at step {sim.frame}")
         world = predicted.to_world(batch.origin, batch.yaw)
-        now = sim.tracks(since_frame=sim.frame).set_index("track_id")
-        i = chosen[0]
-        taken.add(ids[i])
-        decisions.append({"frame": sim.frame, "ego": ids[i], "ego_index": int(i), "ids": ids, "speed": speed,
-                          "limit_mps": float(sim._sumo.vehicle.getAllowedSpeed(sumo_vehicle_id(ids[i]))),
-                          "origin": origin, "yaw": instances.yaw, "now": now,
+        speed = instances.history[:, 0, -1, HISTORY_FEATURES.index("speed")].astype(float)
+        decisions.append({"frame": point.frame, "ego": point.ego, "ego_index": point.index, "ids": ids,
+                          "speed": speed, "limit_mps": point.limit_mps, "origin": instances.origin,
+                          "yaw": instances.yaw, "now": sim.tracks(since_frame=sim.frame).set_index("track_id"),
                           "world": {k: getattr(world, k)[:, 0].double().numpy()
                                     for k in ("weights", "means", "scales", "rho")}})
     return decisions
@@ -188,22 +135,12 @@ def predicted_risk(decision: dict, plan: Plan, rng: np.random.Generator, margin_
 
 def realised_outcome(scenario, minutes: float, warmup_s: float, seed: int, decision: dict, plan: Plan,
                      horizon: int, behaviour=None, margin_m: float = DEFAULT_MARGIN_M) -> dict:
-    """Rerun with the same seed to the decision, hold the ego to `plan` for `horizon` steps;
-    the least footprint distance (m) to any other agent, and whether it is a conflict."""
-    kwargs = {} if behaviour is None else {"behaviour": behaviour}
-    with SumoSimulation(scenario, minutes, warmup_s=warmup_s, **kwargs) as sim:
-        sim.reset(seed)
-        while sim.frame < decision["frame"]:
-            sim.step()
-        lib, ego = sim._sumo, sumo_vehicle_id(decision["ego"])
-        speeds = speed_profile(float(decision["speed"][decision["ego_index"]]), plan, horizon)
-        if plan.target_mps is not None:
-            lib.vehicle.setSpeedMode(ego, 0)      # a committed plan: no right-of-way yielding, no braking
-        for t in range(horizon):
-            if plan.target_mps is not None and ego in lib.vehicle.getIDList():
-                lib.vehicle.setSpeed(ego, float(speeds[t]))
-            sim.step()
-        after = sim.tracks(since_frame=decision["frame"] + 1)
+    """Rerun with the same seed to the decision, hold the ego to `plan` for `horizon` steps
+    (cosim.interventions.run_branch); the least footprint distance (m) to any other agent,
+    and whether it is a conflict."""
+    kwargs = {"warmup_s": warmup_s} | ({} if behaviour is None else {"behaviour": behaviour})
+    after = run_branch(scenario, minutes, seed, decision["frame"], decision["ego"], plan,
+                       float(decision["speed"][decision["ego_index"]]), horizon, decision["frame"] + 1, **kwargs)
     own = after[after["track_id"] == decision["ego"]].set_index("frame")
     others = after[after["track_id"] != decision["ego"]]
     best = np.inf

@@ -6,7 +6,15 @@ import argparse
 import math
 from pathlib import Path
 
-from cosim.generation import LAYOUTS, MANIFEST, ShardTask, check_same_settings, read_calibration, shard_complete
+from cosim.generation import (
+    LAYOUTS,
+    MANIFEST,
+    PLANS_PER_DECISION,
+    ShardTask,
+    check_same_settings,
+    read_calibration,
+    shard_complete,
+)
 from cosim.pool import BACKENDS
 from dipa.errors import UserInputError
 from dipa.io.atomic import check_writable, exclusive_output
@@ -25,7 +33,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "pedestrian_tracks_000.csv if any; or, with --layout challenge, the "
                                    "prediction challenge's train/ and val/ case files), the map (network.net.xml "
                                    "and a lanelet2 map.osm) and manifest.json. Complete shards are skipped, so "
-                                   "a rerun resumes.")
+                                   "a rerun resumes. With --interventions N, each shard also holds "
+                                   "branches/NAME/ for every candidate plan at N decision points: the same "
+                                   "layout, with branch.json naming the ego and its plan.")
     p.add_argument("--scenario", action="append", required=True, help="scenario name, repeatable "
                                                                       "(see `dipa-sumo scenarios`)")
     p.add_argument("--seeds", default="0", help="seeds: 0-7, 3, or 0-3,8 (default 0)")
@@ -40,6 +50,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--layout", choices=LAYOUTS, default="recording",
                    help="recording: INTERACTION recording files, which `sumo:` data specs read; challenge: "
                         "40-frame cases with case_id (train/, val/), which trajdata reads")
+    p.add_argument("--interventions", type=int, default=0, metavar="N",
+                   help="at N decision points per shard (an ego approaching the junction, found as whatif finds "
+                        "them), branch the run once per candidate plan (SUMO's own, stop, slow, keep, go): the "
+                        "same seed is rerun to the decision and the ego held to the plan for the 3 s horizon; "
+                        "every agent's reaction is recorded (0: no branches)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--workers", type=int, default=usable_cores(),
                    help="parallel simulations (default: the cores this process may run on)")
@@ -55,12 +70,16 @@ MAX_SEEDS = 10_000
 MB_PER_SHARD_MINUTE = 0.9
 SIMULATED_S_PER_WALL_S = 266.0
 LARGE_REQUEST_MIN = 24 * 60.0
+BRANCH_WINDOW_MIN = 4.0 / 60.0      # a branch records the 1 s history and the 3 s horizon
 
 
-def request_estimate(shards: int, minutes: float, workers: int) -> tuple[float, float, float]:
-    """(simulated minutes, disk MB, wall hours at worst) of generating `shards` shards."""
-    total = shards * minutes
-    return total, total * MB_PER_SHARD_MINUTE, total * 60.0 / SIMULATED_S_PER_WALL_S / max(workers, 1) / 3600.0
+def request_estimate(tasks: list[ShardTask], workers: int) -> tuple[float, float, float]:
+    """(simulated minutes, disk MB, wall hours at worst) of generating the shards of `tasks`:
+    every minute simulated after warm-up, branches' reruns included; on disk, the recorded
+    minutes and each branch's window."""
+    total = sum(t.simulated_s for t in tasks) / 60.0
+    recorded = sum(t.minutes + t.interventions * PLANS_PER_DECISION * BRANCH_WINDOW_MIN for t in tasks)
+    return total, recorded * MB_PER_SHARD_MINUTE, total * 60.0 / SIMULATED_S_PER_WALL_S / max(workers, 1) / 3600.0
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -96,6 +115,10 @@ def _run(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.rate_scale) and args.rate_scale > 0):
         raise UserInputError(f"--rate-scale {args.rate_scale}: must be a positive number")
     check_workers(args.workers, args.backend)
+    if args.interventions < 0:
+        raise UserInputError(f"--interventions {args.interventions}: must be 0 (no branches) or more decision points")
+    if args.interventions and args.layout != "recording":
+        raise UserInputError("--interventions writes branches in the recording layout; drop --layout challenge")
     if args.view_radius is not None and not (math.isfinite(args.view_radius) and args.view_radius > 0):
         raise UserInputError(f"--view-radius {args.view_radius:g}: must be a positive number of metres "
                              "(leave it out to record the whole network)")
@@ -104,16 +127,16 @@ def _run(args: argparse.Namespace) -> None:
         behaviour, calib_rate, calib_view = read_calibration(args.calibration)
         rate_scale = rate_scale * calib_rate
         view = view if view is not None else calib_view
-    tasks = [ShardTask(s, seed, args.minutes, str(args.out), args.warmup, rate_scale, behaviour, view, args.layout)
-             for s in scenarios for seed in seeds]
+    tasks = [ShardTask(s, seed, args.minutes, str(args.out), args.warmup, rate_scale, behaviour, view, args.layout,
+                       args.interventions) for s in scenarios for seed in seeds]
     # every shard already in the folder, requested or not: one folder is one data set, and new
     # seeds made with other settings would mix into it unseen
     for manifest in sorted(args.out.glob(f"*/seed_*/{MANIFEST}")):
         check_same_settings(tasks[0], manifest.parent)
     todo = [t for t in tasks if not shard_complete(t)]
-    total, mb, hours = request_estimate(len(todo), args.minutes, args.workers)
+    total, mb, hours = request_estimate(todo, args.workers)
     if total > LARGE_REQUEST_MIN and not args.force:
-        raise UserInputError(f"{len(todo)} shards x {args.minutes:g} min is {total:.3g} simulated minutes: about "
+        raise UserInputError(f"{len(todo)} shards of {args.minutes:g} min are {total:.3g} simulated minutes: about "
                              f"{mb / 1e3:.3g} GB and up to {hours:.3g} h with {args.workers} workers; pass --force "
                              "to start it anyway")
     if todo:

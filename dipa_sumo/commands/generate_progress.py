@@ -19,7 +19,7 @@ def run_with_progress(todo: list[ShardTask], backend: str, workers: int) -> None
     """Generate the `todo` shards on `workers` of `backend` (cosim.pool.run_tasks), with two
     bars on a terminal; in a log (no terminal), where bars would leave escape codes, one
     plain line per finished shard instead."""
-    seconds = sum(t.minutes * 60.0 for t in todo)
+    seconds = sum(t.simulated_s for t in todo)
     interactive = sys.stderr.isatty()
     sim_bar = ProgressBar(total=round(seconds), desc="simulated s", unit="s", position=1, disable=not interactive)
     shard_bar = ProgressBar(total=len(todo), desc="shards", unit="shard", position=0, disable=not interactive)

@@ -84,6 +84,15 @@ def test_export_ids_number_by_first_appearance():
     assert ids.frame_id(np.array([601, 603])).tolist() == [1, 3]
 
 
+def test_a_branch_keeps_the_runs_ids_and_numbers_its_new_tracks_after_them():
+    run = ExportIds(601, {"a": "1", "b": "2", "p": "P1"})
+    branch = pd.DataFrame({"track_id": ["b", "a#1", "q", "z"], "frame": [700, 702, 701, 701],
+                           "agent_type": ["car", "car", "pedestrian", "truck"]})
+    ids = run.with_tracks_of(branch)
+    assert ids.track_ids == {"a": "1", "b": "2", "p": "P1", "z": "3", "a#1": "4", "q": "P2"}
+    assert ids.first_frame == 601 and run.with_tracks_of(branch.iloc[:1]) is run
+
+
 def test_challenge_layout_reads_with_trajdatas_rules(shards):
     task = shards["challenge"]
     scene = challenge_scene_name(task)

@@ -1,23 +1,14 @@
-"""What-if queries: plan speed profiles, retimed paths, counterfactual determinism, the command."""
+"""What-if queries: retimed paths, counterfactual determinism, the command."""
 
 import json
 
 import numpy as np
 import pytest
 
-from cosim.whatif import Plan, retimed_path, spearman, speed_profile
+from cosim.interventions import Plan
+from cosim.whatif import retimed_path, spearman
 
 pytestmark = pytest.mark.integration
-
-
-@pytest.mark.parametrize("v0, plan, last", [
-    pytest.param(10.0, Plan("stop", 0.0), 4.0, id="braking-2-mps2"),     # 30 steps of 0.2 m/s
-    pytest.param(4.0, Plan("go", 13.0), 10.0, id="accelerating"),
-    pytest.param(7.0, Plan("sumo", None), 7.0, id="own-driving-keeps-v0"),
-])
-def test_speed_profile_by_hand(v0, plan, last):
-    v = speed_profile(v0, plan, 30)
-    assert v[-1] == pytest.approx(last) and np.all(np.abs(np.diff(np.r_[v0, v])) <= 0.2 + 1e-9)
 
 
 def test_retimed_path_follows_the_geometry_then_goes_straight():

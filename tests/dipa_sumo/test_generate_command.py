@@ -64,6 +64,8 @@ def test_scenarios_lists_and_plots(tmp_path):
     pytest.param("--rate-scale", "-1", "--rate-scale -1.0: must be a positive number", id="negative-rate"),
     pytest.param("--view-radius", "-5", "--view-radius -5: must be a positive number of metres", id="negative-view"),
     pytest.param("--view-radius", "nan", "--view-radius nan: must be a positive number", id="nan-view"),
+    pytest.param("--interventions", "-1", "--interventions -1: must be 0 (no branches) or more",
+                 id="negative-branching"),
 ])
 def test_bad_numbers_end_in_one_line(tmp_path, capsys, flag, value, message):
     from dipa_sumo.cli import main
@@ -113,6 +115,23 @@ def test_a_huge_request_is_estimated_and_refused_without_force(tmp_path, capsys)
     err = capsys.readouterr().err
     assert "simulated minutes: about" in err and "--force" in err and len(err.strip().splitlines()) == 1
     assert not list(tmp_path.glob("t_junction/*"))                       # nothing was started
+
+
+def test_interventions_are_refused_in_the_challenge_layout(tmp_path, capsys):
+    from dipa_sumo.cli import main
+
+    assert main(["generate", "--scenario", "t_junction", "--interventions", "2", "--layout", "challenge",
+                 "--out", str(tmp_path)]) == 2
+    assert "drop --layout challenge" in capsys.readouterr().err and not list(tmp_path.glob("t_junction"))
+
+
+def test_a_shard_without_branches_is_not_reused_for_a_request_with_them(tmp_path, capsys):
+    from dipa_sumo.cli import main
+
+    base = ["generate", "--scenario", "t_junction", "--minutes", "0.1", "--warmup", "5", "--out", str(tmp_path)]
+    assert main(base) == 0
+    assert main(base + ["--interventions", "1"]) == 2
+    assert "interventions 0 vs 1" in capsys.readouterr().err
 
 
 def test_a_rerun_with_other_settings_is_refused_not_skipped(tmp_path, capsys):
