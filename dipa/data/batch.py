@@ -20,7 +20,9 @@ class AgentBatch:
     yaw, rad in the target frame, and speed, m/s, at the last future step; NaN if unseen),
     origin [B, 2] (world m), yaw [B] (rad); lane_points [B, A, L, P, 2] (m), lane_widths
     [B, A, L] (m) and lane_mask [B, A, L]: each agent's nearest lane pieces, in the same
-    frame, in driving direction (dipa.data.lane_context; masked where there are none).
+    frame, in driving direction (dipa.data.lane_context; masked where there are none); ego
+    [B, A] bool: the agent whose future (its `future` and `future_mask`) is the plan an
+    ego-conditioned network gives the others (none where no agent is marked).
     """
 
     history: torch.Tensor
@@ -35,6 +37,7 @@ class AgentBatch:
     lane_points: torch.Tensor
     lane_widths: torch.Tensor
     lane_mask: torch.Tensor
+    ego: torch.Tensor
 
     def to(self, device: torch.device | str) -> AgentBatch:
         return AgentBatch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
@@ -66,6 +69,7 @@ def collate(instances: InstanceSet, index: np.ndarray | slice | None = None, lan
         origin=torch.from_numpy(sub.origin),
         yaw=torch.from_numpy(sub.yaw),
         lane_points=points, lane_widths=widths, lane_mask=lane_mask,
+        ego=torch.from_numpy(np.ascontiguousarray(sub.ego[:, :width])),
     )
 
 

@@ -24,7 +24,7 @@ from dipa.io.atomic import atomic_output
 from dipa.io.provenance import file_sha256
 
 # Bump when the featuriser's output changes, so old entries are not reused.
-FEATURISER_VERSION = 6
+FEATURISER_VERSION = 7
 _TEXT_FIELDS = ("scene", "track_ids", "agent_types")
 # the lane piece table, kept beside the per-instance arrays
 _PIECE_ARRAYS = ("lane_points", "lane_widths_m")

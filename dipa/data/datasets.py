@@ -30,13 +30,14 @@ def load_instances(spec: DataSpec, cfg: WindowConfig | None = None, use_cache: b
     same file contents (maps included) were windowed the same way before.
     """
     cfg = cfg or window_for(spec)
-    _, maps, key = _sources(spec, cfg)
+    files, maps, key = _sources(spec, cfg)
     instances = cache.load_cached(key) if use_cache else None
     if instances is None:
         tracks, in_split = load_spec(spec)
         if tracks.empty:
             raise UserInputError(f"{spec}: the files hold no track rows (a header only?)")
-        instances = make_instances(tracks, cfg, in_split=in_split, maps=_lane_pieces(maps))
+        instances = make_instances(tracks, cfg, in_split=in_split, maps=_lane_pieces(maps),
+                                   egos=recording_egos(spec, files))
         if use_cache:
             cache.store(key, instances)
     if len(instances) == 0:
@@ -61,13 +62,14 @@ def store_instances(spec: DataSpec, cfg: WindowConfig | None = None) -> Instance
     for f in files:
         groups.setdefault(scene_name(f), []).append(f)
     pieces = _lane_pieces(maps)
+    egos = recording_egos(spec, files)
     writer = StoreWriter(folder)
     try:
         for scene in ProgressBar(sorted(groups), desc=f"windowing {spec.scheme}", unit="recording", leave=False,
                                  disable=True if len(groups) < 4 else None):
             tracks, in_split = load_spec(spec, groups[scene])
             if not tracks.empty:
-                writer.add(make_instances(tracks, cfg, in_split=in_split, maps=pieces))
+                writer.add(make_instances(tracks, cfg, in_split=in_split, maps=pieces, egos=egos))
         cache.seal_store(writer, key)
     except BaseException:
         writer.abort()
@@ -79,11 +81,15 @@ def store_instances(spec: DataSpec, cfg: WindowConfig | None = None) -> Instance
 
 
 def _sources(spec: DataSpec, cfg: WindowConfig) -> tuple[list[Path], dict[str, Path], str]:
-    """The spec's track files, its recordings' maps by scene, and the cache key of both
-    windowed by `cfg`."""
+    """The spec's track files, its recordings' maps by scene, and the cache key of both (and
+    of the branch files that name egos) windowed by `cfg`."""
+    from dipa.data.interaction import branch_file
+
     files = spec.source.files(spec.path)
     maps = recording_maps(spec, files)
-    return files, maps, cache.cache_key(files + sorted(set(maps.values())), spec.scheme, spec.split_key, cfg)
+    branches = sorted({b for f in files if (b := branch_file(f)) is not None}) if _reads_interaction(spec) else []
+    return files, maps, cache.cache_key(files + sorted(set(maps.values())) + branches, spec.scheme,
+                                        spec.split_key, cfg)
 
 
 def _lane_pieces(maps: dict[str, Path]) -> dict[str, LanePieces]:
@@ -92,14 +98,27 @@ def _lane_pieces(maps: dict[str, Path]) -> dict[str, LanePieces]:
     return {scene: read[osm] for scene, osm in maps.items()}
 
 
+def _reads_interaction(spec: DataSpec) -> bool:
+    """Whether `spec` reads INTERACTION's layout (INTERACTION or a SUMO export), whose
+    recordings may carry maps and branch files."""
+    from dipa.data.interaction import load_interaction_file
+
+    return spec.source.load_file is load_interaction_file
+
+
 def recording_maps(spec: DataSpec, files: list[Path]) -> dict[str, Path]:
     """The lanelet2 map of each recording of `spec` that has one, by scene name; {} for a
     source whose files have no maps (NGSIM)."""
-    from dipa.data.interaction import load_interaction_file, scene_maps
+    from dipa.data.interaction import scene_maps
 
-    if spec.source.load_file is not load_interaction_file:
-        return {}
-    return scene_maps(files)
+    return scene_maps(files) if _reads_interaction(spec) else {}
+
+
+def recording_egos(spec: DataSpec, files: list[Path]) -> dict[str, str]:
+    """The ego of each recording of `spec` that is an intervention branch, by scene name."""
+    from dipa.data.interaction import scene_egos
+
+    return scene_egos(files) if _reads_interaction(spec) else {}
 
 
 def drivable_areas(spec: DataSpec) -> dict:

@@ -36,7 +36,7 @@ from dipa.io.atomic import publish_folder, staging_path
 FORMAT = "dipa-instance-store-v1"
 # per agent row [M, ...] and per instance [N, ...]; strings are stored as int32 codes
 AGENT_FIELDS = ("history", "history_mask", "attributes", "future", "future_mask", "lanes", "track_ids",
-                "agent_types")
+                "agent_types", "ego")
 INSTANCE_FIELDS = ("target_end", "origin", "yaw", "frame", "scene", "has_lanes")
 _CODED = ("track_ids", "agent_types", "scene")
 _ADVISE = hasattr(os, "posix_fadvise")     # not on macOS
@@ -69,7 +69,8 @@ class StoreWriter:
         agent = {"history": part.history, "history_mask": part.history_mask, "attributes": part.attributes,
                  "future": part.future, "future_mask": part.future_mask, "lanes": lanes,
                  "track_ids": self._codes("track_ids", part.track_ids), "agent_types": self._codes("agent_types",
-                                                                                                part.agent_types)}
+                                                                                                part.agent_types),
+                 "ego": part.ego}
         for name, array in agent.items():
             self._write(name, array[valid])
         instance = {"target_end": part.target_end, "origin": part.origin, "yaw": part.yaw, "frame": part.frame,

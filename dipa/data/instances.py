@@ -49,7 +49,9 @@ class InstanceSet:
     scene [N] str, frame [N] int64 (t0), track_ids [N, A] str ('' for padding),
     agent_types [N, A] str ('' for padding), lanes [N, A, L] int32 (each agent's nearest
     lane pieces at t0, indices into `lane_pieces`; -1 pads, and an instance without a map
-    has none).
+    has none), ego [N, A] bool (the ego: the agent whose future is the plan the others are
+    conditioned on, at most one per instance; a branch's held vehicle, or one the trainer
+    picks; False everywhere else).
 
     `lane_pieces` is the one table of lane pieces (dipa.data.lane_context) the instances
     index; every other field has one row per instance.
@@ -69,6 +71,7 @@ class InstanceSet:
     track_ids: np.ndarray
     agent_types: np.ndarray
     lanes: np.ndarray
+    ego: np.ndarray
     lane_pieces: LanePieces = field(default_factory=LanePieces.empty)
 
     def __len__(self) -> int:
@@ -135,7 +138,8 @@ ROW_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(InstanceSet) if f.nam
 
 def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = WindowConfig(),
                    anchors: pd.DataFrame | Anchors | None = None, in_split: pd.Series | None = None,
-                   require_future: bool = True, maps: Mapping[str, LanePieces] | None = None) -> InstanceSet:
+                   require_future: bool = True, maps: Mapping[str, LanePieces] | None = None,
+                   egos: Mapping[str, str] | None = None) -> InstanceSet:
     """Window a track table into instances.
 
     anchors: optional (scene, track_id, frame) rows naming each target and its last observed
@@ -146,7 +150,8 @@ def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = Wind
     block edges), and out-of-split rows of other agents serve as history context but are
     masked out of the future. maps: the lane pieces of each recording by scene name (a
     challenge case 'X/caseK' is looked up as X); instances of a scene without one have no
-    lane context.
+    lane context. egos: the ego's track id of each scene that has one (an intervention
+    branch's held vehicle), marked in `ego` wherever it is an agent.
     """
     if isinstance(tracks, TrackColumns):
         cols = tracks
@@ -158,14 +163,15 @@ def make_instances(tracks: pd.DataFrame | TrackColumns, cfg: WindowConfig = Wind
     else:
         target, t0 = _given_anchors(idx, anchors if isinstance(anchors, Anchors) else Anchors.of(anchors))
     neighbours = neighbour_codes(cols, idx, target, t0, cfg.max_neighbours, cfg.neighbour_radius_m)
-    return featurise(cols, idx, cfg, t0, neighbours, maps)
+    return featurise(cols, idx, cfg, t0, neighbours, maps, egos)
 
 
 def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.ndarray,
-              agents: np.ndarray, maps: Mapping[str, LanePieces] | None = None) -> InstanceSet:
+              agents: np.ndarray, maps: Mapping[str, LanePieces] | None = None,
+              egos: Mapping[str, str] | None = None) -> InstanceSet:
     """Instances of the agents `agents` [N, A] (track codes, -1 padding; column 0 the
-    target) at frames t0 [N], in each target's frame, with lane context from `maps` (see
-    make_instances)."""
+    target) at frames t0 [N], in each target's frame, with lane context from `maps` and
+    egos from `egos` (see make_instances)."""
     th, tf = cfg.history_frames, cfg.future_frames
     target = agents[:, 0]
     valid_agent = agents >= 0
@@ -214,6 +220,10 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
     pieces = LanePieces.empty()
     if maps:
         pieces, lanes[vi, va] = _nearest_lanes(cols, cols.track_scene[target][vi], hist_rows[:, -1], maps)
+    ego = np.zeros((n, a), bool)
+    if egos:
+        ego_id = np.array([egos.get(str(sc), "") for sc in cols.track_scene[target]], dtype=object)
+        ego = valid_agent & (track_ids == ego_id[:, None]) & (ego_id[:, None] != "")
     return InstanceSet(
         history=history, history_mask=history_mask,
         attributes=attributes.astype(np.float32), agent_mask=valid_agent,
@@ -221,7 +231,7 @@ def featurise(cols: TrackColumns, idx: TrackIndex, cfg: WindowConfig, t0: np.nda
         origin=origin.astype(np.float64), yaw=yaw0.astype(np.float64),
         scene=cols.track_scene[target].astype(object), frame=t0.astype(np.int64),
         track_ids=track_ids.astype(object), agent_types=types.astype(object),
-        lanes=lanes, lane_pieces=pieces,
+        lanes=lanes, ego=ego, lane_pieces=pieces,
     )
 
 

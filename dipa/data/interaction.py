@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -32,6 +33,8 @@ _CASE_FILE_RE = re.compile(r"^(.+)_(train|val|obs)\.csv$")
 _CYCLIST_MEDIAN_SPEED_MPS = 2.5
 _HEADING_MIN_SPEED_MPS = 0.2
 FRAME_PERIOD_MS = 1000.0 * FRAME_DT_S
+# beside an intervention branch's tracks (cosim.generation): the ego and the plan it was held to
+BRANCH_FILE = "branch.json"
 
 
 def find_track_files(path: Path) -> list[Path]:
@@ -86,6 +89,32 @@ def map_for(track_file: Path) -> Path | None:
         if candidate.is_file():
             return candidate
     return None
+
+
+def branch_file(track_file: Path) -> Path | None:
+    """An intervention branch's BRANCH_FILE beside a recording (`generate --interventions`),
+    None for any other recording."""
+    candidate = Path(track_file).resolve().parent / BRANCH_FILE
+    return candidate if candidate.is_file() else None
+
+
+def scene_egos(files: list[Path]) -> dict[str, str]:
+    """The ego's track id of each recording among `files` that is an intervention branch,
+    by scene name; one clear error for a branch file that does not name one."""
+    egos = {}
+    for f in files:
+        branch = branch_file(f)
+        if branch is None:
+            continue
+        try:
+            ego = json.loads(branch.read_text())["ego"]
+            if not isinstance(ego, str) or not ego:
+                raise ValueError(f"ego {ego!r} is not a track id")
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise UserInputError(f"{branch}: not a branch file naming its ego ({exc}); regenerate the branch "
+                                 "with `dipa-sumo generate --interventions`") from None
+        egos[scene_name(f)] = ego
+    return egos
 
 
 def scene_maps(files: list[Path]) -> dict[str, Path]:

@@ -116,7 +116,7 @@ class SceneBatch:
             target_end=a.target_end[t], origin=a.origin[t], yaw=a.yaw[t],
             lane_points=lane_points.reshape(n, na, nl, npts, 2),
             lane_widths=torch.where(lane_mask, a.lane_widths[j, 0], torch.zeros_like(a.lane_widths[j, 0])),
-            lane_mask=lane_mask)
+            lane_mask=lane_mask, ego=a.ego[j, 0] & real)
 
 
 def make_scene(cols: TrackColumns, cfg: WindowConfig, frame: int, is_target: np.ndarray | None = None,

@@ -34,6 +34,9 @@ class DiPAConfig:
     variant: str = "dipa"
     # lane context per agent (dipa.data.lane_context); False is the paper's map-free network
     lanes: bool = False
+    # ego-conditioned: the ego's planned future is an input to every other agent's encoding
+    # (dipa.model.network.DiPA.encode_plan); False predicts without a plan
+    plan: bool = False
     k_r: float = 0.5
     k_n: float = 0.9
     sigma_min_m: float = 0.05
@@ -54,8 +57,11 @@ class DiPAConfig:
                 raise UserInputError(f"model {name} {value!r}: must be a number in [0, 1]")
         if not isinstance(self.sigma_min_m, (int, float)) or not 0.0 < self.sigma_min_m < 10.0:
             raise UserInputError(f"model sigma_min_m {self.sigma_min_m!r}: must be a number in (0, 10) m")
-        if not isinstance(self.lanes, bool):
-            raise UserInputError(f"model lanes {self.lanes!r}: must be true or false")
+        for name in ("lanes", "plan"):
+            if not isinstance(getattr(self, name), bool):
+                raise UserInputError(f"model {name} {getattr(self, name)!r}: must be true or false")
+        if self.plan and self.variant == MFP_VARIANT:
+            raise UserInputError("an ego-conditioned network is a DiPA network; MFP-general takes no plan")
         if not isinstance(self.normalise_mse, bool):
             raise UserInputError(f"model normalise_mse {self.normalise_mse!r}: must be true or false")
 

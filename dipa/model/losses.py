@@ -73,13 +73,16 @@ def batch_loss(net: torch.nn.Module, batch: AgentBatch, cfg: DiPAConfig, offroad
     not change under a rotation and shift, but the move of each mixture into the batch
     frame is a sizeable share of a training step, and its clamps are not needed.
     MFP-general trains on each instance's target, in its frame (the batch frame)."""
+    # the ego's future is never a target: it is the plan an ego-conditioned network reads,
+    # and in an intervention branch a plan the ego was held to, not how it drives
+    mask = batch.future_mask & ~batch.ego[..., None]
     if cfg.variant == MFP_VARIANT:
-        return mfp_loss(net(batch, targets_only=True), batch.future[:, :1], batch.future_mask[:, :1])
+        return mfp_loss(net(batch, targets_only=True), batch.future[:, :1], mask[:, :1])
     pred, gt = net(batch, own_frames=True), futures_in_own_frames(batch)
-    terms = dipa_loss(pred, gt, batch.future_mask, cfg)
+    terms = dipa_loss(pred, gt, mask, cfg)
     if not (offroad_weight and cfg.lanes):
         return terms
-    off = offroad_loss(pred, gt, batch.future_mask, own_frame_velocity(batch), *own_frame_lanes(batch))
+    off = offroad_loss(pred, gt, mask, own_frame_velocity(batch), *own_frame_lanes(batch))
     return LossTerms(total=terms.total + offroad_weight * off, spatial=terms.spatial, mse=terms.mse,
                      dist=terms.dist, offroad=off)
 

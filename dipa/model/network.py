@@ -2,7 +2,11 @@
 reduction, scene context, and a decoder to K trajectory modes with 2D Gaussians and two
 mode-weight heads (W_s, W_n). A map-aware network (`DiPAConfig.lanes`) adds each agent's
 nearby lane pieces to its encoding: every point through a small shared MLP, max-pooled
-per piece and then over pieces, as VectorNet-style polyline encoders do.
+per piece and then over pieces, as VectorNet-style polyline encoders do. An
+ego-conditioned network (`DiPAConfig.plan`) adds the ego's planned future, in each other
+agent's frame, to that agent's encoder and decoder inputs, and a flag to the ego's, as
+conditional predictors (PiP, Tolstaya et al.'s conditional behaviour prediction) condition
+on the ego's plan; an instance without a plan is computed exactly as without the option.
 
 Every agent is encoded and decoded in its own frame (origin at its last observed centre,
 x along its heading); pair features carry where the other agent is in that frame. The
@@ -32,6 +36,8 @@ POS_SCALE, VEL_SCALE, SIZE_SCALE = 10.0, 10.0, 5.0
 HISTORY_SCALE = torch.tensor([1 / POS_SCALE] * 2 + [1.0, 1.0] + [1 / VEL_SCALE] * 3)
 PAIR_FEATURES = 8
 LANE_POINT_FEATURES = 5      # x, y, direction cos, sin (own frame), lane width
+PLAN_STEP_FEATURES = 3       # x, y (own frame), whether the step is known
+PLAN_PARAMETERS = ("plan_input.", "plan_decoder.")     # the names of the parameters only plans use
 _CONTEXT_CHUNK = 8      # instances per gather of their pair blocks (forward_scene)
 
 
@@ -80,6 +86,14 @@ def futures_in_own_frames(batch: AgentBatch) -> torch.Tensor:
     return to_frame(batch.future - pos[:, :, None], c, s)
 
 
+def plan_given(batch: AgentBatch) -> torch.Tensor:
+    """[B] whether an instance gives its agents a plan: an agent other than the target is
+    its ego. A target that is the ego gives none: the others' encodings would hand it its
+    own future through the interaction."""
+    ego = batch.ego & batch.agent_mask
+    return ego[:, 1:].any(1) & ~ego[:, 0]
+
+
 def pair_state(position: torch.Tensor, velocity: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
     """[..., 6] what pair_features needs of an agent: position / POS_SCALE, velocity /
     VEL_SCALE and heading (cos, sin), from position [..., 2] (m), velocity [..., 2] (m/s)
@@ -117,7 +131,8 @@ def parameter_count(cfg: DiPAConfig) -> int:
             + linear(h, h) + linear(h, h, False) + linear(PAIR_FEATURES, h, False) + linear(h, h)
             + linear(3 * h, 2 * h) + linear(2 * h, 2 * h)
             + 2 * linear(2 * h, k * tf * 2) + linear(2 * h, k * tf) + 2 * linear(2 * h, k)
-            + (linear(LANE_POINT_FEATURES, h // 2) + linear(h // 2, h) + linear(h + 1, h) if cfg.lanes else 0))
+            + (linear(LANE_POINT_FEATURES, h // 2) + linear(h // 2, h) + linear(h + 1, h) if cfg.lanes else 0)
+            + (linear(PLAN_STEP_FEATURES * tf + 1, 3 * h, False) if cfg.plan else 0))
 
 
 class DiPA(nn.Module):
@@ -143,6 +158,16 @@ class DiPA(nn.Module):
                                             nn.Linear(h // 2, h), nn.ReLU())
             # + 1: whether the agent has any lane, so that a masked map reads as "no map"
             self.lane_merge = nn.Sequential(nn.Linear(h + 1, h), nn.ReLU())
+        if cfg.plan:
+            # the plan's columns of the agent MLP's first layer and of the decoder's (+ 1: the
+            # ego's flag), kept apart so that an agent without a plan is computed as without
+            # them. Through the encoder the plan reaches the interaction; the decoder's own
+            # columns let the mode weights read it directly: with the encoder's alone, a toy
+            # where only the plan tells the outcome (the one
+            # tests/dipa/model/test_plan_conditioning.py trains on) learnt far more slowly
+            n_plan = PLAN_STEP_FEATURES * cfg.future_frames + 1
+            self.plan_input = nn.Linear(n_plan, h, bias=False)
+            self.plan_decoder = nn.Linear(n_plan, 2 * h, bias=False)
         # First edge layer on concat(e_i, e_j, pair_ij) split into three linear maps: the
         # same function, without materialising the [..., 2H + P] concatenation.
         self.edge_i = nn.Linear(h, h)
@@ -163,18 +188,25 @@ class DiPA(nn.Module):
         self.register_buffer("attribute_scale", sizes, persistent=False)
 
     def encode(self, local: torch.Tensor, history_mask: torch.Tensor, attributes: torch.Tensor,
-               lanes: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+               lanes: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
+               plan_terms: torch.Tensor | None = None) -> torch.Tensor:
         """Agent encodings [..., H] from own-frame histories [..., Th, F], their masks
         [..., Th] and attributes [..., C] (sizes in m); a map-aware network also reads
-        `lanes`: own-frame lane points [..., L, P, 2] (m), widths [..., L] (m), mask [..., L]."""
+        `lanes`: own-frame lane points [..., L, P, 2] (m), widths [..., L] (m), mask [..., L];
+        an ego-conditioned one adds `plan_terms` [..., H] (its plan_input of plan_features) to
+        the agent MLP's first layer."""
         lead, (th, _) = local.shape[:-2], local.shape[-2:]
         x = torch.cat([local * self.feature_scale, history_mask[..., None].to(local.dtype)], -1)
         x = x.reshape(-1, th, x.shape[-1])                                            # [M, Th, F + 1]
         for layer in self.temporal:
             x = _conv_over_time(x, layer) if isinstance(layer, nn.Conv1d) else layer(x)
         enc = x.transpose(1, 2).reshape(*lead, -1)          # channel-major, as Conv1d's output flattens
-        e = self.agent(torch.cat([enc, attributes * self.attribute_scale], -1))
-        return e + self.encode_lanes(*lanes) if self.cfg.lanes else e
+        x = self.agent[0](torch.cat([enc, attributes * self.attribute_scale], -1))
+        if plan_terms is not None:
+            x = x + plan_terms
+        for layer in islice(self.agent, 1, None):
+            x = layer(x)
+        return x + self.encode_lanes(*lanes) if self.cfg.lanes else x
 
     def encode_lanes(self, points: torch.Tensor, widths: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """[..., H] lane context from own-frame lane pieces: points [..., L, P, 2] (m), widths
@@ -202,6 +234,26 @@ class DiPA(nn.Module):
         has = mask.any(-1, keepdim=True).to(pooled.dtype)
         return self.lane_merge(torch.cat([pooled, has], -1))
 
+    def plan_features(self, batch: AgentBatch, position: torch.Tensor, heading: torch.Tensor
+                      ) -> torch.Tensor | None:
+        """[B, A, PLAN_STEP_FEATURES * Tf + 1] the ego's plan as each agent reads it: for every
+        other agent the plan (the ego's `future` [B, Tf, 2] and which of its steps are known)
+        in that agent's frame, then the ego's flag (1 for the ego); exactly zero in instances
+        without a plan (plan_given) and for padding; None where no instance has one. Each
+        agent stands at position [B, A, 2] (m) with heading [B, A, 2] (cos, sin) in the batch
+        frame."""
+        given = plan_given(batch)
+        if not bool(given.any()):
+            return None
+        ego = batch.ego & batch.agent_mask & given[:, None]                               # [B, A]
+        plan = (batch.future * ego[..., None, None]).sum(1)                              # [B, Tf, 2]
+        known = (batch.future_mask & ego[..., None]).any(1).to(plan.dtype)               # [B, Tf]
+        local = to_frame(plan[:, None] - position[:, :, None], heading[..., :1], heading[..., 1:])  # [B, A, Tf, 2]
+        others = (given[:, None] & ~ego & batch.agent_mask).to(plan.dtype)[..., None, None]
+        steps = known[:, None, :, None] * others                                        # [B, A, Tf, 1]
+        return torch.cat([torch.cat([local / POS_SCALE * steps, steps], -1).flatten(-2),
+                          ego.to(plan.dtype)[..., None]], -1)
+
     def edges(self, agent_terms: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
         """Edge encodings [..., H] of pairs (i, j) from their agent terms edge_i(e_i) +
         edge_j(e_j) [..., H], a fresh tensor that this call overwrites, and the pair features
@@ -214,11 +266,13 @@ class DiPA(nn.Module):
         return torch.relu_(self.edge_out(x))
 
     def decode(self, e: torch.Tensor, summary: torch.Tensor, context: torch.Tensor, local: torch.Tensor,
-               position: torch.Tensor | None, heading: torch.Tensor | None) -> GMMPrediction:
+               position: torch.Tensor | None, heading: torch.Tensor | None,
+               plan: torch.Tensor | None = None) -> GMMPrediction:
         """Mixtures for agents with encodings e and summaries [B, A, H] in instances with
         context [B, H], own-frame histories local [B, A, Th, F], moved into the frame where
         they stand at position [B, A, 2] (m) with heading [B, A, 2] (cos, sin); None for
-        both: left in each agent's own frame."""
+        both: left in each agent's own frame. An ego-conditioned network's plan features
+        [B, A, ...] (plan_features) add to the decoder's first layer."""
         cfg = self.cfg
         b, a, h = e.shape
         # the first layer on concat(e, summary, context) as three maps, the context's once
@@ -226,6 +280,8 @@ class DiPA(nn.Module):
         first, w = self.decoder[0], self.decoder[0].weight
         z = (nn.functional.linear(e, w[:, :h], first.bias) + nn.functional.linear(summary, w[:, h:2 * h])
              + nn.functional.linear(context, w[:, 2 * h:])[:, None])
+        if plan is not None:
+            z = z + self.plan_decoder(plan)
         for layer in islice(self.decoder, 1, None):   # slicing a Sequential builds a module per call
             z = layer(z)
         k, tf = cfg.modes, cfg.future_frames
@@ -255,7 +311,9 @@ class DiPA(nn.Module):
         `futures_in_own_frames`)."""
         mask = batch.agent_mask
         local, pos, heading = local_history(batch)
-        e = self.encode(local, batch.history_mask, batch.attributes, own_frame_lanes(batch) if self.cfg.lanes else None)
+        plan = self.plan_features(batch, pos, heading) if self.cfg.plan else None
+        e = self.encode(local, batch.history_mask, batch.attributes, own_frame_lanes(batch) if self.cfg.lanes else None,
+                        None if plan is None else self.plan_input(plan))
         state = pair_state(pos, batch.history[:, :, -1, _VX:_VY + 1], heading)            # [B, A, 6]
         # padding seen as the other agent of a pair stands for the target (agent 0), as in
         # forward_scene: pair (i, pad) repeats pair (i, 0), which changes no maximum, so the
@@ -268,13 +326,15 @@ class DiPA(nn.Module):
         summary, context = _reduce(edges, mask)
         if targets_only:
             e, summary, local, pos, heading = e[:, :1], summary[:, :1], local[:, :1], pos[:, :1], heading[:, :1]
+            plan = None if plan is None else plan[:, :1]
         if own_frames:
-            return self.decode(e, summary, context, local, None, None)
-        return self.decode(e, summary, context, local, pos, heading)
+            return self.decode(e, summary, context, local, None, None, plan)
+        return self.decode(e, summary, context, local, pos, heading, plan)
 
     def forward_scene(self, scene: SceneBatch) -> GMMPrediction:
         """Each instance's target [N, 1, ...] in its own frame (the instance frame), from a
-        scene: every agent encoded once, every pair that shares an instance encoded once."""
+        scene: every agent encoded once, every pair that shares an instance encoded once.
+        A scene gives no plan: an ego-conditioned network predicts here as without one."""
         agents, members = scene.agents, scene.members
         # a scene's agents are featurised in their own frames (SceneSet), at the origin and
         # heading along +x: their histories are already what local_history would return,

@@ -122,8 +122,8 @@ def width_groups(batch: InstanceSet, max_groups: int = WIDTH_GROUPS) -> list[np.
 
 def loss_agents(instances: InstanceSet) -> np.ndarray:
     """[N] agents of each instance that the loss averages over: those with at least one
-    known future step."""
-    return instances.future_mask.any(-1).sum(1)
+    known future step, the ego aside (dipa.model.losses.batch_loss)."""
+    return (instances.future_mask.any(-1) & ~instances.ego).sum(1)
 
 
 def mix_shares(mix: list[str], schemes: list[str]) -> list[float] | None:

@@ -32,6 +32,7 @@ from dipa.model.build import build_network
 from dipa.model.checkpoint import checkpoint_parts, load_weights, read_checkpoint, save_checkpoint
 from dipa.model.config import MFP_VARIANT, OFFROAD_LOSS_WEIGHT, DiPAConfig
 from dipa.model.losses import LossTerms, batch_loss
+from dipa.model.network import PLAN_PARAMETERS
 from dipa.model.predictor import DiPAPredictor
 from dipa.runtime.progress import ProgressBar
 from dipa.runtime.seeding import SEED_MAX, seed_everything
@@ -74,6 +75,9 @@ class TrainConfig:
     # weight of a map-aware DiPA network's off-road term (dipa.model.losses.offroad_loss);
     # 0 trains on the paper's loss alone
     offroad_weight: float = OFFROAD_LOSS_WEIGHT
+    # an ego-conditioned model's share of training instances given no plan, so that it also
+    # predicts without one (ignored by a model without plans)
+    plan_dropout: float = 0.3
 
     def __post_init__(self) -> None:
         checks = [
@@ -92,6 +96,7 @@ class TrainConfig:
              and (self.grad_clip_spike == 0 or self.grad_clip_spike >= 1), "0 (off) or at least 1"),
             ("EMA decay", self.ema_decay, 0 <= self.ema_decay < 1, "in [0, 1)"),
             ("--lane-dropout", self.lane_dropout, 0 <= self.lane_dropout <= 1, "in [0, 1]"),
+            ("--plan-dropout", self.plan_dropout, 0 <= self.plan_dropout <= 1, "in [0, 1]"),
             ("--offroad-loss", self.offroad_weight, math.isfinite(self.offroad_weight) and self.offroad_weight >= 0,
              "0 (off) or more"),
             ("--seed", self.seed, 0 <= self.seed <= SEED_MAX, f"a whole number from 0 to {SEED_MAX}"),
@@ -230,6 +235,8 @@ def _train_epoch(run: _Run, epoch: int) -> _EpochLog:
         part, weight = (drawn, 1.0) if group is None else group.share(drawn)
         if run.model_cfg.lanes and cfg.lane_dropout:
             part = drop_lanes(part, cfg.lane_dropout, np.random.default_rng([cfg.seed, epoch, i]))
+        if run.model_cfg.plan:
+            part = choose_egos(part, cfg.plan_dropout, np.random.default_rng([cfg.seed, epoch, i, 1]))
         run.opt.zero_grad()
         terms = backpropagate_batch(run.net, part, run.model_cfg, run.device, weight, cfg.bucket_batches,
                                     group is not None, cfg.offroad_weight)
@@ -275,6 +282,29 @@ def drop_lanes(part: InstanceSet, share: float, rng: np.random.Generator) -> Ins
     """The instances with every lane masked in a random `share` of them (all their agents)."""
     drop = rng.random(len(part)) < share
     return replace(part, lanes=np.where(drop[:, None, None], -1, part.lanes))
+
+
+def choose_egos(part: InstanceSet, dropout: float, rng: np.random.Generator) -> InstanceSet:
+    """The instances with the ego whose plan an ego-conditioned network reads: a branch's
+    recorded ego where it is an agent other than the target, else an agent other than the
+    target chosen at random among those with a whole recorded future (its realised future
+    serves as the plan); no plan in a random `dropout` share of instances, or where no agent
+    qualifies. A recorded ego given no plan keeps its future out of the loss (it is a plan
+    it was held to, not how it drives); one that is the target stays marked, and gives no
+    plan (dipa.model.network.plan_given)."""
+    drop = rng.random(len(part)) < dropout
+    ego, future_mask = part.ego.copy(), part.future_mask
+    recorded = ego.any(1)
+    unplanned = ego & (drop & ~ego[:, 0])[:, None]
+    if unplanned.any():
+        future_mask = future_mask & ~unplanned[..., None]
+        ego &= ~unplanned
+    whole = part.agent_mask & part.future_mask.all(-1)
+    whole[:, 0] = False
+    draw = np.where(whole, rng.random(whole.shape), -1.0)
+    pick = ~recorded & ~drop & whole.any(1)
+    ego[np.flatnonzero(pick), draw[pick].argmax(1)] = True
+    return replace(part, ego=ego, future_mask=future_mask)
 
 
 def make_optimizer(model: torch.nn.Module, train_cfg: TrainConfig) -> torch.optim.AdamW:
@@ -345,13 +375,16 @@ def _load_initial_weights(model: torch.nn.Module, path: Path) -> None:
     if differ:
         raise UserInputError(f"--init {path}: its network differs from this run's ({', '.join(differ)}); "
                              "fine-tune with the same --variant network, --modes, --hidden, --map and windowing")
+    if ours["plan"] and not theirs["plan"]:
+        # a network without plans fine-tuned into one with them: the plan's layers start afresh
+        weights = {**{k: v for k, v in model.state_dict().items() if k.startswith(PLAN_PARAMETERS)}, **weights}
     load_weights(model, weights, path)
 
 
 # What runs written before a training option existed did, so that they still resume.
 # (lane dropout: those runs were map-free, which ignores it whatever its value)
 _BEFORE_OPTION_EXISTED = {"bucket_batches": False, "lane_dropout": TrainConfig.lane_dropout, "grad_clip_spike": 0.0,
-                          "offroad_weight": 0.0}
+                          "offroad_weight": 0.0, "plan_dropout": TrainConfig.plan_dropout}
 
 
 def _check_same_run(run_dir: Path, stored: dict, current: dict) -> None:

@@ -42,6 +42,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lane-dropout", type=float, default=0.2, metavar="SHARE",
                    help="share of training instances whose lanes are masked, so that the model also serves "
                         "recordings without a map (default 0.2)")
+    p.add_argument("--ego-plan", action="store_true",
+                   help="ego-conditioned: the ego's planned future is an input to every other agent's encoding; "
+                        "an intervention branch's held vehicle is the ego, elsewhere an agent's realised future "
+                        "serves as the plan (docs/conflicts-whatif.md; with --init, also kept from a "
+                        "checkpoint trained so)")
+    p.add_argument("--plan-dropout", type=float, default=0.3, metavar="SHARE",
+                   help="share of training instances an ego-conditioned model is given no plan, so that it also "
+                        "predicts without one (default 0.3)")
     p.add_argument("--offroad-loss", type=float, default=OFFROAD_LOSS_WEIGHT, metavar="WEIGHT",
                    help="weight of a map-aware network's off-road term: the weight its modes whose mean paths "
                         "leave the lanes it is given by more than 0.5 m carry, where those lanes are known "
@@ -83,7 +91,7 @@ def _run(args: argparse.Namespace) -> None:
     train_cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
                             seed=args.seed, steps_per_epoch=args.steps_per_epoch, bucket_batches=args.bucket,
                             lane_dropout=args.lane_dropout, grad_clip_spike=args.clip_spikes,
-                            offroad_weight=args.offroad_loss)
+                            offroad_weight=args.offroad_loss, plan_dropout=args.plan_dropout)
     # training data memory-mapped from the cache (built once per data and windowing), read a
     # batch at a time: a dataset of millions of instances trains in bounded memory
     sources = [store_instances(s) for s in specs]
@@ -101,13 +109,14 @@ def _run(args: argparse.Namespace) -> None:
     else:
         lanes = sizes.lanes if args.init else with_lanes > 0
     model_cfg = DiPAConfig(history_frames=th, future_frames=tf, modes=_or(args.modes, sizes.modes),
-                           hidden=_or(args.hidden, sizes.hidden), variant=args.variant, lanes=lanes)
+                           hidden=_or(args.hidden, sizes.hidden), variant=args.variant, lanes=lanes,
+                           plan=args.ego_plan or bool(args.init and sizes.plan))
     main = os.environ.get("RANK", "0") == "0"     # under torchrun only the first process reports
     if main:
         total = sum(map(len, sources))
         if args.map == "auto" and not args.init and not lanes:
             print("note: no training recording has a lanelet2 map; training map-free, as with --map none")
-        kind = "map-aware" if lanes else "map-free"
+        kind = ("map-aware" if lanes else "map-free") + (", ego-conditioned" if model_cfg.plan else "")
         print(f"training {kind} {args.variant} on {total} instances ({with_lanes} with lanes), "
               f"validating on {len(val)}")
     train(args.out, model_cfg, train_cfg, sources, val, shares=shares, init=args.init, device=device,

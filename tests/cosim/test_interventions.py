@@ -7,8 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cosim.generation import BRANCH_FILE, BRANCHES, PLANS_PER_DECISION, ShardTask, generate_shard
+from cosim.generation import BRANCHES, PLANS_PER_DECISION, ShardTask, generate_shard
 from cosim.interventions import Plan, candidate_plans, speed_profile
+from dipa.data.interaction import BRANCH_FILE
 
 pytestmark = pytest.mark.integration
 
@@ -96,6 +97,9 @@ def test_branches_read_as_data_each_with_its_own_map_and_an_instance_at_the_deci
     at_decision = instances.frame == meta["decision_frame_id"]
     assert meta["ego"] in set(instances.track_ids[at_decision, 0])
     assert (instances.lanes[at_decision] >= 0).any()            # the branch's map.osm gives lanes
+    # branch.json names the ego: marked wherever it is an agent, and nowhere else
+    np.testing.assert_array_equal(instances.ego, instances.track_ids == meta["ego"])
+    assert instances.ego[:, 1:].any()
 
 
 def test_a_time_split_of_the_shard_takes_no_instance_from_its_branches(shard):

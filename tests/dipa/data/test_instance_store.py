@@ -24,7 +24,9 @@ def scene(name: str, agents: int, seed: int) -> InstanceSet:
                                        scene=name) for i in range(agents)], ignore_index=True)
     road = Lanes(("x", "y"), (np.stack([np.linspace(-80, 80, 161), np.zeros(161)], 1),
                               np.stack([np.zeros(161), np.linspace(-80, 80, 161)], 1)), np.array([3.5, 3.0]))
-    return make_instances(tracks, WindowConfig(max_neighbours=6), maps={name: LanePieces.of_lanes(road)})
+    # t1 the scene's ego, so that the round trip carries where it is an agent
+    return make_instances(tracks, WindowConfig(max_neighbours=6), maps={name: LanePieces.of_lanes(road)},
+                          egos={name: "t1"})
 
 
 def assert_same_batches(a: AgentBatch, b: AgentBatch) -> None:
@@ -48,6 +50,7 @@ def test_a_store_gives_back_its_instances_with_their_lanes_and_names(tmp_path):
     np.testing.assert_array_equal(back.track_ids[:, :a], want.track_ids[:, :a])
     np.testing.assert_array_equal(back.scene, want.scene)
     np.testing.assert_array_equal(store.has_lanes, joined.has_lanes)
+    assert want.ego.any() and (want.ego.sum(1) <= 1).all()
 
 
 def test_rows_are_stored_without_padding(tmp_path):

@@ -25,6 +25,7 @@ def random_batch(b: int = 3, a: int = 5, th: int = 10, tf: int = 30, seed: int =
         lane_points=torch.randn(b, a, lanes, 1, 2, generator=g) * 10
         + torch.linspace(0, 14, 8)[:, None] * torch.tensor([1.0, 0.2]),
         lane_widths=torch.full((b, a, lanes), 3.5), lane_mask=torch.arange(lanes).expand(b, a, lanes) < lanes - 1,
+        ego=torch.zeros(b, a, dtype=torch.bool),
     )
 
 

@@ -1,6 +1,7 @@
 import json
 import math
 from collections import deque
+from dataclasses import replace
 
 import pytest
 import torch
@@ -95,6 +96,7 @@ def test_history_records_loss_terms_gradient_norms_and_validation_size(tmp_path,
     pytest.param("learning_rate", float("nan"), id="nan-lr"),
     pytest.param("learning_rate", -1e-3, id="negative-lr"),
     pytest.param("ema_decay", 1.0, id="ema-that-never-moves"),
+    pytest.param("plan_dropout", 1.5, id="plan-dropout-above-one"),
 ])
 def test_bad_training_settings_are_refused_before_anything_is_written(tmp_path, field, value):
     with pytest.raises(UserInputError, match="must be"):
@@ -241,3 +243,35 @@ def test_checkpoints_keep_the_recent_norms_a_resumed_spike_threshold_needs(tmp_p
     assert len(norms) == 12                                  # 96 / 16 steps an epoch, two epochs
     # the steps' own norms, in order: each epoch's largest is what its history records
     assert [max(norms[:6]), max(norms[6:])] == [e["grad_norm"]["max"] for e in epochs]
+
+
+def test_choose_egos_keeps_a_recorded_ego_picks_one_elsewhere_and_drops_plans_by_share():
+    import numpy as np
+
+    from dipa.training.trainer import choose_egos
+
+    inst = convoy_instances([4])          # four instances of the same four cars
+    whole = inst.future_mask.all(-1)
+    assert whole[:, 1:].all()
+    recorded = inst.ego.copy()
+    recorded[0, 2] = True          # a branch's ego, a neighbour of instance 0
+    recorded[1, 0] = True          # the target of instance 1 is the ego
+    part = replace(inst, ego=recorded)
+    kept = choose_egos(part, 0.0, np.random.default_rng(0))
+    assert kept.ego[0].tolist() == [False, False, True, False] and kept.ego[1].tolist() == [True, False, False, False]
+    assert (kept.ego[2:].sum(1) == 1).all() and not kept.ego[2:, 0].any()      # one neighbour each, at random
+    assert np.array_equal(kept.future_mask, part.future_mask)
+    dropped = choose_egos(part, 1.0, np.random.default_rng(0))
+    assert not dropped.ego[0].any() and not dropped.future_mask[0, 2].any()
+    assert dropped.ego[1, 0] and not dropped.ego[2:].any()                       # the target-ego stays marked
+    assert np.array_equal(dropped.future_mask[2:], part.future_mask[2:])
+
+
+def test_a_network_without_plans_fine_tunes_into_one_with_them(tmp_path, data):
+    train(tmp_path / "pre", CFG, TrainConfig(epochs=1, batch_size=32), [data[0]], data[1], progress=False)
+    plain = read_checkpoint(tmp_path / "pre" / "best.pt")["state_dict"]
+    train(tmp_path / "tuned", replace(CFG, plan=True), TrainConfig(epochs=1, batch_size=32), [data[0]], data[1],
+          progress=False, init=tmp_path / "pre" / "best.pt")
+    assert json.loads((tmp_path / "tuned" / "config.json").read_text())["model"]["plan"] is True
+    assert set(read_checkpoint(tmp_path / "tuned" / "best.pt")["state_dict"]) - set(plain) == {
+        "plan_input.weight", "plan_decoder.weight"}
