@@ -384,7 +384,7 @@ def plot_whatif(whatif: dict, path: Path) -> Figure:
                 ax.annotate(c["plan"], (x, y), xytext=(3, 3), textcoords="offset points", fontsize=7)
         if margin is not None:
             ax.axhline(margin, color="red", linestyle=":", linewidth=1)
-        agreement = d["rank_agreement"]
+        agreement = d["rank_agreement"]["conditioned"]
         ax.set_title(f"ego {d['ego']}, t = {d['time_s']:.0f} s: rank agreement "
                      + ("n/a" if agreement is None else f"{agreement:.2f}"), fontsize=8)
         ax.set_xlabel("predicted conflict risk", fontsize=8)
@@ -397,6 +397,29 @@ def plot_whatif(whatif: dict, path: Path) -> Figure:
         if len(whatif["decisions"]) > WHATIF_PANELS else ""
     fig.suptitle(f"what-if: {whatif['scenario']}, seed {whatif['seed']}, {whatif['predictor']}: "
                  f"each plan's predicted risk and realised closeness (red: the conflict margin){more}", fontsize=9)
+    return save_figure(fig, path)
+
+
+def plot_rank_agreement(whatif: dict, path: Path) -> Figure:
+    """Each decision's rank agreement (dots) and the mean over decisions with its 95 %
+    bootstrap interval (bar), conditioned on the plan and unconditioned, side by side."""
+    fig, ax = plt.subplots(figsize=(4.2, 3.2))
+    for x, kind in enumerate(("conditioned", "unconditioned")):
+        values = [d["rank_agreement"][kind] for d in whatif["decisions"] if d["rank_agreement"][kind] is not None]
+        ax.plot(np.full(len(values), x) + np.linspace(-0.15, 0.15, len(values)), values, ".", color=COLOURS[x],
+                alpha=0.5)
+        mean, ci = whatif["rank_agreement"][kind], whatif["rank_agreement_ci95"][kind]
+        if mean is not None:
+            ax.errorbar([x + 0.3], [mean], yerr=[[mean - ci[0]], [ci[1] - mean]], fmt="o", color=COLOURS[x],
+                        capsize=4)
+    ax.set_xticks([0, 1], [f"conditioned (n = {whatif['decisions_with_agreement']['conditioned']})",
+                           f"unconditioned (n = {whatif['decisions_with_agreement']['unconditioned']})"], fontsize=8)
+    ax.axhline(0.0, color="grey", linewidth=0.8)
+    ax.set_ylim(-1.05, 1.05)
+    ax.set_ylabel("rank agreement (Spearman)", fontsize=8)
+    ax.set_title(f"{whatif['scenario']}, seed {whatif['seed']}, {whatif['predictor']}: mean and 95 % interval",
+                 fontsize=8)
+    ax.grid(alpha=0.3)
     return save_figure(fig, path)
 
 

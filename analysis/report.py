@@ -117,24 +117,37 @@ def _write_report(runs: list[RunOutputs], out: Path) -> None:
 
 def _whatif_section(r: RunOutputs, out: Path) -> list[str]:
     w = r.whatif
-    mean = w.get("rank_agreement")
-    md = [f"## What-if: {w['scenario']}, seed {w['seed']}, {w['predictor']}", "", w.get("definition", "") + ".", "",
-          f"Mean rank agreement over {len(w['decisions'])} decisions: "
-          f"{'n/a' if mean is None else f'{mean:.2f}'}.", "",
-          "| ego | t (s) | speed (m/s) | " + " | ".join(c["plan"] for c in w["decisions"][0]["candidates"])
-          + " | rank agreement |", "|---|---|---|" + "---|" * (len(w["decisions"][0]["candidates"]) + 1)]
+    means, ci = w.get("rank_agreement") or {}, w.get("rank_agreement_ci95") or {}
+    md = [f"## What-if: {w['scenario']}, seed {w['seed']}, {w['predictor']}", "", w.get("definition", "") + ".", ""]
+    for kind in ("conditioned", "unconditioned"):
+        mean, interval = means.get(kind), ci.get(kind)
+        md.append(f"- Mean rank agreement, {kind}: {'n/a' if mean is None else f'{mean:.2f}'}"
+                  + ("" if interval is None else f" (95 % interval {interval[0]:.2f} to {interval[1]:.2f})")
+                  + f" over {w.get('decisions_with_agreement', {}).get(kind, len(w['decisions']))} decisions.")
+    if not w.get("reads_plans", False):
+        md.append(f"- {w['predictor']} reads no plan: its conditioned and unconditioned predictions are the same.")
+    if "causality" in w:
+        c = w["causality"]
+        md.append("- Causality check: predictions of agents that cannot react moved "
+                  f"{c['cannot_react_change_m']:.3f} m ({c['cannot_react_count']} agent-plans), of those that can "
+                  f"{c['can_react_change_m']:.3f} m "
+                  f"({c['can_react_count']}): {c['definition']}.")
+    md += ["", "| ego | t (s) | speed (m/s) | " + " | ".join(c["plan"] for c in w["decisions"][0]["candidates"])
+           + " | rank agreement |", "|---|---|---|" + "---|" * (len(w["decisions"][0]["candidates"]) + 1)]
     for d in w["decisions"]:
         cells = []
         for c in d["candidates"]:
             dist = c["realised"]["min_distance_m"]
             cells.append(f"{c['predicted_risk']:.2f} / {'-' if dist is None else f'{dist:.1f} m'}")
-        ra = d["rank_agreement"]
+        ra = d["rank_agreement"]["conditioned"]
         md.append(f"| {d['ego']} | {d['time_s']:.1f} | {d['ego_speed_mps']:.1f} | " + " | ".join(cells)
                   + f" | {'n/a' if ra is None else f'{ra:.2f}'} |")
-    md += ["", "Cells: predicted conflict risk / realised least footprint distance.", ""]
+    md += ["", "Cells: predicted conflict risk (conditioned on the plan) / realised least footprint distance.", ""]
     if w["decisions"]:
         plots.plot_whatif(w, out / f"whatif_{r.slug}.png")
-        md += [f"![predicted risk against realised closeness](whatif_{r.slug}.png)", ""]
+        plots.plot_rank_agreement(w, out / f"rank_agreement_{r.slug}.png")
+        md += [f"![predicted risk against realised closeness](whatif_{r.slug}.png)", "",
+               f"![rank agreement conditioned and unconditioned](rank_agreement_{r.slug}.png)", ""]
     return md
 
 

@@ -39,6 +39,8 @@ class DiPAPredictor:
         self.max_speed_mps = max_speed_mps
         # a map-aware network wants lane context in its inputs (online, the network's lanes)
         self.reads_lanes = model.cfg.lanes
+        # an ego-conditioned network reads the ego's plan from a batch's `ego` (whatif)
+        self.reads_plans = model.cfg.plan
 
     @torch.inference_mode()
     def predict(self, batch: AgentBatch, targets_only: bool = False) -> GMMPrediction:

@@ -115,6 +115,7 @@ class PluginPredictor:
         self.window = window
         self.k = getattr(inner, "k", None)
         self.reads_lanes = bool(getattr(inner, "reads_lanes", False))
+        self.reads_plans = bool(getattr(inner, "reads_plans", False))
 
     def __reduce__(self):
         # a spawned worker (evaluate --workers, Ray) rebuilds it from its spec: code loaded

@@ -22,8 +22,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "score each candidate plan (SUMO's own driving, stop, slow, keep speed, go "
                                    "at the limit) by its predicted conflict risk against the other agents' "
                                    "predicted mixtures, then rerun the same seed to the decision with the ego "
-                                   "held to each plan and record the realised least footprint distance. Writes "
-                                   "whatif.json with each decision's candidates and the rank agreement.")
+                                   "held to each plan and record the realised least footprint distance. With an "
+                                   "ego-conditioned predictor (train --ego-plan) the others are predicted with "
+                                   "each plan as the ego's, and without one. Writes whatif.json with each "
+                                   "decision's candidates and the rank agreement, conditioned and unconditioned, "
+                                   "with 95 % bootstrap intervals.")
     p.add_argument("--scenario", required=True, help="scenario name (see `dipa-sumo scenarios`)")
     p.add_argument("--seed", type=int, default=0, help="seeds demand, SUMO, Python, numpy and torch")
     p.add_argument("--predictor", default="dipa", help=f"predictor spec: {' | '.join(PREDICTOR_SCHEMES)}")
@@ -54,10 +57,8 @@ def _run(args: argparse.Namespace) -> None:
     scenario = get_scenario(args.scenario)
     refuse_overwrite(args.out / "whatif.json", args.overwrite)
     # after the checks: a mistake is refused before torch and libsumo load
-    import numpy as np
-
     from cosim.simulation import SumoSimulation
-    from cosim.whatif import WHATIF_DEFINITION, find_decisions, predicted_severity, score_decisions
+    from cosim.whatif import WHATIF_DEFINITION, find_decisions, predicted_severity, score_decisions, summarise_whatif
     from dipa.data.tracks import FRAME_DT_S
     from dipa.eval.conflicts import DEFAULT_MARGIN_M
     from dipa.runtime.seeding import seed_everything
@@ -85,17 +86,28 @@ def _run(args: argparse.Namespace) -> None:
 
     out = score_decisions(decisions, scenario, args.minutes, args.warmup, args.seed, window.future_frames,
                           on_decision=said)
-    valid = [d["rank_agreement"] for d in out if d["rank_agreement"] is not None]
+    reads_plans = bool(getattr(predictor, "reads_plans", False))
     result = {"scenario": scenario.name, "seed": args.seed, "predictor": label, "predictor_source": sources[label],
-              "margin_m": DEFAULT_MARGIN_M, "horizon_s": window.future_frames * FRAME_DT_S,
-              "definition": WHATIF_DEFINITION, "decisions": out,
-              "rank_agreement": float(np.mean(valid)) if valid else None}
+              "reads_plans": reads_plans, "margin_m": DEFAULT_MARGIN_M,
+              "horizon_s": window.future_frames * FRAME_DT_S, "definition": WHATIF_DEFINITION, "decisions": out,
+              **summarise_whatif(out, args.seed)}
     write_json_atomic(args.out / "whatif.json", result)
     for d in out:
         best = min(d["candidates"], key=predicted_severity)     # the ranking's own tie-break
         print(f"ego {d['ego']}: safest predicted plan {best['plan']} (risk {best['predicted_risk']:.2f}); "
-              f"rank agreement {_agreement(d['rank_agreement'])}")
-    print(f"mean rank agreement {_agreement(result['rank_agreement'])}; wrote {args.out / 'whatif.json'}")
+              f"rank agreement {_agreement(d['rank_agreement']['conditioned'])}")
+    for kind in ("conditioned", "unconditioned"):
+        ci = result["rank_agreement_ci95"][kind]
+        print(f"mean rank agreement, {kind}: {_agreement(result['rank_agreement'][kind])}"
+              + ("" if ci is None else f" [{ci[0]:.2f}, {ci[1]:.2f}]")
+              + f" over {result['decisions_with_agreement'][kind]} decisions")
+    if not reads_plans:
+        print(f"note: {label} reads no plan, so its conditioned and unconditioned predictions are the same")
+    if "causality" in result:
+        c = result["causality"]
+        print(f"causality check: predictions of agents that cannot react moved {c['cannot_react_change_m']:.3f} m, "
+              f"of those that can {c['can_react_change_m']:.3f} m")
+    print(f"wrote {args.out / 'whatif.json'}")
 
 
 def _agreement(value: float | None) -> str:

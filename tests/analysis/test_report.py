@@ -117,13 +117,19 @@ def test_report_reads_whatif_and_cv_parameters(tmp_path):
     folder = tmp_path / "whatif"
     folder.mkdir(parents=True)
     candidate = {"plan": "stop", "target_mps": 0.0, "predicted_risk": 0.25, "predicted_least_distance_m": 3.0,
+                 "unconditioned": {"predicted_risk": 0.25, "predicted_least_distance_m": 3.0},
                  "realised": {"min_distance_m": 1.5, "conflict": False, "ego_collided": False}}
+    both = {"conditioned": 0.5, "unconditioned": 0.5}
     (folder / "whatif.json").write_text(json.dumps({
-        "scenario": "roundabout_1lane", "seed": 0, "predictor": "cv", "rank_agreement": 0.5, "definition": "d",
+        "scenario": "roundabout_1lane", "seed": 0, "predictor": "cv", "reads_plans": False, "definition": "d",
+        "rank_agreement": both, "rank_agreement_ci95": {"conditioned": [0.5, 0.5], "unconditioned": [0.5, 0.5]},
+        "decisions_with_agreement": {"conditioned": 1, "unconditioned": 1},
         "decisions": [{"ego": "a", "time_s": 61.0, "ego_speed_mps": 7.0, "candidates": [candidate],
-                       "rank_agreement": 0.5}]}))
+                       "rank_agreement": both}]}))
     text = build_report([folder, SHIPPED_CV], tmp_path / "out").read_text()
     assert "| a | 61.0 | 7.0 | 0.25 / 1.5 m | 0.50 |" in text
+    assert "- Mean rank agreement, unconditioned: 0.50 (95 % interval 0.50 to 0.50) over 1 decisions." in text
+    assert "cv reads no plan" in text and (tmp_path / "out" / "rank_agreement_whatif.png").is_file()
     assert "![predicted risk against realised closeness](whatif_whatif.png)" in text
     fig = plots.plot_whatif(json.loads((folder / "whatif.json").read_text()), tmp_path / "w.png")
     assert list(fig.axes[0].lines[0].get_xdata()) == [0.25] and list(fig.axes[0].lines[0].get_ydata()) == [1.5]
