@@ -21,7 +21,6 @@ REPORT_INTERVAL_S = 0.2
 LAYOUTS = ("recording", "challenge")
 NETWORK_FILE = "network.net.xml"
 MAP_FILE = "map.osm"
-BRANCHES = "branches"           # a shard's intervention branches, one folder each
 PLANS_PER_DECISION = 5          # len(cosim.interventions.candidate_plans(...)), kept here free of its imports
 HORIZON_S = 3.0                 # the window's future (WindowConfig.future_frames), which a branch holds
 
@@ -170,7 +169,7 @@ def write_branches(task: ShardTask, decisions: list, ids, shard: Path, progress=
     from cosim.export import write_interaction_csvs
     from cosim.interventions import BRANCHING, run_branch, speed_profile
     from dipa.data.instances import WindowConfig
-    from dipa.data.interaction import BRANCH_FILE
+    from dipa.data.interaction import BRANCH_FILE, BRANCHES
     from dipa.data.tracks import FRAME_DT_S
 
     window = WindowConfig()

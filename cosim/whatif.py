@@ -38,6 +38,7 @@ from dipa.data.tracks import FRAME_DT_S, footprint_sizes
 from dipa.eval.conflicts import DEFAULT_MARGIN_M, AgentMixture, conflict_probabilities
 from dipa.eval.evaluation import Predictor
 from dipa.eval.intervals import ClusterBootstrap, interval
+from dipa.eval.reaction import CAUSALITY_DEFINITION, cannot_react
 from dipa.geometry import rectangles_distance, to_frame
 from dipa.prediction import require_finite
 from sumo_scenarios.catalog import Scenario
@@ -213,32 +214,6 @@ WHATIF_DEFINITION = ("predicted_risk: P(conflict with any other agent within the
                      "(unconditioned); realised: least footprint distance to any other agent when the ego is held "
                      "to the plan from the same state; rank_agreement: Spearman correlation of predicted risk and "
                      "realised closeness over a decision's candidates")
-REACTION_ACCEL_MPS2 = 3.0       # the most an agent is taken to speed up or brake to react
-REACH_MARGIN_M = 5.0            # beyond its reach by more than this, an agent cannot meet the ego
-LANE_HALF_WIDTH_M = 2.0         # "ahead of the ego in its lane": within this of its heading line
-CAUSALITY_DEFINITION = (
-    "an agent cannot react to the ego's plan within the horizon if it is ahead of the ego in its lane (in front, "
-    f"within {LANE_HALF_WIDTH_M:g} m of its heading line, heading within 30 degrees of it) or beyond reach (at every "
-    f"step farther from the planned position than its speed times the time plus {REACTION_ACCEL_MPS2:g} m/s^2 of "
-    f"acceleration and {REACH_MARGIN_M:g} m); change: mean over steps of the distance between the W_o-weighted mean "
-    "positions predicted with and without the plan, averaged over plans and agents")
-
-
-def cannot_react(path: np.ndarray, ego_xy: np.ndarray, ego_yaw: float, xy: np.ndarray, yaw: np.ndarray,
-                 speed: np.ndarray) -> np.ndarray:
-    """[N] whether each agent (positions xy [N, 2] m, yaw [N] rad, speed [N] m/s, now) cannot
-    react within the horizon to the ego at ego_xy [2] heading ego_yaw that follows `path`
-    [T, 2] (world m, one position per FRAME_DT_S step): CAUSALITY_DEFINITION."""
-    c, s = np.cos(ego_yaw), np.sin(ego_yaw)
-    rel = xy - ego_xy
-    along, across = rel @ np.array([c, s]), rel @ np.array([-s, c])
-    ahead = (along > 0) & (np.abs(across) < LANE_HALF_WIDTH_M) & (np.cos(yaw - ego_yaw) > np.cos(np.radians(30)))
-    t = np.arange(1, len(path) + 1) * FRAME_DT_S                                          # [T]
-    reach = speed[:, None] * t + 0.5 * REACTION_ACCEL_MPS2 * t**2 + REACH_MARGIN_M        # [N, T]
-    apart = np.hypot(*(path[None] - xy[:, None]).transpose(2, 0, 1))                      # [N, T]
-    return ahead | (apart > reach).all(1)
-
-
 def _expected_positions(world: dict[str, np.ndarray]) -> np.ndarray:
     """[N, T, 2] each target's W_o-weighted mean position (m)."""
     return np.einsum("nk,nktc->ntc", world["weights"], world["means"])

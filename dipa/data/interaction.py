@@ -33,7 +33,9 @@ _CASE_FILE_RE = re.compile(r"^(.+)_(train|val|obs)\.csv$")
 _CYCLIST_MEDIAN_SPEED_MPS = 2.5
 _HEADING_MIN_SPEED_MPS = 0.2
 FRAME_PERIOD_MS = 1000.0 * FRAME_DT_S
-# beside an intervention branch's tracks (cosim.generation): the ego and the plan it was held to
+# a shard's intervention branches (cosim.generation), one folder each, and beside each
+# branch's tracks the ego and the plan it was held to
+BRANCHES = "branches"
 BRANCH_FILE = "branch.json"
 
 
@@ -96,6 +98,15 @@ def branch_file(track_file: Path) -> Path | None:
     None for any other recording."""
     candidate = Path(track_file).resolve().parent / BRANCH_FILE
     return candidate if candidate.is_file() else None
+
+
+def branch_decision(scene: str) -> str:
+    """The decision a branch's scene belongs to: its name without the plan
+    ('branches/roundabout_1lane_s0003_d02_stop/000' -> 'branches/roundabout_1lane_s0003_d02'),
+    which the branches of one decision share; any other scene is its own."""
+    folder, _, number = scene.rpartition("/")
+    parent, _, name = folder.rpartition("/")
+    return f"{parent}/{name.rsplit('_', 1)[0]}" if parent == BRANCHES and number else scene
 
 
 def scene_egos(files: list[Path]) -> dict[str, str]:

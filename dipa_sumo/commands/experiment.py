@@ -15,7 +15,7 @@ from dipa.io.atomic import exclusive_output, refuse_overwrite, write_json_atomic
 from dipa.model.config import OFFROAD_LOSS_WEIGHT, VARIANTS
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import ENV as THREADS_ENV
-from dipa_sumo.commands.compute import add_compute_options, apply_threads, usable_cores
+from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads, usable_cores
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,6 +50,57 @@ def register(sub: argparse._SubParsersAction) -> None:
     _augmentation_options(paper)
     paper.set_defaults(run=run_augmentation_cmd, arms="synthetic_only,pretrain_finetune", folds="0,1,2,3,4",
                        variants=",".join(v + m for m in ("", MAP_SUFFIX) for v in VARIANTS))
+
+
+    plans = exp.add_parser("plans", help="an ego-conditioned predictor on intervention branches, with the ego's "
+                                         "plan and with it masked",
+                           description="Predict every target that an intervention branch gives a plan (the held ego "
+                                       "among its agents; data from `generate --interventions`) with the plan and "
+                                       "with it masked, on the same instances; report minADE, minFDE, MR and NLL of "
+                                       "both and their paired differences (95 % bootstrap intervals over decisions) "
+                                       "for targets that can react to the ego within the horizon and for those that "
+                                       "cannot, and how far the plan moves each group's predictions. Writes "
+                                       "plans.json.")
+    plans.add_argument("--data", required=True, help="data spec of held-out branches, e.g. sumo:data/int_test")
+    plans.add_argument("--predictor", required=True, help="an ego-conditioned predictor, e.g. dipa:RUN/best.pt "
+                                                          "(trained with train --ego-plan)")
+    plans.add_argument("--out", type=Path, required=True, help="folder for plans.json")
+    plans.add_argument("--seed", type=int, default=0, help="seed for the bootstrap, Python, numpy and torch")
+    plans.add_argument("--overwrite", action="store_true", help="replace an existing plans.json")
+    add_compute_options(plans)
+    plans.set_defaults(run=run_plans_cmd)
+
+
+def run_plans_cmd(args: argparse.Namespace) -> None:
+    from dipa.data.specs import parse_spec
+    from dipa.runtime.seeding import check_seed
+
+    check_seed(args.seed)
+    spec = parse_spec(args.data)
+    refuse_overwrite(args.out / "plans.json", args.overwrite)
+    # after the checks: a mistake is refused before torch loads
+    from dipa.data.datasets import load_instances
+    from dipa.experiments.plans import plan_experiment, plan_lines
+    from dipa.predictors.registry import load_predictor
+    from dipa.runtime.seeding import seed_everything
+
+    seed_everything(args.seed)
+    apply_threads(args)
+    predictor = load_predictor(args.predictor, device=apply_device(args))
+    if not getattr(predictor, "reads_plans", False):
+        raise UserInputError(f"--predictor {args.predictor}: reads no plan, so with and without one are the same; "
+                             "give a checkpoint trained with `dipa-sumo train --ego-plan`")
+    instances = load_instances(spec, predictor.window.windowing())
+    if not (instances.ego & instances.agent_mask)[:, 1:].any():
+        raise UserInputError(f"--data {args.data}: no instance has an ego among its agents; give intervention "
+                             "branches (`dipa-sumo generate --interventions N`), read whole (no ?split=)")
+    with exclusive_output(args.out):
+        result = plan_experiment(instances, predictor, args.seed) | {"data": args.data, "predictor": args.predictor,
+                                                                     "seed": args.seed}
+        write_json_atomic(args.out / "plans.json", result)
+    for line in plan_lines(result):
+        print(line)
+    print(f"wrote {args.out / 'plans.json'}")
 
 
 def _augmentation_options(aug: argparse.ArgumentParser) -> None:

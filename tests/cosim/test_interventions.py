@@ -7,9 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cosim.generation import BRANCHES, PLANS_PER_DECISION, ShardTask, generate_shard
+from cosim.generation import PLANS_PER_DECISION, ShardTask, generate_shard
 from cosim.interventions import Plan, candidate_plans, speed_profile
-from dipa.data.interaction import BRANCH_FILE
+from dipa.data.interaction import BRANCH_FILE, BRANCHES, branch_decision
 
 pytestmark = pytest.mark.integration
 
@@ -108,3 +108,9 @@ def test_a_time_split_of_the_shard_takes_no_instance_from_its_branches(shard):
 
     instances = load_instances(parse_spec(f"sumo:{shard}?split=train"), use_cache=False)
     assert len(instances) > 0 and {str(s).split("/")[0] for s in instances.scene} == {"roundabout_1lane"}
+
+
+def test_the_branches_of_one_decision_share_a_cluster():
+    assert branch_decision("branches/roundabout_1lane_s0003_d02_stop/000") == "branches/roundabout_1lane_s0003_d02"
+    assert branch_decision("branches/roundabout_1lane_s0003_d02_go/000") == "branches/roundabout_1lane_s0003_d02"
+    assert branch_decision("roundabout_1lane/seed_0003/000") == "roundabout_1lane/seed_0003/000"
