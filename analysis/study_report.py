@@ -4,15 +4,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pandas as pd
+
 from analysis import plots
 from analysis.tables import conflict_table
 from dipa.eval.summary import MetricsSummary, format_paired, format_table
 from dipa.io.atomic import write_text_atomic
 
 
-def write_study_report(metrics: dict, out: Path) -> Path:
+def write_study_report(metrics: dict, out: Path, pairs: pd.DataFrame | None = None) -> Path:
     """OUT/study.md: the plan, then per scenario and pooled the table with intervals, the
-    paired differences and metrics against horizon with bands; the ranking figure."""
+    paired differences and metrics against horizon with bands; the ranking figure; with the
+    runs' conflict `pairs` (cosim.study.study_pairs), each group's reliability and ROC."""
     plan = metrics["plan"]
     md = ["# Study", "",
           f"{len(plan['predictors'])} predictors x {len(plan['scenarios'])} scenarios x {len(plan['seeds'])} seeds "
@@ -39,5 +42,27 @@ def write_study_report(metrics: dict, out: Path) -> Path:
         if group.get("conflicts"):
             md += [f"Conflict risk, {name}: " + group["conflicts"]["definition"] + ".", "",
                    conflict_table(group["conflicts"]), ""]
+            if pairs is not None:
+                plots.plot_conflict_scores(group["conflicts"], pairs if name == "pooled"
+                                           else pairs[pairs["scenario"] == name], out / f"study_conflicts_{slug}.png")
+                md += [f"![conflict reliability and ROC, {name}](study_conflicts_{slug}.png)", ""]
     write_text_atomic(out / "study.md", "\n".join(md))
     return out / "study.md"
+
+
+def write_conflict_experiment_report(result: dict, out: Path) -> Path:
+    """OUT/conflicts.md from a conflict experiment's result (cosim.conflict_experiment): per
+    scenario the seeds used, the realised conflicts against the target, the scores' table
+    with intervals and counts, and its study's reliability and ROC figure."""
+    md = ["# Conflict risk", "", f"Realised conflict: {result['definition']}. Target: {result['target']} realised "
+          "conflicts per scenario. Intervals: 95 % cluster bootstrap over simulated minutes of each seed.", ""]
+    for scenario, scores in result["scores"].items():
+        seeds = result["seeds_used"][scenario]
+        reached = "reached" if result["reached"][scenario] else "not reached"
+        md += [f"## {scenario}", "", f"The first {len(seeds)} seeds given (from {seeds[0]} to {seeds[-1]}); "
+               f"{result['realised'][scenario]} realised conflicts, target {reached}.", ""]
+        if scores:
+            md += [conflict_table(scores), "",
+                   f"![conflict reliability and ROC]({scenario}/study_conflicts_{scenario}.png)", ""]
+    write_text_atomic(out / "conflicts.md", "\n".join(md))
+    return out / "conflicts.md"

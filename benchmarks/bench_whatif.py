@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cosim.interventions import Plan
@@ -38,7 +37,7 @@ def decision(neighbours: int, rng: np.random.Generator) -> dict:
     means = origin[:, None, None, :] + 8.0 * t[None, None, :, None] * np.stack([np.cos(heading), np.sin(heading)], -1)
     ids = np.array([f"v{i}" for i in range(n)], dtype=object)
     return {"ego": "v0", "ego_index": 0, "ids": ids, "origin": origin, "yaw": yaw, "speed": np.full(n, 8.0),
-            "now": pd.DataFrame({"length": 4.5, "width": 1.8}, index=ids),
+            "sizes": (np.full(n, 4.5), np.full(n, 1.8)),
             "world": {"weights": np.full((n, K), 1.0 / K), "means": means,
                       "scales": np.broadcast_to(0.2 + 0.1 * t[None, None, :, None], (n, K, T, 2)).copy(),
                       "rho": np.zeros((n, K, T))}}

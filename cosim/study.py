@@ -4,7 +4,8 @@ differences (per scenario and over all of them).
 
 Each run is a `dipa-sumo simulate` in a process of its own (libsumo holds one simulation
 per process), writing its usual folder under OUT/runs/. A run whose online_metrics.json
-exists and did not stop early is done; a rerun of the same study does the rest. The runs'
+exists and did not stop early is done; a rerun of the same study does the rest, and the
+same study over more seeds runs only the new seeds' runs. The runs'
 cluster sums (one cluster per simulated minute of a seed) are pooled: clusters are named
 scenario/seedS/minute, and the pooled intervals resample seeds x minutes within each
 scenario, so that every resample keeps each scenario's share.
@@ -76,15 +77,24 @@ def is_done(folder: Path) -> bool:
         return False
 
 
+def differs_only_in_seeds(earlier: object, plan: StudyPlan) -> bool:
+    """Whether `plan` is the `earlier` one (as recorded) over other seeds: the runs of seeds
+    in both are the same runs, so the study keeps them and runs only the others."""
+    now = plan.to_json()
+    return (isinstance(earlier, dict) and set(earlier) == set(now)
+            and all(earlier[k] == v for k, v in now.items() if k != "seeds"))
+
+
 def check_plan(out: Path, plan: StudyPlan, overwrite: bool) -> None:
-    """Refuse to mix two plans in one folder (unless `overwrite`), then record this one."""
+    """Refuse to mix two plans in one folder (unless `overwrite`; a plan over other
+    seeds is the same study, grown or cut), then record this one."""
     path = out / PLAN_FILE
     if path.is_file() and not overwrite:
         try:
             earlier = json.loads(path.read_text())
         except ValueError:
             earlier = None
-        if earlier != plan.to_json():
+        if earlier != plan.to_json() and not differs_only_in_seeds(earlier, plan):
             raise UserInputError(f"{out} holds a study of another plan ({path}); use another --out, or --overwrite "
                                  "to run this plan there from the start")
     out.mkdir(parents=True, exist_ok=True)
@@ -192,6 +202,13 @@ def aggregate(out: Path, plan: StudyPlan, seed: int = 0) -> dict:
         result["groups"][name] = group
     write_json_atomic(out / METRICS_FILE, result)
     return result
+
+
+def study_pairs(out: Path, plan: StudyPlan) -> pd.DataFrame | None:
+    """Every done run's conflict pairs (simulate's conflicts.parquet) with its `scenario`
+    and bootstrap `cluster`; None without any."""
+    parts = [r.pairs.assign(scenario=r.scenario) for r in _read_done_runs(out, plan) if r.pairs is not None]
+    return pd.concat(parts, ignore_index=True) if parts else None
 
 
 def pooled_conflicts(parts: list[pd.DataFrame], seed: int = 0) -> dict:

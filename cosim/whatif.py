@@ -85,7 +85,8 @@ def find_decisions(sim: SumoSimulation, predictor: Predictor, cfg: WindowConfig,
                    ego: str | None) -> list[dict]:
     """Run until `count` decision points are found, spread over the run
     (cosim.interventions.DecisionFinder). Each holds the frame, the ego, every predicted
-    target's world mixture and its state now, and for a predictor that reads plans
+    target's world mixture, its state now and its footprint's length and width [N] each
+    (m; `sizes`), and for a predictor that reads plans
     (`reads_plans`) the mixtures predicted with each candidate plan as the ego's
     (`world_by_plan`; conditioned_mixtures)."""
     sim.reset(seed)
@@ -103,10 +104,10 @@ def find_decisions(sim: SumoSimulation, predictor: Predictor, cfg: WindowConfig,
         require_finite(predicted, "the what-if predictor", lambda k, ids=ids: f"vehicle {ids[k]!r} at step {sim.frame}")
         world = predicted.to_world(batch.origin, batch.yaw)
         speed = instances.history[:, 0, -1, HISTORY_FEATURES.index("speed")].astype(float)
+        now = sim.tracks(since_frame=sim.frame).set_index("track_id")
         decision = {"frame": point.frame, "ego": point.ego, "ego_index": point.index, "ids": ids,
                     "speed": speed, "limit_mps": point.limit_mps, "origin": instances.origin,
-                    "yaw": instances.yaw, "now": sim.tracks(since_frame=sim.frame).set_index("track_id"),
-                    "world": _mixture_arrays(world)}
+                    "yaw": instances.yaw, "sizes": footprint_sizes(now.loc[ids]), "world": _mixture_arrays(world)}
         if getattr(predictor, "reads_plans", False):
             decision["world_by_plan"] = {
                 plan.name: conditioned_mixtures(predictor, tensors, point.index, plan_path(decision, plan))
@@ -161,8 +162,7 @@ def predicted_risk(decision: dict, plan: Plan, rng: np.random.Generator, margin_
     others_w = w if others_world is None else others_world
     steps = w["means"].shape[2]
     path = plan_path(decision, plan)
-    now = decision["now"]
-    length, width = footprint_sizes(now.loc[decision["ids"]])     # [N] each, in the decision's order
+    length, width = decision["sizes"]
     ego_size = (length[i], width[i])
     others = [j for j in range(len(decision["ids"])) if j != i
               and np.hypot(*(decision["origin"][j] - decision["origin"][i])) <= NEIGHBOUR_RADIUS_M]

@@ -11,6 +11,7 @@ from the two headings now (dipa.eval.conflicts.conflict_type).
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -60,15 +61,15 @@ def score_conflicts(blocks: list[PredictionArrays], tracks: pd.DataFrame, margin
     """
     rng = np.random.default_rng(seed)
     columns = TrackColumns.from_table(tracks)
-    ticks = []
+    parts = []
     for block in PredictionArrays.by_predictor(blocks):
-        for (scene, frame), index in _ticks(block):
-            scored = _score_tick(block, scene, frame, index, columns, margin_m, radius_m, samples, rng)
-            if scored is not None:
-                ticks.append(scored)
-    if not ticks:
+        ticks = [t for (scene, frame), index in _ticks(block)
+                 if (t := _tick(block, scene, int(frame), index, columns, radius_m)) is not None]
+        for group in _batches(ticks):
+            parts.append(_score_ticks(block, group, margin_m, samples, rng))
+    if not parts:
         return pd.DataFrame([], columns=list(PAIR_COLUMNS))
-    return pd.concat(ticks, ignore_index=True)
+    return pd.concat(parts, ignore_index=True)
 
 
 def _ticks(block: PredictionArrays):
@@ -76,11 +77,34 @@ def _ticks(block: PredictionArrays):
     return keys.groupby(["scene", "frame"]).indices.items()
 
 
-def _score_tick(block, scene, frame, index, columns, margin_m, radius_m, samples, rng) -> pd.DataFrame | None:
-    """The scored pairs of one prediction time, or None where it has none; each agent's
-    realised future and constant-velocity path are looked up or built once, for all its pairs."""
+# agents sampled together: 256 agents' samples take about 16 MB
+_BATCH_AGENTS = 256
+
+
+@dataclass(frozen=True)
+class _Tick:
+    """One prediction time's agents (rows `index` of the block), their state now (xy [N, 2]
+    m, yaw [N] rad, velocity [N, 2] m/s, footprint sizes [N] m), realised futures (xy
+    [N, T, 2], yaw [N, T]) and the pairs to score [P, 2]."""
+
+    scene: str
+    frame: int
+    index: np.ndarray
+    ids: np.ndarray
+    xy: np.ndarray
+    yaw: np.ndarray
+    velocity: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    future_xy: np.ndarray
+    future_yaw: np.ndarray
+    pairs: np.ndarray
+
+
+def _tick(block, scene, frame, index, columns, radius_m) -> _Tick | None:
+    """The agents and pairs of one prediction time, or None where it has no pair to score;
+    each agent's realised future is looked up once, for all its pairs."""
     ids = np.asarray(block.track_id)[index]
-    frame = int(frame)
     codes = columns.index.code_of(np.full(len(ids), scene, dtype=object), ids)
     rows = columns.index.rows(np.maximum(codes, 0), np.full(len(ids), frame))
     if (codes < 0).any() or (rows < 0).any():     # an agent the tracks do not hold at that frame
@@ -91,28 +115,56 @@ def _score_tick(block, scene, frame, index, columns, margin_m, radius_m, samples
     a, b = a[near], b[near]
     if len(a) == 0:
         return None
-    horizon = block.means.shape[2]
-    future_xy, future_yaw, recorded = realised_after(columns, scene, ids, frame, horizon)   # [N, T, 2], [N, T]
+    future_xy, future_yaw, recorded = realised_after(columns, scene, ids, frame, block.means.shape[2])
     complete = recorded.all(1)
     keep = complete[a] & complete[b]
-    a, b = a[keep], b[keep]
-    if len(a) == 0:
+    if not keep.any():
         return None
     length, width = footprint_sizes(pd.DataFrame({"agent_type": columns.track_type[codes],
                                                   "length": columns.length[rows], "width": columns.width[rows]}))
-    yaw, velocity = columns.yaw[rows], columns.vel[rows]
+    return _Tick(scene, frame, index, ids, xy, columns.yaw[rows], columns.vel[rows], length, width, future_xy,
+                 future_yaw, np.stack([a[keep], b[keep]], 1))
+
+
+def _batches(ticks: list[_Tick]) -> list[list[_Tick]]:
+    """Consecutive ticks in groups of at most _BATCH_AGENTS agents (a larger tick alone)."""
+    groups: list[list[_Tick]] = []
+    size = 0
+    for tick in ticks:
+        if not groups or size + len(tick.ids) > _BATCH_AGENTS:
+            groups.append([])
+            size = 0
+        groups[-1].append(tick)
+        size += len(tick.ids)
+    return groups
+
+
+def _score_ticks(block, ticks: list[_Tick], margin_m, samples, rng) -> pd.DataFrame:
+    """The scored pairs of several prediction times at once: their agents are sampled in
+    one call, tick after tick, so the draws are those of scoring the ticks one by one,
+    and the realised measures are computed over all their pairs together."""
+    offsets = np.cumsum([0] + [len(t.ids) for t in ticks[:-1]])
+    pairs = np.concatenate([t.pairs + o for t, o in zip(ticks, offsets)])
+    cat = {f: np.concatenate([getattr(t, f) for t in ticks]) for f in
+           ("index", "xy", "yaw", "velocity", "length", "width", "future_xy", "future_yaw")}
+    yaw, length, width = cat["yaw"], cat["length"], cat["width"]
     agents = [AgentMixture(block.weights[i], block.means[i], block.scales[i], block.rho[i],
-                           float(yaw[k]), float(length[k]), float(width[k])) for k, i in enumerate(index)]
-    pairs = np.stack([a, b], 1)
-    p, se, _ = conflict_probabilities(agents, xy, pairs, margin_m, samples, rng, least=False)
-    dist = rectangles_distance(future_xy[a], future_yaw[a], length[a, None], width[a, None],
-                               future_xy[b], future_yaw[b], length[b, None], width[b, None]).min(-1)
+                           float(yaw[k]), float(length[k]), float(width[k])) for k, i in enumerate(cat["index"])]
+    p, se, _ = conflict_probabilities(agents, cat["xy"], pairs, margin_m, samples, rng, least=False)
+    a, b = pairs[:, 0], pairs[:, 1]
+    fxy, fyaw = cat["future_xy"], cat["future_yaw"]
+    dist = rectangles_distance(fxy[a], fyaw[a], length[a, None], width[a, None],
+                               fxy[b], fyaw[b], length[b, None], width[b, None]).min(-1)
+    tick_of_agent = np.repeat(np.arange(len(ticks)), [len(t.ids) for t in ticks])
+    tick_of_pair = np.repeat(np.arange(len(ticks)), [len(t.pairs) for t in ticks])
+    ids = np.concatenate([t.ids for t in ticks])
     return pd.DataFrame({
-        "predictor": block.predictor, "scene": scene, "frame": frame, "track_a": ids[a], "track_b": ids[b],
+        "predictor": block.predictor, "scene": np.array([t.scene for t in ticks], dtype=object)[tick_of_pair],
+        "frame": np.array([t.frame for t in ticks])[tick_of_pair], "track_a": ids[a], "track_b": ids[b],
         "type": [conflict_type(yaw[i], yaw[j]) for i, j in pairs], "probability": p, "probability_se": se,
         "realised_min_distance_m": dist, "realised": dist <= margin_m,
-        "ttc_s": times_to_collision(xy, velocity, yaw, length, width, horizon, pairs),
-        "pet_s": post_encroachment_times(np.concatenate([xy[:, None], future_xy], 1), pairs)},
+        "ttc_s": times_to_collision(cat["xy"], cat["velocity"], yaw, length, width, fxy.shape[1], pairs),
+        "pet_s": post_encroachment_times(np.concatenate([cat["xy"][:, None], fxy], 1), pairs, tick_of_agent)},
         columns=list(PAIR_COLUMNS))
 
 
@@ -130,14 +182,16 @@ def times_to_collision(xy: np.ndarray, velocity: np.ndarray, yaw: np.ndarray, le
     return np.where(hit.any(1) & ~touching, t[hit.argmax(1)], np.nan)
 
 
-def post_encroachment_times(paths: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+def post_encroachment_times(paths: np.ndarray, pairs: np.ndarray, group: np.ndarray | None = None) -> np.ndarray:
     """[P] post-encroachment time (s) of each pair [P, 2] of realised paths [N, T, 2] (one
     point per frame, headings along the path), as dipa.data.kinematics.encroachment_gaps
-    defines it; NaN for a pair whose paths do not cross."""
+    defines it; NaN for a pair whose paths do not cross. With `group` [N] (e.g. each
+    agent's prediction time), paths of two groups never meet."""
     n, steps = paths.shape[:2]
     along = np.gradient(paths, axis=1)
     gaps = encroachment_gaps(np.repeat(np.arange(n), steps), np.tile(np.arange(steps) * FRAME_DT_S, n),
-                             paths.reshape(-1, 2), np.arctan2(along[..., 1], along[..., 0]).ravel())
+                             paths.reshape(-1, 2), np.arctan2(along[..., 1], along[..., 0]).ravel(),
+                             None if group is None else np.repeat(group, steps))
     low, high = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
     return gaps.reindex(pd.MultiIndex.from_arrays([low, high])).to_numpy(float)
 

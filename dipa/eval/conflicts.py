@@ -39,27 +39,61 @@ class AgentMixture:
 
 def mode_headings(m: AgentMixture, start_xy: np.ndarray) -> np.ndarray:
     """[K, T] headings along each mode's mean path from the agent's position now [2]."""
-    paths = np.concatenate([np.broadcast_to(start_xy, (m.means.shape[0], 1, 2)), m.means], 1)
-    steps = np.diff(paths, axis=1)
+    return _headings(m.means[None], np.asarray(start_xy, float)[None], np.array([m.yaw0]))[0]
+
+
+def _headings(means: np.ndarray, start_xy: np.ndarray, yaw0: np.ndarray) -> np.ndarray:
+    """[N, K, T] headings along the mode means [N, K, T, 2] of N agents from their
+    positions now [N, 2], each holding its heading now [N] until its first moving step."""
+    n, k = means.shape[:2]
+    paths = np.concatenate([np.broadcast_to(start_xy[:, None, None, :], (n, k, 1, 2)), means], 2)
+    steps = np.diff(paths, axis=2)
     yaw = np.arctan2(steps[..., 1], steps[..., 0])
-    moving = np.linalg.norm(steps, axis=-1) >= _STILL_M
+    moving = np.hypot(steps[..., 0], steps[..., 1]) >= _STILL_M
     # each step takes the heading of the latest moving step up to it, else the heading now
-    latest = np.maximum.accumulate(np.where(moving, np.arange(yaw.shape[1]), -1), axis=1)
-    held = np.take_along_axis(yaw, np.maximum(latest, 0), axis=1)
-    return np.where(latest >= 0, held, float(m.yaw0))
+    latest = np.maximum.accumulate(np.where(moving, np.arange(yaw.shape[2]), -1), axis=2)
+    held = np.take_along_axis(yaw, np.maximum(latest, 0), axis=2)
+    return np.where(latest >= 0, held, yaw0[:, None, None])
 
 
-def sample_paths(m: AgentMixture, start_xy: np.ndarray, n: int, rng: np.random.Generator
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """n sampled paths [n, T, 2] (m) and their headings [n, T] (their mode's mean heading)."""
-    w = np.clip(np.asarray(m.weights, float), 0.0, None)
-    mode = rng.choice(len(w), size=n, p=w / w.sum())
-    z = rng.standard_normal((n, 2))
-    sx, sy, rho = m.scales[mode, :, 0], m.scales[mode, :, 1], np.clip(m.rho[mode], -0.999, 0.999)
+def _padded(agents: list[AgentMixture]) -> tuple[np.ndarray, ...]:
+    """The agents' mixtures stacked with as many modes as the largest: weights [N, K] (the
+    added modes weigh 0, so no sample takes them), means and scales [N, K, T, 2], rho
+    [N, K, T]."""
+    k = max(len(m.weights) for m in agents)
+
+    def pad(x: np.ndarray, fill: np.ndarray) -> np.ndarray:
+        return x if len(x) == k else np.concatenate([x, np.repeat(fill, k - len(x), 0)])
+
+    return (np.stack([pad(np.clip(np.asarray(m.weights, float), 0.0, None), np.zeros(1)) for m in agents]),
+            *(np.stack([pad(getattr(m, f), getattr(m, f)[:1]) for m in agents]) for f in ("means", "scales", "rho")))
+
+
+def sample_footprints(agents: list[AgentMixture], now_xy: np.ndarray, n: int, rng: np.random.Generator
+                      ) -> _Footprints:
+    """n sampled paths of each agent (positions now [N, 2], m), with their mode's mean
+    headings, as footprints. The draws go agent by agent (n uniforms for the modes, then n
+    standard normal pairs), so sampling N agents at once draws what N one-agent calls on the
+    same generator draw; the rest is computed for all agents together."""
+    weights, means, scales, rho = _padded(agents)
+    p = weights / weights.sum(1, keepdims=True)
+    cdf = p.cumsum(1)
+    cdf /= cdf[:, -1:]
+    u, z = np.empty((len(agents), n)), np.empty((len(agents), n, 2))
+    for i in range(len(agents)):
+        u[i], z[i] = rng.random(n), rng.standard_normal((n, 2))
+    # how Generator.choice(K, n, p=p) turns its uniforms into modes
+    mode = (cdf[:, None, :] <= u[:, :, None]).sum(-1)                      # [N, n]
+    agent = np.arange(len(agents))[:, None]
+    sx, sy = scales[agent, mode, :, 0], scales[agent, mode, :, 1]          # [N, n, T]
+    r = np.clip(rho[agent, mode], -0.999, 0.999)
     # Cholesky of [[sx^2, rho sx sy], [rho sx sy, sy^2]]
-    dx = sx * z[:, :1]
-    dy = sy * (rho * z[:, :1] + np.sqrt(1.0 - rho**2) * z[:, 1:])
-    return m.means[mode] + np.stack([dx, dy], -1), mode_headings(m, start_xy)[mode]
+    dx = sx * z[..., :1]
+    dy = sy * (r * z[..., :1] + np.sqrt(1.0 - r**2) * z[..., 1:])
+    yaw0 = np.array([m.yaw0 for m in agents], float)
+    headings = _headings(means, np.asarray(now_xy, float), yaw0)[agent, mode]
+    return _Footprints(means[agent, mode] + np.stack([dx, dy], -1), headings,
+                       np.array([m.length_m for m in agents], float), np.array([m.width_m for m in agents], float))
 
 
 def conflict_probability(a: AgentMixture, a_xy: np.ndarray, b: AgentMixture, b_xy: np.ndarray,
@@ -91,9 +125,7 @@ def conflict_probabilities(agents: list[AgentMixture], now_xy: np.ndarray, pairs
     rng = rng if rng is not None else np.random.default_rng(0)
     if not agents:
         return np.empty(0), np.empty(0), np.empty(0)
-    paths, yaws = zip(*(sample_paths(m, xy, samples, rng) for m, xy in zip(agents, now_xy)))
-    footprints = _Footprints(np.stack(paths), np.stack(yaws), np.array([m.length_m for m in agents]),
-                             np.array([m.width_m for m in agents]))
+    footprints = sample_footprints(agents, now_xy, samples, rng)
     p, expected_least = np.zeros(len(pairs)), np.full(len(pairs), np.nan)
     todo = np.arange(len(pairs)) if least else np.flatnonzero(_may_come_within(footprints, pairs, margin_m))
     for start in range(0, len(todo), chunk):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from dipa.data.time_blocks import FOLDS
@@ -16,6 +16,10 @@ from dipa.model.config import OFFROAD_LOSS_WEIGHT, VARIANTS
 from dipa_sumo.commands import COMMANDS
 from dipa_sumo.commands.compute import ENV as THREADS_ENV
 from dipa_sumo.commands.compute import add_compute_options, apply_device, apply_threads, usable_cores
+from dipa_sumo.commands.study import add_study_options, checked_study, refuse_failed
+
+# realised conflicts per scenario that make a figure on hundreds of positives, not a handful
+DEFAULT_CONFLICT_TARGET = 300
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -69,6 +73,53 @@ def register(sub: argparse._SubParsersAction) -> None:
     plans.add_argument("--overwrite", action="store_true", help="replace an existing plans.json")
     add_compute_options(plans)
     plans.set_defaults(run=run_plans_cmd)
+
+    conflicts = exp.add_parser("conflicts", help="conflict risk scored on seeds added until every scenario has "
+                                                 "enough realised conflicts",
+                               description="Run `study --conflicts` a batch of seeds at a time (in parallel, "
+                                           "resumable) until every scenario holds --target realised conflicts or "
+                                           "--seeds run out; then Brier, ROC AUC, AUPRC and ECE per predictor and "
+                                           "scenario, against the realised footprint conflicts and SUMO's SSM "
+                                           "conflicts, with 95 % intervals over seeds x minutes and the counts of "
+                                           "positives. Writes OUT/conflict_experiment.json, OUT/conflicts.md, and each "
+                                           "scenario's study in OUT/SCENARIO/ (study_metrics.json, study.md with "
+                                           "its figures).")
+    add_study_options(conflicts, "the seeds it may use, in the order it adds them: 0-63, 0,2,5 or 0-3,8",
+                      "experiment folder: conflict_experiment.json, conflicts.md, a study per scenario",
+                      seeds_default="0-63")
+    conflicts.add_argument("--target", type=int, default=DEFAULT_CONFLICT_TARGET,
+                           help="realised conflicts each scenario needs before it stops")
+    conflicts.add_argument("--batch", type=int, default=None,
+                           help="seeds added per round (default: twice the workers)")
+    conflicts.set_defaults(run=run_conflicts_cmd)
+
+
+def run_conflicts_cmd(args: argparse.Namespace) -> None:
+    scenarios, seeds, workers = checked_study(args)
+    batch = args.batch if args.batch is not None else 2 * workers
+    from analysis.study_report import write_conflict_experiment_report, write_study_report
+    from cosim.conflict_experiment import RESULT_FILE, run_conflict_experiment
+    from cosim.study import StudyPlan, study_pairs
+
+    plan = StudyPlan(scenarios, seeds, args.minutes, tuple(args.predictor), args.warmup, args.predict_every, args.fit,
+                     conflicts=True)
+
+    def said(entry: dict) -> None:
+        counts = ", ".join(f"{s} {n} ({entry['seeds'][s]} seeds)" for s, n in entry["realised"].items())
+        print(f"realised conflicts: {counts}; target {args.target}", flush=True)
+
+    with exclusive_output(args.out):
+        result, metrics = run_conflict_experiment(plan, args.out, args.target, batch, workers, args.backend,
+                                                  args.overwrite, args.threads, args.seed, said)
+        for scenario, m in metrics.items():
+            study = replace(plan, scenarios=(scenario,), seeds=tuple(result["seeds_used"][scenario]))
+            write_study_report(m, args.out / scenario, study_pairs(args.out / scenario, study))
+        report = write_conflict_experiment_report(result, args.out)
+    print(f"report: {report}; scores: {args.out / RESULT_FILE}")
+    refuse_failed([Path(f) for f in result["rounds"][-1]["failed"]])
+    short = [s for s, ok in result["reached"].items() if not ok]
+    if short:
+        print(f"not reached on {', '.join(short)}: give more --seeds or --minutes to go on from here")
 
 
 def run_plans_cmd(args: argparse.Namespace) -> None:

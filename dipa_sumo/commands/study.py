@@ -25,8 +25,17 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "cluster-bootstrap intervals (clusters: simulated minutes of each seed), paired "
                                    "differences from the first predictor, and a ranking, per scenario and pooled; "
                                    "OUT/study.md with its figures.")
+    add_study_options(p, "seeds as a range and/or list: 0-7, 0,2,5 or 0-3,8",
+                      "study folder: runs/, study_metrics.json, study.md")
+    p.add_argument("--conflicts", action="store_true",
+                   help="score conflict risk too (simulate --conflicts), pooled with intervals over seeds x minutes")
+    p.set_defaults(run=run)
+
+
+def add_study_options(p: argparse.ArgumentParser, seeds_help: str, out_help: str, seeds_default: str = "0-7") -> None:
+    """The options of a study (and of the conflict experiment, which runs studies)."""
     p.add_argument("--scenario", action="append", required=True, help="repeatable (see `dipa-sumo scenarios`)")
-    p.add_argument("--seeds", default="0-7", help="seeds as a range and/or list: 0-7, 0,2,5 or 0-3,8")
+    p.add_argument("--seeds", default=seeds_default, help=seeds_help)
     p.add_argument("--minutes", type=float, default=2.0, help="recorded minutes per run (after warm-up)")
     p.add_argument("--warmup", type=float, default=60.0, help="seconds simulated before recording")
     p.add_argument("--predict-every", type=float, default=1.0, help="seconds between predictions")
@@ -34,17 +43,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"repeatable; the first is the reference of the paired differences: "
                         f"{' | '.join(PREDICTOR_SCHEMES)}")
     p.add_argument("--fit", help="data spec a plain cv fits its spreads on (default: the shipped parameters)")
-    p.add_argument("--out", type=Path, required=True, help="study folder: runs/, study_metrics.json, study.md")
+    p.add_argument("--out", type=Path, required=True, help=out_help)
     p.add_argument("--workers", type=int, default=None,
                    help="runs at a time, each in a process of its own (default: one per usable core)")
     p.add_argument("--backend", choices=[b for b in BACKENDS if b != "sequential"], default="process",
                    help="where runs go with --workers > 1: local processes or a Ray cluster (whose nodes share --out)")
     p.add_argument("--threads", type=int, default=1, help="torch threads of each run (default: 1)")
-    p.add_argument("--conflicts", action="store_true",
-                   help="score conflict risk too (simulate --conflicts), pooled with intervals over seeds x minutes")
     p.add_argument("--overwrite", action="store_true", help="rerun every run, and replace another plan's study")
     p.add_argument("--seed", type=int, default=0, help="seed of the intervals' bootstrap")
-    p.set_defaults(run=run)
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
@@ -64,7 +70,9 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     return tuple(seeds)
 
 
-def run(args: argparse.Namespace) -> None:
+def checked_study(args: argparse.Namespace) -> tuple[tuple[str, ...], tuple[int, ...], int]:
+    """The scenarios, seeds and workers of a study's options, each mistake one line, the
+    predictors loaded once (a spec that cannot load is one line now, not in every run's log)."""
     scenarios = tuple(get_scenario(name).name for name in args.scenario)
     if len(set(scenarios)) != len(scenarios):
         raise UserInputError("--scenario: a scenario is named twice; name each once")
@@ -78,19 +86,29 @@ def run(args: argparse.Namespace) -> None:
 
     workers = args.workers if args.workers is not None else max(1, usable_cores())
     check_workers(workers, args.backend)
-    from analysis.study_report import write_study_report
-    from cosim.study import StudyPlan, aggregate, run_study
     from dipa_sumo.commands.simulate import build_predictors
 
-    build_predictors(args.predictor, args.fit)     # a spec that cannot load is one line now, not in every run's log
+    build_predictors(args.predictor, args.fit)
+    return scenarios, seeds, workers
+
+
+def run(args: argparse.Namespace) -> None:
+    scenarios, seeds, workers = checked_study(args)
+    from analysis.study_report import write_study_report
+    from cosim.study import StudyPlan, aggregate, run_study, study_pairs
 
     plan = StudyPlan(scenarios, seeds, args.minutes, tuple(args.predictor), args.warmup, args.predict_every, args.fit,
                      args.conflicts)
     with exclusive_output(args.out):
         failed = run_study(plan, args.out, workers, args.backend, args.overwrite, args.threads)
         metrics = aggregate(args.out, plan, args.seed)
-        report = write_study_report(metrics, args.out)
+        report = write_study_report(metrics, args.out, study_pairs(args.out, plan) if args.conflicts else None)
     print(f"{metrics['runs_done']} of {metrics['runs']} runs done; report: {report}")
+    refuse_failed(failed)
+
+
+def refuse_failed(failed: list[Path]) -> None:
+    """One line for runs that failed, which a rerun of the same command retries."""
     if failed:
         raise UserInputError(f"{len(failed)} run(s) failed, e.g. {failed[0]} (see its simulate.log); rerun the same "
                              "command to retry them")

@@ -46,6 +46,29 @@ def test_blocks_that_cut_through_one_prediction_time_lose_no_pair():
     assert len(score_conflicts(split, tracks)) == 2     # south and lane2 lie more than 30 m apart
 
 
+def _crossing_traffic() -> pd.DataFrame:
+    """Twelve cars on crossing and parallel lines, some meeting, over 90 frames."""
+    rng = np.random.default_rng(6)
+    cars = []
+    for k in range(12):
+        heading = rng.choice([0.0, np.pi / 2, np.pi, -np.pi / 2]) + rng.normal(0, 0.05)
+        speed = rng.uniform(5, 12)
+        start = -speed * 3.0 * np.array([np.cos(heading), np.sin(heading)]) + rng.normal(0, 3, 2)
+        cars.append(straight_track(f"c{k}", *start, speed * np.cos(heading), speed * np.sin(heading), range(90)))
+    return pd.concat(cars)
+
+
+def test_prediction_times_scored_together_equal_them_scored_one_by_one():
+    tracks = _crossing_traffic()
+    ticks = [blocks_for(tracks, f)[0] for f in range(9, 50, 5)]
+    together = score_conflicts(ticks, tracks, seed=np.random.default_rng(4))
+    rng = np.random.default_rng(4)
+    one_by_one = pd.concat([score_conflicts([t], tracks, seed=rng) for t in ticks], ignore_index=True)
+    pd.testing.assert_frame_equal(together, one_by_one)
+    assert together["frame"].nunique() == len(ticks) and together["realised"].any()
+    assert together["pet_s"].notna().any() and together["ttc_s"].notna().any()
+
+
 def test_censored_pairs_are_not_scored():
     tracks = pd.concat([straight_track("a", -30, 0, 10, 0, range(60)),
                         straight_track("b", 0, -30, 0, 10, range(25))])     # b's track ends early

@@ -13,6 +13,7 @@ from dipa.eval.conflicts import (
     mode_headings,
     realised_min_distance,
     roc_auc,
+    sample_footprints,
 )
 
 T = 30
@@ -99,6 +100,47 @@ def test_probabilities_without_the_least_distance_are_the_same_estimates():
     pair = {tuple(ab): k for k, ab in enumerate(pairs)}
     assert p[pair[0, 1]] == 1.0 and p[pair[5, 6]] == 1.0 and p[pairs[:, 1] == 4].max() == 0.0
     assert ((p > 0) & (p < 1)).sum() >= 5
+
+
+def _mixed_agents() -> tuple[list[AgentMixture], np.ndarray]:
+    """Agents with 1 to 6 modes of unequal weights, correlated spreads, some meeting."""
+    rng = np.random.default_rng(4)
+    agents = []
+    for k in (1, 6, 2, 3, 1, 6, 4):
+        base = straight(*rng.uniform(-15, 15, 2), *rng.uniform(-8, 8, 2), sigma=1.0, k=k)
+        agents.append(AgentMixture(rng.dirichlet(np.ones(k)), base.means + rng.normal(0, 1.0, base.means.shape),
+                                   base.scales, np.full((k, T), 0.4), base.yaw0, 4.5, 1.8))
+    return agents, np.array([m.means[0, 0] for m in agents])
+
+
+def test_sampling_all_agents_at_once_draws_what_one_agent_at_a_time_draws():
+    agents, now = _mixed_agents()
+    together = sample_footprints(agents, now, 64, np.random.default_rng(9))
+    rng = np.random.default_rng(9)
+    for i, m in enumerate(agents):
+        alone = sample_footprints([m], now[i:i + 1], 64, rng)
+        np.testing.assert_array_equal(together.paths[i], alone.paths[0])
+        np.testing.assert_array_equal(together.yaws[i], alone.yaws[0])
+
+
+def test_samples_take_each_mode_with_its_weight():
+    # weights 0.1 / 0.9 on two modes 100 m apart: the share of samples on each is its weight
+    a = straight(0, 0, 10, 0, k=2)
+    a = AgentMixture(np.array([0.1, 0.9]), a.means + np.array([[0.0, 0.0], [0.0, 100.0]])[:, None, :],
+                     a.scales, a.rho, a.yaw0, 4.5, 1.8)
+    paths = sample_footprints([a], np.zeros((1, 2)), 4000, np.random.default_rng(0)).paths[0]
+    assert (paths[:, 0, 1] > 50).mean() == pytest.approx(0.9, abs=0.015)
+
+
+@pytest.mark.parametrize("least", [True, False], ids=["with-least-distance", "probabilities-only"])
+def test_pairs_scored_together_equal_pairs_scored_one_at_a_time(least):
+    agents, now = _mixed_agents()
+    pairs = np.stack(np.triu_indices(len(agents), 1), 1)
+    together = conflict_probabilities(agents, now, pairs, rng=np.random.default_rng(3), least=least)
+    one_by_one = conflict_probabilities(agents, now, pairs, rng=np.random.default_rng(3), least=least, chunk=1)
+    for x, y in zip(together, one_by_one):
+        np.testing.assert_array_equal(x, y)
+    assert ((together[0] > 0) & (together[0] < 1)).any()
 
 
 def test_realised_distance_of_two_paths():
