@@ -214,6 +214,8 @@ WHATIF_DEFINITION = ("predicted_risk: P(conflict with any other agent within the
                      "(unconditioned); realised: least footprint distance to any other agent when the ego is held "
                      "to the plan from the same state; rank_agreement: Spearman correlation of predicted risk and "
                      "realised closeness over a decision's candidates")
+
+
 def _expected_positions(world: dict[str, np.ndarray]) -> np.ndarray:
     """[N, T, 2] each target's W_o-weighted mean position (m)."""
     return np.einsum("nk,nktc->ntc", world["weights"], world["means"])

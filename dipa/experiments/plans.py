@@ -22,7 +22,10 @@ from dipa.eval.reaction import CAUSALITY_DEFINITION, cannot_react
 from dipa.eval.summary import MetricsAccumulator, paired_differences
 from dipa.prediction import GMMPrediction
 
-GROUPS = ("can_react", "cannot_react")
+GROUPS = ("can_react", "cannot_react", "reacted")
+# a target whose realised final position the plans moved by more than this (realised_spread)
+# reacted; most targets' final positions do not move at all with the plan
+REACTED_M = 0.1
 VARIANTS = ("plan_masked", "with_plan")      # the reference first: differences are with_plan - plan_masked
 
 
@@ -64,16 +67,46 @@ def _expected_positions(pred) -> np.ndarray:
     return torch.einsum("nk,nktc->ntc", pred.weights, pred.mu).numpy()
 
 
+def realised_spread(instances: InstanceSet, clusters: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """How far the plan moved what each target did: for each target seen at the same time in
+    two or more branches of one decision (clusters [N]), the mean distance (m) of its
+    realised final positions (world frame) from their mean over those branches. Returns the
+    spread [G] of each such target and the instances' row [N] of it (-1 where the target's
+    final position is unknown or it is in one branch only). A predictor that knew the plan
+    could move its final position by about this much, no more, so it bounds what the plan
+    buys in minFDE."""
+    c, s = np.cos(instances.yaw), np.sin(instances.yaw)
+    end = instances.future[:, 0, -1].astype(np.float64)
+    world = instances.origin + np.stack([c * end[:, 0] - s * end[:, 1], s * end[:, 0] + c * end[:, 1]], -1)
+    known = instances.future_mask[:, 0, -1]
+    keys = np.array([f"{d}|{f}|{t}" for d, f, t in zip(clusters, instances.frame, instances.track_ids[:, 0])])
+    row = np.full(len(instances), -1)
+    spread = []
+    for key in np.unique(keys[known]):
+        members = np.flatnonzero((keys == key) & known)
+        if len(members) < 2:
+            continue
+        row[members] = len(spread)
+        spread.append(float(np.hypot(*(world[members] - world[members].mean(0)).T).mean()))
+    return np.array(spread), row
+
+
 def plan_experiment(instances: InstanceSet, predictor: Predictor, seed: int = 0) -> dict:
-    """Per group (GROUPS), the metrics of `predictor` with the plan and with it masked
-    (VARIANTS) and their paired differences, and the causality check: how far the plan moves
-    the expected positions of the targets that cannot react, against those that can."""
+    """Per group (GROUPS: the targets that can react to the ego, those that cannot, and those
+    that reacted, whose realised final position the plans moved by more than REACTED_M),
+    the metrics of `predictor` with the plan and with it masked (VARIANTS) and their paired
+    differences, and how far the plans moved each group's realised final positions
+    (realised_spread); and the causality check: how far the plan moves the expected
+    positions of the targets that cannot react, against those that can."""
     sub, unable = planned_instances(instances)
     clusters = np.array([branch_decision(str(s)) for s in sub.scene], dtype=object)
+    spread, spread_row = realised_spread(sub, clusters)
     out: dict = {"instances": len(sub), "clusters": int(len(set(clusters))), "causality_definition":
                  CAUSALITY_DEFINITION, "groups": {}}
     moved = {}
-    for group, members in (("can_react", ~unable), ("cannot_react", unable)):
+    reacted, several = np.zeros(len(sub), bool), spread_row >= 0
+    reacted[several] = spread[spread_row[several]] > REACTED_M
+    for group, members in (("can_react", ~unable), ("cannot_react", unable), ("reacted", reacted)):
         index = np.flatnonzero(members)
         if len(index) == 0:
             out["groups"][group] = {"instances": 0}
@@ -86,12 +119,16 @@ def plan_experiment(instances: InstanceSet, predictor: Predictor, seed: int = 0)
                                                    part)
             acc.add(predictions[variant], clusters[index])
             sums[variant] = acc
+        rows = np.unique(spread_row[index][spread_row[index] >= 0])
         out["groups"][group] = {"instances": len(index),
+                                "realised_spread_m": float(spread[rows].mean()) if len(rows) else None,
+                                "targets_in_several_branches": int(len(rows)),
+                                "targets_reacted": int((spread[rows] > REACTED_M).sum()),
                                 **{v: acc.result(seed).to_json() for v, acc in sums.items()},
                                 "paired": paired_differences({v: acc.sums for v, acc in sums.items()}, seed)}
         gap = _expected_positions(predictions["with_plan"]) - _expected_positions(predictions["plan_masked"])
         moved[group] = float(np.hypot(gap[..., 0], gap[..., 1]).mean())
-    out["causality"] = {f"{g}_change_m": moved.get(g) for g in GROUPS} | {
+    out["causality"] = {f"{g}_change_m": moved.get(g) for g in ("can_react", "cannot_react")} | {
         "ratio": (moved["cannot_react"] / moved["can_react"]
                   if moved.get("can_react") and moved.get("cannot_react") is not None else None)}
     return out
@@ -116,6 +153,10 @@ def plan_lines(result: dict) -> list[str]:
             parts.append(f"{metric} {block['with_plan'][metric]:.3f} m with the plan vs {base:.3f} m masked "
                          f"({100 * d['difference'] / base:+.1f} %, 95 % interval {100 * lo / base:+.1f} to "
                          f"{100 * hi / base:+.1f} %)")
+        if block["realised_spread_m"] is not None:
+            parts.append(f"the plans move their realised final positions {block['realised_spread_m']:.3f} m "
+                         f"(of {block['targets_in_several_branches']} targets in several branches, "
+                         f"{block['targets_reacted']} by more than {REACTED_M:g} m)")
         lines.append(f"{group} ({block['instances']} targets): " + "; ".join(parts))
     c = result["causality"]
     if c["can_react_change_m"] is not None and c["cannot_react_change_m"] is not None:

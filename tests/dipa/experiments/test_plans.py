@@ -10,7 +10,7 @@ import torch
 from cosim.generation import ShardTask, generate_shard
 from dipa.data.interaction import BRANCHES, branch_decision
 from dipa.eval.evaluation import predict_targets
-from dipa.experiments.plans import PlanMasked, plan_experiment, planned_instances
+from dipa.experiments.plans import REACTED_M, PlanMasked, plan_experiment, planned_instances, realised_spread
 from dipa.model.checkpoint import save_checkpoint
 from dipa.model.config import DiPAConfig
 from dipa.model.network import DiPA
@@ -60,16 +60,37 @@ def test_the_experiment_compares_both_variants_per_group_clustered_by_decision(b
     _, instances, predictor, _ = branches
     result = plan_experiment(instances, predictor, seed=0)
     sub, unable = planned_instances(instances)
-    assert result["instances"] == len(sub) == sum(g["instances"] for g in result["groups"].values())
+    groups = result["groups"]
+    assert result["instances"] == len(sub) == groups["can_react"]["instances"] + groups["cannot_react"]["instances"]
+    spread, row = realised_spread(sub, np.array([branch_decision(str(s)) for s in sub.scene], dtype=object))
+    assert groups["reacted"]["instances"] == sum(r >= 0 and spread[r] > REACTED_M for r in row)
     assert result["clusters"] == len({branch_decision(str(s)) for s in sub.scene}) >= 1
     can = result["groups"]["can_react"]
     assert can["instances"] == int((~unable).sum())
     assert can["with_plan"]["minFDE"] != can["plan_masked"]["minFDE"]
     assert can["paired"]["differences"]["with_plan"]["minFDE"]["difference"] == pytest.approx(
         can["with_plan"]["minFDE"] - can["plan_masked"]["minFDE"], abs=1e-6)
+    assert can["targets_in_several_branches"] > 0 and can["realised_spread_m"] >= 0
+    assert 0 <= can["targets_reacted"] <= can["targets_in_several_branches"]
     c = result["causality"]
     assert c["can_react_change_m"] > 0 and c["ratio"] == pytest.approx(c["cannot_react_change_m"]
                                                                        / c["can_react_change_m"])
+
+
+def test_realised_spread_is_the_mean_distance_from_the_branches_mean_final_position(branches):
+    _, instances, _, _ = branches
+    four = instances.subset(np.arange(4))
+    four.frame[:], four.track_ids[:, 0] = 10, "v1"
+    four.future_mask[:, 0, -1] = True
+    # world final positions (0, 0), (0, 3) (the target frame turned a quarter), (0, 3); the
+    # fourth is another decision's only branch
+    four.origin[:] = [[0, 0], [0, 0], [0, 3], [5, 5]]
+    four.yaw[:] = [0, np.pi / 2, 0, 0]
+    four.future[:, 0, -1] = [[0, 0], [3, 0], [0, 0], [1, 1]]
+    spread, row = realised_spread(four, np.array(["d", "d", "d", "e"], dtype=object))
+    # their mean is (0, 2): distances 2, 1, 1
+    np.testing.assert_allclose(spread, [4 / 3], atol=1e-5)
+    assert row.tolist() == [0, 0, 0, -1]
 
 
 def test_the_command_writes_plans_json_and_refuses_a_predictor_that_reads_no_plan(branches, tmp_path, capsys):
