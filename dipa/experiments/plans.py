@@ -1,7 +1,8 @@
 """How much the ego's plan helps an ego-conditioned predictor: its predictions of the targets
 given a plan (an intervention branch's held ego among their agents, dipa.model.network.
 plan_given), with the plan and with it masked, on the same instances, for the targets that
-can react to the ego within the horizon and for those that cannot (dipa.eval.reaction).
+can react to the ego within the horizon, for those that cannot (dipa.eval.reaction), and
+for those that reacted (realised_spread).
 
 The bootstrap clusters are decisions: the branches of one decision share their history.
 """
@@ -78,17 +79,16 @@ def realised_spread(instances: InstanceSet, clusters: np.ndarray) -> tuple[np.nd
     c, s = np.cos(instances.yaw), np.sin(instances.yaw)
     end = instances.future[:, 0, -1].astype(np.float64)
     world = instances.origin + np.stack([c * end[:, 0] - s * end[:, 1], s * end[:, 0] + c * end[:, 1]], -1)
-    known = instances.future_mask[:, 0, -1]
-    keys = np.array([f"{d}|{f}|{t}" for d, f, t in zip(clusters, instances.frame, instances.track_ids[:, 0])])
+    known = np.flatnonzero(instances.future_mask[:, 0, -1])
+    keys = np.array([f"{d}|{f}|{t}" for d, f, t in zip(clusters[known], instances.frame[known],
+                                                         instances.track_ids[known, 0])])
+    _, key, size = np.unique(keys, return_inverse=True, return_counts=True)
+    mean = np.stack([np.bincount(key, world[known, c]) for c in (0, 1)], -1) / size[:, None]
+    off = np.hypot(*(world[known] - mean[key]).T)
+    several = size >= 2
     row = np.full(len(instances), -1)
-    spread = []
-    for key in np.unique(keys[known]):
-        members = np.flatnonzero((keys == key) & known)
-        if len(members) < 2:
-            continue
-        row[members] = len(spread)
-        spread.append(float(np.hypot(*(world[members] - world[members].mean(0)).T).mean()))
-    return np.array(spread), row
+    row[known] = np.where(several[key], np.cumsum(several)[key] - 1, -1)
+    return (np.bincount(key, off) / size)[several], row
 
 
 def plan_experiment(instances: InstanceSet, predictor: Predictor, seed: int = 0) -> dict:
