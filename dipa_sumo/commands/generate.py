@@ -76,10 +76,13 @@ BRANCH_WINDOW_MIN = 4.0 / 60.0      # a branch records the 1 s history and the 3
 def request_estimate(tasks: list[ShardTask], workers: int) -> tuple[float, float, float]:
     """(simulated minutes, disk MB, wall hours at worst) of generating the shards of `tasks`:
     every minute simulated after warm-up, branches' reruns included; on disk, the recorded
-    minutes and each branch's window."""
+    minutes and each branch's window; in wall time also each branch rerun's warm-up, which
+    with a few minutes per shard is much of the time."""
     total = sum(t.simulated_s for t in tasks) / 60.0
     recorded = sum(t.minutes + t.interventions * PLANS_PER_DECISION * BRANCH_WINDOW_MIN for t in tasks)
-    return total, recorded * MB_PER_SHARD_MINUTE, total * 60.0 / SIMULATED_S_PER_WALL_S / max(workers, 1) / 3600.0
+    rerun_warmups_s = sum(t.warmup_s * t.interventions * PLANS_PER_DECISION for t in tasks)
+    wall_s = (total * 60.0 + rerun_warmups_s) / SIMULATED_S_PER_WALL_S / max(workers, 1)
+    return total, recorded * MB_PER_SHARD_MINUTE, wall_s / 3600.0
 
 
 def parse_seeds(text: str) -> list[int]:

@@ -6,10 +6,11 @@ import sys
 
 import pytest
 
+from cosim.generation import ShardTask
 from dipa.errors import UserInputError
 from dipa.runtime.progress import ProgressBar
 from dipa_sumo.cli import build_parser
-from dipa_sumo.commands.generate import parse_seeds
+from dipa_sumo.commands.generate import SIMULATED_S_PER_WALL_S, parse_seeds, request_estimate
 from dipa_sumo.commands.generate_progress import move_reports
 
 pytestmark = pytest.mark.integration
@@ -115,6 +116,17 @@ def test_a_huge_request_is_estimated_and_refused_without_force(tmp_path, capsys)
     err = capsys.readouterr().err
     assert "simulated minutes: about" in err and "--force" in err and len(err.strip().splitlines()) == 1
     assert not list(tmp_path.glob("t_junction/*"))                       # nothing was started
+
+
+def test_the_wall_estimate_counts_the_warm_up_of_every_branch_rerun():
+    # 232.5 s simulated after warm-ups (tests/cosim/test_interventions.py), and 2 decisions
+    # x 5 plans reruns, each with its 60 s warm-up: 832.5 s at the rate, on 2 workers
+    task = ShardTask("t_junction", 0, 1.0, "out", warmup_s=60.0, interventions=2)
+    minutes, _, hours = request_estimate([task, task], workers=2)
+    assert minutes == pytest.approx(2 * 232.5 / 60)
+    assert hours * 3600 == pytest.approx(832.5 / SIMULATED_S_PER_WALL_S)
+    plain = ShardTask("t_junction", 0, 1.0, "out", warmup_s=60.0)
+    assert request_estimate([plain], workers=1)[2] * 3600 == pytest.approx(60.0 / SIMULATED_S_PER_WALL_S)
 
 
 def test_interventions_are_refused_in_the_challenge_layout(tmp_path, capsys):
