@@ -62,9 +62,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                                        "among its agents; data from `generate --interventions`) with the plan and "
                                        "with it masked, on the same instances; report minADE, minFDE, MR and NLL of "
                                        "both and their paired differences (95 % bootstrap intervals over decisions) "
-                                       "for targets that can react to the ego within the horizon and for those that "
-                                       "cannot, and how far the plan moves each group's predictions. Writes "
-                                       "plans.json.")
+                                       "for targets that can react to the ego within the horizon, for those that "
+                                       "cannot, and for those that did (the plans moved their realised final "
+                                       "positions by more than 0.1 m); how far the plan moves each group's "
+                                       "predictions, and how far the plans moved what it did. Writes plans.json.")
     plans.add_argument("--data", required=True, help="data spec of held-out branches, e.g. sumo:data/int_test")
     plans.add_argument("--predictor", required=True, help="an ego-conditioned predictor, e.g. dipa:RUN/best.pt "
                                                           "(trained with train --ego-plan)")
