@@ -66,6 +66,31 @@ def rectangles_distance(xy_a: np.ndarray, yaw_a: np.ndarray, length_a: np.ndarra
                                np.cos(yaw_b), np.sin(yaw_b), length_b / 2, width_b / 2)
 
 
+def rectangles_within(xy_a: np.ndarray, yaw_a: np.ndarray, length_a: np.ndarray, width_a: np.ndarray,
+                      xy_b: np.ndarray, yaw_b: np.ndarray, length_b: np.ndarray, width_b: np.ndarray,
+                      margin_m: float) -> np.ndarray:
+    """[...] bool: whether rectangles_distance of the same rectangles [...] is at most
+    margin_m, computed exactly only where the largest gap along the four edge normals (a
+    lower bound on the distance of two convex shapes) does not already exceed it."""
+    d = np.asarray(xy_b, float) - xy_a
+    shape = d.shape[:-1]
+    d = d.reshape(-1, 2)
+    ya, yb = (np.broadcast_to(y, shape).reshape(-1) for y in (yaw_a, yaw_b))
+    la, wa, lb, wb = (np.broadcast_to(np.asarray(v, float) / 2, shape).reshape(-1)
+                      for v in (length_a, width_a, length_b, width_b))
+    ca, sa, cb, sb = np.cos(ya), np.sin(ya), np.cos(yb), np.sin(yb)
+    cos_ab, sin_ab = np.abs(ca * cb + sa * sb), np.abs(sa * cb - ca * sb)
+    dx, dy = d[:, 0], d[:, 1]
+    gap = np.maximum.reduce([np.abs(ca * dx + sa * dy) - (la + lb * cos_ab + wb * sin_ab),
+                             np.abs(-sa * dx + ca * dy) - (wa + lb * sin_ab + wb * cos_ab),
+                             np.abs(cb * dx + sb * dy) - (lb + la * cos_ab + wa * sin_ab),
+                             np.abs(-sb * dx + cb * dy) - (wb + la * sin_ab + wa * cos_ab)])
+    within = gap <= margin_m
+    e = np.flatnonzero(within)
+    within[e] = _half_size_distance(d[e], ca[e], sa[e], la[e], wa[e], cb[e], sb[e], lb[e], wb[e]) <= margin_m
+    return within.reshape(shape)
+
+
 def _half_size_overlap(d: np.ndarray, ca: np.ndarray, sa: np.ndarray, la: np.ndarray, wa: np.ndarray,
                        cb: np.ndarray, sb: np.ndarray, lb: np.ndarray, wb: np.ndarray) -> np.ndarray:
     """The separating-axis test of rectangles a and b, b's centre at d [..., 2] from a's, by

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dipa.geometry import rectangles_distance
+from dipa.geometry import rectangles_distance, rectangles_within
 
 DEFAULT_MARGIN_M = 0.5
 DEFAULT_SAMPLES = 256
@@ -126,27 +126,30 @@ def conflict_probabilities(agents: list[AgentMixture], now_xy: np.ndarray, pairs
     if not agents:
         return np.empty(0), np.empty(0), np.empty(0)
     footprints = sample_footprints(agents, now_xy, samples, rng)
-    p, expected_least = np.zeros(len(pairs)), np.full(len(pairs), np.nan)
-    todo = np.arange(len(pairs)) if least else np.flatnonzero(_may_come_within(footprints, pairs, margin_m))
-    for start in range(0, len(todo), chunk):
-        rows = todo[start:start + chunk]
-        a, b = pairs[rows, 0], pairs[rows, 1]
-        centres = np.linalg.norm(footprints.paths[a] - footprints.paths[b], axis=-1)     # [chunk, n, T]
-        outer = centres - (footprints.radius[a] + footprints.radius[b])[:, None, None]
-        if least:
-            d = np.maximum(outer, 0.0)
-            near = outer <= margin_m + NEAR_M
-            d[near] = footprints.distances(a, b, near)
-            d = d.min(-1)                                              # [chunk, n]
-            p[rows] = (d <= margin_m).mean(-1)
-            expected_least[rows] = d.mean(-1)
-        else:
-            # a footprint holds the disc of its half-width: within the margin those surely are
-            hit = centres - (footprints.inner[a] + footprints.inner[b])[:, None, None] <= margin_m
-            unsure = (outer <= margin_m) & ~hit
-            hit[unsure] = footprints.distances(a, b, unsure) <= margin_m
-            p[rows] = hit.any(-1).mean(-1)
+    if least:
+        p, expected_least = _probabilities_and_least_distances(footprints, pairs, margin_m, chunk)
+    else:
+        p, expected_least = _probabilities_within(footprints, pairs, margin_m, chunk), np.full(len(pairs), np.nan)
     return p, np.sqrt(np.maximum(p * (1.0 - p), 1e-12) / samples), expected_least
+
+
+def _probabilities_and_least_distances(footprints: _Footprints, pairs: np.ndarray, margin_m: float, chunk: int
+                                       ) -> tuple[np.ndarray, np.ndarray]:
+    """[P] the share of samples in which each pair [P, 2] comes within margin_m at some
+    step, and [P] the mean over samples of their least footprint distance (m)."""
+    p, expected_least = np.zeros(len(pairs)), np.zeros(len(pairs))
+    for start in range(0, len(pairs), chunk):
+        rows = np.arange(start, min(start + chunk, len(pairs)))
+        a, b = pairs[rows, 0], pairs[rows, 1]
+        outer = (np.linalg.norm(footprints.paths[a] - footprints.paths[b], axis=-1)
+                 - (footprints.radius[a] + footprints.radius[b])[:, None, None])          # [chunk, n, T]
+        d = np.maximum(outer, 0.0)
+        near = outer <= margin_m + NEAR_M
+        d[near] = footprints.distances(a, b, near)
+        d = d.min(-1)                                                  # [chunk, n]
+        p[rows] = (d <= margin_m).mean(-1)
+        expected_least[rows] = d.mean(-1)
+    return p, expected_least
 
 
 @dataclass(frozen=True)
@@ -176,6 +179,36 @@ class _Footprints:
         ka, kb = a[k], b[k]
         return rectangles_distance(self.paths[ka, i, t], self.yaws[ka, i, t], self.length[ka], self.width[ka],
                                    self.paths[kb, i, t], self.yaws[kb, i, t], self.length[kb], self.width[kb])
+
+    def within(self, ka: np.ndarray, kb: np.ndarray, i: np.ndarray, t: np.ndarray, margin_m: float) -> np.ndarray:
+        """[M] whether the footprints of agents ka and kb [M] in sample i [M] at step t [M]
+        are within margin_m: rectangles_distance <= margin_m, for less work."""
+        return rectangles_within(self.paths[ka, i, t], self.yaws[ka, i, t], self.length[ka], self.width[ka],
+                                 self.paths[kb, i, t], self.yaws[kb, i, t], self.length[kb], self.width[kb], margin_m)
+
+
+def _probabilities_within(footprints: _Footprints, pairs: np.ndarray, margin_m: float, chunk: int) -> np.ndarray:
+    """[P] the share of samples in which each pair [P, 2] comes within margin_m at some
+    step: exactly, but the footprints are tested only where neither the enclosing discs
+    (too far) nor the discs inside them (near enough) decide it, for samples not already
+    within the margin at another step, and only for pairs _may_come_within keeps."""
+    p = np.zeros(len(pairs))
+    todo = np.flatnonzero(_may_come_within(footprints, pairs, margin_m))
+    for start in range(0, len(todo), chunk):
+        rows = todo[start:start + chunk]
+        a, b = pairs[rows, 0], pairs[rows, 1]
+        gap = footprints.paths[a] - footprints.paths[b]
+        # compared squared, which spares the square roots
+        centres2 = gap[..., 0] ** 2 + gap[..., 1] ** 2                                     # [chunk, n, T]
+        # a footprint holds the disc of its half-width: within the margin those surely are
+        hit = centres2 <= ((footprints.inner[a] + footprints.inner[b] + margin_m) ** 2)[:, None, None]
+        unsure = centres2 <= ((footprints.radius[a] + footprints.radius[b] + margin_m) ** 2)[:, None, None]
+        # a sample surely within the margin at one step needs no exact test at any
+        unsure &= ~hit.any(-1, keepdims=True)
+        k, i, t = np.nonzero(unsure)
+        hit[k, i, t] = footprints.within(a[k], b[k], i, t, margin_m)
+        p[rows] = hit.any(-1).mean(-1)
+    return p
 
 
 def _may_come_within(footprints: _Footprints, pairs: np.ndarray, margin_m: float) -> np.ndarray:

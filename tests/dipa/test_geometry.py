@@ -7,7 +7,14 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dipa.geometry import from_frame, rectangle_corners, rectangles_distance, rectangles_overlap, to_frame
+from dipa.geometry import (
+    from_frame,
+    rectangle_corners,
+    rectangles_distance,
+    rectangles_overlap,
+    rectangles_within,
+    to_frame,
+)
 
 FINITE = st.floats(-1e4, 1e4)
 
@@ -105,3 +112,22 @@ def test_rectangles_distance_matches_shapely_on_random_pairs():
     got = rectangles_distance(xy[:, 0], yaw[:, 0], size[:, 0, 0], size[:, 0, 1],
                               xy[:, 1], yaw[:, 1], size[:, 1, 0], size[:, 1, 1])
     np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.5, 2.0])
+def test_rectangles_within_is_the_distance_within_the_margin(margin):
+    rng = np.random.default_rng(1)
+    n = 4000
+    xy = rng.uniform(-8, 8, (n, 2, 2))
+    yaw = rng.uniform(-np.pi, np.pi, (n, 2))
+    size = rng.uniform(1, 6, (n, 2, 2))
+    a = (xy[:, 0], yaw[:, 0], size[:, 0, 0], size[:, 0, 1])
+    b = (xy[:, 1], yaw[:, 1], size[:, 1, 0], size[:, 1, 1])
+    want = rectangles_distance(*a, *b) <= margin
+    assert 0.1 < want.mean() < 0.8          # both outcomes
+    np.testing.assert_array_equal(rectangles_within(*a, *b, margin), want)
+    # one rectangle against many, sizes as scalars, in a [2, n / 2] layout
+    one = rectangles_within(np.zeros(2), np.float64(0.3), 4.5, 1.8, xy[:, 1].reshape(2, -1, 2),
+                            yaw[:, 1].reshape(2, -1), 4.5, 1.8, margin)
+    want = rectangles_distance(np.zeros(2), np.float64(0.3), 4.5, 1.8, xy[:, 1], yaw[:, 1], 4.5, 1.8) <= margin
+    np.testing.assert_array_equal(one, want.reshape(2, -1))
