@@ -3,9 +3,10 @@
 Prints how many candidate plans per second get their predicted conflict risk scored
 against 20 neighbours (each a K = 6, 30-step mixture; the ego's plan as one mode), with
 the default Monte Carlo sample count, and the median time per plan; the same for one
-neighbour as the in-run reference.
+neighbour as the in-run reference. Freed memory is kept for reuse, as `whatif` runs
+(cosim.memory_reuse; --give-memory-back is the baseline).
 
-    python benchmarks/bench_whatif.py [--json] [--repeats N]
+    python benchmarks/bench_whatif.py [--json] [--repeats N] [--give-memory-back]
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cosim.interventions import Plan
+from cosim.memory_reuse import keep_freed_memory
 from cosim.whatif import RISK_SAMPLES, predicted_risk
 from dipa.data.tracks import FRAME_DT_S
 
@@ -60,11 +62,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--give-memory-back", action="store_true",
+                        help="leave malloc as it is, which whatif changes (cosim.memory_reuse): the baseline")
     args = parser.parse_args()
+    kept = keep_freed_memory() if not args.give_memory_back else False
     many, one = seconds_per_plan(20, args.repeats), seconds_per_plan(1, args.repeats)
     result = {"plans_per_s_20_neighbours": 1.0 / many, "ms_per_plan_20_neighbours": 1e3 * many,
               "ms_per_plan_1_neighbour": 1e3 * one, "ratio_20_vs_1": many / one, "samples": RISK_SAMPLES,
-              "device": "cpu"}
+              "device": "cpu", "keeps_freed_memory": kept}
     if args.json:
         print(json.dumps(result))
     else:

@@ -141,7 +141,9 @@ def _probabilities_and_least_distances(footprints: _Footprints, pairs: np.ndarra
     for start in range(0, len(pairs), chunk):
         rows = np.arange(start, min(start + chunk, len(pairs)))
         a, b = pairs[rows, 0], pairs[rows, 1]
-        outer = (np.linalg.norm(footprints.paths[a] - footprints.paths[b], axis=-1)
+        gap = footprints.paths[a] - footprints.paths[b]
+        # as np.linalg.norm(gap, axis=-1) computes it, in a fraction of its time
+        outer = (np.sqrt(gap[..., 0] ** 2 + gap[..., 1] ** 2)
                  - (footprints.radius[a] + footprints.radius[b])[:, None, None])          # [chunk, n, T]
         d = np.maximum(outer, 0.0)
         near = outer <= margin_m + NEAR_M

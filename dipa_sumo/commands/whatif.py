@@ -57,6 +57,7 @@ def _run(args: argparse.Namespace) -> None:
     scenario = get_scenario(args.scenario)
     refuse_overwrite(args.out / "whatif.json", args.overwrite)
     # after the checks: a mistake is refused before torch and libsumo load
+    from cosim.memory_reuse import keep_freed_memory
     from cosim.simulation import SumoSimulation
     from cosim.whatif import WHATIF_DEFINITION, find_decisions, predicted_severity, score_decisions, summarise_whatif
     from dipa.data.tracks import FRAME_DT_S
@@ -66,6 +67,7 @@ def _run(args: argparse.Namespace) -> None:
 
     seed_everything(args.seed)
     apply_threads(args)
+    keep_freed_memory()      # each plan's risk allocates and frees MB of samples
     predictors, window, sources = build_predictors([args.predictor], None, apply_device(args))
     (label, predictor), = predictors.items()
     ego = None if args.ego == "auto" else args.ego
