@@ -251,9 +251,10 @@ def roc_auc(p: np.ndarray, y: np.ndarray) -> float:
     pos, neg = p[y], p[~y]
     if len(pos) == 0 or len(neg) == 0:
         return float("nan")
-    from scipy.stats import rankdata
-
-    ranks = rankdata(np.r_[pos, neg])       # tied probabilities share their average rank
+    # tied probabilities share their average rank (scipy's rankdata, without importing
+    # scipy.stats, which takes half a second: a short online run's whole summary)
+    _, which, counts = np.unique(np.r_[pos, neg], return_inverse=True, return_counts=True)
+    ranks = (np.cumsum(counts) - (counts - 1) / 2.0)[which]
     return float((ranks[:len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
 
 

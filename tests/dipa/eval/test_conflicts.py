@@ -162,6 +162,9 @@ def test_scores_by_hand():
     p, y = np.array([0.9, 0.8, 0.3, 0.1]), np.array([1, 0, 1, 0])
     assert brier(p, y) == pytest.approx((0.01 + 0.64 + 0.49 + 0.01) / 4)
     assert roc_auc(p, y) == pytest.approx(0.75)           # 3 of the 4 positive-negative pairs ranked right
+    # a tie counts half: the positive 0.5 against the negatives 0.5 (tie) and 0.2 (right)
+    assert roc_auc(np.array([0.5, 0.5, 0.2]), np.array([1, 0, 0])) == pytest.approx(0.75)
+    assert roc_auc(np.array([0.4, 0.4, 0.4, 0.4]), np.array([1, 0, 1, 0])) == pytest.approx(0.5)
     # bins: [0.9] -> |0.9 - 1|, [0.8] -> |0.8 - 0|, [0.3] -> |0.3 - 1|, [0.1] -> |0.1 - 0|, each a quarter
     assert expected_calibration_error(p, y) == pytest.approx((0.1 + 0.8 + 0.7 + 0.1) / 4)
 
