@@ -25,11 +25,13 @@ def window_for(spec: DataSpec, base: WindowConfig | None = None) -> WindowConfig
 def load_instances(spec: DataSpec, cfg: WindowConfig | None = None, use_cache: bool = True) -> InstanceSet:
     """All instances of one spec; its split picks targets, other tracks are context only.
 
+    `cfg` (e.g. a predictor's windowing) sets the history and future lengths; the stride
+    between a track's instances is always the spec's (its hz, else the source's default).
     Each recording with a lanelet2 map (its INTERACTION `maps/<scenario>.osm`, or a SUMO
     export's own `map.osm`) gives its instances lane context. Reused from the cache when the
     same file contents (maps included) were windowed the same way before.
     """
-    cfg = cfg or window_for(spec)
+    cfg = window_for(spec) if cfg is None else replace(cfg, stride=spec.stride)
     files, maps, key = _sources(spec, cfg)
     instances = cache.load_cached(key) if use_cache else None
     if instances is None:
@@ -51,7 +53,7 @@ def store_instances(spec: DataSpec, cfg: WindowConfig | None = None) -> Instance
     neither building nor training holds the whole set in memory. Reused like a cache entry."""
     from dipa.data.interaction import scene_name
 
-    cfg = cfg or window_for(spec)
+    cfg = window_for(spec) if cfg is None else replace(cfg, stride=spec.stride)
     files, maps, key = _sources(spec, cfg)
     folder = cache.cache_dir() / f"{key}.store"
     if (store := cache.open_store(folder, key)) is not None:

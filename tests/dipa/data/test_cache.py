@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from dipa.data import cache, datasets
+from dipa.data.instances import WindowConfig
 from dipa.data.specs import parse_spec
 from tests.dipa.data.ngsim_fixture import ngsim_rows, write_ngsim
 
@@ -110,3 +111,12 @@ def test_an_unwritable_cache_is_skipped_with_a_note(spec, monkeypatch, tmp_path,
     monkeypatch.setenv("DIPA_SUMO_CACHE", str(blocked / "cache"))
     assert len(datasets.load_instances(spec)) > 0
     assert "instance cache" in capsys.readouterr().err
+
+
+def test_a_given_window_keeps_the_specs_hz(spec):
+    # a predictor's windowing (evaluate, experiment plans, cv's --fit) sets the lengths, not
+    # the stride: 100 frames at 10 Hz hold 100 - (30 + 50) + 1 = 21 windows of 3 s + 5 s
+    window = WindowConfig(history_frames=30, future_frames=50)
+    every_frame = datasets.load_instances(parse_spec(f"{spec}?hz=10"), window)
+    assert len(every_frame) == 21
+    assert len(datasets.load_instances(parse_spec(f"{spec}?hz=1"), window)) == 3       # t0 at frames 29, 39 and 49
