@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 from pathlib import Path
 
@@ -83,6 +84,7 @@ def _run(args: argparse.Namespace) -> None:
     # after the specs' check: a mistyped one is refused before torch loads
     from dipa.io.provenance import file_digests
     from dipa.model.checkpoint import checkpoint_parts
+    from dipa.training.diagnostics import overconfidence_note
     from dipa.training.sampling import mix_shares
     from dipa.training.trainer import TrainConfig, train
 
@@ -123,6 +125,8 @@ def _run(args: argparse.Namespace) -> None:
           data={"train": [str(s) for s in specs], "val": str(val_spec),
                 "files": file_digests(_data_files(specs + [val_spec]))})
     if main:
+        if note := overconfidence_note(json.loads((args.out / "history.json").read_text())["epochs"]):
+            print(note)
         print(f"checkpoints in {args.out} (best.pt, last.pt)")
 
 

@@ -161,3 +161,16 @@ def test_auto_without_a_map_trains_map_free_and_a_map_aware_model_says_when_it_m
     capsys.readouterr()
     assert main(["evaluate", "--predictor", f"dipa:{tmp_path / 'map' / 'best.pt'}", "--data", unmapped]) == 0
     assert "the map-aware" in (said := capsys.readouterr().out) and "with its lane input masked" in said
+
+
+def test_the_run_ends_with_what_its_validation_history_says(interaction_dir, tmp_path, capsys, monkeypatch):
+    import dipa.training.diagnostics as diagnostics
+
+    seen = []
+    monkeypatch.setattr(diagnostics, "overconfidence_note",
+                        lambda epochs: seen.append(epochs) or f"note: judged {len(epochs)} epochs")
+    data = f"interaction:{interaction_dir}/recorded_trackfiles/DR_DEU_Roundabout_OF"
+    assert main(["train", "--data", f"{data}?split=train", "--val", f"{data}?split=val", "--out", str(tmp_path / "run"),
+                 "--epochs", "2", "--steps-per-epoch", "2", "--hidden", "8"]) == 0
+    assert [e["epoch"] for e in seen[0]] == [1, 2]           # the history.json of this run
+    assert "note: judged 2 epochs\ncheckpoints in" in capsys.readouterr().out
