@@ -44,8 +44,9 @@ def run_conflict_experiment(plan: StudyPlan, out: Path, target: int, batch: int 
     still short of `target` realised conflicts; returns the experiment's result (also in
     OUT/conflict_experiment.json) and each scenario's study metrics of the seeds it used.
     `on_round` gets each round's entry of result["rounds"]."""
-    if target < 1 or batch < 1:
-        raise UserInputError(f"--target {target}, --batch {batch}: both must be at least 1")
+    for option, value in (("--target", target), ("--batch", batch)):
+        if value < 1:
+            raise UserInputError(f"{option} {value}: must be at least 1")
     studies = {s: replace(plan, scenarios=(s,), conflicts=True) for s in plan.scenarios}
     for scenario, study in studies.items():
         check_plan(out / scenario, replace(study, seeds=study.seeds[:batch]), overwrite)

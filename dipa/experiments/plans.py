@@ -83,7 +83,7 @@ def realised_spread(instances: InstanceSet, clusters: np.ndarray) -> tuple[np.nd
     keys = np.array([f"{d}|{f}|{t}" for d, f, t in zip(clusters[known], instances.frame[known],
                                                          instances.track_ids[known, 0])])
     _, key, size = np.unique(keys, return_inverse=True, return_counts=True)
-    mean = np.stack([np.bincount(key, world[known, c]) for c in (0, 1)], -1) / size[:, None]
+    mean = np.stack([np.bincount(key, world[known, axis]) for axis in (0, 1)], -1) / size[:, None]
     off = np.hypot(*(world[known] - mean[key]).T)
     several = size >= 2
     row = np.full(len(instances), -1)

@@ -135,10 +135,11 @@ def run_plans_cmd(args: argparse.Namespace) -> None:
     from dipa.experiments.plans import plan_experiment, plan_lines
     from dipa.predictors.registry import load_predictor
     from dipa.runtime.seeding import seed_everything
+    from dipa_sumo.shipped import with_shipped_model
 
     seed_everything(args.seed)
     apply_threads(args)
-    predictor = load_predictor(args.predictor, device=apply_device(args))
+    predictor = load_predictor(with_shipped_model(args.predictor), device=apply_device(args))
     if not getattr(predictor, "reads_plans", False):
         raise UserInputError(f"--predictor {args.predictor}: reads no plan, so with and without one are the same; "
                              "give a checkpoint trained with `dipa-sumo train --ego-plan`")

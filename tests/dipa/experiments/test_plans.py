@@ -97,9 +97,10 @@ def test_the_command_writes_plans_json_and_refuses_a_predictor_that_reads_no_pla
     from dipa_sumo.cli import main
 
     shard, _, _, out = branches
-    assert main(["experiment", "plans", "--data", f"sumo:{shard}", "--predictor", "cv",
-                 "--out", str(tmp_path / "p")]) == 2
-    assert "reads no plan" in capsys.readouterr().err
+    for plain in ("cv", "dipa"):                  # the shipped model reads no plan either
+        assert main(["experiment", "plans", "--data", f"sumo:{shard}", "--predictor", plain,
+                     "--out", str(tmp_path / "p")]) == 2
+        assert f"--predictor {plain}: reads no plan" in capsys.readouterr().err
     args = ["experiment", "plans", "--data", f"sumo:{shard}", "--predictor", f"dipa:{out / 'plan.pt'}",
             "--out", str(tmp_path / "p")]
     assert main(args) == 0
